@@ -1,0 +1,76 @@
+cmake_minimum_required(VERSION 3.25)
+project(atc VERSION 0.1.0 DESCRIPTION "Adaptive task-space control testbed" LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+
+option(ATC_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(ATC_BUILD_TESTS "Build the test suite" ON)
+
+# Debian's packages. SUNDIALS through its own CMake package config.
+find_package(SUNDIALS 6 REQUIRED CONFIG COMPONENTS cvode nvecserial sunmatrixdense sunlinsoldense)
+find_package(Eigen3 3.4 REQUIRED CONFIG)
+find_package(Boost 1.74 REQUIRED COMPONENTS program_options)
+find_package(HDF5 REQUIRED COMPONENTS C)
+# Debian's python3-h5py/numpy/matplotlib belong to /usr/bin/python3, not to whatever python3
+# comes first on PATH.
+find_program(ATC_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH REQUIRED)
+
+add_compile_options(-Wall -Wextra -Wpedantic)
+if(ATC_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+# Provenance stamped into every output file.
+execute_process(COMMAND git rev-parse --short=12 HEAD WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
+                OUTPUT_VARIABLE ATC_GIT_COMMIT OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+execute_process(COMMAND git status --porcelain --untracked-files=no WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
+                OUTPUT_VARIABLE ATC_GIT_DIRTY OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+if(NOT ATC_GIT_COMMIT)
+  set(ATC_GIT_COMMIT "unknown")
+elseif(ATC_GIT_DIRTY)
+  set(ATC_GIT_COMMIT "${ATC_GIT_COMMIT}-dirty")
+endif()
+configure_file(include/atc/version.h.in ${CMAKE_BINARY_DIR}/generated/atc/version.h @ONLY)
+
+# ---- Layers: model -> camera -> control -> closed_loop -> lyapunov -> solver -> experiment -> io -> cli
+add_library(atc_model INTERFACE)
+target_include_directories(atc_model INTERFACE ${CMAKE_SOURCE_DIR}/include ${CMAKE_BINARY_DIR}/generated)
+target_link_libraries(atc_model INTERFACE Eigen3::Eigen)
+
+add_library(atc_camera INTERFACE)
+target_link_libraries(atc_camera INTERFACE atc_model)
+
+add_library(atc_control INTERFACE)
+target_link_libraries(atc_control INTERFACE atc_camera)
+
+add_library(atc_closed_loop INTERFACE)
+target_link_libraries(atc_closed_loop INTERFACE atc_control)
+
+add_library(atc_lyapunov INTERFACE)
+target_link_libraries(atc_lyapunov INTERFACE atc_closed_loop)
+
+add_library(atc_solver STATIC src/solver/cvode_integrator.cc)
+target_include_directories(atc_solver PUBLIC ${CMAKE_SOURCE_DIR}/include)
+target_link_libraries(atc_solver PRIVATE SUNDIALS::cvode SUNDIALS::nvecserial
+                      SUNDIALS::sunmatrixdense SUNDIALS::sunlinsoldense)
+
+add_library(atc_experiment STATIC src/experiment/config.cc src/experiment/simulation.cc)
+target_link_libraries(atc_experiment PUBLIC atc_lyapunov atc_solver PRIVATE Boost::program_options)
+
+add_library(atc_io STATIC src/io/hdf5_file.cc)
+target_link_libraries(atc_io PUBLIC atc_experiment PRIVATE hdf5::hdf5)
+
+add_executable(atc src/cli/main.cc src/cli/commands.cc)
+target_link_libraries(atc PRIVATE atc_io atc_experiment Boost::program_options)
+
+if(ATC_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

@@ -1,0 +1,206 @@
+#!/usr/bin/python3
+"""Reader for atc run files (HDF5, root attribute schema = "atc.run/<n>").
+
+Layout written by the C++ code:
+
+    /           attrs: schema, schema_version, atc_version, git_commit, ...
+    /config     scalar string: the resolved INI configuration
+    /time       float64 (N,)
+    /parameters/theta_d (5,), /parameters/theta_k (4,)   true values
+    /trajectories/<name>  float64 (R,N,k) or (R,N); NaN after a run stopped
+    /runs       compound (R,): run, status, t_end, ...
+
+Usage:
+
+    import atc_h5
+    run = atc_h5.open_run("out.h5", run=0)
+    run.time, run["x"], run.theta_d, run.status, run.t_end, run.info, run.attrs
+
+Every problem with the file (missing, unreadable, not an atc file, missing or
+malformed dataset, run index out of range) raises AtcFileError with a
+one-line message.
+"""
+
+import os
+
+import h5py
+import numpy as np
+
+__all__ = ["AtcFileError", "AtcRun", "open_run", "TRAJECTORY_WIDTHS"]
+
+# Known trajectory datasets and their trailing width (None = shape (R, N)).
+TRAJECTORY_WIDTHS = {
+    "q": 2, "qdot": 2, "x": 2, "x_hat": 2, "x_d": 2,
+    "xdot": 2, "x_hat_dot": 2, "x_d_dot": 2, "tau": 2,
+    "theta_d_hat": 5, "theta_k_hat": 4,
+    "V": None, "Vdot": None, "det_J_hat": None,
+}
+
+
+class AtcFileError(Exception):
+    """The file is missing, unreadable, not an atc run file, or incomplete."""
+
+
+def _plain(value):
+    """HDF5 attribute/field value -> plain Python (bytes decoded to str)."""
+    if isinstance(value, bytes):
+        return value.decode("utf-8", "replace").rstrip("\0")
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind in "SO" and value.ndim == 0:
+            return _plain(value[()])
+        return value
+    if isinstance(value, np.generic):
+        return _plain(value.item())
+    return value
+
+
+class AtcRun:
+    """One run of an atc run file, fully loaded into numpy arrays.
+
+    Attributes:
+        path      file name
+        index     run index K (row of /runs, first axis of /trajectories/*)
+        n_runs    R, number of runs in the file
+        time      (N,) float64
+        data      dict name -> array for this run: (N, k) or (N,)
+        theta_d   (5,) true dynamic parameters
+        theta_k   (4,) true kinematic parameters
+        info      dict: this run's row of /runs (strings decoded)
+        attrs     dict: root attributes (strings decoded)
+        config    str or None: the /config text
+    """
+
+    def __init__(self, path, index, n_runs, time, data, theta_d, theta_k,
+                 info, attrs, config):
+        self.path = path
+        self.index = index
+        self.n_runs = n_runs
+        self.time = time
+        self.data = data
+        self.theta_d = theta_d
+        self.theta_k = theta_k
+        self.info = info
+        self.attrs = attrs
+        self.config = config
+
+    def __getitem__(self, name):
+        try:
+            return self.data[name]
+        except KeyError:
+            raise AtcFileError(
+                f"{self.path}: missing dataset /trajectories/{name}") from None
+
+    def __contains__(self, name):
+        return name in self.data
+
+    def require(self, *names):
+        """Raise AtcFileError naming every missing trajectory dataset."""
+        missing = [n for n in names if n not in self.data]
+        if missing:
+            listed = ", ".join(f"/trajectories/{n}" for n in missing)
+            word = "dataset" if len(missing) == 1 else "datasets"
+            raise AtcFileError(f"{self.path}: missing {word} {listed}")
+
+    @property
+    def status(self):
+        return str(self.info.get("status", "unknown"))
+
+    @property
+    def ok(self):
+        return self.status == "ok"
+
+    @property
+    def t_end(self):
+        return float(self.info.get("t_end", np.nan))
+
+    def __repr__(self):
+        return (f"AtcRun({self.path!r}, run={self.index}/{self.n_runs}, "
+                f"N={self.time.size}, status={self.status!r})")
+
+
+def _dataset(f, path, fname):
+    obj = f.get(path)
+    if obj is None:
+        raise AtcFileError(f"{fname}: missing dataset {path}")
+    if not isinstance(obj, h5py.Dataset):
+        raise AtcFileError(f"{fname}: {path} is not a dataset")
+    return obj
+
+
+def _float_vector(f, path, fname):
+    arr = np.asarray(_dataset(f, path, fname)[()], dtype=np.float64)
+    if arr.ndim != 1:
+        raise AtcFileError(f"{fname}: {path} has shape {arr.shape}, "
+                           "expected a vector")
+    return arr
+
+
+def open_run(path, run=0):
+    """Load run `run` of the atc run file `path` into an AtcRun."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise AtcFileError(f"{path}: no such file")
+    if not os.path.isfile(path):
+        raise AtcFileError(f"{path}: not a regular file")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise AtcFileError(f"{path}: cannot read as HDF5 ({exc})") from None
+    try:
+        with f:
+            return _read(f, path, int(run))
+    except AtcFileError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError) as exc:
+        raise AtcFileError(f"{path}: read error ({exc})") from None
+
+
+def _read(f, fname, run):
+    attrs = {k: _plain(v) for k, v in f.attrs.items()}
+    schema = attrs.get("schema")
+    if not isinstance(schema, str) or not schema.startswith("atc."):
+        raise AtcFileError(f"{fname}: not an atc run file "
+                           f"(root attribute schema = {schema!r})")
+
+    time = _float_vector(f, "/time", fname)
+    n = time.size
+    theta_d = _float_vector(f, "/parameters/theta_d", fname)
+    theta_k = _float_vector(f, "/parameters/theta_k", fname)
+
+    runs = _dataset(f, "/runs", fname)
+    if runs.dtype.names is None or runs.ndim != 1:
+        raise AtcFileError(f"{fname}: /runs is not a 1-D compound dataset")
+    n_runs = runs.shape[0]
+    if not 0 <= run < n_runs:
+        raise AtcFileError(f"{fname}: run index {run} out of range "
+                           f"(file has {n_runs} run(s))")
+    row = runs[run]
+    info = {name: _plain(row[name]) for name in runs.dtype.names}
+
+    group = f.get("/trajectories")
+    if not isinstance(group, h5py.Group):
+        raise AtcFileError(f"{fname}: missing group /trajectories")
+    data = {}
+    for name, ds in group.items():
+        if not isinstance(ds, h5py.Dataset):
+            continue
+        where = f"/trajectories/{name}"
+        if ds.ndim < 2 or ds.shape[0] != n_runs or ds.shape[1] != n:
+            raise AtcFileError(f"{fname}: {where} has shape {ds.shape}, "
+                               f"expected ({n_runs}, {n}, ...)")
+        width = TRAJECTORY_WIDTHS.get(name, "any")
+        if width != "any":
+            want = (n_runs, n) if width is None else (n_runs, n, width)
+            if ds.shape != want:
+                raise AtcFileError(f"{fname}: {where} has shape {ds.shape}, "
+                                   f"expected {want}")
+        data[name] = np.asarray(ds[run], dtype=np.float64)
+
+    config = None
+    if isinstance(f.get("/config"), h5py.Dataset):
+        config = _plain(f["/config"][()])
+        if not isinstance(config, str):
+            config = str(config)
+
+    return AtcRun(fname, run, n_runs, time, data, theta_d, theta_k,
+                  info, attrs, config)

@@ -1,0 +1,109 @@
+#pragma once
+/// @file
+/// Layer 7 (experiment): the configuration of one simulation, as a plain struct with the paper's
+/// defaults (Section 5.2, trajectory tracking), read from INI text with Boost.Program_options.
+///
+/// Keys are `section.key`; sections are robot, camera, controller, initial, trajectory, solver,
+/// output. Vectors are space- or comma-separated numbers. Every key has a default, a unit and a
+/// help line in ConfigKeys(), which drives parsing, `atc run --help` and ToIni() alike.
+
+#include <map>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "atc/camera/fixed_camera.h"
+#include "atc/control/adaptive_controller.h"
+#include "atc/control/trajectory.h"
+#include "atc/model/two_link_arm.h"
+#include "atc/solver/cvode_integrator.h"
+
+namespace atc::experiment {
+
+/// A user error in the configuration: what() is one line that names the key and what is allowed.
+class ConfigError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+struct InitialConfig {
+  Eigen::Vector2d q{0.78539816339744830962, -0.78539816339744830962};  ///< rad
+  Eigen::Vector2d qdot{0.0, 0.0};                                       ///< rad/s
+  Eigen::Vector2d x_tilde{0.0, 0.0};  ///< px: x~(0) = x(0) - x^(0); the paper starts at 0
+  Eigen::Matrix<double, 5, 1> theta_d_hat{1.67, 0.485, 0.6, 0.125, 0.6};
+  Eigen::Vector4d theta_k_hat{200.0, 400.0, 250.0, 300.0};
+};
+
+struct TrajectoryConfig {
+  std::string type = "circle";  ///< circle | setpoint | sines
+  Eigen::Vector2d center{420.0, 200.0};  ///< circle, px
+  Eigen::Vector2d radius{120.0, 150.0};  ///< circle, px
+  double omega = 4.0;                    ///< circle, rad/s
+  Eigen::Vector2d point{540.0, 200.0};   ///< setpoint, px
+  Eigen::Vector2d offset{0.0, 0.0};      ///< sines: the constant term, px
+  std::vector<double> u_sines;           ///< sines: amplitude omega phase, repeated
+  std::vector<double> v_sines;
+};
+
+struct SolverConfig {
+  solver::Method method = solver::Method::kBdf;
+  double rtol = 1e-8;
+  /// One value, or five: per block q, q', x^, theta_d^, theta_k^.
+  std::vector<double> atol{1e-8};
+  double t_final = 10.0;       ///< s
+  double max_step = 0.0;       ///< s, 0: no limit
+  double initial_step = 0.0;   ///< s, 0: CVODE's estimate
+  int max_order = 0;           ///< 0: the method's maximum
+  long max_steps = 1000000;    ///< over the whole run
+  double det_threshold = 1e-3; ///< stop when |det J^| < det_threshold |det J(q(0))|
+  double qdot_max = 1e3;       ///< rad/s: stop as diverged above this joint speed
+};
+
+struct OutputConfig {
+  double rate_hz = 1000.0;  ///< stored samples per second
+};
+
+struct Config {
+  model::ArmParameters robot;
+  camera::CameraParameters camera;
+  control::Gains controller;
+  bool allow_unstable_gains = false;  ///< run even if (26) fails
+  InitialConfig initial;
+  TrajectoryConfig trajectory;
+  SolverConfig solver;
+  OutputConfig output;
+};
+
+/// One configuration key: its name, unit and help, and how to read and write it.
+struct KeySpec {
+  std::string name;  ///< "section.key"
+  std::string unit;
+  std::string help;
+  void (*set)(Config&, const std::string& key, const std::string& value);
+  std::string (*get)(const Config&);
+};
+
+/// Every key, in section order. Section names are the part before the dot.
+const std::vector<KeySpec>& ConfigKeys();
+
+/// Applies INI text (file contents) to cfg. Throws ConfigError on unknown or duplicated keys,
+/// unknown sections and unparsable values; `origin` names the source in messages.
+void ApplyIni(Config& cfg, const std::string& ini_text, const std::string& origin);
+/// Reads a file and applies it. Throws ConfigError if it cannot be read.
+void ApplyIniFile(Config& cfg, const std::string& path);
+/// Applies `section.key = value` overrides, in order.
+void ApplyOverrides(Config& cfg, const std::vector<std::pair<std::string, std::string>>& kv);
+/// Checks every constraint that is not a matter of syntax (signs, ranges, (26), J^ at t = 0).
+/// Throws ConfigError naming the key.
+void Validate(const Config& cfg);
+/// The fully resolved configuration as INI text; ApplyIni(Config{}, ToIni(c)) gives back c
+/// exactly (numbers are written with 17 significant digits).
+std::string ToIni(const Config& cfg);
+
+/// The objects of the closed loop that a configuration describes.
+control::DesiredTrajectory MakeTrajectory(const TrajectoryConfig& t);
+solver::SolverOptions MakeSolverOptions(const SolverConfig& s);
+
+}  // namespace atc::experiment

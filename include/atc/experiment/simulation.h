@@ -1,0 +1,93 @@
+#pragma once
+/// @file
+/// Layer 7 (experiment): one simulation of the closed loop, from a Config to a stored trajectory.
+///
+/// The states are sampled on the fixed grid t_k = k / output.rate_hz, k = 0 .. floor(t_final
+/// rate_hz), each one the solver's interpolant at its accepted steps (CV_NORMAL). Derived
+/// quantities (tau, V, V' = -y^T A y, det J^, ...) are computed from those states afterwards,
+/// never logged from inside the right-hand side.
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "atc/closed_loop/closed_loop.h"
+#include "atc/experiment/config.h"
+#include "atc/solver/cvode_integrator.h"
+
+namespace atc::experiment {
+
+/// Run outcomes: "ok", these, or a CVODE flag name such as "CV_TOO_MUCH_WORK".
+namespace status {
+inline constexpr const char* kOk = "ok";
+inline constexpr const char* kSingularJacobianEstimate = "singular_jacobian_estimate";
+inline constexpr const char* kDiverged = "diverged";
+inline constexpr const char* kNonFiniteState = "non_finite_state";
+}  // namespace status
+
+/// Sampled trajectory of one run, row-major (sample, component). Samples after the run stopped
+/// are NaN.
+struct Trajectory {
+  std::vector<double> q, qdot, x, x_hat, x_d, xdot, x_hat_dot, x_d_dot, tau;  // N x 2
+  std::vector<double> theta_d_hat;  // N x 5
+  std::vector<double> theta_k_hat;  // N x 4
+  std::vector<double> V, Vdot, det_J_hat;  // N
+
+  void Resize(int n);  ///< to n samples, all NaN (keeps capacity)
+};
+
+/// Outcome, statistics and figures of merit of one run.
+struct RunSummary {
+  std::string status = status::kOk;
+  std::string message;     ///< human-readable reason when status != ok
+  double t_end = 0.0;      ///< the last time the solution reached (the root's time, if any)
+  solver::SolverStats stats;
+  double wall_time_s = 0.0;
+  // At the last stored sample:
+  double final_e_x = 0.0;              ///< |x^ - x_d| (px)
+  double final_position_error = 0.0;   ///< |x - x_d| (px)
+  double final_x_tilde = 0.0;          ///< |x - x^| (px)
+  double final_theta_k_rel_error = 0.0;  ///< |theta_k^ - theta_k| / |theta_k|
+  double final_theta_d_rel_error = 0.0;  ///< |theta_d^ - theta_d| / |theta_d|
+  double V0 = 0.0, V_end = 0.0;
+  double max_V_increase = 0.0;  ///< max_k V(t_k+1) - V(t_k), 0 if V never rises
+  double max_Vdot = 0.0;        ///< max_k V'(t_k) (<= 0 when (26) holds)
+  double peak_tau = 0.0;        ///< max_k |tau|_inf (N m)
+  double min_det_ratio = 0.0;   ///< min_k |det J^| / |det J(q(0))|
+  bool ok() const { return status == status::kOk; }
+};
+
+struct RunResult {
+  std::vector<double> time;  ///< the full grid, even if the run stopped early
+  Trajectory traj;
+  RunSummary summary;
+  int samples_reached = 0;   ///< samples before the stop
+};
+
+/// The closed loop a configuration describes.
+closed_loop::ClosedLoop MakeClosedLoop(const Config& cfg);
+/// The paper's initial state for cfg.
+closed_loop::State<double> MakeInitialState(const closed_loop::ClosedLoop& loop, const Config& cfg);
+/// Number of stored samples, floor(t_final rate_hz) + 1.
+int SampleCount(const Config& cfg);
+
+/// Runs simulations. Keeps one CVODE instance and reuses it (CVodeReInit) for every run of the
+/// same method, so that a sweep pays the set-up once per thread.
+class Simulator {
+ public:
+  Simulator();
+  ~Simulator();
+  Simulator(const Simulator&) = delete;
+  Simulator& operator=(const Simulator&) = delete;
+
+  /// Simulates cfg (already validated) into out. Never throws for a failing run: the failure is
+  /// in out.summary.status. Throws only for programming or resource errors.
+  void Run(const Config& cfg, RunResult& out);
+
+ private:
+  class System;
+  std::unique_ptr<System> system_;
+  std::unique_ptr<solver::CvodeIntegrator> integrator_;
+};
+
+}  // namespace atc::experiment

@@ -1,0 +1,145 @@
+#pragma once
+/// @file
+/// Layer 1 (model): the planar two-link arm of Yih & Wu (2020), Section 5.1.
+///
+///   M(q) q'' + C(q, q') q' + G(q) = tau                                  (1)
+///
+/// Every function is a template on the scalar type so that the same code runs with
+/// double and with Eigen's AutoDiffScalar. Nothing here allocates.
+
+#include <cmath>
+
+#include <Eigen/Core>
+
+namespace atc::model {
+
+/// Physical constants of the arm. Lengths in m, masses in kg, inertias in kg m^2 (about
+/// each link's centre of mass), g in m/s^2. Defaults are the paper's Section 5.1.
+struct ArmParameters {
+  double m1 = 1.0;
+  double m2 = 2.0;
+  double l1 = 1.0;
+  double l2 = 1.2;
+  double lc1 = 0.5;
+  double lc2 = 0.6;
+  double I1 = 0.12;
+  double I2 = 0.25;
+  double g = 9.81;
+};
+
+template <typename T> using Vec2 = Eigen::Matrix<T, 2, 1>;
+template <typename T> using Mat2 = Eigen::Matrix<T, 2, 2>;
+template <typename T> using Vec5 = Eigen::Matrix<T, 5, 1>;
+template <typename T> using Regressor = Eigen::Matrix<T, 2, 5>;
+
+/// The minimal dynamic parameter vector (Property 3), size 5:
+///   theta_d = [I1 + I2 + m1 lc1^2 + m2 (l1^2 + lc2^2),  I2 + m2 lc2^2,  m2 l1 lc2,
+///              m1 lc1 + m2 l1,  m2 lc2]
+/// The paper's values give [3.34, 0.97, 1.2, 2.5, 1.2].
+inline Vec5<double> DynamicParameters(const ArmParameters& a) {
+  Vec5<double> t;
+  t << a.I1 + a.I2 + a.m1 * a.lc1 * a.lc1 + a.m2 * (a.l1 * a.l1 + a.lc2 * a.lc2),
+      a.I2 + a.m2 * a.lc2 * a.lc2, a.m2 * a.l1 * a.lc2, a.m1 * a.lc1 + a.m2 * a.l1, a.m2 * a.lc2;
+  return t;
+}
+
+/// Inertia matrix, 2x2, symmetric positive definite:
+///   M = [[t1 + 2 t3 c2, t2 + t3 c2], [t2 + t3 c2, t2]]
+template <typename T, typename P>
+Mat2<T> InertiaMatrix(const Vec2<T>& q, const Eigen::MatrixBase<P>& theta) {
+  using std::cos;
+  const T c2 = cos(q(1));
+  Mat2<T> M;
+  M(0, 0) = theta(0) + 2.0 * theta(2) * c2;
+  M(0, 1) = theta(1) + theta(2) * c2;
+  M(1, 0) = M(0, 1);
+  M(1, 1) = T(theta(1));
+  return M;
+}
+
+/// Coriolis and centrifugal matrix in Christoffel form, so that M' - 2C is skew-symmetric:
+///   C = [[-t3 s2 q2', -t3 s2 (q1' + q2')], [t3 s2 q1', 0]]
+template <typename T, typename P>
+Mat2<T> CoriolisMatrix(const Vec2<T>& q, const Vec2<T>& qd, const Eigen::MatrixBase<P>& theta) {
+  using std::sin;
+  const T h = theta(2) * sin(q(1));
+  Mat2<T> C;
+  C(0, 0) = -h * qd(1);
+  C(0, 1) = -h * (qd(0) + qd(1));
+  C(1, 0) = h * qd(0);
+  C(1, 1) = T(0.0);
+  return C;
+}
+
+/// Gravity torque: G = [t4 g c1 + t5 g c12, t5 g c12].
+template <typename T, typename P>
+Vec2<T> GravityVector(const Vec2<T>& q, const Eigen::MatrixBase<P>& theta, double g) {
+  using std::cos;
+  const T c1 = cos(q(0));
+  const T c12 = cos(q(0) + q(1));
+  Vec2<T> G;
+  G(0) = theta(3) * g * c1 + theta(4) * g * c12;
+  G(1) = theta(4) * g * c12;
+  return G;
+}
+
+/// Dynamic regressor (Property 3), 2x5, linear in theta_d:
+///   Y_r(q, q', q_r', q_r'') theta_d = M(q) q_r'' + C(q, q') q_r' + G(q)
+///   row 1 = [a1, a2, (2 a1 + a2) c2 - (q2' v1 + (q1' + q2') v2) s2, g c1, g c12]
+///   row 2 = [0, a1 + a2, s2 q1' v1 + c2 a1, 0, g c12]
+/// with v = q_r', a = q_r''.
+template <typename T>
+Regressor<T> DynamicRegressor(const Vec2<T>& q, const Vec2<T>& qd, const Vec2<T>& v,
+                              const Vec2<T>& a, double g) {
+  using std::cos;
+  using std::sin;
+  const T c1 = cos(q(0));
+  const T c2 = cos(q(1));
+  const T s2 = sin(q(1));
+  const T c12 = cos(q(0) + q(1));
+  Regressor<T> Y;
+  Y(0, 0) = a(0);
+  Y(0, 1) = a(1);
+  Y(0, 2) = (2.0 * a(0) + a(1)) * c2 - (qd(1) * v(0) + (qd(0) + qd(1)) * v(1)) * s2;
+  Y(0, 3) = g * c1;
+  Y(0, 4) = g * c12;
+  Y(1, 0) = T(0.0);
+  Y(1, 1) = a(0) + a(1);
+  Y(1, 2) = s2 * qd(0) * v(0) + c2 * a(0);
+  Y(1, 3) = T(0.0);
+  Y(1, 4) = g * c12;
+  return Y;
+}
+
+/// The arm as a model object: its constants and the true theta_d derived from them.
+class TwoLinkArm {
+ public:
+  static constexpr int kJoints = 2;
+  static constexpr int kDynamicParameters = 5;
+
+  explicit TwoLinkArm(const ArmParameters& p = {}) : params_(p), theta_d_(DynamicParameters(p)) {}
+
+  const ArmParameters& params() const { return params_; }
+  const Vec5<double>& theta_d() const { return theta_d_; }
+  double g() const { return params_.g; }
+
+  /// Forward dynamics with the true parameters: q'' = M^-1 (tau - C q' - G).
+  template <typename T>
+  Vec2<T> Acceleration(const Vec2<T>& q, const Vec2<T>& qd, const Vec2<T>& tau) const {
+    const Vec5<T> th = theta_d_.template cast<T>();
+    const Mat2<T> M = InertiaMatrix(q, th);
+    const Vec2<T> rhs = tau - CoriolisMatrix(q, qd, th) * qd - GravityVector(q, th, params_.g);
+    // Closed-form 2x2 solve: cheaper than a factorization and AutoDiff friendly.
+    const T det = M(0, 0) * M(1, 1) - M(0, 1) * M(1, 0);
+    Vec2<T> out;
+    out(0) = (M(1, 1) * rhs(0) - M(0, 1) * rhs(1)) / det;
+    out(1) = (M(0, 0) * rhs(1) - M(1, 0) * rhs(0)) / det;
+    return out;
+  }
+
+ private:
+  ArmParameters params_;
+  Vec5<double> theta_d_;
+};
+
+}  // namespace atc::model

@@ -1,0 +1,79 @@
+#pragma once
+/// @file
+/// Layer 6 (solver): a reusable SUNDIALS CVODE integrator. The only header of the project
+/// that the CVODE headers stand behind (they are included in the .cc only).
+///
+/// Order of use: construct once (context, vectors, CVodeCreate, linear solver), then for each
+/// run Reset (CVodeInit the first time, CVodeReInit after), then AdvanceTo each output time
+/// (CV_NORMAL: the solver steps past and interpolates at its accepted states).
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "atc/solver/ode_system.h"
+
+namespace atc::solver {
+
+enum class Method { kBdf, kAdams };
+
+struct SolverOptions {
+  Method method = Method::kBdf;
+  double rtol = 1e-8;
+  /// One value for every component, or one per component (size() of the system).
+  std::vector<double> atol{1e-8};
+  double max_step = 0.0;        ///< 0: no limit
+  double initial_step = 0.0;    ///< 0: CVODE's own estimate
+  int max_order = 0;            ///< 0: the method's maximum (5 for BDF, 12 for Adams)
+  long max_total_steps = 1000000;  ///< over the whole run, not per CVode() call
+};
+
+/// Counters of the last run (CVODE resets them at each Reset).
+struct SolverStats {
+  long steps = 0;
+  long rhs_evals = 0;          ///< by the integrator itself
+  long lin_rhs_evals = 0;      ///< by the difference-quotient Jacobian
+  long jac_evals = 0;
+  long err_test_fails = 0;
+  long nonlin_iters = 0;
+  long nonlin_conv_fails = 0;
+  double last_step = 0.0;
+};
+
+/// What one AdvanceTo ended with.
+struct AdvanceResult {
+  enum class Kind { kReached, kRoot, kFailure };
+  Kind kind = Kind::kReached;
+  double t = 0.0;              ///< time of the returned state
+  int flag = 0;                ///< CVODE's return flag
+  std::string flag_name;       ///< e.g. "CV_TOO_MUCH_WORK" (failures only)
+  std::string message;         ///< CVODE's last error message (failures only)
+  std::vector<int> roots;      ///< per root function: 0, or the crossing direction
+};
+
+class CvodeIntegrator {
+ public:
+  /// Allocates everything for systems of sys.size() states. Throws std::runtime_error naming
+  /// the SUNDIALS call that failed.
+  CvodeIntegrator(OdeSystem& sys, const SolverOptions& options);
+  ~CvodeIntegrator();
+  CvodeIntegrator(const CvodeIntegrator&) = delete;
+  CvodeIntegrator& operator=(const CvodeIntegrator&) = delete;
+
+  /// Starts a run at (t0, z0) with these options (the method must be the constructor's).
+  void Reset(double t0, const double* z0, const SolverOptions& options);
+  /// Integrates to tout or to the first root, writing the state at the returned time into z.
+  AdvanceResult AdvanceTo(double tout, double* z);
+  SolverStats stats() const;
+  const SolverOptions& options() const { return options_; }
+
+  /// "6.4.1", the library's own version string.
+  static std::string SundialsVersion();
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+  SolverOptions options_;
+};
+
+}  // namespace atc::solver

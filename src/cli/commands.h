@@ -1,0 +1,22 @@
+#pragma once
+/// @file
+/// Layer 9 (cli): the `atc` commands. Each returns the process exit code:
+///   0 success, 1 any other error, 2 bad input (nothing written), 3 some run failed (the file is
+///   complete and says why).
+
+#include <string>
+#include <vector>
+
+namespace atc::cli {
+
+inline constexpr int kExitOk = 0;
+inline constexpr int kExitError = 1;
+inline constexpr int kExitBadInput = 2;
+inline constexpr int kExitRunFailed = 3;
+
+/// `atc run`: args are the words after "run"; command_line is the whole invocation, for provenance.
+int RunCommand(const std::vector<std::string>& args, const std::string& command_line);
+/// The list of every configuration key with default and unit.
+std::string KeysHelp();
+
+}  // namespace atc::cli

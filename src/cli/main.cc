@@ -1,0 +1,64 @@
+// atc: the command-line entry point. Dispatches to the commands of src/cli/commands.h.
+#include <exception>
+#include <iostream>
+#include <string>
+#include <vector>
+
+#include "atc/version.h"
+#include "commands.h"
+
+namespace {
+
+constexpr const char* kUsage =
+    "atc " ATC_VERSION ": adaptive task-space control testbed (Yih & Wu 2020)\n"
+    "\n"
+    "usage: atc <command> [options]\n"
+    "\n"
+    "commands:\n"
+    "  run     simulate one closed loop and write its HDF5 file\n"
+    "          atc run --config FILE --output OUT.h5 [--force] [--allow-unstable-gains]\n"
+    "                  [--section.key=value ...]\n"
+    "\n"
+    "  atc <command> --help   the command's options and every configuration key\n"
+    "  atc --version          version and git commit\n"
+    "\n"
+    "exit codes: 0 success, 1 other error, 2 bad input (nothing written), 3 a run failed\n";
+
+std::string Quote(const std::string& s) {
+  if (!s.empty() && s.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_./=,:+") ==
+                        std::string::npos)
+    return s;
+  std::string out = "'";
+  for (char c : s) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return out + "'";
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  std::vector<std::string> args(argv + 1, argv + argc);
+  std::string command_line = "atc";
+  for (const std::string& a : args) command_line += " " + Quote(a);
+  try {
+    if (args.empty()) {
+      std::cerr << kUsage;
+      return atc::cli::kExitBadInput;
+    }
+    const std::string cmd = args.front();
+    const std::vector<std::string> rest(args.begin() + 1, args.end());
+    if (cmd == "--help" || cmd == "-h" || cmd == "help") {
+      std::cout << kUsage;
+      return atc::cli::kExitOk;
+    }
+    if (cmd == "--version") {
+      std::cout << "atc " << ATC_VERSION << " (" << ATC_GIT_COMMIT << ")\n";
+      return atc::cli::kExitOk;
+    }
+    if (cmd == "run") return atc::cli::RunCommand(rest, command_line);
+    std::cerr << "atc: error: unknown command '" << cmd << "' (allowed: run; see atc --help)\n";
+    return atc::cli::kExitBadInput;
+  } catch (const std::exception& e) {
+    std::cerr << "atc: error: " << e.what() << "\n";
+    return atc::cli::kExitError;
+  }
+}

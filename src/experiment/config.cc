@@ -1,0 +1,417 @@
+#include "atc/experiment/config.h"
+
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <set>
+#include <sstream>
+
+#include <boost/program_options.hpp>
+
+#include "atc/lyapunov/lyapunov.h"
+
+namespace atc::experiment {
+namespace po = boost::program_options;
+namespace {
+
+std::string FormatDouble(double v) {
+  char buf[40];
+  std::snprintf(buf, sizeof(buf), "%.17g", v);
+  return buf;
+}
+
+template <typename V> std::string FormatVector(const V& v) {
+  std::string out;
+  for (int i = 0; i < static_cast<int>(v.size()); ++i) {
+    if (i) out += ' ';
+    out += FormatDouble(v[i]);
+  }
+  return out;
+}
+
+[[noreturn]] void Fail(const std::string& key, const std::string& value, const std::string& why) {
+  throw ConfigError(key + " = '" + value + "': " + why);
+}
+
+/// Parses one finite number; the whole token must be consumed.
+double ParseNumber(const std::string& key, const std::string& value, const std::string& token) {
+  if (token.empty()) Fail(key, value, "expected a number");
+  errno = 0;
+  char* end = nullptr;
+  const double v = std::strtod(token.c_str(), &end);
+  if (end != token.c_str() + token.size()) Fail(key, value, "'" + token + "' is not a number");
+  if (!std::isfinite(v) || errno == ERANGE)
+    Fail(key, value, "'" + token + "' is not a finite number");
+  return v;
+}
+
+std::vector<double> ParseList(const std::string& key, const std::string& value) {
+  std::vector<double> out;
+  std::string token;
+  auto flush = [&] {
+    if (!token.empty()) out.push_back(ParseNumber(key, value, token));
+    token.clear();
+  };
+  for (char ch : value) {
+    if (ch == ' ' || ch == ',' || ch == '\t') flush();
+    else token += ch;
+  }
+  flush();
+  return out;
+}
+
+std::vector<double> ParseFixed(const std::string& key, const std::string& value, int n) {
+  std::vector<double> v = ParseList(key, value);
+  if (static_cast<int>(v.size()) != n)
+    Fail(key, value, "expected " + std::to_string(n) + " numbers, got " + std::to_string(v.size()));
+  return v;
+}
+
+/// One number, or `n` numbers (a diagonal given as a vector, or a scalar times identity).
+std::vector<double> ParseScalarOrN(const std::string& key, const std::string& value, int n) {
+  std::vector<double> v = ParseList(key, value);
+  if (v.size() == 1) v.assign(n, v[0]);
+  if (static_cast<int>(v.size()) != n)
+    Fail(key, value, "expected 1 or " + std::to_string(n) + " numbers, got " + std::to_string(v.size()));
+  return v;
+}
+
+double ParseScalar(const std::string& key, const std::string& value) {
+  return ParseFixed(key, value, 1)[0];
+}
+
+long ParseInteger(const std::string& key, const std::string& value) {
+  const double v = ParseScalar(key, value);
+  if (v != std::floor(v) || std::fabs(v) > 9.0e15) Fail(key, value, "expected an integer");
+  return static_cast<long>(v);
+}
+
+bool ParseBool(const std::string& key, const std::string& value) {
+  if (value == "true" || value == "1" || value == "yes" || value == "on") return true;
+  if (value == "false" || value == "0" || value == "no" || value == "off") return false;
+  Fail(key, value, "expected true or false");
+}
+
+template <typename Vec> void Assign(Vec& dst, const std::vector<double>& src) {
+  for (int i = 0; i < static_cast<int>(src.size()); ++i) dst[i] = src[i];
+}
+
+const char* MutationName(control::Mutation m) {
+  switch (m) {
+    case control::Mutation::kNone: return "none";
+    case control::Mutation::kObserverSign: return "observer_sign";
+    case control::Mutation::kDynamicUpdateSign: return "dynamic_update_sign";
+    case control::Mutation::kKinematicUpdateSign: return "kinematic_update_sign";
+    case control::Mutation::kFeedbackSign: return "feedback_sign";
+  }
+  return "none";
+}
+
+// Field accessors, one macro per value type, so that the key table below stays one line a key.
+#define ATC_SCALAR(NAME, FIELD, UNIT, HELP)                                                    \
+  KeySpec {                                                                                    \
+    NAME, UNIT, HELP,                                                                          \
+        [](Config& c, const std::string& k, const std::string& v) { c.FIELD = ParseScalar(k, v); }, \
+        [](const Config& c) { return FormatDouble(c.FIELD); }                                  \
+  }
+#define ATC_FIXED(NAME, FIELD, N, UNIT, HELP)                                                  \
+  KeySpec {                                                                                    \
+    NAME, UNIT, HELP,                                                                          \
+        [](Config& c, const std::string& k, const std::string& v) { Assign(c.FIELD, ParseFixed(k, v, N)); }, \
+        [](const Config& c) { return FormatVector(c.FIELD); }                                  \
+  }
+#define ATC_DIAG(NAME, FIELD, N, UNIT, HELP)                                                   \
+  KeySpec {                                                                                    \
+    NAME, UNIT, HELP,                                                                          \
+        [](Config& c, const std::string& k, const std::string& v) { Assign(c.FIELD, ParseScalarOrN(k, v, N)); }, \
+        [](const Config& c) { return FormatVector(c.FIELD); }                                  \
+  }
+
+std::vector<KeySpec> BuildKeys() {
+  std::vector<KeySpec> k = {
+      ATC_SCALAR("robot.m1", robot.m1, "kg", "mass of link 1"),
+      ATC_SCALAR("robot.m2", robot.m2, "kg", "mass of link 2"),
+      ATC_SCALAR("robot.l1", robot.l1, "m", "length of link 1"),
+      ATC_SCALAR("robot.l2", robot.l2, "m", "length of link 2"),
+      ATC_SCALAR("robot.lc1", robot.lc1, "m", "joint 1 to the centre of mass of link 1"),
+      ATC_SCALAR("robot.lc2", robot.lc2, "m", "joint 2 to the centre of mass of link 2"),
+      ATC_SCALAR("robot.I1", robot.I1, "kg m^2", "inertia of link 1 about its centre of mass"),
+      ATC_SCALAR("robot.I2", robot.I2, "kg m^2", "inertia of link 2 about its centre of mass"),
+      ATC_SCALAR("robot.g", robot.g, "m/s^2", "gravity"),
+      ATC_SCALAR("camera.v1", camera.v1, "px/m", "horizontal scale factor"),
+      ATC_SCALAR("camera.v2", camera.v2, "px/m", "vertical scale factor"),
+      ATC_FIXED("camera.x0", camera.x0, 2, "px", "image offset (measured; never used by the controller)"),
+      ATC_SCALAR("controller.kp", controller.kp, "", "position gain of (11)"),
+      ATC_SCALAR("controller.kv", controller.kv, "", "velocity gain of (11)"),
+      ATC_SCALAR("controller.alpha", controller.alpha, "1/s", "reference gain of (7)"),
+      ATC_SCALAR("controller.lambda", controller.lambda, "1/s", "observer gain of (14)"),
+      ATC_DIAG("controller.gamma_d", controller.gamma_d, 5, "", "Gamma_d of (12): 1 value (times I5) or the 5 diagonal entries"),
+      ATC_DIAG("controller.gamma_k", controller.gamma_k, 4, "", "Gamma_k of (13): 1 value (times I4) or the 4 diagonal entries"),
+      KeySpec{"controller.allow_unstable_gains", "", "run even if the gains violate (26) (also --allow-unstable-gains)",
+              [](Config& c, const std::string& key, const std::string& v) { c.allow_unstable_gains = ParseBool(key, v); },
+              [](const Config& c) { return std::string(c.allow_unstable_gains ? "true" : "false"); }},
+      KeySpec{"controller.mutation", "", "TESTING ONLY, a deliberate sign error: none|observer_sign|dynamic_update_sign|kinematic_update_sign|feedback_sign",
+              [](Config& c, const std::string& key, const std::string& v) {
+                for (auto m : {control::Mutation::kNone, control::Mutation::kObserverSign,
+                               control::Mutation::kDynamicUpdateSign, control::Mutation::kKinematicUpdateSign,
+                               control::Mutation::kFeedbackSign})
+                  if (v == MutationName(m)) { c.controller.mutation = m; return; }
+                Fail(key, v, "allowed: none, observer_sign, dynamic_update_sign, kinematic_update_sign, feedback_sign");
+              },
+              [](const Config& c) { return std::string(MutationName(c.controller.mutation)); }},
+      ATC_FIXED("initial.q", initial.q, 2, "rad", "q(0)"),
+      ATC_FIXED("initial.qdot", initial.qdot, 2, "rad/s", "q'(0)"),
+      ATC_FIXED("initial.x_tilde", initial.x_tilde, 2, "px", "observer error x(0) - x^(0)"),
+      ATC_FIXED("initial.theta_d_hat", initial.theta_d_hat, 5, "", "theta_d^(0)"),
+      ATC_FIXED("initial.theta_k_hat", initial.theta_k_hat, 4, "px", "theta_k^(0)"),
+      KeySpec{"trajectory.type", "", "circle | setpoint | sines",
+              [](Config& c, const std::string& key, const std::string& v) {
+                if (v != "circle" && v != "setpoint" && v != "sines") Fail(key, v, "allowed: circle, setpoint, sines");
+                c.trajectory.type = v;
+              },
+              [](const Config& c) { return c.trajectory.type; }},
+      ATC_FIXED("trajectory.center", trajectory.center, 2, "px", "circle: x_d = center + [r1 cos(w t), r2 sin(w t)]"),
+      ATC_FIXED("trajectory.radius", trajectory.radius, 2, "px", "circle: [r1, r2]"),
+      ATC_SCALAR("trajectory.omega", trajectory.omega, "rad/s", "circle: w"),
+      ATC_FIXED("trajectory.point", trajectory.point, 2, "px", "setpoint: x_d = point"),
+      ATC_FIXED("trajectory.offset", trajectory.offset, 2, "px", "sines: constant term c of x_d,i = c_i + sum a sin(w t + phi)"),
+      KeySpec{"trajectory.u_sines", "px rad/s rad", "sines: horizontal terms as triples 'a w phi', at most 8",
+              [](Config& c, const std::string& key, const std::string& v) { c.trajectory.u_sines = ParseList(key, v); },
+              [](const Config& c) { return FormatVector(c.trajectory.u_sines); }},
+      KeySpec{"trajectory.v_sines", "px rad/s rad", "sines: vertical terms as triples 'a w phi', at most 8",
+              [](Config& c, const std::string& key, const std::string& v) { c.trajectory.v_sines = ParseList(key, v); },
+              [](const Config& c) { return FormatVector(c.trajectory.v_sines); }},
+      KeySpec{"solver.method", "", "bdf | adams (both with Newton iteration and a dense linear solver)",
+              [](Config& c, const std::string& key, const std::string& v) {
+                if (v == "bdf") c.solver.method = solver::Method::kBdf;
+                else if (v == "adams") c.solver.method = solver::Method::kAdams;
+                else Fail(key, v, "allowed: bdf, adams");
+              },
+              [](const Config& c) { return std::string(c.solver.method == solver::Method::kBdf ? "bdf" : "adams"); }},
+      ATC_SCALAR("solver.rtol", solver.rtol, "", "relative tolerance"),
+      KeySpec{"solver.atol", "", "absolute tolerance: 1 value, or 5 for the blocks q, q', x^, theta_d^, theta_k^",
+              [](Config& c, const std::string& key, const std::string& v) {
+                std::vector<double> a = ParseList(key, v);
+                if (a.size() != 1 && a.size() != 5)
+                  Fail(key, v, "expected 1 or 5 numbers, got " + std::to_string(a.size()));
+                c.solver.atol = a;
+              },
+              [](const Config& c) { return FormatVector(c.solver.atol); }},
+      ATC_SCALAR("solver.t_final", solver.t_final, "s", "end time"),
+      ATC_SCALAR("solver.max_step", solver.max_step, "s", "largest step, 0 for no limit"),
+      ATC_SCALAR("solver.initial_step", solver.initial_step, "s", "first step, 0 for CVODE's estimate"),
+      KeySpec{"solver.max_order", "", "largest method order, 0 for the maximum (BDF 5, Adams 12)",
+              [](Config& c, const std::string& key, const std::string& v) { c.solver.max_order = static_cast<int>(ParseInteger(key, v)); },
+              [](const Config& c) { return std::to_string(c.solver.max_order); }},
+      KeySpec{"solver.max_steps", "", "most steps over the whole run (CVODE's own default, 500 per call, is far too low)",
+              [](Config& c, const std::string& key, const std::string& v) { c.solver.max_steps = ParseInteger(key, v); },
+              [](const Config& c) { return std::to_string(c.solver.max_steps); }},
+      ATC_SCALAR("solver.det_threshold", solver.det_threshold, "", "stop with singular_jacobian_estimate when |det J^| < this * |det J(q(0))|"),
+      ATC_SCALAR("solver.qdot_max", solver.qdot_max, "rad/s", "stop with diverged when |q'| exceeds this"),
+      ATC_SCALAR("output.rate_hz", output.rate_hz, "Hz", "stored samples per second"),
+  };
+  return k;
+}
+
+#undef ATC_SCALAR
+#undef ATC_FIXED
+#undef ATC_DIAG
+
+const KeySpec* FindKey(const std::string& name) {
+  for (const KeySpec& k : ConfigKeys())
+    if (k.name == name) return &k;
+  return nullptr;
+}
+
+std::string Section(const std::string& name) { return name.substr(0, name.find('.')); }
+
+[[noreturn]] void UnknownKey(const std::string& name, const std::string& origin) {
+  const std::string section = Section(name);
+  std::string allowed;
+  std::set<std::string> sections;
+  for (const KeySpec& k : ConfigKeys()) {
+    sections.insert(Section(k.name));
+    if (Section(k.name) == section) allowed += (allowed.empty() ? "" : ", ") + k.name.substr(section.size() + 1);
+  }
+  if (allowed.empty()) {
+    std::string all;
+    for (const std::string& s : sections) all += (all.empty() ? "" : ", ") + s;
+    throw ConfigError(origin + ": unknown section or key '" + name + "' (sections: " + all + ")");
+  }
+  throw ConfigError(origin + ": unknown key '" + name + "' (keys of [" + section + "]: " + allowed + ")");
+}
+
+void Require(bool ok, const std::string& key, const std::string& value, const std::string& why) {
+  if (!ok) Fail(key, value, why);
+}
+
+std::string Get(const Config& c, const std::string& key) { return FindKey(key)->get(c); }
+
+}  // namespace
+
+const std::vector<KeySpec>& ConfigKeys() {
+  static const std::vector<KeySpec> keys = BuildKeys();
+  return keys;
+}
+
+void ApplyIni(Config& cfg, const std::string& ini_text, const std::string& origin) {
+  po::options_description desc;
+  for (const KeySpec& k : ConfigKeys()) desc.add_options()(k.name.c_str(), po::value<std::string>());
+  std::istringstream in(ini_text);
+  po::parsed_options parsed(&desc);
+  try {
+    parsed = po::parse_config_file(in, desc, /*allow_unregistered=*/true);
+  } catch (const po::error& e) {
+    throw ConfigError(origin + ": " + e.what());
+  }
+  std::set<std::string> seen;
+  for (const po::option& o : parsed.options) {
+    if (o.unregistered || FindKey(o.string_key) == nullptr) UnknownKey(o.string_key, origin);
+    if (!seen.insert(o.string_key).second)
+      throw ConfigError(origin + ": key '" + o.string_key + "' is given more than once");
+    const std::string value = o.value.empty() ? std::string() : o.value.front();
+    if (value.empty()) throw ConfigError(origin + ": " + o.string_key + " has an empty value");
+    FindKey(o.string_key)->set(cfg, o.string_key, value);
+  }
+}
+
+void ApplyIniFile(Config& cfg, const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) throw ConfigError("--config: cannot read '" + path + "'");
+  std::ostringstream ss;
+  ss << f.rdbuf();
+  if (f.bad()) throw ConfigError("--config: cannot read '" + path + "'");
+  ApplyIni(cfg, ss.str(), path);
+}
+
+void ApplyOverrides(Config& cfg, const std::vector<std::pair<std::string, std::string>>& kv) {
+  for (const auto& [key, value] : kv) {
+    const KeySpec* k = FindKey(key);
+    if (k == nullptr) UnknownKey(key, "command line");
+    if (value.empty()) throw ConfigError("--" + key + " has an empty value");
+    k->set(cfg, key, value);
+  }
+}
+
+void Validate(const Config& c) {
+  auto positive = [&](const char* key, double v) { Require(v > 0.0, key, Get(c, key), "must be > 0"); };
+  auto positive_all = [&](const char* key, const auto& v) {
+    for (int i = 0; i < static_cast<int>(v.size()); ++i)
+      Require(v[i] > 0.0, key, Get(c, key), "every entry must be > 0");
+  };
+  for (const char* key : {"robot.m1", "robot.m2", "robot.l1", "robot.l2", "robot.lc1", "robot.lc2",
+                          "robot.I1", "robot.I2"})
+    positive(key, ParseScalar(key, Get(c, key)));
+  Require(c.robot.g >= 0.0, "robot.g", Get(c, "robot.g"), "must be >= 0");
+  positive("camera.v1", c.camera.v1);
+  positive("camera.v2", c.camera.v2);
+  positive("controller.kp", c.controller.kp);
+  positive("controller.kv", c.controller.kv);
+  positive("controller.alpha", c.controller.alpha);
+  positive("controller.lambda", c.controller.lambda);
+  positive_all("controller.gamma_d", c.controller.gamma_d);
+  positive_all("controller.gamma_k", c.controller.gamma_k);
+  positive_all("initial.theta_d_hat", c.initial.theta_d_hat);
+  positive_all("initial.theta_k_hat", c.initial.theta_k_hat);
+
+  const SolverConfig& s = c.solver;
+  Require(s.rtol > 0.0 && s.rtol < 1.0, "solver.rtol", Get(c, "solver.rtol"), "must be in (0, 1)");
+  positive_all("solver.atol", s.atol);
+  Require(s.t_final > 0.0 && s.t_final <= 1e6, "solver.t_final", Get(c, "solver.t_final"), "must be in (0, 1e6] s");
+  Require(s.max_step >= 0.0, "solver.max_step", Get(c, "solver.max_step"), "must be >= 0 (0: no limit)");
+  Require(s.initial_step >= 0.0, "solver.initial_step", Get(c, "solver.initial_step"), "must be >= 0 (0: CVODE's estimate)");
+  const int order_max = s.method == solver::Method::kBdf ? 5 : 12;
+  Require(s.max_order >= 0 && s.max_order <= order_max, "solver.max_order", Get(c, "solver.max_order"),
+          "must be in [0, " + std::to_string(order_max) + "] for this method");
+  Require(s.max_steps > 0, "solver.max_steps", Get(c, "solver.max_steps"), "must be > 0");
+  Require(s.det_threshold >= 0.0 && s.det_threshold < 1.0, "solver.det_threshold",
+          Get(c, "solver.det_threshold"), "must be in [0, 1)");
+  positive("solver.qdot_max", s.qdot_max);
+  positive("output.rate_hz", c.output.rate_hz);
+  const double samples = std::floor(s.t_final * c.output.rate_hz + 1e-9) + 1.0;
+  Require(samples >= 2.0, "output.rate_hz", Get(c, "output.rate_hz"), "must give at least 2 samples over solver.t_final");
+  Require(samples <= 1e7, "output.rate_hz", Get(c, "output.rate_hz"),
+          "solver.t_final * output.rate_hz must be at most 1e7 samples");
+
+  const TrajectoryConfig& t = c.trajectory;
+  for (const char* key : {"trajectory.u_sines", "trajectory.v_sines"}) {
+    const std::vector<double>& v = key[11] == 'u' ? t.u_sines : t.v_sines;
+    Require(v.size() % 3 == 0, key, Get(c, key), "expected triples 'amplitude omega phase'");
+    Require(v.size() / 3 <= static_cast<size_t>(control::DesiredTrajectory::kMaxTerms), key, Get(c, key),
+            "at most 8 terms");
+  }
+
+  // (26): A > 0. Outside it the paper's proof says nothing; allowed only on request.
+  if (!c.allow_unstable_gains && !lyapunov::SatisfiesStabilityCondition(c.controller)) {
+    const auto& k = c.controller;
+    char buf[256];
+    std::snprintf(buf, sizeof(buf),
+                  "controller gains violate (26): need lambda kv < 4 (is %.6g) and alpha > lambda kp / "
+                  "(4 - lambda kv) (alpha = %.6g, bound %.6g); pass --allow-unstable-gains to run anyway",
+                  k.lambda * k.kv, k.alpha, k.lambda * k.kp / (4.0 - k.lambda * k.kv));
+    throw ConfigError(buf);
+  }
+
+  // The true J at q(0), and J^ at t = 0.
+  const camera::FixedCamera cam(c.camera, c.robot.l1, c.robot.l2);
+  const Eigen::Vector2d q0 = c.initial.q;
+  const double det_true = camera::JacobianDeterminant(q0, cam.theta_k());
+  if (std::fabs(det_true) < 1e-9 * c.camera.v1 * c.camera.v2 * c.robot.l1 * c.robot.l2)
+    Fail("initial.q", Get(c, "initial.q"), "the arm is at a kinematic singularity (det J = 0)");
+  const double det_hat = camera::JacobianDeterminant(q0, c.initial.theta_k_hat);
+  if (!(std::fabs(det_hat) > s.det_threshold * std::fabs(det_true)) || det_hat == 0.0) {
+    char buf[200];
+    std::snprintf(buf, sizeof(buf), "J^ is singular at t = 0 (|det J^| / |det J| = %.3g, solver.det_threshold = %.3g)",
+                  std::fabs(det_hat / det_true), s.det_threshold);
+    Fail("initial.theta_k_hat", Get(c, "initial.theta_k_hat"), buf);
+  }
+}
+
+std::string ToIni(const Config& cfg) {
+  std::string out, section;
+  for (const KeySpec& k : ConfigKeys()) {
+    const std::string sec = Section(k.name);
+    if (sec != section) {
+      out += (section.empty() ? "[" : "\n[") + sec + "]\n";
+      section = sec;
+    }
+    const std::string value = k.get(cfg);
+    if (value.empty()) continue;  // empty lists (unused sines) are left out
+    out += k.name.substr(sec.size() + 1) + " = " + value + "\n";
+  }
+  return out;
+}
+
+control::DesiredTrajectory MakeTrajectory(const TrajectoryConfig& t) {
+  if (t.type == "circle") return control::DesiredTrajectory::Circle(t.center, t.radius, t.omega);
+  if (t.type == "setpoint") return control::DesiredTrajectory::SetPoint(t.point);
+  control::DesiredTrajectory d;
+  d.set_offset(t.offset);
+  const std::vector<double>* axes[2] = {&t.u_sines, &t.v_sines};
+  for (int axis = 0; axis < 2; ++axis)
+    for (size_t j = 0; j + 2 < axes[axis]->size(); j += 3)
+      d.AddTerm(axis, {(*axes[axis])[j], (*axes[axis])[j + 1], (*axes[axis])[j + 2]});
+  return d;
+}
+
+solver::SolverOptions MakeSolverOptions(const SolverConfig& s) {
+  solver::SolverOptions o;
+  o.method = s.method;
+  o.rtol = s.rtol;
+  if (s.atol.size() == 1) {
+    o.atol = s.atol;
+  } else {  // per block: expand to one value per state component
+    o.atol.clear();
+    for (int b = 0; b < closed_loop::StateLayout::kBlocks; ++b)
+      for (int i = 0; i < closed_loop::StateLayout::kBlockSize[b]; ++i) o.atol.push_back(s.atol[b]);
+  }
+  o.max_step = s.max_step;
+  o.initial_step = s.initial_step;
+  o.max_order = s.max_order;
+  o.max_total_steps = s.max_steps;
+  return o;
+}
+
+}  // namespace atc::experiment

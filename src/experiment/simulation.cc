@@ -1,0 +1,201 @@
+#include "atc/experiment/simulation.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <optional>
+
+#include "atc/lyapunov/lyapunov.h"
+
+namespace atc::experiment {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+using closed_loop::State;
+using closed_loop::StateLayout;
+
+template <typename V> void Put(std::vector<double>& dst, int k, const V& v) {
+  const int n = static_cast<int>(v.size());
+  for (int i = 0; i < n; ++i) dst[static_cast<size_t>(k) * n + i] = v[i];
+}
+
+}  // namespace
+
+void Trajectory::Resize(int n) {
+  const size_t N = static_cast<size_t>(n);
+  for (auto* v : {&q, &qdot, &x, &x_hat, &x_d, &xdot, &x_hat_dot, &x_d_dot, &tau}) v->assign(2 * N, kNaN);
+  theta_d_hat.assign(5 * N, kNaN);
+  theta_k_hat.assign(4 * N, kNaN);
+  for (auto* v : {&V, &Vdot, &det_J_hat}) v->assign(N, kNaN);
+}
+
+closed_loop::ClosedLoop MakeClosedLoop(const Config& cfg) {
+  const model::TwoLinkArm arm(cfg.robot);
+  const camera::FixedCamera cam(cfg.camera, cfg.robot.l1, cfg.robot.l2);
+  const control::AdaptiveController ctrl(cfg.controller, cfg.robot.g);
+  return closed_loop::ClosedLoop(arm, cam, ctrl, MakeTrajectory(cfg.trajectory));
+}
+
+State<double> MakeInitialState(const closed_loop::ClosedLoop& loop, const Config& cfg) {
+  return loop.InitialState(cfg.initial.q, cfg.initial.qdot, cfg.initial.x_tilde,
+                           cfg.initial.theta_d_hat, cfg.initial.theta_k_hat);
+}
+
+int SampleCount(const Config& cfg) {
+  return static_cast<int>(std::floor(cfg.solver.t_final * cfg.output.rate_hz + 1e-9)) + 1;
+}
+
+/// The closed loop seen by the solver: f, and the two stop conditions as root functions
+///   g0 = det(J^)^2 - (det_threshold det J(q(0)))^2   (J^ becoming singular; decreasing)
+///   g1 = qdot_max^2 - |q'|^2                          (divergence; decreasing)
+/// A non-finite f is reported as a recoverable failure, so CVODE first retries with a smaller
+/// step; if it gives up, the run is classified non_finite_state.
+class Simulator::System final : public solver::OdeSystem {
+ public:
+  void Set(const Config& cfg) {
+    loop_.emplace(MakeClosedLoop(cfg));
+    const double det0 = camera::JacobianDeterminant<double>(cfg.initial.q, loop_->camera().theta_k());
+    det_floor_sq_ = std::pow(cfg.solver.det_threshold * det0, 2);
+    qdot_max_sq_ = cfg.solver.qdot_max * cfg.solver.qdot_max;
+    saw_non_finite_ = false;
+  }
+  const closed_loop::ClosedLoop& loop() const { return *loop_; }
+  bool saw_non_finite() const { return saw_non_finite_; }
+
+  int size() const override { return StateLayout::kSize; }
+  int CalcRhs(double t, const double* z, double* zdot) noexcept override {
+    Eigen::Map<const State<double>> zm(z);
+    Eigen::Map<State<double>> fm(zdot);
+    loop_->CalcDerivatives(t, zm, fm);
+    if (!fm.allFinite()) {
+      saw_non_finite_ = true;
+      return 1;
+    }
+    return 0;
+  }
+  int root_count() const override { return 2; }
+  int root_direction(int) const override { return -1; }
+  int CalcRoots(double /*t*/, const double* z, double* g) noexcept override {
+    Eigen::Map<const State<double>> zm(z);
+    const Eigen::Vector2d q = zm.segment<2>(StateLayout::kQ);
+    const Eigen::Vector4d k = zm.segment<4>(StateLayout::kThetaKHat);
+    const double det = camera::JacobianDeterminant(q, k);
+    g[0] = det * det - det_floor_sq_;
+    g[1] = qdot_max_sq_ - zm.segment<2>(StateLayout::kQdot).squaredNorm();
+    return 0;
+  }
+
+ private:
+  std::optional<closed_loop::ClosedLoop> loop_;
+  double det_floor_sq_ = 0.0;
+  double qdot_max_sq_ = 0.0;
+  bool saw_non_finite_ = false;
+};
+
+Simulator::Simulator() : system_(std::make_unique<System>()) {}
+Simulator::~Simulator() = default;
+
+void Simulator::Run(const Config& cfg, RunResult& out) {
+  const auto start = std::chrono::steady_clock::now();
+  system_->Set(cfg);
+  const closed_loop::ClosedLoop& loop = system_->loop();
+  const solver::SolverOptions options = MakeSolverOptions(cfg.solver);
+  if (!integrator_ || integrator_->options().method != options.method)
+    integrator_ = std::make_unique<solver::CvodeIntegrator>(*system_, options);
+
+  const int N = SampleCount(cfg);
+  out.time.resize(N);
+  for (int k = 0; k < N; ++k) out.time[k] = k / cfg.output.rate_hz;
+  out.traj.Resize(N);
+  RunSummary& sum = out.summary;
+  sum = RunSummary{};
+
+  const camera::FixedCamera& cam = loop.camera();
+  const control::Gains& gains = loop.controller().gains();
+  const double det0 = std::fabs(camera::JacobianDeterminant<double>(cfg.initial.q, cam.theta_k()));
+  Trajectory& tr = out.traj;
+
+  // Everything stored at sample k is derived from the solver's state there.
+  auto record = [&](int k, double t, const State<double>& z) {
+    State<double> f;
+    const control::ControlTerms<double> c = loop.CalcDerivatives(t, z, f);
+    const Eigen::Vector2d q = z.segment<2>(StateLayout::kQ);
+    const Eigen::Vector2d qd = z.segment<2>(StateLayout::kQdot);
+    Put(tr.q, k, q);
+    Put(tr.qdot, k, qd);
+    Put(tr.x, k, c.x);
+    Put(tr.x_hat, k, z.segment<2>(StateLayout::kXHat));
+    Put(tr.x_d, k, c.desired.x);
+    Put(tr.xdot, k, camera::ImageJacobian(q, cam.theta_k()) * qd);
+    Put(tr.x_hat_dot, k, c.x_hat_dot);
+    Put(tr.x_d_dot, k, c.desired.xdot);
+    Put(tr.tau, k, c.tau);
+    Put(tr.theta_d_hat, k, z.segment<5>(StateLayout::kThetaDHat));
+    Put(tr.theta_k_hat, k, z.segment<4>(StateLayout::kThetaKHat));
+    tr.V[k] = lyapunov::LyapunovValue(loop, t, z);
+    tr.Vdot[k] = lyapunov::DissipationRate(c, gains);
+    tr.det_J_hat[k] = c.det_J_hat;
+  };
+
+  State<double> z = MakeInitialState(loop, cfg);
+  integrator_->Reset(0.0, z.data(), options);
+  record(0, 0.0, z);
+  int reached = 1;
+  for (int k = 1; k < N; ++k) {
+    const solver::AdvanceResult r = integrator_->AdvanceTo(out.time[k], z.data());
+    sum.t_end = r.t;
+    if (r.kind == solver::AdvanceResult::Kind::kRoot) {
+      if (r.roots[0] != 0) {
+        sum.status = status::kSingularJacobianEstimate;
+        sum.message = "|det J^| fell below solver.det_threshold * |det J(q(0))|";
+      } else {
+        sum.status = status::kDiverged;
+        sum.message = "|q'| exceeded solver.qdot_max";
+      }
+      break;
+    }
+    if (r.kind == solver::AdvanceResult::Kind::kFailure) {
+      sum.status = system_->saw_non_finite() || !z.allFinite() ? status::kNonFiniteState : r.flag_name;
+      sum.message = r.flag_name + (r.message.empty() ? "" : ": " + r.message);
+      break;
+    }
+    if (!z.allFinite()) {
+      sum.status = status::kNonFiniteState;
+      sum.message = "the state is not finite";
+      break;
+    }
+    record(k, out.time[k], z);
+    reached = k + 1;
+  }
+  if (sum.ok()) sum.t_end = out.time[N - 1];
+  out.samples_reached = reached;
+  sum.stats = integrator_->stats();
+
+  // Figures of merit over the stored samples.
+  const int last = reached - 1;
+  auto vec = [&](const std::vector<double>& v, int n, int k) {
+    return Eigen::Map<const Eigen::VectorXd>(v.data() + static_cast<size_t>(k) * n, n);
+  };
+  sum.final_e_x = (vec(tr.x_hat, 2, last) - vec(tr.x_d, 2, last)).norm();
+  sum.final_position_error = (vec(tr.x, 2, last) - vec(tr.x_d, 2, last)).norm();
+  sum.final_x_tilde = (vec(tr.x, 2, last) - vec(tr.x_hat, 2, last)).norm();
+  sum.final_theta_k_rel_error = (vec(tr.theta_k_hat, 4, last) - cam.theta_k()).norm() / cam.theta_k().norm();
+  sum.final_theta_d_rel_error =
+      (vec(tr.theta_d_hat, 5, last) - loop.arm().theta_d()).norm() / loop.arm().theta_d().norm();
+  sum.V0 = tr.V[0];
+  sum.V_end = tr.V[last];
+  sum.max_V_increase = 0.0;
+  sum.max_Vdot = -std::numeric_limits<double>::infinity();
+  sum.peak_tau = 0.0;
+  sum.min_det_ratio = std::numeric_limits<double>::infinity();
+  for (int k = 0; k <= last; ++k) {
+    if (k > 0) sum.max_V_increase = std::max(sum.max_V_increase, tr.V[k] - tr.V[k - 1]);
+    sum.max_Vdot = std::max(sum.max_Vdot, tr.Vdot[k]);
+    sum.peak_tau = std::max(sum.peak_tau, vec(tr.tau, 2, k).cwiseAbs().maxCoeff());
+    sum.min_det_ratio = std::min(sum.min_det_ratio, std::fabs(tr.det_J_hat[k]) / det0);
+  }
+  sum.wall_time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+}  // namespace atc::experiment

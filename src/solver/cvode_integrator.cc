@@ -1,0 +1,189 @@
+#include "atc/solver/cvode_integrator.h"
+
+#include <cstdlib>
+#include <stdexcept>
+#include <string>
+
+#include <cvode/cvode.h>
+#include <nvector/nvector_serial.h>
+#include <sundials/sundials_context.h>
+#include <sundials/sundials_version.h>
+#include <sunlinsol/sunlinsol_dense.h>
+#include <sunmatrix/sunmatrix_dense.h>
+
+namespace atc::solver {
+namespace {
+
+void Check(int flag, const char* call) {
+  if (flag < 0) throw std::runtime_error(std::string(call) + " failed with flag " + std::to_string(flag));
+}
+template <typename P> P* CheckPtr(P* p, const char* call) {
+  if (p == nullptr) throw std::runtime_error(std::string(call) + " returned NULL");
+  return p;
+}
+
+std::string FlagName(int flag) {
+  char* name = CVodeGetReturnFlagName(flag);
+  std::string out = name ? name : ("CV_FLAG_" + std::to_string(flag));
+  std::free(name);
+  return out;
+}
+
+}  // namespace
+
+struct CvodeIntegrator::Impl {
+  OdeSystem* sys = nullptr;
+  SUNContext ctx = nullptr;
+  void* mem = nullptr;
+  N_Vector y = nullptr;
+  N_Vector atol = nullptr;
+  SUNMatrix A = nullptr;
+  SUNLinearSolver LS = nullptr;
+  bool initialized = false;
+  int n = 0;
+  std::string last_error;
+
+  // C callbacks: no exception may cross them (OdeSystem's methods are noexcept).
+  static int Rhs(sunrealtype t, N_Vector y, N_Vector ydot, void* user) {
+    auto* self = static_cast<Impl*>(user);
+    return self->sys->CalcRhs(t, N_VGetArrayPointer(y), N_VGetArrayPointer(ydot));
+  }
+  static int Roots(sunrealtype t, N_Vector y, sunrealtype* g, void* user) {
+    auto* self = static_cast<Impl*>(user);
+    return self->sys->CalcRoots(t, N_VGetArrayPointer(y), g);
+  }
+  static void ErrHandler(int /*code*/, const char* module, const char* function, char* msg,
+                         void* user) {
+    auto* self = static_cast<Impl*>(user);
+    self->last_error = std::string(module) + "::" + function + ": " + msg;
+  }
+
+  ~Impl() {
+    if (mem) CVodeFree(&mem);
+    if (LS) SUNLinSolFree(LS);
+    if (A) SUNMatDestroy(A);
+    if (atol) N_VDestroy(atol);
+    if (y) N_VDestroy(y);
+    if (ctx) SUNContext_Free(&ctx);
+  }
+};
+
+CvodeIntegrator::CvodeIntegrator(OdeSystem& sys, const SolverOptions& options)
+    : impl_(std::make_unique<Impl>()), options_(options) {
+  Impl& d = *impl_;
+  d.sys = &sys;
+  d.n = sys.size();
+  Check(SUNContext_Create(nullptr, &d.ctx), "SUNContext_Create");
+  d.y = CheckPtr(N_VNew_Serial(d.n, d.ctx), "N_VNew_Serial");
+  d.atol = CheckPtr(N_VNew_Serial(d.n, d.ctx), "N_VNew_Serial");
+  N_VConst(0.0, d.y);
+  d.mem = CheckPtr(CVodeCreate(options.method == Method::kBdf ? CV_BDF : CV_ADAMS, d.ctx),
+                   "CVodeCreate");
+  Check(CVodeSetErrHandlerFn(d.mem, &Impl::ErrHandler, &d), "CVodeSetErrHandlerFn");
+}
+
+CvodeIntegrator::~CvodeIntegrator() = default;
+
+void CvodeIntegrator::Reset(double t0, const double* z0, const SolverOptions& options) {
+  Impl& d = *impl_;
+  if (options.method != options_.method)
+    throw std::invalid_argument("CvodeIntegrator::Reset: the method cannot change after construction");
+  options_ = options;
+  double* y = N_VGetArrayPointer(d.y);
+  for (int i = 0; i < d.n; ++i) y[i] = z0[i];
+  if (!d.initialized) {
+    Check(CVodeInit(d.mem, &Impl::Rhs, t0, d.y), "CVodeInit");
+    Check(CVodeSetUserData(d.mem, &d), "CVodeSetUserData");
+    d.A = CheckPtr(SUNDenseMatrix(d.n, d.n, d.ctx), "SUNDenseMatrix");
+    d.LS = CheckPtr(SUNLinSol_Dense(d.y, d.A, d.ctx), "SUNLinSol_Dense");
+    Check(CVodeSetLinearSolver(d.mem, d.LS, d.A), "CVodeSetLinearSolver");
+    const int nr = d.sys->root_count();
+    if (nr > 0) {
+      Check(CVodeRootInit(d.mem, nr, &Impl::Roots), "CVodeRootInit");
+      std::vector<int> dir(nr);
+      for (int i = 0; i < nr; ++i) dir[i] = d.sys->root_direction(i);
+      Check(CVodeSetRootDirection(d.mem, dir.data()), "CVodeSetRootDirection");
+    }
+    d.initialized = true;
+  } else {
+    Check(CVodeReInit(d.mem, t0, d.y), "CVodeReInit");
+  }
+  if (options.atol.size() == 1) {
+    Check(CVodeSStolerances(d.mem, options.rtol, options.atol[0]), "CVodeSStolerances");
+  } else if (static_cast<int>(options.atol.size()) == d.n) {
+    double* a = N_VGetArrayPointer(d.atol);
+    for (int i = 0; i < d.n; ++i) a[i] = options.atol[i];
+    Check(CVodeSVtolerances(d.mem, options.rtol, d.atol), "CVodeSVtolerances");
+  } else {
+    throw std::invalid_argument("CvodeIntegrator::Reset: atol must have 1 or " +
+                                std::to_string(d.n) + " values");
+  }
+  Check(CVodeSetMaxStep(d.mem, options.max_step), "CVodeSetMaxStep");
+  Check(CVodeSetInitStep(d.mem, options.initial_step), "CVodeSetInitStep");
+  Check(CVodeSetMaxOrd(d.mem, options.max_order > 0 ? options.max_order
+                                                      : (options.method == Method::kBdf ? 5 : 12)),
+        "CVodeSetMaxOrd");
+  Check(CVodeSetMaxNumSteps(d.mem, options.max_total_steps), "CVodeSetMaxNumSteps");
+  d.last_error.clear();
+}
+
+AdvanceResult CvodeIntegrator::AdvanceTo(double tout, double* z) {
+  Impl& d = *impl_;
+  AdvanceResult r;
+  // The step budget is for the whole run: give this call what is left of it.
+  long steps = 0;
+  CVodeGetNumSteps(d.mem, &steps);
+  const long left = options_.max_total_steps - steps;
+  if (left <= 0) {
+    r.kind = AdvanceResult::Kind::kFailure;
+    r.flag = CV_TOO_MUCH_WORK;
+    r.flag_name = FlagName(CV_TOO_MUCH_WORK);
+    r.message = "solver.max_steps (" + std::to_string(options_.max_total_steps) + ") reached";
+    CVodeGetCurrentTime(d.mem, &r.t);
+    return r;
+  }
+  CVodeSetMaxNumSteps(d.mem, left);
+  double t = 0.0;
+  const int flag = CVode(d.mem, tout, d.y, &t, CV_NORMAL);
+  const double* y = N_VGetArrayPointer(d.y);
+  for (int i = 0; i < d.n; ++i) z[i] = y[i];
+  r.t = t;
+  r.flag = flag;
+  if (flag == CV_SUCCESS || flag == CV_TSTOP_RETURN) {
+    r.kind = AdvanceResult::Kind::kReached;
+  } else if (flag == CV_ROOT_RETURN) {
+    r.kind = AdvanceResult::Kind::kRoot;
+    r.roots.assign(d.sys->root_count(), 0);
+    CVodeGetRootInfo(d.mem, r.roots.data());
+  } else {
+    r.kind = AdvanceResult::Kind::kFailure;
+    r.flag_name = FlagName(flag);
+    r.message = d.last_error;
+    if (flag == CV_TOO_MUCH_WORK)
+      r.message = "solver.max_steps (" + std::to_string(options_.max_total_steps) + ") reached";
+  }
+  return r;
+}
+
+SolverStats CvodeIntegrator::stats() const {
+  const Impl& d = *impl_;
+  SolverStats s;
+  if (!d.initialized) return s;
+  CVodeGetNumSteps(d.mem, &s.steps);
+  CVodeGetNumRhsEvals(d.mem, &s.rhs_evals);
+  CVodeGetNumLinRhsEvals(d.mem, &s.lin_rhs_evals);
+  CVodeGetNumJacEvals(d.mem, &s.jac_evals);
+  CVodeGetNumErrTestFails(d.mem, &s.err_test_fails);
+  CVodeGetNumNonlinSolvIters(d.mem, &s.nonlin_iters);
+  CVodeGetNumNonlinSolvConvFails(d.mem, &s.nonlin_conv_fails);
+  CVodeGetLastStep(d.mem, &s.last_step);
+  return s;
+}
+
+std::string CvodeIntegrator::SundialsVersion() {
+  char buf[64] = {0};
+  SUNDIALSGetVersion(buf, sizeof(buf));
+  return buf;
+}
+
+}  // namespace atc::solver
