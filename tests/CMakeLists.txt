@@ -1,2 +1,17 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
+
+# One test executable per header, named after it. Each links the layer it tests.
+function(atc_test name source)
+  add_executable(${name} ${source})
+  target_link_libraries(${name} PRIVATE ${ARGN} GTest::gtest_main)
+  target_compile_definitions(${name} PRIVATE
+    ATC_BINARY="$<TARGET_FILE:atc>" ATC_SOURCE_DIR="${CMAKE_SOURCE_DIR}" ATC_PYTHON="${ATC_PYTHON}")
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+endfunction()
+
+atc_test(two_link_arm_test model/two_link_arm_test.cc atc_experiment)
+atc_test(fixed_camera_test camera/fixed_camera_test.cc atc_experiment)
+atc_test(trajectory_test control/trajectory_test.cc atc_control)
+atc_test(adaptive_controller_test control/adaptive_controller_test.cc atc_experiment)
+atc_test(lyapunov_test lyapunov/lyapunov_test.cc atc_experiment)
