@@ -16,9 +16,13 @@ namespace atc::experiment {
 namespace po = boost::program_options;
 namespace {
 
+/// The shortest of %.15g, %.16g, %.17g that reads back as the same double.
 std::string FormatDouble(double v) {
   char buf[40];
-  std::snprintf(buf, sizeof(buf), "%.17g", v);
+  for (int digits = 15; digits <= 17; ++digits) {
+    std::snprintf(buf, sizeof(buf), "%.*g", digits, v);
+    if (std::strtod(buf, nullptr) == v) break;
+  }
   return buf;
 }
 
@@ -348,7 +352,7 @@ void Validate(const Config& c) {
     const auto& k = c.controller;
     char buf[256];
     std::snprintf(buf, sizeof(buf),
-                  "controller gains violate (26): need lambda kv < 4 (is %.6g) and alpha > lambda kp / "
+                  "controller.kp, kv, alpha, lambda: the gains violate (26): need lambda kv < 4 (is %.6g) and alpha > lambda kp / "
                   "(4 - lambda kv) (alpha = %.6g, bound %.6g); pass --allow-unstable-gains to run anyway",
                   k.lambda * k.kv, k.alpha, k.lambda * k.kp / (4.0 - k.lambda * k.kv));
     throw ConfigError(buf);

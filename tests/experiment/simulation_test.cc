@@ -1,0 +1,238 @@
+#include "atc/experiment/simulation.h"
+
+#include <cmath>
+
+#include <gtest/gtest.h>
+
+#include "../test_support.h"
+#include "atc/lyapunov/lyapunov.h"
+
+namespace atc::experiment {
+namespace {
+
+using closed_loop::State;
+using closed_loop::StateLayout;
+
+Config Paper(const std::string& type) {
+  Config c;
+  c.trajectory.type = type;
+  return c;
+}
+
+RunResult Simulate(const Config& c) {
+  Validate(c);
+  Simulator sim;
+  RunResult r;
+  sim.Run(c, r);
+  return r;
+}
+
+/// The state z at stored sample k.
+State<double> StateAt(const RunResult& r, int k) {
+  State<double> z;
+  z << r.traj.q[2 * k], r.traj.q[2 * k + 1], r.traj.qdot[2 * k], r.traj.qdot[2 * k + 1], r.traj.x_hat[2 * k],
+      r.traj.x_hat[2 * k + 1];
+  for (int i = 0; i < 5; ++i) z(StateLayout::kThetaDHat + i) = r.traj.theta_d_hat[5 * k + i];
+  for (int i = 0; i < 4; ++i) z(StateLayout::kThetaKHat + i) = r.traj.theta_k_hat[4 * k + i];
+  return z;
+}
+
+class PaperRunTest : public ::testing::TestWithParam<std::string> {};
+
+/// Along both paper trajectories: V' <= 0 at every sample, with V' recomputed from the stored
+/// state by automatic differentiation (not the logged value), and the logged Vdot = -y^T A y
+/// agrees with it.
+TEST_P(PaperRunTest, LyapunovRateIsNonPositiveAtEverySample) {
+  const Config cfg = Paper(GetParam());
+  const RunResult r = Simulate(cfg);
+  ASSERT_TRUE(r.summary.ok()) << r.summary.status;
+  const closed_loop::ClosedLoop loop = MakeClosedLoop(cfg);
+  double worst_rate = -INFINITY, worst_mismatch = 0.0;
+  for (int k = 0; k < r.samples_reached; ++k) {
+    const double vdot = lyapunov::LyapunovRateByAutoDiff(loop, r.time[k], StateAt(r, k));
+    worst_rate = std::max(worst_rate, vdot);
+    worst_mismatch = std::max(worst_mismatch, std::fabs(vdot - r.traj.Vdot[k]) / (std::fabs(vdot) + 1e-300));
+  }
+  atc::testing::Report("max V' over samples, " + GetParam(), worst_rate);
+  atc::testing::Report("max |V'_AD - (-y^T A y)| / |V'| over samples, " + GetParam(), worst_mismatch);
+  EXPECT_LE(worst_rate, 0.0);
+  EXPECT_LT(worst_mismatch, 1e-9);
+}
+
+/// V(t) is non-increasing up to integration error. Tolerance: V(t_k+1) - V(t_k) <= 200 rtol V(t_k).
+/// Why: the true V is non-increasing (V' = -y^T A y <= 0), so any rise comes from the error of
+/// the stored states. At these tolerances the global error of every state block is at most
+/// 47 rtol relative to the block's size (measured by IntegrationAccuracyTest below), and V is a
+/// sum of quadratic forms, whose relative error is at most about twice that of its arguments:
+/// 2 x 47 rtol < 100 rtol, doubled for margin. (Measured: V never rises between samples.)
+TEST_P(PaperRunTest, LyapunovFunctionIsNonIncreasing) {
+  const Config cfg = Paper(GetParam());
+  const RunResult r = Simulate(cfg);
+  double worst = 0.0;
+  for (int k = 0; k + 1 < r.samples_reached; ++k) {
+    const double rise = r.traj.V[k + 1] - r.traj.V[k];
+    worst = std::max(worst, rise / r.traj.V[k]);
+    EXPECT_LE(rise, 200.0 * cfg.solver.rtol * r.traj.V[k]) << "at t = " << r.time[k];
+  }
+  atc::testing::Report("largest relative V increase between samples, " + GetParam(), worst);
+}
+
+INSTANTIATE_TEST_SUITE_P(Paper, PaperRunTest, ::testing::Values("circle", "setpoint"));
+
+/// Section 5.3: tracking and observer errors go to zero and theta_k^ converges to theta_k.
+/// Thresholds are about twice what this implementation measures at rtol 1e-8
+/// (|x - x_d| = 0.088 px, |x~| = 0.011 px, |theta_k^ - theta_k| / |theta_k| = 2.4e-4 at t = 10 s).
+TEST(PaperClaimsTest, TrackingConvergesAndIdentifiesTheCamera) {
+  const RunResult r = Simulate(Paper("circle"));
+  ASSERT_TRUE(r.summary.ok());
+  EXPECT_LT(r.summary.final_position_error, 0.2);
+  EXPECT_LT(r.summary.final_x_tilde, 0.03);
+  EXPECT_LT(r.summary.final_theta_k_rel_error, 5e-4);
+  const int last = r.samples_reached - 1;
+  EXPECT_LT(std::hypot(r.traj.xdot[2 * last] - r.traj.x_d_dot[2 * last],
+                       r.traj.xdot[2 * last + 1] - r.traj.x_d_dot[2 * last + 1]),
+            2.0);  // px/s, against a desired speed of 480-600 px/s
+  EXPECT_LT(r.summary.V_end, 1e-3 * r.summary.V0);
+  // theta_d^ stays bounded (no convergence to theta_d is claimed).
+  for (double v : r.traj.theta_d_hat) EXPECT_LT(std::fabs(v), 20.0);
+}
+
+/// Section 5.4: the set-point is reached in about 0.5 s (measured here: |x - x_d| stays below
+/// 5 px from t = 0.471 s on); theta_k^ need not converge (rank-deficient regressor).
+TEST(PaperClaimsTest, SetPointIsReachedInAboutHalfASecond) {
+  const RunResult r = Simulate(Paper("setpoint"));
+  ASSERT_TRUE(r.summary.ok());
+  double settled = 0.0;
+  for (int k = 0; k < r.samples_reached; ++k)
+    if (std::hypot(r.traj.x[2 * k] - r.traj.x_d[2 * k], r.traj.x[2 * k + 1] - r.traj.x_d[2 * k + 1]) >= 5.0)
+      settled = r.time[k + 1];
+  atc::testing::Report("set-point: time after which |x - x_d| < 5 px", settled);
+  EXPECT_GT(settled, 0.3);
+  EXPECT_LT(settled, 0.7);
+  EXPECT_LT(r.summary.final_position_error, 0.1);
+  EXPECT_LT(r.summary.final_x_tilde, 1e-3);
+  EXPECT_GT(r.summary.final_theta_k_rel_error, 0.05);  // not identified, as the paper says
+}
+
+/// The paper's runs at rtol 1e-6 and 1e-8 agree with rtol 1e-11 to within 100 rtol, block by
+/// block, relative to each block's largest magnitude (measured: 25 rtol at 1e-6, 47 rtol at 1e-8,
+/// in theta_k^ of the tracking run).
+TEST(IntegrationAccuracyTest, ErrorScalesWithTheTolerance) {
+  for (const std::string type : {"circle", "setpoint"}) {
+    Config ref_cfg = Paper(type);
+    ref_cfg.solver.rtol = 1e-11;
+    ref_cfg.solver.atol = {1e-13};
+    const RunResult ref = Simulate(ref_cfg);
+    for (double rtol : {1e-6, 1e-8}) {
+      Config c = Paper(type);
+      c.solver.rtol = rtol;
+      c.solver.atol = {rtol * 1e-2};
+      const RunResult r = Simulate(c);
+      double worst = 0.0;
+      for (auto member : {&Trajectory::q, &Trajectory::qdot, &Trajectory::x_hat, &Trajectory::theta_d_hat,
+                          &Trajectory::theta_k_hat}) {
+        const std::vector<double>& a = r.traj.*member;
+        const std::vector<double>& b = ref.traj.*member;
+        double err = 0.0, scale = 0.0;
+        for (size_t i = 0; i < a.size(); ++i) {
+          err = std::max(err, std::fabs(a[i] - b[i]));
+          scale = std::max(scale, std::fabs(b[i]));
+        }
+        worst = std::max(worst, err / scale);
+      }
+      char label[96];
+      std::snprintf(label, sizeof(label), "%s: worst block error / rtol at rtol %g", type.c_str(), rtol);
+      atc::testing::Report(label, worst / rtol);
+      EXPECT_LT(worst, 100.0 * rtol) << type << " rtol " << rtol;
+    }
+  }
+}
+
+/// A CVODE instance reused across runs (CVodeReInit) gives the same bits as a fresh one.
+TEST(SimulatorTest, ReuseIsBitwiseIdentical) {
+  Config a = Paper("circle"), b = Paper("setpoint");
+  a.solver.t_final = b.solver.t_final = 2.0;
+  Simulator sim;
+  RunResult first, other, again;
+  sim.Run(a, first);
+  sim.Run(b, other);
+  sim.Run(a, again);
+  EXPECT_EQ(first.traj.theta_k_hat, again.traj.theta_k_hat);
+  EXPECT_EQ(first.traj.V, again.traj.V);
+  EXPECT_EQ(first.summary.stats.steps, again.summary.stats.steps);
+  const RunResult fresh = Simulate(a);
+  EXPECT_EQ(fresh.traj.q, first.traj.q);
+}
+
+// Initial estimates drawn from U(0.2, 1.8) x truth that make J^ singular, and that diverge
+// (found by a 200-run scan; 3 and 7 of 200 runs respectively).
+Config SingularCase() {
+  Config c;
+  c.initial.theta_d_hat << 4.00939737271433, 1.2705026394589243, 1.2413282344942416, 1.7358727963023646,
+      0.999468328420663;
+  c.initial.theta_k_hat << 682.1978801036171, 250.52405815654228, 890.5751209761698, 847.9736275236658;
+  return c;
+}
+Config DivergingCase() {
+  Config c;
+  c.initial.theta_d_hat << 5.272279933609266, 1.6244424852409105, 2.0353108162010702, 2.859277440345993,
+      1.2044165488568652;
+  c.initial.theta_k_hat << 104.07370600772461, 174.67492713990012, 519.1387158996772, 941.7679724267146;
+  return c;
+}
+
+void ExpectPaddedAfterStop(const RunResult& r) {
+  ASSERT_LT(r.samples_reached, static_cast<int>(r.time.size()));
+  EXPECT_GT(r.time[r.samples_reached], r.summary.t_end - 1e-12);
+  EXPECT_LE(r.time[r.samples_reached - 1], r.summary.t_end);
+  for (size_t k = r.samples_reached; k < r.time.size(); ++k) ASSERT_TRUE(std::isnan(r.traj.V[k]));
+  for (int k = 0; k < r.samples_reached; ++k) ASSERT_TRUE(std::isfinite(r.traj.V[k]));
+}
+
+TEST(FailureTest, SingularJacobianEstimateIsDetectedByRootFinding) {
+  const Config c = SingularCase();
+  const RunResult r = Simulate(c);
+  EXPECT_EQ(r.summary.status, status::kSingularJacobianEstimate);
+  EXPECT_NEAR(r.summary.t_end, 0.733, 0.01);
+  ExpectPaddedAfterStop(r);
+  // Stopped at the threshold: the last stored sample is above it.
+  EXPECT_GT(r.summary.min_det_ratio, c.solver.det_threshold);
+}
+
+TEST(FailureTest, DivergenceIsDetected) {
+  const RunResult r = Simulate(DivergingCase());
+  EXPECT_EQ(r.summary.status, status::kDiverged);
+  EXPECT_LT(r.summary.t_end, 1.0);
+  ExpectPaddedAfterStop(r);
+}
+
+TEST(FailureTest, TooSmallQdotBoundDiverges) {
+  Config c;
+  c.solver.qdot_max = 1.0;
+  const RunResult r = Simulate(c);
+  EXPECT_EQ(r.summary.status, status::kDiverged);
+  ExpectPaddedAfterStop(r);
+}
+
+TEST(FailureTest, StepLimitNamesTheCvodeFlag) {
+  Config c;
+  c.solver.max_steps = 200;
+  const RunResult r = Simulate(c);
+  EXPECT_EQ(r.summary.status, "CV_TOO_MUCH_WORK");
+  EXPECT_LE(r.summary.stats.steps, 200);
+  EXPECT_NE(r.summary.message.find("solver.max_steps"), std::string::npos);
+  ExpectPaddedAfterStop(r);
+}
+
+TEST(SimulatorTest, GridIsTheOutputRate) {
+  Config c;
+  c.solver.t_final = 1.0;
+  c.output.rate_hz = 250.0;
+  const RunResult r = Simulate(c);
+  ASSERT_EQ(r.time.size(), 251u);
+  EXPECT_EQ(r.time[250], 1.0);
+  EXPECT_EQ(r.traj.theta_k_hat.size(), 4u * 251u);
+}
+
+}  // namespace
+}  // namespace atc::experiment
