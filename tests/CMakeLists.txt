@@ -19,3 +19,10 @@ atc_test(closed_loop_test closed_loop/closed_loop_test.cc atc_experiment)
 atc_test(cvode_integrator_test solver/cvode_integrator_test.cc atc_solver)
 atc_test(config_test experiment/config_test.cc atc_experiment)
 atc_test(simulation_test experiment/simulation_test.cc atc_experiment)
+atc_test(hdf5_file_test io/hdf5_file_test.cc atc_io)
+atc_test(atc_cli_test cli/atc_cli_test.cc atc_io)
+add_dependencies(atc_cli_test atc)
+
+add_test(NAME ReferenceCrossCheck.AgreesWithIndependentScipyImplementation
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cross_check_reference.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
+set_tests_properties(ReferenceCrossCheck.AgreesWithIndependentScipyImplementation PROPERTIES TIMEOUT 300)

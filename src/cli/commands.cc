@@ -48,12 +48,29 @@ po::options_description RunOptions() {
   return o;
 }
 
+/// Joins `--section.key VALUE` into `--section.key=VALUE`: Boost does not give values to
+/// options it does not know, and configuration keys are not registered as options.
+std::vector<std::string> JoinOverrideValues(const std::vector<std::string>& args) {
+  std::vector<std::string> out;
+  for (size_t i = 0; i < args.size(); ++i) {
+    const std::string& a = args[i];
+    const bool is_key = a.rfind("--", 0) == 0 && a.find('.') != std::string::npos && a.find('=') == std::string::npos;
+    if (is_key && i + 1 < args.size() && args[i + 1].rfind("--", 0) != 0) {
+      out.push_back(a + "=" + args[i + 1]);
+      ++i;
+    } else {
+      out.push_back(a);
+    }
+  }
+  return out;
+}
+
 RunArgs ParseRunArgs(const std::vector<std::string>& args) {
   RunArgs r;
   const po::options_description opts = RunOptions();
   po::parsed_options parsed(&opts);
   try {
-    parsed = po::command_line_parser(args).options(opts).allow_unregistered().run();
+    parsed = po::command_line_parser(JoinOverrideValues(args)).options(opts).allow_unregistered().run();
   } catch (const po::error& e) {
     throw UsageError(e.what());
   }
@@ -63,7 +80,9 @@ RunArgs ParseRunArgs(const std::vector<std::string>& args) {
       if (o.value.size() != 1 || o.value[0].empty()) throw UsageError("--" + key + " needs a value");
       return o.value[0];
     };
-    if (o.unregistered) {
+    if (o.position_key >= 0 || key.empty()) {
+      throw UsageError("unexpected argument '" + (o.value.empty() ? key : o.value[0]) + "' (see atc run --help)");
+    } else if (o.unregistered) {
       // Configuration overrides: --section.key=value or --section.key value.
       const std::string& tok = o.original_tokens.front();
       if (tok.rfind("--", 0) != 0 || key.find('.') == std::string::npos)
