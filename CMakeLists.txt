@@ -61,14 +61,23 @@ target_include_directories(atc_solver PUBLIC ${CMAKE_SOURCE_DIR}/include)
 target_link_libraries(atc_solver PRIVATE SUNDIALS::cvode SUNDIALS::nvecserial
                       SUNDIALS::sunmatrixdense SUNDIALS::sunlinsoldense)
 
-add_library(atc_experiment STATIC src/experiment/config.cc src/experiment/simulation.cc)
-target_link_libraries(atc_experiment PUBLIC atc_lyapunov atc_solver PRIVATE Boost::program_options)
+find_path(RANDOM123_INCLUDE_DIR Random123/philox.h REQUIRED)
+find_package(Threads REQUIRED)
+add_library(atc_experiment STATIC src/experiment/config.cc src/experiment/simulation.cc src/experiment/sweep.cc)
+target_include_directories(atc_experiment PRIVATE ${RANDOM123_INCLUDE_DIR})
+target_link_libraries(atc_experiment PUBLIC atc_lyapunov atc_solver Threads::Threads PRIVATE Boost::program_options)
 
-add_library(atc_io STATIC src/io/hdf5_file.cc)
+add_library(atc_io STATIC src/io/hdf5_file.cc src/io/sweep_store.cc)
 target_link_libraries(atc_io PUBLIC atc_experiment PRIVATE hdf5::hdf5)
 
-add_executable(atc src/cli/main.cc src/cli/commands.cc)
+option(ATC_WITH_MPI "Distribute atc sweep over MPI ranks (OpenMPI)" ON)
+add_executable(atc src/cli/main.cc src/cli/commands.cc src/cli/mpi_support.cc)
 target_link_libraries(atc PRIVATE atc_io atc_experiment Boost::program_options)
+if(ATC_WITH_MPI)
+  find_package(MPI REQUIRED COMPONENTS CXX)
+  target_link_libraries(atc PRIVATE MPI::MPI_CXX)
+  target_compile_definitions(atc PRIVATE ATC_WITH_MPI)
+endif()
 
 if(ATC_BUILD_TESTS)
   enable_testing()

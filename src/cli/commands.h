@@ -1,6 +1,6 @@
 #pragma once
 /// @file
-/// Layer 9 (cli): the `atc` commands. Each returns the process exit code:
+/// Layer 9 (cli): the `atc` commands. Each returns the process exit code, the same for all:
 ///   0 success, 1 any other error, 2 bad input (nothing written), 3 some run failed (the file is
 ///   complete and says why).
 
@@ -14,8 +14,12 @@ inline constexpr int kExitError = 1;
 inline constexpr int kExitBadInput = 2;
 inline constexpr int kExitRunFailed = 3;
 
-/// `atc run`: args are the words after "run"; command_line is the whole invocation, for provenance.
+/// `atc run`: args are the words after "run"; command_line is the whole invocation.
 int RunCommand(const std::vector<std::string>& args, const std::string& command_line);
+/// `atc sweep`: Monte Carlo over the [sweep] section, threads and/or MPI ranks, resumable.
+int SweepCommand(const std::vector<std::string>& args, const std::string& command_line);
+/// `atc merge OUT.h5 SHARD.h5...`: joins the shards of one sweep.
+int MergeCommand(const std::vector<std::string>& args, const std::string& command_line);
 /// The list of every configuration key with default and unit.
 std::string KeysHelp();
 

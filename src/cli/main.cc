@@ -6,6 +6,7 @@
 
 #include "atc/version.h"
 #include "commands.h"
+#include "mpi_support.h"
 
 namespace {
 
@@ -18,6 +19,11 @@ constexpr const char* kUsage =
     "  run     simulate one closed loop and write its HDF5 file\n"
     "          atc run --config FILE --output OUT.h5 [--force] [--allow-unstable-gains]\n"
     "                  [--section.key=value ...]\n"
+    "          atc run --from SWEEP.h5 --run K --output ONE.h5     (replay one run of a sweep)\n"
+    "  sweep   Monte Carlo over the [sweep] section, on threads and MPI ranks, resumable\n"
+    "          atc sweep --config FILE --output OUT.h5 [--runs N] [--seed S] [--threads T]\n"
+    "                    [--resume] [--force] [--shard I/K] [--section.key=value ...]\n"
+    "  merge   join the shards of a sweep: atc merge OUT.h5 SHARD.h5...\n"
     "\n"
     "  atc <command> --help   the command's options and every configuration key\n"
     "  atc --version          version and git commit\n"
@@ -35,7 +41,7 @@ std::string Quote(const std::string& s) {
 
 }  // namespace
 
-int main(int argc, char** argv) {
+int Main(int argc, char** argv) {
   std::vector<std::string> args(argv + 1, argv + argc);
   std::string command_line = "atc";
   for (const std::string& a : args) command_line += " " + Quote(a);
@@ -55,10 +61,19 @@ int main(int argc, char** argv) {
       return atc::cli::kExitOk;
     }
     if (cmd == "run") return atc::cli::RunCommand(rest, command_line);
-    std::cerr << "atc: error: unknown command '" << cmd << "' (allowed: run; see atc --help)\n";
+    if (cmd == "sweep") return atc::cli::SweepCommand(rest, command_line);
+    if (cmd == "merge") return atc::cli::MergeCommand(rest, command_line);
+    std::cerr << "atc: error: unknown command '" << cmd << "' (allowed: run, sweep, merge; see atc --help)\n";
     return atc::cli::kExitBadInput;
   } catch (const std::exception& e) {
     std::cerr << "atc: error: " << e.what() << "\n";
     return atc::cli::kExitError;
   }
+}
+
+int main(int argc, char** argv) {
+  atc::cli::mpi::Init(&argc, &argv);
+  const int code = Main(argc, argv);
+  atc::cli::mpi::Finalize();
+  return code;
 }

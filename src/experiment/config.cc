@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <algorithm>
 #include <fstream>
 #include <set>
 #include <sstream>
@@ -215,6 +216,22 @@ std::vector<KeySpec> BuildKeys() {
       ATC_SCALAR("solver.det_threshold", solver.det_threshold, "", "stop with singular_jacobian_estimate when |det J^| < this * |det J(q(0))|"),
       ATC_SCALAR("solver.qdot_max", solver.qdot_max, "rad/s", "stop with diverged when |q'| exceeds this"),
       ATC_SCALAR("output.rate_hz", output.rate_hz, "Hz", "stored samples per second"),
+      KeySpec{"output.save", "", "full (trajectories and /runs) | summary (only the /runs table and per-run metrics)",
+              [](Config& c, const std::string& key, const std::string& v) {
+                if (v != "full" && v != "summary") Fail(key, v, "allowed: full, summary");
+                c.output.save_trajectories = v == "full";
+              },
+              [](const Config& c) { return std::string(c.output.save_trajectories ? "full" : "summary"); }},
+      KeySpec{"sweep.runs", "", "number of runs of `atc sweep` (0: not a sweep)",
+              [](Config& c, const std::string& key, const std::string& v) { c.sweep.runs = ParseInteger(key, v); },
+              [](const Config& c) { return std::to_string(c.sweep.runs); }},
+      KeySpec{"sweep.seed", "", "seed of the sweep: run K draws from the Philox stream (seed, K) alone",
+              [](Config& c, const std::string& key, const std::string& v) {
+                const double d = ParseScalar(key, v);
+                if (d < 0 || d != std::floor(d) || d > 9.0e15) Fail(key, v, "expected an integer in [0, 9e15]");
+                c.sweep.seed = static_cast<unsigned long long>(d);
+              },
+              [](const Config& c) { return std::to_string(c.sweep.seed); }},
   };
   return k;
 }
@@ -230,6 +247,27 @@ const KeySpec* FindKey(const std::string& name) {
 }
 
 std::string Section(const std::string& name) { return name.substr(0, name.find('.')); }
+
+/// `sweep.SECTION.KEY = SPEC`: a swept key. Returns false if name is not of that form.
+bool ApplySweptKey(Config& cfg, const std::string& name, const std::string& value) {
+  if (name.rfind("sweep.", 0) != 0 || FindKey(name) != nullptr) return false;
+  const std::string key = name.substr(6);
+  const KeySpec* k = FindKey(key);
+  if (k == nullptr || Section(key) == "sweep") return false;
+  SweptKey swept = ParseSweptKey(key, value);
+  // Keep the table's order, one entry per key (a later line replaces an earlier one).
+  std::vector<SweptKey>& keys = cfg.sweep.keys;
+  keys.erase(std::remove_if(keys.begin(), keys.end(), [&](const SweptKey& s) { return s.key == key; }), keys.end());
+  keys.push_back(swept);
+  const auto& table = ConfigKeys();
+  auto rank = [&](const std::string& n) {
+    for (size_t i = 0; i < table.size(); ++i)
+      if (table[i].name == n) return i;
+    return table.size();
+  };
+  std::stable_sort(keys.begin(), keys.end(), [&](const SweptKey& x, const SweptKey& y) { return rank(x.key) < rank(y.key); });
+  return true;
+}
 
 [[noreturn]] void UnknownKey(const std::string& name, const std::string& origin) {
   const std::string section = Section(name);
@@ -272,11 +310,12 @@ void ApplyIni(Config& cfg, const std::string& ini_text, const std::string& origi
   }
   std::set<std::string> seen;
   for (const po::option& o : parsed.options) {
-    if (o.unregistered || FindKey(o.string_key) == nullptr) UnknownKey(o.string_key, origin);
     if (!seen.insert(o.string_key).second)
       throw ConfigError(origin + ": key '" + o.string_key + "' is given more than once");
     const std::string value = o.value.empty() ? std::string() : o.value.front();
     if (value.empty()) throw ConfigError(origin + ": " + o.string_key + " has an empty value");
+    if (ApplySweptKey(cfg, o.string_key, value)) continue;
+    if (o.unregistered || FindKey(o.string_key) == nullptr) UnknownKey(o.string_key, origin);
     FindKey(o.string_key)->set(cfg, o.string_key, value);
   }
 }
@@ -292,9 +331,10 @@ void ApplyIniFile(Config& cfg, const std::string& path) {
 
 void ApplyOverrides(Config& cfg, const std::vector<std::pair<std::string, std::string>>& kv) {
   for (const auto& [key, value] : kv) {
+    if (value.empty()) throw ConfigError("--" + key + " has an empty value");
+    if (ApplySweptKey(cfg, key, value)) continue;
     const KeySpec* k = FindKey(key);
     if (k == nullptr) UnknownKey(key, "command line");
-    if (value.empty()) throw ConfigError("--" + key + " has an empty value");
     k->set(cfg, key, value);
   }
 }
@@ -347,6 +387,8 @@ void Validate(const Config& c) {
             "at most 8 terms");
   }
 
+  Require(c.sweep.runs >= 0, "sweep.runs", Get(c, "sweep.runs"), "must be >= 0");
+
   // (26): A > 0. Outside it the paper's proof says nothing; allowed only on request.
   if (!c.allow_unstable_gains && !lyapunov::SatisfiesStabilityCondition(c.controller)) {
     const auto& k = c.controller;
@@ -385,7 +427,59 @@ std::string ToIni(const Config& cfg) {
     if (value.empty()) continue;  // empty lists (unused sines) are left out
     out += k.name.substr(sec.size() + 1) + " = " + value + "\n";
   }
+  for (const SweptKey& s : cfg.sweep.keys) out += s.key + " = " + s.spec + "\n";  // in [sweep], last
   return out;
+}
+
+SweptKey ParseSweptKey(const std::string& key, const std::string& spec) {
+  const std::string name = "sweep." + key;
+  std::istringstream in(spec);
+  std::vector<std::string> words;
+  for (std::string w; in >> w;) words.push_back(w);
+  SweptKey s;
+  s.key = key;
+  size_t i = 0;
+  if (i < words.size() && words[i] == "factor") {
+    s.factor = true;
+    ++i;
+  }
+  const char* grammar = "expected [factor] uniform LO HI | loguniform LO HI | normal MEAN SD [LO HI]";
+  if (i >= words.size()) Fail(name, spec, grammar);
+  const std::string dist = words[i++];
+  std::vector<double> args;
+  for (; i < words.size(); ++i) args.push_back(ParseNumber(name, spec, words[i]));
+  if (dist == "uniform" || dist == "loguniform") {
+    if (args.size() != 2) Fail(name, spec, grammar);
+    s.distribution = dist == "uniform" ? SweptKey::Distribution::kUniform : SweptKey::Distribution::kLogUniform;
+    s.a = args[0];
+    s.b = args[1];
+    if (!(s.a < s.b)) Fail(name, spec, "needs LO < HI");
+    if (dist == "loguniform" && !(s.a > 0)) Fail(name, spec, "loguniform needs 0 < LO < HI");
+  } else if (dist == "normal") {
+    if (args.size() != 2 && args.size() != 4) Fail(name, spec, grammar);
+    s.distribution = SweptKey::Distribution::kNormal;
+    s.a = args[0];
+    s.b = args[1];
+    if (!(s.b > 0)) Fail(name, spec, "normal needs SD > 0");
+    if (args.size() == 4) {
+      s.lo = args[2];
+      s.hi = args[3];
+      if (!(s.lo < s.hi)) Fail(name, spec, "needs LO < HI");
+    }
+  } else {
+    Fail(name, spec, grammar);
+  }
+  // Only numeric keys can be swept.
+  const KeySpec* k = FindKey(key);
+  Config probe;
+  try {
+    ParseList(name, k->get(probe));
+  } catch (const ConfigError&) {
+    Fail(name, spec, "only numeric keys can be swept");
+  }
+  if (k->get(probe) == "true" || k->get(probe) == "false") Fail(name, spec, "only numeric keys can be swept");
+  s.spec = spec;
+  return s;
 }
 
 control::DesiredTrajectory MakeTrajectory(const TrajectoryConfig& t) {

@@ -10,6 +10,7 @@
 #include <cstring>
 #include <ctime>
 #include <functional>
+#include <limits>
 
 #include <Eigen/Core>
 #include <hdf5.h>
@@ -172,107 +173,14 @@ void CopyString(char* dst, size_t n, const std::string& src) {
   std::memcpy(dst, src.data(), std::min(n - 1, src.size()));
 }
 
-/// The per-run datasets: name, components per sample, and where each run keeps them.
-struct Field {
-  const char* name;
-  int k;  // 0: scalar per sample
-  const std::vector<double> experiment::Trajectory::*member;
-};
-const Field kFields[] = {
-    {"q", 2, &experiment::Trajectory::q},
-    {"qdot", 2, &experiment::Trajectory::qdot},
-    {"x", 2, &experiment::Trajectory::x},
-    {"x_hat", 2, &experiment::Trajectory::x_hat},
-    {"x_d", 2, &experiment::Trajectory::x_d},
-    {"xdot", 2, &experiment::Trajectory::xdot},
-    {"x_hat_dot", 2, &experiment::Trajectory::x_hat_dot},
-    {"x_d_dot", 2, &experiment::Trajectory::x_d_dot},
-    {"tau", 2, &experiment::Trajectory::tau},
-    {"theta_d_hat", 5, &experiment::Trajectory::theta_d_hat},
-    {"theta_k_hat", 4, &experiment::Trajectory::theta_k_hat},
-    {"V", 0, &experiment::Trajectory::V},
-    {"Vdot", 0, &experiment::Trajectory::Vdot},
-    {"det_J_hat", 0, &experiment::Trajectory::det_J_hat},
-};
-
-void WriteContents(hid_t file, const experiment::Config& cfg,
-                   const std::vector<const experiment::RunResult*>& runs, const WriteOptions& opt) {
-  WriteStringAttribute(file, "schema", kSchema);
-  WriteIntAttribute(file, "schema_version", kSchemaVersion);
-  WriteStringAttribute(file, "atc_version", ATC_VERSION);
-  WriteStringAttribute(file, "git_commit", ATC_GIT_COMMIT);
-  WriteStringAttribute(file, "sundials_version", solver::CvodeIntegrator::SundialsVersion());
-  WriteStringAttribute(file, "hdf5_version", Hdf5Version());
-  WriteStringAttribute(file, "eigen_version", std::to_string(EIGEN_WORLD_VERSION) + "." +
-                                                  std::to_string(EIGEN_MAJOR_VERSION) + "." +
-                                                  std::to_string(EIGEN_MINOR_VERSION));
-  WriteStringAttribute(file, "created_utc", UtcNow());
-  WriteStringAttribute(file, "command_line", opt.command_line);
-  WriteIntAttribute(file, "allow_unstable_gains", cfg.allow_unstable_gains ? 1 : 0);
-  WriteStringDataset(file, "config", experiment::ToIni(cfg));
-
-  const std::vector<double>& time = runs.front()->time;
-  WriteDoubles(file, "time", time);
-  {
-    Handle params(H5Gcreate2(file, "parameters", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose,
-                  "creating /parameters");
-    const model::Vec5<double> td = model::DynamicParameters(cfg.robot);
-    const camera::Vec4<double> tk = camera::KinematicParameters(cfg.camera, cfg.robot.l1, cfg.robot.l2);
-    WriteDoubles(params.get(), "theta_d", std::vector<double>(td.data(), td.data() + 5));
-    WriteDoubles(params.get(), "theta_k", std::vector<double>(tk.data(), tk.data() + 4));
-  }
-
-  const hsize_t R = runs.size(), N = time.size();
-  Handle traj(H5Gcreate2(file, "trajectories", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose,
-              "creating /trajectories");
-  for (const Field& f : kFields) {
-    std::vector<hsize_t> shape{R, N}, chunk{1, std::min<hsize_t>(N, 4096)};
-    if (f.k > 0) {
-      shape.push_back(f.k);
-      chunk.push_back(f.k);
-    }
-    Handle ds = CreateDoubleDataset(traj.get(), f.name, shape, chunk);
-    Handle filespace(H5Dget_space(ds.get()), H5Sclose, "H5Dget_space");
-    for (hsize_t r = 0; r < R; ++r) {
-      const std::vector<double>& v = runs[r]->traj.*(f.member);
-      if (v.size() != N * std::max(f.k, 1)) throw std::logic_error(std::string("wrong size of ") + f.name);
-      std::vector<hsize_t> start{r, 0}, count{1, N};
-      if (f.k > 0) {
-        start.push_back(0);
-        count.push_back(f.k);
-      }
-      Check(H5Sselect_hyperslab(filespace.get(), H5S_SELECT_SET, start.data(), nullptr, count.data(), nullptr),
-            "H5Sselect_hyperslab");
-      Handle mem(H5Screate_simple(static_cast<int>(count.size()), count.data(), nullptr), H5Sclose,
-                 "H5Screate_simple");
-      Check(H5Dwrite(ds.get(), H5T_NATIVE_DOUBLE, mem.get(), filespace.get(), H5P_DEFAULT, v.data()),
-            std::string("writing ") + f.name);
-    }
-  }
-
-  std::vector<RunRow> rows;
-  for (size_t r = 0; r < runs.size(); ++r) rows.push_back(MakeRunRow(static_cast<int64_t>(r), 0, cfg, runs[r]->summary));
-  Handle type = RunRowType();
-  Handle space(H5Screate_simple(1, &R, nullptr), H5Sclose, "H5Screate_simple");
-  Handle dcpl(H5Pcreate(H5P_DATASET_CREATE), H5Pclose, "H5Pcreate");
-  const hsize_t chunk = std::min<hsize_t>(R, 1024);
-  Check(H5Pset_chunk(dcpl.get(), 1, &chunk), "H5Pset_chunk");
-  Check(H5Pset_deflate(dcpl.get(), 4), "H5Pset_deflate");
-  Handle ds(H5Dcreate2(file, "runs", type.get(), space.get(), H5P_DEFAULT, dcpl.get(), H5P_DEFAULT), H5Dclose,
-            "creating /runs");
-  Check(H5Dwrite(ds.get(), type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, rows.data()), "writing /runs");
-}
-
-// ---- reading
-
 bool Exists(hid_t loc, const char* path) { return H5Lexists(loc, path, H5P_DEFAULT) > 0; }
 
 std::string ReadStringValue(hid_t obj, bool attribute) {
   Handle type(attribute ? H5Aget_type(obj) : H5Dget_type(obj), H5Tclose, "reading a type");
   if (H5Tget_class(type.get()) != H5T_STRING) throw FileError("expected a string");
   Handle mem = StringType();
-  char* p = nullptr;
   if (H5Tis_variable_str(type.get()) > 0) {
+    char* p = nullptr;
     Check(attribute ? H5Aread(obj, mem.get(), &p) : H5Dread(obj, mem.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, &p),
           "reading a string");
     std::string out = p ? p : "";
@@ -287,28 +195,236 @@ std::string ReadStringValue(hid_t obj, bool attribute) {
   return std::string(buf.c_str());
 }
 
-Dataset ReadDoubles(hid_t loc, const std::string& name) {
-  if (!Exists(loc, name.c_str())) throw FileError("missing dataset '" + name + "'");
-  Handle ds(H5Dopen2(loc, name.c_str(), H5P_DEFAULT), H5Dclose, "opening " + name);
-  Handle space(H5Dget_space(ds.get()), H5Sclose, "H5Dget_space");
+std::string ReadStringAttribute(hid_t obj, const char* name, const std::string& fallback) {
+  if (H5Aexists(obj, name) <= 0) return fallback;
+  Handle a(H5Aopen(obj, name, H5P_DEFAULT), H5Aclose, std::string("opening attribute ") + name);
+  return ReadStringValue(a.get(), true);
+}
+
+long long ReadIntAttribute(hid_t obj, const char* name, long long fallback) {
+  if (H5Aexists(obj, name) <= 0) return fallback;
+  Handle a(H5Aopen(obj, name, H5P_DEFAULT), H5Aclose, std::string("opening attribute ") + name);
+  long long v = 0;
+  Check(H5Aread(a.get(), H5T_NATIVE_LLONG, &v), std::string("reading attribute ") + name);
+  return v;
+}
+
+void WriteLongLongAttribute(hid_t obj, const char* name, long long value) {
+  Handle space(H5Screate(H5S_SCALAR), H5Sclose, "H5Screate");
+  Handle attr(H5Acreate2(obj, name, H5T_NATIVE_LLONG, space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose,
+              std::string("creating attribute ") + name);
+  Check(H5Awrite(attr.get(), H5T_NATIVE_LLONG, &value), std::string("writing attribute ") + name);
+}
+
+std::vector<hsize_t> Dims(hid_t ds) {
+  Handle space(H5Dget_space(ds), H5Sclose, "H5Dget_space");
   const int rank = H5Sget_simple_extent_ndims(space.get());
-  if (rank < 0 || rank > 3) throw FileError("dataset '" + name + "' has an unexpected rank");
-  std::vector<hsize_t> dims(rank);
-  H5Sget_simple_extent_dims(space.get(), dims.data(), nullptr);
-  Dataset d;
-  size_t n = 1;
-  for (hsize_t x : dims) {
-    d.shape.push_back(x);
-    n *= x;
-  }
-  d.data.resize(n);
-  if (n > 0)
-    Check(H5Dread(ds.get(), H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, d.data.data()),
-          "reading " + name + " (damaged or truncated file?)");
+  if (rank < 0) throw FileError("unreadable dataspace");
+  std::vector<hsize_t> d(rank);
+  H5Sget_simple_extent_dims(space.get(), d.data(), nullptr);
   return d;
 }
 
+/// Reads the whole float64 dataset `name`.
+std::vector<double> ReadAllDoubles(hid_t loc, const std::string& name, std::vector<hsize_t>* dims = nullptr) {
+  if (!Exists(loc, name.c_str())) throw FileError("missing dataset '" + name + "'");
+  Handle ds(H5Dopen2(loc, name.c_str(), H5P_DEFAULT), H5Dclose, "opening " + name);
+  const std::vector<hsize_t> d = Dims(ds.get());
+  size_t n = 1;
+  for (hsize_t x : d) n *= x;
+  std::vector<double> v(n);
+  if (n > 0)
+    Check(H5Dread(ds.get(), H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()),
+          "reading " + name + " (damaged or truncated file?)");
+  if (dims) *dims = d;
+  return v;
+}
+
+/// Selects row `r` of a dataset of shape (R, ...) and returns the memory space of one row.
+Handle SelectRow(hid_t filespace, const std::vector<hsize_t>& dims, hsize_t r) {
+  std::vector<hsize_t> start(dims.size(), 0), count = dims;
+  start[0] = r;
+  count[0] = 1;
+  Check(H5Sselect_hyperslab(filespace, H5S_SELECT_SET, start.data(), nullptr, count.data(), nullptr),
+        "H5Sselect_hyperslab");
+  return Handle(H5Screate_simple(static_cast<int>(count.size()), count.data(), nullptr), H5Sclose,
+                "H5Screate_simple");
+}
+
 }  // namespace
+
+const std::vector<TrajectoryField>& TrajectoryFields() {
+  using T = experiment::Trajectory;
+  static const std::vector<TrajectoryField> fields = {
+      {"q", 2, &T::q},          {"qdot", 2, &T::qdot},   {"x", 2, &T::x},
+      {"x_hat", 2, &T::x_hat},  {"x_d", 2, &T::x_d},     {"xdot", 2, &T::xdot},
+      {"x_hat_dot", 2, &T::x_hat_dot}, {"x_d_dot", 2, &T::x_d_dot}, {"tau", 2, &T::tau},
+      {"theta_d_hat", 5, &T::theta_d_hat}, {"theta_k_hat", 4, &T::theta_k_hat},
+      {"V", 0, &T::V},          {"Vdot", 0, &T::Vdot},   {"det_J_hat", 0, &T::det_J_hat},
+  };
+  return fields;
+}
+
+FileMeta MakeMeta(const experiment::Config& cfg, const std::string& kind, const std::string& command_line) {
+  FileMeta m;
+  m.kind = kind;
+  m.command_line = command_line;
+  m.config = experiment::ToIni(cfg);
+  m.allow_unstable_gains = cfg.allow_unstable_gains;
+  m.save_trajectories = cfg.output.save_trajectories;
+  return m;
+}
+
+// ---- writing
+
+struct RunFileWriter::Impl {
+  Handle file;
+  std::vector<Handle> fields;  // one per TrajectoryField
+  Handle runs, draws;
+  Handle row_type;
+  hsize_t N = 0, D = 0, count = 0, capacity = 0;
+  bool extendible = false, trajectories = true;
+
+  /// A dataset of shape (R, rest...), extendible in R when capacity is 0.
+  Handle Create(hid_t loc, const char* name, hid_t type, std::vector<hsize_t> rest, bool compress) {
+    std::vector<hsize_t> dims{capacity}, max{extendible ? H5S_UNLIMITED : capacity}, chunk{1};
+    for (hsize_t r : rest) {
+      dims.push_back(r);
+      max.push_back(r);
+      chunk.push_back(std::max<hsize_t>(1, std::min<hsize_t>(r, 4096)));
+    }
+    if (rest.empty()) chunk[0] = 256;  // rows of /runs
+    if (!extendible) chunk[0] = std::max<hsize_t>(1, std::min(chunk[0], capacity));  // chunks may not exceed fixed dims
+    Handle space(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), max.data()), H5Sclose,
+                 "H5Screate_simple");
+    Handle dcpl(H5Pcreate(H5P_DATASET_CREATE), H5Pclose, "H5Pcreate");
+    Check(H5Pset_chunk(dcpl.get(), static_cast<int>(chunk.size()), chunk.data()), "H5Pset_chunk");
+    if (compress) {
+      Check(H5Pset_shuffle(dcpl.get()), "H5Pset_shuffle");
+      Check(H5Pset_deflate(dcpl.get(), 1), "H5Pset_deflate");
+    }
+    if (type == H5T_NATIVE_DOUBLE) {
+      const double nan = std::numeric_limits<double>::quiet_NaN();
+      Check(H5Pset_fill_value(dcpl.get(), H5T_NATIVE_DOUBLE, &nan), "H5Pset_fill_value");
+    }
+    return Handle(H5Dcreate2(loc, name, type, space.get(), H5P_DEFAULT, dcpl.get(), H5P_DEFAULT), H5Dclose,
+                  std::string("creating ") + name);
+  }
+
+  /// Writes `data` as row `count` of ds (extending it first if needed).
+  void WriteRow(hid_t ds, hid_t type, const void* data) {
+    std::vector<hsize_t> dims = Dims(ds);
+    if (extendible && dims[0] <= count) {
+      dims[0] = count + 1;
+      Check(H5Dset_extent(ds, dims.data()), "H5Dset_extent");
+    }
+    Handle filespace(H5Dget_space(ds), H5Sclose, "H5Dget_space");
+    Handle mem = SelectRow(filespace.get(), dims, count);
+    Check(H5Dwrite(ds, type, mem.get(), filespace.get(), H5P_DEFAULT, data), "writing a run (disk full?)");
+  }
+};
+
+RunFileWriter::RunFileWriter(const std::string& path, const FileMeta& meta, const experiment::Config& base,
+                             const std::vector<double>& time, size_t expected_runs, bool compress)
+    : impl_(std::make_unique<Impl>()) {
+  SilenceHdf5();
+  Impl& d = *impl_;
+  d.N = time.size();
+  d.D = meta.draw_names.size();
+  d.capacity = expected_runs;
+  d.extendible = expected_runs == 0;
+  d.trajectories = meta.save_trajectories;
+  d.file = Handle(H5Fcreate(path.c_str(), H5F_ACC_EXCL, H5P_DEFAULT, H5P_DEFAULT), H5Fclose,
+                  "creating '" + path + "'");
+  const hid_t f = d.file.get();
+  WriteStringAttribute(f, "schema", kSchema);
+  WriteIntAttribute(f, "schema_version", kSchemaVersion);
+  WriteStringAttribute(f, "atc_version", ATC_VERSION);
+  WriteStringAttribute(f, "git_commit", ATC_GIT_COMMIT);
+  WriteStringAttribute(f, "sundials_version", solver::CvodeIntegrator::SundialsVersion());
+  WriteStringAttribute(f, "hdf5_version", Hdf5Version());
+  WriteStringAttribute(f, "eigen_version", std::to_string(EIGEN_WORLD_VERSION) + "." +
+                                               std::to_string(EIGEN_MAJOR_VERSION) + "." +
+                                               std::to_string(EIGEN_MINOR_VERSION));
+  WriteStringAttribute(f, "created_utc", UtcNow());
+  WriteStringAttribute(f, "command_line", meta.command_line);
+  WriteIntAttribute(f, "allow_unstable_gains", meta.allow_unstable_gains ? 1 : 0);
+  WriteStringAttribute(f, "kind", meta.kind);
+  WriteStringAttribute(f, "save", meta.save_trajectories ? "full" : "summary");
+  WriteLongLongAttribute(f, "sweep_runs", meta.sweep_runs);
+  WriteLongLongAttribute(f, "sweep_seed", static_cast<long long>(meta.sweep_seed));
+  WriteStringAttribute(f, "config_hash", meta.config_hash);
+  WriteStringAttribute(f, "shard", meta.shard);
+  WriteStringDataset(f, "config", meta.config);
+  WriteDoubles(f, "time", time);
+  {
+    Handle params(H5Gcreate2(f, "parameters", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose,
+                  "creating /parameters");
+    const model::Vec5<double> td = model::DynamicParameters(base.robot);
+    const camera::Vec4<double> tk = camera::KinematicParameters(base.camera, base.robot.l1, base.robot.l2);
+    WriteDoubles(params.get(), "theta_d", std::vector<double>(td.data(), td.data() + 5));
+    WriteDoubles(params.get(), "theta_k", std::vector<double>(tk.data(), tk.data() + 4));
+  }
+  if (d.trajectories) {
+    Handle traj(H5Gcreate2(f, "trajectories", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose,
+                "creating /trajectories");
+    for (const TrajectoryField& fl : TrajectoryFields()) {
+      std::vector<hsize_t> rest{d.N};
+      if (fl.k > 0) rest.push_back(fl.k);
+      d.fields.push_back(d.Create(traj.get(), fl.name, H5T_NATIVE_DOUBLE, rest, compress));
+    }
+  }
+  d.row_type = RunRowType();
+  d.runs = d.Create(f, "runs", d.row_type.get(), {}, compress);
+  if (d.D > 0) {
+    Handle sweep(H5Gcreate2(f, "sweep", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose, "creating /sweep");
+    Handle type = StringType();
+    const hsize_t D = d.D;
+    Handle space(H5Screate_simple(1, &D, nullptr), H5Sclose, "H5Screate_simple");
+    Handle names(H5Dcreate2(sweep.get(), "draw_names", type.get(), space.get(), H5P_DEFAULT, H5P_DEFAULT,
+                            H5P_DEFAULT),
+                 H5Dclose, "creating /sweep/draw_names");
+    std::vector<const char*> p;
+    for (const std::string& n : meta.draw_names) p.push_back(n.c_str());
+    Check(H5Dwrite(names.get(), type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, p.data()), "writing /sweep/draw_names");
+    d.draws = d.Create(sweep.get(), "draws", H5T_NATIVE_DOUBLE, {d.D}, compress);
+  }
+}
+
+RunFileWriter::~RunFileWriter() = default;
+
+void RunFileWriter::Append(const RunRow& row, const experiment::Trajectory& traj, const std::vector<double>& draws) {
+  Impl& d = *impl_;
+  if (!d.extendible && d.count >= d.capacity) throw std::logic_error("RunFileWriter: more runs than expected");
+  if (draws.size() != d.D) throw std::logic_error("RunFileWriter: wrong number of draws");
+  if (d.trajectories) {
+    const auto& fields = TrajectoryFields();
+    for (size_t i = 0; i < fields.size(); ++i) {
+      const std::vector<double>& v = traj.*(fields[i].member);
+      if (v.size() != d.N * std::max(fields[i].k, 1))
+        throw std::logic_error(std::string("RunFileWriter: wrong size of ") + fields[i].name);
+      d.WriteRow(d.fields[i].get(), H5T_NATIVE_DOUBLE, v.data());
+    }
+  }
+  if (d.D > 0) d.WriteRow(d.draws.get(), H5T_NATIVE_DOUBLE, draws.data());
+  d.WriteRow(d.runs.get(), d.row_type.get(), &row);
+  ++d.count;
+}
+
+size_t RunFileWriter::count() const { return impl_->count; }
+
+void RunFileWriter::Close() {
+  Impl& d = *impl_;
+  d.fields.clear();
+  d.runs = Handle();
+  d.draws = Handle();
+  d.row_type = Handle();
+  const hid_t f = d.file.get();
+  if (f < 0) return;
+  const herr_t flushed = H5Fflush(f, H5F_SCOPE_GLOBAL);
+  d.file = Handle();  // closes
+  if (flushed < 0) throw FileError("HDF5: could not write the file (disk full?)");
+}
 
 RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::Config& cfg, const experiment::RunSummary& s) {
   RunRow r;
@@ -356,82 +472,191 @@ void CheckOutputPath(const std::string& path, bool force) {
   }
 }
 
+void Publish(const std::string& tmp, const std::string& path, bool force) {
+  const int rc = force ? ::rename(tmp.c_str(), path.c_str())
+                       : ::renameat2(AT_FDCWD, tmp.c_str(), AT_FDCWD, path.c_str(), RENAME_NOREPLACE);
+  if (rc != 0) {
+    const int err = errno;
+    ::unlink(tmp.c_str());
+    throw FileError("'" + path + "': cannot create it (" + std::strerror(err) + ")");
+  }
+}
+
 void WriteRunFile(const std::string& path, const experiment::Config& cfg,
                   const std::vector<const experiment::RunResult*>& runs, const WriteOptions& opt) {
-  SilenceHdf5();
   if (runs.empty()) throw std::logic_error("WriteRunFile: no runs");
   CheckOutputPath(path, opt.force);
   const std::string tmp = path + ".tmp-" + std::to_string(getpid());
   try {
-    Handle file(H5Fcreate(tmp.c_str(), H5F_ACC_EXCL, H5P_DEFAULT, H5P_DEFAULT), H5Fclose,
-                "creating '" + tmp + "'");
-    WriteContents(file.get(), cfg, runs, opt);
-    Check(H5Fflush(file.get(), H5F_SCOPE_GLOBAL), "flushing '" + tmp + "'");
-    if (H5Fclose(file.get()) < 0) {
-      file = Handle();
-      throw FileError("HDF5: closing '" + tmp + "' failed (disk full?)");
-    }
-    file = Handle();  // closed above; forget it
+    RunFileWriter w(tmp, MakeMeta(cfg, "run", opt.command_line), cfg, runs.front()->time, runs.size(), true);
+    for (size_t r = 0; r < runs.size(); ++r)
+      w.Append(MakeRunRow(static_cast<int64_t>(r), 0, cfg, runs[r]->summary), runs[r]->traj, {});
+    w.Close();
   } catch (...) {
     ::unlink(tmp.c_str());
     throw;
   }
-  // Publish the finished file. Without --force, never replace a file that appeared meanwhile.
-  const int rc = opt.force ? ::rename(tmp.c_str(), path.c_str())
-                           : ::renameat2(AT_FDCWD, tmp.c_str(), AT_FDCWD, path.c_str(), RENAME_NOREPLACE);
-  if (rc != 0) {
-    const int err = errno;
-    ::unlink(tmp.c_str());
-    throw FileError("--output '" + path + "': cannot create it (" + std::strerror(err) + ")");
+  Publish(tmp, path, opt.force);
+}
+
+// ---- reading
+
+struct RunFileReader::Impl {
+  std::string path;
+  Handle file;
+  FileMeta meta;
+  std::map<std::string, std::string> attributes;
+  std::vector<double> time, theta_d, theta_k;
+  std::vector<RunRow> runs;
+  std::vector<double> draws;  // R x D
+  bool trajectories = false;
+  std::vector<Handle> fields;
+};
+
+RunFileReader::RunFileReader(const std::string& path) : impl_(std::make_unique<Impl>()) {
+  SilenceHdf5();
+  Impl& d = *impl_;
+  d.path = path;
+  if (access(path.c_str(), R_OK) != 0) throw FileError("'" + path + "': cannot read it");
+  if (H5Fis_hdf5(path.c_str()) <= 0) throw FileError("'" + path + "' is not an HDF5 file (or is truncated)");
+  try {
+    d.file = Handle(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose, "opening the file");
+    const hid_t f = d.file.get();
+    const std::string schema = ReadStringAttribute(f, "schema", "");
+    if (schema.empty()) throw FileError("not an atc file (no 'schema' attribute)");
+    if (schema != kSchema) throw FileError("schema is '" + schema + "', expected '" + kSchema + "'");
+    for (const char* name : {"schema", "atc_version", "git_commit", "sundials_version", "hdf5_version",
+                             "eigen_version", "created_utc", "command_line", "kind", "save", "config_hash",
+                             "shard"})
+      if (H5Aexists(f, name) > 0) d.attributes[name] = ReadStringAttribute(f, name, "");
+    FileMeta& m = d.meta;
+    m.kind = ReadStringAttribute(f, "kind", "run");
+    m.command_line = ReadStringAttribute(f, "command_line", "");
+    m.save_trajectories = ReadStringAttribute(f, "save", "full") == "full";
+    m.allow_unstable_gains = ReadIntAttribute(f, "allow_unstable_gains", 0) != 0;
+    m.sweep_runs = ReadIntAttribute(f, "sweep_runs", 0);
+    m.sweep_seed = static_cast<uint64_t>(ReadIntAttribute(f, "sweep_seed", 0));
+    m.config_hash = ReadStringAttribute(f, "config_hash", "");
+    m.shard = ReadStringAttribute(f, "shard", "");
+    if (!Exists(f, "config")) throw FileError("missing dataset 'config'");
+    {
+      Handle ds(H5Dopen2(f, "config", H5P_DEFAULT), H5Dclose, "opening config");
+      m.config = ReadStringValue(ds.get(), false);
+    }
+    d.time = ReadAllDoubles(f, "time");
+    d.theta_d = ReadAllDoubles(f, "parameters/theta_d");
+    d.theta_k = ReadAllDoubles(f, "parameters/theta_k");
+    if (d.theta_d.size() != 5 || d.theta_k.size() != 4) throw FileError("/parameters have the wrong size");
+
+    if (!Exists(f, "runs")) throw FileError("missing dataset 'runs'");
+    Handle ds(H5Dopen2(f, "runs", H5P_DEFAULT), H5Dclose, "opening runs");
+    const std::vector<hsize_t> rdims = Dims(ds.get());
+    if (rdims.size() != 1) throw FileError("dataset 'runs' has the wrong shape");
+    d.runs.resize(rdims[0]);
+    Handle type = RunRowType();
+    if (rdims[0] > 0)
+      Check(H5Dread(ds.get(), type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, d.runs.data()),
+            "reading runs (damaged or truncated file?)");
+    const size_t R = d.runs.size();
+
+    if (Exists(f, "sweep")) {
+      Handle names(H5Dopen2(f, "sweep/draw_names", H5P_DEFAULT), H5Dclose, "opening /sweep/draw_names");
+      const std::vector<hsize_t> nd = Dims(names.get());
+      if (nd.size() != 1) throw FileError("/sweep/draw_names has the wrong shape");
+      std::vector<char*> p(nd[0], nullptr);
+      Handle st = StringType();
+      if (nd[0] > 0)
+        Check(H5Dread(names.get(), st.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, p.data()), "reading /sweep/draw_names");
+      for (char* c : p) {
+        m.draw_names.push_back(c ? c : "");
+        H5free_memory(c);
+      }
+      std::vector<hsize_t> dd;
+      d.draws = ReadAllDoubles(f, "sweep/draws", &dd);
+      if (dd.size() != 2 || dd[0] != R || dd[1] != m.draw_names.size())
+        throw FileError("/sweep/draws has the wrong shape");
+    }
+
+    d.trajectories = Exists(f, "trajectories");
+    if (m.save_trajectories && !d.trajectories) throw FileError("missing group 'trajectories'");
+    if (d.trajectories) {
+      for (const TrajectoryField& fl : TrajectoryFields()) {
+        const std::string name = std::string("trajectories/") + fl.name;
+        if (!Exists(f, name.c_str())) throw FileError("missing dataset '" + name + "'");
+        Handle h(H5Dopen2(f, name.c_str(), H5P_DEFAULT), H5Dclose, "opening " + name);
+        const std::vector<hsize_t> dims = Dims(h.get());
+        const size_t rank = fl.k > 0 ? 3 : 2;
+        if (dims.size() != rank || dims[0] != R || dims[1] != d.time.size() ||
+            (fl.k > 0 && dims[2] != static_cast<hsize_t>(fl.k)))
+          throw FileError("dataset '" + name + "' has the wrong shape");
+        d.fields.push_back(std::move(h));
+      }
+    }
+  } catch (const FileError& e) {
+    throw FileError("'" + path + "': " + e.what());
+  }
+}
+
+RunFileReader::~RunFileReader() = default;
+const std::string& RunFileReader::path() const { return impl_->path; }
+const FileMeta& RunFileReader::meta() const { return impl_->meta; }
+const std::map<std::string, std::string>& RunFileReader::attributes() const { return impl_->attributes; }
+const std::vector<double>& RunFileReader::time() const { return impl_->time; }
+const std::vector<double>& RunFileReader::theta_d() const { return impl_->theta_d; }
+const std::vector<double>& RunFileReader::theta_k() const { return impl_->theta_k; }
+const std::vector<RunRow>& RunFileReader::runs() const { return impl_->runs; }
+bool RunFileReader::has_trajectories() const { return impl_->trajectories; }
+
+std::vector<double> RunFileReader::draws(size_t slot) const {
+  const size_t D = impl_->meta.draw_names.size();
+  if (slot >= impl_->runs.size()) throw std::out_of_range("RunFileReader::draws");
+  return std::vector<double>(impl_->draws.begin() + slot * D, impl_->draws.begin() + (slot + 1) * D);
+}
+
+void RunFileReader::ReadTrajectory(size_t slot, experiment::Trajectory* out) const {
+  const Impl& d = *impl_;
+  if (!d.trajectories) throw FileError("'" + d.path + "' holds no trajectories (save = summary)");
+  if (slot >= d.runs.size()) throw std::out_of_range("RunFileReader::ReadTrajectory");
+  out->Resize(static_cast<int>(d.time.size()));
+  const auto& fields = TrajectoryFields();
+  for (size_t i = 0; i < fields.size(); ++i) {
+    const hid_t ds = d.fields[i].get();
+    const std::vector<hsize_t> dims = Dims(ds);
+    Handle filespace(H5Dget_space(ds), H5Sclose, "H5Dget_space");
+    Handle mem = SelectRow(filespace.get(), dims, slot);
+    std::vector<double>& v = out->*(fields[i].member);
+    if (H5Dread(ds, H5T_NATIVE_DOUBLE, mem.get(), filespace.get(), H5P_DEFAULT, v.data()) < 0)
+      throw FileError("'" + d.path + "': reading trajectories/" + fields[i].name + " failed (damaged or truncated file?)");
   }
 }
 
 RunFile ReadRunFile(const std::string& path) {
-  SilenceHdf5();
-  if (access(path.c_str(), R_OK) != 0) throw FileError("'" + path + "': cannot read it");
-  if (H5Fis_hdf5(path.c_str()) <= 0)
-    throw FileError("'" + path + "' is not an HDF5 file (or is truncated)");
-  Handle file(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose, "opening '" + path + "'");
+  const RunFileReader r(path);
   RunFile f;
-  try {
-    if (H5Aexists(file.get(), "schema") <= 0) throw FileError("no 'schema' attribute");
-    {
-      Handle a(H5Aopen(file.get(), "schema", H5P_DEFAULT), H5Aclose, "opening attribute schema");
-      const std::string schema = ReadStringValue(a.get(), true);
-      if (schema != kSchema) throw FileError("schema is '" + schema + "', expected '" + kSchema + "'");
+  f.attributes = r.attributes();
+  f.meta = r.meta();
+  f.config = r.meta().config;
+  f.time = r.time();
+  f.theta_d = r.theta_d();
+  f.theta_k = r.theta_k();
+  f.runs = r.runs();
+  const size_t R = f.runs.size(), N = f.time.size();
+  for (size_t k = 0; k < R; ++k) f.draws.push_back(r.draws(k));
+  if (r.has_trajectories()) {
+    for (const TrajectoryField& fl : TrajectoryFields()) {
+      Dataset& d = f.trajectories[fl.name];
+      d.shape = {R, N};
+      if (fl.k > 0) d.shape.push_back(fl.k);
     }
-    for (const char* name : {"schema", "atc_version", "git_commit", "sundials_version", "hdf5_version",
-                             "eigen_version", "created_utc", "command_line"}) {
-      if (H5Aexists(file.get(), name) <= 0) continue;
-      Handle a(H5Aopen(file.get(), name, H5P_DEFAULT), H5Aclose, std::string("opening attribute ") + name);
-      f.attributes[name] = ReadStringValue(a.get(), true);
+    experiment::Trajectory t;
+    for (size_t k = 0; k < R; ++k) {
+      r.ReadTrajectory(k, &t);
+      for (const TrajectoryField& fl : TrajectoryFields()) {
+        const std::vector<double>& v = t.*(fl.member);
+        std::vector<double>& dst = f.trajectories[fl.name].data;
+        dst.insert(dst.end(), v.begin(), v.end());
+      }
     }
-    if (!Exists(file.get(), "config")) throw FileError("missing dataset 'config'");
-    {
-      Handle ds(H5Dopen2(file.get(), "config", H5P_DEFAULT), H5Dclose, "opening config");
-      f.config = ReadStringValue(ds.get(), false);
-    }
-    f.time = ReadDoubles(file.get(), "time").data;
-    f.theta_d = ReadDoubles(file.get(), "parameters/theta_d").data;
-    f.theta_k = ReadDoubles(file.get(), "parameters/theta_k").data;
-    for (const Field& fl : kFields) {
-      Dataset d = ReadDoubles(file.get(), std::string("trajectories/") + fl.name);
-      const size_t rank = fl.k > 0 ? 3 : 2;
-      if (d.shape.size() != rank || d.shape[1] != f.time.size() || (fl.k > 0 && d.shape[2] != size_t(fl.k)))
-        throw FileError(std::string("dataset 'trajectories/") + fl.name + "' has the wrong shape");
-      f.trajectories[fl.name] = std::move(d);
-    }
-    if (!Exists(file.get(), "runs")) throw FileError("missing dataset 'runs'");
-    Handle ds(H5Dopen2(file.get(), "runs", H5P_DEFAULT), H5Dclose, "opening runs");
-    Handle space(H5Dget_space(ds.get()), H5Sclose, "H5Dget_space");
-    const hssize_t n = H5Sget_simple_extent_npoints(space.get());
-    f.runs.resize(static_cast<size_t>(std::max<hssize_t>(n, 0)));
-    Handle type = RunRowType();
-    if (n > 0) Check(H5Dread(ds.get(), type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, f.runs.data()), "reading runs");
-    if (f.runs.size() != f.trajectories["V"].shape[0])
-      throw FileError("/runs and /trajectories disagree on the number of runs");
-  } catch (const FileError& e) {
-    throw FileError("'" + path + "': " + e.what());
   }
   return f;
 }

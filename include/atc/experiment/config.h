@@ -7,6 +7,7 @@
 /// output. Vectors are space- or comma-separated numbers. Every key has a default, a unit and a
 /// help line in ConfigKeys(), which drives parsing, `atc run --help` and ToIni() alike.
 
+#include <cmath>
 #include <map>
 #include <stdexcept>
 #include <string>
@@ -63,6 +64,28 @@ struct SolverConfig {
 
 struct OutputConfig {
   double rate_hz = 1000.0;  ///< stored samples per second
+  bool save_trajectories = true;  ///< `save = full`; false is `save = summary` (only /runs)
+};
+
+/// How one swept key is drawn, per element, independently:
+///   [factor] uniform LO HI | loguniform LO HI | normal MEAN SD [LO HI]  (normal: clipped)
+/// With `factor` the draw multiplies the key's reference value: the TRUE parameters for
+/// initial.theta_d_hat and initial.theta_k_hat, the configured value for any other key.
+struct SweptKey {
+  enum class Distribution { kUniform, kLogUniform, kNormal };
+  std::string key;   ///< e.g. "initial.theta_k_hat"
+  bool factor = false;
+  Distribution distribution = Distribution::kUniform;
+  double a = 0.0, b = 0.0;           ///< lo hi, or mean sd
+  double lo = -HUGE_VAL, hi = HUGE_VAL;  ///< clipping of the normal
+  std::string spec;  ///< the text it was read from
+};
+
+/// The [sweep] section: how many runs, the seed, and what is drawn for each run.
+struct SweepConfig {
+  long runs = 0;          ///< 0: no sweep section
+  unsigned long long seed = 0;
+  std::vector<SweptKey> keys;  ///< in the order of ConfigKeys()
 };
 
 struct Config {
@@ -74,6 +97,7 @@ struct Config {
   TrajectoryConfig trajectory;
   SolverConfig solver;
   OutputConfig output;
+  SweepConfig sweep;
 };
 
 /// One configuration key: its name, unit and help, and how to read and write it.
@@ -101,6 +125,9 @@ void Validate(const Config& cfg);
 /// The fully resolved configuration as INI text; ApplyIni(Config{}, ToIni(c)) gives back c
 /// exactly (numbers are written with 17 significant digits).
 std::string ToIni(const Config& cfg);
+
+/// Parses a distribution spec of [sweep] for `key` (throws ConfigError naming sweep.KEY).
+SweptKey ParseSweptKey(const std::string& key, const std::string& spec);
 
 /// The objects of the closed loop that a configuration describes.
 control::DesiredTrajectory MakeTrajectory(const TrajectoryConfig& t);

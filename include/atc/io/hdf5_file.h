@@ -1,23 +1,28 @@
 #pragma once
 /// @file
-/// Layer 8 (io): the HDF5 run file. The only header whose implementation includes HDF5.
+/// Layer 8 (io): the HDF5 run file. The only layer whose implementation includes HDF5.
 ///
-/// Layout (schema "atc.run/1"; the README shows how to read it with h5py):
+/// One layout (schema "atc.run/1") serves a single run, a sweep, a shard of a sweep and the
+/// batch files of a sweep in progress; the README shows how to read it with h5py.
 ///   /                  attributes: schema, schema_version, atc_version, git_commit,
 ///                      sundials_version, hdf5_version, eigen_version, created_utc,
-///                      command_line, allow_unstable_gains
-///   /config            string: the fully resolved configuration as INI text (replays the run)
+///                      command_line, allow_unstable_gains, kind (run | sweep | shard | batch),
+///                      save (full | summary), sweep_runs, sweep_seed, config_hash, shard
+///   /config            string: the fully resolved base configuration as INI text
 ///   /time              (N)            s
 ///   /parameters/theta_d (5), /parameters/theta_k (4)   the true values
 ///   /trajectories/X    (R, N, k)      q qdot x x_hat x_d xdot x_hat_dot x_d_dot tau (k = 2),
 ///                                     theta_d_hat (5), theta_k_hat (4);
 ///                      (R, N)         V Vdot det_J_hat.  NaN after a run stopped.
-///   /runs              (R) compound   one row per run (RunRow)
+///                      (absent with save = summary)
+///   /runs              (R) compound   one row per run (RunRow), `run` = index in the sweep
+///   /sweep/draw_names  (D) strings, /sweep/draws (R, D): the values drawn for each run
 /// Files are written under a temporary name in the same folder and renamed when complete, so a
-/// file with the final name is always whole.
+/// file with its final name is always whole.
 
 #include <cstdint>
 #include <map>
+#include <memory>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -53,38 +58,115 @@ struct RunRow {
          min_det_ratio = 0.0;
 };
 
-RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::Config& cfg,
+RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::Config& run_config,
                   const experiment::RunSummary& s);
+
+/// What a file says about itself, besides its runs.
+struct FileMeta {
+  std::string kind = "run";      ///< run | sweep | shard | batch
+  std::string command_line;
+  std::string config;            ///< resolved base configuration (INI)
+  bool allow_unstable_gains = false;
+  bool save_trajectories = true;
+  int64_t sweep_runs = 0;        ///< runs in the whole sweep (0 for a single run)
+  uint64_t sweep_seed = 0;
+  std::string config_hash;
+  std::string shard;             ///< "I/K" for a shard
+  std::vector<std::string> draw_names;
+};
+
+/// Metadata of a single run or sweep of `cfg`.
+FileMeta MakeMeta(const experiment::Config& cfg, const std::string& kind, const std::string& command_line);
 
 /// Refuses (FileError) an output path whose folder is missing or not writable, or that exists
 /// already unless force is set. Call before simulating, so bad input costs nothing.
 void CheckOutputPath(const std::string& path, bool force);
 
+/// Moves a finished temporary file onto its final name; without force it never replaces a file.
+void Publish(const std::string& tmp, const std::string& path, bool force);
+
+/// Writes a run file one run at a time (memory does not grow with the number of runs). The file
+/// is only valid after Close(); use a temporary name and Publish.
+class RunFileWriter {
+ public:
+  /// `expected_runs` > 0 sizes the datasets; 0 makes them extendible (batch files).
+  RunFileWriter(const std::string& path, const FileMeta& meta, const experiment::Config& base,
+                const std::vector<double>& time, size_t expected_runs, bool compress);
+  ~RunFileWriter();
+  RunFileWriter(const RunFileWriter&) = delete;
+  RunFileWriter& operator=(const RunFileWriter&) = delete;
+
+  /// Appends one run: its row, its trajectory (ignored with save = summary) and its draws.
+  void Append(const RunRow& row, const experiment::Trajectory& traj, const std::vector<double>& draws);
+  size_t count() const;
+  /// Flushes and closes; throws FileError if the data could not be written (disk full...).
+  void Close();
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// Writes one file holding `runs` of one configuration atomically (the `atc run` file).
 struct WriteOptions {
   std::string command_line;
   bool force = false;
 };
-
-/// Writes one file holding `runs` (all of the same configuration grid) atomically.
 void WriteRunFile(const std::string& path, const experiment::Config& cfg,
                   const std::vector<const experiment::RunResult*>& runs, const WriteOptions& opt);
 
-/// A run file read back whole.
+/// Reads a run file: metadata and /runs at once, trajectories one run at a time.
+class RunFileReader {
+ public:
+  /// FileError with one line for a missing, unreadable, foreign or damaged file.
+  explicit RunFileReader(const std::string& path);
+  ~RunFileReader();
+  RunFileReader(const RunFileReader&) = delete;
+  RunFileReader& operator=(const RunFileReader&) = delete;
+
+  const std::string& path() const;
+  const FileMeta& meta() const;
+  const std::map<std::string, std::string>& attributes() const;
+  const std::vector<double>& time() const;
+  const std::vector<double>& theta_d() const;
+  const std::vector<double>& theta_k() const;
+  const std::vector<RunRow>& runs() const;
+  /// Draws of the run at `slot` (row order of /runs).
+  std::vector<double> draws(size_t slot) const;
+  bool has_trajectories() const;
+  /// The trajectory of the run at `slot`.
+  void ReadTrajectory(size_t slot, experiment::Trajectory* out) const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// A run file read back whole (tests, small files).
 struct Dataset {
   std::vector<size_t> shape;
   std::vector<double> data;
 };
 struct RunFile {
   std::map<std::string, std::string> attributes;  ///< string attributes of /
+  FileMeta meta;
   std::string config;
   std::vector<double> time;
   std::vector<double> theta_d, theta_k;
   std::map<std::string, Dataset> trajectories;
   std::vector<RunRow> runs;
+  std::vector<std::vector<double>> draws;  ///< per run
 };
-
-/// Reads a run file; FileError with one line for a missing, unreadable, foreign or damaged file.
 RunFile ReadRunFile(const std::string& path);
+
+/// The per-run datasets of /trajectories, in file order, with their components per sample
+/// (0: one value per sample).
+struct TrajectoryField {
+  const char* name;
+  int k;
+  std::vector<double> experiment::Trajectory::*member;
+};
+const std::vector<TrajectoryField>& TrajectoryFields();
 
 /// The HDF5 library's version, "1.10.8".
 std::string Hdf5Version();

@@ -1,0 +1,63 @@
+#pragma once
+/// @file
+/// Layer 7 (experiment): Monte Carlo sweeps. Run K of a sweep is the base configuration with the
+/// [sweep] keys drawn from a counter-based Philox4x64-10 stream keyed by (seed, K) alone, so a
+/// run's values do not depend on threads, ranks, completion order or resumption.
+///
+/// Draw d of run K is philox4x64(counter = {K, d, 0, 0}, key = {seed, "atc-sweep"}): its first
+/// word gives a uniform in (0, 1) (53 bits), the first two give a normal by Box-Muller. Draws are
+/// numbered over the swept keys in ConfigKeys() order, element by element.
+
+#include <atomic>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "atc/experiment/config.h"
+#include "atc/experiment/simulation.h"
+
+namespace atc::experiment {
+
+/// One value drawn for run K.
+struct Draws {
+  std::vector<std::string> names;  ///< "initial.theta_k_hat[2]"
+  std::vector<double> values;      ///< the value the key element was set to
+};
+
+/// Names of every drawn value of the sweep of `base`, in draw order.
+std::vector<std::string> DrawNames(const Config& base);
+
+/// The configuration of run `run` of the sweep of `base`, and the values drawn for it.
+/// Throws ConfigError if a draw gives a value its key refuses.
+Config DrawRun(const Config& base, long run, Draws* draws);
+
+/// Applies stored draws (as written in a sweep file) to the base configuration: the replay of a
+/// run does not depend on the generator code staying the same.
+Config ApplyDraws(const Config& base, const std::vector<std::string>& names, const std::vector<double>& values);
+
+/// 64-bit FNV-1a of ToIni(base) less its [sweep] runs/seed lines: identifies "the same sweep".
+std::string ConfigHash(const Config& base);
+
+/// A finished run of a sweep, handed to the sink.
+struct SweepRecord {
+  long run = 0;
+  Draws draws;
+  Config config;       ///< the run's own configuration
+  RunResult result;
+};
+
+struct SweepOptions {
+  int threads = 1;
+  /// Stop taking new runs when this becomes true (SIGINT/SIGTERM); runs in flight finish.
+  const std::atomic<bool>* stop = nullptr;
+};
+
+/// Runs the given run indices of the sweep of `base` on `threads` worker threads (dynamic
+/// scheduling, one Simulator and so one CVODE instance per thread, reused across its runs).
+/// Each finished run is passed to `sink` on the calling thread, in completion order; a run
+/// whose drawn configuration is invalid is recorded with status "invalid_config".
+/// Returns the number of runs completed.
+long RunSweep(const Config& base, const std::vector<long>& runs, const SweepOptions& options,
+              const std::function<void(SweepRecord&)>& sink);
+
+}  // namespace atc::experiment

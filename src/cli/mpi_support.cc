@@ -1,0 +1,69 @@
+#include "mpi_support.h"
+
+#include <cstdlib>
+
+#ifdef ATC_WITH_MPI
+#include <mpi.h>
+#endif
+
+namespace atc::cli::mpi {
+namespace {
+bool g_active = false;
+int g_rank = 0, g_size = 1;
+
+bool LaunchedByMpi() {
+  for (const char* v : {"OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK", "MPI_LOCALNRANKS"})
+    if (std::getenv(v)) return true;
+  return false;
+}
+}  // namespace
+
+void Init(int* argc, char*** argv) {
+#ifdef ATC_WITH_MPI
+  if (!LaunchedByMpi()) return;
+  int provided = 0;
+  MPI_Init_thread(argc, argv, MPI_THREAD_FUNNELED, &provided);
+  MPI_Comm_rank(MPI_COMM_WORLD, &g_rank);
+  MPI_Comm_size(MPI_COMM_WORLD, &g_size);
+  g_active = true;
+#else
+  (void)argc;
+  (void)argv;
+#endif
+}
+
+void Finalize() {
+#ifdef ATC_WITH_MPI
+  if (g_active) MPI_Finalize();
+  g_active = false;
+#endif
+}
+
+bool active() { return g_active; }
+int rank() { return g_rank; }
+int size() { return g_size; }
+
+void Barrier() {
+#ifdef ATC_WITH_MPI
+  if (g_active) MPI_Barrier(MPI_COMM_WORLD);
+#endif
+}
+
+int Broadcast(int value) {
+#ifdef ATC_WITH_MPI
+  if (g_active) MPI_Bcast(&value, 1, MPI_INT, 0, MPI_COMM_WORLD);
+#endif
+  return value;
+}
+
+long SumAll(long value) {
+#ifdef ATC_WITH_MPI
+  long out = value;
+  if (g_active) MPI_Allreduce(&value, &out, 1, MPI_LONG, MPI_SUM, MPI_COMM_WORLD);
+  return out;
+#else
+  return value;
+#endif
+}
+
+}  // namespace atc::cli::mpi

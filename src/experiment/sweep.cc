@@ -1,0 +1,209 @@
+#include "atc/experiment/sweep.h"
+
+#include <Random123/philox.h>
+
+#include <cmath>
+#include <condition_variable>
+#include <cstdio>
+#include <deque>
+#include <memory>
+#include <mutex>
+#include <sstream>
+#include <thread>
+
+namespace atc::experiment {
+namespace {
+
+constexpr unsigned long long kStreamKey = 0x6174632d73776570ULL;  // "atc-swep"
+
+/// Two 53-bit uniforms in (0, 1) from draw d of run K.
+void Uniforms(unsigned long long seed, long run, long d, double* u0, double* u1) {
+  r123::Philox4x64 gen;
+  const r123::Philox4x64::ctr_type ctr = {{static_cast<uint64_t>(run), static_cast<uint64_t>(d), 0, 0}};
+  const r123::Philox4x64::key_type key = {{seed, kStreamKey}};
+  const r123::Philox4x64::ctr_type r = gen(ctr, key);
+  *u0 = (static_cast<double>(r.v[0] >> 11) + 0.5) * 0x1.0p-53;
+  *u1 = (static_cast<double>(r.v[1] >> 11) + 0.5) * 0x1.0p-53;
+}
+
+double Draw(const SweptKey& s, unsigned long long seed, long run, long d) {
+  double u0 = 0, u1 = 0;
+  Uniforms(seed, run, d, &u0, &u1);
+  switch (s.distribution) {
+    case SweptKey::Distribution::kUniform: return s.a + (s.b - s.a) * u0;
+    case SweptKey::Distribution::kLogUniform: return std::exp(std::log(s.a) + (std::log(s.b) - std::log(s.a)) * u0);
+    case SweptKey::Distribution::kNormal: {
+      const double n = std::sqrt(-2.0 * std::log(u0)) * std::cos(2.0 * M_PI * u1);
+      return std::min(s.hi, std::max(s.lo, s.a + s.b * n));
+    }
+  }
+  return 0.0;
+}
+
+const KeySpec& Key(const std::string& name) {
+  for (const KeySpec& k : ConfigKeys())
+    if (k.name == name) return k;
+  throw ConfigError("unknown key '" + name + "'");
+}
+
+std::vector<double> Numbers(const std::string& text) {
+  std::vector<double> v;
+  std::istringstream in(text);
+  for (double x; in >> x;) v.push_back(x);
+  return v;
+}
+
+std::string Join(const std::vector<double>& v) {
+  std::string out;
+  char buf[40];
+  for (size_t i = 0; i < v.size(); ++i) {
+    std::snprintf(buf, sizeof(buf), "%.17g", v[i]);
+    out += (i ? " " : "") + std::string(buf);
+  }
+  return out;
+}
+
+/// Reference values for `factor`: the true parameters for the two estimates, the configured
+/// value otherwise.
+std::vector<double> Reference(const Config& base, const std::string& key) {
+  if (key == "initial.theta_d_hat") {
+    const auto t = model::DynamicParameters(base.robot);
+    return {t.data(), t.data() + 5};
+  }
+  if (key == "initial.theta_k_hat") {
+    const auto t = camera::KinematicParameters(base.camera, base.robot.l1, base.robot.l2);
+    return {t.data(), t.data() + 4};
+  }
+  return Numbers(Key(key).get(base));
+}
+
+}  // namespace
+
+std::vector<std::string> DrawNames(const Config& base) {
+  std::vector<std::string> names;
+  for (const SweptKey& s : base.sweep.keys) {
+    const size_t n = Reference(base, s.key).size();
+    for (size_t i = 0; i < n; ++i) names.push_back(n == 1 ? s.key : s.key + "[" + std::to_string(i) + "]");
+  }
+  return names;
+}
+
+Config DrawRun(const Config& base, long run, Draws* draws) {
+  Config c = base;
+  long d = 0;
+  if (draws) *draws = Draws{};
+  for (const SweptKey& s : base.sweep.keys) {
+    std::vector<double> v = Reference(base, s.key);
+    for (size_t i = 0; i < v.size(); ++i, ++d) {
+      const double x = Draw(s, base.sweep.seed, run, d);
+      v[i] = s.factor ? v[i] * x : x;
+      if (draws) {
+        draws->names.push_back(v.size() == 1 ? s.key : s.key + "[" + std::to_string(i) + "]");
+        draws->values.push_back(v[i]);
+      }
+    }
+    Key(s.key).set(c, s.key, Join(v));
+  }
+  return c;
+}
+
+Config ApplyDraws(const Config& base, const std::vector<std::string>& names, const std::vector<double>& values) {
+  if (names != DrawNames(base) || values.size() != names.size())
+    throw ConfigError("the stored draws do not match the stored [sweep] section");
+  Config c = base;
+  size_t d = 0;
+  for (const SweptKey& s : base.sweep.keys) {
+    std::vector<double> v = Reference(base, s.key);
+    for (size_t i = 0; i < v.size(); ++i) v[i] = values[d++];
+    Key(s.key).set(c, s.key, Join(v));
+  }
+  return c;
+}
+
+std::string ConfigHash(const Config& base) {
+  Config c = base;
+  c.sweep.runs = 0;  // the same sweep may be run with more or fewer runs (shards, --runs)
+  const std::string text = ToIni(c);
+  unsigned long long h = 1469598103934665603ULL;
+  for (unsigned char ch : text) {
+    h ^= ch;
+    h *= 1099511628211ULL;
+  }
+  char buf[20];
+  std::snprintf(buf, sizeof(buf), "%016llx", h);
+  return buf;
+}
+
+long RunSweep(const Config& base, const std::vector<long>& runs, const SweepOptions& options,
+              const std::function<void(SweepRecord&)>& sink) {
+  std::atomic<size_t> next{0};
+  std::mutex m;
+  std::condition_variable ready, space;
+  std::deque<std::unique_ptr<SweepRecord>> queue;
+  const size_t capacity = 2 * static_cast<size_t>(std::max(1, options.threads));
+  int active = std::max(1, options.threads);
+  auto stopped = [&] { return options.stop && options.stop->load(); };
+
+  auto worker = [&] {
+    Simulator sim;
+    for (;;) {
+      if (stopped()) break;
+      const size_t i = next.fetch_add(1);
+      if (i >= runs.size()) break;
+      auto rec = std::make_unique<SweepRecord>();
+      rec->run = runs[i];
+      try {
+        rec->config = DrawRun(base, rec->run, &rec->draws);
+        Validate(rec->config);
+        sim.Run(rec->config, rec->result);
+      } catch (const ConfigError& e) {
+        // The drawn configuration is refused (e.g. J^ singular at t = 0): record it, go on.
+        rec->result = RunResult{};
+        rec->result.time.resize(SampleCount(base));
+        for (size_t k = 0; k < rec->result.time.size(); ++k) rec->result.time[k] = k / base.output.rate_hz;
+        rec->result.traj.Resize(static_cast<int>(rec->result.time.size()));
+        rec->result.summary.status = "invalid_config";
+        rec->result.summary.message = e.what();
+        rec->result.samples_reached = 0;
+        if (rec->draws.names.empty()) rec->draws.names = DrawNames(base);
+        if (rec->config.sweep.keys.empty()) rec->config = base;
+      }
+      std::unique_lock<std::mutex> lock(m);
+      space.wait(lock, [&] { return queue.size() < capacity; });
+      queue.push_back(std::move(rec));
+      ready.notify_one();
+    }
+    std::lock_guard<std::mutex> lock(m);
+    --active;
+    ready.notify_one();
+  };
+
+  std::vector<std::thread> pool;
+  for (int t = 0; t < std::max(1, options.threads); ++t) pool.emplace_back(worker);
+  long done = 0;
+  std::exception_ptr error;
+  for (;;) {
+    std::unique_ptr<SweepRecord> rec;
+    {
+      std::unique_lock<std::mutex> lock(m);
+      ready.wait(lock, [&] { return !queue.empty() || active == 0; });
+      if (queue.empty()) break;
+      rec = std::move(queue.front());
+      queue.pop_front();
+      space.notify_one();
+    }
+    if (error) continue;  // drain so that workers can finish
+    try {
+      sink(*rec);
+      ++done;
+    } catch (...) {
+      error = std::current_exception();
+      next.store(runs.size());  // no new runs
+    }
+  }
+  for (std::thread& t : pool) t.join();
+  if (error) std::rethrow_exception(error);
+  return done;
+}
+
+}  // namespace atc::experiment

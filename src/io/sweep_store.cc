@@ -1,0 +1,220 @@
+#include "atc/io/sweep_store.h"
+
+#include <dirent.h>
+#include <fcntl.h>
+#include <sys/file.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <chrono>
+#include <cstring>
+#include <map>
+
+namespace atc::io {
+namespace {
+
+std::vector<std::string> ListDir(const std::string& dir) {
+  std::vector<std::string> out;
+  DIR* d = opendir(dir.c_str());
+  if (!d) return out;
+  while (dirent* e = readdir(d)) {
+    const std::string n = e->d_name;
+    if (n != "." && n != "..") out.push_back(n);
+  }
+  closedir(d);
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+bool EndsWith(const std::string& s, const std::string& suffix) {
+  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+}
+
+bool IsBatch(const std::string& name) { return name.rfind("batch-", 0) == 0 && EndsWith(name, ".h5"); }
+
+}  // namespace
+
+std::vector<long> ShardRuns(long runs, int shard, int shards) {
+  std::vector<long> v;
+  for (long r = shard; r < runs; r += shards) v.push_back(r);
+  return v;
+}
+
+void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& output, const std::string& kind,
+                     const std::vector<long>& expected, const std::string& command_line, bool force,
+                     const std::string& shard) {
+  if (inputs.empty()) throw FileError("merge: no input files");
+  CheckOutputPath(output, force);
+  std::vector<std::unique_ptr<RunFileReader>> readers;
+  for (const std::string& in : inputs) readers.push_back(std::make_unique<RunFileReader>(in));
+  const FileMeta& first = readers.front()->meta();
+  std::map<long, std::pair<size_t, size_t>> where;  // run -> (reader, slot)
+  for (size_t i = 0; i < readers.size(); ++i) {
+    const FileMeta& m = readers[i]->meta();
+    if (m.config_hash.empty() || m.config_hash != first.config_hash || m.sweep_seed != first.sweep_seed)
+      throw FileError("'" + readers[i]->path() + "' belongs to another sweep than '" + readers[0]->path() +
+                      "' (config hash " + m.config_hash + " vs " + first.config_hash + ", seed " +
+                      std::to_string(m.sweep_seed) + " vs " + std::to_string(first.sweep_seed) + ")");
+    if (m.save_trajectories != first.save_trajectories || readers[i]->time() != readers[0]->time())
+      throw FileError("'" + readers[i]->path() + "' was saved differently (save = full/summary or output grid)");
+    const auto& rows = readers[i]->runs();
+    for (size_t k = 0; k < rows.size(); ++k) {
+      const auto [it, fresh] = where.emplace(rows[k].run, std::make_pair(i, k));
+      if (!fresh)
+        throw FileError("run " + std::to_string(rows[k].run) + " is in both '" + readers[it->second.first]->path() +
+                        "' and '" + readers[i]->path() + "'");
+    }
+  }
+  const std::set<long> want(expected.begin(), expected.end());
+  for (const auto& [run, loc] : where)
+    if (!want.count(run))
+      throw FileError("run " + std::to_string(run) + " in '" + readers[loc.first]->path() +
+                      "' is not one of the runs this file should hold");
+  std::vector<long> missing;
+  for (long r : expected)
+    if (!where.count(r)) missing.push_back(r);
+  if (!missing.empty())
+    throw FileError(std::to_string(missing.size()) + " of " + std::to_string(expected.size()) +
+                    " runs are missing (the first is run " + std::to_string(missing.front()) + ")");
+
+  experiment::Config base;
+  experiment::ApplyIni(base, first.config, "the stored configuration");
+  FileMeta meta = first;
+  meta.kind = kind;
+  meta.command_line = command_line;
+  meta.shard = shard;
+  const std::string tmp = output + ".tmp-" + std::to_string(getpid());
+  try {
+    RunFileWriter w(tmp, meta, base, readers[0]->time(), expected.size(), true);
+    experiment::Trajectory traj;
+    for (long r : expected) {
+      const auto [i, k] = where.at(r);
+      if (meta.save_trajectories) readers[i]->ReadTrajectory(k, &traj);
+      w.Append(readers[i]->runs()[k], traj, readers[i]->draws(k));
+    }
+    w.Close();
+  } catch (...) {
+    ::unlink(tmp.c_str());
+    throw;
+  }
+  Publish(tmp, output, force);
+}
+
+struct SweepStore::Impl {
+  std::string output, dir;
+  FileMeta meta;
+  experiment::Config base;
+  std::vector<double> time;
+  Options options;
+  int lock_fd = -1;
+  long seq = 0;
+  std::unique_ptr<RunFileWriter> batch;
+  std::string batch_tmp, batch_final;
+  std::chrono::steady_clock::time_point opened;
+
+  void Open() {
+    ++seq;
+    batch_final = dir + "/batch-" + options.writer_id + "-" + std::to_string(getpid()) + "-" + std::to_string(seq) + ".h5";
+    batch_tmp = batch_final + ".tmp";
+    FileMeta m = meta;
+    m.kind = "batch";
+    batch = std::make_unique<RunFileWriter>(batch_tmp, m, base, time, 0, false);
+    opened = std::chrono::steady_clock::now();
+  }
+};
+
+SweepStore::SweepStore(const std::string& output, const FileMeta& meta, const experiment::Config& base,
+                       const std::vector<double>& time, const Options& options)
+    : impl_(std::make_unique<Impl>()) {
+  Impl& d = *impl_;
+  d.output = output;
+  d.dir = output + ".parts";
+  d.meta = meta;
+  d.base = base;
+  d.time = time;
+  d.options = options;
+  if (options.create) {
+    CheckOutputPath(output, options.force);
+    struct stat st {};
+    const bool existed = stat(d.dir.c_str(), &st) == 0;
+    if (!existed && ::mkdir(d.dir.c_str(), 0777) != 0 && errno != EEXIST)
+      throw FileError("cannot create '" + d.dir + "' (" + std::strerror(errno) + ")");
+    if (options.take_lock) {
+      d.lock_fd = ::open((d.dir + "/lock").c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0666);
+      if (d.lock_fd < 0 || ::flock(d.lock_fd, LOCK_EX | LOCK_NB) != 0)
+        throw FileError("another sweep is writing '" + output + "' (" + d.dir + "/lock is held)");
+    }
+    if (existed) {
+      bool has_batches = false;
+      for (const std::string& n : ListDir(d.dir)) has_batches |= IsBatch(n);
+      if (has_batches && !options.resume && !options.force)
+        throw FileError("an interrupted sweep left '" + d.dir +
+                        "': pass --resume to finish it, or --force to start over");
+      for (const std::string& n : ListDir(d.dir)) {
+        // Temporary files are batches that never closed; with --force everything goes.
+        if (EndsWith(n, ".tmp") || (options.force && !options.resume && IsBatch(n)))
+          ::unlink((d.dir + "/" + n).c_str());
+      }
+    }
+  } else {
+    struct stat st {};
+    if (stat(d.dir.c_str(), &st) != 0) throw FileError("'" + d.dir + "' does not exist");
+  }
+}
+
+SweepStore::~SweepStore() {
+  Impl& d = *impl_;
+  if (d.batch) {  // an exception is on its way: keep what is complete, drop the open batch
+    d.batch.reset();
+    ::unlink(d.batch_tmp.c_str());
+  }
+  if (d.lock_fd >= 0) ::close(d.lock_fd);
+}
+
+const std::string& SweepStore::parts_dir() const { return impl_->dir; }
+
+std::set<long> SweepStore::CompletedRuns() const {
+  const Impl& d = *impl_;
+  std::set<long> done;
+  for (const std::string& n : ListDir(d.dir)) {
+    if (!IsBatch(n)) continue;
+    const RunFileReader r(d.dir + "/" + n);
+    if (r.meta().config_hash != d.meta.config_hash || r.meta().sweep_seed != d.meta.sweep_seed)
+      throw FileError("'" + d.dir + "/" + n + "' belongs to another sweep (different configuration or seed); "
+                      "pass --force to start over");
+    for (const RunRow& row : r.runs()) done.insert(row.run);
+  }
+  return done;
+}
+
+void SweepStore::Add(const experiment::SweepRecord& rec) {
+  Impl& d = *impl_;
+  if (!d.batch) d.Open();
+  d.batch->Append(MakeRunRow(rec.run, d.meta.sweep_seed, rec.config, rec.result.summary), rec.result.traj,
+                  rec.draws.values);
+  const double age = std::chrono::duration<double>(std::chrono::steady_clock::now() - d.opened).count();
+  if (age >= d.options.checkpoint_seconds) Commit();
+}
+
+void SweepStore::Commit() {
+  Impl& d = *impl_;
+  if (!d.batch) return;
+  d.batch->Close();
+  d.batch.reset();
+  Publish(d.batch_tmp, d.batch_final, false);
+}
+
+void SweepStore::Finish(const std::string& kind, const std::vector<long>& expected, const std::string& command_line) {
+  Impl& d = *impl_;
+  Commit();
+  std::vector<std::string> inputs;
+  for (const std::string& n : ListDir(d.dir))
+    if (IsBatch(n)) inputs.push_back(d.dir + "/" + n);
+  MergeSweepFiles(inputs, d.output, kind, expected, command_line, d.options.force, d.meta.shard);
+  for (const std::string& n : ListDir(d.dir)) ::unlink((d.dir + "/" + n).c_str());
+  ::rmdir(d.dir.c_str());
+}
+
+}  // namespace atc::io
