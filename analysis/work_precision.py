@@ -7,6 +7,7 @@ side of reference_closed_loop.py (finite-difference Jacobians, as SciPy does by
 default).
 
     /usr/bin/python3 analysis/work_precision.py --atc build/bin/atc --out DIR [--quick]
+        [--extra-atc LABEL=PATH ...] [--replot DIR/work_precision.json]
 
 1. Reference z_ref = z(10 s) from atc at rtol 1e-14, atol 1e-16 (--ref-rtol), cross-
    checked against SciPy Radau at rtol 1e-12 and against atc at rtol 1e-12, atol 1e-14
@@ -202,6 +203,106 @@ def time_at(points, target):
     return float(10 ** np.interp(x, le, lt)), ""
 
 
+def _curve(points, label, key="wall_s"):
+    """(error, time) of the successful runs of one method."""
+    return [(p["error"], p[key]) for p in points
+            if p["method"] == label and p.get("status") == "ok" and p.get(key)]
+
+def speedup_table(points, atcs, methods):
+    """Print and return the speedups of atcs[0] over the fastest SciPy method."""
+    def curve(label, key="wall_s"):
+        return _curve(points, label, key)
+
+    print("\n== speedup of %s over the fastest SciPy method at equal accuracy "
+          "(log-log interpolation on each method's Pareto front)" % atcs[0][0])
+    print("   * = the curve does not reach that loose an error: its cheapest run "
+          "(more accurate) is used, an upper bound on its time")
+    head = "%-8s %12s %12s  %-7s %12s %9s %9s" % (
+        "error", "atc", "atc(proc)", "fastest", "SciPy time", "speedup", "(proc)")
+    print(head)
+    speedups = []
+    for e in TARGETS:
+        ta, fa = time_at(curve(atcs[0][0]), e)
+        tap, fap = time_at(curve(atcs[0][0], "process_wall_s"), e)
+        best = (float("nan"), None, None)
+        for m in methods:
+            tm, fm = time_at(curve(m), e)
+            if fm is not None and (not np.isfinite(best[0]) or tm < best[0]):
+                best = (tm, m, fm)
+        s = best[0] / ta if fa is not None and best[1] else float("nan")
+        sp = best[0] / tap if fap is not None and best[1] else float("nan")
+        extra = {}
+        for lab, _ in atcs[1:]:
+            tx, fx = time_at(curve(lab), e)
+            extra[lab] = dict(time_s=tx, flag=fx,
+                              speedup=best[0] / tx if fx is not None and best[1] else None)
+        speedups.append(dict(error=e, atc_s=ta, atc_flag=fa, atc_process_s=tap,
+                             fastest_scipy=best[1], scipy_s=best[0], scipy_flag=best[2],
+                             speedup=s, speedup_process=sp, other_atc=extra))
+        print("%-8.0e %11s%1s %11s%1s  %-7s %11s%1s %8.1fx %8.1fx" % (
+            e, fmt_t(ta), "*" if fa == "loose" else "", fmt_t(tap),
+            "*" if fap == "loose" else "", best[1] or "-", fmt_t(best[0]),
+            "*" if best[2] == "loose" else "", s, sp))
+    for lab, _ in atcs[1:]:
+        print("   %s: %s" % (lab, "  ".join(
+            "%.0e %s" % (r["error"], "-" if r["other_atc"][lab]["speedup"] is None
+                         else "%.1fx" % r["other_atc"][lab]["speedup"]) for r in speedups)))
+    ok = [np.isfinite(r["speedup"]) and r["speedup"] >= GOAL_SPEEDUP for r in speedups]
+    worst = min((r["speedup"] for r in speedups if np.isfinite(r["speedup"])), default=np.nan)
+    verdict = "MET" if all(ok) else "NOT MET"
+    print("target (atc >= %gx faster than SciPy's fastest at every error 1e-4..1e-9, "
+          "in-process time): %s (smallest speedup %.1fx)" % (GOAL_SPEEDUP, verdict, worst))
+    return speedups, verdict, worst
+
+
+def plot(points, atcs, methods, png):
+    def curve(label, key="wall_s"):
+        return _curve(points, label, key)
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(8.5, 7.4))
+    styles = ["-", "-.", ":"]
+    for i, (lab, _) in enumerate(atcs):
+        c = sorted(curve(lab), key=lambda p: -p[0])
+        col = "tab:blue" if i == 0 else ["tab:cyan", "tab:gray", "tab:brown"][(i - 1) % 3]
+        ax.plot([e for e, _ in c], [t for _, t in c], styles[min(i, 2)], marker="o",
+                color=col, lw=2, label="%s (CVODE BDF), in-process time" % lab)
+        if i == 0:
+            cp = sorted(curve(lab, "process_wall_s"), key=lambda p: -p[0])
+            ax.plot([e for e, _ in cp], [t for _, t in cp], "--", marker=".", color=col,
+                    lw=1, alpha=0.7, label="%s, whole process (start + HDF5)" % lab)
+            for p in points:
+                if p["method"] == lab:
+                    ax.annotate("%.0e" % p["rtol"], (p["error"], p["wall_s"]),
+                                textcoords="offset points", xytext=(4, -11), fontsize=7,
+                                color=col)
+    for m in methods:
+        c = sorted(curve(m), key=lambda p: -p[0])
+        if not c:
+            continue
+        ax.plot([e for e, _ in c], [t for _, t in c], "-", marker="s", ms=4,
+                color=COLORS.get(m, None), label="SciPy %s" % m)
+    ax.axvspan(1e-9, 1e-4, color="0.93", zorder=0)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.invert_xaxis()
+    ax.set_xlabel("error at t = 10 s:  max$_i$ |z$_i$ - z$_{ref,i}$| / max(|z$_{ref,i}$|, 1)"
+                  "   (more accurate $\\rightarrow$)")
+    ax.set_ylabel("wall time per run [s]")
+    ax.set_title("Work-precision, paper's tracking run (15 states, 10 s)\n"
+                 "atol = rtol$\\cdot$1e-2$\\cdot$scale; numbers: atc rtol; "
+                 "grey band: 1e-4 ... 1e-9")
+    ax.grid(True, which="major", alpha=0.5)
+    ax.grid(True, which="minor", alpha=0.15)
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.11), ncol=2,
+              frameon=False)
+    fig.tight_layout()
+    fig.savefig(png, dpi=150)
+    plt.close(fig)
+
+
 # ---------------------------------------------------------------------------
 # Main
 # ---------------------------------------------------------------------------
@@ -214,7 +315,7 @@ def fmt_t(t):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--atc", required=True, help="the atc binary")
+    ap.add_argument("--atc", help="the atc binary")
     ap.add_argument("--out", required=True, help="output folder")
     ap.add_argument("--quick", action="store_true",
                     help="fewer tolerances, one repeat for SciPy, no DOP853")
@@ -231,8 +332,25 @@ def main(argv=None):
     ap.add_argument("--slow", type=float, default=120.0,
                     help="a SciPy method whose last run took longer than this many seconds "
                          "is not run below rtol 1e-8")
+    ap.add_argument("--replot", metavar="JSON",
+                    help="only redraw DIR/work_precision.png and reprint the speedups from "
+                         "a work_precision.json written before (no runs)")
     a = ap.parse_args(argv)
 
+    if a.replot:
+        with open(a.replot) as fh:
+            doc = json.load(fh)
+        pts = doc["points"]
+        atcs = [(d["label"], d["path"]) for d in doc["atc"]]
+        methods = [m for m in SCIPY_METHODS if any(p["method"] == m for p in pts)]
+        speedup_table(pts, atcs, methods)
+        os.makedirs(a.out, exist_ok=True)
+        png = os.path.join(a.out, "work_precision.png")
+        plot(pts, atcs, methods, png)
+        print("wrote", png)
+        return 0
+    if not a.atc:
+        ap.error("--atc is required")
     atc = os.path.abspath(a.atc)
     if not (os.path.isfile(atc) and os.access(atc, os.X_OK)):
         ap.error("no executable atc at %s" % atc)
@@ -348,93 +466,10 @@ def main(argv=None):
     finally:
         shutil.rmtree(tmpdir, ignore_errors=True)
 
-    # ---- 4. speedups -------------------------------------------------------------
-    def curve(label, key="wall_s"):
-        return [(p["error"], p[key]) for p in points
-                if p["method"] == label and p.get("status") == "ok" and p.get(key)]
-
-    print("\n== speedup of %s over the fastest SciPy method at equal accuracy "
-          "(log-log interpolation on each method's Pareto front)" % atcs[0][0])
-    print("   * = the curve does not reach that loose an error: its cheapest run "
-          "(more accurate) is used, an upper bound on its time")
-    head = "%-8s %12s %12s  %-7s %12s %9s %9s" % (
-        "error", "atc", "atc(proc)", "fastest", "SciPy time", "speedup", "(proc)")
-    print(head)
-    speedups = []
-    for e in TARGETS:
-        ta, fa = time_at(curve(atcs[0][0]), e)
-        tap, fap = time_at(curve(atcs[0][0], "process_wall_s"), e)
-        best = (float("nan"), None, None)
-        for m in methods:
-            tm, fm = time_at(curve(m), e)
-            if fm is not None and (not np.isfinite(best[0]) or tm < best[0]):
-                best = (tm, m, fm)
-        s = best[0] / ta if fa is not None and best[1] else float("nan")
-        sp = best[0] / tap if fap is not None and best[1] else float("nan")
-        extra = {}
-        for lab, _ in atcs[1:]:
-            tx, fx = time_at(curve(lab), e)
-            extra[lab] = dict(time_s=tx, flag=fx,
-                              speedup=best[0] / tx if fx is not None and best[1] else None)
-        speedups.append(dict(error=e, atc_s=ta, atc_flag=fa, atc_process_s=tap,
-                             fastest_scipy=best[1], scipy_s=best[0], scipy_flag=best[2],
-                             speedup=s, speedup_process=sp, other_atc=extra))
-        print("%-8.0e %11s%1s %11s%1s  %-7s %11s%1s %8.1fx %8.1fx" % (
-            e, fmt_t(ta), "*" if fa == "loose" else "", fmt_t(tap),
-            "*" if fap == "loose" else "", best[1] or "-", fmt_t(best[0]),
-            "*" if best[2] == "loose" else "", s, sp))
-    for lab, _ in atcs[1:]:
-        print("   %s: %s" % (lab, "  ".join(
-            "%.0e %s" % (r["error"], "-" if r["other_atc"][lab]["speedup"] is None
-                         else "%.1fx" % r["other_atc"][lab]["speedup"]) for r in speedups)))
-    ok = [np.isfinite(r["speedup"]) and r["speedup"] >= GOAL_SPEEDUP for r in speedups]
-    worst = min((r["speedup"] for r in speedups if np.isfinite(r["speedup"])), default=np.nan)
-    verdict = "MET" if all(ok) else "NOT MET"
-    print("target (atc >= %gx faster than SciPy's fastest at every error 1e-4..1e-9, "
-          "in-process time): %s (smallest speedup %.1fx)" % (GOAL_SPEEDUP, verdict, worst))
-
-    # ---- 5. plot + json ------------------------------------------------------------
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(8.5, 6.2))
-    styles = ["-", "-.", ":"]
-    for i, (lab, _) in enumerate(atcs):
-        c = sorted(curve(lab), key=lambda p: -p[0])
-        col = "tab:blue" if i == 0 else ["tab:cyan", "tab:gray", "tab:brown"][(i - 1) % 3]
-        ax.plot([e for e, _ in c], [t for _, t in c], styles[min(i, 2)], marker="o",
-                color=col, lw=2, label="%s (CVODE BDF), in-process time" % lab)
-        if i == 0:
-            cp = sorted(curve(lab, "process_wall_s"), key=lambda p: -p[0])
-            ax.plot([e for e, _ in cp], [t for _, t in cp], "--", marker=".", color=col,
-                    lw=1, alpha=0.7, label="%s, whole process (start + HDF5)" % lab)
-            for p in points:
-                if p["method"] == lab:
-                    ax.annotate("%.0e" % p["rtol"], (p["error"], p["wall_s"]),
-                                textcoords="offset points", xytext=(4, -11), fontsize=7,
-                                color=col)
-    for m in methods:
-        c = sorted(curve(m), key=lambda p: -p[0])
-        if not c:
-            continue
-        ax.plot([e for e, _ in c], [t for _, t in c], "-", marker="s", ms=4,
-                color=COLORS.get(m, None), label="SciPy %s" % m)
-    ax.axvspan(1e-9, 1e-4, color="0.93", zorder=0)
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.invert_xaxis()
-    ax.set_xlabel("error at t = 10 s:  max$_i$ |z$_i$ - z$_{ref,i}$| / max(|z$_{ref,i}$|, 1)")
-    ax.set_ylabel("wall time per run [s]")
-    ax.set_title("Work-precision, paper's tracking run (15 states, 10 s)\n"
-                 "atol = rtol$\\cdot$1e-2$\\cdot$scale; numbers: atc rtol; "
-                 "grey band: 1e-4 ... 1e-9")
-    ax.grid(True, which="major", alpha=0.5)
-    ax.grid(True, which="minor", alpha=0.15)
-    ax.legend(fontsize=8, loc="upper left")
-    fig.tight_layout()
+    # ---- 4. speedups, plot, json ----------------------------------------------------
+    speedups, verdict, worst = speedup_table(points, atcs, methods)
     png = os.path.join(a.out, "work_precision.png")
-    fig.savefig(png, dpi=150)
-    plt.close(fig)
+    plot(points, atcs, methods, png)
 
     def clean(o):
         if isinstance(o, dict):

@@ -26,3 +26,6 @@ add_dependencies(atc_cli_test atc)
 add_test(NAME ReferenceCrossCheck.AgreesWithIndependentScipyImplementation
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cross_check_reference.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
 set_tests_properties(ReferenceCrossCheck.AgreesWithIndependentScipyImplementation PROPERTIES TIMEOUT 300)
+atc_test(sweep_test experiment/sweep_test.cc atc_experiment)
+atc_test(atc_sweep_test cli/atc_sweep_test.cc atc_io)
+add_dependencies(atc_sweep_test atc)

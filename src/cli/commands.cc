@@ -433,6 +433,15 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
   // Rank 0 checks the output, takes the lock and creates the parts folder; then the others join.
   int opened = 1;
   std::string open_error;
+  // Killed after publishing the result but before tidying up: the sweep is done.
+  int finished = root && so.resume && io::SweepStore::AlreadyFinished(a.str("output"), meta) ? 1 : 0;
+  if (mpi::Broadcast(finished)) {
+    if (!root) return mpi::Broadcast(0);
+    std::ostringstream summary;
+    const long failures = PrintSweepSummary(summary, a.str("output"));
+    if (!a.has("quiet")) std::cout << summary.str();
+    return mpi::Broadcast(failures > 0 ? kExitRunFailed : kExitOk);
+  }
   if (root) {
     try {
       store = std::make_unique<io::SweepStore>(a.str("output"), meta, base, time, so);

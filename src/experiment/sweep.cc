@@ -97,6 +97,7 @@ Config DrawRun(const Config& base, long run, Draws* draws) {
     for (size_t i = 0; i < v.size(); ++i, ++d) {
       const double x = Draw(s, base.sweep.seed, run, d);
       v[i] = s.factor ? v[i] * x : x;
+      if (Key(s.key).integer) v[i] = std::nearbyint(v[i]);
       if (draws) {
         draws->names.push_back(v.size() == 1 ? s.key : s.key + "[" + std::to_string(i) + "]");
         draws->values.push_back(v[i]);

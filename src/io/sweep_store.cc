@@ -44,7 +44,7 @@ std::vector<long> ShardRuns(long runs, int shard, int shards) {
 
 void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& output, const std::string& kind,
                      const std::vector<long>& expected, const std::string& command_line, bool force,
-                     const std::string& shard) {
+                     const std::string& shard, const std::string& tmp_name) {
   if (inputs.empty()) throw FileError("merge: no input files");
   CheckOutputPath(output, force);
   std::vector<std::unique_ptr<RunFileReader>> readers;
@@ -85,7 +85,8 @@ void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& 
   meta.kind = kind;
   meta.command_line = command_line;
   meta.shard = shard;
-  const std::string tmp = output + ".tmp-" + std::to_string(getpid());
+  const std::string tmp = tmp_name.empty() ? output + ".tmp-" + std::to_string(getpid()) : tmp_name;
+  ::unlink(tmp.c_str());
   try {
     RunFileWriter w(tmp, meta, base, readers[0]->time(), expected.size(), true);
     experiment::Trajectory traj;
@@ -212,9 +213,35 @@ void SweepStore::Finish(const std::string& kind, const std::vector<long>& expect
   std::vector<std::string> inputs;
   for (const std::string& n : ListDir(d.dir))
     if (IsBatch(n)) inputs.push_back(d.dir + "/" + n);
-  MergeSweepFiles(inputs, d.output, kind, expected, command_line, d.options.force, d.meta.shard);
+  // The merged file is written inside the parts folder, so a kill during the merge leaves
+  // nothing beside the output; the parts go only once the output is published.
+  MergeSweepFiles(inputs, d.output, kind, expected, command_line, d.options.force, d.meta.shard,
+                  d.dir + "/merged.h5.tmp");
   for (const std::string& n : ListDir(d.dir)) ::unlink((d.dir + "/" + n).c_str());
   ::rmdir(d.dir.c_str());
+}
+
+bool SweepStore::AlreadyFinished(const std::string& output, const FileMeta& meta) {
+  const std::string dir = output + ".parts";
+  struct stat st {};
+  if (stat(output.c_str(), &st) != 0 || stat(dir.c_str(), &st) != 0) return false;
+  try {
+    const RunFileReader r(output);
+    if (r.meta().config_hash != meta.config_hash || r.meta().sweep_seed != meta.sweep_seed ||
+        r.meta().shard != meta.shard)
+      return false;
+  } catch (const FileError&) {
+    return false;
+  }
+  const int fd = ::open((dir + "/lock").c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0666);
+  if (fd < 0 || ::flock(fd, LOCK_EX | LOCK_NB) != 0) {
+    if (fd >= 0) ::close(fd);
+    return false;  // a sweep is still at work there
+  }
+  for (const std::string& n : ListDir(dir)) ::unlink((dir + "/" + n).c_str());
+  ::rmdir(dir.c_str());
+  ::close(fd);
+  return true;
 }
 
 }  // namespace atc::io

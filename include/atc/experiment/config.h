@@ -107,6 +107,7 @@ struct KeySpec {
   std::string help;
   void (*set)(Config&, const std::string& key, const std::string& value);
   std::string (*get)(const Config&);
+  bool integer = false;  ///< a swept draw is rounded to the nearest integer
 };
 
 /// Every key, in section order. Section names are the part before the dot.

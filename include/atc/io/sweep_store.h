@@ -40,6 +40,10 @@ class SweepStore {
   /// parts exist and neither resume nor force is given, or they belong to another sweep.
   SweepStore(const std::string& output, const FileMeta& meta, const experiment::Config& base,
              const std::vector<double>& time, const Options& options);
+
+  /// With --resume: true if `output` is already this sweep's finished file (a sweep killed
+  /// after publishing it, before removing its parts). Removes the leftover parts then.
+  static bool AlreadyFinished(const std::string& output, const FileMeta& meta);
   ~SweepStore();
 
   const std::string& parts_dir() const;
@@ -61,9 +65,10 @@ class SweepStore {
 /// Merges run files of one sweep (shards or batches) into `output`, in run order. Checks that
 /// they belong to the same sweep (config hash and seed) and together hold each run of
 /// `expected` exactly once. Writes via a temporary name; never replaces output without force.
+/// `tmp` is the temporary name to write under (default: OUTPUT.tmp-PID).
 void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& output, const std::string& kind,
                      const std::vector<long>& expected, const std::string& command_line, bool force,
-                     const std::string& shard = "");
+                     const std::string& shard = "", const std::string& tmp = "");
 
 /// Runs of a sweep of `runs` runs that shard I of K holds: those with index % K == I.
 std::vector<long> ShardRuns(long runs, int shard, int shards);

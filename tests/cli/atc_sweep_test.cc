@@ -1,0 +1,293 @@
+// End-to-end tests of `atc sweep`, `atc merge` and `atc run --from`: determinism over threads,
+// MPI ranks, shards and resumption; crash safety under SIGKILL and SIGINT; failure statuses.
+#include <signal.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <fstream>
+#include <sstream>
+#include <thread>
+#include <array>
+#include <random>
+
+#include <gtest/gtest.h>
+
+#include "atc/io/hdf5_file.h"
+
+namespace {
+
+const std::string kAtc = ATC_BINARY;
+// A short Monte Carlo over both initial estimates: 24 runs of 2 s at 50 Hz, two of which diverge.
+const std::string kSweep =
+    " --runs 24 --solver.t_final=2 --output.rate_hz=50 --sweep.seed=2020"
+    " '--sweep.initial.theta_d_hat=factor uniform 0.2 1.8' '--sweep.initial.theta_k_hat=factor uniform 0.2 1.8'";
+
+int Shell(const std::string& cmd) {
+  const int status = std::system(cmd.c_str());
+  return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+}
+
+bool Exists(const std::string& p) {
+  struct stat st {};
+  return stat(p.c_str(), &st) == 0;
+}
+
+bool SameValues(const std::vector<double>& a, const std::vector<double>& b) {
+  if (a.size() != b.size()) return false;
+  for (size_t i = 0; i < a.size(); ++i)
+    if (!(a[i] == b[i] || (std::isnan(a[i]) && std::isnan(b[i])))) return false;
+  return true;
+}
+
+/// Same data bit for bit: every trajectory, every draw, every /runs field but the wall time.
+void ExpectSameData(const std::string& a_path, const std::string& b_path) {
+  const atc::io::RunFile a = atc::io::ReadRunFile(a_path), b = atc::io::ReadRunFile(b_path);
+  ASSERT_EQ(a.runs.size(), b.runs.size()) << a_path << " vs " << b_path;
+  EXPECT_EQ(a.time, b.time);
+  EXPECT_EQ(a.meta.config_hash, b.meta.config_hash);
+  ASSERT_EQ(a.trajectories.size(), b.trajectories.size());
+  for (const auto& [name, d] : a.trajectories) {
+    EXPECT_EQ(d.shape, b.trajectories.at(name).shape) << name;
+    EXPECT_TRUE(SameValues(d.data, b.trajectories.at(name).data)) << name << ": " << a_path << " vs " << b_path;
+  }
+  for (size_t r = 0; r < a.runs.size(); ++r) {
+    atc::io::RunRow x = a.runs[r], y = b.runs[r];
+    x.wall_time_s = y.wall_time_s = 0.0;
+    EXPECT_EQ(std::memcmp(&x, &y, sizeof(x)), 0) << "row " << r << " of " << a_path << " vs " << b_path;
+    EXPECT_EQ(a.draws[r], b.draws[r]) << "draws of row " << r;
+  }
+}
+
+class AtcSweepTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    char tmpl[] = "/tmp/atc_sweep_test_XXXXXX";
+    ASSERT_NE(mkdtemp(tmpl), nullptr);
+    dir_ = tmpl;
+  }
+  void TearDown() override { std::system(("rm -rf '" + dir_ + "'").c_str()); }
+  std::string Path(const std::string& n) const { return dir_ + "/" + n; }
+  int Atc(const std::string& args) const {
+    return Shell(kAtc + " " + args + " >>'" + dir_ + "/log' 2>&1 </dev/null");
+  }
+  std::string Log() const {
+    std::ifstream in(dir_ + "/log");
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+  }
+  /// The uninterrupted reference sweep.
+  std::string Reference() {
+    const std::string ref = Path("ref.h5");
+    if (!Exists(ref)) {
+      EXPECT_EQ(Atc("sweep -q --threads 1 -o " + ref + kSweep), 3) << Log();
+    }
+    return ref;
+  }
+  std::string dir_;
+};
+
+TEST_F(AtcSweepTest, SameResultsOnOneAndTwoThreads) {
+  const std::string ref = Reference();
+  ASSERT_EQ(Atc("sweep -q --threads 2 -o " + Path("t2.h5") + kSweep), 3) << Log();
+  ExpectSameData(ref, Path("t2.h5"));
+  const atc::io::RunFile f = atc::io::ReadRunFile(ref);
+  EXPECT_EQ(f.meta.sweep_runs, 24);
+  EXPECT_EQ(f.meta.draw_names.size(), 9u);
+  EXPECT_EQ(f.trajectories.at("theta_k_hat").shape, (std::vector<size_t>{24, 101, 4}));
+  for (size_t r = 0; r < f.runs.size(); ++r) EXPECT_EQ(f.runs[r].run, static_cast<int64_t>(r));
+}
+
+TEST_F(AtcSweepTest, SameResultsOnOneAndThreeMpiRanks) {
+  if (Shell("command -v mpirun >/dev/null") != 0) GTEST_SKIP() << "mpirun is not installed";
+  const std::string ref = Reference();
+  const std::string mpirun = "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 mpirun --oversubscribe ";
+  for (int n : {1, 3}) {
+    const std::string out = Path("mpi" + std::to_string(n) + ".h5");
+    Shell(mpirun + "-n " + std::to_string(n) + " " + kAtc + " sweep -q -o " + out + kSweep + " >>'" + dir_ +
+          "/log' 2>&1 </dev/null");
+    ASSERT_TRUE(Exists(out)) << Log();
+    ExpectSameData(ref, out);
+  }
+}
+
+TEST_F(AtcSweepTest, ReplayOfOneRunEqualsItsRow) {
+  const std::string ref = Reference();
+  const atc::io::RunFile f = atc::io::ReadRunFile(ref);
+  for (int k : {0, 7, 23}) {
+    const std::string one = Path("one" + std::to_string(k) + ".h5");
+    Atc("run -q --from " + ref + " --run " + std::to_string(k) + " -o " + one);
+    const atc::io::RunFile g = atc::io::ReadRunFile(one);
+    for (const auto& [name, d] : f.trajectories) {
+      const size_t per_run = d.data.size() / 24;
+      const std::vector<double> row(d.data.begin() + k * per_run, d.data.begin() + (k + 1) * per_run);
+      EXPECT_TRUE(SameValues(row, g.trajectories.at(name).data)) << name << " of run " << k;
+    }
+    EXPECT_STREQ(g.runs[0].status, f.runs[k].status);
+    EXPECT_EQ(g.runs[0].steps, f.runs[k].steps);
+  }
+  EXPECT_EQ(Atc("run -q --from " + ref + " --run 24 -o " + Path("none.h5")), 2);
+  EXPECT_EQ(Atc("run -q --from " + ref + " --run 1 --controller.kp=2 -o " + Path("none.h5")), 2);
+  EXPECT_FALSE(Exists(Path("none.h5")));
+}
+
+/// Starts a sweep, sends `sig` after `delay`, and returns its exit code.
+int Interrupt(const std::string& cmd, int sig, std::chrono::milliseconds delay) {
+  const pid_t pid = fork();
+  if (pid == 0) {
+    execl("/bin/sh", "sh", "-c", ("exec " + cmd).c_str(), static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  std::this_thread::sleep_for(delay);
+  kill(pid, sig);
+  int status = 0;
+  waitpid(pid, &status, 0);
+  return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+}
+
+/// kill -9, SIGINT and SIGTERM at 12 random moments of one sweep (a fixed-seed generator picks
+/// the signal and the delay): after each, what is on disk reads, and the last --resume ends with
+/// the same data as an uninterrupted sweep.
+TEST_F(AtcSweepTest, RepeatedlyKilledSweepResumesToTheSameData) {
+  const std::string sweep = " --runs 200 --solver.t_final=3 --output.rate_hz=20 --sweep.seed=5"
+                            " '--sweep.initial.theta_k_hat=factor uniform 0.5 1.5'";
+  const std::string ref = Path("kill_ref.h5");
+  ASSERT_EQ(Atc("sweep -q --threads 2 -o " + ref + sweep), 0) << Log();
+  const std::string out = Path("killed.h5");
+  std::mt19937 rng(1234);
+  int kills = 0, clean_stops = 0;
+  for (int round = 0; round < 12; ++round) {
+    const int sig = std::array<int, 3>{SIGKILL, SIGINT, SIGTERM}[rng() % 3];
+    const auto delay = std::chrono::milliseconds(30 + rng() % 120);
+    const std::string cmd = kAtc + " sweep -q --threads 2 --checkpoint-seconds 0.05 --resume -o " + out + sweep +
+                            " >>'" + dir_ + "/log' 2>&1 </dev/null";
+    const int code = Interrupt(cmd, sig, delay);
+    if (code == 0) break;  // it finished (or got as far as publishing its file) before the signal
+    if (sig == SIGKILL) {
+      EXPECT_EQ(code, 128 + SIGKILL);
+      ++kills;
+    } else {
+      EXPECT_EQ(code, 1) << Log();  // stopped cleanly, resumable
+      ++clean_stops;
+    }
+    if (Exists(out)) break;  // killed after publishing the output, before removing its parts
+    EXPECT_EQ(Shell("for f in '" + out + ".parts'/batch-*.h5; do [ -e \"$f\" ] || continue; h5ls \"$f\"/runs >/dev/null || exit 1; done"), 0)
+        << "round " << round;
+  }
+  std::printf("[ measured ] interruptions: %d kill -9, %d SIGINT/SIGTERM\n", kills, clean_stops);
+  EXPECT_GE(kills + clean_stops, 10);
+  if (Exists(out + ".parts")) {
+    if (!Exists(out)) {
+      EXPECT_EQ(Atc("sweep -q -o " + out + sweep), 2) << "an interrupted sweep needs --resume";
+    }
+    EXPECT_EQ(Atc("sweep -q --resume -o " + out + sweep), 0) << Log();
+  }
+  EXPECT_FALSE(Exists(out + ".parts"));
+  ExpectSameData(ref, out);
+}
+
+TEST_F(AtcSweepTest, InterruptedSweepStopsCleanlyAndResumes) {
+  const std::string ref = Reference();
+  for (int sig : {SIGINT, SIGTERM}) {
+    const std::string out = Path("int" + std::to_string(sig) + ".h5");
+    const std::string cmd = kAtc + " sweep -q --threads 1 -o " + out + kSweep + " >>'" + dir_ + "/log' 2>&1 </dev/null";
+    const int code = Interrupt(cmd, sig, std::chrono::milliseconds(100));
+    if (code == 3) continue;  // finished first
+    EXPECT_EQ(code, 1) << Log();
+    EXPECT_NE(Log().find("--resume"), std::string::npos);
+    EXPECT_EQ(Atc("sweep -q --resume -o " + out + kSweep), 3) << Log();
+    ExpectSameData(ref, out);
+  }
+}
+
+TEST_F(AtcSweepTest, ASecondSweepOnTheSameOutputRefuses) {
+  const std::string out = Path("busy.h5");
+  const std::string slow = " --runs 40 --solver.t_final=10 --output.rate_hz=10 '--sweep.controller.kp=uniform 0.9 1.1'";
+  const pid_t pid = fork();
+  if (pid == 0) {
+    execl("/bin/sh", "sh", "-c", ("exec " + kAtc + " sweep -q --threads 1 -o " + out + slow + " >/dev/null 2>&1").c_str(),
+          static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  for (int i = 0; i < 100 && !Exists(out + ".parts/lock"); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  EXPECT_EQ(Atc("sweep -q --resume -o " + out + slow), 2);
+  EXPECT_NE(Log().find("another sweep is writing"), std::string::npos) << Log();
+  int status = 0;
+  waitpid(pid, &status, 0);
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 0);  // the first one is unharmed
+  EXPECT_EQ(atc::io::ReadRunFile(out).runs.size(), 40u);
+}
+
+TEST_F(AtcSweepTest, ThreeShardsMergeToTheUnshardedSweep) {
+  const std::string ref = Reference();
+  std::string shards;
+  for (int i = 0; i < 3; ++i) {
+    const std::string s = Path("shard" + std::to_string(i) + ".h5");
+    Atc("sweep -q --shard " + std::to_string(i) + "/3 -o " + s + kSweep);
+    ASSERT_TRUE(Exists(s)) << Log();
+    EXPECT_EQ(atc::io::ReadRunFile(s).meta.shard, std::to_string(i) + "/3");
+    shards += " " + s;
+  }
+  EXPECT_EQ(Atc("merge -q " + Path("merged.h5") + shards), 3) << Log();
+  ExpectSameData(ref, Path("merged.h5"));
+  // Missing, overlapping and foreign shards are refused, and nothing is written.
+  EXPECT_EQ(Atc("merge -q " + Path("bad.h5") + " " + Path("shard0.h5") + " " + Path("shard1.h5")), 2);
+  EXPECT_EQ(Atc("merge -q " + Path("bad.h5") + shards + " " + Path("shard1.h5")), 2);
+  Atc("sweep -q --shard 2/3 -o " + Path("foreign.h5") + kSweep + " --sweep.seed=9");
+  EXPECT_EQ(Atc("merge -q " + Path("bad.h5") + " " + Path("shard0.h5") + " " + Path("shard1.h5") + " " +
+                Path("foreign.h5")),
+            2);
+  EXPECT_NE(Log().find("another sweep"), std::string::npos);
+  EXPECT_FALSE(Exists(Path("bad.h5")));
+}
+
+TEST_F(AtcSweepTest, ForcedFailuresGetTheirStatusesAndTheSweepCompletes) {
+  struct Case {
+    std::string args, status;
+  };
+  const std::vector<Case> cases = {
+      {"'--sweep.solver.max_steps=uniform 100 300'", "CV_TOO_MUCH_WORK"},
+      {"'--sweep.controller.kp=uniform 100 200' --allow-unstable-gains", "diverged"},
+      {"'--sweep.trajectory.omega=uniform 3.999 4.001'"
+       " '--initial.theta_d_hat=4.00939737271433 1.2705026394589243 1.2413282344942416 1.7358727963023646 0.999468328420663'"
+       " '--initial.theta_k_hat=682.1978801036171 250.52405815654228 890.5751209761698 847.9736275236658'",
+       "singular_jacobian_estimate"},
+      {"'--sweep.controller.kp=uniform 100 200'", "invalid_config"},
+  };
+  int i = 0;
+  for (const Case& c : cases) {
+    const std::string out = Path("fail" + std::to_string(i++) + ".h5");
+    EXPECT_EQ(Atc("sweep -q --runs 3 --solver.t_final=2 --output.rate_hz=10 -o " + out + " " + c.args), 3) << Log();
+    const atc::io::RunFile f = atc::io::ReadRunFile(out);
+    ASSERT_EQ(f.runs.size(), 3u);
+    for (const auto& row : f.runs) EXPECT_EQ(std::string(row.status), c.status) << c.args;
+  }
+}
+
+TEST_F(AtcSweepTest, SummaryModeKeepsOnlyTheRunsTable) {
+  ASSERT_EQ(Atc("sweep -q --output.save=summary -o " + Path("s.h5") + kSweep), 3) << Log();
+  const atc::io::RunFile f = atc::io::ReadRunFile(Path("s.h5"));
+  EXPECT_TRUE(f.trajectories.empty());
+  EXPECT_EQ(f.runs.size(), 24u);
+  const atc::io::RunFile ref = atc::io::ReadRunFile(Reference());
+  for (size_t r = 0; r < 24; ++r) EXPECT_EQ(f.runs[r].final_e_x, ref.runs[r].final_e_x);
+}
+
+TEST_F(AtcSweepTest, BadSweepArgumentsExitTwoAndWriteNothing) {
+  for (const std::string args : {"--threads 0", "--shard 3/2", "--shard 1", "--runs 0", "--runs -5", "--seed x",
+                                 "--checkpoint-seconds 0", "'--sweep.controller.kp=uniform 2 1'",
+                                 "'--sweep.solver.method=uniform 0 1'"}) {
+    EXPECT_EQ(Atc("sweep -q -o " + Path("bad.h5") + kSweep + " " + args), 2) << args;
+    EXPECT_FALSE(Exists(Path("bad.h5"))) << args;
+    EXPECT_FALSE(Exists(Path("bad.h5.parts"))) << args;
+  }
+  EXPECT_EQ(Atc("sweep -q -o " + Path("bad.h5")), 2);  // no [sweep] runs
+}
+
+}  // namespace
