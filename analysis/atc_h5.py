@@ -16,6 +16,9 @@ Usage:
     run = atc_h5.open_run("out.h5", run=0)
     run.time, run["x"], run.theta_d, run.status, run.t_end, run.info, run.attrs
 
+    f = atc_h5.open_file("sweep.h5", trajectories=("x", "x_d"))
+    f.runs, f.status, f.n_runs, f.data["x"] (R, N, 2), f.has_trajectories
+
 Every problem with the file (missing, unreadable, not an atc file, missing or
 malformed dataset, run index out of range) raises AtcFileError with a
 one-line message.
@@ -26,7 +29,8 @@ import os
 import h5py
 import numpy as np
 
-__all__ = ["AtcFileError", "AtcRun", "open_run", "TRAJECTORY_WIDTHS"]
+__all__ = ["AtcFileError", "AtcRun", "open_run", "AtcFile", "open_file",
+           "TRAJECTORY_WIDTHS"]
 
 # Known trajectory datasets and their trailing width (None = shape (R, N)).
 TRAJECTORY_WIDTHS = {
@@ -204,3 +208,134 @@ def _read(f, fname, run):
 
     return AtcRun(fname, run, n_runs, time, data, theta_d, theta_k,
                   info, attrs, config)
+
+
+class AtcFile:
+    """All runs of an atc file: /runs plus selected trajectories (R, N, ...).
+
+    Attributes:
+        path         file name
+        attrs        dict: root attributes (strings decoded)
+        time         (N,) float64
+        theta_d      (5,) true dynamic parameters
+        theta_k      (4,) true kinematic parameters
+        runs         numpy structured array: /runs as stored (bytes undecoded)
+        n_runs       R
+        status       list of R str: /runs status, decoded
+        draw_names   list of str or None: /sweep/draw_names
+        draws        (R, D) float64 or None: /sweep/draws
+        config       str or None: the /config text
+        has_trajectories  True if the group /trajectories exists
+        trajectory_names  names of all datasets in /trajectories
+        data         dict name -> float64 array (R, N, k) or (R, N), only for
+                     the names asked for that exist in the file
+    """
+
+    def __init__(self, **kw):
+        self.__dict__.update(kw)
+
+    def field(self, name):
+        """A /runs field as an array (byte strings decoded to str)."""
+        try:
+            col = self.runs[name]
+        except (ValueError, KeyError):
+            raise AtcFileError(
+                f"{self.path}: /runs has no field {name!r}") from None
+        if col.dtype.kind in "SO":
+            return np.array([_plain(v) for v in col], dtype=object)
+        return col
+
+    def missing(self, *names):
+        """The names among `names` that are not trajectory datasets."""
+        return [n for n in names if n not in self.trajectory_names]
+
+    def __repr__(self):
+        return (f"AtcFile({self.path!r}, runs={self.n_runs}, "
+                f"N={self.time.size}, loaded={sorted(self.data)})")
+
+
+def open_file(path, trajectories=()):
+    """Load /runs and the trajectory datasets named in `trajectories` (all
+    runs) of the atc file `path`; names absent from the file are skipped
+    (see AtcFile.missing).  Raises AtcFileError with a one-line message."""
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise AtcFileError(f"{path}: no such file")
+    if not os.path.isfile(path):
+        raise AtcFileError(f"{path}: not a regular file")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise AtcFileError(f"{path}: cannot read as HDF5 ({exc})") from None
+    try:
+        with f:
+            return _read_all(f, path, tuple(trajectories))
+    except AtcFileError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError) as exc:
+        raise AtcFileError(f"{path}: read error ({exc})") from None
+
+
+def _read_all(f, fname, names):
+    attrs = {k: _plain(v) for k, v in f.attrs.items()}
+    schema = attrs.get("schema")
+    if not isinstance(schema, str) or not schema.startswith("atc."):
+        raise AtcFileError(f"{fname}: not an atc run file "
+                           f"(root attribute schema = {schema!r})")
+
+    time = _float_vector(f, "/time", fname)
+    n = time.size
+    theta_d = _float_vector(f, "/parameters/theta_d", fname)
+    theta_k = _float_vector(f, "/parameters/theta_k", fname)
+
+    runs_ds = _dataset(f, "/runs", fname)
+    if runs_ds.dtype.names is None or runs_ds.ndim != 1:
+        raise AtcFileError(f"{fname}: /runs is not a 1-D compound dataset")
+    runs = runs_ds[()]
+    n_runs = runs.shape[0]
+    if "status" in runs.dtype.names:
+        status = [str(_plain(v)) for v in runs["status"]]
+    else:
+        status = ["unknown"] * n_runs
+
+    draw_names = draws = None
+    if isinstance(f.get("/sweep/draws"), h5py.Dataset):
+        draws = np.asarray(f["/sweep/draws"][()], dtype=np.float64)
+        if isinstance(f.get("/sweep/draw_names"), h5py.Dataset):
+            draw_names = [str(_plain(v)) for v in f["/sweep/draw_names"][()]]
+
+    group = f.get("/trajectories")
+    has_traj = isinstance(group, h5py.Group)
+    traj_names = []
+    data = {}
+    if has_traj:
+        traj_names = [k for k, v in group.items()
+                      if isinstance(v, h5py.Dataset)]
+        for name in names:
+            if name not in traj_names:
+                continue
+            ds = group[name]
+            where = f"/trajectories/{name}"
+            width = TRAJECTORY_WIDTHS.get(name, "any")
+            if width == "any":
+                ok = ds.ndim >= 2 and ds.shape[:2] == (n_runs, n)
+                want = f"({n_runs}, {n}, ...)"
+            else:
+                want = (n_runs, n) if width is None else (n_runs, n, width)
+                ok = ds.shape == want
+            if not ok:
+                raise AtcFileError(f"{fname}: {where} has shape {ds.shape}, "
+                                   f"expected {want}")
+            data[name] = np.asarray(ds[()], dtype=np.float64)
+
+    config = None
+    if isinstance(f.get("/config"), h5py.Dataset):
+        config = _plain(f["/config"][()])
+        if not isinstance(config, str):
+            config = str(config)
+
+    return AtcFile(path=fname, attrs=attrs, time=time, theta_d=theta_d,
+                   theta_k=theta_k, runs=runs, n_runs=n_runs, status=status,
+                   draw_names=draw_names, draws=draws, config=config,
+                   has_trajectories=has_traj, trajectory_names=traj_names,
+                   data=data)

@@ -222,6 +222,7 @@ std::vector<KeySpec> BuildKeys() {
                 c.output.save_trajectories = v == "full";
               },
               [](const Config& c) { return std::string(c.output.save_trajectories ? "full" : "summary"); }},
+      ATC_SCALAR("output.converged_px", output.converged_px, "px", "convergence time: first t after which |x - x_d| stays below this"),
       KeySpec{"sweep.runs", "", "number of runs of `atc sweep` (0: not a sweep)",
               [](Config& c, const std::string& key, const std::string& v) { c.sweep.runs = ParseInteger(key, v); },
               [](const Config& c) { return std::to_string(c.sweep.runs); }},
@@ -374,6 +375,7 @@ void Validate(const Config& c) {
           Get(c, "solver.det_threshold"), "must be in [0, 1)");
   positive("solver.qdot_max", s.qdot_max);
   positive("output.rate_hz", c.output.rate_hz);
+  positive("output.converged_px", c.output.converged_px);
   const double samples = std::floor(s.t_final * c.output.rate_hz + 1e-9) + 1.0;
   Require(samples >= 2.0, "output.rate_hz", Get(c, "output.rate_hz"), "must give at least 2 samples over solver.t_final");
   Require(samples <= 1e7, "output.rate_hz", Get(c, "output.rate_hz"),

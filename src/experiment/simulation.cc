@@ -6,6 +6,8 @@
 #include <limits>
 #include <optional>
 
+#include <Eigen/Eigenvalues>
+
 #include "atc/lyapunov/lyapunov.h"
 
 namespace atc::experiment {
@@ -28,6 +30,59 @@ void Trajectory::Resize(int n) {
   theta_d_hat.assign(5 * N, kNaN);
   theta_k_hat.assign(4 * N, kNaN);
   for (auto* v : {&V, &Vdot, &det_J_hat}) v->assign(N, kNaN);
+}
+
+void CalcFiguresOfMerit(const Config& cfg, const std::vector<double>& time, const Trajectory& tr, int reached,
+                        RunSummary* out) {
+  RunSummary& sum = *out;
+  const camera::FixedCamera cam(cfg.camera, cfg.robot.l1, cfg.robot.l2);
+  const Eigen::Matrix<double, 5, 1> theta_d = model::DynamicParameters(cfg.robot);
+  const double det0 = std::fabs(camera::JacobianDeterminant<double>(cfg.initial.q, cam.theta_k()));
+  auto vec = [&](const std::vector<double>& v, int n, int k) {
+    return Eigen::Map<const Eigen::VectorXd>(v.data() + static_cast<size_t>(k) * n, n);
+  };
+  const int last = std::max(reached, 1) - 1;
+  sum.final_e_x = (vec(tr.x_hat, 2, last) - vec(tr.x_d, 2, last)).norm();
+  sum.final_position_error = (vec(tr.x, 2, last) - vec(tr.x_d, 2, last)).norm();
+  sum.final_x_tilde = (vec(tr.x, 2, last) - vec(tr.x_hat, 2, last)).norm();
+  sum.final_e_v = (vec(tr.x_hat_dot, 2, last) - vec(tr.x_d_dot, 2, last)).norm();
+  sum.final_theta_k_rel_error = (vec(tr.theta_k_hat, 4, last) - cam.theta_k()).norm() / cam.theta_k().norm();
+  sum.final_theta_d_rel_error = (vec(tr.theta_d_hat, 5, last) - theta_d).norm() / theta_d.norm();
+  sum.V0 = tr.V[0];
+  sum.V_end = tr.V[last];
+  sum.max_V_increase = 0.0;
+  sum.max_Vdot = -std::numeric_limits<double>::infinity();
+  sum.peak_tau = 0.0;
+  sum.min_det_ratio = std::numeric_limits<double>::infinity();
+  sum.control_effort = 0.0;
+  sum.convergence_time = 0.0;
+  Eigen::Matrix4d gram = Eigen::Matrix4d::Zero();
+  Eigen::Matrix4d prev = Eigen::Matrix4d::Zero();
+  double prev_tau2 = 0.0;
+  for (int k = 0; k <= last; ++k) {
+    const double tau2 = vec(tr.tau, 2, k).squaredNorm();
+    const Eigen::Vector2d q = vec(tr.q, 2, k), qd = vec(tr.qdot, 2, k);
+    const Eigen::Matrix<double, 2, 4> Yk = camera::KinematicRegressorMatrix<double>(q, qd);
+    const Eigen::Matrix4d YtY = Yk.transpose() * Yk;
+    if (k > 0) {
+      const double h = time[k] - time[k - 1];
+      sum.max_V_increase = std::max(sum.max_V_increase, tr.V[k] - tr.V[k - 1]);
+      sum.control_effort += 0.5 * h * (tau2 + prev_tau2);  // trapezoid
+      gram += 0.5 * h * (YtY + prev);
+    }
+    prev = YtY;
+    prev_tau2 = tau2;
+    sum.max_Vdot = std::max(sum.max_Vdot, tr.Vdot[k]);
+    sum.peak_tau = std::max(sum.peak_tau, vec(tr.tau, 2, k).cwiseAbs().maxCoeff());
+    sum.min_det_ratio = std::min(sum.min_det_ratio, std::fabs(tr.det_J_hat[k]) / det0);
+    if ((vec(tr.x, 2, k) - vec(tr.x_d, 2, k)).norm() >= cfg.output.converged_px)
+      sum.convergence_time = k < last ? time[k + 1] : std::numeric_limits<double>::infinity();
+  }
+  // A run that stopped early has not converged, whatever its last samples say.
+  if (reached < static_cast<int>(time.size())) sum.convergence_time = std::numeric_limits<double>::infinity();
+  const double T = time[last] - time[0];
+  sum.pe_index =
+      T > 0 ? Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d>(gram, Eigen::EigenvaluesOnly).eigenvalues()(0) / T : 0.0;
 }
 
 closed_loop::ClosedLoop MakeClosedLoop(const Config& cfg) {
@@ -113,7 +168,6 @@ void Simulator::Run(const Config& cfg, RunResult& out) {
 
   const camera::FixedCamera& cam = loop.camera();
   const control::Gains& gains = loop.controller().gains();
-  const double det0 = std::fabs(camera::JacobianDeterminant<double>(cfg.initial.q, cam.theta_k()));
   Trajectory& tr = out.traj;
 
   // Everything stored at sample k is derived from the solver's state there.
@@ -172,29 +226,7 @@ void Simulator::Run(const Config& cfg, RunResult& out) {
   out.samples_reached = reached;
   sum.stats = integrator_->stats();
 
-  // Figures of merit over the stored samples.
-  const int last = reached - 1;
-  auto vec = [&](const std::vector<double>& v, int n, int k) {
-    return Eigen::Map<const Eigen::VectorXd>(v.data() + static_cast<size_t>(k) * n, n);
-  };
-  sum.final_e_x = (vec(tr.x_hat, 2, last) - vec(tr.x_d, 2, last)).norm();
-  sum.final_position_error = (vec(tr.x, 2, last) - vec(tr.x_d, 2, last)).norm();
-  sum.final_x_tilde = (vec(tr.x, 2, last) - vec(tr.x_hat, 2, last)).norm();
-  sum.final_theta_k_rel_error = (vec(tr.theta_k_hat, 4, last) - cam.theta_k()).norm() / cam.theta_k().norm();
-  sum.final_theta_d_rel_error =
-      (vec(tr.theta_d_hat, 5, last) - loop.arm().theta_d()).norm() / loop.arm().theta_d().norm();
-  sum.V0 = tr.V[0];
-  sum.V_end = tr.V[last];
-  sum.max_V_increase = 0.0;
-  sum.max_Vdot = -std::numeric_limits<double>::infinity();
-  sum.peak_tau = 0.0;
-  sum.min_det_ratio = std::numeric_limits<double>::infinity();
-  for (int k = 0; k <= last; ++k) {
-    if (k > 0) sum.max_V_increase = std::max(sum.max_V_increase, tr.V[k] - tr.V[k - 1]);
-    sum.max_Vdot = std::max(sum.max_Vdot, tr.Vdot[k]);
-    sum.peak_tau = std::max(sum.peak_tau, vec(tr.tau, 2, k).cwiseAbs().maxCoeff());
-    sum.min_det_ratio = std::min(sum.min_det_ratio, std::fabs(tr.det_J_hat[k]) / det0);
-  }
+  CalcFiguresOfMerit(cfg, out.time, tr, reached, &sum);
   sum.wall_time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }
 

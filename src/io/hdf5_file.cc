@@ -149,6 +149,10 @@ Handle RunRowType() {
   ATC_FIELD(max_Vdot, H5T_NATIVE_DOUBLE);
   ATC_FIELD(peak_tau, H5T_NATIVE_DOUBLE);
   ATC_FIELD(min_det_ratio, H5T_NATIVE_DOUBLE);
+  ATC_FIELD(convergence_time, H5T_NATIVE_DOUBLE);
+  ATC_FIELD(final_e_v, H5T_NATIVE_DOUBLE);
+  ATC_FIELD(pe_index, H5T_NATIVE_DOUBLE);
+  ATC_FIELD(control_effort, H5T_NATIVE_DOUBLE);
 #undef ATC_FIELD
   return t;
 }
@@ -174,6 +178,15 @@ void CopyString(char* dst, size_t n, const std::string& src) {
 }
 
 bool Exists(hid_t loc, const char* path) { return H5Lexists(loc, path, H5P_DEFAULT) > 0; }
+
+/// Dataset access without a chunk cache. Every chunk here is one run's row, read or written
+/// whole exactly once, so caching gains nothing; HDF5's default (1 MiB per open dataset) would
+/// otherwise grow with the number of files a merge keeps open.
+Handle NoChunkCache() {
+  Handle dapl(H5Pcreate(H5P_DATASET_ACCESS), H5Pclose, "H5Pcreate");
+  Check(H5Pset_chunk_cache(dapl.get(), 0, 0, 1.0), "H5Pset_chunk_cache");
+  return dapl;
+}
 
 std::string ReadStringValue(hid_t obj, bool attribute) {
   Handle type(attribute ? H5Aget_type(obj) : H5Dget_type(obj), H5Tclose, "reading a type");
@@ -307,7 +320,8 @@ struct RunFileWriter::Impl {
       const double nan = std::numeric_limits<double>::quiet_NaN();
       Check(H5Pset_fill_value(dcpl.get(), H5T_NATIVE_DOUBLE, &nan), "H5Pset_fill_value");
     }
-    return Handle(H5Dcreate2(loc, name, type, space.get(), H5P_DEFAULT, dcpl.get(), H5P_DEFAULT), H5Dclose,
+    Handle dapl = NoChunkCache();
+    return Handle(H5Dcreate2(loc, name, type, space.get(), H5P_DEFAULT, dcpl.get(), dapl.get()), H5Dclose,
                   std::string("creating ") + name);
   }
 
@@ -455,6 +469,10 @@ RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::Config& cfg, con
   r.max_Vdot = s.max_Vdot;
   r.peak_tau = s.peak_tau;
   r.min_det_ratio = s.min_det_ratio;
+  r.convergence_time = s.convergence_time;
+  r.final_e_v = s.final_e_v;
+  r.pe_index = s.pe_index;
+  r.control_effort = s.control_effort;
   return r;
 }
 
@@ -583,7 +601,8 @@ RunFileReader::RunFileReader(const std::string& path) : impl_(std::make_unique<I
       for (const TrajectoryField& fl : TrajectoryFields()) {
         const std::string name = std::string("trajectories/") + fl.name;
         if (!Exists(f, name.c_str())) throw FileError("missing dataset '" + name + "'");
-        Handle h(H5Dopen2(f, name.c_str(), H5P_DEFAULT), H5Dclose, "opening " + name);
+        Handle dapl = NoChunkCache();
+        Handle h(H5Dopen2(f, name.c_str(), dapl.get()), H5Dclose, "opening " + name);
         const std::vector<hsize_t> dims = Dims(h.get());
         const size_t rank = fl.k > 0 ? 3 : 2;
         if (dims.size() != rank || dims[0] != R || dims[1] != d.time.size() ||

@@ -65,6 +65,7 @@ struct SolverConfig {
 struct OutputConfig {
   double rate_hz = 1000.0;  ///< stored samples per second
   bool save_trajectories = true;  ///< `save = full`; false is `save = summary` (only /runs)
+  double converged_px = 1.0;      ///< |x - x_d| below which a run counts as converged
 };
 
 /// How one swept key is drawn, per element, independently:

@@ -54,6 +54,10 @@ struct RunSummary {
   double max_Vdot = 0.0;        ///< max_k V'(t_k) (<= 0 when (26) holds)
   double peak_tau = 0.0;        ///< max_k |tau|_inf (N m)
   double min_det_ratio = 0.0;   ///< min_k |det J^| / |det J(q(0))|
+  double convergence_time = 0.0;  ///< first t after which |x - x_d| < output.converged_px (inf: never)
+  double final_e_v = 0.0;       ///< |x^' - x_d'| (px/s)
+  double pe_index = 0.0;        ///< lambda_min(int Y_k^T Y_k dt) / T: persistency of excitation
+  double control_effort = 0.0;  ///< int |tau|^2 dt (N^2 m^2 s)
   bool ok() const { return status == status::kOk; }
 };
 
@@ -63,6 +67,11 @@ struct RunResult {
   RunSummary summary;
   int samples_reached = 0;   ///< samples before the stop
 };
+
+/// The figures of merit of a stored trajectory (its first `reached` samples) for configuration
+/// cfg: everything in RunSummary after `wall_time_s`. Used by the simulator and by analysis.
+void CalcFiguresOfMerit(const Config& cfg, const std::vector<double>& time, const Trajectory& traj, int reached,
+                        RunSummary* summary);
 
 /// The closed loop a configuration describes.
 closed_loop::ClosedLoop MakeClosedLoop(const Config& cfg);

@@ -1,0 +1,679 @@
+#!/usr/bin/python3
+"""Figures and a markdown summary for one atc HDF5 file (a run or a sweep).
+
+    report.py FILE.h5 [--outdir DIR] [--threshold PX]
+
+Writes into DIR (default: <dir of FILE>/<stem>_report/) and prints each path:
+
+    ecdf_convergence_time.png   ECDF over all runs of the convergence time:
+                                the first stored sample time after which
+                                |x - x_d| < PX (default 1 px) at every later
+                                sample up to the end; runs that never get
+                                there (including every run that stopped
+                                early) sit at +inf
+    ecdf_final_error.png        ECDFs over the runs with status "ok" of the
+                                final |x - x_d|, |x - x_hat| (px) and of
+                                |theta_k_hat(T) - theta_k| / |theta_k|
+    lyapunov_envelope.png       V(t)/V(0): median and 5-95 % band over the
+                                runs still running at t, up to 20 failed runs
+                                as thin lines; below, the number running
+    initial_estimates_scatter.png
+                                scatter matrix (lower triangle) of the nine
+                                initial-estimate factors theta_hat(0)/theta,
+                                coloured by outcome; diagonal: stacked
+                                histograms per outcome
+    kinematic_estimates.png     theta_k_hat_i(t) of at most 200 runs (evenly
+                                spaced run indices), true value dashed
+    <stem>_report.md            attributes, status counts, quantiles, links
+
+Everything is computed from /time, /parameters, /runs and /trajectories
+(x, x_d, x_hat, V, theta_k_hat); the final values are the last stored
+sample.  Quantiles are empirical (inverted CDF: the smallest value whose
+ECDF reaches q), so they read straight off the ECDF plots and are defined
+with +inf entries.
+
+Outcome classes (scatter plot and markdown):
+    converged        status ok and the convergence time is finite
+    not converged    status ok, |x - x_d| not below PX for good by the end
+    singular J^      status singular_jacobian_estimate
+    diverged         status diverged
+    solver/other     anything else (CV_TOO_MUCH_WORK, invalid_config,
+                     non_finite_state, ...)
+
+A file without the trajectories it needs (save = summary, or missing
+datasets) still gets the markdown (from /runs alone: statuses and the final
+errors that /runs records) and the scatter plot (ok runs in one class,
+"ok, convergence unknown"); the other figures are not drawn and the script
+exits 2 with a one-line error saying that they need save = full.
+
+Exit status: 0 ok; 2 on a bad command line, a missing, unreadable or
+non-atc file, or a file without trajectories (one line on stderr).
+"""
+
+import argparse
+import os
+import sys
+import time as _time
+import warnings
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
+import numpy as np  # noqa: E402
+
+from atc_h5 import AtcFileError, open_file  # noqa: E402
+
+PROG = "report.py"
+DPI = 120
+NEEDED = ("x", "x_d", "x_hat", "V", "theta_k_hat")
+MAX_FAILED_LINES = 20
+MAX_KIN_RUNS = 200
+
+FIG_CONV = "ecdf_convergence_time.png"
+FIG_FINAL = "ecdf_final_error.png"
+FIG_LYAP = "lyapunov_envelope.png"
+FIG_SCATTER = "initial_estimates_scatter.png"
+FIG_KIN = "kinematic_estimates.png"
+
+# Outcome classes: key -> (label, colour); drawing order = this order.
+OUTCOMES = {
+    "converged": ("converged", "#4c72b0"),
+    "unknown": ("ok, convergence unknown", "#4c72b0"),
+    "not_converged": ("not converged (ok)", "#ff9f1c"),
+    "singular": (r"singular $\hat J$", "#9b30d9"),
+    "diverged": ("diverged", "#d62728"),
+    "other": ("solver / other failure", "#202020"),
+}
+
+THETA_D_LABELS = [rf"$\theta_{{d{i + 1}}}$" for i in range(5)]
+THETA_K_LABELS = [r"$\theta_{k1} = v_1 l_1$", r"$\theta_{k2} = v_1 l_2$",
+                  r"$\theta_{k3} = v_2 l_1$", r"$\theta_{k4} = v_2 l_2$"]
+
+
+class UsageError(Exception):
+    pass
+
+
+# ---------------------------------------------------------------- numerics
+
+def ecdf_quantile(values, q):
+    """Empirical (inverted-CDF) quantile; values may contain +inf.
+    NaN for an empty input."""
+    v = np.sort(np.asarray(values, dtype=float))
+    if v.size == 0:
+        return np.nan
+    k = int(np.ceil(q * v.size)) - 1
+    return float(v[min(max(k, 0), v.size - 1)])
+
+
+def convergence_times(time, err, threshold):
+    """First sample time after which err < threshold at every later sample,
+    +inf if err is not below threshold (or NaN) at the last sample."""
+    below = err < threshold                    # NaN compares False
+    bad = ~below
+    n = time.size
+    last_bad = n - 1 - np.argmax(bad[:, ::-1], axis=1)
+    tc = np.where(bad.any(axis=1), time[np.minimum(last_bad + 1, n - 1)],
+                  time[0])
+    tc[bad[:, -1]] = np.inf
+    return tc
+
+
+def classify(status, tc):
+    """Outcome key per run (tc None: trajectories unavailable)."""
+    out = []
+    for i, s in enumerate(status):
+        if s == "ok":
+            if tc is None:
+                out.append("unknown")
+            else:
+                out.append("converged" if np.isfinite(tc[i])
+                           else "not_converged")
+        elif s == "singular_jacobian_estimate":
+            out.append("singular")
+        elif s == "diverged":
+            out.append("diverged")
+        else:
+            out.append("other")
+    return np.array(out, dtype=object)
+
+
+def safe_ratio(a, b):
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(b != 0, a / b, np.nan)
+
+
+# ---------------------------------------------------------------- plotting
+
+def ecdf_xy(v, n_total):
+    """Step coordinates of the ECDF of finite v with denominator n_total."""
+    v = np.sort(v)
+    y = np.arange(1, v.size + 1) / n_total
+    return v, y
+
+
+def save(fig, outdir, name, written):
+    path = os.path.join(outdir, name)
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    written.append(path)
+    print(path)
+
+
+def no_data(ax, text):
+    ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes,
+            fontsize=12, color="0.3")
+
+
+def fig_convergence(d, outdir, written):
+    tc, thr, R, t = d["tc"], d["threshold"], d["R"], d["time"]
+    T = float(t[-1])
+    fin = np.isfinite(tc)
+    n_inf = int((~fin).sum())
+    n_fail = int((np.array(d["status"]) != "ok").sum())
+    x_inf = T * 1.08 if T > 0 else 1.0
+
+    fig, ax = plt.subplots(figsize=(8, 5.2), constrained_layout=True)
+    xs, ys = ecdf_xy(tc[fin], R)
+    frac = fin.sum() / R
+    # ECDF: start at 0, steps at each finite time, flat to the +inf slot,
+    # jump to 1 there.
+    px = np.concatenate([[0.0], xs, [x_inf]])
+    py = np.concatenate([[0.0], ys, [frac]])
+    label = f"ECDF over all {R} run{'s' if R != 1 else ''}"
+    ax.step(px, py, where="post", color="#4c72b0", lw=2, label=label)
+    if n_inf:
+        ax.plot([x_inf, x_inf], [frac, 1.0], color="#d62728", lw=3,
+                label=(f"{n_inf} never converge, at +inf "
+                       f"({n_fail} stopped early, {n_inf - n_fail} ok but "
+                       f"not below {thr:g} px)"))
+        ax.plot([x_inf], [1.0], "o", color="#d62728")
+    ax.axvline(T, color="0.5", ls=":", lw=1, label=f"end of run, T = {T:g} s")
+    ax.set_xlim(0, T * 1.12 if T > 0 else 1.2)
+    ticks = [tk for tk in ax.get_xticks() if 0 <= tk <= T]
+    ax.set_xticks(ticks + [x_inf])
+    ax.set_xticklabels([f"{tk:g}" for tk in ticks] + [r"$+\infty$"])
+    ax.set_ylim(0, 1.02)
+    ax.set_xlabel("convergence time (s)")
+    ax.set_ylabel("fraction of runs")
+    ax.set_title(f"Convergence time: first t after which "
+                 rf"$|x - x_d| < {thr:g}$ px until T" "\n"
+                 f"{d['name']}", fontsize=11)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=9)
+    save(fig, outdir, FIG_CONV, written)
+
+
+def fig_final(d, outdir, written):
+    ok = d["ok"]
+    n_ok = int(ok.sum())
+    thr = d["threshold"]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 5), constrained_layout=True)
+
+    def curve(ax, v, label, color):
+        v = v[np.isfinite(v)]
+        nonpos = int((v <= 0).sum())
+        v = v[v > 0]
+        if v.size == 0:
+            return
+        xs, ys = ecdf_xy(v, n_ok)
+        extra = f", {nonpos} exactly 0 not shown" if nonpos else ""
+        # A leading point at the smallest value, height 0, so that a single
+        # run still draws a visible step.
+        ax.step(np.concatenate([[xs[0]], xs]), np.concatenate([[0], ys]),
+                where="post", lw=2, color=color,
+                label=f"{label}: median {ecdf_quantile(v, .5):.3g}{extra}")
+
+    if n_ok:
+        curve(a1, d["final_e"][ok], r"final $|x - x_d|$", "#4c72b0")
+        curve(a1, d["final_xt"][ok], r"final $|x - \hat x|$", "#dd8452")
+        a1.axvline(thr, color="0.4", ls="--", lw=1,
+                   label=f"threshold {thr:g} px")
+        curve(a2, d["final_tk"][ok],
+              r"$|\hat\theta_k(T) - \theta_k| / |\theta_k|$", "#55a868")
+    else:
+        no_data(a1, 'no run with status "ok"')
+        no_data(a2, 'no run with status "ok"')
+    for ax in (a1, a2):
+        ax.set_xscale("log")
+        ax.set_ylim(0, 1.02)
+        ax.set_ylabel(f"fraction of ok runs (n = {n_ok})")
+        ax.grid(alpha=0.3, which="both")
+        if ax.lines:
+            ax.legend(loc="upper left", fontsize=9)
+    a1.set_xlabel("final error (px)")
+    a1.set_title("Final image-plane errors at T", fontsize=11)
+    a2.set_xlabel(r"relative error of $\hat\theta_k(T)$ (-)")
+    a2.set_title("Final kinematic parameter error", fontsize=11)
+    fig.suptitle(f"Final errors over runs with status ok ({n_ok} of {d['R']})"
+                 f" - {d['name']}", fontsize=12)
+    save(fig, outdir, FIG_FINAL, written)
+
+
+def fig_lyapunov(d, outdir, written):
+    t, V = d["time"], d["V"]
+    R = d["R"]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = V / V[:, :1]
+    ratio[~np.isfinite(ratio)] = np.nan
+    pos = ratio[ratio > 0]
+    floor = float(pos.min()) if pos.size else 1e-300
+    ratio = np.where(ratio > 0, ratio, np.where(np.isnan(ratio), np.nan, floor))
+    running = np.isfinite(ratio).sum(axis=0)
+
+    cols = running > 0
+    lo = np.full(t.size, np.nan)
+    med = np.full(t.size, np.nan)
+    hi = np.full(t.size, np.nan)
+    if cols.any():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            sub = ratio[:, cols]
+            if np.isnan(sub).any():
+                qs = np.nanquantile(sub, [0.05, 0.5, 0.95], axis=0)
+            else:
+                qs = np.quantile(sub, [0.05, 0.5, 0.95], axis=0)
+        lo[cols], med[cols], hi[cols] = qs
+
+    fig, (ax, axn) = plt.subplots(
+        2, 1, figsize=(9, 6.5), sharex=True, constrained_layout=True,
+        gridspec_kw={"height_ratios": [4, 1]})
+    ax.fill_between(t, lo, hi, color="#4c72b0", alpha=0.25, lw=0,
+                    label="5-95 % band over runs still running")
+    ax.plot(t, med, color="#4c72b0", lw=2, label="median")
+    failed = np.flatnonzero(np.array(d["status"]) != "ok")
+    shown = failed[:MAX_FAILED_LINES]
+    for j, k in enumerate(shown):
+        ax.plot(t, ratio[k], color="#d62728", lw=0.7, alpha=0.7,
+                label=(f"failed runs ({len(shown)} of {failed.size} shown)"
+                       if j == 0 else None))
+    ax.set_yscale("log")
+    ax.set_ylabel(r"$V(t) / V(0)$ (-)")
+    ax.set_title(f"Lyapunov function, normalised, {R} run"
+                 f"{'s' if R != 1 else ''} - {d['name']}", fontsize=11)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(loc="lower left", fontsize=9)
+
+    axn.plot(t, running, color="0.2", lw=1.5)
+    axn.set_ylim(0, R * 1.08 + 0.5)
+    axn.set_ylabel("runs running")
+    axn.set_xlabel("time (s)")
+    axn.grid(alpha=0.3)
+    save(fig, outdir, FIG_LYAP, written)
+
+
+def fig_scatter(d, outdir, written):
+    F = d["factors"]                     # (R, 9)
+    labels = d["factor_labels"]
+    outcome = d["outcome"]
+    R, m = F.shape
+    present = [k for k in OUTCOMES if (outcome == k).any()]
+    counts = {k: int((outcome == k).sum()) for k in present}
+    # Majority class drawn first, small and translucent; the rest on top.
+    order = sorted(present, key=lambda k: -counts[k])
+    big = order[0] if order else None
+
+    lims = []
+    for j in range(m):
+        v = F[:, j][np.isfinite(F[:, j])]
+        if v.size == 0:
+            lims.append((0.0, 1.0))
+            continue
+        a, b = float(v.min()), float(v.max())
+        pad = 0.05 * (b - a) if b > a else max(0.05 * abs(a), 0.05)
+        lims.append((a - pad, b + pad))
+
+    fig, axes = plt.subplots(m, m, figsize=(18, 18))
+    fig.subplots_adjust(left=0.06, right=0.985, bottom=0.05, top=0.95,
+                        wspace=0.08, hspace=0.08)
+    for i in range(m):
+        for j in range(m):
+            ax = axes[i, j]
+            if j > i:
+                ax.set_visible(False)
+                continue
+            if i == j:
+                data = [F[outcome == k, j] for k in order]
+                data = [v[np.isfinite(v)] for v in data]
+                bins = np.linspace(*lims[j], 21)
+                ax.hist(data, bins=bins, stacked=True,
+                        color=[OUTCOMES[k][1] for k in order],
+                        edgecolor="white", linewidth=0.3)
+                ax.set_yticks([])
+            else:
+                for k in order:
+                    sel = outcome == k
+                    if k == big:
+                        ax.scatter(F[sel, j], F[sel, i], s=4, alpha=0.45,
+                                   color=OUTCOMES[k][1], lw=0)
+                    else:
+                        ax.scatter(F[sel, j], F[sel, i], s=16, alpha=0.95,
+                                   color=OUTCOMES[k][1], lw=0.3,
+                                   edgecolor="white")
+                ax.set_ylim(*lims[i])
+            ax.set_xlim(*lims[j])
+            ax.tick_params(labelsize=8)
+            if i == m - 1:
+                ax.set_xlabel(labels[j], fontsize=11)
+            else:
+                ax.set_xticklabels([])
+            if j == 0 and i > 0:
+                ax.set_ylabel(labels[i], fontsize=11)
+            elif i != j:
+                ax.set_yticklabels([])
+    handles = [Patch(color=OUTCOMES[k][1],
+                     label=f"{OUTCOMES[k][0]}: {counts[k]}") for k in present]
+    fig.legend(handles=handles, loc="upper right",
+               bbox_to_anchor=(0.97, 0.90), fontsize=14,
+               title=f"outcome ({R} runs)", title_fontsize=14)
+    extra = ""
+    if d["tc"] is not None:
+        extra = (f"; converged = ok and $|x - x_d| < {d['threshold']:g}$ px "
+                 "for good before T")
+    fig.text(0.60, 0.70,
+             "lower triangle: factor of row vs factor of column\n"
+             "diagonal: stacked histograms (run counts) per outcome\n"
+             r"factor = initial estimate / true value, $\hat\theta(0)/\theta$"
+             f"\n{extra.lstrip('; ')}",
+             fontsize=12, va="top", ha="left", color="0.2")
+    fig.suptitle("Initial-estimate factors by outcome - " + d["name"],
+                 fontsize=16)
+    save(fig, outdir, FIG_SCATTER, written)
+
+
+def fig_kinematic(d, outdir, written):
+    t, TK, tk_true = d["time"], d["theta_k_hat"], d["theta_k"]
+    R = d["R"]
+    if R > MAX_KIN_RUNS:
+        idx = np.unique(np.linspace(0, R - 1, MAX_KIN_RUNS).round()
+                        .astype(int))
+    else:
+        idx = np.arange(R)
+    outcome = d["outcome"][idx]
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8), sharex=True,
+                             constrained_layout=True)
+    alpha = 0.9 if idx.size <= 3 else max(0.12, min(0.5, 20.0 / idx.size))
+    for c, ax in enumerate(axes.flat):
+        Y = TK[idx, :, c]
+        for k in OUTCOMES:
+            sel = np.flatnonzero(outcome == k)
+            if sel.size == 0:
+                continue
+            segs = []
+            for s in sel:
+                good = np.isfinite(Y[s])
+                segs.append(np.column_stack([t[good], Y[s][good]]))
+            ax.add_collection(LineCollection(
+                segs, colors=OUTCOMES[k][1], linewidths=0.6,
+                alpha=alpha if k in ("converged", "unknown") else 0.8))
+        ax.axhline(tk_true[c], color="k", ls="--", lw=2.5)
+        v = Y[np.isfinite(Y)]
+        if v.size:
+            a, b = min(v.min(), tk_true[c]), max(v.max(), tk_true[c])
+            pad = 0.05 * (b - a) if b > a else 0.05 * max(abs(a), 1.0)
+            ax.set_ylim(a - pad, b + pad)
+        ax.set_xlim(t[0], t[-1])
+        ax.set_title(THETA_K_LABELS[c], fontsize=11)
+        ax.set_ylabel("estimate (px)")
+        ax.grid(alpha=0.3)
+        if c >= 2:
+            ax.set_xlabel("time (s)")
+    present = [k for k in OUTCOMES if (outcome == k).any()]
+    handles = [Line2D([], [], color=OUTCOMES[k][1], lw=1.5,
+                      label=f"{OUTCOMES[k][0]} ({int((outcome == k).sum())})")
+               for k in present]
+    handles.append(Line2D([], [], color="k", ls="--", lw=2.5,
+                          label="true value"))
+    axes.flat[0].legend(handles=handles, loc="upper right", fontsize=9)
+    how = ("all runs" if idx.size == R else
+           f"{idx.size} of {R} runs, evenly spaced run indices")
+    fig.suptitle(r"Kinematic parameter estimates $\hat\theta_k(t)$ "
+                 f"({how}) - {d['name']}", fontsize=12)
+    save(fig, outdir, FIG_KIN, written)
+
+
+# ---------------------------------------------------------------- markdown
+
+def fmt(v):
+    if v is None or (isinstance(v, float) and np.isnan(v)):
+        return "n/a"
+    if isinstance(v, float) and np.isinf(v):
+        return "+inf" if v > 0 else "-inf"
+    return f"{v:.4g}"
+
+
+def md_escape(s):
+    return str(s).replace("|", "\\|").replace("\n", " ")
+
+
+def write_markdown(d, outdir, stem, figures, written):
+    R = d["R"]
+    attrs = d["attrs"]
+    status = np.array(d["status"], dtype=object)
+    L = [f"# atc report: `{os.path.basename(d['path'])}`", ""]
+    L += [f"File: `{os.path.abspath(d['path'])}`", ""]
+    L += ["| attribute | value |", "|---|---|"]
+    for key in ("atc_version", "git_commit", "created_utc", "command_line",
+                "schema", "kind", "save", "sweep_runs", "sweep_seed",
+                "config_hash"):
+        val = attrs.get(key, "(absent)")
+        L.append(f"| {key} | `{md_escape(val)}` |")
+    L += ["", f"Runs: **{R}**, {d['time'].size} stored samples, "
+          f"t = {d['time'][0]:g} .. {d['time'][-1]:g} s. "
+          f"Convergence threshold: {d['threshold']:g} px.", ""]
+
+    L += ["## Outcomes", "", "| status | runs | fraction |", "|---|---:|---:|"]
+    names, counts = np.unique(status, return_counts=True)
+    for n, c in sorted(zip(names, counts), key=lambda p: (-p[1], p[0])):
+        L.append(f"| `{md_escape(n)}` | {c} | {c / R:.1%} |")
+    n_ok = int((status == "ok").sum())
+    L += ["", f"Success fraction (status ok): **{n_ok}/{R} = {n_ok / R:.1%}**."]
+    if d["tc"] is not None:
+        n_conv = int((d["outcome"] == "converged").sum())
+        L.append(f"Converged (ok and |x - x_d| < {d['threshold']:g} px at "
+                 f"every sample from some time on): **{n_conv}/{R} = "
+                 f"{n_conv / R:.1%}**.")
+    else:
+        L.append("Convergence time: not available (no trajectories; "
+                 "needs save = full).")
+    L.append("")
+
+    L += ["## Quantiles", "",
+          "Empirical (inverted-CDF) quantiles, as read off the ECDFs.", "",
+          "| quantity | over | n | median | p95 | max |",
+          "|---|---|---:|---:|---:|---:|"]
+
+    def row(name, over, v):
+        v = np.asarray(v, dtype=float)
+        v = v[~np.isnan(v)]
+        L.append(f"| {name} | {over} | {v.size} | "
+                 f"{fmt(ecdf_quantile(v, .5))} | {fmt(ecdf_quantile(v, .95))}"
+                 f" | {fmt(ecdf_quantile(v, 1.0))} |")
+
+    ok = d["ok"]
+    if d["tc"] is not None:
+        tc = d["tc"]
+        row("convergence time (s)", "all runs, +inf = never", tc)
+        row("convergence time (s)", "converged runs", tc[np.isfinite(tc)])
+    src = "" if d["from_traj"] else " (from /runs)"
+    row("final abs(x - x_d) (px)" + src, "ok runs", d["final_e"][ok])
+    row("final abs(x - x_hat) (px)" + src, "ok runs", d["final_xt"][ok])
+    row("final theta_k rel. error (-)" + src, "ok runs", d["final_tk"][ok])
+    if d["final_td"] is not None:
+        row("final theta_d rel. error (-) (from /runs)", "ok runs",
+            d["final_td"][ok])
+    L.append("")
+
+    bad = np.flatnonzero(status != "ok")
+    if bad.size:
+        L += ["## Runs that did not finish ok", "",
+              "| run | status | t_end (s) | message |", "|---:|---|---:|---|"]
+        for k in bad[:30]:
+            L.append(f"| {d['run_ids'][k]} | `{md_escape(status[k])}` | "
+                     f"{fmt(float(d['t_end'][k]))} | "
+                     f"{md_escape(d['messages'][k])} |")
+        if bad.size > 30:
+            L.append(f"| ... | {bad.size - 30} more | | |")
+        L.append("")
+
+    L += ["## Figures", "", "| figure | shows |", "|---|---|"]
+    for name, what in figures:
+        L.append(f"| [{name}]({name}) | {what} |")
+    if not d["from_traj"]:
+        L += ["", "Only the scatter plot is drawn: the other figures need "
+              "the trajectories (save = full)."]
+    L.append("")
+
+    path = os.path.join(outdir, f"{stem}_report.md")
+    with open(path, "w") as fh:
+        fh.write("\n".join(L))
+    written.append(path)
+    print(path)
+
+
+FIGURE_TEXT = {
+    FIG_CONV: "ECDF of the convergence time over all runs; never = +inf",
+    FIG_FINAL: "ECDFs of final abs(x - x_d), abs(x - x_hat) and theta_k "
+               "relative error over ok runs",
+    FIG_LYAP: "V(t)/V(0): median, 5-95 % band over running runs, failed "
+              "runs",
+    FIG_SCATTER: "initial-estimate factors theta_hat(0)/theta, by outcome",
+    FIG_KIN: "theta_k_hat(t) of up to 200 runs and the true values",
+}
+
+
+# ---------------------------------------------------------------- main
+
+def load(path, threshold):
+    f = open_file(path, NEEDED)
+    R = f.n_runs
+    if R == 0:
+        raise AtcFileError(f"{path}: /runs is empty")
+    for name in ("theta_d_hat0", "theta_k_hat0"):
+        if name not in f.runs.dtype.names:
+            raise AtcFileError(f"{path}: /runs has no field {name!r}")
+    td0 = np.asarray(f.runs["theta_d_hat0"], dtype=float).reshape(R, -1)
+    tk0 = np.asarray(f.runs["theta_k_hat0"], dtype=float).reshape(R, -1)
+    if td0.shape[1] != f.theta_d.size or tk0.shape[1] != f.theta_k.size:
+        raise AtcFileError(f"{path}: /runs theta_d_hat0/theta_k_hat0 widths "
+                           f"{td0.shape[1]}/{tk0.shape[1]} do not match "
+                           "/parameters")
+
+    def runs_field(name, default=np.nan):
+        if name in f.runs.dtype.names:
+            return f.field(name)
+        return np.full(R, default, dtype=object if default == "" else float)
+
+    d = {
+        "path": path, "name": os.path.basename(path), "attrs": f.attrs,
+        "R": R, "time": f.time, "theta_d": f.theta_d, "theta_k": f.theta_k,
+        "status": f.status, "ok": np.array(f.status) == "ok",
+        "threshold": threshold,
+        "run_ids": runs_field("run"), "t_end": runs_field("t_end"),
+        "messages": runs_field("message", ""),
+        "final_td": (np.asarray(f.runs["final_theta_d_rel_error"], float)
+                     if "final_theta_d_rel_error" in f.runs.dtype.names
+                     else None),
+        "factors": np.column_stack([safe_ratio(td0, f.theta_d),
+                                    safe_ratio(tk0, f.theta_k)]),
+        "factor_labels": ([lab + " factor" for lab in THETA_D_LABELS] +
+                          [rf"$\theta_{{k{i + 1}}}$ factor"
+                           for i in range(f.theta_k.size)]),
+    }
+    missing = f.missing(*NEEDED)
+    d["missing"] = missing
+    d["has_traj"] = f.has_trajectories
+    d["save"] = f.attrs.get("save", "?")
+    if not missing:
+        x, xd, xh = f.data["x"], f.data["x_d"], f.data["x_hat"]
+        err = np.hypot(x[..., 0] - xd[..., 0], x[..., 1] - xd[..., 1])
+        d["tc"] = convergence_times(f.time, err, threshold)
+        d["final_e"] = err[:, -1]
+        d["final_xt"] = np.hypot(x[:, -1, 0] - xh[:, -1, 0],
+                                 x[:, -1, 1] - xh[:, -1, 1])
+        tkT = f.data["theta_k_hat"][:, -1, :]
+        d["final_tk"] = (np.linalg.norm(tkT - f.theta_k, axis=1) /
+                         np.linalg.norm(f.theta_k))
+        d["V"] = f.data["V"]
+        d["theta_k_hat"] = f.data["theta_k_hat"]
+        d["from_traj"] = True
+    else:
+        d["tc"] = None
+        for key, field in (("final_e", "final_position_error"),
+                           ("final_xt", "final_x_tilde"),
+                           ("final_tk", "final_theta_k_rel_error")):
+            d[key] = (np.asarray(f.runs[field], float)
+                      if field in f.runs.dtype.names else np.full(R, np.nan))
+        d["from_traj"] = False
+    d["outcome"] = classify(f.status, d["tc"])
+    return d
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(
+        prog=PROG,
+        description="Figures and a markdown summary of an atc HDF5 file.")
+    ap.add_argument("file", metavar="FILE.h5", help="atc run or sweep file")
+    ap.add_argument("--outdir", metavar="DIR",
+                    help="output directory (default: <dir of FILE>/"
+                         "<stem>_report/)")
+    ap.add_argument("--threshold", type=float, default=1.0, metavar="PX",
+                    help="convergence threshold on |x - x_d| in px "
+                         "(default 1)")
+    args = ap.parse_args(argv)
+
+    def fail(msg):
+        print(f"{PROG}: error: {msg}", file=sys.stderr)
+        return 2
+
+    if not (np.isfinite(args.threshold) and args.threshold > 0):
+        return fail(f"--threshold must be a positive number, "
+                    f"got {args.threshold:g}")
+    t0 = _time.perf_counter()
+    try:
+        d = load(args.file, args.threshold)
+    except AtcFileError as exc:
+        return fail(str(exc))
+    except MemoryError:
+        return fail(f"{args.file}: not enough memory to load the trajectories")
+
+    stem = os.path.splitext(os.path.basename(args.file))[0]
+    outdir = args.outdir or os.path.join(
+        os.path.dirname(args.file) or ".", f"{stem}_report")
+    written = []
+    try:
+        os.makedirs(outdir, exist_ok=True)
+        if d["from_traj"]:
+            fig_convergence(d, outdir, written)
+            fig_final(d, outdir, written)
+            fig_lyapunov(d, outdir, written)
+            fig_scatter(d, outdir, written)
+            fig_kinematic(d, outdir, written)
+            figs = [FIG_CONV, FIG_FINAL, FIG_LYAP, FIG_SCATTER, FIG_KIN]
+        else:
+            fig_scatter(d, outdir, written)
+            figs = [FIG_SCATTER]
+        write_markdown(d, outdir, stem, [(n, FIGURE_TEXT[n]) for n in figs],
+                       written)
+    except OSError as exc:
+        return fail(f"cannot write to {outdir}: {exc}")
+    if os.environ.get("ATC_REPORT_TIMING"):
+        print(f"{PROG}: {_time.perf_counter() - t0:.2f} s", file=sys.stderr)
+    if not d["from_traj"]:
+        what = ("no /trajectories" if not d["has_traj"]
+                else "missing " + ", ".join(f"/trajectories/{n}"
+                                            for n in d["missing"]))
+        return fail(f"{args.file}: {what} (save = {d['save']}): the figures "
+                    "need save = full; wrote only the markdown summary and "
+                    f"{FIG_SCATTER}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
