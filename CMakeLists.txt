@@ -39,7 +39,7 @@ elseif(ATC_GIT_DIRTY)
 endif()
 configure_file(include/atc/version.h.in ${CMAKE_BINARY_DIR}/generated/atc/version.h @ONLY)
 
-# ---- Layers: model -> camera -> control -> closed_loop -> lyapunov -> solver -> experiment -> io -> cli
+# ---- Layers: model -> camera -> control -> closed_loop -> lyapunov -> solver -> experiment -> analysis, io -> cli
 add_library(atc_model INTERFACE)
 target_include_directories(atc_model INTERFACE ${CMAKE_SOURCE_DIR}/include ${CMAKE_BINARY_DIR}/generated)
 target_link_libraries(atc_model INTERFACE Eigen3::Eigen)
@@ -67,12 +67,15 @@ add_library(atc_experiment STATIC src/experiment/config.cc src/experiment/simula
 target_include_directories(atc_experiment PRIVATE ${RANDOM123_INCLUDE_DIR})
 target_link_libraries(atc_experiment PUBLIC atc_lyapunov atc_solver Threads::Threads PRIVATE Boost::program_options)
 
+add_library(atc_analysis STATIC src/analysis/verification.cc)
+target_link_libraries(atc_analysis PUBLIC atc_experiment)
+
 add_library(atc_io STATIC src/io/hdf5_file.cc src/io/sweep_store.cc)
 target_link_libraries(atc_io PUBLIC atc_experiment PRIVATE hdf5::hdf5)
 
 option(ATC_WITH_MPI "Distribute atc sweep over MPI ranks (OpenMPI)" ON)
 add_executable(atc src/cli/main.cc src/cli/commands.cc src/cli/mpi_support.cc)
-target_link_libraries(atc PRIVATE atc_io atc_experiment Boost::program_options)
+target_link_libraries(atc PRIVATE atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
 if(ATC_WITH_MPI)
   find_package(MPI REQUIRED COMPONENTS CXX)
   target_link_libraries(atc PRIVATE MPI::MPI_CXX)

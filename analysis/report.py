@@ -15,15 +15,17 @@ Writes into DIR (default: <dir of FILE>/<stem>_report/) and prints each path:
                                 final |x - x_d|, |x - x_hat| (px) and of
                                 |theta_k_hat(T) - theta_k| / |theta_k|
     lyapunov_envelope.png       V(t)/V(0): median and 5-95 % band over the
-                                runs still running at t, up to 20 failed runs
-                                as thin lines; below, the number running
+                                runs still running at t; the first 20 failed
+                                runs (by index) as thin lines coloured by
+                                outcome; below, the number still running
     initial_estimates_scatter.png
                                 scatter matrix (lower triangle) of the nine
                                 initial-estimate factors theta_hat(0)/theta,
                                 coloured by outcome; diagonal: stacked
                                 histograms per outcome
     kinematic_estimates.png     theta_k_hat_i(t) of at most 200 runs (evenly
-                                spaced run indices), true value dashed
+                                spaced run indices), coloured by outcome,
+                                true value dashed
     <stem>_report.md            attributes, status counts, quantiles, links
 
 Everything is computed from /time, /parameters, /runs and /trajectories
@@ -62,9 +64,9 @@ import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker as ticker  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
-from matplotlib.patches import Patch  # noqa: E402
 import numpy as np  # noqa: E402
 
 from atc_h5 import AtcFileError, open_file  # noqa: E402
@@ -81,14 +83,14 @@ FIG_LYAP = "lyapunov_envelope.png"
 FIG_SCATTER = "initial_estimates_scatter.png"
 FIG_KIN = "kinematic_estimates.png"
 
-# Outcome classes: key -> (label, colour); drawing order = this order.
+# Outcome classes: key -> (label, colour, scatter marker).
 OUTCOMES = {
-    "converged": ("converged", "#4c72b0"),
-    "unknown": ("ok, convergence unknown", "#4c72b0"),
-    "not_converged": ("not converged (ok)", "#ff9f1c"),
-    "singular": (r"singular $\hat J$", "#9b30d9"),
-    "diverged": ("diverged", "#d62728"),
-    "other": ("solver / other failure", "#202020"),
+    "converged": ("converged", "#4c72b0", "o"),
+    "unknown": ("ok, convergence unknown", "#4c72b0", "o"),
+    "not_converged": ("not converged (ok)", "#ff9f1c", "s"),
+    "singular": (r"singular $\hat J$", "#9b30d9", "^"),
+    "diverged": ("diverged", "#d62728", "o"),
+    "other": ("solver / other failure", "#202020", "X"),
 }
 
 THETA_D_LABELS = [rf"$\theta_{{d{i + 1}}}$" for i in range(5)]
@@ -206,7 +208,7 @@ def fig_convergence(d, outdir, written):
                  rf"$|x - x_d| < {thr:g}$ px until T" "\n"
                  f"{d['name']}", fontsize=11)
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower right", fontsize=9)
+    ax.legend(loc="best", fontsize=9, framealpha=0.95)
     save(fig, outdir, FIG_CONV, written)
 
 
@@ -242,6 +244,13 @@ def fig_final(d, outdir, written):
         no_data(a2, 'no run with status "ok"')
     for ax in (a1, a2):
         ax.set_xscale("log")
+        lo_, hi_ = ax.get_xlim()
+        if ax.lines and np.log10(hi_ / lo_) < 2.5:
+            # few decades: label 2x and 5x too
+            ax.xaxis.set_minor_locator(ticker.LogLocator(subs=(2.0, 5.0)))
+            ax.xaxis.set_minor_formatter(ticker.LogFormatterSciNotation(
+                labelOnlyBase=False, minor_thresholds=(np.inf, np.inf)))
+            ax.tick_params(axis="x", which="minor", labelsize=8)
         ax.set_ylim(0, 1.02)
         ax.set_ylabel(f"fraction of ok runs (n = {n_ok})")
         ax.grid(alpha=0.3, which="both")
@@ -284,21 +293,34 @@ def fig_lyapunov(d, outdir, written):
     fig, (ax, axn) = plt.subplots(
         2, 1, figsize=(9, 6.5), sharex=True, constrained_layout=True,
         gridspec_kw={"height_ratios": [4, 1]})
-    ax.fill_between(t, lo, hi, color="#4c72b0", alpha=0.25, lw=0,
-                    label="5-95 % band over runs still running")
-    ax.plot(t, med, color="#4c72b0", lw=2, label="median")
+    if R > 1:
+        ax.fill_between(t, lo, hi, color="#4c72b0", alpha=0.25, lw=0,
+                        label="5-95 % band over runs still running")
+        ax.plot(t, med, color="#4c72b0", lw=2,
+                label="median over runs still running")
+    else:
+        ax.plot(t, med, color="#4c72b0", lw=2, label="the single run")
     failed = np.flatnonzero(np.array(d["status"]) != "ok")
-    shown = failed[:MAX_FAILED_LINES]
-    for j, k in enumerate(shown):
-        ax.plot(t, ratio[k], color="#d62728", lw=0.7, alpha=0.7,
-                label=(f"failed runs ({len(shown)} of {failed.size} shown)"
-                       if j == 0 else None))
+    shown = failed[:MAX_FAILED_LINES]      # the first ones by run index
+    seen = set()
+    for k in shown:
+        key = d["outcome"][k]
+        label = None
+        if key not in seen:
+            seen.add(key)
+            n_sh = int((d["outcome"][shown] == key).sum())
+            n_all = int((d["outcome"][failed] == key).sum())
+            label = (f"failed: {OUTCOMES[key][0]} ({n_sh} of {n_all} shown)"
+                     if n_sh < n_all else
+                     f"failed: {OUTCOMES[key][0]} ({n_all})")
+        ax.plot(t, ratio[k], color=OUTCOMES[key][1], lw=0.7, alpha=0.75,
+                label=label)
     ax.set_yscale("log")
     ax.set_ylabel(r"$V(t) / V(0)$ (-)")
     ax.set_title(f"Lyapunov function, normalised, {R} run"
                  f"{'s' if R != 1 else ''} - {d['name']}", fontsize=11)
     ax.grid(alpha=0.3, which="both")
-    ax.legend(loc="lower left", fontsize=9)
+    ax.legend(loc="upper right", fontsize=9)
 
     axn.plot(t, running, color="0.2", lw=1.5)
     axn.set_ylim(0, R * 1.08 + 0.5)
@@ -349,16 +371,23 @@ def fig_scatter(d, outdir, written):
             else:
                 for k in order:
                     sel = outcome == k
-                    if k == big:
+                    if k == big and counts[k] > 50:
                         ax.scatter(F[sel, j], F[sel, i], s=4, alpha=0.45,
                                    color=OUTCOMES[k][1], lw=0)
                     else:
-                        ax.scatter(F[sel, j], F[sel, i], s=16, alpha=0.95,
+                        ax.scatter(F[sel, j], F[sel, i], s=18, alpha=0.95,
                                    color=OUTCOMES[k][1], lw=0.3,
-                                   edgecolor="white")
+                                   marker=OUTCOMES[k][2], edgecolor="white")
                 ax.set_ylim(*lims[i])
             ax.set_xlim(*lims[j])
             ax.tick_params(labelsize=8)
+            ax.xaxis.set_major_locator(ticker.MaxNLocator(4, prune="both"))
+            ax.xaxis.set_major_formatter(ticker.FormatStrFormatter("%g"))
+            if i != j:
+                ax.yaxis.set_major_locator(
+                    ticker.MaxNLocator(4, prune="both"))
+                ax.yaxis.set_major_formatter(
+                    ticker.FormatStrFormatter("%g"))
             if i == m - 1:
                 ax.set_xlabel(labels[j], fontsize=11)
             else:
@@ -367,11 +396,15 @@ def fig_scatter(d, outdir, written):
                 ax.set_ylabel(labels[i], fontsize=11)
             elif i != j:
                 ax.set_yticklabels([])
-    handles = [Patch(color=OUTCOMES[k][1],
-                     label=f"{OUTCOMES[k][0]}: {counts[k]}") for k in present]
+    handles = [Line2D([], [], ls="none", ms=11,
+                      marker=("o" if k == big and counts[k] > 50
+                              else OUTCOMES[k][2]),
+                      color=OUTCOMES[k][1],
+                      label=f"{OUTCOMES[k][0]}: {counts[k]}")
+               for k in present]
     fig.legend(handles=handles, loc="upper right",
                bbox_to_anchor=(0.97, 0.90), fontsize=14,
-               title=f"outcome ({R} runs)", title_fontsize=14)
+               title=f"outcome ({R} run{'s' if R != 1 else ''})", title_fontsize=14)
     extra = ""
     if d["tc"] is not None:
         extra = (f"; converged = ok and $|x - x_d| < {d['threshold']:g}$ px "
@@ -399,6 +432,7 @@ def fig_kinematic(d, outdir, written):
     fig, axes = plt.subplots(2, 2, figsize=(12, 8), sharex=True,
                              constrained_layout=True)
     alpha = 0.9 if idx.size <= 3 else max(0.12, min(0.5, 20.0 / idx.size))
+    lw = 1.5 if idx.size <= 3 else 0.6
     for c, ax in enumerate(axes.flat):
         Y = TK[idx, :, c]
         for k in OUTCOMES:
@@ -410,7 +444,7 @@ def fig_kinematic(d, outdir, written):
                 good = np.isfinite(Y[s])
                 segs.append(np.column_stack([t[good], Y[s][good]]))
             ax.add_collection(LineCollection(
-                segs, colors=OUTCOMES[k][1], linewidths=0.6,
+                segs, colors=OUTCOMES[k][1], linewidths=lw,
                 alpha=alpha if k in ("converged", "unknown") else 0.8))
         ax.axhline(tk_true[c], color="k", ls="--", lw=2.5)
         v = Y[np.isfinite(Y)]
@@ -462,8 +496,13 @@ def write_markdown(d, outdir, stem, figures, written):
     for key in ("atc_version", "git_commit", "created_utc", "command_line",
                 "schema", "kind", "save", "sweep_runs", "sweep_seed",
                 "config_hash"):
-        val = attrs.get(key, "(absent)")
-        L.append(f"| {key} | `{md_escape(val)}` |")
+        val = attrs.get(key, None)
+        if val is None:
+            L.append(f"| {key} | (absent) |")
+        elif str(val) == "":
+            L.append(f"| {key} | (empty) |")
+        else:
+            L.append(f"| {key} | `{md_escape(val)}` |")
     L += ["", f"Runs: **{R}**, {d['time'].size} stored samples, "
           f"t = {d['time'][0]:g} .. {d['time'][-1]:g} s. "
           f"Convergence threshold: {d['threshold']:g} px.", ""]
@@ -480,8 +519,7 @@ def write_markdown(d, outdir, stem, figures, written):
                  f"every sample from some time on): **{n_conv}/{R} = "
                  f"{n_conv / R:.1%}**.")
     else:
-        L.append("Convergence time: not available (no trajectories; "
-                 "needs save = full).")
+        L.append(f"Convergence time: not available ({d['why']}).")
     L.append("")
 
     L += ["## Quantiles", "",
@@ -526,8 +564,8 @@ def write_markdown(d, outdir, stem, figures, written):
     for name, what in figures:
         L.append(f"| [{name}]({name}) | {what} |")
     if not d["from_traj"]:
-        L += ["", "Only the scatter plot is drawn: the other figures need "
-              "the trajectories (save = full)."]
+        L += ["", f"Only the scatter plot is drawn: {d['why']}. The final "
+              "errors above are the values recorded in /runs."]
     L.append("")
 
     path = os.path.join(outdir, f"{stem}_report.md")
@@ -590,6 +628,13 @@ def load(path, threshold):
     d["missing"] = missing
     d["has_traj"] = f.has_trajectories
     d["save"] = f.attrs.get("save", "?")
+    if not f.has_trajectories:
+        d["why"] = (f"no /trajectories (save = {d['save']}): the figures "
+                    "need a file written with save = full")
+    elif missing:
+        d["why"] = ("missing " + ", ".join(f"/trajectories/{n}"
+                                           for n in missing) +
+                    ": the figures need them")
     if not missing:
         x, xd, xh = f.data["x"], f.data["x_d"], f.data["x_hat"]
         err = np.hypot(x[..., 0] - xd[..., 0], x[..., 1] - xd[..., 1])
@@ -666,12 +711,8 @@ def main(argv=None):
     if os.environ.get("ATC_REPORT_TIMING"):
         print(f"{PROG}: {_time.perf_counter() - t0:.2f} s", file=sys.stderr)
     if not d["from_traj"]:
-        what = ("no /trajectories" if not d["has_traj"]
-                else "missing " + ", ".join(f"/trajectories/{n}"
-                                            for n in d["missing"]))
-        return fail(f"{args.file}: {what} (save = {d['save']}): the figures "
-                    "need save = full; wrote only the markdown summary and "
-                    f"{FIG_SCATTER}")
+        return fail(f"{args.file}: {d['why']}; wrote only the markdown "
+                    f"summary and {FIG_SCATTER}")
     return 0
 
 

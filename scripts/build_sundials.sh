@@ -61,6 +61,12 @@ complete() {
 complete && exit 0
 
 t0=$(date +%s)
+# one build at a time per prefix (e.g. two configures at once); re-check after waiting
+if command -v flock >/dev/null 2>&1; then
+  exec 9>"$prefix/.build.lock"
+  flock 9
+  complete && exit 0
+fi
 sudo=""
 if [ "$(id -u)" -ne 0 ]; then sudo="sudo"; fi
 export DEBIAN_FRONTEND=noninteractive
@@ -98,11 +104,12 @@ has_deb_src() {
 
 add_deb_src() {
   local codename uri=""
+  # shellcheck disable=SC1091
   codename="$(. /etc/os-release 2>/dev/null && echo "${VERSION_CODENAME:-}")"
   codename="${codename:-bookworm}"
   # reuse the mirror the machine already uses for Debian's main archive
   uri="$(grep -hsE '^[[:space:]]*deb[[:space:]]' /etc/apt/sources.list /etc/apt/sources.list.d/*.list \
-           | grep -vE 'security' | grep -E "[[:space:]]$codename[[:space:]]" \
+           | grep -vE 'security' | grep -E "[[:space:]]${codename}[[:space:]]" \
            | sed -E 's/^[[:space:]]*deb[[:space:]]+(\[[^]]*\][[:space:]]+)?([^[:space:]]+).*/\2/' \
            | head -n1 || true)"
   if [ -z "$uri" ]; then
@@ -132,7 +139,9 @@ fi
 
 src="$(find "$work" -mindepth 1 -maxdepth 1 -type d -name 'sundials-*' | head -n1)"
 [ -n "$src" ] || fail "no unpacked source tree"
-version="$(cd "$work" && ls sundials_*.dsc | sed -E 's/^sundials_(.*)\.dsc$/\1/')"
+dsc=("$work"/sundials_*.dsc)
+version="$(basename "${dsc[0]}" .dsc)"
+version="${version#sundials_}"
 
 cmake -S "$src" -B "$work/build" "${cmake_args[@]}" -DCMAKE_INSTALL_PREFIX="$prefix" \
   >>"$log" 2>&1 || fail "cmake configure failed"

@@ -29,3 +29,4 @@ set_tests_properties(ReferenceCrossCheck.AgreesWithIndependentScipyImplementatio
 atc_test(sweep_test experiment/sweep_test.cc atc_experiment)
 atc_test(atc_sweep_test cli/atc_sweep_test.cc atc_io)
 add_dependencies(atc_sweep_test atc)
+atc_test(verification_test analysis/verification_test.cc atc_analysis)

@@ -85,6 +85,19 @@ void CalcFiguresOfMerit(const Config& cfg, const std::vector<double>& time, cons
       T > 0 ? Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d>(gram, Eigen::EigenvaluesOnly).eigenvalues()(0) / T : 0.0;
 }
 
+State<double> StateAt(const Trajectory& t, int k) {
+  State<double> z;
+  const size_t K = static_cast<size_t>(k);
+  for (int i = 0; i < 2; ++i) {
+    z(StateLayout::kQ + i) = t.q[2 * K + i];
+    z(StateLayout::kQdot + i) = t.qdot[2 * K + i];
+    z(StateLayout::kXHat + i) = t.x_hat[2 * K + i];
+  }
+  for (int i = 0; i < 5; ++i) z(StateLayout::kThetaDHat + i) = t.theta_d_hat[5 * K + i];
+  for (int i = 0; i < 4; ++i) z(StateLayout::kThetaKHat + i) = t.theta_k_hat[4 * K + i];
+  return z;
+}
+
 closed_loop::ClosedLoop MakeClosedLoop(const Config& cfg) {
   const model::TwoLinkArm arm(cfg.robot);
   const camera::FixedCamera cam(cfg.camera, cfg.robot.l1, cfg.robot.l2);

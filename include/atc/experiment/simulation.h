@@ -73,6 +73,9 @@ struct RunResult {
 void CalcFiguresOfMerit(const Config& cfg, const std::vector<double>& time, const Trajectory& traj, int reached,
                         RunSummary* summary);
 
+/// The state z stored at sample k of a trajectory.
+closed_loop::State<double> StateAt(const Trajectory& traj, int k);
+
 /// The closed loop a configuration describes.
 closed_loop::ClosedLoop MakeClosedLoop(const Config& cfg);
 /// The paper's initial state for cfg.

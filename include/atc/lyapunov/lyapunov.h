@@ -75,19 +75,33 @@ T DissipationRate(const control::ControlTerms<T>& c, const control::Gains& k) {
   return out;
 }
 
-/// V' = ∂V/∂t + ∂V/∂z · f(t, z), by forward automatic differentiation of (18) with respect to
-/// (z, t), f evaluated in double. Independent of (24): it is what (24) is tested against.
-inline double LyapunovRateByAutoDiff(const ClosedLoop& loop, double t, const State<double>& z) {
+/// [∂V/∂z, ∂V/∂t] (16 numbers) by forward automatic differentiation of (18).
+inline Eigen::Matrix<double, StateLayout::kSize + 1, 1> LyapunovGradient(const ClosedLoop& loop, double t,
+                                                                          const State<double>& z) {
   using Deriv = Eigen::Matrix<double, StateLayout::kSize + 1, 1>;
   using AD = Eigen::AutoDiffScalar<Deriv>;
   State<AD> za;
-  for (int i = 0; i < StateLayout::kSize; ++i)
-    za(i) = AD(z(i), StateLayout::kSize + 1, i);
+  for (int i = 0; i < StateLayout::kSize; ++i) za(i) = AD(z(i), StateLayout::kSize + 1, i);
   const AD ta(t, StateLayout::kSize + 1, StateLayout::kSize);
-  const AD V = LyapunovValue(loop, ta, za);
+  return LyapunovValue(loop, ta, za).derivatives();
+}
+
+/// V' = ∂V/∂t + ∂V/∂z · f(t, z) from the full gradient, f evaluated in double. Independent of
+/// (24): it is what (24) is tested against.
+inline double LyapunovRateByAutoDiff(const ClosedLoop& loop, double t, const State<double>& z) {
   State<double> f;
   loop.CalcDerivatives(t, z, f);
-  return V.derivatives().head<StateLayout::kSize>().dot(f) + V.derivatives()(StateLayout::kSize);
+  const Eigen::Matrix<double, StateLayout::kSize + 1, 1> g = LyapunovGradient(loop, t, z);
+  return g.head<StateLayout::kSize>().dot(f) + g(StateLayout::kSize);
+}
+
+/// The same V' by one directional derivative of (18) along (f, 1): several times cheaper than
+/// the gradient, for long trajectories.
+inline double LyapunovRateAlong(const ClosedLoop& loop, double t, const State<double>& z, const State<double>& f) {
+  using AD1 = Eigen::AutoDiffScalar<Eigen::Matrix<double, 1, 1>>;
+  State<AD1> za;
+  for (int i = 0; i < StateLayout::kSize; ++i) za(i) = AD1(z(i), Eigen::Matrix<double, 1, 1>(f(i)));
+  return LyapunovValue(loop, AD1(t, Eigen::Matrix<double, 1, 1>(1.0)), za).derivatives()(0);
 }
 
 }  // namespace atc::lyapunov

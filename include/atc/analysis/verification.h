@@ -1,0 +1,79 @@
+#pragma once
+/// @file
+/// Layer 8 (analysis): proves, sample by sample, that a stored trajectory satisfies the paper's
+/// Lyapunov argument, and that it really is a solution of the stored closed loop. Everything is
+/// recomputed from the stored states z_k and the stored configuration; the V and Vdot the
+/// simulator logged are only compared with, never used.
+///
+/// Notation: z_k the state at t_k, h = t_k+1 - t_k, V_k = V(t_k, z_k) of (18) with the true
+/// parameters, V'_k = ∂V/∂t + ∂V/∂z · f(t_k, z_k) by forward automatic differentiation in the
+/// direction (f, 1), D_k = -y_k^T A y_k of (24). The integration noise of state i is bounded by
+/// nu_i = C (rtol max_k |z_b(k)| + atol_i), C = 100, with z_b the state block of i (q, q', x^,
+/// theta_d^, theta_k^): CVODE keeps each local error below rtol |z_i| + atol_i, and over the
+/// paper's runs the global error was measured at up to 47 rtol relative to each block's largest
+/// magnitude (tests/experiment/simulation_test.cc); C doubles that. Its effect on V at sample k
+/// is eps_k = sum_i |∂V/∂z_i(t_k, z_k)| nu_i.
+///
+/// Checks, each pass/fail with its worst sample:
+///   identity   |V'_k - D_k| <= 1e-8 |D_k|: (24) holds at every state, so this is a self-check of
+///              the model code and of the stored gains, at rounding level.
+///   rate       V'_k <= 1e-9 |D_k| (rounding): the derivative of V is non-positive. With gains
+///              outside (26) a positive V'_k is a real violation, not noise.
+///   margin     V'_k <= -lambda_min(A) |y_k|^2 (+ rounding).
+///   monotone   V_k+1 - V_k <= eps_k + eps_k+1.
+///   balance    over [t_k-1, t_k+1]: |V_k+1 - V_k-1 - S| <= K_b |S - T| + eps_k-1 + eps_k+1, with S
+///              Simpson's rule h/3 (V'_k-1 + 4 V'_k + V'_k+1) and T the trapezoid rule on the same samples:
+///              V really is the integral of V'.
+///   derivative per state i, the central difference (z_k+1 - z_k-1) / 2h of the stored states
+///              against f averaged over [t_k-1, t_k+1] by Simpson's rule (S) at the samples:
+///              |z_k+1 - z_k-1 - S_i| <= K_d |S_i - T_i| + 2 nu_i: the stored
+///              trajectory is a solution of the stored closed loop.
+///              |S - T| estimates the quadrature error (its largest value over the window and
+///              its two neighbours, since it vanishes at inflection points); it is reliable only where the samples
+///              resolve the dynamics, and they do not in the first milliseconds (the paper's gains
+///              start with a 1e5 N m transient). The safety factors K_b = 20, K_d = 100 were set
+///              from measurements: on the paper's runs, at 1 kHz and at 100 Hz, the largest
+///              ratios error / |S - T| are 4.4 (balance) and 22 (derivative); one doctored
+///              sample or a run of a sign-flipped controller give 92 to 1e7.
+///   logged     the logged V and Vdot equal the recomputed V_k and D_k to 1e-9 relative.
+/// A run made by another controller (a flipped sign, say) breaks balance and derivative even
+/// where V happens to decrease; a doctored sample breaks balance and derivative around it.
+
+#include <string>
+#include <vector>
+
+#include "atc/experiment/config.h"
+#include "atc/experiment/simulation.h"
+
+namespace atc::analysis {
+
+struct CheckResult {
+  std::string name;
+  bool pass = true;
+  long violations = 0;     ///< samples (or windows) that fail
+  double worst = 0.0;      ///< the check's worst value (see worst_what)
+  double t_worst = 0.0;    ///< time of the worst sample
+  std::string worst_what;  ///< what `worst` measures
+};
+
+struct RunVerification {
+  int samples = 0;  ///< samples analysed (up to the stop of the run)
+  std::vector<CheckResult> checks;
+  experiment::RunSummary stats;      ///< the figures of merit, recomputed from the states
+  double max_V_increase_rel = 0.0;   ///< max_k (V_k+1 - V_k) / V_0
+  double worst_identity_rel = 0.0;
+  bool pass() const;
+  const CheckResult& check(const std::string& name) const;
+};
+
+/// Number of leading samples of traj with a finite state (the rest is NaN padding).
+int FiniteSamples(const experiment::Trajectory& traj, size_t n);
+
+/// Verifies one stored run of configuration cfg (its own, drawn configuration for a sweep).
+RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<double>& time,
+                          const experiment::Trajectory& traj);
+
+/// Names of the checks, in report order.
+const std::vector<std::string>& CheckNames();
+
+}  // namespace atc::analysis
