@@ -15,6 +15,7 @@ using closed_loop::StateLayout;
 constexpr double kNoiseFactor = 100.0;    // C of the header
 constexpr double kBalanceSafety = 20.0;   // K_b of the header
 constexpr double kDerivativeSafety = 100.0;  // K_d of the header
+constexpr double kUnresolved = 0.5;          // the resolution guard of the header
 
 /// Updates a check with one sample's outcome; `value` is what is reported as the worst.
 void Record(CheckResult& c, bool ok, double value, double t) {
@@ -169,6 +170,19 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
     const State<double> est = local_max(k, [&](int j) { return State<double>(fdiff[j]); });
     double worst = 0.0;
     bool ok = true;
+    // Resolution guard: every state is driven by q', so where q'' changes by as much as its own
+    // size across the window, the samples do not resolve the motion of any state there and no
+    // quadrature tolerance is trustworthy: the window is skipped (and counted).
+    bool resolved = true;
+    for (int i = StateLayout::kQdot; i < StateLayout::kQdot + 2; ++i) {
+      const double curvature = std::fabs(f[k - 1](i) - 2.0 * f[k](i) + f[k + 1](i));
+      const double size = std::fabs(f[k - 1](i)) + 2.0 * std::fabs(f[k](i)) + std::fabs(f[k + 1](i));
+      if (curvature > kUnresolved * size && curvature * h > 2.0 * nu(i)) resolved = false;
+    }
+    if (!resolved) {
+      ++derivative.unresolved;
+      continue;
+    }
     for (int i = 0; i < StateLayout::kSize; ++i) {
       // (z_k+1 - z_k-1) / 2h against the Simpson mean of f over [t_k-1, t_k+1].
       const double S = h / 3.0 * (f[k - 1](i) + 4.0 * f[k](i) + f[k + 1](i));
@@ -182,6 +196,15 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
 
   experiment::CalcFiguresOfMerit(cfg, time, traj, n, &out.stats);
   return out;
+}
+
+void VerifyInto(const experiment::Config& cfg, experiment::RunResult* r) {
+  const RunVerification v = VerifyRun(cfg, r->time, r->traj);
+  r->summary.verified = v.pass() ? 1 : 0;
+  r->summary.failed_checks.clear();
+  for (const CheckResult& c : v.checks)
+    if (!c.pass) r->summary.failed_checks += (r->summary.failed_checks.empty() ? "" : ",") + c.name;
+  r->summary.identity_residual = v.worst_identity_rel;
 }
 
 }  // namespace atc::analysis

@@ -10,11 +10,15 @@
 #include <cstdio>
 #include <iostream>
 #include <map>
+#include <fstream>
+#include <mutex>
+#include <set>
 #include <sstream>
 #include <thread>
 
 #include <boost/program_options.hpp>
 
+#include "atc/analysis/verification.h"
 #include "atc/experiment/config.h"
 #include "atc/experiment/simulation.h"
 #include "atc/experiment/sweep.h"
@@ -156,6 +160,8 @@ void PrintSummary(std::ostream& os, const experiment::Config& cfg, const experim
   os << buf;
   std::snprintf(buf, sizeof(buf), "  wall time        %.3f s\n", s.wall_time_s);
   os << buf;
+  os << "  Lyapunov checks  " << (s.verified == 1 ? "all pass" : "FAILED: " + s.failed_checks)
+     << " (identity residual " << Fmt("%.2g", s.identity_residual) << "; details: atc analyze " << output << ")\n";
 }
 
 // ---- signals: SIGINT/SIGTERM stop a sweep cleanly (runs in flight finish, batches close)
@@ -227,13 +233,23 @@ double Quantile(std::vector<double> v, double p) {
   return i + 1 < v.size() ? v[i] + (pos - i) * (v[i + 1] - v[i]) : v[i];
 }
 
-/// Prints the sweep summary from a finished file's /runs table; returns the number of failures.
-long PrintSweepSummary(std::ostream& os, const std::string& path) {
+/// What a finished sweep file says: failed runs, and runs that failed a Lyapunov check.
+struct SweepOutcome {
+  long failures = 0;
+  long check_failures = 0;
+  int exit_code() const { return check_failures > 0 ? kExitCheckFailed : failures > 0 ? kExitRunFailed : kExitOk; }
+};
+
+/// Prints the sweep summary from a finished file's /runs table.
+SweepOutcome PrintSweepSummary(std::ostream& os, const std::string& path) {
   const io::RunFileReader r(path);
   std::map<std::string, long> reasons;
-  std::vector<double> ex, xt, tk, wall;
+  std::vector<double> ex, xt, tk, wall, conv;
+  std::vector<long> violators;
   for (const io::RunRow& row : r.runs()) {
     reasons[row.status]++;
+    if (row.verified == 0) violators.push_back(row.run);
+    if (std::string(row.status) == "ok") conv.push_back(row.convergence_time);
     wall.push_back(row.wall_time_s);
     if (std::string(row.status) != "ok") continue;
     ex.push_back(row.final_e_x);
@@ -251,12 +267,20 @@ long PrintSweepSummary(std::ostream& os, const std::string& path) {
     os << "  " << name << "median " << Fmt("%.3g", Quantile(v, 0.5)) << "  p95 " << Fmt("%.3g", Quantile(v, 0.95))
        << "  max " << Fmt("%.3g", v.empty() ? NAN : *std::max_element(v.begin(), v.end())) << unit << "\n";
   };
+  os << "  Lyapunov checks  " << (violators.empty() ? "every run passed" : std::to_string(violators.size()) + " runs failed:");
+  for (size_t i = 0; i < violators.size() && i < 20; ++i) os << " " << violators[i];
+  os << (violators.size() > 20 ? " ..." : "") << (violators.empty() ? "" : " (atc analyze FILE --runs LIST for details)")
+     << "\n";
   os << "  over the successful runs:\n";
+  line("convergence time ", conv, " s");
   line("final |e_x|      ", ex, " px");
   line("final |x~|       ", xt, " px");
   line("theta_k^ rel err ", tk, "");
   line("wall time / run  ", wall, " s");
-  return total - ok;
+  SweepOutcome out;
+  out.failures = total - ok;
+  out.check_failures = static_cast<long>(violators.size());
+  return out;
 }
 
 }  // namespace
@@ -336,6 +360,7 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
   experiment::Simulator sim;
   experiment::RunResult result;
   sim.Run(cfg, result);
+  analysis::VerifyInto(cfg, &result);
   io::WriteOptions wo;
   wo.command_line = command_line;
   wo.force = a.has("force");
@@ -346,6 +371,7 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
     return kExitError;
   }
   if (!a.has("quiet")) PrintSummary(std::cout, cfg, result, a.str("output"));
+  if (result.summary.verified == 0) return kExitCheckFailed;
   return result.summary.ok() ? kExitOk : kExitRunFailed;
 }
 
@@ -438,9 +464,9 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
   if (mpi::Broadcast(finished)) {
     if (!root) return mpi::Broadcast(0);
     std::ostringstream summary;
-    const long failures = PrintSweepSummary(summary, a.str("output"));
+    const SweepOutcome outcome = PrintSweepSummary(summary, a.str("output"));
     if (!a.has("quiet")) std::cout << summary.str();
-    return mpi::Broadcast(failures > 0 ? kExitRunFailed : kExitOk);
+    return mpi::Broadcast(outcome.exit_code());
   }
   if (root) {
     try {
@@ -479,6 +505,7 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
   experiment::SweepOptions opt;
   opt.threads = threads;
   opt.stop = &g_stop;
+  opt.process = [](experiment::SweepRecord& rec) { analysis::VerifyInto(rec.config, &rec.result); };
   long done = 0;
   try {
     done = experiment::RunSweep(base, todo, opt, [&](experiment::SweepRecord& rec) {
@@ -505,9 +532,9 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
     try {
       store->Finish(meta.kind, expected, command_line);
       std::ostringstream summary;
-      const long failures = PrintSweepSummary(summary, a.str("output"));
+      const SweepOutcome outcome = PrintSweepSummary(summary, a.str("output"));
       if (!a.has("quiet")) std::cout << summary.str();
-      code = failures > 0 ? kExitRunFailed : kExitOk;
+      code = outcome.exit_code();
     } catch (const io::FileError& e) {
       std::cerr << "atc: error: " << e.what() << "\n";
       code = kExitError;
@@ -542,9 +569,9 @@ int MergeCommand(const std::vector<std::string>& words, const std::string& comma
     for (long r = 0; r < runs; ++r) all[r] = r;
     io::MergeSweepFiles(inputs, a.positional.front(), "sweep", all, command_line, a.has("force"));
     std::ostringstream summary;
-    const long failures = PrintSweepSummary(summary, a.positional.front());
+    const SweepOutcome outcome = PrintSweepSummary(summary, a.positional.front());
     if (!a.has("quiet")) std::cout << summary.str();
-    return failures > 0 ? kExitRunFailed : kExitOk;
+    return outcome.exit_code();
   } catch (const UsageError& e) {
     std::cerr << "atc: error: " << e.what() << "\n";
     return kExitBadInput;
@@ -555,6 +582,351 @@ int MergeCommand(const std::vector<std::string>& words, const std::string& comma
     std::cerr << "atc: error: " << e.what() << "\n";
     return kExitBadInput;
   }
+}
+
+
+// ---- atc analyze
+
+namespace {
+
+/// "0,3,5-9" -> {0, 3, 5, 6, 7, 8, 9}.
+std::set<long> ParseRunList(const std::string& text) {
+  std::set<long> out;
+  std::stringstream ss(text);
+  for (std::string item; std::getline(ss, item, ',');) {
+    const size_t dash = item.find('-');
+    if (dash == std::string::npos) {
+      out.insert(ParseCount("runs", item, 0));
+    } else {
+      const long a = ParseCount("runs", item.substr(0, dash), 0), b = ParseCount("runs", item.substr(dash + 1), 0);
+      if (b < a) throw UsageError("--runs = '" + text + "': a range must go up (" + item + ")");
+      for (long r = a; r <= b; ++r) out.insert(r);
+    }
+  }
+  if (out.empty()) throw UsageError("--runs = '" + text + "': expected a list such as 0,3,5-9");
+  return out;
+}
+
+std::string JsonString(const std::string& s) {
+  std::string out = "\"";
+  for (char c : s) {
+    if (c == '"' || c == '\\') out += std::string("\\") + c;
+    else if (c == '\n') out += "\\n";
+    else if (static_cast<unsigned char>(c) < 0x20) out += " ";
+    else out += c;
+  }
+  return out + "\"";
+}
+
+std::string JsonNumber(double v) {
+  if (!std::isfinite(v)) return v > 0 ? "\"inf\"" : (v < 0 ? "\"-inf\"" : "null");
+  char buf[40];
+  std::snprintf(buf, sizeof(buf), "%.10g", v);
+  return buf;
+}
+
+/// One analysed run.
+struct Analysed {
+  io::RunRow row;
+  analysis::RunVerification v;
+  std::string audit;  ///< the audit's verdict, if audited
+  std::vector<std::pair<std::string, std::string>> audit_checks;  ///< check -> noise | real
+};
+
+std::string JsonRun(const Analysed& a) {
+  std::ostringstream os;
+  os << "{\"run\": " << a.row.run << ", \"status\": " << JsonString(a.row.status) << ", \"t_end\": "
+     << JsonNumber(a.row.t_end) << ", \"samples\": " << a.v.samples << ", \"pass\": " << (a.v.pass() ? "true" : "false")
+     << ", \"checks\": {";
+  for (size_t i = 0; i < a.v.checks.size(); ++i) {
+    const analysis::CheckResult& c = a.v.checks[i];
+    os << (i ? ", " : "") << JsonString(c.name) << ": {\"pass\": " << (c.pass ? "true" : "false")
+       << ", \"violations\": " << c.violations << ", \"unresolved\": " << c.unresolved << ", \"worst\": " << JsonNumber(c.worst)
+       << ", \"t_worst\": " << JsonNumber(c.t_worst) << ", \"measures\": " << JsonString(c.worst_what) << "}";
+  }
+  const experiment::RunSummary& s = a.v.stats;
+  os << "}, \"max_V_increase_rel\": " << JsonNumber(a.v.max_V_increase_rel) << ", \"stats\": {"
+     << "\"convergence_time\": " << JsonNumber(s.convergence_time) << ", \"final_e_x\": " << JsonNumber(s.final_e_x)
+     << ", \"final_e_v\": " << JsonNumber(s.final_e_v) << ", \"final_x_tilde\": " << JsonNumber(s.final_x_tilde)
+     << ", \"final_position_error\": " << JsonNumber(s.final_position_error)
+     << ", \"theta_k_rel_error\": " << JsonNumber(s.final_theta_k_rel_error)
+     << ", \"theta_d_rel_error\": " << JsonNumber(s.final_theta_d_rel_error)
+     << ", \"pe_index\": " << JsonNumber(s.pe_index) << ", \"control_effort\": " << JsonNumber(s.control_effort)
+     << ", \"peak_tau\": " << JsonNumber(s.peak_tau) << ", \"min_det_ratio\": " << JsonNumber(s.min_det_ratio)
+     << ", \"V0\": " << JsonNumber(s.V0) << ", \"V_end\": " << JsonNumber(s.V_end) << "}";
+  if (!a.audit.empty()) {
+    os << ", \"audit\": {\"verdict\": " << JsonString(a.audit) << ", \"checks\": {";
+    for (size_t i = 0; i < a.audit_checks.size(); ++i)
+      os << (i ? ", " : "") << JsonString(a.audit_checks[i].first) << ": " << JsonString(a.audit_checks[i].second);
+    os << "}}";
+  }
+  os << "}";
+  return os.str();
+}
+
+/// Re-simulates a run at 100x tighter tolerances and says, per failed check (or for V's
+/// largest rise if none failed), whether the violation shrinks with the tolerance (integration
+/// noise) or persists (a real violation).
+void Audit(const experiment::Config& cfg, const std::vector<double>& time, Analysed* a) {
+  experiment::Config tight = cfg;
+  tight.solver.rtol /= 100.0;
+  for (double& x : tight.solver.atol) x /= 100.0;
+  experiment::Simulator sim;
+  experiment::RunResult r;
+  sim.Run(tight, r);
+  const analysis::RunVerification t = analysis::VerifyRun(tight, r.time, r.traj);
+  (void)time;
+  bool any_real = false;
+  auto verdict = [&](const std::string& name, double before, double after, bool after_pass) {
+    // Noise shrinks about 100x with the tolerance; a real violation stays.
+    const bool noise = after_pass || (before > 0 && after < 0.1 * before);
+    a->audit_checks.emplace_back(name, noise ? "noise (shrinks with the tolerance)" : "real (persists at 100x tighter tolerance)");
+    any_real |= !noise;
+  };
+  bool any_failed = false;
+  for (const analysis::CheckResult& c : a->v.checks) {
+    if (c.pass) continue;
+    any_failed = true;
+    const analysis::CheckResult& ct = t.check(c.name);
+    if (c.name == "rate" || c.name == "margin") verdict(c.name, c.worst, ct.worst, ct.pass);
+    else verdict(c.name, static_cast<double>(c.violations), static_cast<double>(ct.violations), ct.pass);
+  }
+  if (!any_failed) verdict("monotone (largest V rise)", a->v.max_V_increase_rel, t.max_V_increase_rel, t.max_V_increase_rel <= 0.0);
+  a->audit = any_real ? "real violation" : "integration noise";
+}
+
+}  // namespace
+
+int AnalyzeCommand(const std::vector<std::string>& words, const std::string& command_line) {
+  (void)command_line;
+  po::options_description opts("atc analyze options");
+  opts.add_options()("help,h", "this help")("json", po::value<std::string>(), "write a machine-readable report here")
+      ("runs", po::value<std::string>(), "analyse only these runs, e.g. 0,3,5-9 (default: all)")
+      ("audit", po::value<std::string>(), "re-simulate the K runs with the largest V increase (or K spread over the "
+                                          "file if none) at 100x tighter tolerances")
+      ("threads", po::value<std::string>(), "worker threads (default: the number of cores)")
+      ("force", "replace --json if it exists")("quiet,q", "print only the file summary");
+  Args a;
+  std::unique_ptr<io::RunFileReader> in;
+  experiment::Config base;
+  std::vector<size_t> slots;
+  int threads = std::max(1u, std::thread::hardware_concurrency());
+  long audit = 0;
+  try {
+    a = Parse(words, opts, true, false, "analyze");
+    if (a.has("help")) {
+      std::cout << "usage: atc analyze FILE.h5 [--json OUT.json] [--runs LIST] [--audit K] [--threads T]\n"
+                   "  recomputes V, V' and the checks of include/atc/analysis/verification.h from the stored\n"
+                   "  states and configuration; exit 0 if every analysed run passes, 4 if one fails a check\n\n"
+                << opts;
+      return kExitOk;
+    }
+    if (a.positional.size() != 1) throw UsageError("usage: atc analyze FILE.h5 [options] (one file)");
+    if (a.has("threads")) threads = static_cast<int>(ParseCount("threads", a.str("threads"), 1));
+    if (a.has("audit")) audit = ParseCount("audit", a.str("audit"), 1);
+    if (a.has("json")) {
+      const std::string j = a.str("json");
+      io::CheckOutputPath(j, a.has("force"));
+    }
+    in = std::make_unique<io::RunFileReader>(a.positional.front());
+    if (!in->has_trajectories())
+      throw io::FileError("'" + a.positional.front() +
+                          "' holds no trajectories (save = summary): atc analyze needs a file written with save = full");
+    experiment::ApplyIni(base, in->meta().config, a.positional.front() + ":/config");
+    std::set<long> wanted;
+    if (a.has("runs")) wanted = ParseRunList(a.str("runs"));
+    for (size_t k = 0; k < in->runs().size(); ++k)
+      if (wanted.empty() || wanted.count(in->runs()[k].run)) slots.push_back(k);
+    for (long r : wanted) {
+      bool found = false;
+      for (const io::RunRow& row : in->runs()) found |= row.run == r;
+      if (!found) throw UsageError("--runs: run " + std::to_string(r) + " is not in '" + a.positional.front() + "'");
+    }
+  } catch (const UsageError& e) {
+    std::cerr << "atc: error: " << e.what() << "\n";
+    return kExitBadInput;
+  } catch (const io::FileError& e) {
+    std::cerr << "atc: error: " << e.what() << "\n";
+    return kExitBadInput;
+  } catch (const experiment::ConfigError& e) {
+    std::cerr << "atc: error: " << a.positional.front() << ": the stored configuration is not valid: " << e.what() << "\n";
+    return kExitBadInput;
+  }
+
+  const auto start = std::chrono::steady_clock::now();
+  auto run_config = [&](size_t slot) {
+    experiment::Config c = in->meta().draw_names.empty()
+                               ? base
+                               : experiment::ApplyDraws(base, in->meta().draw_names, in->draws(slot));
+    c.sweep = experiment::SweepConfig{};
+    return c;
+  };
+  std::vector<Analysed> results(slots.size());
+  std::mutex read_lock;  // HDF5 is not thread safe: one reader at a time
+  std::atomic<size_t> next{0};
+  std::atomic<long> samples{0};
+  std::exception_ptr error;
+  std::mutex error_lock;
+  auto worker = [&] {
+    experiment::Trajectory traj;
+    for (size_t i; (i = next.fetch_add(1)) < slots.size();) {
+      try {
+        {
+          std::lock_guard<std::mutex> lock(read_lock);
+          in->ReadTrajectory(slots[i], &traj);
+        }
+        results[i].row = in->runs()[slots[i]];
+        results[i].v = analysis::VerifyRun(run_config(slots[i]), in->time(), traj);
+        samples += results[i].v.samples;
+      } catch (...) {
+        std::lock_guard<std::mutex> lock(error_lock);
+        if (!error) error = std::current_exception();
+      }
+    }
+  };
+  std::vector<std::thread> pool;
+  for (int t = 0; t < threads; ++t) pool.emplace_back(worker);
+  for (std::thread& t : pool) t.join();
+  if (error) {
+    try {
+      std::rethrow_exception(error);
+    } catch (const std::exception& e) {
+      std::cerr << "atc: error: " << a.positional.front() << ": " << e.what() << "\n";
+      return kExitBadInput;
+    }
+  }
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+
+  // The audit: the K runs whose V rose most, or K runs spread over the file if V never rose.
+  if (audit > 0) {
+    std::vector<size_t> order(results.size());
+    for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+    std::stable_sort(order.begin(), order.end(), [&](size_t x, size_t y) {
+      return results[x].v.max_V_increase_rel > results[y].v.max_V_increase_rel;
+    });
+    const bool rises = !results.empty() && results[order[0]].v.max_V_increase_rel > 0.0;
+    std::vector<size_t> pick;
+    for (size_t i = 0; i < order.size() && static_cast<long>(pick.size()) < audit; ++i)
+      if (!rises || results[order[i]].v.max_V_increase_rel > 0.0 || !results[order[i]].v.pass()) pick.push_back(order[i]);
+    if (!rises) {
+      pick.clear();
+      const size_t k = std::min<size_t>(audit, results.size());
+      for (size_t i = 0; i < k; ++i) pick.push_back(i * results.size() / k);
+    }
+    for (size_t i : pick) Audit(run_config(slots[i]), in->time(), &results[i]);
+  }
+
+  // Report.
+  long failing = 0;
+  std::map<std::string, long> check_failures;
+  std::vector<double> identity, rise, conv, fex, fxt, tk, pe;
+  double worst_rise = 0.0;
+  long worst_rise_run = -1;
+  for (const Analysed& r : results) {
+    if (!r.v.pass()) ++failing;
+    for (const analysis::CheckResult& c : r.v.checks)
+      if (!c.pass) check_failures[c.name]++;
+    identity.push_back(r.v.worst_identity_rel);
+    rise.push_back(r.v.max_V_increase_rel);
+    if (r.v.max_V_increase_rel > worst_rise) {
+      worst_rise = r.v.max_V_increase_rel;
+      worst_rise_run = r.row.run;
+    }
+    if (std::string(r.row.status) == "ok") {
+      conv.push_back(r.v.stats.convergence_time);
+      fex.push_back(r.v.stats.final_e_x);
+      fxt.push_back(r.v.stats.final_x_tilde);
+      tk.push_back(r.v.stats.final_theta_k_rel_error);
+      pe.push_back(r.v.stats.pe_index);
+    }
+  }
+  std::ostream& os = std::cout;
+  os << "atc analyze: " << a.positional.front() << "  (" << results.size() << " runs, " << samples.load()
+     << " samples, " << Fmt("%.3g", seconds) << " s, " << Fmt("%.3g", samples.load() / std::max(seconds, 1e-9))
+     << " samples/s)\n";
+  const bool list_all = results.size() <= 10 && !a.has("quiet");
+  for (const Analysed& r : results) {
+    if (!list_all && r.v.pass() && r.audit.empty()) continue;
+    if (a.has("quiet") && r.v.pass()) continue;
+    os << "  run " << r.row.run << " [" << r.row.status << (std::string(r.row.status) == "ok" ? "" : ", t_end " + Fmt("%.4g", r.row.t_end))
+       << "]: " << (r.v.pass() ? "pass" : "FAIL") << "\n";
+    for (const analysis::CheckResult& c : r.v.checks) {
+      if (c.pass && !list_all) continue;
+      os << "    " << c.name << std::string(11 - std::min<size_t>(10, c.name.size()), ' ') << (c.pass ? "pass" : "FAIL")
+         << "  worst " << Fmt("%.3g", c.worst) << " at t = " << Fmt("%.4g", c.t_worst) << "  (" << c.worst_what << ")"
+         << (c.violations ? ", " + std::to_string(c.violations) + " violations" : "")
+         << (c.unresolved ? ", " + std::to_string(c.unresolved) + " unresolved windows skipped" : "") << "\n";
+    }
+    if (!r.audit.empty()) {
+      os << "    audit: " << r.audit << "\n";
+      for (const auto& [name, verdict] : r.audit_checks) os << "      " << name << ": " << verdict << "\n";
+    }
+  }
+  os << "  passed every check: " << results.size() - failing << " of " << results.size() << " runs\n";
+  for (const auto& [name, n] : check_failures) os << "  failed " << name << ": " << n << " runs\n";
+  auto q = [&](const char* name, const std::vector<double>& v, const char* unit) {
+    os << "  " << name << "median " << Fmt("%.3g", Quantile(v, 0.5)) << "  p95 " << Fmt("%.3g", Quantile(v, 0.95))
+       << "  max " << Fmt("%.3g", v.empty() ? NAN : *std::max_element(v.begin(), v.end())) << unit << "\n";
+  };
+  q("identity residual ", identity, " (relative)");
+  os << "  largest V increase between samples: " << Fmt("%.3g", worst_rise) << " of V(0)"
+     << (worst_rise_run >= 0 ? " (run " + std::to_string(worst_rise_run) + ")" : "") << "\n";
+  os << "  over the runs that finished ok:\n";
+  q("convergence time  ", conv, " s");
+  q("final |e_x|       ", fex, " px");
+  q("final |x~|        ", fxt, " px");
+  q("theta_k^ rel error ", tk, "");
+  q("PE index          ", pe, " rad^2/s^2 (lambda_min of the integral of Y_k^T Y_k, over T)");
+
+  if (a.has("json")) {
+    const std::string path = a.str("json"), tmp = path + ".tmp-" + std::to_string(getpid());
+    {
+      std::ofstream js(tmp);
+      js << "{\n  \"file\": " << JsonString(a.positional.front()) << ",\n  \"schema\": " << JsonString(io::kSchema)
+         << ",\n  \"runs_analysed\": " << results.size() << ",\n  \"samples\": " << samples.load()
+         << ",\n  \"seconds\": " << JsonNumber(seconds) << ",\n  \"runs_passed\": " << results.size() - failing
+         << ",\n  \"failing_runs\": [";
+      bool first = true;
+      for (const Analysed& r : results)
+        if (!r.v.pass()) {
+          js << (first ? "" : ", ") << r.row.run;
+          first = false;
+        }
+      js << "],\n  \"check_failures\": {";
+      first = true;
+      for (const auto& [name, n] : check_failures) {
+        js << (first ? "" : ", ") << JsonString(name) << ": " << n;
+        first = false;
+      }
+      js << "},\n  \"quantiles\": {";
+      auto jq = [&](const char* name, const std::vector<double>& v, bool comma) {
+        js << JsonString(name) << ": {\"median\": " << JsonNumber(Quantile(v, 0.5)) << ", \"p95\": "
+           << JsonNumber(Quantile(v, 0.95)) << ", \"max\": "
+           << JsonNumber(v.empty() ? NAN : *std::max_element(v.begin(), v.end())) << "}" << (comma ? ", " : "");
+      };
+      jq("identity_residual", identity, true);
+      jq("max_V_increase_rel", rise, true);
+      jq("convergence_time", conv, true);
+      jq("final_e_x", fex, true);
+      jq("final_x_tilde", fxt, true);
+      jq("theta_k_rel_error", tk, false);
+      js << "},\n  \"runs\": [\n";
+      for (size_t i = 0; i < results.size(); ++i) js << "    " << JsonRun(results[i]) << (i + 1 < results.size() ? ",\n" : "\n");
+      js << "  ]\n}\n";
+      if (!js) {
+        ::unlink(tmp.c_str());
+        std::cerr << "atc: error: cannot write '" << path << "'\n";
+        return kExitError;
+      }
+    }
+    try {
+      io::Publish(tmp, path, a.has("force"));
+    } catch (const io::FileError& e) {
+      std::cerr << "atc: error: " << e.what() << "\n";
+      return kExitError;
+    }
+  }
+  return failing > 0 ? kExitCheckFailed : kExitOk;
 }
 
 }  // namespace atc::cli

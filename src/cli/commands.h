@@ -2,7 +2,8 @@
 /// @file
 /// Layer 9 (cli): the `atc` commands. Each returns the process exit code, the same for all:
 ///   0 success, 1 any other error, 2 bad input (nothing written), 3 some run failed (the file is
-///   complete and says why).
+///   complete and says why), 4 a run failed a Lyapunov check (analyze, and run/sweep, which verify
+///   every run; 4 wins over 3).
 
 #include <string>
 #include <vector>
@@ -13,6 +14,7 @@ inline constexpr int kExitOk = 0;
 inline constexpr int kExitError = 1;
 inline constexpr int kExitBadInput = 2;
 inline constexpr int kExitRunFailed = 3;
+inline constexpr int kExitCheckFailed = 4;
 
 /// `atc run`: args are the words after "run"; command_line is the whole invocation.
 int RunCommand(const std::vector<std::string>& args, const std::string& command_line);
@@ -20,6 +22,8 @@ int RunCommand(const std::vector<std::string>& args, const std::string& command_
 int SweepCommand(const std::vector<std::string>& args, const std::string& command_line);
 /// `atc merge OUT.h5 SHARD.h5...`: joins the shards of one sweep.
 int MergeCommand(const std::vector<std::string>& args, const std::string& command_line);
+/// `atc analyze FILE.h5`: verifies the Lyapunov argument run by run from the stored states.
+int AnalyzeCommand(const std::vector<std::string>& args, const std::string& command_line);
 /// The list of every configuration key with default and unit.
 std::string KeysHelp();
 

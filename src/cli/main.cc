@@ -24,11 +24,14 @@ constexpr const char* kUsage =
     "          atc sweep --config FILE --output OUT.h5 [--runs N] [--seed S] [--threads T]\n"
     "                    [--resume] [--force] [--shard I/K] [--section.key=value ...]\n"
     "  merge   join the shards of a sweep: atc merge OUT.h5 SHARD.h5...\n"
+    "  analyze verify the Lyapunov argument run by run from a file's stored states\n"
+    "          atc analyze FILE.h5 [--json OUT.json] [--runs LIST] [--audit K] [--threads T]\n"
     "\n"
     "  atc <command> --help   the command's options and every configuration key\n"
     "  atc --version          version and git commit\n"
     "\n"
-    "exit codes: 0 success, 1 other error, 2 bad input (nothing written), 3 a run failed\n";
+    "exit codes: 0 success, 1 other error, 2 bad input (nothing written), 3 a run failed,\n"
+    "            4 a run failed a Lyapunov check\n";
 
 std::string Quote(const std::string& s) {
   if (!s.empty() && s.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_./=,:+") ==
@@ -63,7 +66,8 @@ int Main(int argc, char** argv) {
     if (cmd == "run") return atc::cli::RunCommand(rest, command_line);
     if (cmd == "sweep") return atc::cli::SweepCommand(rest, command_line);
     if (cmd == "merge") return atc::cli::MergeCommand(rest, command_line);
-    std::cerr << "atc: error: unknown command '" << cmd << "' (allowed: run, sweep, merge; see atc --help)\n";
+    if (cmd == "analyze") return atc::cli::AnalyzeCommand(rest, command_line);
+    std::cerr << "atc: error: unknown command '" << cmd << "' (allowed: run, sweep, merge, analyze; see atc --help)\n";
     return atc::cli::kExitBadInput;
   } catch (const std::exception& e) {
     std::cerr << "atc: error: " << e.what() << "\n";

@@ -157,6 +157,7 @@ long RunSweep(const Config& base, const std::vector<long>& runs, const SweepOpti
         rec->config = DrawRun(base, rec->run, &rec->draws);
         Validate(rec->config);
         sim.Run(rec->config, rec->result);
+        if (options.process) options.process(*rec);
       } catch (const ConfigError& e) {
         // The drawn configuration is refused (e.g. J^ singular at t = 0): record it, go on.
         rec->result = RunResult{};

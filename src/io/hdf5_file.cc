@@ -117,6 +117,7 @@ Handle RunRowType() {
   Handle t(H5Tcreate(H5T_COMPOUND, sizeof(RunRow)), H5Tclose, "H5Tcreate");
   Handle status = StringType(sizeof(RunRow::status));
   Handle message = StringType(sizeof(RunRow::message));
+  Handle failed = StringType(sizeof(RunRow::failed_checks));
   const hsize_t five = 5, four = 4;
   Handle a5(H5Tarray_create2(H5T_NATIVE_DOUBLE, 1, &five), H5Tclose, "H5Tarray_create2");
   Handle a4(H5Tarray_create2(H5T_NATIVE_DOUBLE, 1, &four), H5Tclose, "H5Tarray_create2");
@@ -153,6 +154,9 @@ Handle RunRowType() {
   ATC_FIELD(final_e_v, H5T_NATIVE_DOUBLE);
   ATC_FIELD(pe_index, H5T_NATIVE_DOUBLE);
   ATC_FIELD(control_effort, H5T_NATIVE_DOUBLE);
+  ATC_FIELD(verified, H5T_NATIVE_INT32);
+  ATC_FIELD(failed_checks, failed.get());
+  ATC_FIELD(identity_residual, H5T_NATIVE_DOUBLE);
 #undef ATC_FIELD
   return t;
 }
@@ -473,6 +477,9 @@ RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::Config& cfg, con
   r.final_e_v = s.final_e_v;
   r.pe_index = s.pe_index;
   r.control_effort = s.control_effort;
+  r.verified = s.verified;
+  CopyString(r.failed_checks, sizeof(r.failed_checks), s.failed_checks);
+  r.identity_residual = s.identity_residual;
   return r;
 }
 

@@ -35,6 +35,13 @@
 ///              from measurements: on the paper's runs, at 1 kHz and at 100 Hz, the largest
 ///              ratios error / |S - T| are 4.4 (balance) and 22 (derivative); one doctored
 ///              sample or a run of a sign-flipped controller give 92 to 1e7.
+///              Resolution guard: a window is skipped, and counted as unresolved, when q''
+///              changes by its own size across it, |f_k-1 - 2 f_k + f_k+1| > 0.5 (|f_k-1| +
+///              2 |f_k| + |f_k+1|) for a component of q'' (above the noise): every state is driven
+///              by q', so no state's motion is resolved there. This happens in the first 10-20 ms
+///              at 100 Hz (at t = 0, q' = 0 makes x^', theta_k^' and Y_k vanish, and the whole
+///              state moves within the first millisecond) and in the last samples before a
+///              blow-up. Balance and monotone have no such guard.
 ///   logged     the logged V and Vdot equal the recomputed V_k and D_k to 1e-9 relative.
 /// A run made by another controller (a flipped sign, say) breaks balance and derivative even
 /// where V happens to decrease; a doctored sample breaks balance and derivative around it.
@@ -51,6 +58,7 @@ struct CheckResult {
   std::string name;
   bool pass = true;
   long violations = 0;     ///< samples (or windows) that fail
+  long unresolved = 0;     ///< windows skipped by the resolution guard (derivative)
   double worst = 0.0;      ///< the check's worst value (see worst_what)
   double t_worst = 0.0;    ///< time of the worst sample
   std::string worst_what;  ///< what `worst` measures
@@ -72,6 +80,10 @@ int FiniteSamples(const experiment::Trajectory& traj, size_t n);
 /// Verifies one stored run of configuration cfg (its own, drawn configuration for a sweep).
 RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<double>& time,
                           const experiment::Trajectory& traj);
+
+/// Verifies a finished simulation and records the verdict in its summary (verified,
+/// failed_checks, identity_residual).
+void VerifyInto(const experiment::Config& cfg, experiment::RunResult* result);
 
 /// Names of the checks, in report order.
 const std::vector<std::string>& CheckNames();

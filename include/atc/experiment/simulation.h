@@ -58,6 +58,10 @@ struct RunSummary {
   double final_e_v = 0.0;       ///< |x^' - x_d'| (px/s)
   double pe_index = 0.0;        ///< lambda_min(int Y_k^T Y_k dt) / T: persistency of excitation
   double control_effort = 0.0;  ///< int |tau|^2 dt (N^2 m^2 s)
+  // Filled by the analysis layer (analysis::VerifyRun) when the run is verified:
+  int verified = -1;            ///< 1 every Lyapunov check passed, 0 some failed, -1 not verified
+  std::string failed_checks;    ///< comma-separated names of the failed checks
+  double identity_residual = 0.0;  ///< worst relative residual of (24) over the samples
   bool ok() const { return status == status::kOk; }
 };
 

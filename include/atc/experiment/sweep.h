@@ -50,6 +50,8 @@ struct SweepOptions {
   int threads = 1;
   /// Stop taking new runs when this becomes true (SIGINT/SIGTERM); runs in flight finish.
   const std::atomic<bool>* stop = nullptr;
+  /// Called on the worker thread after each simulation (e.g. to verify it), before the sink.
+  std::function<void(SweepRecord&)> process;
 };
 
 /// Runs the given run indices of the sweep of `base` on `threads` worker threads (dynamic

@@ -57,6 +57,9 @@ struct RunRow {
   double V0 = 0.0, V_end = 0.0, max_V_increase = 0.0, max_Vdot = 0.0, peak_tau = 0.0,
          min_det_ratio = 0.0;
   double convergence_time = 0.0, final_e_v = 0.0, pe_index = 0.0, control_effort = 0.0;
+  int32_t verified = -1;          ///< Lyapunov checks: 1 all passed, 0 some failed, -1 not run
+  char failed_checks[64] = {0};   ///< their names, comma-separated
+  double identity_residual = 0.0;
 };
 
 RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::Config& run_config,
