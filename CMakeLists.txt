@@ -86,3 +86,10 @@ if(ATC_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
 endif()
+
+# libFuzzer targets (clang only): cmake -S . -B build-fuzz -DCMAKE_CXX_COMPILER=clang++
+#   -DCMAKE_C_COMPILER=clang -DATC_FUZZ=ON; scripts/fuzz.sh does this and runs them.
+option(ATC_FUZZ "Build the libFuzzer targets in fuzz/ (needs clang)" OFF)
+if(ATC_FUZZ)
+  add_subdirectory(fuzz)
+endif()

@@ -215,6 +215,22 @@ std::vector<KeySpec> BuildKeys() {
               [](const Config& c) { return std::to_string(c.solver.max_steps); }, true},
       ATC_SCALAR("solver.det_threshold", solver.det_threshold, "", "stop with singular_jacobian_estimate when |det J^| < this * |det J(q(0))|"),
       ATC_SCALAR("solver.qdot_max", solver.qdot_max, "rad/s", "stop with diverged when |q'| exceeds this"),
+      KeySpec{"solver.fault", "", "TESTING ONLY, fault injection from solver.fault_time on: none|recoverable_once|"
+              "recoverable_always|nan|unrecoverable",
+              [](Config& c, const std::string& key, const std::string& v) {
+                using F = SolverConfig::Fault;
+                const std::pair<const char*, F> names[] = {{"none", F::kNone}, {"recoverable_once", F::kRecoverableOnce},
+                                                           {"recoverable_always", F::kRecoverableAlways},
+                                                           {"nan", F::kNaN}, {"unrecoverable", F::kUnrecoverable}};
+                for (const auto& [name, f] : names)
+                  if (v == name) { c.solver.fault = f; return; }
+                Fail(key, v, "allowed: none, recoverable_once, recoverable_always, nan, unrecoverable");
+              },
+              [](const Config& c) {
+                const char* names[] = {"none", "recoverable_once", "recoverable_always", "nan", "unrecoverable"};
+                return std::string(names[static_cast<int>(c.solver.fault)]);
+              }},
+      ATC_SCALAR("solver.fault_time", solver.fault_time, "s", "TESTING ONLY: when solver.fault starts"),
       ATC_SCALAR("output.rate_hz", output.rate_hz, "Hz", "stored samples per second"),
       KeySpec{"output.save", "", "full (trajectories and /runs) | summary (only the /runs table and per-run metrics)",
               [](Config& c, const std::string& key, const std::string& v) {

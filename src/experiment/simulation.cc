@@ -127,6 +127,9 @@ class Simulator::System final : public solver::OdeSystem {
     det_floor_sq_ = std::pow(cfg.solver.det_threshold * det0, 2);
     qdot_max_sq_ = cfg.solver.qdot_max * cfg.solver.qdot_max;
     saw_non_finite_ = false;
+    fault_ = cfg.solver.fault;
+    fault_time_ = cfg.solver.fault_time;
+    fault_fired_ = false;
   }
   const closed_loop::ClosedLoop& loop() const { return *loop_; }
   bool saw_non_finite() const { return saw_non_finite_; }
@@ -136,6 +139,18 @@ class Simulator::System final : public solver::OdeSystem {
     Eigen::Map<const State<double>> zm(z);
     Eigen::Map<State<double>> fm(zdot);
     loop_->CalcDerivatives(t, zm, fm);
+    // Fault injection (tests): from the first call at t >= fault_time on, whatever t is after.
+    if (fault_ != SolverConfig::Fault::kNone && (fault_fired_ || t >= fault_time_)) {
+      using F = SolverConfig::Fault;
+      if (fault_ == F::kRecoverableOnce && !fault_fired_) {
+        fault_fired_ = true;
+        return 1;
+      }
+      if (fault_ != F::kRecoverableOnce) fault_fired_ = true;
+      if (fault_ == F::kRecoverableAlways) return 1;
+      if (fault_ == F::kUnrecoverable) return -1;
+      if (fault_ == F::kNaN) fm(0) = std::numeric_limits<double>::quiet_NaN();
+    }
     if (!fm.allFinite()) {
       saw_non_finite_ = true;
       return 1;
@@ -159,6 +174,9 @@ class Simulator::System final : public solver::OdeSystem {
   double det_floor_sq_ = 0.0;
   double qdot_max_sq_ = 0.0;
   bool saw_non_finite_ = false;
+  SolverConfig::Fault fault_ = SolverConfig::Fault::kNone;
+  double fault_time_ = 0.0;
+  bool fault_fired_ = false;
 };
 
 Simulator::Simulator() : system_(std::make_unique<System>()) {}

@@ -1,0 +1,1 @@
+# Reliability tests (hostile input, injected faults, disk full): see the tests in this folder.
