@@ -12,8 +12,27 @@ set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 option(ATC_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(ATC_BUILD_TESTS "Build the test suite" ON)
 
-# Debian's packages. SUNDIALS through its own CMake package config.
+# SUNDIALS through its own CMake package config. Debian's libsundials 6.4.1 is compiled without
+# optimization; scripts/build_sundials.sh builds the same sources at -O3 into .deps/sundials-opt
+# (the Quick start scripts run it), and that install is preferred when present.
+option(ATC_SYSTEM_SUNDIALS "Use Debian's (unoptimized) libsundials-dev even if an optimized build exists" OFF)
+set(ATC_SUNDIALS_PREFIX "${CMAKE_SOURCE_DIR}/.deps/sundials-opt" CACHE PATH
+    "Prefix of the SUNDIALS built by scripts/build_sundials.sh")
+if(NOT ATC_SYSTEM_SUNDIALS AND EXISTS "${ATC_SUNDIALS_PREFIX}/share/atc-sundials-opt.stamp")
+  set(SUNDIALS_DIR "${ATC_SUNDIALS_PREFIX}/lib/cmake/sundials" CACHE PATH "SUNDIALS package config" FORCE)
+  set(ATC_SUNDIALS_BUILD "optimized -O3 build of Debian's source (${ATC_SUNDIALS_PREFIX})")
+else()
+  if(NOT ATC_SYSTEM_SUNDIALS)
+    message(WARNING "No optimized SUNDIALS in ${ATC_SUNDIALS_PREFIX} (run scripts/build_sundials.sh): "
+                    "using Debian's libsundials-dev, which is compiled without optimization (about 3x slower).")
+  endif()
+  if(SUNDIALS_DIR MATCHES "sundials-opt")
+    unset(SUNDIALS_DIR CACHE)  # back to the system's
+  endif()
+  set(ATC_SUNDIALS_BUILD "Debian libsundials-dev (unoptimized)")
+endif()
 find_package(SUNDIALS 6 REQUIRED CONFIG COMPONENTS cvode nvecserial sunmatrixdense sunlinsoldense)
+message(STATUS "SUNDIALS: ${ATC_SUNDIALS_BUILD} (${SUNDIALS_DIR})")
 find_package(Eigen3 3.4 REQUIRED CONFIG)
 find_package(Boost 1.74 REQUIRED COMPONENTS program_options)
 find_package(HDF5 REQUIRED COMPONENTS C)

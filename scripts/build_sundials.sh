@@ -2,7 +2,7 @@
 # Builds SUNDIALS CVODE optimized (-O3) from Debian's own source package and installs
 # it into a project-local prefix, with its CMake package config.
 #
-#   bash scripts/build_sundials.sh [PREFIX]      (default PREFIX: <repo>/build/sundials-opt)
+#   bash scripts/build_sundials.sh [PREFIX]      (default PREFIX: <repo>/.deps/sundials-opt)
 #
 # Why: Debian 12's libsundials 6.4.1 is built without optimization (its debian/rules
 # passes -DCMAKE_C_FLAGS=-fcommon, which replaces CMake's -O2), so every CVODE and
@@ -26,7 +26,7 @@
 set -euo pipefail
 
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-prefix="${1:-$repo/build/sundials-opt}"
+prefix="${1:-$repo/.deps/sundials-opt}"
 mkdir -p "$prefix"
 prefix="$(cd "$prefix" && pwd)"
 stamp="$prefix/share/atc-sundials-opt.stamp"

@@ -360,6 +360,7 @@ RunFileWriter::RunFileWriter(const std::string& path, const FileMeta& meta, cons
   WriteStringAttribute(f, "atc_version", ATC_VERSION);
   WriteStringAttribute(f, "git_commit", ATC_GIT_COMMIT);
   WriteStringAttribute(f, "sundials_version", solver::CvodeIntegrator::SundialsVersion());
+  WriteStringAttribute(f, "sundials_build", ATC_SUNDIALS_BUILD);
   WriteStringAttribute(f, "hdf5_version", Hdf5Version());
   WriteStringAttribute(f, "eigen_version", std::to_string(EIGEN_WORLD_VERSION) + "." +
                                                std::to_string(EIGEN_MAJOR_VERSION) + "." +
@@ -550,7 +551,7 @@ RunFileReader::RunFileReader(const std::string& path) : impl_(std::make_unique<I
     const std::string schema = ReadStringAttribute(f, "schema", "");
     if (schema.empty()) throw FileError("not an atc file (no 'schema' attribute)");
     if (schema != kSchema) throw FileError("schema is '" + schema + "', expected '" + kSchema + "'");
-    for (const char* name : {"schema", "atc_version", "git_commit", "sundials_version", "hdf5_version",
+    for (const char* name : {"schema", "atc_version", "git_commit", "sundials_version", "sundials_build", "hdf5_version",
                              "eigen_version", "created_utc", "command_line", "kind", "save", "config_hash",
                              "shard"})
       if (H5Aexists(f, name) > 0) d.attributes[name] = ReadStringAttribute(f, name, "");
