@@ -215,6 +215,12 @@ std::vector<KeySpec> BuildKeys() {
               [](const Config& c) { return std::to_string(c.solver.max_steps); }, true},
       ATC_SCALAR("solver.det_threshold", solver.det_threshold, "", "stop with singular_jacobian_estimate when |det J^| < this * |det J(q(0))|"),
       ATC_SCALAR("solver.qdot_max", solver.qdot_max, "rad/s", "stop with diverged when |q'| exceeds this"),
+      KeySpec{"solver.jacobian", "", "ad (df/dz by automatic differentiation, given to CVODE) | dq (CVODE's difference quotients)",
+              [](Config& c, const std::string& key, const std::string& v) {
+                if (v != "ad" && v != "dq") Fail(key, v, "allowed: ad, dq");
+                c.solver.ad_jacobian = v == "ad";
+              },
+              [](const Config& c) { return std::string(c.solver.ad_jacobian ? "ad" : "dq"); }},
       KeySpec{"solver.fault", "", "TESTING ONLY, fault injection from solver.fault_time on: none|recoverable_once|"
               "recoverable_always|nan|unrecoverable",
               [](Config& c, const std::string& key, const std::string& v) {
@@ -527,6 +533,7 @@ solver::SolverOptions MakeSolverOptions(const SolverConfig& s) {
   o.initial_step = s.initial_step;
   o.max_order = s.max_order;
   o.max_total_steps = s.max_steps;
+  o.analytic_jacobian = s.ad_jacobian;
   return o;
 }
 

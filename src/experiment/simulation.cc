@@ -157,6 +157,13 @@ class Simulator::System final : public solver::OdeSystem {
     }
     return 0;
   }
+  bool has_jacobian() const override { return true; }
+  int CalcJacobian(double t, const double* z, const double* /*fz*/, double* J) noexcept override {
+    Eigen::Map<const State<double>> zm(z);
+    Eigen::Map<Eigen::Matrix<double, StateLayout::kSize, StateLayout::kSize>> Jm(J);  // column-major
+    Jm = loop_->Jacobian(t, zm);
+    return Jm.allFinite() ? 0 : 1;
+  }
   int root_count() const override { return 2; }
   int root_direction(int) const override { return -1; }
   int CalcRoots(double /*t*/, const double* z, double* g) noexcept override {

@@ -52,6 +52,10 @@ struct CvodeIntegrator::Impl {
     auto* self = static_cast<Impl*>(user);
     return self->sys->CalcRoots(t, N_VGetArrayPointer(y), g);
   }
+  static int Jac(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J, void* user, N_Vector, N_Vector, N_Vector) {
+    auto* self = static_cast<Impl*>(user);
+    return self->sys->CalcJacobian(t, N_VGetArrayPointer(y), N_VGetArrayPointer(fy), SUNDenseMatrix_Data(J));
+  }
   static void ErrHandler(int /*code*/, const char* module, const char* function, char* msg,
                          void* user) {
     auto* self = static_cast<Impl*>(user);
@@ -124,6 +128,8 @@ void CvodeIntegrator::Reset(double t0, const double* z0, const SolverOptions& op
                                                       : (options.method == Method::kBdf ? 5 : 12)),
         "CVodeSetMaxOrd");
   Check(CVodeSetMaxNumSteps(d.mem, options.max_total_steps), "CVodeSetMaxNumSteps");
+  const bool jac = options.analytic_jacobian && d.sys->has_jacobian();
+  Check(CVodeSetJacFn(d.mem, jac ? &Impl::Jac : nullptr), "CVodeSetJacFn");  // NULL: difference quotients
   d.last_error.clear();
 }
 

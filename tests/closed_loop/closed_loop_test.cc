@@ -4,6 +4,7 @@
 #include <cstdlib>
 #include <new>
 #include <vector>
+#include <cmath>
 
 #include <gtest/gtest.h>
 
@@ -11,6 +12,8 @@
 #include "atc/experiment/simulation.h"
 
 // Every heap allocation of this test program is counted, whoever makes it.
+// (GCC cannot see that these operator new/delete pair malloc with free.)
+#pragma GCC diagnostic ignored "-Wmismatched-new-delete"
 namespace {
 std::atomic<long> g_allocations{0};
 }
@@ -19,8 +22,11 @@ void* operator new(std::size_t n) {
   if (void* p = std::malloc(n ? n : 1)) return p;
   throw std::bad_alloc();
 }
+void* operator new[](std::size_t n) { return operator new(n); }
 void operator delete(void* p) noexcept { std::free(p); }
 void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+void operator delete[](void* p) noexcept { std::free(p); }
+void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
 
 namespace atc::closed_loop {
 namespace {
@@ -89,6 +95,39 @@ TEST(ClosedLoopTest, DerivativeBlocksAreTheControlLaw) {
     const Eigen::Vector2d lhs = model::InertiaMatrix(q, th) * qdd + model::CoriolisMatrix(q, qd, th) * qd +
                                 model::GravityVector(q, th, cfg.robot.g);
     EXPECT_LT((lhs - c.tau).norm(), 1e-9 * (1 + c.tau.norm()));
+  }
+}
+
+/// ∂f/∂z by automatic differentiation equals central differences of f (step 1e-6 relative).
+TEST(ClosedLoopTest, JacobianMatchesCentralDifferences) {
+  for (const auto& v : atc::testing::ClosedLoopVariants()) {
+    const ClosedLoop loop = experiment::MakeClosedLoop(v.config);
+    atc::testing::StateSampler sampler(loop);
+    double worst = 0.0;
+    for (int n = 0; n < 200; ++n) {
+      const State<double> z = sampler.Draw();
+      const double t = sampler.DrawTime();
+      const auto J = loop.Jacobian(t, z);
+      for (int j = 0; j < StateLayout::kSize; ++j) {
+        // Richardson extrapolation of central differences: error O(h^4).
+        auto central = [&](double h) {
+          State<double> zp = z, zm = z;
+          zp(j) += h;
+          zm(j) -= h;
+          return State<double>((loop.Derivatives(t, zp) - loop.Derivatives(t, zm)) / (2 * h));
+        };
+        // The best of three steps: truncation (h^4) dominates above, rounding below.
+        double best = INFINITY;
+        for (double rel : {1e-2, 1e-3, 1e-4}) {
+          const double h = rel * std::max(1.0, std::fabs(z(j)));
+          const State<double> col = (4.0 * central(h / 2) - central(h)) / 3.0;
+          best = std::min(best, (J.col(j) - col).norm() / (1.0 + J.col(j).norm()));
+        }
+        worst = std::max(worst, best);
+      }
+    }
+    atc::testing::Report("Jacobian vs central differences, " + v.name, worst);
+    EXPECT_LT(worst, 1e-7) << v.name;
   }
 }
 

@@ -11,6 +11,7 @@
 /// Fixed-size types throughout: evaluating f never allocates.
 
 #include <Eigen/Core>
+#include <unsupported/Eigen/AutoDiff>
 
 #include "atc/camera/fixed_camera.h"
 #include "atc/control/adaptive_controller.h"
@@ -88,6 +89,18 @@ class ClosedLoop {
     zdot.template segment<5>(StateLayout::kThetaDHat) = c.theta_d_hat_dot;           // (12)
     zdot.template segment<4>(StateLayout::kThetaKHat) = c.theta_k_hat_dot;           // (13)
     return c;
+  }
+
+  /// ∂f/∂z at (t, z), 15x15, by forward automatic differentiation with fixed-size derivative
+  /// vectors (no heap allocation).
+  Eigen::Matrix<double, StateLayout::kSize, StateLayout::kSize> Jacobian(double t, const State<double>& z) const {
+    using AD = Eigen::AutoDiffScalar<Eigen::Matrix<double, StateLayout::kSize, 1>>;
+    State<AD> za, fa;
+    for (int i = 0; i < StateLayout::kSize; ++i) za(i) = AD(z(i), StateLayout::kSize, i);
+    CalcDerivatives(AD(t), za, fa);
+    Eigen::Matrix<double, StateLayout::kSize, StateLayout::kSize> J;
+    for (int i = 0; i < StateLayout::kSize; ++i) J.row(i) = fa(i).derivatives().transpose();
+    return J;
   }
 
   /// Convenience: f(t, z) as a value.

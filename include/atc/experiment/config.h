@@ -60,6 +60,7 @@ struct SolverConfig {
   long max_steps = 1000000;    ///< over the whole run
   double det_threshold = 1e-3; ///< stop when |det J^| < det_threshold |det J(q(0))|
   double qdot_max = 1e3;       ///< rad/s: stop as diverged above this joint speed
+  bool ad_jacobian = true;     ///< `jacobian = ad`: ∂f/∂z by automatic differentiation; false: `dq`
   /// TESTING ONLY: makes the right-hand side fail from t >= fault_time on.
   enum class Fault { kNone, kRecoverableOnce, kRecoverableAlways, kNaN, kUnrecoverable };
   Fault fault = Fault::kNone;

@@ -26,6 +26,9 @@ struct SolverOptions {
   double initial_step = 0.0;    ///< 0: CVODE's own estimate
   int max_order = 0;            ///< 0: the method's maximum (5 for BDF, 12 for Adams)
   long max_total_steps = 1000000;  ///< over the whole run, not per CVode() call
+  /// Use the system's own Jacobian (OdeSystem::CalcJacobian) if it has one; otherwise CVODE's
+  /// difference quotients.
+  bool analytic_jacobian = true;
 };
 
 /// Counters of the last run (CVODE resets them at each Reset).

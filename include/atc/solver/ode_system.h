@@ -19,6 +19,11 @@ class OdeSystem {
   virtual int CalcRoots(double /*t*/, const double* /*z*/, double* /*g*/) noexcept { return 0; }
   /// The direction each root must cross in: +1 increasing, -1 decreasing, 0 either.
   virtual int root_direction(int /*i*/) const { return 0; }
+  /// Whether CalcJacobian is implemented (otherwise CVODE uses difference quotients).
+  virtual bool has_jacobian() const { return false; }
+  /// Writes J = ∂f/∂z at (t, z), column-major with leading dimension size(). fz = f(t, z).
+  /// Same return convention as CalcRhs.
+  virtual int CalcJacobian(double /*t*/, const double* /*z*/, const double* /*fz*/, double* /*J*/) noexcept { return -1; }
 };
 
 }  // namespace atc::solver
