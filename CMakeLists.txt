@@ -106,6 +106,11 @@ if(ATC_BUILD_TESTS)
   add_subdirectory(tests)
 endif()
 
+option(ATC_BUILD_BENCH "Build the Google Benchmark suite in bench/" OFF)
+if(ATC_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()
+
 # libFuzzer targets (clang only): cmake -S . -B build-fuzz -DCMAKE_CXX_COMPILER=clang++
 #   -DCMAKE_C_COMPILER=clang -DATC_FUZZ=ON; scripts/fuzz.sh does this and runs them.
 option(ATC_FUZZ "Build the libFuzzer targets in fuzz/ (needs clang)" OFF)

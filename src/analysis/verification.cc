@@ -92,7 +92,7 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
   for (int k = 0; k < n; ++k) {
     z[k] = experiment::StateAt(traj, k);
     const control::ControlTerms<double> c = loop.CalcDerivatives(time[k], z[k], f[k]);
-    V[k] = lyapunov::LyapunovValue(loop, time[k], z[k]);
+    V[k] = lyapunov::LyapunovValueFromTerms(loop, c, z[k]);
     Vd[k] = lyapunov::LyapunovRateAlong(loop, time[k], z[k], f[k]);
     D[k] = lyapunov::DissipationRate(c, gains);
     const double y2 = c.e_x.squaredNorm() + c.e_v.squaredNorm() + c.x_tilde.squaredNorm();
@@ -156,7 +156,23 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
     return m;
   };
 
+  // Resolution guard (see the header): the stored q' bends by as much as it moves across
+  // [t_k-1, t_k+1]. It looks at the stored states, not at f, so that a single inconsistent
+  // sample (whose f jumps while the stored q' stays smooth) is still judged.
+  auto resolved = [&](int k) {
+    for (int i = StateLayout::kQdot; i < StateLayout::kQdot + 2; ++i) {
+      const double bend = std::fabs(z[k + 1](i) - 2.0 * z[k](i) + z[k - 1](i));
+      const double move = std::fabs(z[k + 1](i) - z[k](i)) + std::fabs(z[k](i) - z[k - 1](i));
+      if (bend > kUnresolved * move && bend > 2.0 * nu(i)) return false;
+    }
+    return true;
+  };
+
   for (int k = 1; k + 1 < n; ++k) {  // the window [t_k-1, t_k+1]
+    if (!resolved(k)) {
+      ++balance.unresolved;
+      continue;
+    }
     const double h = 0.5 * (time[k + 1] - time[k - 1]);
     const double S = h / 3.0 * (Vd[k - 1] + 4.0 * Vd[k] + Vd[k + 1]);
     const double err = std::fabs(V[k + 1] - V[k - 1] - S);
@@ -170,16 +186,7 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
     const State<double> est = local_max(k, [&](int j) { return State<double>(fdiff[j]); });
     double worst = 0.0;
     bool ok = true;
-    // Resolution guard: every state is driven by q', so where q'' changes by as much as its own
-    // size across the window, the samples do not resolve the motion of any state there and no
-    // quadrature tolerance is trustworthy: the window is skipped (and counted).
-    bool resolved = true;
-    for (int i = StateLayout::kQdot; i < StateLayout::kQdot + 2; ++i) {
-      const double curvature = std::fabs(f[k - 1](i) - 2.0 * f[k](i) + f[k + 1](i));
-      const double size = std::fabs(f[k - 1](i)) + 2.0 * std::fabs(f[k](i)) + std::fabs(f[k + 1](i));
-      if (curvature > kUnresolved * size && curvature * h > 2.0 * nu(i)) resolved = false;
-    }
-    if (!resolved) {
+    if (!resolved(k)) {
       ++derivative.unresolved;
       continue;
     }

@@ -160,8 +160,11 @@ void PrintSummary(std::ostream& os, const experiment::Config& cfg, const experim
   os << buf;
   std::snprintf(buf, sizeof(buf), "  wall time        %.3f s\n", s.wall_time_s);
   os << buf;
-  os << "  Lyapunov checks  " << (s.verified == 1 ? "all pass" : "FAILED: " + s.failed_checks)
-     << " (identity residual " << Fmt("%.2g", s.identity_residual) << "; details: atc analyze " << output << ")\n";
+  if (s.verified < 0)
+    os << "  Lyapunov checks  not run (output.verify = false; atc analyze " << output << " runs them)\n";
+  else
+    os << "  Lyapunov checks  " << (s.verified == 1 ? "all pass" : "FAILED: " + s.failed_checks)
+       << " (identity residual " << Fmt("%.2g", s.identity_residual) << "; details: atc analyze " << output << ")\n";
 }
 
 // ---- signals: SIGINT/SIGTERM stop a sweep cleanly (runs in flight finish, batches close)
@@ -242,21 +245,21 @@ struct SweepOutcome {
 
 /// Prints the sweep summary from a finished file's /runs table.
 SweepOutcome PrintSweepSummary(std::ostream& os, const std::string& path) {
-  const io::RunFileReader r(path);
   std::map<std::string, long> reasons;
   std::vector<double> ex, xt, tk, wall, conv;
   std::vector<long> violators;
-  for (const io::RunRow& row : r.runs()) {
+  long total = 0;
+  io::ScanRuns(path, [&](const io::RunRow& row) {
+    ++total;
     reasons[row.status]++;
     if (row.verified == 0) violators.push_back(row.run);
     if (std::string(row.status) == "ok") conv.push_back(row.convergence_time);
     wall.push_back(row.wall_time_s);
-    if (std::string(row.status) != "ok") continue;
+    if (std::string(row.status) != "ok") return;
     ex.push_back(row.final_e_x);
     xt.push_back(row.final_x_tilde);
     tk.push_back(row.final_theta_k_rel_error);
-  }
-  const long total = static_cast<long>(r.runs().size());
+  });
   const long ok = reasons.count("ok") ? reasons["ok"] : 0;
   os << "atc sweep: " << path << "\n";
   os << "  runs             " << total << ", succeeded " << ok << " (" << Fmt("%.1f", 100.0 * ok / std::max(1L, total))
@@ -360,7 +363,7 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
   experiment::Simulator sim;
   experiment::RunResult result;
   sim.Run(cfg, result);
-  analysis::VerifyInto(cfg, &result);
+  if (cfg.output.verify) analysis::VerifyInto(cfg, &result);
   io::WriteOptions wo;
   wo.command_line = command_line;
   wo.force = a.has("force");
@@ -505,7 +508,8 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
   experiment::SweepOptions opt;
   opt.threads = threads;
   opt.stop = &g_stop;
-  opt.process = [](experiment::SweepRecord& rec) { analysis::VerifyInto(rec.config, &rec.result); };
+  if (base.output.verify)
+    opt.process = [](experiment::SweepRecord& rec) { analysis::VerifyInto(rec.config, &rec.result); };
   long done = 0;
   try {
     done = experiment::RunSweep(base, todo, opt, [&](experiment::SweepRecord& rec) {
@@ -561,7 +565,7 @@ int MergeCommand(const std::vector<std::string>& words, const std::string& comma
     const std::vector<std::string> inputs(a.positional.begin() + 1, a.positional.end());
     long runs = 0;
     {
-      const io::RunFileReader first(inputs.front());
+      const io::RunFileReader first(inputs.front(), false);
       runs = first.meta().sweep_runs;
       if (runs <= 0) throw io::FileError("'" + inputs.front() + "' is not part of a sweep");
     }

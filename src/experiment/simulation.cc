@@ -114,79 +114,58 @@ int SampleCount(const Config& cfg) {
   return static_cast<int>(std::floor(cfg.solver.t_final * cfg.output.rate_hz + 1e-9)) + 1;
 }
 
-/// The closed loop seen by the solver: f, and the two stop conditions as root functions
-///   g0 = det(J^)^2 - (det_threshold det J(q(0)))^2   (J^ becoming singular; decreasing)
-///   g1 = qdot_max^2 - |q'|^2                          (divergence; decreasing)
-/// A non-finite f is reported as a recoverable failure, so CVODE first retries with a smaller
-/// step; if it gives up, the run is classified non_finite_state.
-class Simulator::System final : public solver::OdeSystem {
- public:
-  void Set(const Config& cfg) {
-    loop_.emplace(MakeClosedLoop(cfg));
-    const double det0 = camera::JacobianDeterminant<double>(cfg.initial.q, loop_->camera().theta_k());
-    det_floor_sq_ = std::pow(cfg.solver.det_threshold * det0, 2);
-    qdot_max_sq_ = cfg.solver.qdot_max * cfg.solver.qdot_max;
-    saw_non_finite_ = false;
-    fault_ = cfg.solver.fault;
-    fault_time_ = cfg.solver.fault_time;
-    fault_fired_ = false;
-  }
-  const closed_loop::ClosedLoop& loop() const { return *loop_; }
-  bool saw_non_finite() const { return saw_non_finite_; }
+void ClosedLoopSystem::Set(const Config& cfg) {
+  loop_.emplace(MakeClosedLoop(cfg));
+  const double det0 = camera::JacobianDeterminant<double>(cfg.initial.q, loop_->camera().theta_k());
+  det_floor_sq_ = std::pow(cfg.solver.det_threshold * det0, 2);
+  qdot_max_sq_ = cfg.solver.qdot_max * cfg.solver.qdot_max;
+  saw_non_finite_ = false;
+  fault_ = cfg.solver.fault;
+  fault_time_ = cfg.solver.fault_time;
+  fault_fired_ = false;
+}
 
-  int size() const override { return StateLayout::kSize; }
-  int CalcRhs(double t, const double* z, double* zdot) noexcept override {
-    Eigen::Map<const State<double>> zm(z);
-    Eigen::Map<State<double>> fm(zdot);
-    loop_->CalcDerivatives(t, zm, fm);
-    // Fault injection (tests): from the first call at t >= fault_time on, whatever t is after.
-    if (fault_ != SolverConfig::Fault::kNone && (fault_fired_ || t >= fault_time_)) {
-      using F = SolverConfig::Fault;
-      if (fault_ == F::kRecoverableOnce && !fault_fired_) {
-        fault_fired_ = true;
-        return 1;
-      }
-      if (fault_ != F::kRecoverableOnce) fault_fired_ = true;
-      if (fault_ == F::kRecoverableAlways) return 1;
-      if (fault_ == F::kUnrecoverable) return -1;
-      if (fault_ == F::kNaN) fm(0) = std::numeric_limits<double>::quiet_NaN();
-    }
-    if (!fm.allFinite()) {
-      saw_non_finite_ = true;
+int ClosedLoopSystem::CalcRhs(double t, const double* z, double* zdot) noexcept {
+  Eigen::Map<const State<double>> zm(z);
+  Eigen::Map<State<double>> fm(zdot);
+  loop_->CalcDerivatives(t, zm, fm);
+  // Fault injection (tests): from the first call at t >= fault_time on, whatever t is after.
+  if (fault_ != SolverConfig::Fault::kNone && (fault_fired_ || t >= fault_time_)) {
+    using F = SolverConfig::Fault;
+    if (fault_ == F::kRecoverableOnce && !fault_fired_) {
+      fault_fired_ = true;
       return 1;
     }
-    return 0;
+    if (fault_ != F::kRecoverableOnce) fault_fired_ = true;
+    if (fault_ == F::kRecoverableAlways) return 1;
+    if (fault_ == F::kUnrecoverable) return -1;
+    if (fault_ == F::kNaN) fm(0) = std::numeric_limits<double>::quiet_NaN();
   }
-  bool has_jacobian() const override { return true; }
-  int CalcJacobian(double t, const double* z, const double* /*fz*/, double* J) noexcept override {
-    Eigen::Map<const State<double>> zm(z);
-    Eigen::Map<Eigen::Matrix<double, StateLayout::kSize, StateLayout::kSize>> Jm(J);  // column-major
-    Jm = loop_->Jacobian(t, zm);
-    return Jm.allFinite() ? 0 : 1;
+  if (!fm.allFinite()) {
+    saw_non_finite_ = true;
+    return 1;
   }
-  int root_count() const override { return 2; }
-  int root_direction(int) const override { return -1; }
-  int CalcRoots(double /*t*/, const double* z, double* g) noexcept override {
-    Eigen::Map<const State<double>> zm(z);
-    const Eigen::Vector2d q = zm.segment<2>(StateLayout::kQ);
-    const Eigen::Vector4d k = zm.segment<4>(StateLayout::kThetaKHat);
-    const double det = camera::JacobianDeterminant(q, k);
-    g[0] = det * det - det_floor_sq_;
-    g[1] = qdot_max_sq_ - zm.segment<2>(StateLayout::kQdot).squaredNorm();
-    return 0;
-  }
+  return 0;
+}
 
- private:
-  std::optional<closed_loop::ClosedLoop> loop_;
-  double det_floor_sq_ = 0.0;
-  double qdot_max_sq_ = 0.0;
-  bool saw_non_finite_ = false;
-  SolverConfig::Fault fault_ = SolverConfig::Fault::kNone;
-  double fault_time_ = 0.0;
-  bool fault_fired_ = false;
-};
+int ClosedLoopSystem::CalcJacobian(double t, const double* z, const double* /*fz*/, double* J) noexcept {
+  Eigen::Map<const State<double>> zm(z);
+  Eigen::Map<Eigen::Matrix<double, StateLayout::kSize, StateLayout::kSize>> Jm(J);  // column-major
+  Jm = loop_->Jacobian(t, zm);
+  return Jm.allFinite() ? 0 : 1;
+}
 
-Simulator::Simulator() : system_(std::make_unique<System>()) {}
+int ClosedLoopSystem::CalcRoots(double /*t*/, const double* z, double* g) noexcept {
+  Eigen::Map<const State<double>> zm(z);
+  const Eigen::Vector2d q = zm.segment<2>(StateLayout::kQ);
+  const Eigen::Vector4d k = zm.segment<4>(StateLayout::kThetaKHat);
+  const double det = camera::JacobianDeterminant(q, k);
+  g[0] = det * det - det_floor_sq_;
+  g[1] = qdot_max_sq_ - zm.segment<2>(StateLayout::kQdot).squaredNorm();
+  return 0;
+}
+
+Simulator::Simulator() : system_(std::make_unique<ClosedLoopSystem>()) {}
 Simulator::~Simulator() = default;
 
 void Simulator::Run(const Config& cfg, RunResult& out) {
@@ -225,7 +204,7 @@ void Simulator::Run(const Config& cfg, RunResult& out) {
     Put(tr.tau, k, c.tau);
     Put(tr.theta_d_hat, k, z.segment<5>(StateLayout::kThetaDHat));
     Put(tr.theta_k_hat, k, z.segment<4>(StateLayout::kThetaKHat));
-    tr.V[k] = lyapunov::LyapunovValue(loop, t, z);
+    tr.V[k] = lyapunov::LyapunovValueFromTerms(loop, c, z);
     tr.Vdot[k] = lyapunov::DissipationRate(c, gains);
     tr.det_J_hat[k] = c.det_J_hat;
   };

@@ -514,7 +514,8 @@ void WriteRunFile(const std::string& path, const experiment::Config& cfg,
   CheckOutputPath(path, opt.force);
   const std::string tmp = path + ".tmp-" + std::to_string(getpid());
   try {
-    RunFileWriter w(tmp, MakeMeta(cfg, "run", opt.command_line), cfg, runs.front()->time, runs.size(), true);
+    RunFileWriter w(tmp, MakeMeta(cfg, "run", opt.command_line), cfg, runs.front()->time, runs.size(),
+                    cfg.output.compress);
     for (size_t r = 0; r < runs.size(); ++r)
       w.Append(MakeRunRow(static_cast<int64_t>(r), 0, cfg, runs[r]->summary), runs[r]->traj, {});
     w.Close();
@@ -534,12 +535,13 @@ struct RunFileReader::Impl {
   std::map<std::string, std::string> attributes;
   std::vector<double> time, theta_d, theta_k;
   std::vector<RunRow> runs;
+  size_t run_count = 0;
   std::vector<double> draws;  // R x D
   bool trajectories = false;
   std::vector<Handle> fields;
 };
 
-RunFileReader::RunFileReader(const std::string& path) : impl_(std::make_unique<Impl>()) {
+RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(std::make_unique<Impl>()) {
   SilenceHdf5();
   Impl& d = *impl_;
   d.path = path;
@@ -578,12 +580,15 @@ RunFileReader::RunFileReader(const std::string& path) : impl_(std::make_unique<I
     Handle ds(H5Dopen2(f, "runs", H5P_DEFAULT), H5Dclose, "opening runs");
     const std::vector<hsize_t> rdims = Dims(ds.get());
     if (rdims.size() != 1) throw FileError("dataset 'runs' has the wrong shape");
-    d.runs.resize(rdims[0]);
+    d.run_count = rdims[0];
     Handle type = RunRowType();
-    if (rdims[0] > 0)
-      Check(H5Dread(ds.get(), type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, d.runs.data()),
-            "reading runs (damaged or truncated file?)");
-    const size_t R = d.runs.size();
+    if (read_rows) {
+      d.runs.resize(rdims[0]);
+      if (rdims[0] > 0)
+        Check(H5Dread(ds.get(), type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, d.runs.data()),
+              "reading runs (damaged or truncated file?)");
+    }
+    const size_t R = d.run_count;
 
     if (Exists(f, "sweep")) {
       Handle names(H5Dopen2(f, "sweep/draw_names", H5P_DEFAULT), H5Dclose, "opening /sweep/draw_names");
@@ -597,10 +602,12 @@ RunFileReader::RunFileReader(const std::string& path) : impl_(std::make_unique<I
         m.draw_names.push_back(c ? c : "");
         H5free_memory(c);
       }
-      std::vector<hsize_t> dd;
-      d.draws = ReadAllDoubles(f, "sweep/draws", &dd);
+      if (!Exists(f, "sweep/draws")) throw FileError("missing dataset 'sweep/draws'");
+      Handle dr(H5Dopen2(f, "sweep/draws", H5P_DEFAULT), H5Dclose, "opening /sweep/draws");
+      const std::vector<hsize_t> dd = Dims(dr.get());
       if (dd.size() != 2 || dd[0] != R || dd[1] != m.draw_names.size())
         throw FileError("/sweep/draws has the wrong shape");
+      if (read_rows) d.draws = ReadAllDoubles(f, "sweep/draws");
     }
 
     d.trajectories = Exists(f, "trajectories");
@@ -633,6 +640,25 @@ const std::vector<double>& RunFileReader::theta_d() const { return impl_->theta_
 const std::vector<double>& RunFileReader::theta_k() const { return impl_->theta_k; }
 const std::vector<RunRow>& RunFileReader::runs() const { return impl_->runs; }
 bool RunFileReader::has_trajectories() const { return impl_->trajectories; }
+size_t RunFileReader::run_count() const { return impl_->run_count; }
+
+void ScanRuns(const std::string& path, const std::function<void(const RunRow&)>& fn) {
+  const RunFileReader r(path, false);  // checks the file
+  Handle file(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose, "opening '" + path + "'");
+  Handle ds(H5Dopen2(file.get(), "runs", H5P_DEFAULT), H5Dclose, "opening runs");
+  Handle type = RunRowType();
+  const hsize_t R = r.run_count(), block = 4096;
+  std::vector<RunRow> rows(block);
+  Handle filespace(H5Dget_space(ds.get()), H5Sclose, "H5Dget_space");
+  for (hsize_t start = 0; start < R; start += block) {
+    const hsize_t count = std::min(block, R - start);
+    Check(H5Sselect_hyperslab(filespace.get(), H5S_SELECT_SET, &start, nullptr, &count, nullptr), "H5Sselect_hyperslab");
+    Handle mem(H5Screate_simple(1, &count, nullptr), H5Sclose, "H5Screate_simple");
+    Check(H5Dread(ds.get(), type.get(), mem.get(), filespace.get(), H5P_DEFAULT, rows.data()),
+          "'" + path + "': reading runs (damaged or truncated file?)");
+    for (hsize_t i = 0; i < count; ++i) fn(rows[i]);
+  }
+}
 
 std::vector<double> RunFileReader::draws(size_t slot) const {
   const size_t D = impl_->meta.draw_names.size();

@@ -47,30 +47,36 @@ void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& 
                      const std::string& shard, const std::string& tmp_name) {
   if (inputs.empty()) throw FileError("merge: no input files");
   CheckOutputPath(output, force);
-  std::vector<std::unique_ptr<RunFileReader>> readers;
-  for (const std::string& in : inputs) readers.push_back(std::make_unique<RunFileReader>(in));
-  const FileMeta& first = readers.front()->meta();
-  std::map<long, std::pair<size_t, size_t>> where;  // run -> (reader, slot)
-  for (size_t i = 0; i < readers.size(); ++i) {
-    const FileMeta& m = readers[i]->meta();
+  // Pass 1: which input holds which run; every input is opened once and closed again, so
+  // memory and open files do not grow with the number of inputs.
+  FileMeta first;
+  std::vector<double> time;
+  std::map<long, std::pair<size_t, size_t>> where;  // run -> (input, slot)
+  for (size_t i = 0; i < inputs.size(); ++i) {
+    const RunFileReader r(inputs[i]);
+    const FileMeta& m = r.meta();
+    if (i == 0) {
+      first = m;
+      time = r.time();
+    }
     if (m.config_hash.empty() || m.config_hash != first.config_hash || m.sweep_seed != first.sweep_seed)
-      throw FileError("'" + readers[i]->path() + "' belongs to another sweep than '" + readers[0]->path() +
-                      "' (config hash " + m.config_hash + " vs " + first.config_hash + ", seed " +
-                      std::to_string(m.sweep_seed) + " vs " + std::to_string(first.sweep_seed) + ")");
-    if (m.save_trajectories != first.save_trajectories || readers[i]->time() != readers[0]->time())
-      throw FileError("'" + readers[i]->path() + "' was saved differently (save = full/summary or output grid)");
-    const auto& rows = readers[i]->runs();
+      throw FileError("'" + inputs[i] + "' belongs to another sweep than '" + inputs[0] + "' (config hash " +
+                      m.config_hash + " vs " + first.config_hash + ", seed " + std::to_string(m.sweep_seed) +
+                      " vs " + std::to_string(first.sweep_seed) + ")");
+    if (m.save_trajectories != first.save_trajectories || r.time() != time)
+      throw FileError("'" + inputs[i] + "' was saved differently (save = full/summary or output grid)");
+    const auto& rows = r.runs();
     for (size_t k = 0; k < rows.size(); ++k) {
       const auto [it, fresh] = where.emplace(rows[k].run, std::make_pair(i, k));
       if (!fresh)
-        throw FileError("run " + std::to_string(rows[k].run) + " is in both '" + readers[it->second.first]->path() +
-                        "' and '" + readers[i]->path() + "'");
+        throw FileError("run " + std::to_string(rows[k].run) + " is in both '" + inputs[it->second.first] + "' and '" +
+                        inputs[i] + "'");
     }
   }
   const std::set<long> want(expected.begin(), expected.end());
   for (const auto& [run, loc] : where)
     if (!want.count(run))
-      throw FileError("run " + std::to_string(run) + " in '" + readers[loc.first]->path() +
+      throw FileError("run " + std::to_string(run) + " in '" + inputs[loc.first] +
                       "' is not one of the runs this file should hold");
   std::vector<long> missing;
   for (long r : expected)
@@ -85,15 +91,29 @@ void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& 
   meta.kind = kind;
   meta.command_line = command_line;
   meta.shard = shard;
+  // Pass 2, in run order, keeping the few most recently used inputs open.
+  constexpr size_t kOpen = 16;
+  std::vector<std::pair<size_t, std::unique_ptr<RunFileReader>>> open;  // most recent last
+  auto reader = [&](size_t i) -> const RunFileReader& {
+    for (size_t j = 0; j < open.size(); ++j)
+      if (open[j].first == i) {
+        std::rotate(open.begin() + j, open.begin() + j + 1, open.end());
+        return *open.back().second;
+      }
+    if (open.size() == kOpen) open.erase(open.begin());
+    open.emplace_back(i, std::make_unique<RunFileReader>(inputs[i]));
+    return *open.back().second;
+  };
   const std::string tmp = tmp_name.empty() ? output + ".tmp-" + std::to_string(getpid()) : tmp_name;
   ::unlink(tmp.c_str());
   try {
-    RunFileWriter w(tmp, meta, base, readers[0]->time(), expected.size(), true);
+    RunFileWriter w(tmp, meta, base, time, expected.size(), base.output.compress);
     experiment::Trajectory traj;
     for (long r : expected) {
       const auto [i, k] = where.at(r);
-      if (meta.save_trajectories) readers[i]->ReadTrajectory(k, &traj);
-      w.Append(readers[i]->runs()[k], traj, readers[i]->draws(k));
+      const RunFileReader& in = reader(i);
+      if (meta.save_trajectories) in.ReadTrajectory(k, &traj);
+      w.Append(in.runs()[k], traj, in.draws(k));
     }
     w.Close();
   } catch (...) {
@@ -226,7 +246,7 @@ bool SweepStore::AlreadyFinished(const std::string& output, const FileMeta& meta
   struct stat st {};
   if (stat(output.c_str(), &st) != 0 || stat(dir.c_str(), &st) != 0) return false;
   try {
-    const RunFileReader r(output);
+    const RunFileReader r(output, false);
     if (r.meta().config_hash != meta.config_hash || r.meta().sweep_seed != meta.sweep_seed ||
         r.meta().shard != meta.shard)
       return false;

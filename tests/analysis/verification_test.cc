@@ -50,9 +50,7 @@ TEST(VerificationTest, ADoctoredSampleBreaksMonotonicityAndBalance) {
   EXPECT_FALSE(v.check("monotone").pass);
   EXPECT_FALSE(v.check("balance").pass);
   EXPECT_NEAR(v.check("balance").t_worst, 5.0, 0.0015);
-  // The doctored theta_k^ makes q'' jump at that sample, which the derivative check cannot tell
-  // from an unresolved motion: its windows there are skipped, and counted.
-  EXPECT_GE(v.check("derivative").unresolved, 1);
+  EXPECT_FALSE(v.check("derivative").pass);
   EXPECT_TRUE(v.check("identity").pass);  // (24) holds at any state, doctored or not
 }
 

@@ -35,13 +35,16 @@
 ///              from measurements: on the paper's runs, at 1 kHz and at 100 Hz, the largest
 ///              ratios error / |S - T| are 4.4 (balance) and 22 (derivative); one doctored
 ///              sample or a run of a sign-flipped controller give 92 to 1e7.
-///              Resolution guard: a window is skipped, and counted as unresolved, when q''
-///              changes by its own size across it, |f_k-1 - 2 f_k + f_k+1| > 0.5 (|f_k-1| +
-///              2 |f_k| + |f_k+1|) for a component of q'' (above the noise): every state is driven
-///              by q', so no state's motion is resolved there. This happens in the first 10-20 ms
-///              at 100 Hz (at t = 0, q' = 0 makes x^', theta_k^' and Y_k vanish, and the whole
-///              state moves within the first millisecond) and in the last samples before a
-///              blow-up. Balance and monotone have no such guard.
+///   Resolution guard (balance and derivative): a window is skipped, and counted as unresolved,
+///              when the stored q' bends by as much as it moves across it,
+///              |q'_k+1 - 2 q'_k + q'_k-1| > 0.5 (|q'_k+1 - q'_k| + |q'_k - q'_k-1|) (above the
+///              noise): every state is driven by q', so no state's motion is resolved there. This
+///              happens in the first 10-20 ms at 100 Hz (the paper's gains start with a 1e5 N m
+///              transient) and around the fast events before a blow-up. The guard reads the
+///              stored states, not f, so a single inconsistent sample, whose f jumps while the
+///              stored q' stays smooth, is still judged. Measured: with it, the 1000 runs of
+///              experiments/mc_initial_estimates.ini and 20,000 shorter ones pass every check;
+///              without it, 21 and 28 of them failed in such windows (ratios up to 15).
 ///   logged     the logged V and Vdot equal the recomputed V_k and D_k to 1e-9 relative.
 /// A run made by another controller (a flipped sign, say) breaks balance and derivative even
 /// where V happens to decrease; a doctored sample breaks balance and derivative around it.

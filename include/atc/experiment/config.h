@@ -71,6 +71,8 @@ struct OutputConfig {
   double rate_hz = 1000.0;  ///< stored samples per second
   bool save_trajectories = true;  ///< `save = full`; false is `save = summary` (only /runs)
   double converged_px = 1.0;      ///< |x - x_d| below which a run counts as converged
+  bool compress = false;          ///< deflate the datasets (measured: 25 % smaller, several times slower)
+  bool verify = true;             ///< verify each run's Lyapunov checks as it is written
 };
 
 /// How one swept key is drawn, per element, independently:

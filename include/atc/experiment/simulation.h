@@ -7,13 +7,17 @@
 /// quantities (tau, V, V' = -y^T A y, det J^, ...) are computed from those states afterwards,
 /// never logged from inside the right-hand side.
 
+#include <cmath>
+#include <limits>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "atc/closed_loop/closed_loop.h"
 #include "atc/experiment/config.h"
 #include "atc/solver/cvode_integrator.h"
+#include "atc/solver/ode_system.h"
 
 namespace atc::experiment {
 
@@ -87,6 +91,37 @@ closed_loop::State<double> MakeInitialState(const closed_loop::ClosedLoop& loop,
 /// Number of stored samples, floor(t_final rate_hz) + 1.
 int SampleCount(const Config& cfg);
 
+/// The closed loop seen by the solver (solver::OdeSystem): f, its Jacobian by AD, and the two
+/// stop conditions as root functions
+///   g0 = det(J^)^2 - (det_threshold det J(q(0)))^2   (J^ becoming singular; decreasing)
+///   g1 = qdot_max^2 - |q'|^2                          (divergence; decreasing)
+/// A non-finite f is reported as a recoverable failure, so CVODE first retries with a smaller
+/// step; if it gives up, the run is classified non_finite_state.
+class ClosedLoopSystem final : public solver::OdeSystem {
+ public:
+  /// Takes the closed loop, thresholds and fault injection of cfg.
+  void Set(const Config& cfg);
+  const closed_loop::ClosedLoop& loop() const { return *loop_; }
+  bool saw_non_finite() const { return saw_non_finite_; }
+
+  int size() const override { return closed_loop::StateLayout::kSize; }
+  int CalcRhs(double t, const double* z, double* zdot) noexcept override;
+  bool has_jacobian() const override { return true; }
+  int CalcJacobian(double t, const double* z, const double* fz, double* J) noexcept override;
+  int root_count() const override { return 2; }
+  int root_direction(int) const override { return -1; }
+  int CalcRoots(double t, const double* z, double* g) noexcept override;
+
+ private:
+  std::optional<closed_loop::ClosedLoop> loop_;
+  double det_floor_sq_ = 0.0;
+  double qdot_max_sq_ = 0.0;
+  bool saw_non_finite_ = false;
+  SolverConfig::Fault fault_ = SolverConfig::Fault::kNone;
+  double fault_time_ = 0.0;
+  bool fault_fired_ = false;
+};
+
 /// Runs simulations. Keeps one CVODE instance and reuses it (CVodeReInit) for every run of the
 /// same method, so that a sweep pays the set-up once per thread.
 class Simulator {
@@ -101,8 +136,7 @@ class Simulator {
   void Run(const Config& cfg, RunResult& out);
 
  private:
-  class System;
-  std::unique_ptr<System> system_;
+  std::unique_ptr<ClosedLoopSystem> system_;
   std::unique_ptr<solver::CvodeIntegrator> integrator_;
 };
 

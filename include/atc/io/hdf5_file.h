@@ -21,6 +21,7 @@
 /// file with its final name is always whole.
 
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <memory>
 #include <stdexcept>
@@ -122,8 +123,9 @@ void WriteRunFile(const std::string& path, const experiment::Config& cfg,
 /// Reads a run file: metadata and /runs at once, trajectories one run at a time.
 class RunFileReader {
  public:
-  /// FileError with one line for a missing, unreadable, foreign or damaged file.
-  explicit RunFileReader(const std::string& path);
+  /// FileError with one line for a missing, unreadable, foreign or damaged file. With
+  /// read_rows = false, /runs and /sweep/draws are not loaded (runs() is empty; see ScanRuns).
+  explicit RunFileReader(const std::string& path, bool read_rows = true);
   ~RunFileReader();
   RunFileReader(const RunFileReader&) = delete;
   RunFileReader& operator=(const RunFileReader&) = delete;
@@ -135,6 +137,7 @@ class RunFileReader {
   const std::vector<double>& theta_d() const;
   const std::vector<double>& theta_k() const;
   const std::vector<RunRow>& runs() const;
+  size_t run_count() const;  ///< rows of /runs, also when they were not loaded
   /// Draws of the run at `slot` (row order of /runs).
   std::vector<double> draws(size_t slot) const;
   bool has_trajectories() const;
@@ -145,6 +148,10 @@ class RunFileReader {
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
+
+/// Calls fn for every row of /runs of a run file, reading 4096 rows at a time (memory does not
+/// grow with the number of runs).
+void ScanRuns(const std::string& path, const std::function<void(const RunRow&)>& fn);
 
 /// A run file read back whole (tests, small files).
 struct Dataset {

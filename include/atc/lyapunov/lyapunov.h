@@ -24,10 +24,11 @@ using closed_loop::ClosedLoop;
 using closed_loop::State;
 using closed_loop::StateLayout;
 
-/// V(t, z) of (18); any scalar type (AutoDiff gives its gradient).
+/// V of (18) from the control terms c at (t, z) (so that a caller that has them does not
+/// compute them twice); any scalar type.
 template <typename T, typename Derived>
-T LyapunovValue(const ClosedLoop& loop, const T& t, const Eigen::MatrixBase<Derived>& z) {
-  const control::ControlTerms<T> c = loop.CalcControl(t, z);
+T LyapunovValueFromTerms(const ClosedLoop& loop, const control::ControlTerms<T>& c,
+                         const Eigen::MatrixBase<Derived>& z) {
   const control::Gains& k = loop.controller().gains();
   const model::Vec2<T> q = z.template segment<2>(StateLayout::kQ);
   const model::Vec5<T> td = z.template segment<5>(StateLayout::kThetaDHat) -
@@ -40,6 +41,12 @@ T LyapunovValue(const ClosedLoop& loop, const T& t, const Eigen::MatrixBase<Deri
   for (int i = 0; i < 5; ++i) V += 0.5 * td(i) * td(i) / k.gamma_d(i);
   for (int i = 0; i < 4; ++i) V += 0.5 * tk(i) * tk(i) / k.gamma_k(i);
   return V;
+}
+
+/// V(t, z) of (18); any scalar type (AutoDiff gives its gradient).
+template <typename T, typename Derived>
+T LyapunovValue(const ClosedLoop& loop, const T& t, const Eigen::MatrixBase<Derived>& z) {
+  return LyapunovValueFromTerms(loop, loop.CalcControl(t, z), z);
 }
 
 /// The 3x3 core of A (25); the full A is this matrix Kronecker I2.
