@@ -68,8 +68,7 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
   for (int i = 0; i < StateLayout::kSize; ++i) atol(i) = so.atol.size() == 1 ? so.atol[0] : so.atol[i];
 
   RunVerification out;
-  const int n = FiniteSamples(traj, time.size());
-  out.samples = n;
+  int n = FiniteSamples(traj, time.size());
   for (const std::string& name : CheckNames()) {
     CheckResult c;
     c.name = name;
@@ -93,6 +92,10 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
     z[k] = experiment::StateAt(traj, k);
     const control::ControlTerms<double> c = loop.CalcDerivatives(time[k], z[k], f[k]);
     V[k] = lyapunov::LyapunovValueFromTerms(loop, c, z[k]);
+    if (!std::isfinite(V[k]) || !f[k].allFinite()) {  // the state is finite, but not usable
+      n = k;
+      break;
+    }
     Vd[k] = lyapunov::LyapunovRateAlong(loop, time[k], z[k], f[k]);
     D[k] = lyapunov::DissipationRate(c, gains);
     const double y2 = c.e_x.squaredNorm() + c.e_v.squaredNorm() + c.x_tilde.squaredNorm();
@@ -105,6 +108,10 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
     const double ld = std::fabs(traj.Vdot[k] - D[k]) / (std::fabs(D[k]) + 1e-300);
     Record(logged, lv <= 1e-9 && ld <= 1e-9, std::max(lv, ld), time[k]);
   }
+  out.samples = n;
+  z.resize(n);
+  f.resize(n);
+  if (n == 0) return out;
   out.worst_identity_rel = identity.worst;
 
   // nu_i, the bound on the integration noise of state i (see the header): relative to the
@@ -159,13 +166,21 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
   // Resolution guard (see the header): the stored q' bends by as much as it moves across
   // [t_k-1, t_k+1]. It looks at the stored states, not at f, so that a single inconsistent
   // sample (whose f jumps while the stored q' stays smooth) is still judged.
-  auto resolved = [&](int k) {
+  // A window is judged only if it and its two neighbours are resolved: the quadrature-error
+  // estimate borrows from the neighbours (local_max above).
+  std::vector<char> smooth(n, 1);
+  for (int k = 1; k + 1 < n; ++k)
     for (int i = StateLayout::kQdot; i < StateLayout::kQdot + 2; ++i) {
       const double bend = std::fabs(z[k + 1](i) - 2.0 * z[k](i) + z[k - 1](i));
       const double move = std::fabs(z[k + 1](i) - z[k](i)) + std::fabs(z[k](i) - z[k - 1](i));
-      if (bend > kUnresolved * move && bend > 2.0 * nu(i)) return false;
+      if (bend > kUnresolved * move && bend > 2.0 * nu(i)) smooth[k] = 0;
     }
-    return true;
+  // In a run that stopped early (a blow-up), the last window has no forward neighbour to
+  // show that it is resolved: it is skipped.
+  const bool stopped_early = n < static_cast<int>(time.size());
+  auto resolved = [&](int k) {
+    if (k + 2 > n - 1 && stopped_early) return false;
+    return smooth[k] && (k - 1 < 1 || smooth[k - 1]) && (k + 2 > n - 1 || smooth[k + 1]);
   };
 
   for (int k = 1; k + 1 < n; ++k) {  // the window [t_k-1, t_k+1]
@@ -207,6 +222,10 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
 
 void VerifyInto(const experiment::Config& cfg, experiment::RunResult* r) {
   const RunVerification v = VerifyRun(cfg, r->time, r->traj);
+  if (v.samples == 0) {  // nothing to verify (e.g. the run stopped at t = 0)
+    r->summary.verified = -1;
+    return;
+  }
   r->summary.verified = v.pass() ? 1 : 0;
   r->summary.failed_checks.clear();
   for (const CheckResult& c : v.checks)

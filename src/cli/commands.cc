@@ -233,7 +233,9 @@ double Quantile(std::vector<double> v, double p) {
   std::sort(v.begin(), v.end());
   const double pos = p * (v.size() - 1);
   const size_t i = static_cast<size_t>(pos);
-  return i + 1 < v.size() ? v[i] + (pos - i) * (v[i + 1] - v[i]) : v[i];
+  if (i + 1 >= v.size() || v[i] == v[i + 1]) return v[i];
+  if (!std::isfinite(v[i]) || !std::isfinite(v[i + 1])) return pos == i ? v[i] : v[i + 1];  // inf - inf
+  return v[i] + (pos - i) * (v[i + 1] - v[i]);
 }
 
 /// What a finished sweep file says: failed runs, and runs that failed a Lyapunov check.
@@ -563,12 +565,16 @@ int MergeCommand(const std::vector<std::string>& words, const std::string& comma
     }
     if (a.positional.size() < 2) throw UsageError("usage: atc merge OUT.h5 SHARD.h5 [SHARD.h5 ...]");
     const std::vector<std::string> inputs(a.positional.begin() + 1, a.positional.end());
-    long runs = 0;
-    {
-      const io::RunFileReader first(inputs.front(), false);
-      runs = first.meta().sweep_runs;
-      if (runs <= 0) throw io::FileError("'" + inputs.front() + "' is not part of a sweep");
+    long runs = 0, held = 0;
+    for (const std::string& in : inputs) {
+      const io::RunFileReader r(in, false);
+      if (&in == &inputs.front()) runs = r.meta().sweep_runs;
+      if (r.meta().sweep_runs <= 0) throw io::FileError("'" + in + "' is not part of a sweep");
+      held += static_cast<long>(r.run_count());
     }
+    if (held != runs)
+      throw io::FileError("the files hold " + std::to_string(held) + " runs, the sweep has " + std::to_string(runs) +
+                          " (missing or overlapping shards?)");
     std::vector<long> all(runs);
     for (long r = 0; r < runs; ++r) all[r] = r;
     io::MergeSweepFiles(inputs, a.positional.front(), "sweep", all, command_line, a.has("force"));
@@ -730,13 +736,16 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
     if (a.has("audit")) audit = ParseCount("audit", a.str("audit"), 1);
     if (a.has("json")) {
       const std::string j = a.str("json");
-      io::CheckOutputPath(j, a.has("force"));
+      io::CheckOutputPath(j, a.has("force"), "--json");
     }
     in = std::make_unique<io::RunFileReader>(a.positional.front());
     if (!in->has_trajectories())
       throw io::FileError("'" + a.positional.front() +
                           "' holds no trajectories (save = summary): atc analyze needs a file written with save = full");
     experiment::ApplyIni(base, in->meta().config, a.positional.front() + ":/config");
+    experiment::Validate(base);
+    if (in->meta().draw_names != experiment::DrawNames(base))
+      throw io::FileError("'" + a.positional.front() + "': /sweep/draw_names do not match the stored [sweep] section");
     std::set<long> wanted;
     if (a.has("runs")) wanted = ParseRunList(a.str("runs"));
     for (size_t k = 0; k < in->runs().size(); ++k)

@@ -1,4 +1,5 @@
 // atc: the command-line entry point. Dispatches to the commands of src/cli/commands.h.
+#include <csignal>
 #include <exception>
 #include <iostream>
 #include <string>
@@ -50,7 +51,7 @@ int Main(int argc, char** argv) {
   for (const std::string& a : args) command_line += " " + Quote(a);
   try {
     if (args.empty()) {
-      std::cerr << kUsage;
+      std::cerr << "atc: error: a command is required (run, sweep, merge, analyze; see atc --help)\n";
       return atc::cli::kExitBadInput;
     }
     const std::string cmd = args.front();
@@ -76,6 +77,9 @@ int Main(int argc, char** argv) {
 }
 
 int main(int argc, char** argv) {
+  // A file size limit (ulimit -f) must make write() fail with EFBIG, which is reported, rather
+  // than kill the process before it can say anything.
+  std::signal(SIGXFSZ, SIG_IGN);
   atc::cli::mpi::Init(&argc, &argv);
   const int code = Main(argc, argv);
   atc::cli::mpi::Finalize();

@@ -1,6 +1,11 @@
 #include "atc/experiment/config.h"
 
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include <cerrno>
+#include <cstring>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -208,7 +213,11 @@ std::vector<KeySpec> BuildKeys() {
       ATC_SCALAR("solver.max_step", solver.max_step, "s", "largest step, 0 for no limit"),
       ATC_SCALAR("solver.initial_step", solver.initial_step, "s", "first step, 0 for CVODE's estimate"),
       KeySpec{"solver.max_order", "", "largest method order, 0 for the maximum (BDF 5, Adams 12)",
-              [](Config& c, const std::string& key, const std::string& v) { c.solver.max_order = static_cast<int>(ParseInteger(key, v)); },
+              [](Config& c, const std::string& key, const std::string& v) {
+                const long order = ParseInteger(key, v);
+                if (order < 0 || order > 12) Fail(key, v, "must be in [0, 5] for bdf, [0, 12] for adams");
+                c.solver.max_order = static_cast<int>(order);
+              },
               [](const Config& c) { return std::to_string(c.solver.max_order); }, true},
       KeySpec{"solver.max_steps", "", "most steps over the whole run (CVODE's own default, 500 per call, is far too low)",
               [](Config& c, const std::string& key, const std::string& v) { c.solver.max_steps = ParseInteger(key, v); },
@@ -350,12 +359,27 @@ void ApplyIni(Config& cfg, const std::string& ini_text, const std::string& origi
 }
 
 void ApplyIniFile(Config& cfg, const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
-  if (!f) throw ConfigError("--config: cannot read '" + path + "'");
-  std::ostringstream ss;
-  ss << f.rdbuf();
-  if (f.bad()) throw ConfigError("--config: cannot read '" + path + "'");
-  ApplyIni(cfg, ss.str(), path);
+  struct stat st {};
+  if (::stat(path.c_str(), &st) != 0) throw ConfigError("--config: cannot read '" + path + "' (" + std::strerror(errno) + ")");
+  if (!S_ISREG(st.st_mode)) throw ConfigError("--config: '" + path + "' is not a regular file");
+  if (st.st_size > (1 << 24)) throw ConfigError("--config: '" + path + "' is larger than 16 MiB; not a configuration");
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) throw ConfigError("--config: cannot read '" + path + "' (" + std::strerror(errno) + ")");
+  std::string text;
+  char buf[65536];
+  for (;;) {
+    const ssize_t n = ::read(fd, buf, sizeof(buf));
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) {
+      const int err = errno;
+      ::close(fd);
+      throw ConfigError("--config: cannot read '" + path + "' (" + std::strerror(err) + ")");
+    }
+    if (n == 0) break;
+    text.append(buf, static_cast<size_t>(n));
+  }
+  ::close(fd);
+  ApplyIni(cfg, text, path);
 }
 
 void ApplyOverrides(Config& cfg, const std::vector<std::pair<std::string, std::string>>& kv) {
@@ -417,7 +441,7 @@ void Validate(const Config& c) {
             "at most 8 terms");
   }
 
-  Require(c.sweep.runs >= 0, "sweep.runs", Get(c, "sweep.runs"), "must be >= 0");
+  Require(c.sweep.runs >= 0 && c.sweep.runs <= 1000000000L, "sweep.runs", Get(c, "sweep.runs"), "must be in [0, 1e9]");
 
   // (26): A > 0. Outside it the paper's proof says nothing; allowed only on request.
   if (!c.allow_unstable_gains && !lyapunov::SatisfiesStabilityCondition(c.controller)) {
@@ -429,6 +453,9 @@ void Validate(const Config& c) {
                   k.lambda * k.kv, k.alpha, k.lambda * k.kp / (4.0 - k.lambda * k.kv));
     throw ConfigError(buf);
   }
+
+  if (!(c.initial.qdot.norm() < s.qdot_max))
+    Fail("initial.qdot", Get(c, "initial.qdot"), "|q'(0)| must be below solver.qdot_max (" + Get(c, "solver.qdot_max") + " rad/s)");
 
   // The true J at q(0), and J^ at t = 0.
   const camera::FixedCamera cam(c.camera, c.robot.l1, c.robot.l2);
@@ -508,7 +535,9 @@ SweptKey ParseSweptKey(const std::string& key, const std::string& spec) {
     Fail(name, spec, "only numeric keys can be swept");
   }
   if (k->get(probe) == "true" || k->get(probe) == "false") Fail(name, spec, "only numeric keys can be swept");
-  s.spec = spec;
+  // Normalised, so that the resolved INI (and the sweep's identity) does not depend on spacing.
+  s.spec.clear();
+  for (const std::string& w : words) s.spec += (s.spec.empty() ? "" : " ") + w;
   return s;
 }
 

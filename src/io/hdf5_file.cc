@@ -50,13 +50,21 @@ void Check(herr_t status, const std::string& what) {
   if (status < 0) throw FileError("HDF5: " + what + " failed");
 }
 
-/// HDF5 prints its error stack to stderr by default; this library reports errors itself.
+/// HDF5 prints its error stack to stderr by default; this library reports errors itself. The
+/// setting is per thread in Debian's thread-safe HDF5, so every thread that calls HDF5 runs
+/// this. HDF5's own atexit clean-up is turned off: after a failed write (disk full) it would
+/// close the half-written file at exit and crash there.
 void SilenceHdf5() {
-  static const bool done = [] {
-    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+  static const bool once = [] {
+    H5dont_atexit();
     return true;
   }();
-  (void)done;
+  (void)once;
+  thread_local bool done = false;
+  if (!done) {
+    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+    done = true;
+  }
 }
 
 Handle StringType(size_t fixed = 0) {
@@ -484,18 +492,23 @@ RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::Config& cfg, con
   return r;
 }
 
-void CheckOutputPath(const std::string& path, bool force) {
-  if (path.empty()) throw FileError("--output: a file name is required");
+void CheckOutputPath(const std::string& path, bool force, const std::string& option) {
+  if (path.empty()) throw FileError(option + ": a file name is required");
   const std::string folder = Folder(path);
   struct stat st {};
   if (stat(folder.c_str(), &st) != 0 || !S_ISDIR(st.st_mode))
-    throw FileError("--output '" + path + "': folder '" + folder + "' does not exist");
-  if (access(folder.c_str(), W_OK) != 0)
-    throw FileError("--output '" + path + "': folder '" + folder + "' is not writable");
-  if (stat(path.c_str(), &st) == 0) {
-    if (S_ISDIR(st.st_mode)) throw FileError("--output '" + path + "' is a folder");
-    if (!force) throw FileError("--output '" + path + "' exists already; pass --force to replace it");
+    throw FileError(option + " '" + path + "': folder '" + folder + "' does not exist");
+  if (lstat(path.c_str(), &st) == 0) {
+    if (S_ISDIR(st.st_mode)) throw FileError(option + " '" + path + "' is a folder");
+    if (!S_ISREG(st.st_mode)) throw FileError(option + " '" + path + "' exists and is not a regular file; not replaced");
+    if (!force) throw FileError(option + " '" + path + "' exists already; pass --force to replace it");
   }
+  // access(W_OK) says yes to root everywhere; creating a file is the only real test.
+  const std::string probe = path + ".probe-" + std::to_string(getpid());
+  const int fd = ::open(probe.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
+  if (fd < 0) throw FileError(option + " '" + path + "': cannot create files in '" + folder + "' (" + std::strerror(errno) + ")");
+  ::close(fd);
+  ::unlink(probe.c_str());
 }
 
 void Publish(const std::string& tmp, const std::string& path, bool force) {
@@ -571,10 +584,13 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
       Handle ds(H5Dopen2(f, "config", H5P_DEFAULT), H5Dclose, "opening config");
       m.config = ReadStringValue(ds.get(), false);
     }
-    d.time = ReadAllDoubles(f, "time");
-    d.theta_d = ReadAllDoubles(f, "parameters/theta_d");
-    d.theta_k = ReadAllDoubles(f, "parameters/theta_k");
-    if (d.theta_d.size() != 5 || d.theta_k.size() != 4) throw FileError("/parameters have the wrong size");
+    std::vector<hsize_t> dt, dd, dk;
+    d.time = ReadAllDoubles(f, "time", &dt);
+    d.theta_d = ReadAllDoubles(f, "parameters/theta_d", &dd);
+    d.theta_k = ReadAllDoubles(f, "parameters/theta_k", &dk);
+    if (dt.size() != 1) throw FileError("dataset 'time' has the wrong shape");
+    if (dd != std::vector<hsize_t>{5} || dk != std::vector<hsize_t>{4})
+      throw FileError("/parameters/theta_d and theta_k must have shapes (5) and (4)");
 
     if (!Exists(f, "runs")) throw FileError("missing dataset 'runs'");
     Handle ds(H5Dopen2(f, "runs", H5P_DEFAULT), H5Dclose, "opening runs");
@@ -582,6 +598,18 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
     if (rdims.size() != 1) throw FileError("dataset 'runs' has the wrong shape");
     d.run_count = rdims[0];
     Handle type = RunRowType();
+    {
+      Handle stored(H5Dget_type(ds.get()), H5Tclose, "reading the type of runs");
+      if (H5Tget_class(stored.get()) != H5T_COMPOUND) throw FileError("dataset 'runs' is not a table");
+      const int members = H5Tget_nmembers(type.get());
+      for (int i = 0; i < members; ++i) {
+        char* name = H5Tget_member_name(type.get(), static_cast<unsigned>(i));
+        const std::string member = name ? name : "";
+        H5free_memory(name);
+        if (H5Tget_member_index(stored.get(), member.c_str()) < 0)
+          throw FileError("dataset 'runs' has no field '" + member + "' (another layout or version?)");
+      }
+    }
     if (read_rows) {
       d.runs.resize(rdims[0]);
       if (rdims[0] > 0)
@@ -589,6 +617,13 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
               "reading runs (damaged or truncated file?)");
     }
     const size_t R = d.run_count;
+    // The sweep a file says it belongs to must be able to hold its runs.
+    const bool whole = m.kind == "sweep" || m.kind == "run";
+    if (m.sweep_runs < 0 || m.sweep_runs > 1000000000LL ||
+        (m.kind == "sweep" && static_cast<size_t>(m.sweep_runs) != R) ||
+        (!whole && static_cast<size_t>(m.sweep_runs) < R))
+      throw FileError("attribute sweep_runs = " + std::to_string(m.sweep_runs) + " does not fit the " +
+                      std::to_string(R) + " runs the file holds (kind " + m.kind + ")");
 
     if (Exists(f, "sweep")) {
       Handle names(H5Dopen2(f, "sweep/draw_names", H5P_DEFAULT), H5Dclose, "opening /sweep/draw_names");
@@ -667,6 +702,7 @@ std::vector<double> RunFileReader::draws(size_t slot) const {
 }
 
 void RunFileReader::ReadTrajectory(size_t slot, experiment::Trajectory* out) const {
+  SilenceHdf5();  // may be called from a worker thread
   const Impl& d = *impl_;
   if (!d.trajectories) throw FileError("'" + d.path + "' holds no trajectories (save = summary)");
   if (slot >= d.runs.size()) throw std::out_of_range("RunFileReader::ReadTrajectory");

@@ -86,7 +86,14 @@ void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& 
                     " runs are missing (the first is run " + std::to_string(missing.front()) + ")");
 
   experiment::Config base;
-  experiment::ApplyIni(base, first.config, "the stored configuration");
+  try {
+    experiment::ApplyIni(base, first.config, inputs[0] + ":/config");
+    experiment::Validate(base);
+  } catch (const experiment::ConfigError& e) {
+    throw FileError("'" + inputs[0] + "': the stored configuration is not valid: " + e.what());
+  }
+  if (first.draw_names != experiment::DrawNames(base))
+    throw FileError("'" + inputs[0] + "': /sweep/draw_names do not match the stored [sweep] section");
   FileMeta meta = first;
   meta.kind = kind;
   meta.command_line = command_line;

@@ -153,10 +153,11 @@ int Interrupt(const std::string& cmd, int sig, std::chrono::milliseconds delay) 
 /// the signal and the delay): after each, what is on disk reads, and the last --resume ends with
 /// the same data as an uninterrupted sweep.
 TEST_F(AtcSweepTest, RepeatedlyKilledSweepResumesToTheSameData) {
-  const std::string sweep = " --runs 200 --solver.t_final=3 --output.rate_hz=20 --sweep.seed=5"
+  const std::string sweep = " --runs 600 --solver.t_final=3 --output.rate_hz=20 --sweep.seed=5"
                             " '--sweep.initial.theta_k_hat=factor uniform 0.5 1.5'";
   const std::string ref = Path("kill_ref.h5");
-  ASSERT_EQ(Atc("sweep -q --threads 2 -o " + ref + sweep), 0) << Log();
+  const int ref_code = Atc("sweep -q --threads 2 -o " + ref + sweep);  // 3 if some runs fail
+  ASSERT_TRUE(ref_code == 0 || ref_code == 3) << Log();
   const std::string out = Path("killed.h5");
   std::mt19937 rng(1234);
   int kills = 0, clean_stops = 0;
@@ -166,7 +167,7 @@ TEST_F(AtcSweepTest, RepeatedlyKilledSweepResumesToTheSameData) {
     const std::string cmd = kAtc + " sweep -q --threads 2 --checkpoint-seconds 0.05 --resume -o " + out + sweep +
                             " >>'" + dir_ + "/log' 2>&1 </dev/null";
     const int code = Interrupt(cmd, sig, delay);
-    if (code == 0) break;  // it finished (or got as far as publishing its file) before the signal
+    if (code == ref_code) break;  // it finished (or got as far as publishing its file) before the signal
     if (sig == SIGKILL) {
       EXPECT_EQ(code, 128 + SIGKILL);
       ++kills;
@@ -184,7 +185,7 @@ TEST_F(AtcSweepTest, RepeatedlyKilledSweepResumesToTheSameData) {
     if (!Exists(out)) {
       EXPECT_EQ(Atc("sweep -q -o " + out + sweep), 2) << "an interrupted sweep needs --resume";
     }
-    EXPECT_EQ(Atc("sweep -q --resume -o " + out + sweep), 0) << Log();
+    EXPECT_EQ(Atc("sweep -q --resume -o " + out + sweep), ref_code) << Log();
   }
   EXPECT_FALSE(Exists(out + ".parts"));
   ExpectSameData(ref, out);

@@ -42,9 +42,11 @@
 ///              happens in the first 10-20 ms at 100 Hz (the paper's gains start with a 1e5 N m
 ///              transient) and around the fast events before a blow-up. The guard reads the
 ///              stored states, not f, so a single inconsistent sample, whose f jumps while the
-///              stored q' stays smooth, is still judged. Measured: with it, the 1000 runs of
-///              experiments/mc_initial_estimates.ini and 20,000 shorter ones pass every check;
-///              without it, 21 and 28 of them failed in such windows (ratios up to 15).
+///              stored q' stays smooth, is still judged. The two neighbours of an unresolved
+///              window are skipped too (the error estimate borrows from them), and so is the last
+///              window of a run that stopped early. Measured: with the guard, the 1000 runs of
+///              experiments/mc_initial_estimates.ini and 100,000 shorter ones (t_final = 1 s) pass
+///              every check; without it, 21 of the 1000 failed in such windows (ratios up to 15).
 ///   logged     the logged V and Vdot equal the recomputed V_k and D_k to 1e-9 relative.
 /// A run made by another controller (a flipped sign, say) breaks balance and derivative even
 /// where V happens to decrease; a doctored sample breaks balance and derivative around it.

@@ -85,7 +85,8 @@ FileMeta MakeMeta(const experiment::Config& cfg, const std::string& kind, const 
 
 /// Refuses (FileError) an output path whose folder is missing or not writable, or that exists
 /// already unless force is set. Call before simulating, so bad input costs nothing.
-void CheckOutputPath(const std::string& path, bool force);
+/// `option` names the setting in messages ("--output", "--json").
+void CheckOutputPath(const std::string& path, bool force, const std::string& option = "--output");
 
 /// Moves a finished temporary file onto its final name; without force it never replaces a file.
 void Publish(const std::string& tmp, const std::string& path, bool force);
