@@ -11,6 +11,7 @@
 #include <iostream>
 #include <map>
 #include <fstream>
+#include <functional>
 #include <mutex>
 #include <set>
 #include <sstream>
@@ -100,6 +101,22 @@ Args Parse(const std::vector<std::string>& words, const po::options_description&
   }
   return a;
 }
+
+/// Runs a command's input checks: every kind of bad input (command line, configuration, files)
+/// gives one line on stderr and exit code 2. Returns body()'s code otherwise.
+int GuardBadInput(const std::function<int()>& body) {
+  try {
+    return body();
+  } catch (const UsageError& e) {
+    std::cerr << "atc: error: " << e.what() << "\n";
+  } catch (const experiment::ConfigError& e) {
+    std::cerr << "atc: error: " << e.what() << "\n";
+  } catch (const io::FileError& e) {
+    std::cerr << "atc: error: " << e.what() << "\n";
+  }
+  return kExitBadInput;
+}
+constexpr int kContinue = -1;  ///< GuardBadInput's body: the input is fine, go on
 
 long ParseCount(const std::string& option, const std::string& text, long min) {
   char* end = nullptr;
@@ -320,7 +337,7 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
   AddConfigOptions(opts);
   Args a;
   experiment::Config cfg;
-  try {
+  const int input = GuardBadInput([&] {
     a = Parse(words, opts, false, true, "run");
     if (a.has("help")) {
       std::cout << "usage: atc run --config FILE --output OUT.h5 [options] [--section.key=value ...]\n"
@@ -351,16 +368,9 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
     }
     experiment::Validate(cfg);
     io::CheckOutputPath(a.str("output"), a.has("force"));
-  } catch (const UsageError& e) {
-    std::cerr << "atc: error: " << e.what() << "\n";
-    return kExitBadInput;
-  } catch (const experiment::ConfigError& e) {
-    std::cerr << "atc: error: " << e.what() << "\n";
-    return kExitBadInput;
-  } catch (const io::FileError& e) {
-    std::cerr << "atc: error: " << e.what() << "\n";
-    return kExitBadInput;
-  }
+    return kContinue;
+  });
+  if (input != kContinue) return input;
 
   experiment::Simulator sim;
   experiment::RunResult result;
@@ -554,7 +564,7 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
 int MergeCommand(const std::vector<std::string>& words, const std::string& command_line) {
   po::options_description opts("atc merge options");
   opts.add_options()("help,h", "this help")("force", "replace OUT.h5 if it exists")("quiet,q", "no summary");
-  try {
+  return GuardBadInput([&] {
     const Args a = Parse(words, opts, true, false, "merge");
     if (a.has("help")) {
       std::cout << "usage: atc merge OUT.h5 SHARD.h5 [SHARD.h5 ...]\n"
@@ -582,16 +592,7 @@ int MergeCommand(const std::vector<std::string>& words, const std::string& comma
     const SweepOutcome outcome = PrintSweepSummary(summary, a.positional.front());
     if (!a.has("quiet")) std::cout << summary.str();
     return outcome.exit_code();
-  } catch (const UsageError& e) {
-    std::cerr << "atc: error: " << e.what() << "\n";
-    return kExitBadInput;
-  } catch (const io::FileError& e) {
-    std::cerr << "atc: error: " << e.what() << "\n";
-    return kExitBadInput;
-  } catch (const experiment::ConfigError& e) {
-    std::cerr << "atc: error: " << e.what() << "\n";
-    return kExitBadInput;
-  }
+  });
 }
 
 
@@ -722,7 +723,7 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
   std::vector<size_t> slots;
   int threads = std::max(1u, std::thread::hardware_concurrency());
   long audit = 0;
-  try {
+  const int input = GuardBadInput([&] {
     a = Parse(words, opts, true, false, "analyze");
     if (a.has("help")) {
       std::cout << "usage: atc analyze FILE.h5 [--json OUT.json] [--runs LIST] [--audit K] [--threads T]\n"
@@ -742,8 +743,12 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
     if (!in->has_trajectories())
       throw io::FileError("'" + a.positional.front() +
                           "' holds no trajectories (save = summary): atc analyze needs a file written with save = full");
-    experiment::ApplyIni(base, in->meta().config, a.positional.front() + ":/config");
-    experiment::Validate(base);
+    try {
+      experiment::ApplyIni(base, in->meta().config, a.positional.front() + ":/config");
+      experiment::Validate(base);
+    } catch (const experiment::ConfigError& e) {
+      throw io::FileError(a.positional.front() + ": the stored configuration is not valid: " + e.what());
+    }
     if (in->meta().draw_names != experiment::DrawNames(base))
       throw io::FileError("'" + a.positional.front() + "': /sweep/draw_names do not match the stored [sweep] section");
     std::set<long> wanted;
@@ -755,16 +760,9 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
       for (const io::RunRow& row : in->runs()) found |= row.run == r;
       if (!found) throw UsageError("--runs: run " + std::to_string(r) + " is not in '" + a.positional.front() + "'");
     }
-  } catch (const UsageError& e) {
-    std::cerr << "atc: error: " << e.what() << "\n";
-    return kExitBadInput;
-  } catch (const io::FileError& e) {
-    std::cerr << "atc: error: " << e.what() << "\n";
-    return kExitBadInput;
-  } catch (const experiment::ConfigError& e) {
-    std::cerr << "atc: error: " << a.positional.front() << ": the stored configuration is not valid: " << e.what() << "\n";
-    return kExitBadInput;
-  }
+    return kContinue;
+  });
+  if (input != kContinue) return input;
 
   const auto start = std::chrono::steady_clock::now();
   auto run_config = [&](size_t slot) {
