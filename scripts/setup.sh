@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Installs the Debian 12 packages atc needs to build, test and draw its figures.
+# Installs the Debian 12 packages atc needs to build, test, benchmark and draw its figures
+# (ATC_SETUP_FUZZ=1: also clang, for scripts/fuzz.sh).
 # Idempotent: when everything is present it prints nothing and touches nothing.
 set -euo pipefail
 
@@ -9,6 +10,9 @@ packages=(
   libhdf5-dev hdf5-tools libgtest-dev librandom123-dev libopenmpi-dev openmpi-bin libbenchmark-dev
   python3-h5py python3-numpy python3-matplotlib
 )
+
+# scripts/fuzz.sh also needs clang and its libFuzzer runtime.
+[ "${ATC_SETUP_FUZZ:-0}" = 1 ] && packages+=(clang libclang-rt-14-dev)
 
 missing=()
 for p in "${packages[@]}"; do

@@ -68,7 +68,12 @@ Args Parse(const std::vector<std::string>& words, const po::options_description&
   Args a;
   po::parsed_options parsed(&opts);
   try {
-    parsed = po::command_line_parser(JoinOverrideValues(words)).options(opts).allow_unregistered().run();
+    // No abbreviations: `--fo` must not silently mean --force.
+    parsed = po::command_line_parser(JoinOverrideValues(words))
+                 .options(opts)
+                 .style(po::command_line_style::default_style & ~po::command_line_style::allow_guessing)
+                 .allow_unregistered()
+                 .run();
   } catch (const po::error& e) {
     throw UsageError(e.what());
   }
@@ -352,16 +357,21 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
       if (!a.has("run")) throw UsageError("--from needs --run K (the run index)");
       const long k = ParseCount("run", a.str("run"), 0);
       const io::RunFileReader in(a.str("from"));
-      experiment::Config base;
-      experiment::ApplyIni(base, in.meta().config, a.str("from") + ":/config");
       size_t slot = in.runs().size();
       for (size_t i = 0; i < in.runs().size(); ++i)
         if (in.runs()[i].run == k) slot = i;
       if (slot == in.runs().size())
         throw UsageError("--run " + std::to_string(k) + ": no such run in '" + a.str("from") + "'");
-      cfg = experiment::ApplyDraws(base, in.meta().draw_names, in.draws(slot));
-      cfg.sweep = experiment::SweepConfig{};
-      cfg.output.save_trajectories = true;
+      try {
+        experiment::Config base;
+        experiment::ApplyIni(base, in.meta().config, a.str("from") + ":/config");
+        cfg = experiment::ApplyDraws(base, in.meta().draw_names, in.draws(slot));
+        cfg.sweep = experiment::SweepConfig{};
+        cfg.output.save_trajectories = true;
+        experiment::Validate(cfg);
+      } catch (const experiment::ConfigError& e) {
+        throw io::FileError("'" + a.str("from") + "', run " + std::to_string(k) + ": the stored configuration is not valid: " + e.what());
+      }
     } else {
       if (a.has("run")) throw UsageError("--run goes with --from");
       cfg = LoadConfig(a);

@@ -3,6 +3,7 @@
 // wall-clock limit, temporary folders, folder snapshots and file checksums.
 
 #include <dirent.h>
+#include <ftw.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -70,6 +71,21 @@ inline Outcome Atc(const std::string& args, const std::string& scratch, const st
   return Shell(env + (env.empty() ? "" : " ") + "timeout -k 5 60 " + Q(kAtc) + " " + args, scratch);
 }
 
+/// rm -rf, without a shell.
+inline void RemoveTree(const std::string& path) {
+  nftw(
+      path.c_str(),
+      [](const char* p, const struct stat* st, int flag, struct FTW*) {
+        (void)st;
+        if (flag == FTW_DP || flag == FTW_D || flag == FTW_DNR)
+          ::rmdir(p);
+        else
+          ::unlink(p);
+        return 0;
+      },
+      16, FTW_DEPTH | FTW_PHYS);
+}
+
 /// A fresh folder under /tmp, removed with everything in it by the destructor.
 class TempDir {
  public:
@@ -80,7 +96,7 @@ class TempDir {
     if (mkdtemp(buf.data()) != nullptr) path_ = buf.data();
   }
   ~TempDir() {
-    if (!path_.empty()) std::system(("chmod -R u+rwx " + Q(path_) + " 2>/dev/null; rm -rf " + Q(path_)).c_str());
+    if (!path_.empty()) RemoveTree(path_);
   }
   TempDir(const TempDir&) = delete;
   TempDir& operator=(const TempDir&) = delete;
@@ -132,7 +148,9 @@ inline std::string Checksum(const std::string& path) {
   return std::to_string(data.size()) + ":" + std::to_string(h);
 }
 
-inline long Count(const std::string& s, char c) { return static_cast<long>(std::count(s.begin(), s.end(), c)); }
+inline long Count(const std::string& s, char c) {
+  return static_cast<long>(std::count(s.begin(), s.end(), c));
+}
 
 inline bool IsRoot() { return geteuid() == 0; }
 

@@ -1,0 +1,30 @@
+# libFuzzer targets over the configuration layer (clang only). scripts/fuzz.sh configures
+# build-fuzz/ with clang, builds these two targets and runs them:
+#   config_fuzzer     input = INI text: ApplyIni, Validate, then ToIni and parse again; the
+#                     round trip must reproduce the same ToIni text and the same verdict
+#   overrides_fuzzer  input = lines `section.key=value`: ApplyOverrides (the --section.key path of
+#                     the command line), Validate, and the same round trip
+# A ConfigError is the expected rejection; any other exception, a sanitizer report or a round
+# trip that changes the text is a crash.
+if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+  message(FATAL_ERROR "ATC_FUZZ=ON needs clang: -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++")
+endif()
+
+set(ATC_FUZZ_SANITIZE address,undefined)
+set(ATC_FUZZ_COMMON -fno-omit-frame-pointer -fno-sanitize-recover=undefined -g)
+
+# Coverage instrumentation and sanitizers on the code under test. The libraries are defined in
+# the top CMakeLists.txt, before this folder is added, so flags go onto them here (CMake >= 3.13
+# allows target_compile_options/target_link_options on targets of another directory).
+# atc_experiment compiles config.cc, and with it the header-only layers that Validate uses
+# (model, camera, control, lyapunov).
+foreach(lib atc_experiment atc_solver)
+  target_compile_options(${lib} PRIVATE -fsanitize=fuzzer-no-link,${ATC_FUZZ_SANITIZE} ${ATC_FUZZ_COMMON})
+endforeach()
+
+foreach(target config_fuzzer overrides_fuzzer)
+  add_executable(${target} ${target}.cc)
+  target_link_libraries(${target} PRIVATE atc_experiment)
+  target_compile_options(${target} PRIVATE -fsanitize=fuzzer,${ATC_FUZZ_SANITIZE} ${ATC_FUZZ_COMMON})
+  target_link_options(${target} PRIVATE -fsanitize=fuzzer,${ATC_FUZZ_SANITIZE})
+endforeach()

@@ -1,0 +1,80 @@
+#!/bin/bash
+# Fuzzes the configuration parser and validator with libFuzzer (fuzz/).
+#
+#   scripts/fuzz.sh [SECONDS]     each target runs SECONDS (default 60)
+#
+# Configures build-fuzz/ with clang (the whole project, RelWithDebInfo, ATC_FUZZ=ON, no tests),
+# builds config_fuzzer and overrides_fuzzer, and runs each for SECONDS with the seed corpus of
+# fuzz/corpus/<target>/ (read only) and the dictionary fuzz/config.dict. New corpus entries and
+# crash reproducers go to a scratch folder (ATC_FUZZ_WORK, default a new /tmp/atc-fuzz.XXXXXX),
+# never into the repository. Prints executions, coverage and crashes per target; exits 1 if a
+# target crashed (reproducer: <scratch>/<target>/artifacts/crash-*; replay it with
+# build-fuzz/bin/<target>_fuzzer FILE), 2 on a usage or build error.
+# Environment: ATC_FUZZ_JOBS (build parallelism, default 2), ATC_FUZZ_WORK, ATC_FUZZ_KEEP_GOING=1
+# (libFuzzer's -fork=1 -ignore_crashes=1: keep fuzzing after a crash and collect every reproducer,
+# instead of stopping at the first one).
+set -uo pipefail
+
+seconds=${1:-60}
+if ! [[ $seconds =~ ^[0-9]+$ ]] || [ "$seconds" -lt 1 ]; then
+  echo "usage: scripts/fuzz.sh [SECONDS]   (SECONDS: a positive integer, default 60)" >&2
+  exit 2
+fi
+root=$(cd "$(dirname "$0")/.." && pwd)
+build=$root/build-fuzz
+jobs=${ATC_FUZZ_JOBS:-2}
+ATC_SETUP_FUZZ=1 bash "$root/scripts/setup.sh" || exit 2
+bash "$root/scripts/build_sundials.sh" "$root/.deps/sundials-opt" || exit 2
+for tool in clang clang++ cmake; do
+  command -v $tool >/dev/null || { echo "fuzz.sh: $tool not found (apt-get install clang cmake)" >&2; exit 2; }
+done
+
+mkdir -p "$build"
+cmake -S "$root" -B "$build" -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ -DATC_FUZZ=ON \
+  -DATC_BUILD_TESTS=OFF -DCMAKE_BUILD_TYPE=RelWithDebInfo >"$build/fuzz-configure.log" 2>&1 ||
+  { cat "$build/fuzz-configure.log" >&2; echo "fuzz.sh: cmake configure failed" >&2; exit 2; }
+cmake --build "$build" -j"$jobs" --target config_fuzzer overrides_fuzzer >"$build/fuzz-build.log" 2>&1 ||
+  { tail -50 "$build/fuzz-build.log" >&2; echo "fuzz.sh: build failed (log: $build/fuzz-build.log)" >&2; exit 2; }
+
+work=${ATC_FUZZ_WORK:-$(mktemp -d /tmp/atc-fuzz.XXXXXX)}
+mkdir -p "$work"
+echo "fuzz.sh: $seconds s per target; new corpus entries and crashes in $work"
+status=0
+summary=()
+for name in config overrides; do
+  target=${name}_fuzzer
+  corpus=$work/$name/corpus
+  artifacts=$work/$name/artifacts
+  mkdir -p "$corpus" "$artifacts"
+  log=$work/$name/fuzz.log
+  keep_going=()
+  [ "${ATC_FUZZ_KEEP_GOING:-0}" = 1 ] && keep_going=(-fork=1 -ignore_crashes=1)
+  # The first corpus folder receives new entries; the seed corpus is only read.
+  "$build/bin/$target" "$corpus" "$root/fuzz/corpus/$name" -dict="$root/fuzz/config.dict" \
+    -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -max_len=8192 -print_final_stats=1 \
+    -artifact_prefix="$artifacts/" "${keep_going[@]}" >"$log" 2>&1
+  rc=$?
+  last=$(grep -E '^#[0-9]+' "$log" | tail -1)
+  execs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' | tail -1)
+  [ -n "$execs" ] || execs=$(sed -n 's/^#\([0-9]*\).*/\1/p' <<<"$last")
+  rate=$(grep -o 'stat::average_exec_per_sec: *[0-9]*' "$log" | grep -o '[0-9]*$' | tail -1)
+  [ -n "$rate" ] || rate=$(sed -n 's/.*exec\/s:\{0,1\} \([0-9]*\).*/\1/p' <<<"$last")
+  cov=$(sed -n 's/.* cov: \([0-9]*\).*/\1/p' <<<"$last")
+  ft=$(sed -n 's/.* ft: \([0-9]*\).*/\1/p' <<<"$last")
+  crashes=$(find "$artifacts" -type f | wc -l)
+  entries=$(find "$corpus" -type f | wc -l)
+  line=$(printf '%-18s executions %s (%s/s), coverage %s edges (%s features), corpus +%s, crashes %s, exit %s' \
+    "$target" "${execs:-?}" "${rate:-?}" "${cov:-?}" "${ft:-?}" "$entries" "$crashes" "$rc")
+  summary+=("$line")
+  echo "$line"
+  if [ "$rc" -ne 0 ] || [ "$crashes" -gt 0 ]; then
+    status=1
+    grep -E '^==[0-9]+==ERROR|^==== |SUMMARY:|deadly signal|uncaught exception|Test unit written' "$log" | head -20
+    echo "  log: $log"
+    find "$artifacts" -type f | sed 's/^/  reproducer: /'
+  fi
+done
+echo "fuzz.sh summary:"
+printf '  %s\n' "${summary[@]}"
+[ $status -eq 0 ] && echo "fuzz.sh: no crash" || echo "fuzz.sh: CRASHES FOUND (see above)"
+exit $status

@@ -1,0 +1,76 @@
+// Regression tests for bugs found by the reliability tests and the fuzzers in the C++ code
+// outside this folder, that no other reliability test covers. Each one failed when it was
+// written (the behaviour then is in its comment) and was fixed the same day.
+#include <gtest/gtest.h>
+#include <sys/stat.h>
+
+#include <cstdio>
+#include <string>
+
+#include "reliability_support.h"
+
+namespace atc::reliability {
+namespace {
+
+class ReliabilityFoundBug : public ::testing::Test {
+ protected:
+  void SetUp() override { ASSERT_TRUE(dir_.ok()); }
+  Outcome Run(const std::string& args) { return Atc(args, scratch_.path()); }
+  TempDir dir_{"bug"};
+  TempDir scratch_{"bug_log"};
+};
+
+/// --force replaced whatever the output path was, not only a regular file: a FIFO here, and as
+/// root `atc run -o /dev/full --force` replaced the device node /dev/full with an HDF5 file
+/// (CheckOutputPath in src/io/hdf5_file.cc refused only folders).
+TEST_F(ReliabilityFoundBug, ForceDoesNotReplaceANonRegularFile) {
+  const std::string fifo = dir_ / "fifo";
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0644), 0);
+  const Outcome r = Run("run -q --force -o " + Q(fifo) + " --solver.t_final=0.1");
+  struct stat st {};
+  ASSERT_EQ(lstat(fifo.c_str(), &st), 0);
+  EXPECT_TRUE(S_ISFIFO(st.st_mode)) << "the FIFO was replaced by a regular file (exit " << r.exit_code << ")";
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+}
+
+/// A run whose state is not finite from the start (initial.qdot = 1e308, far above
+/// solver.qdot_max) was accepted by Validate, stopped at t = 0 with non_finite_state, and then
+/// "failed the Lyapunov checks" identity, rate, margin, logged on V(0) = inf: exit 4, which says
+/// the controller broke the Lyapunov argument. Expected: refused (2), or a failed run (3).
+TEST_F(ReliabilityFoundBug, NonFiniteStartIsNotReportedAsALyapunovViolation) {
+  const Outcome r = Run("run -o " + Q(dir_ / "inf.h5") + " --solver.t_final=0.1 '--initial.qdot=1e308 1'");
+  EXPECT_TRUE(r.exit_code == 2 || r.exit_code == 3) << "exit " << r.exit_code << "\n" << r.out << r.err;
+}
+
+/// Found by fuzz/overrides_fuzzer: a swept key's spec was kept verbatim (ParseSweptKey in
+/// src/experiment/config.cc: `s.spec = spec`), so `--sweep.controller.kp='uniform 1 2 '` (a
+/// trailing space) was written by ToIni with the space, the INI parser trims it on reading back,
+/// and ToIni -> ApplyIni -> ToIni was not the identity the header promises. The spec is also
+/// part of ConfigHash: two shards of the very same sweep, one given the spec with a trailing
+/// space, "belonged to another sweep" and atc merge refused them.
+TEST_F(ReliabilityFoundBug, WhitespaceInASweptSpecKeepsTheSweepIdentity) {
+  const std::string common = " -q --runs 4 --threads 1 --solver.t_final=0.1 --output.rate_hz=100";
+  ASSERT_EQ(
+      Run("sweep -o " + Q(dir_ / "s0.h5") + common + " --shard 0/2 '--sweep.controller.kp=uniform 1 2 '")
+          .exit_code,
+      0);
+  ASSERT_EQ(Run("sweep -o " + Q(dir_ / "s1.h5") + common + " --shard 1/2 '--sweep.controller.kp=uniform 1 2'")
+                .exit_code,
+            0);
+  const Outcome r = Run("merge -q " + Q(dir_ / "m.h5") + " " + Q(dir_ / "s0.h5") + " " + Q(dir_ / "s1.h5"));
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+}
+
+/// The summaries printed "median -nan" when the values were all +inf (no run converged):
+/// Quantile in src/cli/commands.cc interpolated inf + 0 * (inf - inf) = NaN.
+TEST_F(ReliabilityFoundBug, SummaryQuantilesOfInfinitiesAreNotNaN) {
+  const Outcome s =
+      Run("sweep -o " + Q(dir_ / "s.h5") + " --runs 2 --threads 1 --solver.t_final=0.2 --output.rate_hz=100");
+  ASSERT_EQ(s.exit_code, 0) << s.err;
+  EXPECT_EQ(s.out.find("nan"), std::string::npos) << s.out;
+  const Outcome a = Run("analyze " + Q(dir_ / "s.h5"));
+  EXPECT_EQ(a.out.find("nan"), std::string::npos) << a.out;
+}
+
+}  // namespace
+}  // namespace atc::reliability

@@ -1,0 +1,231 @@
+// Damaged, foreign and half-written files given to every reader: `atc analyze`, `atc merge` and
+// `atc run --from`. Each must exit 2 with one line on stderr that starts with `atc: error: ` and
+// names the file, never crash or hang (timeout 60), and write nothing.
+#include <gtest/gtest.h>
+#include <sys/stat.h>
+
+#include <cstdio>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include "fixtures.h"
+#include "reliability_support.h"
+
+namespace atc::reliability {
+namespace {
+
+struct Reader {
+  const char* name;
+  std::string (*args)(const std::string& file, const std::string& out);
+};
+
+const Reader kReaders[] = {
+    {"analyze",
+     [](const std::string& f, const std::string& out) {
+       return "analyze " + Q(f) + " --json " + Q(out + "/report.json");
+     }},
+    {"merge", [](const std::string& f,
+                 const std::string& out) { return "merge " + Q(out + "/merged.h5") + " " + Q(f); }},
+    {"run --from",
+     [](const std::string& f, const std::string& out) {
+       return "run --from " + Q(f) + " --run 0 -o " + Q(out + "/replay.h5");
+     }},
+};
+
+/// Checks one reader's outcome on a hostile file; returns "" if it refused it cleanly.
+std::string Verdict(const Outcome& r, const std::map<std::string, long long>& out_after) {
+  std::string why;
+  auto fail = [&](const std::string& w) { why += (why.empty() ? "" : "; ") + w; };
+  if (r.crashed())
+    fail("crashed or hung (exit " + std::to_string(r.exit_code) + ")");
+  else if (r.exit_code != 2)
+    fail("exit " + std::to_string(r.exit_code) + " instead of 2");
+  if (Count(r.err, '\n') != 1) fail(std::to_string(Count(r.err, '\n')) + " lines on stderr");
+  if (r.err.rfind("atc: error: ", 0) != 0) fail("stderr does not start with 'atc: error: '");
+  if (!out_after.empty()) fail("wrote" + Describe(out_after));
+  return why.empty() ? "" : why + "; stderr: " + r.err.substr(0, 300);
+}
+
+class ReliabilityHostileFile : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    ASSERT_TRUE(dir_.ok());
+    ASSERT_TRUE(SharedFixtures::Get().ok()) << SharedFixtures::Get().error();
+    good_ = SharedFixtures::Get() / "sweep.h5";
+  }
+  /// Runs every reader on `file`; returns the number of refusals and records failures.
+  int RefusedByEveryReader(const std::string& file, const std::string& label) {
+    int refused = 0;
+    for (const Reader& rd : kReaders) {
+      TempDir out("hostile_out");
+      const Outcome r = Atc(rd.args(file, out.path()), dir_.path());
+      const std::string why = Verdict(r, Snapshot(out.path()));
+      ++tried_;
+      const bool named = r.err.find(file.substr(file.rfind('/') + 1)) != std::string::npos;
+      if (why.empty() && named)
+        ++refused;
+      else
+        ADD_FAILURE() << rd.name << " on " << label << " (" << file
+                      << "): " << (why.empty() ? "the error does not name the file: " + r.err : why);
+    }
+    return refused;
+  }
+  /// Writes the variants of make_hostile_files.py into dir_; returns the names of those whose
+  /// content (not layout) is wrong (`content_*`), or of all the others.
+  std::vector<std::string> Generate(bool content) {
+    const Outcome gen =
+        Shell(Q(kPython) + " " + Q(kHere + "/make_hostile_files.py") + " " + Q(good_) + " " + Q(dir_.path()),
+              dir_.path());
+    EXPECT_EQ(gen.exit_code, 0) << gen.err;
+    std::vector<std::string> files;
+    for (const auto& [name, size] : Snapshot(dir_.path()))
+      if (name.size() > 3 && name.compare(name.size() - 3, 3, ".h5") == 0 &&
+          (name.rfind("content_", 0) == 0) == content)
+        files.push_back(name);
+    return files;
+  }
+  void Summary(const char* what, int refused) {
+    std::printf("[ measured ] %s: %d reader runs, %d refused correctly\n", what, tried_, refused);
+  }
+  TempDir dir_{"hostile"};
+  std::string good_;
+  int tried_ = 0;
+};
+
+TEST_F(ReliabilityHostileFile, TruncatedEmptyTextAndGarbageFilesAreRefused) {
+  const std::string data = Slurp(good_);
+  ASSERT_GT(data.size(), 4000u);
+  std::vector<std::string> files;
+  for (size_t n : {size_t{8}, size_t{100}, size_t{512}, size_t{2048}, data.size() / 4, data.size() / 2,
+                   data.size() - 2000, data.size() - 100, data.size() - 1}) {
+    const std::string p = dir_ / ("truncated_" + std::to_string(n) + ".h5");
+    std::ofstream(p, std::ios::binary) << data.substr(0, n);
+    files.push_back(p);
+  }
+  { std::ofstream(dir_ / "zero_bytes.h5"); }
+  { std::ofstream(dir_ / "text.h5") << "[robot]\nm1 = 1\nthis is a text file, not HDF5\n"; }
+  {
+    // The HDF5 signature followed by deterministic garbage.
+    std::string g = "\x89HDF\r\n\x1a\n";
+    uint32_t x = 12345;
+    while (g.size() < 8192) {
+      x = x * 1664525u + 1013904223u;
+      g += static_cast<char>(x >> 24);
+    }
+    std::ofstream(dir_ / "signature_then_garbage.h5", std::ios::binary) << g;
+  }
+  {
+    // A real file with a block in the middle overwritten by zeros.
+    std::string z = data;
+    for (size_t i = z.size() / 3; i < z.size() / 3 + 4096 && i < z.size(); ++i) z[i] = 0;
+    std::ofstream(dir_ / "zeroed_block.h5", std::ios::binary) << z;
+  }
+  for (const char* n : {"zero_bytes.h5", "text.h5", "signature_then_garbage.h5"}) files.push_back(dir_ / n);
+  int refused = 0;
+  for (const std::string& f : files) refused += RefusedByEveryReader(f, f.substr(f.rfind('/') + 1));
+  // A block of zeros inside the file may go unnoticed (HDF5 has no checksums on raw data), and
+  // run --from does not read the trajectories: require no crash or hang, and exit 0, or exit 2
+  // with exactly one error line. (analyze used to add HDF5's error stack, ~90 lines, printed by
+  // its worker threads: HDF5 is thread-safe and its automatic error printing is per thread.)
+  for (const std::string threads : {"1", "2"}) {
+    for (const Reader& rd : kReaders) {
+      TempDir out("hostile_out");
+      std::string args = rd.args(dir_ / "zeroed_block.h5", out.path());
+      if (std::string(rd.name) == "analyze") args += " --threads " + threads;
+      const Outcome r = Atc(args, dir_.path());
+      EXPECT_TRUE(r.exit_code == 0 || r.exit_code == 2)
+          << rd.name << " on zeroed_block.h5: exit " << r.exit_code;
+      if (r.exit_code == 2) {
+        EXPECT_EQ(r.err.rfind("atc: error: ", 0), 0u) << r.err.substr(0, 400);
+        EXPECT_EQ(Count(r.err, '\n'), 1) << rd.name << ": " << r.err.substr(0, 400);
+      }
+      if (r.exit_code == 0) {
+        EXPECT_EQ(r.err, "");
+      }
+    }
+  }
+  Summary("truncated, empty, text and garbage files", refused);
+  EXPECT_EQ(refused, tried_);
+}
+
+TEST_F(ReliabilityHostileFile, ForeignLayoutsMissingDatasetsAndWrongShapesAreRefused) {
+  int refused = 0;
+  const std::vector<std::string> files = Generate(false);
+  ASSERT_GE(files.size(), 39u);
+  for (const std::string& f : files) refused += RefusedByEveryReader(dir_ / f, f);
+  Summary("foreign layouts, missing datasets, wrong shapes and types", refused);
+  EXPECT_EQ(refused, tried_);
+}
+
+/// The layout is right, the content is not: a stored configuration that does not validate, draws
+/// of a key that does not exist, a /runs table with two of its fields, an absurd sweep_runs. When
+/// these tests were written analyze and merge accepted all but the last, and merge died of
+/// std::bad_alloc (exit 1) on sweep_runs = 1e15.
+TEST_F(ReliabilityHostileFile, FilesWhoseContentIsWrongAreRefusedNamingTheFile) {
+  int refused = 0;
+  const std::vector<std::string> files = Generate(true);
+  ASSERT_EQ(files.size(), 4u);
+  for (const std::string& f : files) refused += RefusedByEveryReader(dir_ / f, f);
+  Summary("right layout, wrong content", refused);
+  EXPECT_EQ(refused, tried_);
+}
+
+/// A file another process (h5py) holds open for writing: HDF5's file lock refuses it; with
+/// locking disabled the reader sees the half-written file and must refuse it as incomplete.
+TEST_F(ReliabilityHostileFile, FileHeldOpenForWritingIsRefused) {
+  int refused = 0;
+  const struct {
+    const char* how;
+    const char* env;
+  } variants[] = {{"full", ""}, {"half", ""}, {"half", "env HDF5_USE_FILE_LOCKING=FALSE "}};
+  for (const auto& v : variants) {
+    for (const Reader& rd : kReaders) {
+      TempDir out("hostile_out");
+      const std::string target = dir_ / (std::string("held_") + v.how + ".h5");
+      const Outcome r =
+          Shell(Q(kPython) + " " + Q(kHere + "/hold_open.py") + " " + Q(good_) + " " + Q(target) + " " +
+                    v.how + " -- " + v.env + "timeout -k 5 60 " + Q(kAtc) + " " + rd.args(target, out.path()),
+                dir_.path());
+      const std::string why = Verdict(r, Snapshot(out.path()));
+      ++tried_;
+      if (why.empty())
+        ++refused;
+      else
+        ADD_FAILURE() << rd.name << " on a file held open for writing (" << v.how << ", " << v.env
+                      << "): " << why;
+      ::unlink(target.c_str());
+    }
+  }
+  Summary("files held open for writing by h5py", refused);
+  EXPECT_EQ(refused, tried_);
+}
+
+/// The batch file of a sweep in progress (OUT.h5.parts/batch-*.h5.tmp) and a copy of it taken
+/// mid-write.
+TEST_F(ReliabilityHostileFile, BatchFileOfARunningSweepIsRefused) {
+  const Outcome r =
+      Shell("bash " + Q(kHere + "/while_sweep_runs.sh") + " " + Q(kAtc) + " " + Q(dir_.path()), dir_.path());
+  ASSERT_EQ(r.exit_code, 0) << "the sweep's batch file never appeared: " << Slurp(dir_ / "sweep.log");
+  EXPECT_TRUE(Exists(dir_ / "res/still_open")) << "the sweep closed its batch before the readers were done";
+  int refused = 0;
+  for (int n = 1; Exists(dir_ / ("res/" + std::to_string(n) + ".rc")); ++n) {
+    const std::string base = dir_ / ("res/" + std::to_string(n));
+    Outcome o;
+    o.exit_code = std::stoi(Slurp(base + ".rc"));
+    o.err = Slurp(base + ".err");
+    ++tried_;
+    const std::string why = Verdict(o, {});
+    if (why.empty())
+      ++refused;
+    else
+      ADD_FAILURE() << Slurp(base + ".cmd") << ": " << why;
+  }
+  EXPECT_EQ(tried_, 8);
+  EXPECT_TRUE(Snapshot(dir_ / "out").empty()) << Describe(Snapshot(dir_ / "out"));
+  Summary("a running sweep's batch file and a mid-write copy", refused);
+  EXPECT_EQ(refused, tried_);
+}
+
+}  // namespace
+}  // namespace atc::reliability
