@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Sweep throughput, scaling and memory, all measured in one run (the machine is shared: compare
 # the ratios, not the absolute numbers).
-#   bash bench/sweep_scaling.sh [ATC] [RUNS]     (defaults: build/bin/atc, 300)
+#   bash bench/sweep_scaling.sh [ATC] [RUNS]     (defaults: build/bin/atc, 300; ATC_BENCH_BIG=1 adds the 100k run)
 # Prints runs/s on 1 and 2 threads, for two independent single-thread processes side by side,
 # and for 2 MPI ranks; the peak resident memory of a 100,000-run save=summary sweep and of
 # save=full sweeps of RUNS and 4*RUNS runs; and atc analyze's throughput against the sweep's.
@@ -15,7 +15,10 @@ export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
 
 now() { date +%s.%N; }
 rate() { /usr/bin/python3 -c "print(f'{$1 / ($3 - $2):.1f}')"; }
-sweep() { "$atc" sweep -q --config "$cfg" --output.save=summary --runs "$runs" "$@"; }
+# Throughput is measured on estimates within 20 % of the truth, where every run succeeds: a
+# sweep that exits non-zero (3: some runs failed) makes mpirun spend ~2 s aborting the job.
+narrow=("--sweep.initial.theta_d_hat=factor uniform 0.8 1.2" "--sweep.initial.theta_k_hat=factor uniform 0.8 1.2")
+sweep() { "$atc" sweep -q --config "$cfg" --output.save=summary --runs "$runs" "${narrow[@]}" "$@"; }
 
 t0=$(now); sweep -o "$dir/t1.h5" --threads 1 || true; t1=$(now)
 r1=$(rate "$runs" "$t0" "$t1")
@@ -30,10 +33,10 @@ rp=$(rate "$((2 * runs))" "$t0" "$t1")
 rm=n/a
 if command -v mpirun >/dev/null; then
   t0=$(now); mpirun --oversubscribe -n 2 "$atc" sweep -q --config "$cfg" --output.save=summary --runs "$runs" \
-    -o "$dir/m2.h5" >/dev/null 2>&1 || true; t1=$(now)
+    "${narrow[@]}" -o "$dir/m2.h5" >/dev/null 2>&1 || true; t1=$(now)
   rm=$(rate "$runs" "$t0" "$t1")
 fi
-echo "sweep throughput ($runs runs of $cfg, save=summary, runs/s):"
+echo "sweep throughput ($runs runs of $cfg with factors U(0.8, 1.2), save=summary, runs/s):"
 echo "  1 thread                         $r1"
 echo "  2 threads                        $r2"
 echo "  2 independent 1-thread processes $rp   (2 threads reach $(/usr/bin/python3 -c "print(f'{100*$r2/$rp:.0f}')") %)"
@@ -41,7 +44,9 @@ echo "  2 MPI ranks                      $rm   (2 ranks reach $( [ "$rm" = n/a ]
 
 peak() { /usr/bin/time -f %M "$@" 2>&1 >/dev/null | tail -1; }
 echo "peak resident memory (KiB):"
-echo "  100000 runs, save=summary, t_final = 1 s: $(peak "$atc" sweep -q --config "$cfg" --output.save=summary --runs 100000 --solver.t_final=1 -o "$dir/big.h5" || true)"
+if [ "${ATC_BENCH_BIG:-0}" = 1 ]; then  # about 4 minutes
+  echo "  100000 runs, save=summary, t_final = 1 s: $(peak "$atc" sweep -q --config "$cfg" --output.save=summary --runs 100000 --solver.t_final=1 -o "$dir/big.h5" || true)"
+fi
 for n in "$runs" "$((4 * runs))"; do
   echo "  $n runs, save=full at 100 Hz:        $(peak "$atc" sweep -q --config "$cfg" --runs "$n" -o "$dir/full$n.h5" || true)   file $(du -k "$dir/full$n.h5" | cut -f1) KiB"
 done
