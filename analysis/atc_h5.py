@@ -139,8 +139,9 @@ def _float_vector(f, path, fname):
     return arr
 
 
-def open_run(path, run=0):
-    """Load run `run` of the atc run file `path` into an AtcRun."""
+def _with_file(path, read):
+    """Open the atc file `path` and return read(f, path); every problem becomes one
+    AtcFileError line."""
     path = os.fspath(path)
     if not os.path.exists(path):
         raise AtcFileError(f"{path}: no such file")
@@ -152,28 +153,37 @@ def open_run(path, run=0):
         raise AtcFileError(f"{path}: cannot read as HDF5 ({exc})") from None
     try:
         with f:
-            return _read(f, path, int(run))
+            return read(f, path)
     except AtcFileError:
         raise
     except (OSError, KeyError, ValueError, TypeError) as exc:
         raise AtcFileError(f"{path}: read error ({exc})") from None
 
 
-def _read(f, fname, run):
+def _header(f, fname):
+    """Root attributes, /time, the true parameters and the /runs dataset, checked."""
     attrs = {k: _plain(v) for k, v in f.attrs.items()}
     schema = attrs.get("schema")
     if not isinstance(schema, str) or not schema.startswith("atc."):
         raise AtcFileError(f"{fname}: not an atc run file "
                            f"(root attribute schema = {schema!r})")
-
     time = _float_vector(f, "/time", fname)
-    n = time.size
     theta_d = _float_vector(f, "/parameters/theta_d", fname)
     theta_k = _float_vector(f, "/parameters/theta_k", fname)
-
     runs = _dataset(f, "/runs", fname)
     if runs.dtype.names is None or runs.ndim != 1:
         raise AtcFileError(f"{fname}: /runs is not a 1-D compound dataset")
+    return attrs, time, theta_d, theta_k, runs
+
+
+def open_run(path, run=0):
+    """Load run `run` of the atc run file `path` into an AtcRun."""
+    return _with_file(path, lambda f, fname: _read(f, fname, int(run)))
+
+
+def _read(f, fname, run):
+    attrs, time, theta_d, theta_k, runs = _header(f, fname)
+    n = time.size
     n_runs = runs.shape[0]
     if not 0 <= run < n_runs:
         raise AtcFileError(f"{fname}: run index {run} out of range "
@@ -258,39 +268,12 @@ def open_file(path, trajectories=()):
     """Load /runs and the trajectory datasets named in `trajectories` (all
     runs) of the atc file `path`; names absent from the file are skipped
     (see AtcFile.missing).  Raises AtcFileError with a one-line message."""
-    path = os.fspath(path)
-    if not os.path.exists(path):
-        raise AtcFileError(f"{path}: no such file")
-    if not os.path.isfile(path):
-        raise AtcFileError(f"{path}: not a regular file")
-    try:
-        f = h5py.File(path, "r")
-    except OSError as exc:
-        raise AtcFileError(f"{path}: cannot read as HDF5 ({exc})") from None
-    try:
-        with f:
-            return _read_all(f, path, tuple(trajectories))
-    except AtcFileError:
-        raise
-    except (OSError, KeyError, ValueError, TypeError) as exc:
-        raise AtcFileError(f"{path}: read error ({exc})") from None
+    return _with_file(path, lambda f, fname: _read_all(f, fname, tuple(trajectories)))
 
 
 def _read_all(f, fname, names):
-    attrs = {k: _plain(v) for k, v in f.attrs.items()}
-    schema = attrs.get("schema")
-    if not isinstance(schema, str) or not schema.startswith("atc."):
-        raise AtcFileError(f"{fname}: not an atc run file "
-                           f"(root attribute schema = {schema!r})")
-
-    time = _float_vector(f, "/time", fname)
+    attrs, time, theta_d, theta_k, runs_ds = _header(f, fname)
     n = time.size
-    theta_d = _float_vector(f, "/parameters/theta_d", fname)
-    theta_k = _float_vector(f, "/parameters/theta_k", fname)
-
-    runs_ds = _dataset(f, "/runs", fname)
-    if runs_ds.dtype.names is None or runs_ds.ndim != 1:
-        raise AtcFileError(f"{fname}: /runs is not a 1-D compound dataset")
     runs = runs_ds[()]
     n_runs = runs.shape[0]
     if "status" in runs.dtype.names:
