@@ -260,6 +260,12 @@ double Quantile(std::vector<double> v, double p) {
   return v[i] + (pos - i) * (v[i + 1] - v[i]);
 }
 
+/// One line "NAME median M  p95 P  max X UNIT".
+void PrintQuantiles(std::ostream& os, const char* name, const std::vector<double>& v, const char* unit) {
+  os << "  " << name << "median " << Fmt("%.3g", Quantile(v, 0.5)) << "  p95 " << Fmt("%.3g", Quantile(v, 0.95))
+     << "  max " << Fmt("%.3g", v.empty() ? NAN : *std::max_element(v.begin(), v.end())) << unit << "\n";
+}
+
 /// What a finished sweep file says: failed runs, and runs that failed a Lyapunov check.
 struct SweepOutcome {
   long failures = 0;
@@ -290,20 +296,16 @@ SweepOutcome PrintSweepSummary(std::ostream& os, const std::string& path) {
      << " %)\n";
   for (const auto& [reason, n] : reasons)
     if (reason != "ok") os << "  failed           " << n << " " << reason << "\n";
-  auto line = [&](const char* name, const std::vector<double>& v, const char* unit) {
-    os << "  " << name << "median " << Fmt("%.3g", Quantile(v, 0.5)) << "  p95 " << Fmt("%.3g", Quantile(v, 0.95))
-       << "  max " << Fmt("%.3g", v.empty() ? NAN : *std::max_element(v.begin(), v.end())) << unit << "\n";
-  };
   os << "  Lyapunov checks  " << (violators.empty() ? "every run passed" : std::to_string(violators.size()) + " runs failed:");
   for (size_t i = 0; i < violators.size() && i < 20; ++i) os << " " << violators[i];
   os << (violators.size() > 20 ? " ..." : "") << (violators.empty() ? "" : " (atc analyze FILE --runs LIST for details)")
      << "\n";
   os << "  over the successful runs:\n";
-  line("convergence time ", conv, " s");
-  line("final |e_x|      ", ex, " px");
-  line("final |x~|       ", xt, " px");
-  line("theta_k^ rel err ", tk, "");
-  line("wall time / run  ", wall, " s");
+  PrintQuantiles(os, "convergence time ", conv, " s");
+  PrintQuantiles(os, "final |e_x|      ", ex, " px");
+  PrintQuantiles(os, "final |x~|       ", xt, " px");
+  PrintQuantiles(os, "theta_k^ rel err ", tk, "");
+  PrintQuantiles(os, "wall time / run  ", wall, " s");
   SweepOutcome out;
   out.failures = total - ok;
   out.check_failures = static_cast<long>(violators.size());
@@ -885,19 +887,15 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
   }
   os << "  passed every check: " << results.size() - failing << " of " << results.size() << " runs\n";
   for (const auto& [name, n] : check_failures) os << "  failed " << name << ": " << n << " runs\n";
-  auto q = [&](const char* name, const std::vector<double>& v, const char* unit) {
-    os << "  " << name << "median " << Fmt("%.3g", Quantile(v, 0.5)) << "  p95 " << Fmt("%.3g", Quantile(v, 0.95))
-       << "  max " << Fmt("%.3g", v.empty() ? NAN : *std::max_element(v.begin(), v.end())) << unit << "\n";
-  };
-  q("identity residual ", identity, " (relative)");
+  PrintQuantiles(os, "identity residual ", identity, " (relative)");
   os << "  largest V increase between samples: " << Fmt("%.3g", worst_rise) << " of V(0)"
      << (worst_rise_run >= 0 ? " (run " + std::to_string(worst_rise_run) + ")" : "") << "\n";
   os << "  over the runs that finished ok:\n";
-  q("convergence time  ", conv, " s");
-  q("final |e_x|       ", fex, " px");
-  q("final |x~|        ", fxt, " px");
-  q("theta_k^ rel error ", tk, "");
-  q("PE index          ", pe, " rad^2/s^2 (lambda_min of the integral of Y_k^T Y_k, over T)");
+  PrintQuantiles(os, "convergence time  ", conv, " s");
+  PrintQuantiles(os, "final |e_x|       ", fex, " px");
+  PrintQuantiles(os, "final |x~|        ", fxt, " px");
+  PrintQuantiles(os, "theta_k^ rel error ", tk, "");
+  PrintQuantiles(os, "PE index          ", pe, " rad^2/s^2 (lambda_min of the integral of Y_k^T Y_k, over T)");
 
   if (a.has("json")) {
     const std::string path = a.str("json"), tmp = path + ".tmp-" + std::to_string(getpid());
