@@ -125,14 +125,8 @@ inline CatalogueResult RunCatalogue(const std::set<std::string>& expects) {
     const Outcome r = Atc(command, scratch.path());
     const auto after = Snapshot(dir.path());
 
-    std::string why;
+    std::string why = RefusalProblems(r);
     auto fail = [&](const std::string& w) { why += (why.empty() ? "" : "; ") + w; };
-    if (r.crashed())
-      fail("crashed or hung (exit " + std::to_string(r.exit_code) + ")");
-    else if (r.exit_code != 2)
-      fail("exit " + std::to_string(r.exit_code) + " instead of 2");
-    if (Count(r.err, '\n') != 1) fail(std::to_string(Count(r.err, '\n')) + " lines on stderr instead of 1");
-    if (r.err.rfind("atc: error: ", 0) != 0) fail("stderr does not start with 'atc: error: '");
     if (r.err.find(must) == std::string::npos) fail("the error does not mention '" + must + "'");
     if (after != before) fail("files changed:" + Describe(before) + " ->" + Describe(after));
     if (Snapshot(shared.dir()) != shared_before) fail("the shared fixtures changed");

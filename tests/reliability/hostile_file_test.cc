@@ -35,15 +35,8 @@ const Reader kReaders[] = {
 
 /// Checks one reader's outcome on a hostile file; returns "" if it refused it cleanly.
 std::string Verdict(const Outcome& r, const std::map<std::string, long long>& out_after) {
-  std::string why;
-  auto fail = [&](const std::string& w) { why += (why.empty() ? "" : "; ") + w; };
-  if (r.crashed())
-    fail("crashed or hung (exit " + std::to_string(r.exit_code) + ")");
-  else if (r.exit_code != 2)
-    fail("exit " + std::to_string(r.exit_code) + " instead of 2");
-  if (Count(r.err, '\n') != 1) fail(std::to_string(Count(r.err, '\n')) + " lines on stderr");
-  if (r.err.rfind("atc: error: ", 0) != 0) fail("stderr does not start with 'atc: error: '");
-  if (!out_after.empty()) fail("wrote" + Describe(out_after));
+  std::string why = RefusalProblems(r);
+  if (!out_after.empty()) why += (why.empty() ? "" : "; ") + std::string("wrote") + Describe(out_after);
   return why.empty() ? "" : why + "; stderr: " + r.err.substr(0, 300);
 }
 

@@ -154,4 +154,18 @@ inline long Count(const std::string& s, char c) {
 
 inline bool IsRoot() { return geteuid() == 0; }
 
+/// Why `r` is not a clean refusal of bad input (exit 2, no crash, exactly one line on stderr
+/// starting "atc: error: "); "" if it is one. Reasons are joined with "; ".
+inline std::string RefusalProblems(const Outcome& r) {
+  std::string why;
+  auto fail = [&](const std::string& w) { why += (why.empty() ? "" : "; ") + w; };
+  if (r.crashed())
+    fail("crashed or hung (exit " + std::to_string(r.exit_code) + ")");
+  else if (r.exit_code != 2)
+    fail("exit " + std::to_string(r.exit_code) + " instead of 2");
+  if (Count(r.err, '\n') != 1) fail(std::to_string(Count(r.err, '\n')) + " lines on stderr instead of 1");
+  if (r.err.rfind("atc: error: ", 0) != 0) fail("stderr does not start with 'atc: error: '");
+  return why;
+}
+
 }  // namespace atc::reliability
