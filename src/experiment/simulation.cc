@@ -1,7 +1,12 @@
 #include "atc/experiment/simulation.h"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
+#include <condition_variable>
+#include <exception>
+#include <mutex>
+#include <thread>
 #include <cmath>
 #include <limits>
 #include <optional>
@@ -114,6 +119,12 @@ int SampleCount(const Config& cfg) {
   return static_cast<int>(std::floor(cfg.solver.t_final * cfg.output.rate_hz + 1e-9)) + 1;
 }
 
+std::vector<double> SampleTimes(const Config& cfg) {
+  std::vector<double> t(SampleCount(cfg));
+  for (size_t k = 0; k < t.size(); ++k) t[k] = static_cast<double>(k) / cfg.output.rate_hz;
+  return t;
+}
+
 void ClosedLoopSystem::Set(const Config& cfg) {
   loop_.emplace(MakeClosedLoop(cfg));
   const double det0 = camera::JacobianDeterminant<double>(cfg.initial.q, loop_->camera().theta_k());
@@ -168,29 +179,15 @@ int ClosedLoopSystem::CalcRoots(double /*t*/, const double* z, double* g) noexce
 Simulator::Simulator() : system_(std::make_unique<ClosedLoopSystem>()) {}
 Simulator::~Simulator() = default;
 
-void Simulator::Run(const Config& cfg, RunResult& out) {
-  const auto start = std::chrono::steady_clock::now();
-  system_->Set(cfg);
+void Simulator::Record(const Config& /*cfg*/, RunResult& out, int k0, int k1) const {
   const closed_loop::ClosedLoop& loop = system_->loop();
-  const solver::SolverOptions options = MakeSolverOptions(cfg.solver);
-  if (!integrator_ || integrator_->options().method != options.method)
-    integrator_ = std::make_unique<solver::CvodeIntegrator>(*system_, options);
-
-  const int N = SampleCount(cfg);
-  out.time.resize(N);
-  for (int k = 0; k < N; ++k) out.time[k] = k / cfg.output.rate_hz;
-  out.traj.Resize(N);
-  RunSummary& sum = out.summary;
-  sum = RunSummary{};
-
   const camera::FixedCamera& cam = loop.camera();
   const control::Gains& gains = loop.controller().gains();
   Trajectory& tr = out.traj;
-
-  // Everything stored at sample k is derived from the solver's state there.
-  auto record = [&](int k, double t, const State<double>& z) {
-    State<double> f;
-    const control::ControlTerms<double> c = loop.CalcDerivatives(t, z, f);
+  for (int k = k0; k < k1; ++k) {
+    const Eigen::Map<const State<double>> z(states_.data() + static_cast<size_t>(k) * StateLayout::kSize);
+    const double t = out.time[k];
+    const control::ControlTerms<double> c = loop.CalcControl(t, z);
     const Eigen::Vector2d q = z.segment<2>(StateLayout::kQ);
     const Eigen::Vector2d qd = z.segment<2>(StateLayout::kQdot);
     Put(tr.q, k, q);
@@ -207,16 +204,109 @@ void Simulator::Run(const Config& cfg, RunResult& out) {
     tr.V[k] = lyapunov::LyapunovValueFromTerms(loop, c, z);
     tr.Vdot[k] = lyapunov::DissipationRate(c, gains);
     tr.det_J_hat[k] = c.det_J_hat;
+  }
+}
+
+void Simulator::Run(const Config& cfg, RunResult& out, const RecordOptions& record) {
+  const auto start = std::chrono::steady_clock::now();
+  system_->Set(cfg);
+  const closed_loop::ClosedLoop& loop = system_->loop();
+  const solver::SolverOptions options = MakeSolverOptions(cfg.solver);
+  if (!integrator_ || integrator_->options().method != options.method)
+    integrator_ = std::make_unique<solver::CvodeIntegrator>(*system_, options);
+
+  out.time = SampleTimes(cfg);
+  const int N = static_cast<int>(out.time.size());
+  out.traj.Resize(N);
+  states_.resize(static_cast<size_t>(N) * StateLayout::kSize);
+  RunSummary& sum = out.summary;
+  sum = RunSummary{};
+
+  // The recorder: samples [done, ready) have their states and wait for the rest. Inline, it
+  // runs after each step; concurrent, on its own thread, woken every block_samples samples.
+  const int block = std::max(1, record.block_samples);
+  std::atomic<int> ready{0};
+  std::mutex mutex;
+  std::condition_variable wake;
+  bool finished = false;  // guarded by mutex
+  std::exception_ptr sink_error;
+  int done = 0;
+  auto flush = [&](int upto) {
+    while (done < upto) {
+      const int k1 = std::min(upto, done + block);
+      Record(cfg, out, done, k1);
+      if (record.block && !sink_error) {
+        try {
+          record.block(done, k1);
+        } catch (...) {
+          sink_error = std::current_exception();
+        }
+      }
+      done = k1;
+    }
+  };
+  std::thread worker;
+  if (record.concurrent) {
+    worker = std::thread([&] {
+      for (;;) {
+        int upto = 0;
+        bool last = false;
+        {
+          std::unique_lock<std::mutex> lock(mutex);
+          wake.wait(lock, [&] { return finished || ready.load(std::memory_order_acquire) - done >= block; });
+          upto = ready.load(std::memory_order_acquire);
+          last = finished;
+        }
+        flush(last ? upto : upto - (upto - done) % block);
+        if (last) return;
+      }
+    });
+  }
+  int notified = 0;
+  auto publish = [&](int upto) {  // samples [0, upto) have their states
+    if (!record.concurrent) {
+      if (upto - done >= block) flush(upto - (upto - done) % block);
+      return;
+    }
+    ready.store(upto, std::memory_order_release);
+    if (upto - notified >= block) {
+      { std::lock_guard<std::mutex> lock(mutex); }
+      wake.notify_one();
+      notified = upto;
+    }
   };
 
-  State<double> z = MakeInitialState(loop, cfg);
-  integrator_->Reset(0.0, z.data(), options);
-  record(0, 0.0, z);
-  int reached = 1;
-  for (int k = 1; k < N; ++k) {
-    const solver::AdvanceResult r = integrator_->AdvanceTo(out.time[k], z.data());
-    sum.t_end = r.t;
+  const State<double> z0 = MakeInitialState(loop, cfg);
+  integrator_->Reset(0.0, z0.data(), options);
+  std::copy(z0.data(), z0.data() + StateLayout::kSize, states_.data());
+  int k = 1;  // the next sample to fill
+  publish(1);
+  const double t_final = cfg.solver.t_final;
+  while (k < N) {
+    const solver::AdvanceResult r = integrator_->Step(t_final);
+    if (r.kind != solver::AdvanceResult::Kind::kFailure) {
+      // Every sample the step covers (a root ends the step: samples at or after it are not
+      // reached); the interpolant is that of the step just taken.
+      const bool root = r.kind == solver::AdvanceResult::Kind::kRoot;
+      while (k < N && (root ? out.time[k] < r.t : out.time[k] <= r.t)) {
+        double* zk = states_.data() + static_cast<size_t>(k) * StateLayout::kSize;
+        if (!integrator_->Interpolate(out.time[k], zk)) break;
+        if (!Eigen::Map<const State<double>>(zk).allFinite()) break;
+        ++k;
+      }
+      publish(k);
+      if (k < N && !(root ? out.time[k] < r.t : out.time[k] <= r.t)) {
+        sum.t_end = r.t;
+      } else if (k < N) {  // interpolation failed or gave a non-finite state
+        sum.status = status::kNonFiniteState;
+        sum.message = "the state is not finite";
+        sum.t_end = out.time[k];
+        break;
+      }
+    }
+    if (k >= N) break;  // a root or failure after the last sample does not count
     if (r.kind == solver::AdvanceResult::Kind::kRoot) {
+      sum.t_end = r.t;
       if (r.roots[0] != 0) {
         sum.status = status::kSingularJacobianEstimate;
         sum.message = "|det J^| fell below solver.det_threshold * |det J(q(0))|";
@@ -227,24 +317,31 @@ void Simulator::Run(const Config& cfg, RunResult& out) {
       break;
     }
     if (r.kind == solver::AdvanceResult::Kind::kFailure) {
-      sum.status = system_->saw_non_finite() || !z.allFinite() ? status::kNonFiniteState : r.flag_name;
+      sum.t_end = r.t;
+      sum.status = system_->saw_non_finite() ? status::kNonFiniteState : r.flag_name;
       sum.message = r.flag_name + (r.message.empty() ? "" : ": " + r.message);
       break;
     }
-    if (!z.allFinite()) {
-      sum.status = status::kNonFiniteState;
-      sum.message = "the state is not finite";
-      break;
+  }
+  const int reached = k;
+  if (record.concurrent) {
+    {
+      std::lock_guard<std::mutex> lock(mutex);
+      ready.store(reached, std::memory_order_release);
+      finished = true;
     }
-    record(k, out.time[k], z);
-    reached = k + 1;
+    wake.notify_one();
+    worker.join();
+  } else {
+    flush(reached);
   }
   if (sum.ok()) sum.t_end = out.time[N - 1];
   out.samples_reached = reached;
   sum.stats = integrator_->stats();
 
-  CalcFiguresOfMerit(cfg, out.time, tr, reached, &sum);
+  CalcFiguresOfMerit(cfg, out.time, out.traj, reached, &sum);
   sum.wall_time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  if (sink_error) std::rethrow_exception(sink_error);
 }
 
 }  // namespace atc::experiment

@@ -37,6 +37,7 @@ struct CvodeIntegrator::Impl {
   void* mem = nullptr;
   N_Vector y = nullptr;
   N_Vector atol = nullptr;
+  N_Vector out = nullptr;  // wraps the caller's array in Interpolate
   SUNMatrix A = nullptr;
   SUNLinearSolver LS = nullptr;
   bool initialized = false;
@@ -67,6 +68,7 @@ struct CvodeIntegrator::Impl {
     if (LS) SUNLinSolFree(LS);
     if (A) SUNMatDestroy(A);
     if (atol) N_VDestroy(atol);
+    if (out) N_VDestroy(out);
     if (y) N_VDestroy(y);
     if (ctx) SUNContext_Free(&ctx);
   }
@@ -80,6 +82,7 @@ CvodeIntegrator::CvodeIntegrator(OdeSystem& sys, const SolverOptions& options)
   Check(SUNContext_Create(nullptr, &d.ctx), "SUNContext_Create");
   d.y = CheckPtr(N_VNew_Serial(d.n, d.ctx), "N_VNew_Serial");
   d.atol = CheckPtr(N_VNew_Serial(d.n, d.ctx), "N_VNew_Serial");
+  d.out = CheckPtr(N_VMake_Serial(d.n, nullptr, d.ctx), "N_VMake_Serial");
   N_VConst(0.0, d.y);
   d.mem = CheckPtr(CVodeCreate(options.method == Method::kBdf ? CV_BDF : CV_ADAMS, d.ctx),
                    "CVodeCreate");
@@ -140,19 +143,48 @@ AdvanceResult CvodeIntegrator::AdvanceTo(double tout, double* z) {
   long steps = 0;
   CVodeGetNumSteps(d.mem, &steps);
   const long left = options_.max_total_steps - steps;
-  if (left <= 0) {
-    r.kind = AdvanceResult::Kind::kFailure;
-    r.flag = CV_TOO_MUCH_WORK;
-    r.flag_name = FlagName(CV_TOO_MUCH_WORK);
-    r.message = "solver.max_steps (" + std::to_string(options_.max_total_steps) + ") reached";
-    CVodeGetCurrentTime(d.mem, &r.t);
-    return r;
-  }
+  if (left <= 0) return BudgetExhausted();
   CVodeSetMaxNumSteps(d.mem, left);
   double t = 0.0;
   const int flag = CVode(d.mem, tout, d.y, &t, CV_NORMAL);
   const double* y = N_VGetArrayPointer(d.y);
   for (int i = 0; i < d.n; ++i) z[i] = y[i];
+  Classify(flag, t, &r);
+  return r;
+}
+
+AdvanceResult CvodeIntegrator::Step(double tout) {
+  Impl& d = *impl_;
+  AdvanceResult r;
+  long steps = 0;
+  CVodeGetNumSteps(d.mem, &steps);
+  if (steps >= options_.max_total_steps) return BudgetExhausted();
+  double t = 0.0;
+  const int flag = CVode(d.mem, tout, d.y, &t, CV_ONE_STEP);
+  Classify(flag, t, &r);
+  return r;
+}
+
+bool CvodeIntegrator::Interpolate(double t, double* z) {
+  Impl& d = *impl_;
+  // The output vector wraps z: no copy, no allocation.
+  N_VSetArrayPointer(z, d.out);
+  return CVodeGetDky(d.mem, t, 0, d.out) == CV_SUCCESS;
+}
+
+AdvanceResult CvodeIntegrator::BudgetExhausted() const {
+  AdvanceResult r;
+  r.kind = AdvanceResult::Kind::kFailure;
+  r.flag = CV_TOO_MUCH_WORK;
+  r.flag_name = FlagName(CV_TOO_MUCH_WORK);
+  r.message = "solver.max_steps (" + std::to_string(options_.max_total_steps) + ") reached";
+  CVodeGetCurrentTime(impl_->mem, &r.t);
+  return r;
+}
+
+void CvodeIntegrator::Classify(int flag, double t, AdvanceResult* out) const {
+  const Impl& d = *impl_;
+  AdvanceResult& r = *out;
   r.t = t;
   r.flag = flag;
   if (flag == CV_SUCCESS || flag == CV_TSTOP_RETURN) {
@@ -168,7 +200,6 @@ AdvanceResult CvodeIntegrator::AdvanceTo(double tout, double* z) {
     if (flag == CV_TOO_MUCH_WORK)
       r.message = "solver.max_steps (" + std::to_string(options_.max_total_steps) + ") reached";
   }
-  return r;
 }
 
 SolverStats CvodeIntegrator::stats() const {

@@ -1,6 +1,7 @@
 #include "atc/experiment/simulation.h"
 
 #include <cmath>
+#include <cstring>
 
 #include <gtest/gtest.h>
 
@@ -222,6 +223,92 @@ TEST(FailureTest, StepLimitNamesTheCvodeFlag) {
   EXPECT_LE(r.summary.stats.steps, 200);
   EXPECT_NE(r.summary.message.find("solver.max_steps"), std::string::npos);
   ExpectPaddedAfterStop(r);
+}
+
+/// The output grid does not change the solution: the steps are those of one CVode call to
+/// t_final, and the last sample equals that call's interpolated state.
+TEST(SimulatorTest, OutputGridDoesNotChangeTheSteps) {
+  Config c = Paper("circle");
+  c.solver.t_final = 2.0;
+  ClosedLoopSystem sys;
+  sys.Set(c);
+  const solver::SolverOptions o = MakeSolverOptions(c.solver);
+  solver::CvodeIntegrator cv(sys, o);
+  const State<double> z0 = MakeInitialState(sys.loop(), c);
+  cv.Reset(0.0, z0.data(), o);
+  State<double> bare;
+  ASSERT_EQ(cv.AdvanceTo(c.solver.t_final, bare.data()).kind, solver::AdvanceResult::Kind::kReached);
+  for (double rate : {1.0, 1000.0}) {
+    c.output.rate_hz = rate;
+    const RunResult r = Simulate(c);
+    ASSERT_TRUE(r.summary.ok());
+    EXPECT_EQ(r.summary.stats.steps, cv.stats().steps) << rate;
+    EXPECT_EQ(r.summary.stats.rhs_evals, cv.stats().rhs_evals) << rate;
+    const State<double> last = StateAt(r, r.samples_reached - 1);
+    EXPECT_LE((last - bare).cwiseAbs().maxCoeff(), 1e-9 * bare.cwiseAbs().maxCoeff()) << rate;
+  }
+}
+
+/// Equal bit for bit (NaN padding included).
+bool SameBits(const std::vector<double>& a, const std::vector<double>& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(double)) == 0;
+}
+
+/// Recording on a second thread gives the same bits as recording inline, for a run that
+/// finishes and for one stopped by a root; the block callback sees every sample once, in order.
+TEST(SimulatorTest, ConcurrentRecordingIsBitwiseIdentical) {
+  Config finishing = Paper("circle");
+  finishing.solver.t_final = 2.0;
+  for (const Config& c : {finishing, SingularCase()}) {
+    Simulator sim;
+    RunResult inline_run, threaded;
+    sim.Run(c, inline_run);
+    RecordOptions ro;
+    ro.concurrent = true;
+    ro.block_samples = 37;
+    std::vector<std::pair<int, int>> blocks;
+    ro.block = [&](int k0, int k1) { blocks.emplace_back(k0, k1); };
+    sim.Run(c, threaded, ro);
+    SCOPED_TRACE(inline_run.summary.status);
+    EXPECT_EQ(inline_run.summary.status, threaded.summary.status);
+    EXPECT_EQ(inline_run.samples_reached, threaded.samples_reached);
+    EXPECT_TRUE(SameBits(inline_run.traj.q, threaded.traj.q));
+    EXPECT_TRUE(SameBits(inline_run.traj.tau, threaded.traj.tau));
+    EXPECT_TRUE(SameBits(inline_run.traj.V, threaded.traj.V));
+    EXPECT_EQ(inline_run.summary.control_effort, threaded.summary.control_effort);
+    ASSERT_FALSE(blocks.empty());
+    int next = 0;
+    for (const auto& [k0, k1] : blocks) {
+      EXPECT_EQ(k0, next);
+      EXPECT_GT(k1, k0);
+      EXPECT_LE(k1 - k0, 37);
+      next = k1;
+    }
+    EXPECT_EQ(next, threaded.samples_reached);
+  }
+}
+
+/// An exception from the block callback (a failed write) stops the calls and comes out of Run.
+TEST(SimulatorTest, BlockCallbackErrorIsRethrown) {
+  Config c = Paper("circle");
+  c.solver.t_final = 1.0;
+  for (bool concurrent : {false, true}) {
+    Simulator sim;
+    RunResult r;
+    RecordOptions ro;
+    ro.concurrent = concurrent;
+    ro.block_samples = 100;
+    int calls = 0;
+    ro.block = [&](int, int) {
+      ++calls;
+      throw std::runtime_error("disk full");
+    };
+    EXPECT_THROW(sim.Run(c, r, ro), std::runtime_error);
+    EXPECT_EQ(calls, 1);
+    RunResult again;  // the simulator is still usable
+    sim.Run(c, again);
+    EXPECT_TRUE(again.summary.ok());
+  }
 }
 
 TEST(SimulatorTest, GridIsTheOutputRate) {

@@ -3,11 +3,14 @@
 /// Layer 7 (experiment): one simulation of the closed loop, from a Config to a stored trajectory.
 ///
 /// The states are sampled on the fixed grid t_k = k / output.rate_hz, k = 0 .. floor(t_final
-/// rate_hz), each one the solver's interpolant at its accepted steps (CV_NORMAL). Derived
-/// quantities (tau, V, V' = -y^T A y, det J^, ...) are computed from those states afterwards,
-/// never logged from inside the right-hand side.
+/// rate_hz), each one the solver's interpolant over the step that covers t_k (CV_ONE_STEP, then
+/// CVodeGetDky): the grid never changes the steps, which are those of one CVode call to
+/// t_final. Derived quantities (tau, V, V' = -y^T A y, det J^, ...) are computed from those
+/// states afterwards, never logged from inside the right-hand side; optionally on a second
+/// thread while the solver runs (RecordOptions::concurrent).
 
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <memory>
 #include <optional>
@@ -90,6 +93,8 @@ closed_loop::ClosedLoop MakeClosedLoop(const Config& cfg);
 closed_loop::State<double> MakeInitialState(const closed_loop::ClosedLoop& loop, const Config& cfg);
 /// Number of stored samples, floor(t_final rate_hz) + 1.
 int SampleCount(const Config& cfg);
+/// The output grid t_k = k / rate_hz, k < SampleCount(cfg).
+std::vector<double> SampleTimes(const Config& cfg);
 
 /// The closed loop seen by the solver (solver::OdeSystem): f, its Jacobian by AD, and the two
 /// stop conditions as root functions
@@ -122,6 +127,19 @@ class ClosedLoopSystem final : public solver::OdeSystem {
   bool fault_fired_ = false;
 };
 
+/// How a run's samples are recorded.
+struct RecordOptions {
+  /// Compute the derived quantities (and call `block`) on a second thread while the solver
+  /// runs, instead of after each sample on the calling thread. Worth it for one long run with
+  /// dense output (atc run); a sweep keeps its cores busy with runs instead.
+  bool concurrent = false;
+  /// Called, in order, with each range [k0, k1) of samples of RunResult::traj once they are
+  /// complete (the states and every derived quantity), from the thread that records them. An
+  /// exception it throws stops the calls and is rethrown by Simulator::Run after the run.
+  std::function<void(int k0, int k1)> block;
+  int block_samples = 1024;  ///< the size of the ranges (the last one may be shorter)
+};
+
 /// Runs simulations. Keeps one CVODE instance and reuses it (CVodeReInit) for every run of the
 /// same method, so that a sweep pays the set-up once per thread.
 class Simulator {
@@ -133,9 +151,13 @@ class Simulator {
 
   /// Simulates cfg (already validated) into out. Never throws for a failing run: the failure is
   /// in out.summary.status. Throws only for programming or resource errors.
-  void Run(const Config& cfg, RunResult& out);
+  void Run(const Config& cfg, RunResult& out, const RecordOptions& record = {});
 
  private:
+  /// Fills every field of samples [k0, k1) of out.traj from the states in states_.
+  void Record(const Config& cfg, RunResult& out, int k0, int k1) const;
+
+  std::vector<double> states_;  // N x 15: the interpolated states, written by the solver loop
   std::unique_ptr<ClosedLoopSystem> system_;
   std::unique_ptr<solver::CvodeIntegrator> integrator_;
 };

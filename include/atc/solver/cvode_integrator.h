@@ -4,8 +4,11 @@
 /// that the CVODE headers stand behind (they are included in the .cc only).
 ///
 /// Order of use: construct once (context, vectors, CVodeCreate, linear solver), then for each
-/// run Reset (CVodeInit the first time, CVodeReInit after), then AdvanceTo each output time
-/// (CV_NORMAL: the solver steps past and interpolates at its accepted states).
+/// run Reset (CVodeInit the first time, CVodeReInit after), then either AdvanceTo each output
+/// time (CV_NORMAL: the solver steps past and interpolates at its accepted states), or Step
+/// (CV_ONE_STEP) and Interpolate at every output time the step covered. Step/Interpolate is
+/// what the simulator uses: the output grid then costs one interpolation per sample and never
+/// changes the steps the solver takes (they are those of a single CVode call to t_final).
 
 #include <memory>
 #include <string>
@@ -67,6 +70,13 @@ class CvodeIntegrator {
   void Reset(double t0, const double* z0, const SolverOptions& options);
   /// Integrates to tout or to the first root, writing the state at the returned time into z.
   AdvanceResult AdvanceTo(double tout, double* z);
+  /// Takes one internal step towards tout (CV_ONE_STEP), or stops at a root inside it. The
+  /// returned t is the end of the step (or the root). tout must stay the same for a whole run:
+  /// CVODE uses it for the initial step size and the direction only.
+  AdvanceResult Step(double tout);
+  /// The solution at t, from the interpolant of the last step: t must lie in that step,
+  /// [t_n - h, t_n] (CVodeGetDky, order 0). Returns false if it does not.
+  bool Interpolate(double t, double* z);
   SolverStats stats() const;
   const SolverOptions& options() const { return options_; }
 
@@ -74,6 +84,9 @@ class CvodeIntegrator {
   static std::string SundialsVersion();
 
  private:
+  AdvanceResult BudgetExhausted() const;
+  void Classify(int flag, double t, AdvanceResult* out) const;
+
   struct Impl;
   std::unique_ptr<Impl> impl_;
   SolverOptions options_;
