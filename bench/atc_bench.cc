@@ -112,14 +112,17 @@ void BM_SolveBare(benchmark::State& st) {
 BENCHMARK(BM_SolveBare)->ArgsProduct({{6, 8, 10}, {1, 0}})->ArgNames({"rtol_exp", "ad_jac"})->Unit(benchmark::kMillisecond);
 
 // The same run with output at 1 kHz (CV_NORMAL to each of 10,001 times, tau, V, ... recorded).
+// Recorded inline (as in a sweep) or on a second thread while the solver runs (as in atc run).
 void BM_SimulateOutput(benchmark::State& st) {
   const atc::experiment::Config cfg = RunConfig(std::pow(10.0, -st.range(0)), true);
   atc::experiment::Simulator sim;
   atc::experiment::RunResult r;
-  for (auto _ : st) sim.Run(cfg, r);
+  atc::experiment::RecordOptions ro;
+  ro.concurrent = st.range(1) != 0;
+  for (auto _ : st) sim.Run(cfg, r, ro);
   Counters(st, r.summary.stats);
 }
-BENCHMARK(BM_SimulateOutput)->Arg(6)->Arg(8)->Arg(10)->ArgName("rtol_exp")->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_SimulateOutput)->ArgsProduct({{6, 8, 10}, {0, 1}})->ArgNames({"rtol_exp", "concurrent"})->Unit(benchmark::kMillisecond);
 
 // The cost of the output grid: rtol 1e-8, output at 1, 100 and 1000 Hz.
 void BM_SimulateOutputRate(benchmark::State& st) {
@@ -132,24 +135,74 @@ void BM_SimulateOutputRate(benchmark::State& st) {
 }
 BENCHMARK(BM_SimulateOutputRate)->Arg(1)->Arg(100)->Arg(1000)->ArgName("rate_hz")->Unit(benchmark::kMillisecond);
 
-// (b) `atc run` as shipped, minus process start: simulate, write the HDF5 file; and with the
-// Lyapunov verification that atc run also does.
+// (b) `atc run` as shipped, minus process start: io::SimulateToFile, the function atc run calls
+// (the trajectory streamed to the HDF5 file from a second thread while the solver runs), into a
+// new file each time as a user would; with and without the Lyapunov verification atc run does
+// by default (output.verify).
 void BM_AtcRun(benchmark::State& st) {
   const atc::experiment::Config cfg = RunConfig(std::pow(10.0, -st.range(0)), true);
   const bool verify = st.range(1) != 0;
   atc::experiment::Simulator sim;
   atc::experiment::RunResult r;
   const std::string path = "/tmp/atc_bench_" + std::to_string(getpid()) + ".h5";
-  atc::io::WriteOptions wo;
-  wo.force = true;
+  const atc::io::WriteOptions wo;
   for (auto _ : st) {
-    sim.Run(cfg, r);
-    if (verify) atc::analysis::VerifyInto(cfg, &r);
-    atc::io::WriteRunFile(path, cfg, {&r}, wo);
+    atc::io::SimulateToFile(sim, cfg, path, wo, &r, [&](atc::experiment::RunResult& res) {
+      if (verify) atc::analysis::VerifyInto(cfg, &res);
+    });
+    st.PauseTiming();
+    ::unlink(path.c_str());
+    st.ResumeTiming();
   }
-  ::unlink(path.c_str());
 }
 BENCHMARK(BM_AtcRun)->ArgsProduct({{6, 8, 10}, {0, 1}})->ArgNames({"rtol_exp", "verify"})->Unit(benchmark::kMillisecond);
+
+// The output grid alone, nothing recorded: CV_NORMAL to each of the 10,001 times of 1 kHz
+// output (one_step 0), or CV_ONE_STEP and an interpolation at each time a step covers (1, what
+// the simulator does).
+void BM_SolveGridOnly(benchmark::State& st) {
+  const atc::experiment::Config cfg = RunConfig(1e-8, true);
+  atc::experiment::ClosedLoopSystem sys;
+  sys.Set(cfg);
+  const atc::solver::SolverOptions o = atc::experiment::MakeSolverOptions(cfg.solver);
+  atc::solver::CvodeIntegrator cv(sys, o);
+  State<double> z0 = atc::experiment::MakeInitialState(sys.loop(), cfg), z;
+  const std::vector<double> time = atc::experiment::SampleTimes(cfg);
+  const int N = static_cast<int>(time.size());
+  for (auto _ : st) {
+    sys.Set(cfg);
+    cv.Reset(0.0, z0.data(), o);
+    if (st.range(0) == 0) {
+      for (int k = 1; k < N; ++k) cv.AdvanceTo(time[k], z.data());
+    } else {
+      for (int k = 1; k < N;) {
+        const double t = cv.Step(cfg.solver.t_final).t;
+        for (; k < N && time[k] <= t; ++k) cv.Interpolate(time[k], z.data());
+      }
+    }
+    benchmark::DoNotOptimize(z.data());
+  }
+  Counters(st, cv.stats());
+}
+BENCHMARK(BM_SolveGridOnly)->Arg(0)->Arg(1)->ArgName("one_step")->Unit(benchmark::kMillisecond);
+
+// Writing the 1 kHz file of a finished run on the calling thread (no simulation), into a new
+// file each time.
+void BM_WriteRunFile(benchmark::State& st) {
+  const atc::experiment::Config cfg = RunConfig(1e-8, true);
+  atc::experiment::Simulator sim;
+  atc::experiment::RunResult r;
+  sim.Run(cfg, r);
+  const std::string path = "/tmp/atc_bench_w" + std::to_string(getpid()) + ".h5";
+  const atc::io::WriteOptions wo;
+  for (auto _ : st) {
+    atc::io::WriteRunFile(path, cfg, {&r}, wo);
+    st.PauseTiming();
+    ::unlink(path.c_str());
+    st.ResumeTiming();
+  }
+}
+BENCHMARK(BM_WriteRunFile)->Unit(benchmark::kMillisecond);
 
 // Per-run set-up in a sweep: a fresh CVODE instance per run, or the reused one (CVodeReInit).
 void BM_SetupFresh(benchmark::State& st) {

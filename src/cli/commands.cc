@@ -386,13 +386,13 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
 
   experiment::Simulator sim;
   experiment::RunResult result;
-  sim.Run(cfg, result);
-  if (cfg.output.verify) analysis::VerifyInto(cfg, &result);
   io::WriteOptions wo;
   wo.command_line = command_line;
   wo.force = a.has("force");
   try {
-    io::WriteRunFile(a.str("output"), cfg, {&result}, wo);
+    io::SimulateToFile(sim, cfg, a.str("output"), wo, &result, [&](experiment::RunResult& r) {
+      if (cfg.output.verify) analysis::VerifyInto(cfg, &r);
+    });
   } catch (const io::FileError& e) {
     std::cerr << "atc: error: " << e.what() << "\n";
     return kExitError;

@@ -11,6 +11,7 @@
 #include <ctime>
 #include <functional>
 #include <limits>
+#include <thread>
 
 #include <Eigen/Core>
 #include <hdf5.h>
@@ -310,8 +311,10 @@ struct RunFileWriter::Impl {
   hsize_t N = 0, D = 0, count = 0, capacity = 0;
   bool extendible = false, trajectories = true;
 
-  /// A dataset of shape (R, rest...), extendible in R when capacity is 0.
-  Handle Create(hid_t loc, const char* name, hid_t type, std::vector<hsize_t> rest, bool compress) {
+  /// A dataset of shape (R, rest...), extendible in R when capacity is 0. Contiguous if asked
+  /// and possible (fixed size, no compression); chunked otherwise.
+  Handle Create(hid_t loc, const char* name, hid_t type, std::vector<hsize_t> rest, bool compress,
+                bool contiguous = false) {
     std::vector<hsize_t> dims{capacity}, max{extendible ? H5S_UNLIMITED : capacity}, chunk{1};
     for (hsize_t r : rest) {
       dims.push_back(r);
@@ -320,10 +323,11 @@ struct RunFileWriter::Impl {
     }
     if (rest.empty()) chunk[0] = 256;  // rows of /runs
     if (!extendible) chunk[0] = std::max<hsize_t>(1, std::min(chunk[0], capacity));  // chunks may not exceed fixed dims
+    contiguous = contiguous && !extendible && !compress;
     Handle space(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), max.data()), H5Sclose,
                  "H5Screate_simple");
     Handle dcpl(H5Pcreate(H5P_DATASET_CREATE), H5Pclose, "H5Pcreate");
-    Check(H5Pset_chunk(dcpl.get(), static_cast<int>(chunk.size()), chunk.data()), "H5Pset_chunk");
+    if (!contiguous) Check(H5Pset_chunk(dcpl.get(), static_cast<int>(chunk.size()), chunk.data()), "H5Pset_chunk");
     if (compress) {
       Check(H5Pset_shuffle(dcpl.get()), "H5Pset_shuffle");
       Check(H5Pset_deflate(dcpl.get(), 1), "H5Pset_deflate");
@@ -331,22 +335,49 @@ struct RunFileWriter::Impl {
     if (type == H5T_NATIVE_DOUBLE) {
       const double nan = std::numeric_limits<double>::quiet_NaN();
       Check(H5Pset_fill_value(dcpl.get(), H5T_NATIVE_DOUBLE, &nan), "H5Pset_fill_value");
+      // A contiguous dataset is written whole (every sample of every run, NaN padding
+      // included): filling it first would write it twice.
+      if (contiguous) Check(H5Pset_fill_time(dcpl.get(), H5D_FILL_TIME_NEVER), "H5Pset_fill_time");
     }
     Handle dapl = NoChunkCache();
     return Handle(H5Dcreate2(loc, name, type, space.get(), H5P_DEFAULT, dcpl.get(), dapl.get()), H5Dclose,
                   std::string("creating ") + name);
   }
 
-  /// Writes `data` as row `count` of ds (extending it first if needed).
-  void WriteRow(hid_t ds, hid_t type, const void* data) {
+  /// Makes row `count` of ds exist (extends an extendible dataset); returns ds's dimensions.
+  std::vector<hsize_t> EnsureRow(hid_t ds) {
     std::vector<hsize_t> dims = Dims(ds);
     if (extendible && dims[0] <= count) {
       dims[0] = count + 1;
       Check(H5Dset_extent(ds, dims.data()), "H5Dset_extent");
     }
+    return dims;
+  }
+
+  /// Writes `data` as row `count` of ds (extending it first if needed).
+  void WriteRow(hid_t ds, hid_t type, const void* data) {
+    const std::vector<hsize_t> dims = EnsureRow(ds);
     Handle filespace(H5Dget_space(ds), H5Sclose, "H5Dget_space");
     Handle mem = SelectRow(filespace.get(), dims, count);
     Check(H5Dwrite(ds, type, mem.get(), filespace.get(), H5P_DEFAULT, data), "writing a run (disk full?)");
+  }
+
+  /// Writes samples [k0, k1) of row `count` of a trajectory dataset (count, N[, k]).
+  void WriteSampleRange(hid_t ds, const double* data, hsize_t k0, hsize_t k1) {
+    const std::vector<hsize_t> dims = EnsureRow(ds);
+    Handle filespace(H5Dget_space(ds), H5Sclose, "H5Dget_space");
+    std::vector<hsize_t> start(dims.size(), 0), n = dims;
+    start[0] = count;
+    n[0] = 1;
+    start[1] = k0;
+    n[1] = k1 - k0;
+    Check(H5Sselect_hyperslab(filespace.get(), H5S_SELECT_SET, start.data(), nullptr, n.data(), nullptr),
+          "H5Sselect_hyperslab");
+    hsize_t elements = 1;
+    for (hsize_t x : n) elements *= x;
+    Handle mem(H5Screate_simple(1, &elements, nullptr), H5Sclose, "H5Screate_simple");
+    Check(H5Dwrite(ds, H5T_NATIVE_DOUBLE, mem.get(), filespace.get(), H5P_DEFAULT, data),
+          "writing a run (disk full?)");
   }
 };
 
@@ -398,7 +429,7 @@ RunFileWriter::RunFileWriter(const std::string& path, const FileMeta& meta, cons
     for (const TrajectoryField& fl : TrajectoryFields()) {
       std::vector<hsize_t> rest{d.N};
       if (fl.k > 0) rest.push_back(fl.k);
-      d.fields.push_back(d.Create(traj.get(), fl.name, H5T_NATIVE_DOUBLE, rest, compress));
+      d.fields.push_back(d.Create(traj.get(), fl.name, H5T_NATIVE_DOUBLE, rest, compress, /*contiguous=*/true));
     }
   }
   d.row_type = RunRowType();
@@ -421,18 +452,30 @@ RunFileWriter::RunFileWriter(const std::string& path, const FileMeta& meta, cons
 RunFileWriter::~RunFileWriter() = default;
 
 void RunFileWriter::Append(const RunRow& row, const experiment::Trajectory& traj, const std::vector<double>& draws) {
+  WriteSamples(traj, 0, impl_->N);
+  AppendRow(row, draws);
+}
+
+void RunFileWriter::WriteSamples(const experiment::Trajectory& traj, size_t k0, size_t k1) {
+  SilenceHdf5();  // this may be another thread than the constructor's
+  Impl& d = *impl_;
+  if (!d.extendible && d.count >= d.capacity) throw std::logic_error("RunFileWriter: more runs than expected");
+  if (k0 > k1 || k1 > d.N) throw std::logic_error("RunFileWriter: sample range out of bounds");
+  if (!d.trajectories || k0 == k1) return;
+  const auto& fields = TrajectoryFields();
+  for (size_t i = 0; i < fields.size(); ++i) {
+    const std::vector<double>& v = traj.*(fields[i].member);
+    const size_t width = std::max(fields[i].k, 1);
+    if (v.size() != d.N * width) throw std::logic_error(std::string("RunFileWriter: wrong size of ") + fields[i].name);
+    d.WriteSampleRange(d.fields[i].get(), v.data() + k0 * width, k0, k1);
+  }
+}
+
+void RunFileWriter::AppendRow(const RunRow& row, const std::vector<double>& draws) {
+  SilenceHdf5();
   Impl& d = *impl_;
   if (!d.extendible && d.count >= d.capacity) throw std::logic_error("RunFileWriter: more runs than expected");
   if (draws.size() != d.D) throw std::logic_error("RunFileWriter: wrong number of draws");
-  if (d.trajectories) {
-    const auto& fields = TrajectoryFields();
-    for (size_t i = 0; i < fields.size(); ++i) {
-      const std::vector<double>& v = traj.*(fields[i].member);
-      if (v.size() != d.N * std::max(fields[i].k, 1))
-        throw std::logic_error(std::string("RunFileWriter: wrong size of ") + fields[i].name);
-      d.WriteRow(d.fields[i].get(), H5T_NATIVE_DOUBLE, v.data());
-    }
-  }
   if (d.D > 0) d.WriteRow(d.draws.get(), H5T_NATIVE_DOUBLE, draws.data());
   d.WriteRow(d.runs.get(), d.row_type.get(), &row);
   ++d.count;
@@ -531,6 +574,31 @@ void WriteRunFile(const std::string& path, const experiment::Config& cfg,
                     cfg.output.compress);
     for (size_t r = 0; r < runs.size(); ++r)
       w.Append(MakeRunRow(static_cast<int64_t>(r), 0, cfg, runs[r]->summary), runs[r]->traj, {});
+    w.Close();
+  } catch (...) {
+    ::unlink(tmp.c_str());
+    throw;
+  }
+  Publish(tmp, path, opt.force);
+}
+
+void SimulateToFile(experiment::Simulator& sim, const experiment::Config& cfg, const std::string& path,
+                    const WriteOptions& opt, experiment::RunResult* result,
+                    const std::function<void(experiment::RunResult&)>& before_row) {
+  CheckOutputPath(path, opt.force);
+  const std::string tmp = path + ".tmp-" + std::to_string(getpid());
+  experiment::RunResult& r = *result;
+  try {
+    const std::vector<double> time = experiment::SampleTimes(cfg);
+    const size_t N = time.size();
+    RunFileWriter w(tmp, MakeMeta(cfg, "run", opt.command_line), cfg, time, 1, cfg.output.compress);
+    experiment::RecordOptions ro;
+    ro.concurrent = std::thread::hardware_concurrency() > 1;
+    ro.block = [&](int k0, int k1) { w.WriteSamples(r.traj, k0, k1); };
+    sim.Run(cfg, r, ro);
+    w.WriteSamples(r.traj, static_cast<size_t>(r.samples_reached), N);  // the NaN padding of a run that stopped
+    if (before_row) before_row(r);
+    w.AppendRow(MakeRunRow(0, 0, cfg, r.summary), {});
     w.Close();
   } catch (...) {
     ::unlink(tmp.c_str());

@@ -74,6 +74,52 @@ TEST_F(Hdf5FileTest, WriteThenReadBack) {
   EXPECT_TRUE(SameValues(again.traj.theta_k_hat, r.traj.theta_k_hat));
 }
 
+/// `atc run`'s streamed file (blocks written from a second thread while the solver runs) holds
+/// the same values as a file written from the finished result, for a complete run and for one
+/// that stopped early (its NaN padding included), and the row carries what before_row set.
+TEST_F(Hdf5FileTest, StreamedFileEqualsTheFinishedResult) {
+  experiment::Config done;
+  done.solver.t_final = 1.0;
+  experiment::Config stopped = done;
+  stopped.solver.max_steps = 300;
+  for (const experiment::Config& c : {done, stopped}) {
+    const experiment::RunResult whole = Simulate(c);
+    WriteOptions o;
+    WriteRunFile(Path("whole.h5"), c, {&whole}, o);
+    experiment::Simulator sim;
+    experiment::RunResult streamed;
+    SimulateToFile(sim, c, Path("streamed.h5"), o, &streamed,
+                   [](experiment::RunResult& r) { r.summary.identity_residual = 42.0; });
+    const RunFile a = ReadRunFile(Path("whole.h5")), b = ReadRunFile(Path("streamed.h5"));
+    SCOPED_TRACE(whole.summary.status);
+    for (const auto& [name, ds] : a.trajectories) {
+      EXPECT_EQ(ds.shape, b.trajectories.at(name).shape) << name;
+      EXPECT_TRUE(SameValues(ds.data, b.trajectories.at(name).data)) << name;
+    }
+    EXPECT_EQ(a.time, b.time);
+    ASSERT_EQ(b.runs.size(), 1u);
+    EXPECT_STREQ(a.runs[0].status, b.runs[0].status);
+    EXPECT_EQ(a.runs[0].steps, b.runs[0].steps);
+    EXPECT_EQ(b.runs[0].identity_residual, 42.0);
+    std::remove(Path("whole.h5").c_str());
+    std::remove(Path("streamed.h5").c_str());
+  }
+}
+
+/// A failed write inside the stream (here: before_row throws) leaves nothing behind.
+TEST_F(Hdf5FileTest, StreamedFileLeavesNothingOnError) {
+  experiment::Config c;
+  c.solver.t_final = 0.5;
+  experiment::Simulator sim;
+  experiment::RunResult r;
+  EXPECT_THROW(SimulateToFile(sim, c, Path("x.h5"), WriteOptions{}, &r,
+                              [](experiment::RunResult&) { throw FileError("no space"); }),
+               FileError);
+  struct stat st {};
+  EXPECT_NE(stat(Path("x.h5").c_str(), &st), 0);
+  EXPECT_EQ(std::system(("test -z \"$(ls -A '" + dir_ + "')\"").c_str()), 0) << "a temporary file was left";
+}
+
 TEST_F(Hdf5FileTest, NeverOverwritesWithoutForce) {
   experiment::Config c;
   c.solver.t_final = 0.05;

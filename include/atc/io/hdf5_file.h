@@ -93,6 +93,10 @@ void Publish(const std::string& tmp, const std::string& path, bool force);
 
 /// Writes a run file one run at a time (memory does not grow with the number of runs). The file
 /// is only valid after Close(); use a temporary name and Publish.
+///
+/// Layout: with `expected_runs` > 0 and no compression the trajectory datasets are contiguous
+/// (no chunk index to build or hold in memory, and writes go straight from the caller's
+/// buffer); extendible or compressed datasets are chunked, one run's row per chunk.
 class RunFileWriter {
  public:
   /// `expected_runs` > 0 sizes the datasets; 0 makes them extendible (batch files).
@@ -104,6 +108,11 @@ class RunFileWriter {
 
   /// Appends one run: its row, its trajectory (ignored with save = summary) and its draws.
   void Append(const RunRow& row, const experiment::Trajectory& traj, const std::vector<double>& draws);
+  /// Streams samples [k0, k1) of the trajectory of the run that the next AppendRow completes
+  /// (ignored with save = summary). Any order; unwritten samples stay NaN only in chunked files.
+  void WriteSamples(const experiment::Trajectory& traj, size_t k0, size_t k1);
+  /// Appends the row and draws of a run whose trajectory went through WriteSamples.
+  void AppendRow(const RunRow& row, const std::vector<double>& draws);
   size_t count() const;
   /// Flushes and closes; throws FileError if the data could not be written (disk full...).
   void Close();
@@ -120,6 +129,16 @@ struct WriteOptions {
 };
 void WriteRunFile(const std::string& path, const experiment::Config& cfg,
                   const std::vector<const experiment::RunResult*>& runs, const WriteOptions& opt);
+
+/// `atc run`: simulates cfg (validated) with sim and writes the run file at path atomically
+/// (a temporary name, published when complete). The trajectory is written block by block from
+/// a second thread while the solver runs, so that the file costs little more than the solve.
+/// `before_row`, if given, is applied to the finished result before its row is written (the
+/// Lyapunov verification). Throws FileError if the file cannot be written; nothing is left
+/// under path or the temporary name then.
+void SimulateToFile(experiment::Simulator& sim, const experiment::Config& cfg, const std::string& path,
+                    const WriteOptions& opt, experiment::RunResult* result,
+                    const std::function<void(experiment::RunResult&)>& before_row = {});
 
 /// Reads a run file: metadata and /runs at once, trajectories one run at a time.
 class RunFileReader {
