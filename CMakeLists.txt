@@ -77,7 +77,7 @@ target_link_libraries(atc_lyapunov INTERFACE atc_closed_loop)
 
 add_library(atc_solver STATIC src/solver/cvode_integrator.cc)
 target_include_directories(atc_solver PUBLIC ${CMAKE_SOURCE_DIR}/include)
-target_link_libraries(atc_solver PRIVATE SUNDIALS::cvode SUNDIALS::nvecserial
+target_link_libraries(atc_solver PRIVATE Eigen3::Eigen SUNDIALS::cvode SUNDIALS::nvecserial
                       SUNDIALS::sunmatrixdense SUNDIALS::sunlinsoldense)
 
 find_path(RANDOM123_INCLUDE_DIR Random123/philox.h REQUIRED)

@@ -93,9 +93,12 @@ void Counters(benchmark::State& st, const atc::solver::SolverStats& s) {
   st.counters["jac"] = static_cast<double>(s.jac_evals);
 }
 
-// (a) The bare solve of the paper's 10 s tracking run: one CVode call to t_final, no output.
+// (a) The bare solve of the paper's 10 s tracking run: one CVode call to t_final, no output;
+// Jacobian by AD or difference quotients, Newton matrix factored by Eigen's fixed-size LU or
+// SUNDIALS' dense LU.
 void BM_SolveBare(benchmark::State& st) {
-  const atc::experiment::Config cfg = RunConfig(std::pow(10.0, -st.range(0)), st.range(1) != 0);
+  atc::experiment::Config cfg = RunConfig(std::pow(10.0, -st.range(0)), st.range(1) != 0);
+  cfg.solver.linear_solver = st.range(2) == 0 ? atc::solver::LinearSolver::kFixed : atc::solver::LinearSolver::kDense;
   atc::experiment::ClosedLoopSystem sys;
   sys.Set(cfg);
   const atc::solver::SolverOptions o = atc::experiment::MakeSolverOptions(cfg.solver);
@@ -109,7 +112,7 @@ void BM_SolveBare(benchmark::State& st) {
   }
   Counters(st, cv.stats());
 }
-BENCHMARK(BM_SolveBare)->ArgsProduct({{6, 8, 10}, {1, 0}})->ArgNames({"rtol_exp", "ad_jac"})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_SolveBare)->ArgsProduct({{6, 8, 10}, {1, 0}, {0, 1}})->ArgNames({"rtol_exp", "ad_jac", "dense_ls"})->Unit(benchmark::kMillisecond);
 
 // The same run with output at 1 kHz (CV_NORMAL to each of 10,001 times, tau, V, ... recorded).
 // Recorded inline (as in a sweep) or on a second thread while the solver runs (as in atc run).

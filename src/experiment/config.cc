@@ -230,6 +230,32 @@ std::vector<KeySpec> BuildKeys() {
                 c.solver.ad_jacobian = v == "ad";
               },
               [](const Config& c) { return std::string(c.solver.ad_jacobian ? "ad" : "dq"); }},
+      KeySpec{"solver.linear_solver", "", "fixed (LU of the 15 x 15 Newton matrix with compile-time sizes) | dense (SUNDIALS' dense LU)",
+              [](Config& c, const std::string& key, const std::string& v) {
+                if (v == "fixed") c.solver.linear_solver = solver::LinearSolver::kFixed;
+                else if (v == "dense") c.solver.linear_solver = solver::LinearSolver::kDense;
+                else Fail(key, v, "allowed: fixed, dense");
+              },
+              [](const Config& c) {
+                return std::string(c.solver.linear_solver == solver::LinearSolver::kFixed ? "fixed" : "dense");
+              }},
+      KeySpec{"solver.jac_eval_frequency", "steps", "most steps between Jacobian evaluations (CVodeSetJacEvalFrequency), 0 for CVODE's 51",
+              [](Config& c, const std::string& key, const std::string& v) { c.solver.jac_eval_frequency = ParseInteger(key, v); },
+              [](const Config& c) { return std::to_string(c.solver.jac_eval_frequency); }, true},
+      KeySpec{"solver.lsetup_frequency", "steps", "most steps between linear-solver setups (CVodeSetLSetupFrequency), 0 for CVODE's 20",
+              [](Config& c, const std::string& key, const std::string& v) { c.solver.lsetup_frequency = ParseInteger(key, v); },
+              [](const Config& c) { return std::to_string(c.solver.lsetup_frequency); }, true},
+      ATC_SCALAR("solver.nonlin_conv_coef", solver.nonlin_conv_coef, "", "Newton convergence test coefficient (CVodeSetNonlinConvCoef), 0 for CVODE's 0.1"),
+      KeySpec{"solver.max_nonlin_iters", "", "Newton iterations per step attempt (CVodeSetMaxNonlinIters), 0 for CVODE's 3",
+              [](Config& c, const std::string& key, const std::string& v) {
+                const long n = ParseInteger(key, v);
+                if (n < 0 || n > 100) Fail(key, v, "must be in [0, 100]");
+                c.solver.max_nonlin_iters = static_cast<int>(n);
+              },
+              [](const Config& c) { return std::to_string(c.solver.max_nonlin_iters); }, true},
+      KeySpec{"solver.stab_lim_det", "", "true | false: BDF stability limit detection (CVodeSetStabLimDet)",
+              [](Config& c, const std::string& key, const std::string& v) { c.solver.stab_lim_det = ParseBool(key, v); },
+              [](const Config& c) { return std::string(c.solver.stab_lim_det ? "true" : "false"); }},
       KeySpec{"solver.fault", "", "TESTING ONLY, fault injection from solver.fault_time on: none|recoverable_once|"
               "recoverable_always|nan|unrecoverable",
               [](Config& c, const std::string& key, const std::string& v) {
@@ -423,6 +449,14 @@ void Validate(const Config& c) {
   Require(s.max_order >= 0 && s.max_order <= order_max, "solver.max_order", Get(c, "solver.max_order"),
           "must be in [0, " + std::to_string(order_max) + "] for this method");
   Require(s.max_steps > 0, "solver.max_steps", Get(c, "solver.max_steps"), "must be > 0");
+  Require(s.jac_eval_frequency >= 0, "solver.jac_eval_frequency", Get(c, "solver.jac_eval_frequency"),
+          "must be >= 0 (0: CVODE's default)");
+  Require(s.lsetup_frequency >= 0, "solver.lsetup_frequency", Get(c, "solver.lsetup_frequency"),
+          "must be >= 0 (0: CVODE's default)");
+  Require(s.nonlin_conv_coef >= 0.0 && s.nonlin_conv_coef < 1.0, "solver.nonlin_conv_coef",
+          Get(c, "solver.nonlin_conv_coef"), "must be in [0, 1) (0: CVODE's default)");
+  Require(!s.stab_lim_det || s.method == solver::Method::kBdf, "solver.stab_lim_det", Get(c, "solver.stab_lim_det"),
+          "applies to solver.method = bdf only");
   Require(s.det_threshold >= 0.0 && s.det_threshold < 1.0, "solver.det_threshold",
           Get(c, "solver.det_threshold"), "must be in [0, 1)");
   positive("solver.qdot_max", s.qdot_max);
@@ -569,6 +603,12 @@ solver::SolverOptions MakeSolverOptions(const SolverConfig& s) {
   o.max_order = s.max_order;
   o.max_total_steps = s.max_steps;
   o.analytic_jacobian = s.ad_jacobian;
+  o.linear_solver = s.linear_solver;
+  o.jac_eval_frequency = s.jac_eval_frequency;
+  o.lsetup_frequency = s.lsetup_frequency;
+  o.nonlin_conv_coef = s.nonlin_conv_coef;
+  o.max_nonlin_iters = s.max_nonlin_iters;
+  o.stab_lim_det = s.stab_lim_det;
   return o;
 }
 

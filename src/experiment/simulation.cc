@@ -212,7 +212,8 @@ void Simulator::Run(const Config& cfg, RunResult& out, const RecordOptions& reco
   system_->Set(cfg);
   const closed_loop::ClosedLoop& loop = system_->loop();
   const solver::SolverOptions options = MakeSolverOptions(cfg.solver);
-  if (!integrator_ || integrator_->options().method != options.method)
+  if (!integrator_ || integrator_->options().method != options.method ||
+      integrator_->options().linear_solver != options.linear_solver)
     integrator_ = std::make_unique<solver::CvodeIntegrator>(*system_, options);
 
   out.time = SampleTimes(cfg);

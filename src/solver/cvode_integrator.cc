@@ -1,5 +1,7 @@
 #include "atc/solver/cvode_integrator.h"
 
+#include <algorithm>
+#include <cmath>
 #include <cstdlib>
 #include <stdexcept>
 #include <string>
@@ -29,6 +31,98 @@ std::string FlagName(int flag) {
   return out;
 }
 
+/// A SUNLinearSolver for CVODE's N x N Newton matrix with N fixed at compile time: LU with
+/// partial pivoting (LAPACK's getrf/getrs algorithm, as SUNDIALS' dense solver), written as
+/// plain loops over constexpr bounds so that the compiler unrolls and vectorizes them. SUNDIALS'
+/// dense solver runs the same loops over runtime sizes and column pointers, and Eigen's
+/// PartialPivLU solve goes through its generic blocked triangular kernels: in perf, their
+/// solves were 14 % and 24 % of a whole run. Allocation-free. The matrix stays SUNDIALS' dense
+/// one (column-major), so CVODE forms I - gamma J as usual.
+template <int N> class FixedLuSolver {
+ public:
+  static SUNLinearSolver Create(SUNContext ctx) {
+    SUNLinearSolver S = SUNLinSolNewEmpty(ctx);
+    if (S == nullptr) return nullptr;
+    S->content = new FixedLuSolver;
+    S->ops->gettype = [](SUNLinearSolver) { return SUNLINEARSOLVER_DIRECT; };
+    S->ops->getid = [](SUNLinearSolver) { return SUNLINEARSOLVER_CUSTOM; };
+    S->ops->initialize = [](SUNLinearSolver) { return static_cast<int>(SUNLS_SUCCESS); };
+    S->ops->setup = &Setup;
+    S->ops->solve = &Solve;
+    S->ops->lastflag = [](SUNLinearSolver s) { return static_cast<sunindextype>(Self(s).last_flag_); };
+    S->ops->free = &Free;
+    return S;
+  }
+
+  /// Factors the column-major N x N matrix a: P a = L U. Returns 0, or k + 1 if the pivot of
+  /// column k is zero (as SUNDIALS' dense LU: a recoverable failure, CVODE retries smaller).
+  int Factor(const double* a) {
+    std::copy(a, a + N * N, lu_);
+    for (int k = 0; k < N; ++k) {
+      int p = k;
+      for (int i = k + 1; i < N; ++i)
+        if (std::fabs(lu_[k * N + i]) > std::fabs(lu_[k * N + p])) p = i;
+      piv_[k] = p;
+      if (lu_[k * N + p] == 0.0) return k + 1;
+      if (p != k)
+        for (int j = 0; j < N; ++j) std::swap(lu_[j * N + k], lu_[j * N + p]);
+      const double inv = 1.0 / lu_[k * N + k];
+      inv_diag_[k] = inv;
+      for (int i = k + 1; i < N; ++i) lu_[k * N + i] *= inv;
+      for (int j = k + 1; j < N; ++j) {
+        const double akj = lu_[j * N + k];
+        for (int i = k + 1; i < N; ++i) lu_[j * N + i] -= lu_[k * N + i] * akj;
+      }
+    }
+    return 0;
+  }
+
+  /// x = (P^T L U)^-1 b in place.
+  void SolveInPlace(double* x) const {
+    for (int k = 0; k < N; ++k)
+      if (piv_[k] != k) std::swap(x[k], x[piv_[k]]);
+    for (int j = 0; j < N; ++j)  // L y = P b, L unit lower, by columns
+      for (int i = j + 1; i < N; ++i) x[i] -= lu_[j * N + i] * x[j];
+    for (int j = N - 1; j >= 0; --j) {  // U x = y, by columns
+      x[j] *= inv_diag_[j];
+      for (int i = 0; i < j; ++i) x[i] -= lu_[j * N + i] * x[j];
+    }
+  }
+
+ private:
+  static FixedLuSolver& Self(SUNLinearSolver S) { return *static_cast<FixedLuSolver*>(S->content); }
+
+  static int Setup(SUNLinearSolver S, SUNMatrix A) {
+    FixedLuSolver& self = Self(S);
+    if (SUNDenseMatrix_Rows(A) != N || SUNDenseMatrix_Columns(A) != N) return self.last_flag_ = SUNLS_ILL_INPUT;
+    return self.last_flag_ = self.Factor(SUNDenseMatrix_Data(A));
+  }
+
+  static int Solve(SUNLinearSolver S, SUNMatrix, N_Vector x, N_Vector b, sunrealtype) {
+    FixedLuSolver& self = Self(S);
+    double* xd = N_VGetArrayPointer(x);
+    const double* bd = N_VGetArrayPointer(b);
+    if (xd != bd) std::copy(bd, bd + N, xd);
+    self.SolveInPlace(xd);
+    return self.last_flag_ = SUNLS_SUCCESS;
+  }
+
+  static int Free(SUNLinearSolver S) {
+    if (S == nullptr) return SUNLS_SUCCESS;
+    delete static_cast<FixedLuSolver*>(S->content);
+    S->content = nullptr;
+    SUNLinSolFreeEmpty(S);
+    return SUNLS_SUCCESS;
+  }
+
+  double lu_[N * N] = {};
+  double inv_diag_[N] = {};
+  int piv_[N] = {};
+  int last_flag_ = SUNLS_SUCCESS;
+};
+
+constexpr int kFixedSize = 15;  // the closed loop's state
+
 }  // namespace
 
 struct CvodeIntegrator::Impl {
@@ -41,6 +135,7 @@ struct CvodeIntegrator::Impl {
   SUNMatrix A = nullptr;
   SUNLinearSolver LS = nullptr;
   bool initialized = false;
+  bool fixed_ls = false;  // LS is the FixedLuSolver
   int n = 0;
   std::string last_error;
 
@@ -95,6 +190,8 @@ void CvodeIntegrator::Reset(double t0, const double* z0, const SolverOptions& op
   Impl& d = *impl_;
   if (options.method != options_.method)
     throw std::invalid_argument("CvodeIntegrator::Reset: the method cannot change after construction");
+  if (d.initialized && options.linear_solver != options_.linear_solver)
+    throw std::invalid_argument("CvodeIntegrator::Reset: the linear solver cannot change after the first run");
   options_ = options;
   double* y = N_VGetArrayPointer(d.y);
   for (int i = 0; i < d.n; ++i) y[i] = z0[i];
@@ -102,7 +199,9 @@ void CvodeIntegrator::Reset(double t0, const double* z0, const SolverOptions& op
     Check(CVodeInit(d.mem, &Impl::Rhs, t0, d.y), "CVodeInit");
     Check(CVodeSetUserData(d.mem, &d), "CVodeSetUserData");
     d.A = CheckPtr(SUNDenseMatrix(d.n, d.n, d.ctx), "SUNDenseMatrix");
-    d.LS = CheckPtr(SUNLinSol_Dense(d.y, d.A, d.ctx), "SUNLinSol_Dense");
+    d.fixed_ls = options.linear_solver == LinearSolver::kFixed && d.n == kFixedSize;
+    d.LS = d.fixed_ls ? CheckPtr(FixedLuSolver<kFixedSize>::Create(d.ctx), "SUNLinSolNewEmpty")
+                      : CheckPtr(SUNLinSol_Dense(d.y, d.A, d.ctx), "SUNLinSol_Dense");
     Check(CVodeSetLinearSolver(d.mem, d.LS, d.A), "CVodeSetLinearSolver");
     const int nr = d.sys->root_count();
     if (nr > 0) {
@@ -133,6 +232,15 @@ void CvodeIntegrator::Reset(double t0, const double* z0, const SolverOptions& op
   Check(CVodeSetMaxNumSteps(d.mem, options.max_total_steps), "CVodeSetMaxNumSteps");
   const bool jac = options.analytic_jacobian && d.sys->has_jacobian();
   Check(CVodeSetJacFn(d.mem, jac ? &Impl::Jac : nullptr), "CVodeSetJacFn");  // NULL: difference quotients
+  // The tuning knobs; a value <= 0 restores CVODE's default (as CVODE itself defines them).
+  Check(CVodeSetJacEvalFrequency(d.mem, options.jac_eval_frequency), "CVodeSetJacEvalFrequency");
+  Check(CVodeSetLSetupFrequency(d.mem, options.lsetup_frequency), "CVodeSetLSetupFrequency");
+  Check(CVodeSetNonlinConvCoef(d.mem, options.nonlin_conv_coef > 0.0 ? options.nonlin_conv_coef : 0.1),
+        "CVodeSetNonlinConvCoef");
+  Check(CVodeSetMaxNonlinIters(d.mem, options.max_nonlin_iters > 0 ? options.max_nonlin_iters : 3),
+        "CVodeSetMaxNonlinIters");
+  if (options.method == Method::kBdf)
+    Check(CVodeSetStabLimDet(d.mem, options.stab_lim_det ? SUNTRUE : SUNFALSE), "CVodeSetStabLimDet");
   d.last_error.clear();
 }
 

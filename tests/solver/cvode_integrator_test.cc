@@ -140,6 +140,99 @@ TEST(CvodeIntegratorTest, ReportsAnUnrecoverableRhsFailureByName) {
   EXPECT_FALSE(r.message.empty());
 }
 
+/// A stiff, fully coupled 15-state linear problem (the closed loop's size, so that the fixed-size
+/// LU solver is used): y' = A (y - g(t)) + g'(t), g_i(t) = cos(t + i), exact solution y = g.
+/// A = -(B B^T + diag(1 .. 1e4)) + 3 (e_0 e_14^T - e_14 e_0^T) is non-symmetric with eigenvalues
+/// from about -1 to -1e4: the Newton matrix needs a full LU.
+class CoupledSystem final : public OdeSystem {
+ public:
+  static constexpr int kN = 15;
+  CoupledSystem() {
+    for (int i = 0; i < kN; ++i)
+      for (int j = 0; j < kN; ++j) B[i][j] = std::sin(1.0 + i * kN + j);
+    for (int i = 0; i < kN; ++i)
+      for (int j = 0; j < kN; ++j) {
+        double s = 0.0;
+        for (int k = 0; k < kN; ++k) s += B[i][k] * B[j][k];
+        A[i][j] = -s - (i == j ? std::pow(1e4, i / (kN - 1.0)) : 0.0);
+      }
+    A[0][kN - 1] += 3.0;
+    A[kN - 1][0] -= 3.0;
+  }
+  int size() const override { return kN; }
+  int CalcRhs(double t, const double* y, double* f) noexcept override {
+    for (int i = 0; i < kN; ++i) {
+      f[i] = -std::sin(t + i);
+      for (int j = 0; j < kN; ++j) f[i] += A[i][j] * (y[j] - std::cos(t + j));
+    }
+    return 0;
+  }
+  bool has_jacobian() const override { return true; }
+  int CalcJacobian(double, const double*, const double*, double* J) noexcept override {
+    for (int i = 0; i < kN; ++i)
+      for (int j = 0; j < kN; ++j) J[j * kN + i] = A[i][j];  // column-major
+    return 0;
+  }
+  double A[kN][kN], B[kN][kN];
+};
+
+/// Both linear solvers (the fixed-size LU and SUNDIALS' dense LU) meet the tolerance on the
+/// same problem, with the same amount of work give or take rounding.
+TEST(CvodeIntegratorTest, FixedAndDenseLinearSolversAgree) {
+  CoupledSystem sys;
+  SolverStats stats[2];
+  double y_end[2][CoupledSystem::kN];
+  for (int which = 0; which < 2; ++which) {
+    SolverOptions o;
+    o.rtol = 1e-9;
+    o.atol = {1e-11};
+    o.linear_solver = which == 0 ? LinearSolver::kFixed : LinearSolver::kDense;
+    CvodeIntegrator cv(sys, o);
+    double y[CoupledSystem::kN];
+    for (int i = 0; i < CoupledSystem::kN; ++i) y[i] = std::cos(i);
+    cv.Reset(0.0, y, o);
+    ASSERT_EQ(cv.AdvanceTo(3.0, y).kind, AdvanceResult::Kind::kReached);
+    for (int i = 0; i < CoupledSystem::kN; ++i) {
+      EXPECT_NEAR(y[i], std::cos(3.0 + i), 1e-7) << i;
+      y_end[which][i] = y[i];
+    }
+    stats[which] = cv.stats();
+  }
+  EXPECT_GT(stats[0].jac_evals, 0);
+  EXPECT_NEAR(static_cast<double>(stats[0].steps), static_cast<double>(stats[1].steps), 0.05 * stats[1].steps);
+  EXPECT_EQ(stats[0].nonlin_conv_fails, stats[1].nonlin_conv_fails);
+  for (int i = 0; i < CoupledSystem::kN; ++i) EXPECT_NEAR(y_end[0][i], y_end[1][i], 1e-8);
+}
+
+/// The tuning knobs reach CVODE: a Jacobian every step costs more Jacobians, and stability
+/// limit detection and a tighter Newton test still meet the tolerance.
+TEST(CvodeIntegratorTest, TuningKnobsAreApplied) {
+  CoupledSystem sys;
+  auto solve = [&](const SolverOptions& o) {
+    CvodeIntegrator cv(sys, o);
+    double y[CoupledSystem::kN];
+    for (int i = 0; i < CoupledSystem::kN; ++i) y[i] = std::cos(i);
+    cv.Reset(0.0, y, o);
+    EXPECT_EQ(cv.AdvanceTo(3.0, y).kind, AdvanceResult::Kind::kReached);
+    for (int i = 0; i < CoupledSystem::kN; ++i) EXPECT_NEAR(y[i], std::cos(3.0 + i), 1e-6) << i;
+    return cv.stats();
+  };
+  SolverOptions base;
+  base.rtol = 1e-8;
+  base.atol = {1e-10};
+  const SolverStats defaults = solve(base);
+  SolverOptions every = base;
+  every.jac_eval_frequency = 1;
+  every.lsetup_frequency = 1;
+  EXPECT_GT(solve(every).jac_evals, 2 * defaults.jac_evals);
+  SolverOptions tuned = base;
+  tuned.stab_lim_det = true;
+  tuned.nonlin_conv_coef = 0.01;
+  tuned.max_nonlin_iters = 5;
+  tuned.max_order = 3;
+  EXPECT_GT(solve(tuned).nonlin_iters, defaults.nonlin_iters);
+}
+
 TEST(CvodeIntegratorTest, ReportsTheLibraryVersion) { EXPECT_EQ(CvodeIntegrator::SundialsVersion().substr(0, 2), "6."); }
 
 }  // namespace

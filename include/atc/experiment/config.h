@@ -61,6 +61,17 @@ struct SolverConfig {
   double det_threshold = 1e-3; ///< stop when |det J^| < det_threshold |det J(q(0))|
   double qdot_max = 1e3;       ///< rad/s: stop as diverged above this joint speed
   bool ad_jacobian = true;     ///< `jacobian = ad`: ∂f/∂z by automatic differentiation; false: `dq`
+  solver::LinearSolver linear_solver = solver::LinearSolver::kFixed;  ///< `fixed` | `dense`
+  // CVODE's tuning knobs (0 / false: CVODE's own default); see solver::SolverOptions. The
+  // defaults are the measured fastest at equal accuracy on the paper's runs (bench/atc_tune,
+  // README "Performance"): a tighter Newton test (0.01, CVODE's is 0.1) and a fresher Jacobian
+  // (every 10 steps, CVODE's is 51) halve the steps of the tracking run, because the looser
+  // Newton error spoiled CVODE's local error estimates (7x the error-test failures).
+  long jac_eval_frequency = 10;
+  long lsetup_frequency = 0;
+  double nonlin_conv_coef = 0.01;
+  int max_nonlin_iters = 0;
+  bool stab_lim_det = false;
   /// TESTING ONLY: makes the right-hand side fail from t >= fault_time on.
   enum class Fault { kNone, kRecoverableOnce, kRecoverableAlways, kNaN, kUnrecoverable };
   Fault fault = Fault::kNone;

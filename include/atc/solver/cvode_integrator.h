@@ -20,6 +20,12 @@ namespace atc::solver {
 
 enum class Method { kBdf, kAdams };
 
+/// The linear solver of CVODE's Newton iteration (the matrix is always SUNDIALS' dense one).
+enum class LinearSolver {
+  kFixed,  ///< LU with partial pivoting, sizes fixed at compile time (systems of 15 states)
+  kDense,  ///< SUNDIALS' own dense LU (SUNLinSol_Dense), any size
+};
+
 struct SolverOptions {
   Method method = Method::kBdf;
   double rtol = 1e-8;
@@ -32,6 +38,14 @@ struct SolverOptions {
   /// Use the system's own Jacobian (OdeSystem::CalcJacobian) if it has one; otherwise CVODE's
   /// difference quotients.
   bool analytic_jacobian = true;
+  /// kFixed is used only for systems of its fixed size (15); others get kDense.
+  LinearSolver linear_solver = LinearSolver::kFixed;
+  // CVODE's tuning knobs; 0 (false) keeps CVODE's own default, given in brackets.
+  long jac_eval_frequency = 0;   ///< steps between Jacobian evaluations, CVodeSetJacEvalFrequency [51]
+  long lsetup_frequency = 0;     ///< steps between linear-solver setups, CVodeSetLSetupFrequency [20]
+  double nonlin_conv_coef = 0.0; ///< Newton convergence test coefficient, CVodeSetNonlinConvCoef [0.1]
+  int max_nonlin_iters = 0;      ///< Newton iterations per attempt, CVodeSetMaxNonlinIters [3]
+  bool stab_lim_det = false;     ///< BDF stability limit detection, CVodeSetStabLimDet [off]
 };
 
 /// Counters of the last run (CVODE resets them at each Reset).
