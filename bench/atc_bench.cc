@@ -138,17 +138,18 @@ void BM_SimulateOutputRate(benchmark::State& st) {
 }
 BENCHMARK(BM_SimulateOutputRate)->Arg(1)->Arg(100)->Arg(1000)->ArgName("rate_hz")->Unit(benchmark::kMillisecond);
 
-// (b) `atc run` as shipped, minus process start: io::SimulateToFile, the function atc run calls
-// (the trajectory streamed to the HDF5 file from a second thread while the solver runs), into a
-// new file each time as a user would; with and without the Lyapunov verification atc run does
-// by default (output.verify).
+// (b) `atc run` as shipped, minus process start: io::SimulateToFile, the function atc run calls,
+// into a new file each time as a user would; with and without the Lyapunov verification atc run
+// does by default (output.verify); and with the trajectory streamed to the file from a second
+// thread while the solver runs (concurrent 1, not the default).
 void BM_AtcRun(benchmark::State& st) {
   const atc::experiment::Config cfg = RunConfig(std::pow(10.0, -st.range(0)), true);
   const bool verify = st.range(1) != 0;
   atc::experiment::Simulator sim;
   atc::experiment::RunResult r;
   const std::string path = "/tmp/atc_bench_" + std::to_string(getpid()) + ".h5";
-  const atc::io::WriteOptions wo;
+  atc::io::WriteOptions wo;
+  wo.concurrent = st.range(2) != 0;  // streamed from a second thread while the solver runs
   for (auto _ : st) {
     atc::io::SimulateToFile(sim, cfg, path, wo, &r, [&](atc::experiment::RunResult& res) {
       if (verify) atc::analysis::VerifyInto(cfg, &res);
@@ -158,7 +159,7 @@ void BM_AtcRun(benchmark::State& st) {
     st.ResumeTiming();
   }
 }
-BENCHMARK(BM_AtcRun)->ArgsProduct({{6, 8, 10}, {0, 1}})->ArgNames({"rtol_exp", "verify"})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_AtcRun)->ArgsProduct({{6, 8, 10}, {0, 1}, {0, 1}})->ArgNames({"rtol_exp", "verify", "concurrent"})->Unit(benchmark::kMillisecond);
 
 // The output grid alone, nothing recorded: CV_NORMAL to each of the 10,001 times of 1 kHz
 // output (one_step 0), or CV_ONE_STEP and an interpolation at each time a step covers (1, what

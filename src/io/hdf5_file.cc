@@ -92,13 +92,23 @@ void WriteIntAttribute(hid_t obj, const char* name, long value) {
   Check(H5Awrite(attr.get(), H5T_NATIVE_LONG, &value), std::string("writing attribute ") + name);
 }
 
+/// A transfer property list with a small type-conversion buffer, for writing variable-length
+/// strings: HDF5's default allocates and zeroes 1 MiB of conversion and background buffer for
+/// every such write (in perf, 0.4 ms of the 1.2 ms it took to create a run file).
+Handle SmallConversionBuffer() {
+  Handle dxpl(H5Pcreate(H5P_DATASET_XFER), H5Pclose, "H5Pcreate");
+  Check(H5Pset_buffer(dxpl.get(), 4096, nullptr, nullptr), "H5Pset_buffer");
+  return dxpl;
+}
+
 void WriteStringDataset(hid_t loc, const char* name, const std::string& value) {
   Handle type = StringType();
   Handle space(H5Screate(H5S_SCALAR), H5Sclose, "H5Screate");
   Handle ds(H5Dcreate2(loc, name, type.get(), space.get(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT),
             H5Dclose, std::string("creating ") + name);
   const char* p = value.c_str();
-  Check(H5Dwrite(ds.get(), type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, &p), std::string("writing ") + name);
+  Handle dxpl = SmallConversionBuffer();
+  Check(H5Dwrite(ds.get(), type.get(), H5S_ALL, H5S_ALL, dxpl.get(), &p), std::string("writing ") + name);
 }
 
 /// A float64 dataset of the given shape; chunked and compressed when chunk is given.
@@ -111,6 +121,9 @@ Handle CreateDoubleDataset(hid_t loc, const char* name, const std::vector<hsize_
     Check(H5Pset_chunk(dcpl.get(), static_cast<int>(chunk.size()), chunk.data()), "H5Pset_chunk");
     Check(H5Pset_shuffle(dcpl.get()), "H5Pset_shuffle");
     Check(H5Pset_deflate(dcpl.get(), 4), "H5Pset_deflate");
+  } else {
+    // Written whole right after creation: HDF5 would otherwise write the fill value first.
+    Check(H5Pset_fill_time(dcpl.get(), H5D_FILL_TIME_NEVER), "H5Pset_fill_time");
   }
   return Handle(H5Dcreate2(loc, name, H5T_NATIVE_DOUBLE, space.get(), H5P_DEFAULT, dcpl.get(), H5P_DEFAULT),
                 H5Dclose, std::string("creating ") + name);
@@ -444,7 +457,8 @@ RunFileWriter::RunFileWriter(const std::string& path, const FileMeta& meta, cons
                  H5Dclose, "creating /sweep/draw_names");
     std::vector<const char*> p;
     for (const std::string& n : meta.draw_names) p.push_back(n.c_str());
-    Check(H5Dwrite(names.get(), type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, p.data()), "writing /sweep/draw_names");
+    Handle dxpl = SmallConversionBuffer();
+    Check(H5Dwrite(names.get(), type.get(), H5S_ALL, H5S_ALL, dxpl.get(), p.data()), "writing /sweep/draw_names");
     d.draws = d.Create(sweep.get(), "draws", H5T_NATIVE_DOUBLE, {d.D}, compress);
   }
 }
@@ -592,11 +606,16 @@ void SimulateToFile(experiment::Simulator& sim, const experiment::Config& cfg, c
     const std::vector<double> time = experiment::SampleTimes(cfg);
     const size_t N = time.size();
     RunFileWriter w(tmp, MakeMeta(cfg, "run", opt.command_line), cfg, time, 1, cfg.output.compress);
-    experiment::RecordOptions ro;
-    ro.concurrent = std::thread::hardware_concurrency() > 1;
-    ro.block = [&](int k0, int k1) { w.WriteSamples(r.traj, k0, k1); };
-    sim.Run(cfg, r, ro);
-    w.WriteSamples(r.traj, static_cast<size_t>(r.samples_reached), N);  // the NaN padding of a run that stopped
+    if (opt.concurrent && std::thread::hardware_concurrency() > 1) {
+      experiment::RecordOptions ro;
+      ro.concurrent = true;
+      ro.block = [&](int k0, int k1) { w.WriteSamples(r.traj, k0, k1); };
+      sim.Run(cfg, r, ro);
+      w.WriteSamples(r.traj, static_cast<size_t>(r.samples_reached), N);  // the NaN padding of a run that stopped
+    } else {
+      sim.Run(cfg, r);
+      w.WriteSamples(r.traj, 0, N);  // one write per dataset
+    }
     if (before_row) before_row(r);
     w.AppendRow(MakeRunRow(0, 0, cfg, r.summary), {});
     w.Close();

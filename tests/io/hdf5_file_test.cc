@@ -74,24 +74,28 @@ TEST_F(Hdf5FileTest, WriteThenReadBack) {
   EXPECT_TRUE(SameValues(again.traj.theta_k_hat, r.traj.theta_k_hat));
 }
 
-/// `atc run`'s streamed file (blocks written from a second thread while the solver runs) holds
-/// the same values as a file written from the finished result, for a complete run and for one
-/// that stopped early (its NaN padding included), and the row carries what before_row set.
-TEST_F(Hdf5FileTest, StreamedFileEqualsTheFinishedResult) {
+/// `atc run`'s file (SimulateToFile; written after the run, or streamed block by block from a
+/// second thread while the solver runs) holds the same values as a file written from the
+/// finished result, for a complete run and for one that stopped early (its NaN padding
+/// included), and the row carries what before_row set.
+TEST_F(Hdf5FileTest, SimulatedFileEqualsTheFinishedResult) {
   experiment::Config done;
   done.solver.t_final = 1.0;
   experiment::Config stopped = done;
-  stopped.solver.max_steps = 300;
+  stopped.solver.max_steps = 150;
+  for (bool concurrent : {false, true})
   for (const experiment::Config& c : {done, stopped}) {
     const experiment::RunResult whole = Simulate(c);
+    EXPECT_EQ(whole.summary.ok(), c.solver.max_steps == done.solver.max_steps) << "the stopped case must stop";
     WriteOptions o;
     WriteRunFile(Path("whole.h5"), c, {&whole}, o);
     experiment::Simulator sim;
     experiment::RunResult streamed;
+    o.concurrent = concurrent;
     SimulateToFile(sim, c, Path("streamed.h5"), o, &streamed,
                    [](experiment::RunResult& r) { r.summary.identity_residual = 42.0; });
     const RunFile a = ReadRunFile(Path("whole.h5")), b = ReadRunFile(Path("streamed.h5"));
-    SCOPED_TRACE(whole.summary.status);
+    SCOPED_TRACE(whole.summary.status + (concurrent ? " concurrent" : " after the run"));
     for (const auto& [name, ds] : a.trajectories) {
       EXPECT_EQ(ds.shape, b.trajectories.at(name).shape) << name;
       EXPECT_TRUE(SameValues(ds.data, b.trajectories.at(name).data)) << name;
@@ -106,8 +110,8 @@ TEST_F(Hdf5FileTest, StreamedFileEqualsTheFinishedResult) {
   }
 }
 
-/// A failed write inside the stream (here: before_row throws) leaves nothing behind.
-TEST_F(Hdf5FileTest, StreamedFileLeavesNothingOnError) {
+/// An error while the file is written (here: before_row throws) leaves nothing behind.
+TEST_F(Hdf5FileTest, SimulatedFileLeavesNothingOnError) {
   experiment::Config c;
   c.solver.t_final = 0.5;
   experiment::Simulator sim;

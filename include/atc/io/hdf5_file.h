@@ -126,13 +126,17 @@ class RunFileWriter {
 struct WriteOptions {
   std::string command_line;
   bool force = false;
+  /// SimulateToFile: record the trajectory and write it block by block from a second thread
+  /// while the solver runs (on machines with more than one core), instead of writing it whole
+  /// after the run. Off by default: on the 2-vCPU machine this was measured on, the second
+  /// thread slowed the solver's, and the run took 8.4 ms against 7.6 ms (bench BM_AtcRun, README).
+  bool concurrent = false;
 };
 void WriteRunFile(const std::string& path, const experiment::Config& cfg,
                   const std::vector<const experiment::RunResult*>& runs, const WriteOptions& opt);
 
 /// `atc run`: simulates cfg (validated) with sim and writes the run file at path atomically
-/// (a temporary name, published when complete). The trajectory is written block by block from
-/// a second thread while the solver runs, so that the file costs little more than the solve.
+/// (a temporary name, published when complete; the file is created before the run starts).
 /// `before_row`, if given, is applied to the finished result before its row is written (the
 /// Lyapunov verification). Throws FileError if the file cannot be written; nothing is left
 /// under path or the temporary name then.
