@@ -195,7 +195,7 @@ void Simulator::Record(const Config& /*cfg*/, RunResult& out, int k0, int k1) co
     Put(tr.x, k, c.x);
     Put(tr.x_hat, k, z.segment<2>(StateLayout::kXHat));
     Put(tr.x_d, k, c.desired.x);
-    Put(tr.xdot, k, camera::ImageJacobian(q, cam.theta_k()) * qd);
+    Put(tr.xdot, k, camera::ImageJacobian(c.trig, cam.theta_k()) * qd);
     Put(tr.x_hat_dot, k, c.x_hat_dot);
     Put(tr.x_d_dot, k, c.desired.xdot);
     Put(tr.tau, k, c.tau);

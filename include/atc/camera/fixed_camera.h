@@ -36,60 +36,65 @@ inline Vec4<double> KinematicParameters(const CameraParameters& c, double l1, do
 /// Image Jacobian, 2x2, linear in theta_k:
 ///   J(q, k) = [[-k1 s1 - k2 s12, -k2 s12], [k3 c1 + k4 c12, k4 c12]]
 template <typename T, typename P>
-Mat2<T> ImageJacobian(const Vec2<T>& q, const Eigen::MatrixBase<P>& k) {
-  using std::cos;
-  using std::sin;
-  const T s1 = sin(q(0)), c1 = cos(q(0));
-  const T s12 = sin(q(0) + q(1)), c12 = cos(q(0) + q(1));
+Mat2<T> ImageJacobian(const model::JointTrig<T>& tr, const Eigen::MatrixBase<P>& k) {
   Mat2<T> J;
-  J(0, 0) = -k(0) * s1 - k(1) * s12;
-  J(0, 1) = -k(1) * s12;
-  J(1, 0) = k(2) * c1 + k(3) * c12;
-  J(1, 1) = k(3) * c12;
+  J(0, 0) = -k(0) * tr.s1 - k(1) * tr.s12;
+  J(0, 1) = -k(1) * tr.s12;
+  J(1, 0) = k(2) * tr.c1 + k(3) * tr.c12;
+  J(1, 1) = k(3) * tr.c12;
   return J;
+}
+template <typename T, typename P>
+Mat2<T> ImageJacobian(const Vec2<T>& q, const Eigen::MatrixBase<P>& k) {
+  return ImageJacobian(model::JointTrig<T>::From(q), k);
 }
 
 /// det J(q, k) = k2 k3 s12 c1 - k1 k4 s1 c12. Equals v1 v2 l1 l2 sin q2 only when k2 k3 = k1 k4,
 /// so an adapting estimate can make J^ singular away from the true arm's singularities.
 template <typename T, typename P>
+T JacobianDeterminant(const model::JointTrig<T>& tr, const Eigen::MatrixBase<P>& k) {
+  return k(1) * k(2) * tr.s12 * tr.c1 - k(0) * k(3) * tr.s1 * tr.c12;
+}
+template <typename T, typename P>
 T JacobianDeterminant(const Vec2<T>& q, const Eigen::MatrixBase<P>& k) {
-  using std::cos;
-  using std::sin;
-  return k(1) * k(2) * sin(q(0) + q(1)) * cos(q(0)) - k(0) * k(3) * sin(q(0)) * cos(q(0) + q(1));
+  return JacobianDeterminant(model::JointTrig<T>::From(q), k);
 }
 
 /// Time derivative of J(q(t), k(t)) along (q', k'); J is linear in k, so
 ///   J' = sum_i dJ/dq_i(q, k) q_i' + J(q, k')
 /// which needs no joint acceleration.
 template <typename T, typename P, typename PD>
-Mat2<T> ImageJacobianRate(const Vec2<T>& q, const Vec2<T>& qd, const Eigen::MatrixBase<P>& k,
+Mat2<T> ImageJacobianRate(const model::JointTrig<T>& tr, const Vec2<T>& qd, const Eigen::MatrixBase<P>& k,
                           const Eigen::MatrixBase<PD>& kd) {
-  using std::cos;
-  using std::sin;
-  const T s1 = sin(q(0)), c1 = cos(q(0));
-  const T s12 = sin(q(0) + q(1)), c12 = cos(q(0) + q(1));
   const T w = qd(0) + qd(1);
   Mat2<T> Jd;
-  Jd(0, 0) = -k(0) * c1 * qd(0) - k(1) * c12 * w;
-  Jd(0, 1) = -k(1) * c12 * w;
-  Jd(1, 0) = -k(2) * s1 * qd(0) - k(3) * s12 * w;
-  Jd(1, 1) = -k(3) * s12 * w;
-  return Jd + ImageJacobian(q, kd);
+  Jd(0, 0) = -k(0) * tr.c1 * qd(0) - k(1) * tr.c12 * w;
+  Jd(0, 1) = -k(1) * tr.c12 * w;
+  Jd(1, 0) = -k(2) * tr.s1 * qd(0) - k(3) * tr.s12 * w;
+  Jd(1, 1) = -k(3) * tr.s12 * w;
+  return Jd + ImageJacobian(tr, kd);
+}
+template <typename T, typename P, typename PD>
+Mat2<T> ImageJacobianRate(const Vec2<T>& q, const Vec2<T>& qd, const Eigen::MatrixBase<P>& k,
+                          const Eigen::MatrixBase<PD>& kd) {
+  return ImageJacobianRate(model::JointTrig<T>::From(q), qd, k, kd);
 }
 
 /// Kinematic regressor, 2x4: Y_k(q, q') theta_k = J(q, theta_k) q'.
 ///   Y_k = [[-s1 q1', -s12 (q1' + q2'), 0, 0], [0, 0, c1 q1', c12 (q1' + q2')]]
 template <typename T>
-KinematicRegressor<T> KinematicRegressorMatrix(const Vec2<T>& q, const Vec2<T>& qd) {
-  using std::cos;
-  using std::sin;
+KinematicRegressor<T> KinematicRegressorMatrix(const model::JointTrig<T>& tr, const Vec2<T>& qd) {
   const T w = qd(0) + qd(1);
   KinematicRegressor<T> Y = KinematicRegressor<T>::Zero();
-  Y(0, 0) = -sin(q(0)) * qd(0);
-  Y(0, 1) = -sin(q(0) + q(1)) * w;
-  Y(1, 2) = cos(q(0)) * qd(0);
-  Y(1, 3) = cos(q(0) + q(1)) * w;
+  Y(0, 0) = -tr.s1 * qd(0);
+  Y(0, 1) = -tr.s12 * w;
+  Y(1, 2) = tr.c1 * qd(0);
+  Y(1, 3) = tr.c12 * w;
   return Y;
+}
+template <typename T>
+KinematicRegressor<T> KinematicRegressorMatrix(const Vec2<T>& q, const Vec2<T>& qd) {
+  return KinematicRegressorMatrix(model::JointTrig<T>::From(q), qd);
 }
 
 /// The camera as a model object: its constants, the arm's link lengths, and the true theta_k.
@@ -104,14 +109,13 @@ class FixedCamera {
   const Vec4<double>& theta_k() const { return theta_k_; }
 
   /// Image position of the end effector, x = diag(v1, v2) p(q) + x0 (px).
-  template <typename T> Vec2<T> Position(const Vec2<T>& q) const {
-    using std::cos;
-    using std::sin;
+  template <typename T> Vec2<T> Position(const model::JointTrig<T>& tr) const {
     Vec2<T> x;
-    x(0) = params_.v1 * (l1_ * cos(q(0)) + l2_ * cos(q(0) + q(1))) + params_.x0(0);
-    x(1) = params_.v2 * (l1_ * sin(q(0)) + l2_ * sin(q(0) + q(1))) + params_.x0(1);
+    x(0) = params_.v1 * (l1_ * tr.c1 + l2_ * tr.c12) + params_.x0(0);
+    x(1) = params_.v2 * (l1_ * tr.s1 + l2_ * tr.s12) + params_.x0(1);
     return x;
   }
+  template <typename T> Vec2<T> Position(const Vec2<T>& q) const { return Position(model::JointTrig<T>::From(q)); }
 
  private:
   CameraParameters params_;

@@ -71,8 +71,8 @@ class ClosedLoop {
   template <typename T, typename Derived>
   control::ControlTerms<T> CalcControl(const T& t, const Eigen::MatrixBase<Derived>& z) const {
     const StateParts<T> p = StateParts<T>::From(z);
-    const Vec2<T> x = camera_.Position(p.q);
-    return controller_.Calc(p.q, p.qd, x, p.x_hat, p.theta_d_hat, p.theta_k_hat,
+    const model::JointTrig<T> tr = model::JointTrig<T>::From(p.q);  // once for everything below
+    return controller_.Calc(tr, p.qd, camera_.Position(tr), p.x_hat, p.theta_d_hat, p.theta_k_hat,
                             trajectory_.template Evaluate<T>(t));
   }
 
@@ -81,10 +81,9 @@ class ClosedLoop {
   control::ControlTerms<T> CalcDerivatives(const T& t, const Eigen::MatrixBase<Derived>& z,
                                            Eigen::MatrixBase<DerivedOut>& zdot) const {
     const control::ControlTerms<T> c = CalcControl(t, z);
-    const Vec2<T> q = z.template segment<2>(StateLayout::kQ);
     const Vec2<T> qd = z.template segment<2>(StateLayout::kQdot);
     zdot.template segment<2>(StateLayout::kQ) = qd;
-    zdot.template segment<2>(StateLayout::kQdot) = arm_.Acceleration(q, qd, c.tau);  // (1)
+    zdot.template segment<2>(StateLayout::kQdot) = arm_.Acceleration(c.trig, qd, c.tau);  // (1)
     zdot.template segment<2>(StateLayout::kXHat) = c.x_hat_dot;                      // (14)
     zdot.template segment<5>(StateLayout::kThetaDHat) = c.theta_d_hat_dot;           // (12)
     zdot.template segment<4>(StateLayout::kThetaKHat) = c.theta_k_hat_dot;           // (13)

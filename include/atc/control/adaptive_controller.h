@@ -54,6 +54,7 @@ struct Gains {
 /// Everything the control law computes at one instant; the closed loop, the Lyapunov layer and
 /// the logger all read from here so that no quantity is computed in two places.
 template <typename T> struct ControlTerms {
+  model::JointTrig<T> trig;  ///< sin/cos of the joint angles, shared with the plant and V
   Vec2<T> x;             ///< measured image position (px)
   Vec2<T> x_tilde;       ///< (4) observer error x - x^
   DesiredSample<T> desired;
@@ -92,30 +93,38 @@ class AdaptiveController {
   ControlTerms<T> Calc(const Vec2<T>& q, const Vec2<T>& qd, const Vec2<T>& x, const Vec2<T>& x_hat,
                        const Vec5<T>& theta_d_hat, const Vec4<T>& theta_k_hat,
                        const DesiredSample<T>& desired) const {
+    return Calc(model::JointTrig<T>::From(q), qd, x, x_hat, theta_d_hat, theta_k_hat, desired);
+  }
+  /// The same from the joint angles' sines and cosines (tr = JointTrig::From(q)).
+  template <typename T>
+  ControlTerms<T> Calc(const model::JointTrig<T>& tr, const Vec2<T>& qd, const Vec2<T>& x, const Vec2<T>& x_hat,
+                       const Vec5<T>& theta_d_hat, const Vec4<T>& theta_k_hat,
+                       const DesiredSample<T>& desired) const {
     const Gains& k = gains_;
     ControlTerms<T> c;
+    c.trig = tr;
     c.x = x;
     c.desired = desired;
     c.x_tilde = x - x_hat;                                                   // (4)
     c.e_x = x_hat - desired.x;                                               // (5)
-    c.J_hat = camera::ImageJacobian(q, theta_k_hat);
+    c.J_hat = camera::ImageJacobian(tr, theta_k_hat);
     c.det_J_hat = c.J_hat(0, 0) * c.J_hat(1, 1) - c.J_hat(0, 1) * c.J_hat(1, 0);
     const double obs = k.mutation == Mutation::kObserverSign ? -1.0 : 1.0;
     c.x_hat_dot = c.J_hat * qd + obs * k.lambda * c.x_tilde;                 // (14)
     c.e_v = c.x_hat_dot - desired.xdot;                                      // (6)
 
     const double kin = k.mutation == Mutation::kKinematicUpdateSign ? -1.0 : 1.0;
-    const camera::KinematicRegressor<T> Y_k = camera::KinematicRegressorMatrix(q, qd);
+    const camera::KinematicRegressor<T> Y_k = camera::KinematicRegressorMatrix(tr, qd);
     c.theta_k_hat_dot = kin * (k.gamma_k.template cast<T>().asDiagonal() *
                                (Y_k.transpose() * c.x_tilde));               // (13)
 
     const Mat2<T> J_inv = Inverse2(c.J_hat, c.det_J_hat);
     c.qr_dot = J_inv * (desired.xdot - k.alpha * c.e_x);                     // (7)
-    const Mat2<T> J_hat_dot = camera::ImageJacobianRate(q, qd, theta_k_hat, c.theta_k_hat_dot);
+    const Mat2<T> J_hat_dot = camera::ImageJacobianRate(tr, qd, theta_k_hat, c.theta_k_hat_dot);
     c.qr_ddot = J_inv * (desired.xddot - k.alpha * c.e_v - J_hat_dot * c.qr_dot);  // (8)
     c.s = qd - c.qr_dot;                                                     // (9)
 
-    c.Y_r = model::DynamicRegressor(q, qd, c.qr_dot, c.qr_ddot, g_);
+    c.Y_r = model::DynamicRegressor(tr, qd, c.qr_dot, c.qr_ddot, g_);
     const double fb = k.mutation == Mutation::kFeedbackSign ? 1.0 : -1.0;
     c.tau = fb * (c.J_hat.transpose() * (k.kv * c.e_v + k.kp * c.e_x)) +
             c.Y_r * theta_d_hat;                                             // (11)

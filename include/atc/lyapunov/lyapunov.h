@@ -30,12 +30,11 @@ template <typename T, typename Derived>
 T LyapunovValueFromTerms(const ClosedLoop& loop, const control::ControlTerms<T>& c,
                          const Eigen::MatrixBase<Derived>& z) {
   const control::Gains& k = loop.controller().gains();
-  const model::Vec2<T> q = z.template segment<2>(StateLayout::kQ);
   const model::Vec5<T> td = z.template segment<5>(StateLayout::kThetaDHat) -
                             loop.arm().theta_d().template cast<T>();
   const camera::Vec4<T> tk = z.template segment<4>(StateLayout::kThetaKHat) -
                              loop.camera().theta_k().template cast<T>();
-  const model::Mat2<T> M = model::InertiaMatrix(q, loop.arm().theta_d());
+  const model::Mat2<T> M = model::InertiaMatrix(c.trig, loop.arm().theta_d());
   T V = 0.5 * c.s.dot(M * c.s) + 0.5 * (k.kp + k.alpha * k.kv) * c.e_x.squaredNorm() +
         0.5 * c.x_tilde.squaredNorm();
   for (int i = 0; i < 5; ++i) V += 0.5 * td(i) * td(i) / k.gamma_d(i);

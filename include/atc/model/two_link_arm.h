@@ -43,26 +43,47 @@ inline Vec5<double> DynamicParameters(const ArmParameters& a) {
   return t;
 }
 
+/// The sines and cosines of the joint angles that the model, the camera and the controller all
+/// need: computed once per evaluation of the closed loop (3 sincos instead of 11 trig calls).
+template <typename T> struct JointTrig {
+  T s1, c1, s2, c2, s12, c12;  ///< sin/cos of q1, q2 and q1 + q2
+
+  static JointTrig From(const Vec2<T>& q) {
+    using std::cos;
+    using std::sin;
+    JointTrig t;
+    t.s1 = sin(q(0));
+    t.c1 = cos(q(0));
+    t.s2 = sin(q(1));
+    t.c2 = cos(q(1));
+    const T q12 = q(0) + q(1);
+    t.s12 = sin(q12);
+    t.c12 = cos(q12);
+    return t;
+  }
+};
+
 /// Inertia matrix, 2x2, symmetric positive definite:
 ///   M = [[t1 + 2 t3 c2, t2 + t3 c2], [t2 + t3 c2, t2]]
 template <typename T, typename P>
-Mat2<T> InertiaMatrix(const Vec2<T>& q, const Eigen::MatrixBase<P>& theta) {
-  using std::cos;
-  const T c2 = cos(q(1));
+Mat2<T> InertiaMatrix(const JointTrig<T>& tr, const Eigen::MatrixBase<P>& theta) {
   Mat2<T> M;
-  M(0, 0) = theta(0) + 2.0 * theta(2) * c2;
-  M(0, 1) = theta(1) + theta(2) * c2;
+  M(0, 0) = theta(0) + 2.0 * theta(2) * tr.c2;
+  M(0, 1) = theta(1) + theta(2) * tr.c2;
   M(1, 0) = M(0, 1);
   M(1, 1) = T(theta(1));
   return M;
+}
+template <typename T, typename P>
+Mat2<T> InertiaMatrix(const Vec2<T>& q, const Eigen::MatrixBase<P>& theta) {
+  return InertiaMatrix(JointTrig<T>::From(q), theta);
 }
 
 /// Coriolis and centrifugal matrix in Christoffel form, so that M' - 2C is skew-symmetric:
 ///   C = [[-t3 s2 q2', -t3 s2 (q1' + q2')], [t3 s2 q1', 0]]
 template <typename T, typename P>
-Mat2<T> CoriolisMatrix(const Vec2<T>& q, const Vec2<T>& qd, const Eigen::MatrixBase<P>& theta) {
-  using std::sin;
-  const T h = theta(2) * sin(q(1));
+Mat2<T> CoriolisMatrix(const JointTrig<T>& tr, const Vec2<T>& qd, const Eigen::MatrixBase<P>& theta) {
+  const T h = theta(2) * tr.s2;
   Mat2<T> C;
   C(0, 0) = -h * qd(1);
   C(0, 1) = -h * (qd(0) + qd(1));
@@ -70,17 +91,22 @@ Mat2<T> CoriolisMatrix(const Vec2<T>& q, const Vec2<T>& qd, const Eigen::MatrixB
   C(1, 1) = T(0.0);
   return C;
 }
+template <typename T, typename P>
+Mat2<T> CoriolisMatrix(const Vec2<T>& q, const Vec2<T>& qd, const Eigen::MatrixBase<P>& theta) {
+  return CoriolisMatrix(JointTrig<T>::From(q), qd, theta);
+}
 
 /// Gravity torque: G = [t4 g c1 + t5 g c12, t5 g c12].
 template <typename T, typename P>
-Vec2<T> GravityVector(const Vec2<T>& q, const Eigen::MatrixBase<P>& theta, double g) {
-  using std::cos;
-  const T c1 = cos(q(0));
-  const T c12 = cos(q(0) + q(1));
+Vec2<T> GravityVector(const JointTrig<T>& tr, const Eigen::MatrixBase<P>& theta, double g) {
   Vec2<T> G;
-  G(0) = theta(3) * g * c1 + theta(4) * g * c12;
-  G(1) = theta(4) * g * c12;
+  G(0) = theta(3) * g * tr.c1 + theta(4) * g * tr.c12;
+  G(1) = theta(4) * g * tr.c12;
   return G;
+}
+template <typename T, typename P>
+Vec2<T> GravityVector(const Vec2<T>& q, const Eigen::MatrixBase<P>& theta, double g) {
+  return GravityVector(JointTrig<T>::From(q), theta, g);
 }
 
 /// Dynamic regressor (Property 3), 2x5, linear in theta_d:
@@ -89,26 +115,25 @@ Vec2<T> GravityVector(const Vec2<T>& q, const Eigen::MatrixBase<P>& theta, doubl
 ///   row 2 = [0, a1 + a2, s2 q1' v1 + c2 a1, 0, g c12]
 /// with v = q_r', a = q_r''.
 template <typename T>
-Regressor<T> DynamicRegressor(const Vec2<T>& q, const Vec2<T>& qd, const Vec2<T>& v,
-                              const Vec2<T>& a, double g) {
-  using std::cos;
-  using std::sin;
-  const T c1 = cos(q(0));
-  const T c2 = cos(q(1));
-  const T s2 = sin(q(1));
-  const T c12 = cos(q(0) + q(1));
+Regressor<T> DynamicRegressor(const JointTrig<T>& tr, const Vec2<T>& qd, const Vec2<T>& v, const Vec2<T>& a,
+                              double g) {
   Regressor<T> Y;
   Y(0, 0) = a(0);
   Y(0, 1) = a(1);
-  Y(0, 2) = (2.0 * a(0) + a(1)) * c2 - (qd(1) * v(0) + (qd(0) + qd(1)) * v(1)) * s2;
-  Y(0, 3) = g * c1;
-  Y(0, 4) = g * c12;
+  Y(0, 2) = (2.0 * a(0) + a(1)) * tr.c2 - (qd(1) * v(0) + (qd(0) + qd(1)) * v(1)) * tr.s2;
+  Y(0, 3) = g * tr.c1;
+  Y(0, 4) = g * tr.c12;
   Y(1, 0) = T(0.0);
   Y(1, 1) = a(0) + a(1);
-  Y(1, 2) = s2 * qd(0) * v(0) + c2 * a(0);
+  Y(1, 2) = tr.s2 * qd(0) * v(0) + tr.c2 * a(0);
   Y(1, 3) = T(0.0);
-  Y(1, 4) = g * c12;
+  Y(1, 4) = g * tr.c12;
   return Y;
+}
+template <typename T>
+Regressor<T> DynamicRegressor(const Vec2<T>& q, const Vec2<T>& qd, const Vec2<T>& v, const Vec2<T>& a,
+                              double g) {
+  return DynamicRegressor(JointTrig<T>::From(q), qd, v, a, g);
 }
 
 /// The arm as a model object: its constants and the true theta_d derived from them.
@@ -125,16 +150,20 @@ class TwoLinkArm {
 
   /// Forward dynamics with the true parameters: q'' = M^-1 (tau - C q' - G).
   template <typename T>
-  Vec2<T> Acceleration(const Vec2<T>& q, const Vec2<T>& qd, const Vec2<T>& tau) const {
+  Vec2<T> Acceleration(const JointTrig<T>& tr, const Vec2<T>& qd, const Vec2<T>& tau) const {
     const Vec5<T> th = theta_d_.template cast<T>();
-    const Mat2<T> M = InertiaMatrix(q, th);
-    const Vec2<T> rhs = tau - CoriolisMatrix(q, qd, th) * qd - GravityVector(q, th, params_.g);
+    const Mat2<T> M = InertiaMatrix(tr, th);
+    const Vec2<T> rhs = tau - CoriolisMatrix(tr, qd, th) * qd - GravityVector(tr, th, params_.g);
     // Closed-form 2x2 solve: cheaper than a factorization and AutoDiff friendly.
     const T det = M(0, 0) * M(1, 1) - M(0, 1) * M(1, 0);
     Vec2<T> out;
     out(0) = (M(1, 1) * rhs(0) - M(0, 1) * rhs(1)) / det;
     out(1) = (M(0, 0) * rhs(1) - M(1, 0) * rhs(0)) / det;
     return out;
+  }
+  template <typename T>
+  Vec2<T> Acceleration(const Vec2<T>& q, const Vec2<T>& qd, const Vec2<T>& tau) const {
+    return Acceleration(JointTrig<T>::From(q), qd, tau);
   }
 
  private:
