@@ -214,6 +214,23 @@ Handle NoChunkCache() {
   return dapl;
 }
 
+/// File access with a small, bounded metadata cache. HDF5's default lets each open file's cache
+/// grow to 32 MiB as chunk-index nodes are visited: a merge reading every run of 15 batch files
+/// grew by 10 KB per run merged (31 -> 74 MB resident from 600 to 4800 runs). Every object here
+/// is visited once, in order, so a small cache loses nothing.
+Handle SmallMetadataCache() {
+  Handle fapl(H5Pcreate(H5P_FILE_ACCESS), H5Pclose, "H5Pcreate");
+  H5AC_cache_config_t c;
+  c.version = H5AC__CURR_CACHE_CONFIG_VERSION;
+  Check(H5Pget_mdc_config(fapl.get(), &c), "H5Pget_mdc_config");
+  c.set_initial_size = true;
+  c.initial_size = 256 * 1024;
+  c.min_size = 128 * 1024;
+  c.max_size = 1024 * 1024;
+  Check(H5Pset_mdc_config(fapl.get(), &c), "H5Pset_mdc_config");
+  return fapl;
+}
+
 std::string ReadStringValue(hid_t obj, bool attribute) {
   Handle type(attribute ? H5Aget_type(obj) : H5Dget_type(obj), H5Tclose, "reading a type");
   if (H5Tget_class(type.get()) != H5T_STRING) throw FileError("expected a string");
@@ -404,7 +421,7 @@ RunFileWriter::RunFileWriter(const std::string& path, const FileMeta& meta, cons
   d.capacity = expected_runs;
   d.extendible = expected_runs == 0;
   d.trajectories = meta.save_trajectories;
-  d.file = Handle(H5Fcreate(path.c_str(), H5F_ACC_EXCL, H5P_DEFAULT, H5P_DEFAULT), H5Fclose,
+  d.file = Handle(H5Fcreate(path.c_str(), H5F_ACC_EXCL, H5P_DEFAULT, SmallMetadataCache().get()), H5Fclose,
                   "creating '" + path + "'");
   const hid_t f = d.file.get();
   WriteStringAttribute(f, "schema", kSchema);
@@ -648,7 +665,7 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
   if (access(path.c_str(), R_OK) != 0) throw FileError("'" + path + "': cannot read it");
   if (H5Fis_hdf5(path.c_str()) <= 0) throw FileError("'" + path + "' is not an HDF5 file (or is truncated)");
   try {
-    d.file = Handle(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose, "opening the file");
+    d.file = Handle(H5Fopen(path.c_str(), H5F_ACC_RDONLY, SmallMetadataCache().get()), H5Fclose, "opening the file");
     const hid_t f = d.file.get();
     const std::string schema = ReadStringAttribute(f, "schema", "");
     if (schema.empty()) throw FileError("not an atc file (no 'schema' attribute)");
@@ -766,7 +783,7 @@ size_t RunFileReader::run_count() const { return impl_->run_count; }
 
 void ScanRuns(const std::string& path, const std::function<void(const RunRow&)>& fn) {
   const RunFileReader r(path, false);  // checks the file
-  Handle file(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose, "opening '" + path + "'");
+  Handle file(H5Fopen(path.c_str(), H5F_ACC_RDONLY, SmallMetadataCache().get()), H5Fclose, "opening '" + path + "'");
   Handle ds(H5Dopen2(file.get(), "runs", H5P_DEFAULT), H5Dclose, "opening runs");
   Handle type = RunRowType();
   const hsize_t R = r.run_count(), block = 4096;
