@@ -93,60 +93,37 @@ int main(int argc, char** argv) {
     return 2;
   }
   using atc::solver::LinearSolver;
+  // The default is the configuration's (fixed-size LU, AD Jacobian, nonlin_conv_coef 0.01,
+  // a Jacobian every 10 steps); each variant changes one thing, or restores what preceded it.
   const std::vector<Variant> variants = {
       {"default", [](Config&, double) {}},
+      {"CVODE's defaults (nonlin_conv_coef 0.1, jac_eval_frequency 51)", [](Config& c, double) {
+         c.solver.nonlin_conv_coef = 0.0;
+         c.solver.jac_eval_frequency = 0;
+       }},
+      {"before tuning (CVODE's defaults, dense LU)", [](Config& c, double) {
+         c.solver.nonlin_conv_coef = 0.0;
+         c.solver.jac_eval_frequency = 0;
+         c.solver.linear_solver = LinearSolver::kDense;
+       }},
       {"linear_solver=dense", [](Config& c, double) { c.solver.linear_solver = LinearSolver::kDense; }},
       {"jacobian=dq", [](Config& c, double) { c.solver.ad_jacobian = false; }},
       {"atol=rtol (scalar)", [](Config& c, double r) { c.solver.atol = {r}; }},
       {"atol=1e-2 rtol (scalar)", [](Config& c, double r) { c.solver.atol = {1e-2 * r}; }},
       {"max_order=3", [](Config& c, double) { c.solver.max_order = 3; }},
       {"max_order=4", [](Config& c, double) { c.solver.max_order = 4; }},
-      {"jac_eval_frequency=10", [](Config& c, double) { c.solver.jac_eval_frequency = 10; }},
+      {"jac_eval_frequency=5", [](Config& c, double) { c.solver.jac_eval_frequency = 5; }},
+      {"jac_eval_frequency=20", [](Config& c, double) { c.solver.jac_eval_frequency = 20; }},
+      {"jac_eval_frequency=51", [](Config& c, double) { c.solver.jac_eval_frequency = 51; }},
       {"jac_eval_frequency=200", [](Config& c, double) { c.solver.jac_eval_frequency = 200; }},
       {"lsetup_frequency=5", [](Config& c, double) { c.solver.lsetup_frequency = 5; }},
       {"lsetup_frequency=50", [](Config& c, double) { c.solver.lsetup_frequency = 50; }},
-      {"nonlin_conv_coef=0.01", [](Config& c, double) { c.solver.nonlin_conv_coef = 0.01; }},
-      {"nonlin_conv_coef=0.3", [](Config& c, double) { c.solver.nonlin_conv_coef = 0.3; }},
+      {"nonlin_conv_coef=0.003", [](Config& c, double) { c.solver.nonlin_conv_coef = 0.003; }},
+      {"nonlin_conv_coef=0.03", [](Config& c, double) { c.solver.nonlin_conv_coef = 0.03; }},
+      {"nonlin_conv_coef=0.1", [](Config& c, double) { c.solver.nonlin_conv_coef = 0.1; }},
       {"max_nonlin_iters=2", [](Config& c, double) { c.solver.max_nonlin_iters = 2; }},
       {"max_nonlin_iters=5", [](Config& c, double) { c.solver.max_nonlin_iters = 5; }},
       {"stab_lim_det=true", [](Config& c, double) { c.solver.stab_lim_det = true; }},
-      {"nonlin_conv_coef=0.003", [](Config& c, double) { c.solver.nonlin_conv_coef = 0.003; }},
-      {"nonlin_conv_coef=0.03", [](Config& c, double) { c.solver.nonlin_conv_coef = 0.03; }},
-      {"jac_eval_frequency=5", [](Config& c, double) { c.solver.jac_eval_frequency = 5; }},
-      {"jac_eval_frequency=20", [](Config& c, double) { c.solver.jac_eval_frequency = 20; }},
-      {"coef=0.01, jac_freq=10", [](Config& c, double) {
-         c.solver.nonlin_conv_coef = 0.01;
-         c.solver.jac_eval_frequency = 10;
-       }},
-      {"coef=0.01, jac_freq=20", [](Config& c, double) {
-         c.solver.nonlin_conv_coef = 0.01;
-         c.solver.jac_eval_frequency = 20;
-       }},
-      {"coef=0.01, jac_freq=10, lsetup=5", [](Config& c, double) {
-         c.solver.nonlin_conv_coef = 0.01;
-         c.solver.jac_eval_frequency = 10;
-         c.solver.lsetup_frequency = 5;
-       }},
-      {"coef=0.01, jac_freq=10, max_order=4", [](Config& c, double) {
-         c.solver.nonlin_conv_coef = 0.01;
-         c.solver.jac_eval_frequency = 10;
-         c.solver.max_order = 4;
-       }},
-      {"coef=0.01, jac_freq=10, atol=rtol", [](Config& c, double r) {
-         c.solver.nonlin_conv_coef = 0.01;
-         c.solver.jac_eval_frequency = 10;
-         c.solver.atol = {r};
-       }},
-      {"coef=0.01, jac_freq=10, dense", [](Config& c, double) {
-         c.solver.nonlin_conv_coef = 0.01;
-         c.solver.jac_eval_frequency = 10;
-         c.solver.linear_solver = LinearSolver::kDense;
-       }},
-      {"coef=0.01, jac_freq=10, dq", [](Config& c, double) {
-         c.solver.nonlin_conv_coef = 0.01;
-         c.solver.jac_eval_frequency = 10;
-         c.solver.ad_jacobian = false;
-       }},
   };
   const std::vector<double> rtols = {1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12};
 
