@@ -63,9 +63,9 @@ TEST_P(PaperRunTest, LyapunovRateIsNonPositiveAtEverySample) {
 /// V(t) is non-increasing up to integration error. Tolerance: V(t_k+1) - V(t_k) <= 200 rtol V(t_k).
 /// Why: the true V is non-increasing (V' = -y^T A y <= 0), so any rise comes from the error of
 /// the stored states. At these tolerances the global error of every state block is at most
-/// 47 rtol relative to the block's size (measured by IntegrationAccuracyTest below), and V is a
+/// 57 rtol relative to the block's size (measured by IntegrationAccuracyTest below), and V is a
 /// sum of quadratic forms, whose relative error is at most about twice that of its arguments:
-/// 2 x 47 rtol < 100 rtol, doubled for margin. (Measured: V never rises between samples.)
+/// 2 x 57 rtol = 114 rtol < 200 rtol. (Measured: V never rises between samples.)
 TEST_P(PaperRunTest, LyapunovFunctionIsNonIncreasing) {
   const Config cfg = Paper(GetParam());
   const RunResult r = Simulate(cfg);
@@ -116,8 +116,8 @@ TEST(PaperClaimsTest, SetPointIsReachedInAboutHalfASecond) {
 }
 
 /// The paper's runs at rtol 1e-6 and 1e-8 agree with rtol 1e-11 to within 100 rtol, block by
-/// block, relative to each block's largest magnitude (measured: 25 rtol at 1e-6, 47 rtol at 1e-8,
-/// in theta_k^ of the tracking run).
+/// block, relative to each block's largest magnitude (measured: 35 rtol at 1e-6, 57 rtol at 1e-8,
+/// in the tracking run; 25 and 47 with CVODE's default Newton settings).
 TEST(IntegrationAccuracyTest, ErrorScalesWithTheTolerance) {
   for (const std::string type : {"circle", "setpoint"}) {
     Config ref_cfg = Paper(type);

@@ -10,8 +10,9 @@
 /// direction (f, 1), D_k = -y_k^T A y_k of (24). The integration noise of state i is bounded by
 /// nu_i = C (rtol max_k |z_b(k)| + atol_i), C = 100, with z_b the state block of i (q, q', x^,
 /// theta_d^, theta_k^): CVODE keeps each local error below rtol |z_i| + atol_i, and over the
-/// paper's runs the global error was measured at up to 47 rtol relative to each block's largest
-/// magnitude (tests/experiment/simulation_test.cc); C doubles that. Its effect on V at sample k
+/// paper's runs the global error was measured at up to 57 rtol relative to each block's largest
+/// magnitude (tests/experiment/simulation_test.cc; 47 rtol with CVODE's default Newton
+/// settings); C = 100 is 1.75 times that. Its effect on V at sample k
 /// is eps_k = sum_i |∂V/∂z_i(t_k, z_k)| nu_i.
 ///
 /// Checks, each pass/fail with its worst sample:
@@ -32,8 +33,10 @@
 ///              its two neighbours, since it vanishes at inflection points); it is reliable only where the samples
 ///              resolve the dynamics, and they do not in the first milliseconds (the paper's gains
 ///              start with a 1e5 N m transient). The safety factors K_b = 20, K_d = 100 were set
-///              from measurements: on the paper's runs, at 1 kHz and at 100 Hz, the largest
-///              ratios error / |S - T| are 4.4 (balance) and 22 (derivative); one doctored
+///              from measurements: over the paper's runs (1 kHz) and the 1000 runs of
+///              experiments/mc_initial_estimates.ini (100 Hz), the largest ratios error / |S - T|
+///              in windows that the noise terms do not already cover are 2.2 (balance) and 11
+///              (derivative) (4.4 and 22 with CVODE's default Newton settings); one doctored
 ///              sample or a run of a sign-flipped controller give 92 to 1e7.
 ///   Resolution guard (balance and derivative): a window is skipped, and counted as unresolved,
 ///              when the stored q' bends by as much as it moves across it,
