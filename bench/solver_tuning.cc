@@ -11,7 +11,6 @@
 #include <cstdio>
 #include <cstring>
 #include <fstream>
-#include <functional>
 #include <string>
 #include <vector>
 
@@ -28,9 +27,17 @@ std::vector<double> ScaledAtol(double rtol) {
   return {rtol * 1e-2, rtol * 1e-1, rtol * 10.0, rtol * 1e-2, rtol * 10.0};
 }
 
+/// A variant of the solver settings: [solver] keys as a user writes them, and optionally a
+/// scalar atol = atol_factor * rtol instead of the per-block one.
 struct Variant {
   std::string name;
-  std::function<void(Config&, double rtol)> apply;
+  std::string solver_keys;  ///< INI lines of the [solver] section
+  double atol_factor = 0.0;
+
+  void Apply(Config& c, double rtol) const {
+    atc::experiment::ApplyIni(c, "[solver]\n" + solver_keys, "variant '" + name + "'");
+    if (atol_factor > 0.0) c.solver.atol = {atol_factor * rtol};
+  }
 };
 
 struct Point {
@@ -92,39 +99,24 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "atc_tune: --trajectory: allowed: circle, setpoint\n");
     return 2;
   }
-  using atc::solver::LinearSolver;
   // The default is the configuration's (fixed-size LU, AD Jacobian, nonlin_conv_coef 0.01,
   // a Jacobian every 10 steps); each variant changes one thing, or restores what preceded it.
-  const std::vector<Variant> variants = {
-      {"default", [](Config&, double) {}},
-      {"CVODE's defaults (nonlin_conv_coef 0.1, jac_eval_frequency 51)", [](Config& c, double) {
-         c.solver.nonlin_conv_coef = 0.0;
-         c.solver.jac_eval_frequency = 0;
-       }},
-      {"before tuning (CVODE's defaults, dense LU)", [](Config& c, double) {
-         c.solver.nonlin_conv_coef = 0.0;
-         c.solver.jac_eval_frequency = 0;
-         c.solver.linear_solver = LinearSolver::kDense;
-       }},
-      {"linear_solver=dense", [](Config& c, double) { c.solver.linear_solver = LinearSolver::kDense; }},
-      {"jacobian=dq", [](Config& c, double) { c.solver.ad_jacobian = false; }},
-      {"atol=rtol (scalar)", [](Config& c, double r) { c.solver.atol = {r}; }},
-      {"atol=1e-2 rtol (scalar)", [](Config& c, double r) { c.solver.atol = {1e-2 * r}; }},
-      {"max_order=3", [](Config& c, double) { c.solver.max_order = 3; }},
-      {"max_order=4", [](Config& c, double) { c.solver.max_order = 4; }},
-      {"jac_eval_frequency=5", [](Config& c, double) { c.solver.jac_eval_frequency = 5; }},
-      {"jac_eval_frequency=20", [](Config& c, double) { c.solver.jac_eval_frequency = 20; }},
-      {"jac_eval_frequency=51", [](Config& c, double) { c.solver.jac_eval_frequency = 51; }},
-      {"jac_eval_frequency=200", [](Config& c, double) { c.solver.jac_eval_frequency = 200; }},
-      {"lsetup_frequency=5", [](Config& c, double) { c.solver.lsetup_frequency = 5; }},
-      {"lsetup_frequency=50", [](Config& c, double) { c.solver.lsetup_frequency = 50; }},
-      {"nonlin_conv_coef=0.003", [](Config& c, double) { c.solver.nonlin_conv_coef = 0.003; }},
-      {"nonlin_conv_coef=0.03", [](Config& c, double) { c.solver.nonlin_conv_coef = 0.03; }},
-      {"nonlin_conv_coef=0.1", [](Config& c, double) { c.solver.nonlin_conv_coef = 0.1; }},
-      {"max_nonlin_iters=2", [](Config& c, double) { c.solver.max_nonlin_iters = 2; }},
-      {"max_nonlin_iters=5", [](Config& c, double) { c.solver.max_nonlin_iters = 5; }},
-      {"stab_lim_det=true", [](Config& c, double) { c.solver.stab_lim_det = true; }},
+  std::vector<Variant> variants = {
+      {"default", ""},
+      {"CVODE's defaults (nonlin_conv_coef 0.1, jac_eval_frequency 51)",
+       "nonlin_conv_coef = 0\njac_eval_frequency = 0\n"},
+      {"before tuning (CVODE's defaults, dense LU)",
+       "nonlin_conv_coef = 0\njac_eval_frequency = 0\nlinear_solver = dense\n"},
+      {"linear_solver=dense", "linear_solver = dense\n"},
+      {"jacobian=dq", "jacobian = dq\n"},
+      {"atol=rtol (scalar)", "", 1.0},
+      {"atol=1e-2 rtol (scalar)", "", 1e-2},
   };
+  for (const char* v : {"max_order=3", "max_order=4", "jac_eval_frequency=5", "jac_eval_frequency=20",
+                        "jac_eval_frequency=51", "jac_eval_frequency=200", "lsetup_frequency=5",
+                        "lsetup_frequency=50", "nonlin_conv_coef=0.003", "nonlin_conv_coef=0.03",
+                        "nonlin_conv_coef=0.1", "max_nonlin_iters=2", "max_nonlin_iters=5", "stab_lim_det=true"})
+    variants.push_back({v, std::string(v) + "\n"});
   const std::vector<double> rtols = {1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12};
 
   // The reference: rtol 1e-14 with per-block atol; checked against rtol 1e-13.
@@ -152,7 +144,7 @@ int main(int argc, char** argv) {
       for (size_t v0 = 0; v0 < variants.size(); ++v0) {
         const size_t v = (v0 + rep + r) % variants.size();  // rotate the order
         Config c = base(rtols[r]);
-        variants[v].apply(c, rtols[r]);
+        variants[v].Apply(c, rtols[r]);
         State<double> z;
         const bool ok = Solve(c, &z, &st, &sec);
         Point& p = pts[v][r];

@@ -126,6 +126,12 @@ const char* MutationName(control::Mutation m) {
         [](Config& c, const std::string& k, const std::string& v) { c.FIELD = ParseScalar(k, v); }, \
         [](const Config& c) { return FormatDouble(c.FIELD); }                                  \
   }
+#define ATC_INTEGER(NAME, FIELD, UNIT, HELP)                                                   \
+  KeySpec {                                                                                    \
+    NAME, UNIT, HELP,                                                                          \
+        [](Config& c, const std::string& k, const std::string& v) { c.FIELD = ParseInteger(k, v); }, \
+        [](const Config& c) { return std::to_string(c.FIELD); }, true                          \
+  }
 #define ATC_FIXED(NAME, FIELD, N, UNIT, HELP)                                                  \
   KeySpec {                                                                                    \
     NAME, UNIT, HELP,                                                                          \
@@ -219,9 +225,7 @@ std::vector<KeySpec> BuildKeys() {
                 c.solver.max_order = static_cast<int>(order);
               },
               [](const Config& c) { return std::to_string(c.solver.max_order); }, true},
-      KeySpec{"solver.max_steps", "", "most steps over the whole run (CVODE's own default, 500 per call, is far too low)",
-              [](Config& c, const std::string& key, const std::string& v) { c.solver.max_steps = ParseInteger(key, v); },
-              [](const Config& c) { return std::to_string(c.solver.max_steps); }, true},
+      ATC_INTEGER("solver.max_steps", solver.max_steps, "", "most steps over the whole run (CVODE's own default, 500 per call, is far too low)"),
       ATC_SCALAR("solver.det_threshold", solver.det_threshold, "", "stop with singular_jacobian_estimate when |det J^| < this * |det J(q(0))|"),
       ATC_SCALAR("solver.qdot_max", solver.qdot_max, "rad/s", "stop with diverged when |q'| exceeds this"),
       KeySpec{"solver.jacobian", "", "ad (df/dz by automatic differentiation, given to CVODE) | dq (CVODE's difference quotients)",
@@ -239,12 +243,8 @@ std::vector<KeySpec> BuildKeys() {
               [](const Config& c) {
                 return std::string(c.solver.linear_solver == solver::LinearSolver::kFixed ? "fixed" : "dense");
               }},
-      KeySpec{"solver.jac_eval_frequency", "steps", "most steps between Jacobian evaluations (CVodeSetJacEvalFrequency), 0 for CVODE's 51",
-              [](Config& c, const std::string& key, const std::string& v) { c.solver.jac_eval_frequency = ParseInteger(key, v); },
-              [](const Config& c) { return std::to_string(c.solver.jac_eval_frequency); }, true},
-      KeySpec{"solver.lsetup_frequency", "steps", "most steps between linear-solver setups (CVodeSetLSetupFrequency), 0 for CVODE's 20",
-              [](Config& c, const std::string& key, const std::string& v) { c.solver.lsetup_frequency = ParseInteger(key, v); },
-              [](const Config& c) { return std::to_string(c.solver.lsetup_frequency); }, true},
+      ATC_INTEGER("solver.jac_eval_frequency", solver.jac_eval_frequency, "steps", "most steps between Jacobian evaluations (CVodeSetJacEvalFrequency), 0 for CVODE's 51"),
+      ATC_INTEGER("solver.lsetup_frequency", solver.lsetup_frequency, "steps", "most steps between linear-solver setups (CVodeSetLSetupFrequency), 0 for CVODE's 20"),
       ATC_SCALAR("solver.nonlin_conv_coef", solver.nonlin_conv_coef, "", "Newton convergence test coefficient (CVodeSetNonlinConvCoef), 0 for CVODE's 0.1"),
       KeySpec{"solver.max_nonlin_iters", "", "Newton iterations per step attempt (CVodeSetMaxNonlinIters), 0 for CVODE's 3",
               [](Config& c, const std::string& key, const std::string& v) {
@@ -301,6 +301,7 @@ std::vector<KeySpec> BuildKeys() {
 }
 
 #undef ATC_SCALAR
+#undef ATC_INTEGER
 #undef ATC_FIXED
 #undef ATC_DIAG
 
