@@ -3,13 +3,13 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <condition_variable>
 #include <exception>
-#include <mutex>
-#include <thread>
-#include <cmath>
 #include <limits>
+#include <mutex>
 #include <optional>
+#include <thread>
 
 #include <Eigen/Eigenvalues>
 
@@ -179,7 +179,7 @@ int ClosedLoopSystem::CalcRoots(double /*t*/, const double* z, double* g) noexce
 Simulator::Simulator() : system_(std::make_unique<ClosedLoopSystem>()) {}
 Simulator::~Simulator() = default;
 
-void Simulator::Record(const Config& /*cfg*/, RunResult& out, int k0, int k1) const {
+void Simulator::Record(RunResult& out, int k0, int k1) const {
   const closed_loop::ClosedLoop& loop = system_->loop();
   const camera::FixedCamera& cam = loop.camera();
   const control::Gains& gains = loop.controller().gains();
@@ -235,7 +235,7 @@ void Simulator::Run(const Config& cfg, RunResult& out, const RecordOptions& reco
   auto flush = [&](int upto) {
     while (done < upto) {
       const int k1 = std::min(upto, done + block);
-      Record(cfg, out, done, k1);
+      Record(out, done, k1);
       if (record.block && !sink_error) {
         try {
           record.block(done, k1);
@@ -247,6 +247,22 @@ void Simulator::Run(const Config& cfg, RunResult& out, const RecordOptions& reco
     }
   };
   std::thread worker;
+  auto stop_worker = [&](int reached) {  // hands over the last samples and waits for the worker
+    if (!worker.joinable()) return;
+    {
+      std::lock_guard<std::mutex> lock(mutex);
+      ready.store(reached, std::memory_order_release);
+      finished = true;
+    }
+    wake.notify_one();
+    worker.join();
+  };
+  // Whatever leaves this function, the worker is stopped first (a joinable thread's destructor
+  // would terminate the program).
+  struct Joiner {
+    std::function<void()> stop;
+    ~Joiner() { stop(); }
+  } joiner{[&] { stop_worker(ready.load()); }};
   if (record.concurrent) {
     worker = std::thread([&] {
       for (;;) {
@@ -325,17 +341,8 @@ void Simulator::Run(const Config& cfg, RunResult& out, const RecordOptions& reco
     }
   }
   const int reached = k;
-  if (record.concurrent) {
-    {
-      std::lock_guard<std::mutex> lock(mutex);
-      ready.store(reached, std::memory_order_release);
-      finished = true;
-    }
-    wake.notify_one();
-    worker.join();
-  } else {
-    flush(reached);
-  }
+  if (record.concurrent) stop_worker(reached);
+  else flush(reached);
   if (sum.ok()) sum.t_end = out.time[N - 1];
   out.samples_reached = reached;
   sum.stats = integrator_->stats();

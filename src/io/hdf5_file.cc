@@ -111,26 +111,15 @@ void WriteStringDataset(hid_t loc, const char* name, const std::string& value) {
   Check(H5Dwrite(ds.get(), type.get(), H5S_ALL, H5S_ALL, dxpl.get(), &p), std::string("writing ") + name);
 }
 
-/// A float64 dataset of the given shape; chunked and compressed when chunk is given.
-Handle CreateDoubleDataset(hid_t loc, const char* name, const std::vector<hsize_t>& shape,
-                           const std::vector<hsize_t>& chunk) {
-  Handle space(H5Screate_simple(static_cast<int>(shape.size()), shape.data(), nullptr), H5Sclose,
-               "H5Screate_simple");
-  Handle dcpl(H5Pcreate(H5P_DATASET_CREATE), H5Pclose, "H5Pcreate");
-  if (!chunk.empty()) {
-    Check(H5Pset_chunk(dcpl.get(), static_cast<int>(chunk.size()), chunk.data()), "H5Pset_chunk");
-    Check(H5Pset_shuffle(dcpl.get()), "H5Pset_shuffle");
-    Check(H5Pset_deflate(dcpl.get(), 4), "H5Pset_deflate");
-  } else {
-    // Written whole right after creation: HDF5 would otherwise write the fill value first.
-    Check(H5Pset_fill_time(dcpl.get(), H5D_FILL_TIME_NEVER), "H5Pset_fill_time");
-  }
-  return Handle(H5Dcreate2(loc, name, H5T_NATIVE_DOUBLE, space.get(), H5P_DEFAULT, dcpl.get(), H5P_DEFAULT),
-                H5Dclose, std::string("creating ") + name);
-}
-
+/// Writes v as a contiguous 1-D float64 dataset. It is written whole right after creation, so
+/// HDF5's fill pass (which would write the dataset twice) is turned off.
 void WriteDoubles(hid_t loc, const char* name, const std::vector<double>& v) {
-  Handle ds = CreateDoubleDataset(loc, name, {v.size()}, {});
+  const hsize_t n = v.size();
+  Handle space(H5Screate_simple(1, &n, nullptr), H5Sclose, "H5Screate_simple");
+  Handle dcpl(H5Pcreate(H5P_DATASET_CREATE), H5Pclose, "H5Pcreate");
+  Check(H5Pset_fill_time(dcpl.get(), H5D_FILL_TIME_NEVER), "H5Pset_fill_time");
+  Handle ds(H5Dcreate2(loc, name, H5T_NATIVE_DOUBLE, space.get(), H5P_DEFAULT, dcpl.get(), H5P_DEFAULT), H5Dclose,
+            std::string("creating ") + name);
   Check(H5Dwrite(ds.get(), H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()),
         std::string("writing ") + name);
 }

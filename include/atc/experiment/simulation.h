@@ -155,7 +155,7 @@ class Simulator {
 
  private:
   /// Fills every field of samples [k0, k1) of out.traj from the states in states_.
-  void Record(const Config& cfg, RunResult& out, int k0, int k1) const;
+  void Record(RunResult& out, int k0, int k1) const;
 
   std::vector<double> states_;  // N x 15: the interpolated states, written by the solver loop
   std::unique_ptr<ClosedLoopSystem> system_;
