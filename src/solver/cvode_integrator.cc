@@ -43,7 +43,12 @@ template <int N> class FixedLuSolver {
   static SUNLinearSolver Create(SUNContext ctx) {
     SUNLinearSolver S = SUNLinSolNewEmpty(ctx);
     if (S == nullptr) return nullptr;
-    S->content = new FixedLuSolver;
+    try {
+      S->content = new FixedLuSolver;
+    } catch (...) {
+      SUNLinSolFreeEmpty(S);
+      throw;
+    }
     S->ops->gettype = [](SUNLinearSolver) { return SUNLINEARSOLVER_DIRECT; };
     S->ops->getid = [](SUNLinearSolver) { return SUNLINEARSOLVER_CUSTOM; };
     S->ops->initialize = [](SUNLinearSolver) { return static_cast<int>(SUNLS_SUCCESS); };
