@@ -8,6 +8,7 @@
 
 #include <gtest/gtest.h>
 
+#include "../scratch_dir.h"
 namespace {
 
 const std::string kAtc = ATC_BINARY;
@@ -18,22 +19,10 @@ int Shell(const std::string& cmd) {
   return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
 }
 
-std::string Slurp(const std::string& path) {
-  std::ifstream in(path);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
+using atc::testing::Slurp;
 
-class AtcAnalyzeTest : public ::testing::Test {
+class AtcAnalyzeTest : public atc::testing::ScratchDirTest {
  protected:
-  void SetUp() override {
-    char tmpl[] = "/tmp/atc_analyze_test_XXXXXX";
-    ASSERT_NE(mkdtemp(tmpl), nullptr);
-    dir_ = tmpl;
-  }
-  void TearDown() override { std::system(("rm -rf '" + dir_ + "'").c_str()); }
-  std::string Path(const std::string& n) const { return dir_ + "/" + n; }
   int Atc(const std::string& args) const { return Shell(kAtc + " " + args + " >'" + dir_ + "/out' 2>'" + dir_ + "/err' </dev/null"); }
   std::string Out() const { return Slurp(dir_ + "/out"); }
   std::string Err() const { return Slurp(dir_ + "/err"); }
@@ -50,7 +39,6 @@ class AtcAnalyzeTest : public ::testing::Test {
     while (!s.empty() && s.back() == '\n') s.pop_back();
     return s;
   }
-  std::string dir_;
 };
 
 TEST_F(AtcAnalyzeTest, PaperRunsPassAndTheJsonReportParses) {

@@ -8,36 +8,25 @@
 
 #include <gtest/gtest.h>
 
+#include "../scratch_dir.h"
 #include "atc/io/hdf5_file.h"
 
 namespace {
+
+using atc::testing::Slurp;
 
 struct Outcome {
   int exit_code;
   std::string out, err;
 };
 
-std::string Slurp(const std::string& path) {
-  std::ifstream in(path);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
 bool Exists(const std::string& path) {
   struct stat st {};
   return stat(path.c_str(), &st) == 0;
 }
 
-class AtcCliTest : public ::testing::Test {
+class AtcCliTest : public atc::testing::ScratchDirTest {
  protected:
-  void SetUp() override {
-    char tmpl[] = "/tmp/atc_cli_test_XXXXXX";
-    ASSERT_NE(mkdtemp(tmpl), nullptr);
-    dir_ = tmpl;
-  }
-  void TearDown() override { std::system(("rm -rf '" + dir_ + "'").c_str()); }
-
   /// Runs `atc ARGS` (a shell fragment), capturing stdout and stderr.
   Outcome Atc(const std::string& args) const { return Shell(std::string(ATC_BINARY) + " " + args); }
   Outcome Shell(const std::string& cmd) const {
@@ -45,11 +34,9 @@ class AtcCliTest : public ::testing::Test {
     const int status = std::system((cmd + " >'" + o + "' 2>'" + e + "' </dev/null").c_str());
     return {WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status), Slurp(o), Slurp(e)};
   }
-  std::string Path(const std::string& name) const { return dir_ + "/" + name; }
   static std::string Experiment(const std::string& name) {
     return std::string(ATC_SOURCE_DIR) + "/experiments/" + name;
   }
-  std::string dir_;
 };
 
 TEST_F(AtcCliTest, HelpListsCommandsAndEveryKeyWithDefaultAndUnit) {

@@ -16,6 +16,7 @@
 
 #include <gtest/gtest.h>
 
+#include "../scratch_dir.h"
 #include "atc/io/hdf5_file.h"
 
 namespace {
@@ -62,24 +63,12 @@ void ExpectSameData(const std::string& a_path, const std::string& b_path) {
   }
 }
 
-class AtcSweepTest : public ::testing::Test {
+class AtcSweepTest : public atc::testing::ScratchDirTest {
  protected:
-  void SetUp() override {
-    char tmpl[] = "/tmp/atc_sweep_test_XXXXXX";
-    ASSERT_NE(mkdtemp(tmpl), nullptr);
-    dir_ = tmpl;
-  }
-  void TearDown() override { std::system(("rm -rf '" + dir_ + "'").c_str()); }
-  std::string Path(const std::string& n) const { return dir_ + "/" + n; }
   int Atc(const std::string& args) const {
     return Shell(kAtc + " " + args + " >>'" + dir_ + "/log' 2>&1 </dev/null");
   }
-  std::string Log() const {
-    std::ifstream in(dir_ + "/log");
-    std::stringstream ss;
-    ss << in.rdbuf();
-    return ss.str();
-  }
+  std::string Log() const { return atc::testing::Slurp(dir_ + "/log"); }
   /// The uninterrupted reference sweep.
   std::string Reference() {
     const std::string ref = Path("ref.h5");
@@ -88,7 +77,6 @@ class AtcSweepTest : public ::testing::Test {
     }
     return ref;
   }
-  std::string dir_;
 };
 
 TEST_F(AtcSweepTest, SameResultsOnOneAndTwoThreads) {

@@ -9,6 +9,7 @@
 
 #include <gtest/gtest.h>
 
+#include "../scratch_dir.h"
 namespace atc::io {
 namespace {
 
@@ -20,15 +21,8 @@ bool SameValues(const std::vector<double>& a, const std::vector<double>& b) {
   return true;
 }
 
-class Hdf5FileTest : public ::testing::Test {
+class Hdf5FileTest : public atc::testing::ScratchDirTest {
  protected:
-  void SetUp() override {
-    char tmpl[] = "/tmp/atc_io_test_XXXXXX";
-    ASSERT_NE(mkdtemp(tmpl), nullptr);
-    dir_ = tmpl;
-  }
-  void TearDown() override { std::system(("rm -rf '" + dir_ + "'").c_str()); }
-  std::string Path(const std::string& name) const { return dir_ + "/" + name; }
 
   static experiment::RunResult Simulate(const experiment::Config& c) {
     experiment::Simulator sim;
@@ -36,7 +30,6 @@ class Hdf5FileTest : public ::testing::Test {
     sim.Run(c, r);
     return r;
   }
-  std::string dir_;
 };
 
 TEST_F(Hdf5FileTest, WriteThenReadBack) {

@@ -17,7 +17,13 @@
 #include <string>
 #include <vector>
 
+#include "../scratch_dir.h"
+
 namespace atc::reliability {
+
+using atc::testing::RemoveTree;
+using atc::testing::Slurp;
+using atc::testing::TempDir;
 
 inline const std::string kAtc = ATC_BINARY;
 inline const std::string kPython = ATC_PYTHON;
@@ -29,13 +35,6 @@ struct Outcome {
   std::string out, err;
   bool crashed() const { return exit_code >= 128; }
 };
-
-inline std::string Slurp(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
 
 inline bool Exists(const std::string& path) {
   struct stat st {};
@@ -70,43 +69,6 @@ inline Outcome Shell(const std::string& cmd, const std::string& scratch) {
 inline Outcome Atc(const std::string& args, const std::string& scratch, const std::string& env = "") {
   return Shell(env + (env.empty() ? "" : " ") + "timeout -k 5 60 " + Q(kAtc) + " " + args, scratch);
 }
-
-/// rm -rf, without a shell.
-inline void RemoveTree(const std::string& path) {
-  nftw(
-      path.c_str(),
-      [](const char* p, const struct stat* st, int flag, struct FTW*) {
-        (void)st;
-        if (flag == FTW_DP || flag == FTW_D || flag == FTW_DNR)
-          ::rmdir(p);
-        else
-          ::unlink(p);
-        return 0;
-      },
-      16, FTW_DEPTH | FTW_PHYS);
-}
-
-/// A fresh folder under /tmp, removed with everything in it by the destructor.
-class TempDir {
- public:
-  explicit TempDir(const std::string& tag) {
-    std::string tmpl = "/tmp/atc_rel_" + tag + "_XXXXXX";
-    std::vector<char> buf(tmpl.begin(), tmpl.end());
-    buf.push_back('\0');
-    if (mkdtemp(buf.data()) != nullptr) path_ = buf.data();
-  }
-  ~TempDir() {
-    if (!path_.empty()) RemoveTree(path_);
-  }
-  TempDir(const TempDir&) = delete;
-  TempDir& operator=(const TempDir&) = delete;
-  bool ok() const { return !path_.empty(); }
-  const std::string& path() const { return path_; }
-  std::string operator/(const std::string& name) const { return path_ + "/" + name; }
-
- private:
-  std::string path_;
-};
 
 /// Every entry under `dir` (recursively, relative paths, folders end with '/'), with the size
 /// of each regular file: what a command left behind.
