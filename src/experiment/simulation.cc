@@ -260,9 +260,10 @@ void Simulator::Run(const Config& cfg, RunResult& out, const RecordOptions& reco
   // Whatever leaves this function, the worker is stopped first (a joinable thread's destructor
   // would terminate the program).
   struct Joiner {
-    std::function<void()> stop;
-    ~Joiner() { stop(); }
-  } joiner{[&] { stop_worker(ready.load()); }};
+    decltype(stop_worker)& stop;
+    const std::atomic<int>& ready;
+    ~Joiner() { stop(ready.load()); }
+  } joiner{stop_worker, ready};
   if (record.concurrent) {
     worker = std::thread([&] {
       for (;;) {

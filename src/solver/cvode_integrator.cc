@@ -140,7 +140,6 @@ struct CvodeIntegrator::Impl {
   SUNMatrix A = nullptr;
   SUNLinearSolver LS = nullptr;
   bool initialized = false;
-  bool fixed_ls = false;  // LS is the FixedLuSolver
   int n = 0;
   std::string last_error;
 
@@ -204,8 +203,8 @@ void CvodeIntegrator::Reset(double t0, const double* z0, const SolverOptions& op
     Check(CVodeInit(d.mem, &Impl::Rhs, t0, d.y), "CVodeInit");
     Check(CVodeSetUserData(d.mem, &d), "CVodeSetUserData");
     d.A = CheckPtr(SUNDenseMatrix(d.n, d.n, d.ctx), "SUNDenseMatrix");
-    d.fixed_ls = options.linear_solver == LinearSolver::kFixed && d.n == kFixedSize;
-    d.LS = d.fixed_ls ? CheckPtr(FixedLuSolver<kFixedSize>::Create(d.ctx), "SUNLinSolNewEmpty")
+    const bool fixed_ls = options.linear_solver == LinearSolver::kFixed && d.n == kFixedSize;
+    d.LS = fixed_ls ? CheckPtr(FixedLuSolver<kFixedSize>::Create(d.ctx), "SUNLinSolNewEmpty")
                       : CheckPtr(SUNLinSol_Dense(d.y, d.A, d.ctx), "SUNLinSol_Dense");
     Check(CVodeSetLinearSolver(d.mem, d.LS, d.A), "CVodeSetLinearSolver");
     const int nr = d.sys->root_count();
