@@ -3,7 +3,7 @@
 # the ratios, not the absolute numbers).
 #   bash bench/sweep_scaling.sh [ATC] [RUNS]     (defaults: build/bin/atc, 300; ATC_BENCH_BIG=1 adds the 100k run)
 # Prints runs/s on 1 and 2 threads, for two independent single-thread processes side by side,
-# and for 2 MPI ranks; the peak resident memory of a 100,000-run save=summary sweep and of
+# and for 1 and 2 MPI ranks; the peak resident memory of a 100,000-run save=summary sweep and of
 # save=full sweeps of RUNS and 4*RUNS runs; and atc analyze's throughput against the sweep's.
 set -euo pipefail
 atc=${1:-build/bin/atc}
@@ -30,16 +30,23 @@ sweep -o "$dir/p2.h5" --threads 1 --seed 12 & b=$!
 wait $a || true; wait $b || true
 t1=$(now)
 rp=$(rate "$((2 * runs))" "$t0" "$t1")
+rm1=n/a
 rm=n/a
 if command -v mpirun >/dev/null; then
-  t0=$(now); mpirun --oversubscribe -n 2 "$atc" sweep -q --config "$cfg" --output.save=summary --runs "$runs" \
-    "${narrow[@]}" -o "$dir/m2.h5" >/dev/null 2>&1 || true; t1=$(now)
+  mpi() {  # mpi N OUT: the same sweep on N MPI ranks
+    mpirun --oversubscribe -n "$1" "$atc" sweep -q --config "$cfg" --output.save=summary --runs "$runs" \
+      "${narrow[@]}" -o "$2" >/dev/null 2>&1 || true
+  }
+  t0=$(now); mpi 1 "$dir/m1.h5"; t1=$(now)
+  rm1=$(rate "$runs" "$t0" "$t1")
+  t0=$(now); mpi 2 "$dir/m2.h5"; t1=$(now)
   rm=$(rate "$runs" "$t0" "$t1")
 fi
 echo "sweep throughput ($runs runs of $cfg with factors U(0.8, 1.2), save=summary, runs/s):"
 echo "  1 thread                         $r1"
 echo "  2 threads                        $r2"
 echo "  2 independent 1-thread processes $rp   (2 threads reach $(/usr/bin/python3 -c "print(f'{100*$r2/$rp:.0f}')") %)"
+echo "  1 MPI rank                       $rm1"
 echo "  2 MPI ranks                      $rm   (2 ranks reach $( [ "$rm" = n/a ] && echo n/a || /usr/bin/python3 -c "print(f'{100*$rm/$rp:.0f}')") %)"
 
 peak() { /usr/bin/time -f %M "$@" 2>&1 >/dev/null | tail -1; }
