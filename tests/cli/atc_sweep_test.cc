@@ -141,7 +141,9 @@ int Interrupt(const std::string& cmd, int sig, std::chrono::milliseconds delay) 
 /// the signal and the delay): after each, what is on disk reads, and the last --resume ends with
 /// the same data as an uninterrupted sweep.
 TEST_F(AtcSweepTest, RepeatedlyKilledSweepResumesToTheSameData) {
-  const std::string sweep = " --runs 600 --solver.t_final=3 --output.rate_hz=20 --sweep.seed=5"
+  // 1200 runs: long enough for 12 interruptions of 30-150 ms with margin (600 ran out of work
+  // after about 12 once the solver got twice as fast).
+  const std::string sweep = " --runs 1200 --solver.t_final=3 --output.rate_hz=20 --sweep.seed=5"
                             " '--sweep.initial.theta_k_hat=factor uniform 0.5 1.5'";
   const std::string ref = Path("kill_ref.h5");
   const int ref_code = Atc("sweep -q --threads 2 -o " + ref + sweep);  // 3 if some runs fail
@@ -195,7 +197,12 @@ TEST_F(AtcSweepTest, InterruptedSweepStopsCleanlyAndResumes) {
 
 TEST_F(AtcSweepTest, ASecondSweepOnTheSameOutputRefuses) {
   const std::string out = Path("busy.h5");
-  const std::string slow = " --runs 40 --solver.t_final=10 --output.rate_hz=10 '--sweep.controller.kp=uniform 0.9 1.1'";
+  // Long enough (about 1.5 s on one thread) that the first sweep still holds the lock when the
+  // second starts, with margin: at 40 runs it took 0.15 s once the solver got faster, and the
+  // test raced under ctest -j2.
+  constexpr int kRuns = 400;
+  const std::string slow = " --runs " + std::to_string(kRuns) +
+                           " --solver.t_final=10 --output.rate_hz=10 '--sweep.controller.kp=uniform 0.9 1.1'";
   const pid_t pid = fork();
   if (pid == 0) {
     execl("/bin/sh", "sh", "-c", ("exec " + kAtc + " sweep -q --threads 1 -o " + out + slow + " >/dev/null 2>&1").c_str(),
@@ -210,7 +217,7 @@ TEST_F(AtcSweepTest, ASecondSweepOnTheSameOutputRefuses) {
   waitpid(pid, &status, 0);
   ASSERT_TRUE(WIFEXITED(status));
   EXPECT_EQ(WEXITSTATUS(status), 0);  // the first one is unharmed
-  EXPECT_EQ(atc::io::ReadRunFile(out).runs.size(), 40u);
+  EXPECT_EQ(atc::io::ReadRunFile(out).runs.size(), static_cast<size_t>(kRuns));
 }
 
 TEST_F(AtcSweepTest, ThreeShardsMergeToTheUnshardedSweep) {
