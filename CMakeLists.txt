@@ -84,7 +84,7 @@ find_path(RANDOM123_INCLUDE_DIR Random123/philox.h REQUIRED)
 find_package(Threads REQUIRED)
 add_library(atc_experiment STATIC src/experiment/config.cc src/experiment/simulation.cc src/experiment/sweep.cc)
 target_include_directories(atc_experiment PRIVATE ${RANDOM123_INCLUDE_DIR})
-target_link_libraries(atc_experiment PUBLIC atc_lyapunov atc_solver Threads::Threads PRIVATE Boost::program_options)
+target_link_libraries(atc_experiment PUBLIC atc_lyapunov atc_solver Threads::Threads)
 
 add_library(atc_analysis STATIC src/analysis/verification.cc)
 target_link_libraries(atc_analysis PUBLIC atc_experiment)

@@ -14,12 +14,9 @@
 #include <set>
 #include <sstream>
 
-#include <boost/program_options.hpp>
-
 #include "atc/lyapunov/lyapunov.h"
 
 namespace atc::experiment {
-namespace po = boost::program_options;
 namespace {
 
 /// The shortest of %.15g, %.16g, %.17g that reads back as the same double.
@@ -350,6 +347,60 @@ bool ApplySweptKey(Config& cfg, const std::string& name, const std::string& valu
   throw ConfigError(origin + ": unknown key '" + name + "' (keys of [" + section + "]: " + allowed + ")");
 }
 
+struct IniEntry {
+  std::string key;  ///< SECTION.KEY (the key alone before any [section])
+  std::string value;
+};
+
+/// Trims the whitespace Boost's config-file reader trimmed (" \t\r\n").
+std::string TrimWs(const std::string& s) {
+  const size_t b = s.find_first_not_of(" \t\r\n");
+  if (b == std::string::npos) return "";
+  return s.substr(b, s.find_last_not_of(" \t\r\n") - b + 1);
+}
+
+/// A line as an error message may quote it: at most 60 bytes, control bytes shown as '?'.
+std::string Quote(const std::string& line) {
+  std::string q = line.substr(0, 60);
+  for (char& ch : q)
+    if (static_cast<unsigned char>(ch) < 0x20 || ch == 0x7f) ch = '?';
+  return q + (line.size() > 60 ? "..." : "");
+}
+
+/// The INI grammar (the one Boost.Program_options' parse_config_file reads): per line, '#'
+/// starts a comment, blank lines are skipped, `[section]` prefixes the keys below it, and
+/// `key = value` is split at the first '='. Our own reader, because Boost 1.74's error message
+/// for an invalid line loops forever when the line contains the text "%invalid_line%" (found by
+/// fuzz/config_fuzzer) and its reader reads before the string on "[]".
+std::vector<IniEntry> ReadIni(const std::string& text, const std::string& origin) {
+  std::vector<IniEntry> out;
+  std::string prefix;
+  size_t start = 0;
+  for (int line_no = 1; start < text.size(); ++line_no) {
+    size_t end = text.find('\n', start);
+    if (end == std::string::npos) end = text.size();
+    std::string line = text.substr(start, end - start);
+    start = end + 1;
+    line = TrimWs(line.substr(0, line.find('#')));
+    if (line.empty()) continue;
+    const std::string where = origin + ":" + std::to_string(line_no) + ": ";
+    if (line.front() == '[' && line.back() == ']') {
+      prefix = TrimWs(line.substr(1, line.size() - 2));
+      if (prefix.empty()) throw ConfigError(where + "empty section name '" + Quote(line) + "'");
+      if (prefix.back() != '.') prefix += '.';
+      continue;
+    }
+    const size_t eq = line.find('=');
+    if (eq == std::string::npos)
+      throw ConfigError(where + "invalid line '" + Quote(line) +
+                        "' (expected 'key = value', '[section]', a '#' comment or a blank line)");
+    const std::string key = TrimWs(line.substr(0, eq));
+    if (key.empty()) throw ConfigError(where + "no key before '=' in '" + Quote(line) + "'");
+    out.push_back({prefix + key, TrimWs(line.substr(eq + 1))});
+  }
+  return out;
+}
+
 void Require(bool ok, const std::string& key, const std::string& value, const std::string& why) {
   if (!ok) Fail(key, value, why);
 }
@@ -364,24 +415,14 @@ const std::vector<KeySpec>& ConfigKeys() {
 }
 
 void ApplyIni(Config& cfg, const std::string& ini_text, const std::string& origin) {
-  po::options_description desc;
-  for (const KeySpec& k : ConfigKeys()) desc.add_options()(k.name.c_str(), po::value<std::string>());
-  std::istringstream in(ini_text);
-  po::parsed_options parsed(&desc);
-  try {
-    parsed = po::parse_config_file(in, desc, /*allow_unregistered=*/true);
-  } catch (const po::error& e) {
-    throw ConfigError(origin + ": " + e.what());
-  }
   std::set<std::string> seen;
-  for (const po::option& o : parsed.options) {
-    if (!seen.insert(o.string_key).second)
-      throw ConfigError(origin + ": key '" + o.string_key + "' is given more than once");
-    const std::string value = o.value.empty() ? std::string() : o.value.front();
-    if (value.empty()) throw ConfigError(origin + ": " + o.string_key + " has an empty value");
-    if (ApplySweptKey(cfg, o.string_key, value)) continue;
-    if (o.unregistered || FindKey(o.string_key) == nullptr) UnknownKey(o.string_key, origin);
-    FindKey(o.string_key)->set(cfg, o.string_key, value);
+  for (const IniEntry& e : ReadIni(ini_text, origin)) {
+    if (!seen.insert(e.key).second) throw ConfigError(origin + ": key '" + e.key + "' is given more than once");
+    if (e.value.empty()) throw ConfigError(origin + ": " + e.key + " has an empty value");
+    if (ApplySweptKey(cfg, e.key, e.value)) continue;
+    const KeySpec* k = FindKey(e.key);
+    if (k == nullptr) UnknownKey(e.key, origin);
+    k->set(cfg, e.key, e.value);
   }
 }
 

@@ -117,8 +117,29 @@ INSTANTIATE_TEST_SUITE_P(
                 "initial.theta_k_hat"},
         BadCase{"arm_singular_at_start", "[initial]\nq = 0.3 0\n", {}, "initial.q"},
         BadCase{"gains_violate_26", "[controller]\nalpha = 1\n", {}, "(26)"},
-        BadCase{"lambda_kv_too_large", "[controller]\nkv = 1\n", {}, "(26)"}),
+        BadCase{"lambda_kv_too_large", "[controller]\nkv = 1\n", {}, "(26)"},
+        BadCase{"invalid_line", "# a comment\n[robot]\nm1 3\n", {}, "test.ini:3: invalid line 'm1 3'"},
+        BadCase{"invalid_line_quoting_a_placeholder", "\n%invalid_line%\n", {}, "test.ini:2: invalid line"},
+        BadCase{"empty_section", "[]\nm1 = 3\n", {}, "test.ini:1: empty section name"},
+        BadCase{"no_key", "[robot]\n = 3\n", {}, "test.ini:2: no key before '='"},
+        BadCase{"key_before_any_section", "m1 = 3\n", {}, "'m1'"}),
     [](const auto& info) { return std::string(info.param.name); });
+
+/// The INI grammar: '#' starts a comment anywhere, whitespace around keys, values and section
+/// names is trimmed, CRLF line ends are fine, a section may end with '.', '=' splits at the first.
+TEST(ConfigTest, IniGrammarCommentsWhitespaceAndLineEnds) {
+  Config c;
+  ApplyIni(c,
+           "  # leading comment\r\n\r\n[ controller ]\r\n\tkp =  7 # gain\r\n[trajectory.]\ntype=setpoint\n"
+           "[solver]\nmethod=adams",
+           "grammar.ini");
+  EXPECT_EQ(c.controller.kp, 7.0);
+  EXPECT_EQ(c.trajectory.type, "setpoint");
+  EXPECT_EQ(c.solver.method, solver::Method::kAdams);
+  EXPECT_NE(ErrorOf("[solver]\nmethod = bdf=x\n").find("solver.method = 'bdf=x'"), std::string::npos);
+  EXPECT_EQ(ErrorOf(""), "");
+  EXPECT_EQ(ErrorOf("# only a comment"), "");
+}
 
 TEST(ConfigTest, UnstableGainsAreAllowedOnRequest) {
   EXPECT_EQ(ErrorOf("[controller]\nalpha = 1\nallow_unstable_gains = true\n"), "");

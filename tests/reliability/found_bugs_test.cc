@@ -72,5 +72,23 @@ TEST_F(ReliabilityFoundBug, SummaryQuantilesOfInfinitiesAreNotNaN) {
   EXPECT_EQ(a.out.find("nan"), std::string::npos) << a.out;
 }
 
+/// Found by fuzz/config_fuzzer: a configuration file with a line such as `junk %invalid_line%`
+/// made `atc run --config` hang, growing its memory without bound. Boost.Program_options 1.74,
+/// which read the INI files then, builds its "invalid line '%invalid_line%'" message by
+/// replacing the placeholder until none is left, and the quoted line brought it back each time.
+/// ApplyIni in src/experiment/config.cc now reads the INI text itself.
+TEST_F(ReliabilityFoundBug, InvalidIniLineQuotingBoostsPlaceholderIsRefusedAtOnce) {
+  const std::string ini = dir_ / "bad.ini";
+  FILE* f = std::fopen(ini.c_str(), "w");
+  ASSERT_NE(f, nullptr);
+  std::fputs("[controller]\nkp = 3\njunk %invalid_line% %canonical_option%\n", f);
+  std::fclose(f);
+  const Outcome r = Run("run -q -o " + Q(dir_ / "out.h5") + " --config " + Q(ini));
+  EXPECT_EQ(r.exit_code, 2) << "exit " << r.exit_code << " (124: hung)\n" << r.err;
+  EXPECT_NE(r.err.find("bad.ini:3: invalid line"), std::string::npos) << r.err;
+  struct stat st {};
+  EXPECT_NE(stat((dir_ / "out.h5").c_str(), &st), 0) << "an output file was written";
+}
+
 }  // namespace
 }  // namespace atc::reliability

@@ -132,8 +132,10 @@ struct KeySpec {
 /// Every key, in section order. Section names are the part before the dot.
 const std::vector<KeySpec>& ConfigKeys();
 
-/// Applies INI text (file contents) to cfg. Throws ConfigError on unknown or duplicated keys,
-/// unknown sections and unparsable values; `origin` names the source in messages.
+/// Applies INI text (file contents) to cfg. Per line: '#' starts a comment, blank lines are
+/// skipped, `[section]` prefixes the keys below it, `key = value` splits at the first '=';
+/// whitespace around names and values is trimmed. Throws ConfigError on any other line (naming
+/// `origin:LINE`), on unknown or duplicated keys, unknown sections and unparsable values.
 void ApplyIni(Config& cfg, const std::string& ini_text, const std::string& origin);
 /// Reads a file and applies it. Throws ConfigError if it cannot be read.
 void ApplyIniFile(Config& cfg, const std::string& path);
