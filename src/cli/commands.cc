@@ -63,19 +63,54 @@ std::vector<std::string> JoinOverrideValues(const std::vector<std::string>& args
   return out;
 }
 
+/// Boost.Program_options 1.74 builds an error message by replacing placeholders such as
+/// %canonical_option% until none is left; when the user's word holds the placeholder itself
+/// (`atc run --%canonical_option%=`) that never ends. So Boost never sees a '%': EncodePercent
+/// writes '%' as "\x1fp" and '\x1f' as "\x1fu" (reversible, and neither contains '-' or '=',
+/// so Boost splits the words as before), and DecodePercent restores every string Boost returns.
+std::string EncodePercent(const std::string& w) {
+  std::string out;
+  for (char ch : w) {
+    if (ch == '%') out += "\x1fp";
+    else if (ch == '\x1f') out += "\x1fu";
+    else out += ch;
+  }
+  return out;
+}
+
+std::string DecodePercent(const std::string& w) {
+  std::string out;
+  for (size_t i = 0; i < w.size(); ++i) {
+    if (w[i] == '\x1f' && i + 1 < w.size() && (w[i + 1] == 'p' || w[i + 1] == 'u')) {
+      out += w[i + 1] == 'p' ? '%' : '\x1f';
+      ++i;
+    } else {
+      out += w[i];
+    }
+  }
+  return out;
+}
+
 Args Parse(const std::vector<std::string>& words, const po::options_description& opts, bool takes_positional,
            bool takes_overrides, const std::string& command) {
   Args a;
   po::parsed_options parsed(&opts);
+  std::vector<std::string> encoded = JoinOverrideValues(words);
+  for (std::string& w : encoded) w = EncodePercent(w);
   try {
     // No abbreviations: `--fo` must not silently mean --force.
-    parsed = po::command_line_parser(JoinOverrideValues(words))
+    parsed = po::command_line_parser(encoded)
                  .options(opts)
                  .style(po::command_line_style::default_style & ~po::command_line_style::allow_guessing)
                  .allow_unregistered()
                  .run();
   } catch (const po::error& e) {
-    throw UsageError(e.what());
+    throw UsageError(DecodePercent(e.what()));
+  }
+  for (po::option& o : parsed.options) {
+    o.string_key = DecodePercent(o.string_key);
+    for (std::string& v : o.value) v = DecodePercent(v);
+    for (std::string& v : o.original_tokens) v = DecodePercent(v);
   }
   std::vector<po::option> known;
   for (const po::option& o : parsed.options) {
@@ -102,7 +137,7 @@ Args Parse(const std::vector<std::string>& words, const po::options_description&
     po::store(filtered, a.values);
     po::notify(a.values);
   } catch (const po::error& e) {
-    throw UsageError(e.what());
+    throw UsageError(DecodePercent(e.what()));  // names registered options only, which hold no '%'
   }
   return a;
 }

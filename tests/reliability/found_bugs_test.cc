@@ -90,5 +90,25 @@ TEST_F(ReliabilityFoundBug, InvalidIniLineQuotingBoostsPlaceholderIsRefusedAtOnc
   EXPECT_NE(stat((dir_ / "out.h5").c_str(), &st), 0) << "an output file was written";
 }
 
+/// Found while checking the bug above on the command line: `atc run '--%canonical_option%='`
+/// hung the same way in Boost's command-line parser, for every command. Parse in
+/// src/cli/commands.cc now hides every '%' from Boost; a '%' in a file name or a value still
+/// reaches atc unchanged.
+TEST_F(ReliabilityFoundBug, OptionQuotingBoostsPlaceholderIsRefusedAtOnce) {
+  for (const char* cmd : {"run", "sweep", "analyze", "merge"}) {
+    const Outcome r = Run(std::string(cmd) + " '--%canonical_option%=' '--%option%.x=' '--%value%'");
+    EXPECT_EQ(r.exit_code, 2) << cmd << ": exit " << r.exit_code << " (124: hung)\n" << r.err;
+    EXPECT_NE(r.err.find("'--%canonical_option%'"), std::string::npos) << cmd << ": " << r.err;
+  }
+  const std::string out = dir_ / "a%canonical_option%b%1%.h5";
+  const Outcome ok = Run("run -q -o " + Q(out) + " --solver.t_final=0.1 --output.rate_hz=100");
+  ASSERT_EQ(ok.exit_code, 0) << ok.err;
+  struct stat st {};
+  EXPECT_EQ(stat(out.c_str(), &st), 0) << "not written under the name given";
+  const Outcome bad = Run("run -q -o " + Q(dir_ / "x.h5") + " '--trajectory.type=%prefix%\x1fp'");
+  EXPECT_EQ(bad.exit_code, 2) << bad.err;
+  EXPECT_NE(bad.err.find("trajectory.type = '%prefix%\x1fp'"), std::string::npos) << bad.err;
+}
+
 }  // namespace
 }  // namespace atc::reliability
