@@ -530,6 +530,10 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
     if (!a.has("quiet")) std::cout << summary.str();
     return mpi::Broadcast(outcome.exit_code());
   }
+  // From here on SIGINT/SIGTERM stop the sweep cleanly: one that arrives while the parts folder
+  // is being created or read stops the sweep before its first run, resumable.
+  g_stop.store(false);
+  SignalGuard signals;
   if (root) {
     try {
       store = std::make_unique<io::SweepStore>(a.str("output"), meta, base, time, so);
@@ -562,8 +566,6 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
                                                        [&](long r) { return completed.count(r) > 0; }));
   Progress progress(static_cast<long>(expected.size()), already, a.has("quiet") || !root);
 
-  SignalGuard signals;
-  g_stop.store(false);
   experiment::SweepOptions opt;
   opt.threads = threads;
   opt.stop = &g_stop;

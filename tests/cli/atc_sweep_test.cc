@@ -124,11 +124,34 @@ TEST_F(AtcSweepTest, ReplayOfOneRunEqualsItsRow) {
 }
 
 /// Starts a sweep, sends `sig` after `delay`, and returns its exit code.
+/// Whether process `pid` has handlers for both SIGINT and SIGTERM (Linux: the SigCgt mask of
+/// /proc/PID/status), as atc sweep has once it installed its own. Both: /bin/sh (dash), which
+/// the pid is until its exec, catches SIGINT but not SIGTERM.
+bool CatchesIntAndTerm(pid_t pid) {
+  std::ifstream in("/proc/" + std::to_string(pid) + "/status");
+  const unsigned long long both = (1ull << (SIGINT - 1)) | (1ull << (SIGTERM - 1));
+  for (std::string line; std::getline(in, line);)
+    if (line.rfind("SigCgt:", 0) == 0) return (std::stoull(line.substr(7), nullptr, 16) & both) == both;
+  return false;
+}
+
+/// Runs cmd, sends it `sig` `delay` after it started or, for SIGINT and SIGTERM, `delay` after
+/// it installed its handler (atc sweep does so before it touches the output): the delay alone
+/// raced atc's start on a loaded machine, and a signal before the handler kills any process.
 int Interrupt(const std::string& cmd, int sig, std::chrono::milliseconds delay) {
   const pid_t pid = fork();
   if (pid == 0) {
     execl("/bin/sh", "sh", "-c", ("exec " + cmd).c_str(), static_cast<char*>(nullptr));
     _exit(127);
+  }
+  if (sig == SIGINT || sig == SIGTERM) {
+    const auto limit = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+    for (;;) {
+      siginfo_t info{};  // still running? (WNOWAIT: leave the exit status to waitpid below)
+      if (waitid(P_PID, static_cast<id_t>(pid), &info, WEXITED | WNOHANG | WNOWAIT) != 0 || info.si_pid != 0) break;
+      if (CatchesIntAndTerm(pid) || std::chrono::steady_clock::now() > limit) break;
+      std::this_thread::sleep_for(std::chrono::microseconds(200));
+    }
   }
   std::this_thread::sleep_for(delay);
   kill(pid, sig);
@@ -182,15 +205,22 @@ TEST_F(AtcSweepTest, RepeatedlyKilledSweepResumesToTheSameData) {
 }
 
 TEST_F(AtcSweepTest, InterruptedSweepStopsCleanlyAndResumes) {
-  const std::string ref = Reference();
-  for (int sig : {SIGINT, SIGTERM}) {
-    const std::string out = Path("int" + std::to_string(sig) + ".h5");
-    const std::string cmd = kAtc + " sweep -q --threads 1 -o " + out + kSweep + " >>'" + dir_ + "/log' 2>&1 </dev/null";
-    const int code = Interrupt(cmd, sig, std::chrono::milliseconds(100));
-    if (code == 3) continue;  // finished first
-    EXPECT_EQ(code, 1) << Log();
+  // 240 runs (about 0.8 s on one thread), so that the signal, 150 ms after atc installed its
+  // handler, lands mid-sweep. With kSweep (0.1 s in all) the sweep used to finish first, and the
+  // test then checked nothing.
+  const std::string sweep = " --runs 240 --solver.t_final=2 --output.rate_hz=50 --sweep.seed=2020"
+                            " '--sweep.initial.theta_d_hat=factor uniform 0.2 1.8'";
+  const std::string ref = Path("int_ref.h5");
+  const int ref_code = Atc("sweep -q --threads 1 -o " + ref + sweep);
+  ASSERT_TRUE(ref_code == 0 || ref_code == 3) << Log();
+  // Delay 0: the signal comes while the parts folder is being created, before the first run.
+  for (const auto& [sig, ms] : {std::pair{SIGINT, 150}, std::pair{SIGTERM, 150}, std::pair{SIGINT, 0}}) {
+    const std::string out = Path("int" + std::to_string(sig) + "_" + std::to_string(ms) + ".h5");
+    const std::string cmd = kAtc + " sweep -q --threads 1 -o " + out + sweep + " >>'" + dir_ + "/log' 2>&1 </dev/null";
+    ASSERT_EQ(Interrupt(cmd, sig, std::chrono::milliseconds(ms)), 1) << "signal " << sig << " after " << ms << " ms\n" << Log();
     EXPECT_NE(Log().find("--resume"), std::string::npos);
-    EXPECT_EQ(Atc("sweep -q --resume -o " + out + kSweep), 3) << Log();
+    EXPECT_FALSE(Exists(out)) << "an interrupted sweep published its file";
+    EXPECT_EQ(Atc("sweep -q --resume -o " + out + sweep), ref_code) << Log();
     ExpectSameData(ref, out);
   }
 }
