@@ -148,11 +148,11 @@ int GuardBadInput(const std::function<int()>& body) {
   try {
     return body();
   } catch (const UsageError& e) {
-    std::cerr << "atc: error: " << e.what() << "\n";
+    std::cerr << "atc: error: " << OneLine(e.what()) << "\n";
   } catch (const experiment::ConfigError& e) {
-    std::cerr << "atc: error: " << e.what() << "\n";
+    std::cerr << "atc: error: " << OneLine(e.what()) << "\n";
   } catch (const io::FileError& e) {
-    std::cerr << "atc: error: " << e.what() << "\n";
+    std::cerr << "atc: error: " << OneLine(e.what()) << "\n";
   }
   return kExitBadInput;
 }
@@ -349,6 +349,24 @@ SweepOutcome PrintSweepSummary(std::ostream& os, const std::string& path) {
 
 }  // namespace
 
+std::string OneLine(const std::string& msg) {
+  std::string out;
+  for (char ch : msg) {
+    const auto u = static_cast<unsigned char>(ch);
+    if (ch == '\n') out += "\\n";
+    else if (ch == '\r') out += "\\r";
+    else if (ch == '\t') out += "\\t";
+    else if (u < 0x20 || u == 0x7f) {
+      char buf[8];
+      std::snprintf(buf, sizeof(buf), "\\x%02x", u);
+      out += buf;
+    } else {
+      out += ch;
+    }
+  }
+  return out;
+}
+
 std::string KeysHelp() {
   std::ostringstream os;
   const experiment::Config defaults;
@@ -429,7 +447,7 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
       if (cfg.output.verify) analysis::VerifyInto(cfg, &r);
     });
   } catch (const io::FileError& e) {
-    std::cerr << "atc: error: " << e.what() << "\n";
+    std::cerr << "atc: error: " << OneLine(e.what()) << "\n";
     return kExitError;
   }
   if (!a.has("quiet")) PrintSummary(std::cout, cfg, result, a.str("output"));
@@ -462,7 +480,7 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
   std::vector<long> expected;
   const bool root = mpi::rank() == 0;
   auto bad = [&](const std::string& what) {
-    if (root) std::cerr << "atc: error: " << what << "\n";
+    if (root) std::cerr << "atc: error: " << OneLine(what) << "\n";
     return kExitBadInput;
   };
   try {
@@ -580,7 +598,7 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
     store->Commit();
   } catch (const std::exception& e) {
     progress.Finish();
-    std::cerr << "atc: error: " << e.what() << " (completed runs are kept; fix the cause and pass --resume)\n";
+    std::cerr << "atc: error: " << OneLine(e.what()) << " (completed runs are kept; fix the cause and pass --resume)\n";
     return kExitError;
   }
   progress.Finish();
@@ -588,7 +606,7 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
   mpi::Barrier();
   if (interrupted > 0) {
     if (root)
-      std::cerr << "atc sweep: interrupted; the finished runs are in " << store->parts_dir()
+      std::cerr << "atc sweep: interrupted; the finished runs are in " << OneLine(store->parts_dir())
                 << "; run the same command with --resume to complete it\n";
     return kExitError;
   }
@@ -601,7 +619,7 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
       if (!a.has("quiet")) std::cout << summary.str();
       code = outcome.exit_code();
     } catch (const io::FileError& e) {
-      std::cerr << "atc: error: " << e.what() << "\n";
+      std::cerr << "atc: error: " << OneLine(e.what()) << "\n";
       code = kExitError;
     }
   }
@@ -851,7 +869,7 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
     try {
       std::rethrow_exception(error);
     } catch (const std::exception& e) {
-      std::cerr << "atc: error: " << a.positional.front() << ": " << e.what() << "\n";
+      std::cerr << "atc: error: " << OneLine(a.positional.front() + ": " + e.what()) << "\n";
       return kExitBadInput;
     }
   }
@@ -971,14 +989,14 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
       js << "  ]\n}\n";
       if (!js) {
         ::unlink(tmp.c_str());
-        std::cerr << "atc: error: cannot write '" << path << "'\n";
+        std::cerr << "atc: error: cannot write '" << OneLine(path) << "'\n";
         return kExitError;
       }
     }
     try {
       io::Publish(tmp, path, a.has("force"));
     } catch (const io::FileError& e) {
-      std::cerr << "atc: error: " << e.what() << "\n";
+      std::cerr << "atc: error: " << OneLine(e.what()) << "\n";
       return kExitError;
     }
   }

@@ -26,5 +26,8 @@ int MergeCommand(const std::vector<std::string>& args, const std::string& comman
 int AnalyzeCommand(const std::vector<std::string>& args, const std::string& command_line);
 /// The list of every configuration key with default and unit.
 std::string KeysHelp();
+/// msg with its control bytes written out (\n, \r, \t, \xHH), so that an error that quotes
+/// the user's input (a value or a file name with a newline in it) stays one line.
+std::string OneLine(const std::string& msg);
 
 }  // namespace atc::cli

@@ -68,10 +68,10 @@ int Main(int argc, char** argv) {
     if (cmd == "sweep") return atc::cli::SweepCommand(rest, command_line);
     if (cmd == "merge") return atc::cli::MergeCommand(rest, command_line);
     if (cmd == "analyze") return atc::cli::AnalyzeCommand(rest, command_line);
-    std::cerr << "atc: error: unknown command '" << cmd << "' (allowed: run, sweep, merge, analyze; see atc --help)\n";
+    std::cerr << "atc: error: unknown command '" << atc::cli::OneLine(cmd) << "' (allowed: run, sweep, merge, analyze; see atc --help)\n";
     return atc::cli::kExitBadInput;
   } catch (const std::exception& e) {
-    std::cerr << "atc: error: " << e.what() << "\n";
+    std::cerr << "atc: error: " << atc::cli::OneLine(e.what()) << "\n";
     return atc::cli::kExitError;
   }
 }

@@ -107,7 +107,8 @@ TEST_F(ReliabilityFoundBug, OptionQuotingBoostsPlaceholderIsRefusedAtOnce) {
   EXPECT_EQ(stat(out.c_str(), &st), 0) << "not written under the name given";
   const Outcome bad = Run("run -q -o " + Q(dir_ / "x.h5") + " '--trajectory.type=%prefix%\x1fp'");
   EXPECT_EQ(bad.exit_code, 2) << bad.err;
-  EXPECT_NE(bad.err.find("trajectory.type = '%prefix%\x1fp'"), std::string::npos) << bad.err;
+  // The 0x1f byte came through as itself (not as '%'), and the message shows it as \x1f.
+  EXPECT_NE(bad.err.find("trajectory.type = '%prefix%\\x1fp'"), std::string::npos) << bad.err;
 }
 
 }  // namespace
