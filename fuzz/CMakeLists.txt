@@ -1,9 +1,12 @@
-# libFuzzer targets over the configuration layer (clang only). scripts/fuzz.sh configures
-# build-fuzz/ with clang, builds these two targets and runs them:
+# libFuzzer targets over the configuration layer and the command line (clang only).
+# scripts/fuzz.sh configures build-fuzz/ with clang, builds these three targets and runs them:
 #   config_fuzzer     input = INI text: ApplyIni, Validate, then ToIni and parse again; the
 #                     round trip must reproduce the same ToIni text and the same verdict
 #   overrides_fuzzer  input = lines `section.key=value`: ApplyOverrides (the --section.key path of
 #                     the command line), Validate, and the same round trip
+#   args_fuzzer       input = a command byte and the words after it: the command-line parser of
+#                     run/sweep/merge/analyze (src/cli/commands.cc over Boost.Program_options),
+#                     then the overrides as above
 # A ConfigError is the expected rejection; any other exception, a sanitizer report or a round
 # trip that changes the text is a crash.
 if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
@@ -28,3 +31,9 @@ foreach(target config_fuzzer overrides_fuzzer)
   target_compile_options(${target} PRIVATE -fsanitize=fuzzer,${ATC_FUZZ_SANITIZE} ${ATC_FUZZ_COMMON})
   target_link_options(${target} PRIVATE -fsanitize=fuzzer,${ATC_FUZZ_SANITIZE})
 endforeach()
+
+# The command line: commands.cc is compiled into the target itself (instrumented), without MPI.
+add_executable(args_fuzzer args_fuzzer.cc ${CMAKE_SOURCE_DIR}/src/cli/commands.cc ${CMAKE_SOURCE_DIR}/src/cli/mpi_support.cc)
+target_link_libraries(args_fuzzer PRIVATE atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
+target_compile_options(args_fuzzer PRIVATE -fsanitize=fuzzer,${ATC_FUZZ_SANITIZE} ${ATC_FUZZ_COMMON})
+target_link_options(args_fuzzer PRIVATE -fsanitize=fuzzer,${ATC_FUZZ_SANITIZE})

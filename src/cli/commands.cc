@@ -47,11 +47,16 @@ struct Args {
 };
 
 /// Joins `--section.key VALUE` into `--section.key=VALUE`: Boost does not give values to
-/// options it does not know, and configuration keys are not registered as options.
+/// options it does not know, and configuration keys are not registered as options. Words after
+/// a bare "--" (the end of options: they are positional) are left alone.
 std::vector<std::string> JoinOverrideValues(const std::vector<std::string>& args) {
   std::vector<std::string> out;
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
+    if (a == "--") {
+      out.insert(out.end(), args.begin() + static_cast<std::ptrdiff_t>(i), args.end());
+      break;
+    }
     const bool is_key = a.rfind("--", 0) == 0 && a.find('.') != std::string::npos && a.find('=') == std::string::npos;
     if (is_key && i + 1 < args.size() && args[i + 1].rfind("--", 0) != 0) {
       out.push_back(a + "=" + args[i + 1]);
@@ -95,7 +100,7 @@ Args Parse(const std::vector<std::string>& words, const po::options_description&
            bool takes_overrides, const std::string& command) {
   Args a;
   po::parsed_options parsed(&opts);
-  std::vector<std::string> encoded = JoinOverrideValues(words);
+  std::vector<std::string> encoded = takes_overrides ? JoinOverrideValues(words) : words;
   for (std::string& w : encoded) w = EncodePercent(w);
   try {
     // No abbreviations: `--fo` must not silently mean --force.
@@ -126,8 +131,14 @@ Args Parse(const std::vector<std::string>& words, const po::options_description&
       if (o.value.empty()) throw UsageError("--" + key + " needs a value (--" + key + "=VALUE)");
       a.overrides.emplace_back(key, o.value[0]);
     } else {
-      for (const std::string& v : o.value)
+      for (const std::string& v : o.value) {
         if (v.empty()) throw UsageError("--" + key + " needs a value");
+        // Boost gives `-o --force` the value "--force" (and `-o --solver.rtol 1e-6` the joined
+        // word): a forgotten value, not a file to be named so.
+        if (v.rfind("--", 0) == 0)
+          throw UsageError("--" + key + " needs a value, and '" + v + "' is an option (for a file of that name write ./" +
+                           v + ")");
+      }
       known.push_back(o);
     }
   }
@@ -140,6 +151,54 @@ Args Parse(const std::vector<std::string>& words, const po::options_description&
     throw UsageError(DecodePercent(e.what()));  // names registered options only, which hold no '%'
   }
   return a;
+}
+
+void AddConfigOptions(po::options_description& o) {
+  o.add_options()("config", po::value<std::string>(), "INI configuration file (default: the paper's tracking run)")
+      ("allow-unstable-gains", "run even if the gains violate (26); the summary and the file say so");
+}
+
+/// The options of each command, as its --help lists them.
+po::options_description CommandOptions(const std::string& command) {
+  if (command == "run") {
+    po::options_description opts("atc run options");
+    opts.add_options()("help,h", "this help")("output,o", po::value<std::string>(), "HDF5 file to write (required)")
+        ("force", "replace --output if it exists")("quiet,q", "no summary on stdout")
+        ("from", po::value<std::string>(), "replay one run of a sweep file (with --run; no --config or overrides)")
+        ("run", po::value<std::string>(), "with --from: the run index to replay");
+    AddConfigOptions(opts);
+    return opts;
+  }
+  if (command == "sweep") {
+    po::options_description opts("atc sweep options");
+    opts.add_options()("help,h", "this help")("output,o", po::value<std::string>(), "HDF5 file to write (required)")
+        ("runs", po::value<std::string>(), "number of runs (overrides sweep.runs)")
+        ("seed", po::value<std::string>(), "seed (overrides sweep.seed)")
+        ("threads", po::value<std::string>(), "worker threads (default: the number of cores; 1 per rank under MPI)")
+        ("resume", "finish an interrupted sweep of the same configuration")
+        ("force", "replace --output and discard the parts of an interrupted sweep")
+        ("shard", po::value<std::string>(), "I/K: run only the runs with index % K == I (join with atc merge)")
+        ("checkpoint-seconds", po::value<std::string>(), "close a batch of finished runs this often (default 1)")
+        ("quiet,q", "no progress and no summary");
+    AddConfigOptions(opts);
+    return opts;
+  }
+  if (command == "merge") {
+    po::options_description opts("atc merge options");
+    opts.add_options()("help,h", "this help")("force", "replace OUT.h5 if it exists")("quiet,q", "no summary");
+    return opts;
+  }
+  if (command == "analyze") {
+    po::options_description opts("atc analyze options");
+    opts.add_options()("help,h", "this help")("json", po::value<std::string>(), "write a machine-readable report here")
+        ("runs", po::value<std::string>(), "analyse only these runs, e.g. 0,3,5-9 (default: all)")
+        ("audit", po::value<std::string>(), "re-simulate the K runs with the largest V increase (or K spread over the "
+                                            "file if none) at 100x tighter tolerances")
+        ("threads", po::value<std::string>(), "worker threads (default: the number of cores)")
+        ("force", "replace --json if it exists")("quiet,q", "print only the file summary");
+    return opts;
+  }
+  throw std::logic_error("CommandOptions: unknown command '" + command + "'");
 }
 
 /// Runs a command's input checks: every kind of bad input (command line, configuration, files)
@@ -174,11 +233,6 @@ experiment::Config LoadConfig(const Args& a) {
   experiment::ApplyOverrides(cfg, a.overrides);
   if (a.has("allow-unstable-gains")) cfg.allow_unstable_gains = true;
   return cfg;
-}
-
-void AddConfigOptions(po::options_description& o) {
-  o.add_options()("config", po::value<std::string>(), "INI configuration file (default: the paper's tracking run)")
-      ("allow-unstable-gains", "run even if the gains violate (26); the summary and the file say so");
 }
 
 std::string Fmt(const char* f, double v) {
@@ -349,6 +403,24 @@ SweepOutcome PrintSweepSummary(std::ostream& os, const std::string& path) {
 
 }  // namespace
 
+ParsedArguments ParseArguments(const std::string& command, const std::vector<std::string>& words) {
+  const bool files = command == "merge" || command == "analyze";  // positional words, no overrides
+  const po::options_description opts = CommandOptions(command);
+  ParsedArguments out;
+  try {
+    const Args a = Parse(words, opts, files, !files, command);
+    for (const auto& [name, v] : a.values) {
+      const std::string* str = boost::any_cast<std::string>(&v.value());
+      out.options.emplace_back(name, str ? *str : std::string());
+    }
+    out.positional = a.positional;
+    out.overrides = a.overrides;
+  } catch (const UsageError& e) {
+    out.error = OneLine(e.what());
+  }
+  return out;
+}
+
 std::string OneLine(const std::string& msg) {
   std::string out;
   for (char ch : msg) {
@@ -389,12 +461,7 @@ std::string KeysHelp() {
 // ---- atc run
 
 int RunCommand(const std::vector<std::string>& words, const std::string& command_line) {
-  po::options_description opts("atc run options");
-  opts.add_options()("help,h", "this help")("output,o", po::value<std::string>(), "HDF5 file to write (required)")
-      ("force", "replace --output if it exists")("quiet,q", "no summary on stdout")
-      ("from", po::value<std::string>(), "replay one run of a sweep file (with --run; no --config or overrides)")
-      ("run", po::value<std::string>(), "with --from: the run index to replay");
-  AddConfigOptions(opts);
+  const po::options_description opts = CommandOptions("run");
   Args a;
   experiment::Config cfg;
   const int input = GuardBadInput([&] {
@@ -458,17 +525,7 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
 // ---- atc sweep
 
 int SweepCommand(const std::vector<std::string>& words, const std::string& command_line) {
-  po::options_description opts("atc sweep options");
-  opts.add_options()("help,h", "this help")("output,o", po::value<std::string>(), "HDF5 file to write (required)")
-      ("runs", po::value<std::string>(), "number of runs (overrides sweep.runs)")
-      ("seed", po::value<std::string>(), "seed (overrides sweep.seed)")
-      ("threads", po::value<std::string>(), "worker threads (default: the number of cores; 1 per rank under MPI)")
-      ("resume", "finish an interrupted sweep of the same configuration")
-      ("force", "replace --output and discard the parts of an interrupted sweep")
-      ("shard", po::value<std::string>(), "I/K: run only the runs with index % K == I (join with atc merge)")
-      ("checkpoint-seconds", po::value<std::string>(), "close a batch of finished runs this often (default 1)")
-      ("quiet,q", "no progress and no summary");
-  AddConfigOptions(opts);
+  const po::options_description opts = CommandOptions("sweep");
   Args a;
   experiment::Config base;
   int threads = std::max(1u, std::thread::hardware_concurrency());
@@ -629,8 +686,7 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
 // ---- atc merge
 
 int MergeCommand(const std::vector<std::string>& words, const std::string& command_line) {
-  po::options_description opts("atc merge options");
-  opts.add_options()("help,h", "this help")("force", "replace OUT.h5 if it exists")("quiet,q", "no summary");
+  const po::options_description opts = CommandOptions("merge");
   return GuardBadInput([&] {
     const Args a = Parse(words, opts, true, false, "merge");
     if (a.has("help")) {
@@ -777,13 +833,7 @@ void Audit(const experiment::Config& cfg, const std::vector<double>& time, Analy
 
 int AnalyzeCommand(const std::vector<std::string>& words, const std::string& command_line) {
   (void)command_line;
-  po::options_description opts("atc analyze options");
-  opts.add_options()("help,h", "this help")("json", po::value<std::string>(), "write a machine-readable report here")
-      ("runs", po::value<std::string>(), "analyse only these runs, e.g. 0,3,5-9 (default: all)")
-      ("audit", po::value<std::string>(), "re-simulate the K runs with the largest V increase (or K spread over the "
-                                          "file if none) at 100x tighter tolerances")
-      ("threads", po::value<std::string>(), "worker threads (default: the number of cores)")
-      ("force", "replace --json if it exists")("quiet,q", "print only the file summary");
+  const po::options_description opts = CommandOptions("analyze");
   Args a;
   std::unique_ptr<io::RunFileReader> in;
   experiment::Config base;

@@ -6,6 +6,7 @@
 ///   every run; 4 wins over 3).
 
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace atc::cli {
@@ -26,6 +27,16 @@ int MergeCommand(const std::vector<std::string>& args, const std::string& comman
 int AnalyzeCommand(const std::vector<std::string>& args, const std::string& command_line);
 /// The list of every configuration key with default and unit.
 std::string KeysHelp();
+/// What a command's words parse to, without running the command (fuzz/args_fuzzer).
+struct ParsedArguments {
+  std::string error;  ///< the one-line refusal, or "" if the words are accepted
+  std::vector<std::pair<std::string, std::string>> options;  ///< registered options (a flag's value is "")
+  std::vector<std::string> positional;
+  std::vector<std::pair<std::string, std::string>> overrides;  ///< --section.key=value, in order
+};
+/// Parses `words` as `atc COMMAND WORDS...` does (command: run, sweep, merge or analyze).
+ParsedArguments ParseArguments(const std::string& command, const std::vector<std::string>& words);
+
 /// msg with its control bytes written out (\n, \r, \t, \xHH), so that an error that quotes
 /// the user's input (a value or a file name with a newline in it) stays one line.
 std::string OneLine(const std::string& msg);

@@ -1,6 +1,7 @@
 #include "mpi_support.h"
 
 #include <cstdlib>
+#include <initializer_list>
 
 #ifdef ATC_WITH_MPI
 #include <mpi.h>
@@ -11,11 +12,13 @@ namespace {
 bool g_active = false;
 int g_rank = 0, g_size = 1;
 
+#ifdef ATC_WITH_MPI
 bool LaunchedByMpi() {
   for (const char* v : {"OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK", "MPI_LOCALNRANKS"})
     if (std::getenv(v)) return true;
   return false;
 }
+#endif
 }  // namespace
 
 void Init(int* argc, char*** argv) {
