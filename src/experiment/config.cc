@@ -129,6 +129,17 @@ const char* MutationName(control::Mutation m) {
         [](Config& c, const std::string& k, const std::string& v) { c.FIELD = ParseInteger(k, v); }, \
         [](const Config& c) { return std::to_string(c.FIELD); }, true                          \
   }
+/// An int key in [LO, HI]; RANGE says so in the error.
+#define ATC_BOUNDED_INT(NAME, FIELD, LO, HI, RANGE, UNIT, HELP)                                \
+  KeySpec {                                                                                    \
+    NAME, UNIT, HELP,                                                                          \
+        [](Config& c, const std::string& k, const std::string& v) {                            \
+          const long n = ParseInteger(k, v);                                                   \
+          if (n < (LO) || n > (HI)) Fail(k, v, RANGE);                                         \
+          c.FIELD = static_cast<int>(n);                                                       \
+        },                                                                                     \
+        [](const Config& c) { return std::to_string(c.FIELD); }, true                          \
+  }
 #define ATC_FIXED(NAME, FIELD, N, UNIT, HELP)                                                  \
   KeySpec {                                                                                    \
     NAME, UNIT, HELP,                                                                          \
@@ -215,13 +226,8 @@ std::vector<KeySpec> BuildKeys() {
       ATC_SCALAR("solver.t_final", solver.t_final, "s", "end time"),
       ATC_SCALAR("solver.max_step", solver.max_step, "s", "largest step, 0 for no limit"),
       ATC_SCALAR("solver.initial_step", solver.initial_step, "s", "first step, 0 for CVODE's estimate"),
-      KeySpec{"solver.max_order", "", "largest method order, 0 for the maximum (BDF 5, Adams 12)",
-              [](Config& c, const std::string& key, const std::string& v) {
-                const long order = ParseInteger(key, v);
-                if (order < 0 || order > 12) Fail(key, v, "must be in [0, 5] for bdf, [0, 12] for adams");
-                c.solver.max_order = static_cast<int>(order);
-              },
-              [](const Config& c) { return std::to_string(c.solver.max_order); }, true},
+      ATC_BOUNDED_INT("solver.max_order", solver.max_order, 0, 12, "must be in [0, 5] for bdf, [0, 12] for adams", "",
+                      "largest method order, 0 for the maximum (BDF 5, Adams 12)"),
       ATC_INTEGER("solver.max_steps", solver.max_steps, "", "most steps over the whole run (CVODE's own default, 500 per call, is far too low)"),
       ATC_SCALAR("solver.det_threshold", solver.det_threshold, "", "stop with singular_jacobian_estimate when |det J^| < this * |det J(q(0))|"),
       ATC_SCALAR("solver.qdot_max", solver.qdot_max, "rad/s", "stop with diverged when |q'| exceeds this"),
@@ -243,13 +249,8 @@ std::vector<KeySpec> BuildKeys() {
       ATC_INTEGER("solver.jac_eval_frequency", solver.jac_eval_frequency, "steps", "most steps between Jacobian evaluations (CVodeSetJacEvalFrequency), 0 for CVODE's 51"),
       ATC_INTEGER("solver.lsetup_frequency", solver.lsetup_frequency, "steps", "most steps between linear-solver setups (CVodeSetLSetupFrequency), 0 for CVODE's 20"),
       ATC_SCALAR("solver.nonlin_conv_coef", solver.nonlin_conv_coef, "", "Newton convergence test coefficient (CVodeSetNonlinConvCoef), 0 for CVODE's 0.1"),
-      KeySpec{"solver.max_nonlin_iters", "", "Newton iterations per step attempt (CVodeSetMaxNonlinIters), 0 for CVODE's 3",
-              [](Config& c, const std::string& key, const std::string& v) {
-                const long n = ParseInteger(key, v);
-                if (n < 0 || n > 100) Fail(key, v, "must be in [0, 100]");
-                c.solver.max_nonlin_iters = static_cast<int>(n);
-              },
-              [](const Config& c) { return std::to_string(c.solver.max_nonlin_iters); }, true},
+      ATC_BOUNDED_INT("solver.max_nonlin_iters", solver.max_nonlin_iters, 0, 100, "must be in [0, 100]", "",
+                      "Newton iterations per step attempt (CVodeSetMaxNonlinIters), 0 for CVODE's 3"),
       KeySpec{"solver.stab_lim_det", "", "true | false: BDF stability limit detection (CVodeSetStabLimDet)",
               [](Config& c, const std::string& key, const std::string& v) { c.solver.stab_lim_det = ParseBool(key, v); },
               [](const Config& c) { return std::string(c.solver.stab_lim_det ? "true" : "false"); }},
@@ -299,6 +300,7 @@ std::vector<KeySpec> BuildKeys() {
 
 #undef ATC_SCALAR
 #undef ATC_INTEGER
+#undef ATC_BOUNDED_INT
 #undef ATC_FIXED
 #undef ATC_DIAG
 
