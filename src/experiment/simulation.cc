@@ -306,21 +306,21 @@ void Simulator::Run(const Config& cfg, RunResult& out, const RecordOptions& reco
       // Every sample the step covers (a root ends the step: samples at or after it are not
       // reached); the interpolant is that of the step just taken.
       const bool root = r.kind == solver::AdvanceResult::Kind::kRoot;
-      while (k < N && (root ? out.time[k] < r.t : out.time[k] <= r.t)) {
+      auto covered = [&](int i) { return root ? out.time[i] < r.t : out.time[i] <= r.t; };
+      while (k < N && covered(k)) {
         double* zk = states_.data() + static_cast<size_t>(k) * StateLayout::kSize;
         if (!integrator_->Interpolate(out.time[k], zk)) break;
         if (!Eigen::Map<const State<double>>(zk).allFinite()) break;
         ++k;
       }
       publish(k);
-      if (k < N && !(root ? out.time[k] < r.t : out.time[k] <= r.t)) {
-        sum.t_end = r.t;
-      } else if (k < N) {  // interpolation failed or gave a non-finite state
+      if (k < N && covered(k)) {  // interpolation failed or gave a non-finite state
         sum.status = status::kNonFiniteState;
         sum.message = "the state is not finite";
         sum.t_end = out.time[k];
         break;
       }
+      sum.t_end = r.t;  // after the last sample, replaced by t_final below
     }
     if (k >= N) break;  // a root or failure after the last sample does not count
     if (r.kind == solver::AdvanceResult::Kind::kRoot) {
