@@ -36,6 +36,7 @@ message(STATUS "SUNDIALS: ${ATC_SUNDIALS_BUILD} (${SUNDIALS_DIR})")
 find_package(Eigen3 3.4 REQUIRED CONFIG)
 find_package(Boost 1.74 REQUIRED COMPONENTS program_options)
 find_package(HDF5 REQUIRED COMPONENTS C)
+find_package(nlohmann_json 3 REQUIRED)
 # Debian's python3-h5py/numpy/matplotlib belong to /usr/bin/python3, not to whatever python3
 # comes first on PATH.
 find_program(ATC_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH REQUIRED)
@@ -93,8 +94,12 @@ add_library(atc_io STATIC src/io/hdf5_file.cc src/io/sweep_store.cc)
 target_link_libraries(atc_io PUBLIC atc_experiment PRIVATE hdf5::hdf5)
 
 option(ATC_WITH_MPI "Distribute atc sweep over MPI ranks (OpenMPI)" ON)
+# The JSON report of atc analyze (schema docs/analyze-report.schema.json), a library of its own for its tests.
+add_library(atc_report STATIC src/cli/analyze_report.cc)
+target_link_libraries(atc_report PUBLIC atc_io atc_analysis PRIVATE nlohmann_json::nlohmann_json)
+
 add_executable(atc src/cli/main.cc src/cli/commands.cc src/cli/mpi_support.cc)
-target_link_libraries(atc PRIVATE atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
+target_link_libraries(atc PRIVATE atc_report atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
 if(ATC_WITH_MPI)
   find_package(MPI REQUIRED COMPONENTS CXX)
   target_link_libraries(atc PRIVATE MPI::MPI_CXX)

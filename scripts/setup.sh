@@ -7,8 +7,8 @@ set -euo pipefail
 packages=(
   build-essential cmake pkg-config
   libsundials-dev libeigen3-dev libboost-program-options-dev
-  libhdf5-dev hdf5-tools libgtest-dev librandom123-dev libopenmpi-dev openmpi-bin libbenchmark-dev
-  python3-h5py python3-numpy python3-matplotlib
+  libhdf5-dev hdf5-tools nlohmann-json3-dev libgtest-dev librandom123-dev libopenmpi-dev openmpi-bin libbenchmark-dev
+  python3-h5py python3-numpy python3-matplotlib python3-jsonschema
 )
 
 # scripts/fuzz.sh also needs clang and its libFuzzer runtime.

@@ -26,6 +26,7 @@
 #include "atc/io/hdf5_file.h"
 #include "atc/io/sweep_store.h"
 #include "atc/lyapunov/lyapunov.h"
+#include "analyze_report.h"
 #include "mpi_support.h"
 
 namespace atc::cli {
@@ -741,67 +742,10 @@ std::set<long> ParseRunList(const std::string& text) {
   return out;
 }
 
-std::string JsonString(const std::string& s) {
-  std::string out = "\"";
-  for (char c : s) {
-    if (c == '"' || c == '\\') out += std::string("\\") + c;
-    else if (c == '\n') out += "\\n";
-    else if (static_cast<unsigned char>(c) < 0x20) out += " ";
-    else out += c;
-  }
-  return out + "\"";
-}
-
-std::string JsonNumber(double v) {
-  if (!std::isfinite(v)) return v > 0 ? "\"inf\"" : (v < 0 ? "\"-inf\"" : "null");
-  char buf[40];
-  std::snprintf(buf, sizeof(buf), "%.10g", v);
-  return buf;
-}
-
-/// One analysed run.
-struct Analysed {
-  io::RunRow row;
-  analysis::RunVerification v;
-  std::string audit;  ///< the audit's verdict, if audited
-  std::vector<std::pair<std::string, std::string>> audit_checks;  ///< check -> noise | real
-};
-
-std::string JsonRun(const Analysed& a) {
-  std::ostringstream os;
-  os << "{\"run\": " << a.row.run << ", \"status\": " << JsonString(a.row.status) << ", \"t_end\": "
-     << JsonNumber(a.row.t_end) << ", \"samples\": " << a.v.samples << ", \"pass\": " << (a.v.pass() ? "true" : "false")
-     << ", \"checks\": {";
-  for (size_t i = 0; i < a.v.checks.size(); ++i) {
-    const analysis::CheckResult& c = a.v.checks[i];
-    os << (i ? ", " : "") << JsonString(c.name) << ": {\"pass\": " << (c.pass ? "true" : "false")
-       << ", \"violations\": " << c.violations << ", \"unresolved\": " << c.unresolved << ", \"worst\": " << JsonNumber(c.worst)
-       << ", \"t_worst\": " << JsonNumber(c.t_worst) << ", \"measures\": " << JsonString(c.worst_what) << "}";
-  }
-  const experiment::RunSummary& s = a.v.stats;
-  os << "}, \"max_V_increase_rel\": " << JsonNumber(a.v.max_V_increase_rel) << ", \"stats\": {"
-     << "\"convergence_time\": " << JsonNumber(s.convergence_time) << ", \"final_e_x\": " << JsonNumber(s.final_e_x)
-     << ", \"final_e_v\": " << JsonNumber(s.final_e_v) << ", \"final_x_tilde\": " << JsonNumber(s.final_x_tilde)
-     << ", \"final_position_error\": " << JsonNumber(s.final_position_error)
-     << ", \"theta_k_rel_error\": " << JsonNumber(s.final_theta_k_rel_error)
-     << ", \"theta_d_rel_error\": " << JsonNumber(s.final_theta_d_rel_error)
-     << ", \"pe_index\": " << JsonNumber(s.pe_index) << ", \"control_effort\": " << JsonNumber(s.control_effort)
-     << ", \"peak_tau\": " << JsonNumber(s.peak_tau) << ", \"min_det_ratio\": " << JsonNumber(s.min_det_ratio)
-     << ", \"V0\": " << JsonNumber(s.V0) << ", \"V_end\": " << JsonNumber(s.V_end) << "}";
-  if (!a.audit.empty()) {
-    os << ", \"audit\": {\"verdict\": " << JsonString(a.audit) << ", \"checks\": {";
-    for (size_t i = 0; i < a.audit_checks.size(); ++i)
-      os << (i ? ", " : "") << JsonString(a.audit_checks[i].first) << ": " << JsonString(a.audit_checks[i].second);
-    os << "}}";
-  }
-  os << "}";
-  return os.str();
-}
-
 /// Re-simulates a run at 100x tighter tolerances and says, per failed check (or for V's
 /// largest rise if none failed), whether the violation shrinks with the tolerance (integration
 /// noise) or persists (a real violation).
-void Audit(const experiment::Config& cfg, const std::vector<double>& time, Analysed* a) {
+void Audit(const experiment::Config& cfg, const std::vector<double>& time, AnalysedRun* a) {
   experiment::Config tight = cfg;
   tight.solver.rtol /= 100.0;
   for (double& x : tight.solver.atol) x /= 100.0;
@@ -889,7 +833,7 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
     c.sweep = experiment::SweepConfig{};
     return c;
   };
-  std::vector<Analysed> results(slots.size());
+  std::vector<AnalysedRun> results(slots.size());
   std::mutex read_lock;  // HDF5 is not thread safe: one reader at a time
   std::atomic<size_t> next{0};
   std::atomic<long> samples{0};
@@ -950,7 +894,7 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
   std::vector<double> identity, rise, conv, fex, fxt, tk, pe;
   double worst_rise = 0.0;
   long worst_rise_run = -1;
-  for (const Analysed& r : results) {
+  for (const AnalysedRun& r : results) {
     if (!r.v.pass()) ++failing;
     for (const analysis::CheckResult& c : r.v.checks)
       if (!c.pass) check_failures[c.name]++;
@@ -973,7 +917,7 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
      << " samples, " << Fmt("%.3g", seconds) << " s, " << Fmt("%.3g", samples.load() / std::max(seconds, 1e-9))
      << " samples/s)\n";
   const bool list_all = results.size() <= 10 && !a.has("quiet");
-  for (const Analysed& r : results) {
+  for (const AnalysedRun& r : results) {
     if (!list_all && r.v.pass() && r.audit.empty()) continue;
     if (a.has("quiet") && r.v.pass()) continue;
     os << "  run " << r.row.run << " [" << r.row.status << (std::string(r.row.status) == "ok" ? "" : ", t_end " + Fmt("%.4g", r.row.t_end))
@@ -1005,38 +949,24 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
   if (a.has("json")) {
     const std::string path = a.str("json"), tmp = path + ".tmp-" + std::to_string(getpid());
     {
-      std::ofstream js(tmp);
-      js << "{\n  \"file\": " << JsonString(a.positional.front()) << ",\n  \"schema\": " << JsonString(io::kSchema)
-         << ",\n  \"runs_analysed\": " << results.size() << ",\n  \"samples\": " << samples.load()
-         << ",\n  \"seconds\": " << JsonNumber(seconds) << ",\n  \"runs_passed\": " << results.size() - failing
-         << ",\n  \"failing_runs\": [";
-      bool first = true;
-      for (const Analysed& r : results)
-        if (!r.v.pass()) {
-          js << (first ? "" : ", ") << r.row.run;
-          first = false;
-        }
-      js << "],\n  \"check_failures\": {";
-      first = true;
-      for (const auto& [name, n] : check_failures) {
-        js << (first ? "" : ", ") << JsonString(name) << ": " << n;
-        first = false;
-      }
-      js << "},\n  \"quantiles\": {";
-      auto jq = [&](const char* name, const std::vector<double>& v, bool comma) {
-        js << JsonString(name) << ": {\"median\": " << JsonNumber(Quantile(v, 0.5)) << ", \"p95\": "
-           << JsonNumber(Quantile(v, 0.95)) << ", \"max\": "
-           << JsonNumber(v.empty() ? NAN : *std::max_element(v.begin(), v.end())) << "}" << (comma ? ", " : "");
+      ReportTotals totals;
+      totals.file = a.positional.front();
+      totals.samples = samples.load();
+      totals.seconds = seconds;
+      auto quantiles = [&](const char* name, const std::vector<double>& v) {
+        totals.quantiles.push_back(
+            {name, Quantile(v, 0.5), Quantile(v, 0.95), v.empty() ? NAN : *std::max_element(v.begin(), v.end())});
       };
-      jq("identity_residual", identity, true);
-      jq("max_V_increase_rel", rise, true);
-      jq("convergence_time", conv, true);
-      jq("final_e_x", fex, true);
-      jq("final_x_tilde", fxt, true);
-      jq("theta_k_rel_error", tk, false);
-      js << "},\n  \"runs\": [\n";
-      for (size_t i = 0; i < results.size(); ++i) js << "    " << JsonRun(results[i]) << (i + 1 < results.size() ? ",\n" : "\n");
-      js << "  ]\n}\n";
+      quantiles("identity_residual", identity);
+      quantiles("max_V_increase_rel", rise);
+      quantiles("convergence_time", conv);
+      quantiles("final_e_x", fex);
+      quantiles("final_x_tilde", fxt);
+      quantiles("theta_k_rel_error", tk);
+      const std::string text = AnalyzeReportJson(totals, results);
+      std::ofstream js(tmp);
+      js << text;
+      js.close();  // a failed final flush counts too
       if (!js) {
         ::unlink(tmp.c_str());
         std::cerr << "atc: error: cannot write '" << OneLine(path) << "'\n";
