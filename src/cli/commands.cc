@@ -191,7 +191,7 @@ po::options_description CommandOptions(const std::string& command) {
   }
   if (command == "analyze") {
     po::options_description opts("atc analyze options");
-    opts.add_options()("help,h", "this help")("json", po::value<std::string>(), "write a machine-readable report here")
+    opts.add_options()("help,h", "this help")("json", po::value<std::string>(), "write the JSON report here (docs/analyze-report.schema.json)")
         ("runs", po::value<std::string>(), "analyse only these runs, e.g. 0,3,5-9 (default: all)")
         ("audit", po::value<std::string>(), "re-simulate the K runs with the largest V increase (or K spread over the "
                                             "file if none) at 100x tighter tolerances")

@@ -4,7 +4,9 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstdio>
+#include <fstream>
 #include <string>
 #include <vector>
 
@@ -107,6 +109,19 @@ TEST_F(AtcAnalyzeReportTest, ASweepWithFailuresAndAnAuditValidates) {
   EXPECT_EQ(Json(j, "any(v is None for r in j['runs'] for v in r['stats'].values())"), "True")
       << "no null in the report: the null rule is not exercised";
   EXPECT_EQ(Check("reject", j), 0) << Out();
+
+  // The README's example lists the failing runs of this report, one line each.
+  const std::string readme = Slurp(std::string(ATC_SOURCE_DIR) + "/README.md");
+  const size_t begin = readme.find("```python\nimport json, sys\n");
+  ASSERT_NE(begin, std::string::npos) << "the README's JSON example is gone";
+  const size_t code = readme.find('\n', begin) + 1, end = readme.find("```", code);
+  ASSERT_NE(end, std::string::npos);
+  std::ofstream(Path("failing.py")) << readme.substr(code, end - code);
+  ASSERT_EQ(Exec({kPython, Path("failing.py"), j}), 0) << Err();
+  const std::string listed = Out();
+  EXPECT_EQ(Json(j, "len(j['failing_runs'])"), std::to_string(std::count(listed.begin(), listed.end(), '\n')))
+      << listed;
+  EXPECT_EQ(listed.substr(0, listed.find(' ')), Json(j, "j['failing_runs'][0]")) << listed;
 }
 
 TEST_F(AtcAnalyzeReportTest, HostileNamesAndStoredTextRoundTripLosslessly) {
