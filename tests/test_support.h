@@ -1,22 +1,28 @@
 #pragma once
-// Shared fixtures for the property tests: the closed-loop variants every identity test runs
-// over (Crocoddyl style: add a variant here and every property test covers it), and random
-// states drawn from a fixed-seed generator (no unseeded randomness anywhere).
+// Shared fixtures for the property tests (Crocoddyl style): every property test runs over the
+// closed-loop variants of every registered controller type (experiment::Registry(), and its
+// compile-time twin experiment::RegisteredLaws), so registering a law adds its cases with no new
+// test code; and random states drawn from a fixed-seed generator (no unseeded randomness).
 
 #include <cmath>
 #include <cstdio>
+#include <gtest/gtest.h>
+#include <memory>
 #include <ostream>
 #include <random>
 #include <string>
 #include <vector>
 
-#include "atc/closed_loop/closed_loop.h"
+#include <Eigen/Core>
+
+#include "atc/closed_loop/model.h"
 #include "atc/experiment/config.h"
+#include "atc/experiment/registry.h"
 #include "atc/experiment/simulation.h"
 
 namespace atc::testing {
 
-/// A named closed-loop configuration.
+/// A named configuration.
 struct Variant {
   std::string name;
   experiment::Config config;
@@ -29,13 +35,31 @@ inline void Report(const std::string& what, double value) {
   std::printf("[ measured ] %s = %.3e\n", what.c_str(), value);
 }
 
-inline std::vector<Variant> ClosedLoopVariants() {
+/// The two plants (arm and camera) the model-layer tests run over: the paper's, and another
+/// one, so that nothing depends on the paper's numbers.
+inline std::vector<Variant> PlantVariants() {
   std::vector<Variant> v;
-  v.push_back({"paper_tracking", experiment::Config{}});
-  experiment::Config sp;
+  v.push_back({"paper_arm_camera", experiment::Config{}});
+  experiment::Config arm;
+  arm.robot = {1.5, 0.7, 0.8, 0.9, 0.35, 0.4, 0.05, 0.08, 9.81};
+  arm.camera.v1 = 350.0;
+  arm.camera.v2 = 420.0;
+  arm.camera.x0 = {50.0, -30.0};
+  v.push_back({"other_arm_camera", arm});
+  return v;
+}
+
+/// The closed-loop variants of one controller type: the paper's tracking and set-point runs, a
+/// sum-of-sines trajectory with other gains, and another arm and camera.
+inline std::vector<Variant> LoopVariants(const std::string& type) {
+  std::vector<Variant> v;
+  experiment::Config base;
+  base.controller.type = type;
+  v.push_back({type + "__paper_tracking", base});
+  experiment::Config sp = base;
   sp.trajectory.type = "setpoint";
-  v.push_back({"paper_setpoint", sp});
-  experiment::Config sines;
+  v.push_back({type + "__paper_setpoint", sp});
+  experiment::Config sines = base;
   sines.trajectory.type = "sines";
   sines.trajectory.offset = {450.0, 250.0};
   sines.trajectory.u_sines = {80.0, 2.0, 0.3, 20.0, 7.0, 1.0};
@@ -46,49 +70,108 @@ inline std::vector<Variant> ClosedLoopVariants() {
   sines.controller.lambda = 2.0;
   sines.controller.gamma_d << 0.1, 0.2, 0.3, 0.4, 0.5;
   sines.controller.gamma_k << 10.0, 20.0, 30.0, 40.0;
-  v.push_back({"sines_other_gains", sines});
-  experiment::Config arm;  // another arm and camera, so nothing depends on the paper's numbers
-  arm.robot = {1.5, 0.7, 0.8, 0.9, 0.35, 0.4, 0.05, 0.08, 9.81};
-  arm.camera.v1 = 350.0;
-  arm.camera.v2 = 420.0;
-  arm.camera.x0 = {50.0, -30.0};
-  v.push_back({"other_arm_camera", arm});
+  v.push_back({type + "__sines_other_gains", sines});
+  experiment::Config arm = PlantVariants()[1].config;
+  arm.controller.type = type;
+  v.push_back({type + "__other_arm_camera", arm});
   return v;
 }
 
-/// Random closed-loop states around the arm's workspace, with estimates within a factor
-/// [0.2, 1.8] of the truth and J^ safely away from singular.
+/// LoopVariants of every registered type.
+inline std::vector<Variant> ClosedLoopVariants() {
+  std::vector<Variant> v;
+  for (const experiment::ControllerType& t : experiment::Registry())
+    for (Variant& x : LoopVariants(t.name)) v.push_back(std::move(x));
+  return v;
+}
+
+/// Random closed-loop states around the arm's workspace, for any model, from its declared
+/// blocks: q, q' uniform; an estimate of a true parameter (a block named after one,
+/// "<parameter>_hat") within a factor [0.2, 1.8] of the truth; a block holding an estimate of
+/// x (x_hat) within 40 px of x(q); any other block within +-1 of its declared scale. States at
+/// which a stop condition is close (e.g. J^ nearly singular) are drawn again.
 class StateSampler {
  public:
-  explicit StateSampler(const closed_loop::ClosedLoop& loop, unsigned long seed = 20201)
-      : loop_(loop), rng_(seed) {}
+  StateSampler(const experiment::Config& cfg, unsigned long seed = 20201) : rng_(seed) {
+    experiment::Config probe = cfg;
+    probe.solver.det_threshold = 0.1;  // draw away from singular Jacobians (|det| > 0.1 |det J(q(0))|)
+    probe.solver.qdot_max = 1e6;
+    model_ = experiment::MakeModel(probe);
+    cam_ = std::make_unique<camera::FixedCamera>(cfg.camera, cfg.robot.l1, cfg.robot.l2);
+  }
 
   double Uniform(double lo, double hi) { return std::uniform_real_distribution<double>(lo, hi)(rng_); }
 
-  closed_loop::State<double> Draw() {
-    using L = closed_loop::StateLayout;
-    closed_loop::State<double> z;
+  Eigen::VectorXd Draw() {
+    const int n = model_->size();
+    Eigen::VectorXd z(n), g(model_->stops().size());
     for (;;) {
-      for (int i = 0; i < 2; ++i) {
-        z(L::kQ + i) = Uniform(-M_PI, M_PI);
-        z(L::kQdot + i) = Uniform(-3.0, 3.0);
+      for (const closed_loop::Slice& b : model_->blocks()) {
+        const closed_loop::Parameter* truth = nullptr;
+        for (const closed_loop::Parameter& p : model_->true_parameters())
+          if (b.name == p.name + "_hat" && static_cast<int>(p.value.size()) == b.size) truth = &p;
+        for (int i = 0; i < b.size; ++i) {
+          const int j = b.offset + i;
+          if (b.name == "q") z(j) = Uniform(-M_PI, M_PI);
+          else if (b.name == "qdot") z(j) = Uniform(-3.0, 3.0);
+          else if (truth) z(j) = truth->value[i] * Uniform(0.2, 1.8);
+          else if (b.name == "x_hat") z(j) = cam_->Position<double>(Eigen::Vector2d(z(0), z(1)))(i) + Uniform(-40.0, 40.0);
+          else z(j) = b.scale * Uniform(-1.0, 1.0);
+        }
       }
-      const Eigen::Vector2d x = loop_.camera().Position<double>(z.segment<2>(L::kQ));
-      for (int i = 0; i < 2; ++i) z(L::kXHat + i) = x(i) + Uniform(-40.0, 40.0);
-      for (int i = 0; i < 5; ++i) z(L::kThetaDHat + i) = loop_.arm().theta_d()(i) * Uniform(0.2, 1.8);
-      for (int i = 0; i < 4; ++i) z(L::kThetaKHat + i) = loop_.camera().theta_k()(i) * Uniform(0.2, 1.8);
-      const double det = camera::JacobianDeterminant<double>(z.segment<2>(L::kQ), z.segment<4>(L::kThetaKHat));
-      const double nominal = loop_.camera().theta_k()(0) * loop_.camera().theta_k()(3);
-      if (std::fabs(det) > 0.05 * nominal) return z;
+      model_->CalcStops(0.0, z.data(), g.data());
+      if ((g.array() > 0.0).all()) return z;
     }
   }
   double DrawTime() { return Uniform(0.0, 10.0); }
 
  private:
-  const closed_loop::ClosedLoop& loop_;
   std::mt19937_64 rng_;
+  std::unique_ptr<closed_loop::Model> model_;
+  std::unique_ptr<camera::FixedCamera> cam_;
 };
 
 inline constexpr int kRandomStates = 1000;
+
+}  // namespace atc::testing
+
+namespace atc::testing {
+
+/// Index of figure `name` of a model (-1 if it has none).
+inline int FigureIndex(const closed_loop::Model& m, const std::string& name) {
+  for (size_t i = 0; i < m.figures().size(); ++i)
+    if (m.figures()[i] == name) return static_cast<int>(i);
+  return -1;
+}
+/// Figure `name` of a run of model m (NaN if the model has none).
+inline double Figure(const closed_loop::Model& m, const experiment::RunSummary& s, const std::string& name) {
+  const int i = FigureIndex(m, name);
+  return i < 0 || i >= static_cast<int>(s.figures.size()) ? NAN : s.figures[i];
+}
+/// The slice of that name among `slices` (a test failure if there is none).
+inline const closed_loop::Slice& SliceNamed(const std::vector<closed_loop::Slice>& slices, const std::string& name) {
+  for (const closed_loop::Slice& s : slices)
+    if (s.name == name) return s;
+  static const closed_loop::Slice none{"(none)", 0, 0, "", 1.0};
+  ADD_FAILURE() << "no slice named " << name;
+  return none;
+}
+/// Every value of block `name` over all samples of a log, sample by sample.
+inline std::vector<double> BlockValues(const closed_loop::Model& m, const experiment::SampleLog& log,
+                                       const std::string& name) {
+  const closed_loop::Slice& b = SliceNamed(m.blocks(), name);
+  std::vector<double> out;
+  for (int k = 0; k < log.samples(); ++k) out.insert(out.end(), log.state(k) + b.offset, log.state(k) + b.offset + b.size);
+  return out;
+}
+/// Every value of channel `name` over all samples of a log.
+inline std::vector<double> ChannelValues(const closed_loop::Model& m, const experiment::SampleLog& log,
+                                         const std::string& name) {
+  const closed_loop::Slice& c = SliceNamed(m.channels(), name);
+  std::vector<double> out;
+  for (int k = 0; k < log.samples(); ++k)
+    out.insert(out.end(), log.channel(k) + c.offset, log.channel(k) + c.offset + c.size);
+  return out;
+}
 
 }  // namespace atc::testing

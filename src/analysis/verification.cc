@@ -3,15 +3,16 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <memory>
 #include <stdexcept>
 
-#include "atc/lyapunov/lyapunov.h"
+#include "atc/closed_loop/closed_loop.h"
+#include "atc/experiment/registry.h"
 
 namespace atc::analysis {
 namespace {
 
-using closed_loop::State;
-using closed_loop::StateLayout;
+using Vec = Eigen::VectorXd;  // sized once per run, outside the per-sample loops
 constexpr double kNoiseFactor = 100.0;    // C of the header
 constexpr double kBalanceSafety = 20.0;   // K_b of the header
 constexpr double kDerivativeSafety = 100.0;  // K_d of the header
@@ -30,7 +31,7 @@ void Record(CheckResult& c, bool ok, double value, double t) {
 }
 
 double Max(double a, double b) { return std::max(a, b); }
-State<double> Max(const State<double>& a, const State<double>& b) { return a.cwiseMax(b); }
+Vec Max(const Vec& a, const Vec& b) { return a.cwiseMax(b); }
 
 }  // namespace
 
@@ -52,23 +53,32 @@ const CheckResult& RunVerification::check(const std::string& name) const {
   throw std::out_of_range("no check named " + name);
 }
 
-int FiniteSamples(const experiment::Trajectory& traj, size_t n) {
+int FiniteSamples(const experiment::SampleLog& log, size_t n) {
+  n = std::min(n, static_cast<size_t>(log.samples()));
   for (size_t k = 0; k < n; ++k)
-    if (!StateAt(traj, static_cast<int>(k)).allFinite()) return static_cast<int>(k);
+    for (int i = 0; i < log.state_size; ++i)
+      if (!std::isfinite(log.state(static_cast<int>(k))[i])) return static_cast<int>(k);
   return static_cast<int>(n);
 }
 
 RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<double>& time,
-                          const experiment::Trajectory& traj) {
-  const closed_loop::ClosedLoop loop = experiment::MakeClosedLoop(cfg);
-  const control::Gains& gains = cfg.controller;
-  const double lambda_min = lyapunov::MinEigenvalue(gains);
-  const solver::SolverOptions so = experiment::MakeSolverOptions(cfg.solver);
-  State<double> atol;
-  for (int i = 0; i < StateLayout::kSize; ++i) atol(i) = so.atol.size() == 1 ? so.atol[0] : so.atol[i];
+                          const experiment::SampleLog& log) {
+  const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(cfg);
+  return VerifyRun(cfg, *model, time, log);
+}
+
+RunVerification VerifyRun(const experiment::Config& cfg, const closed_loop::Model& model,
+                          const std::vector<double>& time, const experiment::SampleLog& log) {
+  namespace ch = closed_loop::channel;
+  const int N = model.size();
+  if (log.state_size != N) throw std::invalid_argument("VerifyRun: the log's states are not those of the model");
+  const double margin_coefficient = model.certificate().margin_coefficient;
+  const solver::SolverOptions so = experiment::MakeSolverOptions(cfg, model);
+  Vec atol(N);
+  for (int i = 0; i < N; ++i) atol(i) = so.atol.size() == 1 ? so.atol[0] : so.atol[i];
 
   RunVerification out;
-  int n = FiniteSamples(traj, time.size());
+  int n = FiniteSamples(log, time.size());
   for (const std::string& name : CheckNames()) {
     CheckResult c;
     c.name = name;
@@ -76,36 +86,36 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
   }
   CheckResult &identity = out.checks[0], &rate = out.checks[1], &margin = out.checks[2], &monotone = out.checks[3],
               &balance = out.checks[4], &derivative = out.checks[5], &logged = out.checks[6];
-  identity.worst_what = "|V' - (-y^T A y)| / |y^T A y|";
+  identity.worst_what = "|V' - (dissipation + defect)| / |dissipation + defect|";
   rate.worst_what = "max V' (1/s units of V)";
-  margin.worst_what = "max V' + lambda_min(A) |y|^2";
+  margin.worst_what = "max V' + margin_coefficient |y|^2";
   monotone.worst_what = "max (V_k+1 - V_k) / V_0";
   balance.worst_what = "max |dV - Simpson| / tolerance";
   derivative.worst_what = "max |finite difference - f| / tolerance";
-  logged.worst_what = "max relative difference of logged V, Vdot";
+  logged.worst_what = "max relative difference of logged V, claimed V'";
   rate.worst = margin.worst = -std::numeric_limits<double>::infinity();
   if (n == 0) return out;
 
-  std::vector<State<double>> z(n), f(n);
+  std::vector<Vec> z(n, Vec(N)), f(n, Vec(N));
   std::vector<double> V(n), Vd(n), D(n);
   for (int k = 0; k < n; ++k) {
-    z[k] = experiment::StateAt(traj, k);
-    const control::ControlTerms<double> c = loop.CalcDerivatives(time[k], z[k], f[k]);
-    V[k] = lyapunov::LyapunovValueFromTerms(loop, c, z[k]);
+    z[k] = Eigen::Map<const Vec>(log.state(k), N);
+    const closed_loop::CertificateSample c = model.Certify(time[k], z[k].data(), f[k].data());
+    V[k] = c.V;
     if (!std::isfinite(V[k]) || !f[k].allFinite()) {  // the state is finite, but not usable
       n = k;
       break;
     }
-    Vd[k] = lyapunov::LyapunovRateAlong(loop, time[k], z[k], f[k]);
-    D[k] = lyapunov::DissipationRate(c, gains);
-    const double y2 = c.e_x.squaredNorm() + c.e_v.squaredNorm() + c.x_tilde.squaredNorm();
+    Vd[k] = c.rate;
+    D[k] = c.claimed();
     const double res = std::fabs(Vd[k] - D[k]) / (std::fabs(D[k]) + 1e-300);
     Record(identity, res <= 1e-8, res, time[k]);
     const double round = 1e-9 * std::fabs(D[k]);
     Record(rate, Vd[k] <= round, Vd[k], time[k]);
-    Record(margin, Vd[k] <= -lambda_min * y2 + round, Vd[k] + lambda_min * y2, time[k]);
-    const double lv = std::fabs(traj.V[k] - V[k]) / (std::fabs(V[k]) + 1e-300);
-    const double ld = std::fabs(traj.Vdot[k] - D[k]) / (std::fabs(D[k]) + 1e-300);
+    Record(margin, Vd[k] <= -margin_coefficient * c.margin_norm2 + round, Vd[k] + margin_coefficient * c.margin_norm2,
+           time[k]);
+    const double lv = std::fabs(log.channel(k)[ch::kV] - V[k]) / (std::fabs(V[k]) + 1e-300);
+    const double ld = std::fabs(log.channel(k)[ch::kVRateClaimed] - D[k]) / (std::fabs(D[k]) + 1e-300);
     Record(logged, lv <= 1e-9 && ld <= 1e-9, std::max(lv, ld), time[k]);
   }
   out.samples = n;
@@ -113,27 +123,26 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
   f.resize(n);
   if (n == 0) return out;
   out.worst_identity_rel = identity.worst;
+  out.max_V_rate = rate.worst;
 
   // nu_i, the bound on the integration noise of state i (see the header): relative to the
   // largest magnitude of its block over the run, as the global error was measured.
-  State<double> nu;
-  for (int b = 0; b < StateLayout::kBlocks; ++b) {
+  Vec nu(N);
+  for (const closed_loop::Slice& b : model.blocks()) {
     double m = 0.0;
     for (int k = 0; k < n; ++k)
-      for (int i = 0; i < StateLayout::kBlockSize[b]; ++i) m = std::max(m, std::fabs(z[k](StateLayout::kBlockStart[b] + i)));
-    for (int i = 0; i < StateLayout::kBlockSize[b]; ++i) {
-      const int j = StateLayout::kBlockStart[b] + i;
-      nu(j) = kNoiseFactor * (cfg.solver.rtol * m + atol(j));
-    }
+      for (int i = 0; i < b.size; ++i) m = std::max(m, std::fabs(z[k](b.offset + i)));
+    for (int i = 0; i < b.size; ++i) nu(b.offset + i) = kNoiseFactor * (cfg.solver.rtol * m + atol(b.offset + i));
   }
 
   // eps_k, the effect of the integration noise on V; the gradient is computed only where needed.
   std::vector<double> eps(n, -1.0);
+  Vec grad(N + 1);
   auto noise = [&](int k) {
     if (eps[k] < 0.0) {
-      const auto g = lyapunov::LyapunovGradient(loop, time[k], z[k]);
+      model.CalcLyapunovGradient(time[k], z[k].data(), grad.data());
       double e = 0.0;
-      for (int i = 0; i < StateLayout::kSize; ++i) e += std::fabs(g(i)) * nu(i);
+      for (int i = 0; i < N; ++i) e += std::fabs(grad(i)) * nu(i);
       eps[k] = e;
     }
     return eps[k];
@@ -150,7 +159,7 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
   // Quadrature-error estimates |S - T| vanish where the integrand has an inflection point; the
   // largest estimate over the window and its two neighbours is used instead.
   std::vector<double> vdiff(n, 0.0);  // |S - T| of V' on [t_k-1, t_k+1], at k
-  std::vector<State<double>> fdiff(n, State<double>::Zero());
+  std::vector<Vec> fdiff(n, Vec::Zero(N));
   for (int k = 1; k + 1 < n; ++k) {
     const double h = 0.5 * (time[k + 1] - time[k - 1]);
     vdiff[k] = h / 6.0 * std::fabs(Vd[k - 1] - 2.0 * Vd[k] + Vd[k + 1]);  // |S - T|
@@ -170,7 +179,7 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
   // estimate borrows from the neighbours (local_max above).
   std::vector<char> smooth(n, 1);
   for (int k = 1; k + 1 < n; ++k)
-    for (int i = StateLayout::kQdot; i < StateLayout::kQdot + 2; ++i) {
+    for (int i = closed_loop::kQdot; i < closed_loop::kQdot + 2; ++i) {
       const double bend = std::fabs(z[k + 1](i) - 2.0 * z[k](i) + z[k - 1](i));
       const double move = std::fabs(z[k + 1](i) - z[k](i)) + std::fabs(z[k](i) - z[k - 1](i));
       if (bend > kUnresolved * move && bend > 2.0 * nu(i)) smooth[k] = 0;
@@ -198,14 +207,14 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
 
   for (int k = 1; k + 1 < n; ++k) {
     const double h = 0.5 * (time[k + 1] - time[k - 1]);
-    const State<double> est = local_max(k, [&](int j) { return State<double>(fdiff[j]); });
+    const Vec est = local_max(k, [&](int j) { return Vec(fdiff[j]); });
     double worst = 0.0;
     bool ok = true;
     if (!resolved(k)) {
       ++derivative.unresolved;
       continue;
     }
-    for (int i = 0; i < StateLayout::kSize; ++i) {
+    for (int i = 0; i < N; ++i) {
       // (z_k+1 - z_k-1) / 2h against the Simpson mean of f over [t_k-1, t_k+1].
       const double S = h / 3.0 * (f[k - 1](i) + 4.0 * f[k](i) + f[k + 1](i));
       const double e = std::fabs(z[k + 1](i) - z[k - 1](i) - S);
@@ -216,12 +225,12 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
     Record(derivative, ok, worst, time[k]);
   }
 
-  experiment::CalcFiguresOfMerit(cfg, time, traj, n, &out.stats);
+  experiment::CalcFiguresOfMerit(cfg, model, time, log, n, &out.stats);
   return out;
 }
 
 void VerifyInto(const experiment::Config& cfg, experiment::RunResult* r) {
-  const RunVerification v = VerifyRun(cfg, r->time, r->traj);
+  const RunVerification v = VerifyRun(cfg, r->time, r->log);
   if (v.samples == 0) {  // nothing to verify (e.g. the run stopped at t = 0)
     r->summary.verified = -1;
     return;
@@ -231,6 +240,7 @@ void VerifyInto(const experiment::Config& cfg, experiment::RunResult* r) {
   for (const CheckResult& c : v.checks)
     if (!c.pass) r->summary.failed_checks += (r->summary.failed_checks.empty() ? "" : ",") + c.name;
   r->summary.identity_residual = v.worst_identity_rel;
+  r->summary.max_V_rate = v.max_V_rate;
 }
 
 }  // namespace atc::analysis

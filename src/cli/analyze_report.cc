@@ -54,7 +54,7 @@ std::string Field(const char (&f)[N]) {
   return std::string(f, strnlen(f, N));
 }
 
-Json RunJson(const AnalysedRun& a) {
+Json RunJson(const AnalysedRun& a, const std::vector<std::string>& figure_names) {
   Json run;
   run["run"] = a.row.run;
   PutText(run, "status", Field(a.row.status));
@@ -77,18 +77,15 @@ Json RunJson(const AnalysedRun& a) {
   run["max_V_increase_rel"] = Number(a.v.max_V_increase_rel);
   const experiment::RunSummary& s = a.v.stats;
   run["stats"] = Json{{"convergence_time", Number(s.convergence_time)},
-                      {"final_e_x", Number(s.final_e_x)},
-                      {"final_e_v", Number(s.final_e_v)},
-                      {"final_x_tilde", Number(s.final_x_tilde)},
                       {"final_position_error", Number(s.final_position_error)},
-                      {"theta_k_rel_error", Number(s.final_theta_k_rel_error)},
-                      {"theta_d_rel_error", Number(s.final_theta_d_rel_error)},
-                      {"pe_index", Number(s.pe_index)},
                       {"control_effort", Number(s.control_effort)},
                       {"peak_tau", Number(s.peak_tau)},
-                      {"min_det_ratio", Number(s.min_det_ratio)},
                       {"V0", Number(s.V0)},
-                      {"V_end", Number(s.V_end)}};
+                      {"V_end", Number(s.V_end)},
+                      {"max_V_rate", Number(a.v.max_V_rate)}};
+  Json figures = Json::object();
+  for (size_t i = 0; i < figure_names.size() && i < s.figures.size(); ++i) figures[Key(figure_names[i])] = Number(s.figures[i]);
+  run["figures"] = figures;
   if (!a.audit.empty()) {
     Json audit;
     audit["verdict"] = a.audit;
@@ -146,7 +143,8 @@ std::string AnalyzeReportJson(const ReportTotals& totals, const std::vector<Anal
   j["report_schema"] = kReportSchema;
   j["report_schema_version"] = kReportSchemaVersion;
   PutText(j, "file", totals.file);
-  j["schema"] = io::kSchema;  // the analysed file's schema (the field of the first reports)
+  j["schema"] = totals.file_schema;  // the analysed file's schema
+  PutText(j, "controller", totals.controller);
   j["runs_analysed"] = runs.size();
   j["samples"] = totals.samples;
   j["seconds"] = Number(totals.seconds);
@@ -166,7 +164,7 @@ std::string AnalyzeReportJson(const ReportTotals& totals, const std::vector<Anal
     quantiles[Key(q.name)] = Json{{"median", Number(q.median)}, {"p95", Number(q.p95)}, {"max", Number(q.max)}};
   j["quantiles"] = quantiles;
   Json list = Json::array();
-  for (const AnalysedRun& r : runs) list.push_back(RunJson(r));
+  for (const AnalysedRun& r : runs) list.push_back(RunJson(r, totals.figure_names));
   j["runs"] = list;
   // strict: a string that is not UTF-8 here is a bug of this file, not something to write.
   return j.dump(2, ' ', false, Json::error_handler_t::strict) + "\n";

@@ -40,6 +40,9 @@ struct QuantileRow {
 /// What the report says about the whole file, besides its runs.
 struct ReportTotals {
   std::string file;  ///< the analysed file as named on the command line (raw bytes)
+  std::string file_schema;  ///< its schema, e.g. "atc.run/2"
+  std::string controller;   ///< its controller.type
+  std::vector<std::string> figure_names;  ///< the law's per-run figures (RunSummary::figures)
   long samples = 0;
   double seconds = 0.0;
   std::vector<QuantileRow> quantiles;

@@ -25,7 +25,7 @@
 #include "atc/experiment/sweep.h"
 #include "atc/io/hdf5_file.h"
 #include "atc/io/sweep_store.h"
-#include "atc/lyapunov/lyapunov.h"
+#include "atc/experiment/registry.h"
 #include "analyze_report.h"
 #include "mpi_support.h"
 
@@ -242,28 +242,28 @@ std::string Fmt(const char* f, double v) {
   return buf;
 }
 
-void PrintSummary(std::ostream& os, const experiment::Config& cfg, const experiment::RunResult& r,
-                  const std::string& output) {
+void PrintSummary(std::ostream& os, const experiment::Config& cfg, const closed_loop::Model& model,
+                  const experiment::RunResult& r, const std::string& output) {
   const experiment::RunSummary& s = r.summary;
-  const camera::Vec4<double> tk = camera::KinematicParameters(cfg.camera, cfg.robot.l1, cfg.robot.l2);
   char buf[512];
   os << "atc run: " << output << "\n";
+  os << "  controller       " << model.type() << "\n";
   os << "  status           " << s.status << (s.ok() ? "" : "  (" + s.message + ")") << "\n";
-  if (cfg.allow_unstable_gains && !lyapunov::SatisfiesStabilityCondition(cfg.controller))
-    os << "  WARNING          the gains violate (26) (--allow-unstable-gains): V' <= 0 is not guaranteed\n";
+  if (cfg.allow_unstable_gains && !model.certificate().gain_condition_holds)
+    os << "  WARNING          the gains violate " << model.certificate().gain_condition
+       << " (--allow-unstable-gains): V' <= 0 is not guaranteed\n";
   std::snprintf(buf, sizeof(buf), "  t_end            %.6g s\n", s.t_end);
   os << buf;
   std::snprintf(buf, sizeof(buf),
-                "  final |e_x|      %.6g px   |x - x_d| %.6g px   |x~| %.6g px\n"
-                "  |theta_k^ - theta_k| %.6g px (relative %.3g)   |theta_d^ - theta_d| relative %.3g\n",
-                s.final_e_x, s.final_position_error, s.final_x_tilde, s.final_theta_k_rel_error * tk.norm(),
-                s.final_theta_k_rel_error, s.final_theta_d_rel_error);
-  os << buf;
-  std::snprintf(buf, sizeof(buf),
+                "  final |x - x_d|  %.6g px\n"
                 "  V(0)             %.6g   V(T) %.6g   largest V increase between samples %.3g\n"
-                "  peak |tau|       %.6g N m   min |det J^|/|det J(q0)| %.3g\n",
-                s.V0, s.V_end, s.max_V_increase, s.peak_tau, s.min_det_ratio);
+                "  peak |tau|       %.6g N m\n",
+                s.final_position_error, s.V0, s.V_end, s.max_V_increase, s.peak_tau);
   os << buf;
+  for (size_t i = 0; i < model.figures().size() && i < s.figures.size(); ++i) {
+    const std::string& name = model.figures()[i];
+    os << "  " << name << std::string(name.size() < 24 ? 24 - name.size() : 1, ' ') << Fmt("%.6g", s.figures[i]) << "\n";
+  }
   std::snprintf(buf, sizeof(buf),
                 "  solver           %ld steps, %ld RHS evals (+%ld for Jacobians), %ld Jacobians, "
                 "%ld error-test fails, %ld nonlinear conv. fails, last step %.3g s\n",
@@ -366,19 +366,20 @@ struct SweepOutcome {
 /// Prints the sweep summary from a finished file's /runs table.
 SweepOutcome PrintSweepSummary(std::ostream& os, const std::string& path) {
   std::map<std::string, long> reasons;
-  std::vector<double> ex, xt, tk, wall, conv;
+  const std::vector<std::string> figure_names = io::RunFileReader(path, false).meta().figure_names;
+  std::vector<std::vector<double>> figures(figure_names.size());
+  std::vector<double> position, wall, conv;
   std::vector<long> violators;
   long total = 0;
-  io::ScanRuns(path, [&](const io::RunRow& row) {
+  io::ScanRuns(path, [&](const io::RunRow& row, const std::vector<double>& figs) {
     ++total;
     reasons[row.status]++;
     if (row.verified == 0) violators.push_back(row.run);
-    if (std::string(row.status) == "ok") conv.push_back(row.convergence_time);
     wall.push_back(row.wall_time_s);
     if (std::string(row.status) != "ok") return;
-    ex.push_back(row.final_e_x);
-    xt.push_back(row.final_x_tilde);
-    tk.push_back(row.final_theta_k_rel_error);
+    conv.push_back(row.convergence_time);
+    position.push_back(row.final_position_error);
+    for (size_t i = 0; i < figs.size() && i < figures.size(); ++i) figures[i].push_back(figs[i]);
   });
   const long ok = reasons.count("ok") ? reasons["ok"] : 0;
   os << "atc sweep: " << path << "\n";
@@ -392,9 +393,12 @@ SweepOutcome PrintSweepSummary(std::ostream& os, const std::string& path) {
      << "\n";
   os << "  over the successful runs:\n";
   PrintQuantiles(os, "convergence time ", conv, " s");
-  PrintQuantiles(os, "final |e_x|      ", ex, " px");
-  PrintQuantiles(os, "final |x~|       ", xt, " px");
-  PrintQuantiles(os, "theta_k^ rel err ", tk, "");
+  PrintQuantiles(os, "final |x - x_d|  ", position, " px");
+  for (size_t i = 0; i < figure_names.size(); ++i) {
+    const std::string label = figure_names[i] + std::string(figure_names[i].size() < 24 ? 24 - figure_names[i].size() : 1, ' ');
+    PrintQuantiles(os, label.c_str(), figures[i], "");
+  }
+  os << "  over all runs:\n";
   PrintQuantiles(os, "wall time / run  ", wall, " s");
   SweepOutcome out;
   out.failures = total - ok;
@@ -456,6 +460,16 @@ std::string KeysHelp() {
   os << "\n  sweep.SECTION.KEY = [factor] uniform LO HI | loguniform LO HI | normal MEAN SD [LO HI]\n"
         "      in [sweep]: draw each element of a numeric key for every run; with `factor` the draw\n"
         "      multiplies the true value (initial.theta_d_hat, initial.theta_k_hat) or the configured one\n";
+  os << "\ncontroller types (controller.type; a [controller] key the type does not read is refused):\n";
+  for (const experiment::ControllerType& t : experiment::Registry()) {
+    std::string keys, mutations = "none";
+    for (const std::string& k : t.keys) keys += (keys.empty() ? "" : ", ") + k;
+    for (const std::string& m : t.mutations) mutations += ", " + m;
+    os << "  " << t.name << (t.name == experiment::Config{}.controller.type ? " (default)" : "") << "\n      " << t.summary
+       << "\n      keys: " << keys << "\n";
+    if (!t.ignores.empty()) os << "      ignores " << t.ignores << "\n";
+    os << "      controller.mutation (TESTING ONLY): " << mutations << "\n";
+  }
   return os.str();
 }
 
@@ -518,7 +532,7 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
     std::cerr << "atc: error: " << OneLine(e.what()) << "\n";
     return kExitError;
   }
-  if (!a.has("quiet")) PrintSummary(std::cout, cfg, result, a.str("output"));
+  if (!a.has("quiet")) PrintSummary(std::cout, cfg, sim.model(), result, a.str("output"));
   if (result.summary.verified == 0) return kExitCheckFailed;
   return result.summary.ok() ? kExitOk : kExitRunFailed;
 }
@@ -574,7 +588,7 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
     if (base.sweep.runs <= 0)
       throw UsageError("sweep.runs must be > 0 for atc sweep (set [sweep] runs = N or pass --runs N)");
     experiment::Validate(base);
-    meta = io::MakeMeta(base, shards > 1 ? "shard" : "sweep", command_line);
+    meta = io::MakeMeta(base, *experiment::MakeModel(base), shards > 1 ? "shard" : "sweep", command_line);
     meta.sweep_runs = base.sweep.runs;
     meta.sweep_seed = base.sweep.seed;
     meta.config_hash = experiment::ConfigHash(base);
@@ -724,6 +738,25 @@ int MergeCommand(const std::vector<std::string>& words, const std::string& comma
 
 namespace {
 
+/// Refuses (FileError) a file whose controller, stored blocks, channels or figures are not those
+/// of the model its /config describes.
+void CheckFileMatchesModel(const io::RunFileReader& in, const closed_loop::Model& model) {
+  auto same = [](const std::vector<closed_loop::Slice>& a, const std::vector<closed_loop::Slice>& b) {
+    if (a.size() != b.size()) return false;
+    for (size_t i = 0; i < a.size(); ++i)
+      if (a[i].name != b[i].name || a[i].size != b[i].size) return false;
+    return true;
+  };
+  const std::string& path = in.path();
+  if (in.meta().controller != model.type())
+    throw io::FileError("'" + path + "': its runs are of controller " + in.meta().controller + " but its /config says " +
+                        model.type());
+  if (!same(in.blocks(), model.blocks()) || !same(in.channels(), model.channels()))
+    throw io::FileError("'" + path + "': its stored blocks and channels are not those of controller.type = " + model.type());
+  if (in.meta().figure_names != model.figures())
+    throw io::FileError("'" + path + "': its /figures/names are not those of controller.type = " + model.type());
+}
+
 /// "0,3,5-9" -> {0, 3, 5, 6, 7, 8, 9}.
 std::set<long> ParseRunList(const std::string& text) {
   std::set<long> out;
@@ -752,7 +785,7 @@ void Audit(const experiment::Config& cfg, const std::vector<double>& time, Analy
   experiment::Simulator sim;
   experiment::RunResult r;
   sim.Run(tight, r);
-  const analysis::RunVerification t = analysis::VerifyRun(tight, r.time, r.traj);
+  const analysis::RunVerification t = analysis::VerifyRun(tight, r.time, r.log);
   (void)time;
   bool any_real = false;
   auto verdict = [&](const std::string& name, double before, double after, bool after_pass) {
@@ -812,6 +845,7 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
     }
     if (in->meta().draw_names != experiment::DrawNames(base))
       throw io::FileError("'" + a.positional.front() + "': /sweep/draw_names do not match the stored [sweep] section");
+    CheckFileMatchesModel(*in, *experiment::MakeModel(base));
     std::set<long> wanted;
     if (a.has("runs")) wanted = ParseRunList(a.str("runs"));
     for (size_t k = 0; k < in->runs().size(); ++k)
@@ -840,15 +874,16 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
   std::exception_ptr error;
   std::mutex error_lock;
   auto worker = [&] {
-    experiment::Trajectory traj;
+    experiment::SampleLog log;
     for (size_t i; (i = next.fetch_add(1)) < slots.size();) {
       try {
         {
           std::lock_guard<std::mutex> lock(read_lock);
-          in->ReadTrajectory(slots[i], &traj);
+          in->ReadSamples(slots[i], &log);
         }
         results[i].row = in->runs()[slots[i]];
-        results[i].v = analysis::VerifyRun(run_config(slots[i]), in->time(), traj);
+        const experiment::Config c = run_config(slots[i]);
+        results[i].v = analysis::VerifyRun(c, *experiment::MakeModel(c), in->time(), log);
         samples += results[i].v.samples;
       } catch (...) {
         std::lock_guard<std::mutex> lock(error_lock);
@@ -891,7 +926,9 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
   // Report.
   long failing = 0;
   std::map<std::string, long> check_failures;
-  std::vector<double> identity, rise, conv, fex, fxt, tk, pe;
+  std::vector<double> identity, rise, conv, position;
+  const std::vector<std::string>& figure_names = in->meta().figure_names;
+  std::vector<std::vector<double>> figures(figure_names.size());
   double worst_rise = 0.0;
   long worst_rise_run = -1;
   for (const AnalysedRun& r : results) {
@@ -906,10 +943,8 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
     }
     if (std::string(r.row.status) == "ok") {
       conv.push_back(r.v.stats.convergence_time);
-      fex.push_back(r.v.stats.final_e_x);
-      fxt.push_back(r.v.stats.final_x_tilde);
-      tk.push_back(r.v.stats.final_theta_k_rel_error);
-      pe.push_back(r.v.stats.pe_index);
+      position.push_back(r.v.stats.final_position_error);
+      for (size_t i = 0; i < figures.size() && i < r.v.stats.figures.size(); ++i) figures[i].push_back(r.v.stats.figures[i]);
     }
   }
   std::ostream& os = std::cout;
@@ -941,10 +976,11 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
      << (worst_rise_run >= 0 ? " (run " + std::to_string(worst_rise_run) + ")" : "") << "\n";
   os << "  over the runs that finished ok:\n";
   PrintQuantiles(os, "convergence time  ", conv, " s");
-  PrintQuantiles(os, "final |e_x|       ", fex, " px");
-  PrintQuantiles(os, "final |x~|        ", fxt, " px");
-  PrintQuantiles(os, "theta_k^ rel error ", tk, "");
-  PrintQuantiles(os, "PE index          ", pe, " rad^2/s^2 (lambda_min of the integral of Y_k^T Y_k, over T)");
+  PrintQuantiles(os, "final |x - x_d|   ", position, " px");
+  for (size_t i = 0; i < figure_names.size(); ++i) {
+    const std::string label = figure_names[i] + std::string(figure_names[i].size() < 24 ? 24 - figure_names[i].size() : 1, ' ');
+    PrintQuantiles(os, label.c_str(), figures[i], "");
+  }
 
   if (a.has("json")) {
     const std::string path = a.str("json"), tmp = path + ".tmp-" + std::to_string(getpid());
@@ -960,9 +996,11 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
       quantiles("identity_residual", identity);
       quantiles("max_V_increase_rel", rise);
       quantiles("convergence_time", conv);
-      quantiles("final_e_x", fex);
-      quantiles("final_x_tilde", fxt);
-      quantiles("theta_k_rel_error", tk);
+      quantiles("final_position_error", position);
+      for (size_t i = 0; i < figure_names.size(); ++i) quantiles(figure_names[i].c_str(), figures[i]);
+      totals.file_schema = in->schema_version() == 1 ? io::kSchemaV1 : io::kSchema;
+      totals.controller = in->meta().controller;
+      totals.figure_names = figure_names;
       const std::string text = AnalyzeReportJson(totals, results);
       std::ofstream js(tmp);
       js << text;

@@ -14,7 +14,7 @@
 #include <set>
 #include <sstream>
 
-#include "atc/lyapunov/lyapunov.h"
+#include "atc/experiment/registry.h"
 
 namespace atc::experiment {
 namespace {
@@ -105,17 +105,6 @@ template <typename Vec> void Assign(Vec& dst, const std::vector<double>& src) {
   for (int i = 0; i < static_cast<int>(src.size()); ++i) dst[i] = src[i];
 }
 
-const char* MutationName(control::Mutation m) {
-  switch (m) {
-    case control::Mutation::kNone: return "none";
-    case control::Mutation::kObserverSign: return "observer_sign";
-    case control::Mutation::kDynamicUpdateSign: return "dynamic_update_sign";
-    case control::Mutation::kKinematicUpdateSign: return "kinematic_update_sign";
-    case control::Mutation::kFeedbackSign: return "feedback_sign";
-  }
-  return "none";
-}
-
 // Field accessors, one macro per value type, so that the key table below stays one line a key.
 #define ATC_SCALAR(NAME, FIELD, UNIT, HELP)                                                    \
   KeySpec {                                                                                    \
@@ -167,29 +156,26 @@ std::vector<KeySpec> BuildKeys() {
       ATC_SCALAR("camera.v1", camera.v1, "px/m", "horizontal scale factor"),
       ATC_SCALAR("camera.v2", camera.v2, "px/m", "vertical scale factor"),
       ATC_FIXED("camera.x0", camera.x0, 2, "px", "image offset (measured; never used by the controller)"),
-      ATC_SCALAR("controller.kp", controller.kp, "", "position gain of (11)"),
-      ATC_SCALAR("controller.kv", controller.kv, "", "velocity gain of (11)"),
-      ATC_SCALAR("controller.alpha", controller.alpha, "1/s", "reference gain of (7)"),
-      ATC_SCALAR("controller.lambda", controller.lambda, "1/s", "observer gain of (14)"),
-      ATC_DIAG("controller.gamma_d", controller.gamma_d, 5, "", "Gamma_d of (12): 1 value (times I5) or the 5 diagonal entries"),
-      ATC_DIAG("controller.gamma_k", controller.gamma_k, 4, "", "Gamma_k of (13): 1 value (times I4) or the 4 diagonal entries"),
-      KeySpec{"controller.allow_unstable_gains", "", "run even if the gains violate (26) (also --allow-unstable-gains)",
+      KeySpec{"controller.type", "", "the control law (see the list of types below)",
+              [](Config& c, const std::string&, const std::string& v) { c.controller.type = FindControllerType(v).name; },
+              [](const Config& c) { return c.controller.type; }},
+      ATC_SCALAR("controller.kp", controller.kp, "", "position gain (yih_wu_2020 (11))"),
+      ATC_SCALAR("controller.kv", controller.kv, "", "velocity gain (yih_wu_2020 (11))"),
+      ATC_SCALAR("controller.alpha", controller.alpha, "1/s", "reference gain (yih_wu_2020 (7))"),
+      ATC_SCALAR("controller.lambda", controller.lambda, "1/s", "observer gain (yih_wu_2020 (14))"),
+      ATC_DIAG("controller.gamma_d", controller.gamma_d, 5, "", "Gamma_d of the dynamic update ((12)): 1 value (times I5) or the 5 diagonal entries"),
+      ATC_DIAG("controller.gamma_k", controller.gamma_k, 4, "", "Gamma_k of the kinematic update ((13)): 1 value (times I4) or the 4 diagonal entries"),
+      KeySpec{"controller.allow_unstable_gains", "", "run even if the gains violate the type's gain condition ((26) for yih_wu_2020; also --allow-unstable-gains)",
               [](Config& c, const std::string& key, const std::string& v) { c.allow_unstable_gains = ParseBool(key, v); },
               [](const Config& c) { return std::string(c.allow_unstable_gains ? "true" : "false"); }},
-      KeySpec{"controller.mutation", "", "TESTING ONLY, a deliberate sign error: none|observer_sign|dynamic_update_sign|kinematic_update_sign|feedback_sign",
-              [](Config& c, const std::string& key, const std::string& v) {
-                for (auto m : {control::Mutation::kNone, control::Mutation::kObserverSign,
-                               control::Mutation::kDynamicUpdateSign, control::Mutation::kKinematicUpdateSign,
-                               control::Mutation::kFeedbackSign})
-                  if (v == MutationName(m)) { c.controller.mutation = m; return; }
-                Fail(key, v, "allowed: none, observer_sign, dynamic_update_sign, kinematic_update_sign, feedback_sign");
-              },
-              [](const Config& c) { return std::string(MutationName(c.controller.mutation)); }},
+      KeySpec{"controller.mutation", "", "TESTING ONLY, a deliberate sign error of the law: none, or one of the type's (listed with the types below)",
+              [](Config& c, const std::string&, const std::string& v) { c.controller.mutation = v; },
+              [](const Config& c) { return c.controller.mutation; }},
       ATC_FIXED("initial.q", initial.q, 2, "rad", "q(0)"),
       ATC_FIXED("initial.qdot", initial.qdot, 2, "rad/s", "q'(0)"),
-      ATC_FIXED("initial.x_tilde", initial.x_tilde, 2, "px", "observer error x(0) - x^(0)"),
-      ATC_FIXED("initial.theta_d_hat", initial.theta_d_hat, 5, "", "theta_d^(0)"),
-      ATC_FIXED("initial.theta_k_hat", initial.theta_k_hat, 4, "px", "theta_k^(0)"),
+      ATC_FIXED("initial.x_tilde", initial.x_tilde, 2, "px", "observer error x(0) - x^(0) (types with an observer)"),
+      ATC_FIXED("initial.theta_d_hat", initial.theta_d_hat, 5, "", "theta_d^(0) (every type starts from it; a type that does not estimate theta_d ignores it)"),
+      ATC_FIXED("initial.theta_k_hat", initial.theta_k_hat, 4, "px", "theta_k^(0) (a type that does not estimate theta_k ignores it)"),
       KeySpec{"trajectory.type", "", "circle | setpoint | sines",
               [](Config& c, const std::string& key, const std::string& v) {
                 if (v != "circle" && v != "setpoint" && v != "sines") Fail(key, v, "allowed: circle, setpoint, sines");
@@ -215,11 +201,10 @@ std::vector<KeySpec> BuildKeys() {
               },
               [](const Config& c) { return std::string(c.solver.method == solver::Method::kBdf ? "bdf" : "adams"); }},
       ATC_SCALAR("solver.rtol", solver.rtol, "", "relative tolerance"),
-      KeySpec{"solver.atol", "", "absolute tolerance: 1 value, or 5 for the blocks q, q', x^, theta_d^, theta_k^",
+      KeySpec{"solver.atol", "", "absolute tolerance: 1 value, or 1 per state block of the controller type (yih_wu_2020: 5, for q, q', x^, theta_d^, theta_k^)",
               [](Config& c, const std::string& key, const std::string& v) {
                 std::vector<double> a = ParseList(key, v);
-                if (a.size() != 1 && a.size() != 5)
-                  Fail(key, v, "expected 1 or 5 numbers, got " + std::to_string(a.size()));
+                if (a.empty() || a.size() > 16) Fail(key, v, "expected 1 number, or 1 per state block");
                 c.solver.atol = a;
               },
               [](const Config& c) { return FormatVector(c.solver.atol); }},
@@ -295,6 +280,12 @@ std::vector<KeySpec> BuildKeys() {
               },
               [](const Config& c) { return std::to_string(c.sweep.seed); }},
   };
+  for (KeySpec& key : k) {
+    if (key.name == "initial.theta_d_hat")
+      key.reference = [](const Config& c) { const auto t = TrueThetaD(c); return std::vector<double>(t.data(), t.data() + 5); };
+    if (key.name == "initial.theta_k_hat")
+      key.reference = [](const Config& c) { const auto t = TrueThetaK(c); return std::vector<double>(t.data(), t.data() + 4); };
+  }
   return k;
 }
 
@@ -425,6 +416,7 @@ void ApplyIni(Config& cfg, const std::string& ini_text, const std::string& origi
     const KeySpec* k = FindKey(e.key);
     if (k == nullptr) UnknownKey(e.key, origin);
     k->set(cfg, e.key, e.value);
+    if (Section(e.key) == "controller") cfg.explicit_keys.insert(e.key);
   }
 }
 
@@ -459,6 +451,7 @@ void ApplyOverrides(Config& cfg, const std::vector<std::pair<std::string, std::s
     const KeySpec* k = FindKey(key);
     if (k == nullptr) UnknownKey(key, "command line");
     k->set(cfg, key, value);
+    if (Section(key) == "controller") cfg.explicit_keys.insert(key);
   }
 }
 
@@ -474,12 +467,6 @@ void Validate(const Config& c) {
   Require(c.robot.g >= 0.0, "robot.g", Get(c, "robot.g"), "must be >= 0");
   positive("camera.v1", c.camera.v1);
   positive("camera.v2", c.camera.v2);
-  positive("controller.kp", c.controller.kp);
-  positive("controller.kv", c.controller.kv);
-  positive("controller.alpha", c.controller.alpha);
-  positive("controller.lambda", c.controller.lambda);
-  positive_all("controller.gamma_d", c.controller.gamma_d);
-  positive_all("controller.gamma_k", c.controller.gamma_k);
   positive_all("initial.theta_d_hat", c.initial.theta_d_hat);
   positive_all("initial.theta_k_hat", c.initial.theta_k_hat);
 
@@ -521,38 +508,74 @@ void Validate(const Config& c) {
 
   Require(c.sweep.runs >= 0 && c.sweep.runs <= 1000000000L, "sweep.runs", Get(c, "sweep.runs"), "must be in [0, 1e9]");
 
-  // (26): A > 0. Outside it the paper's proof says nothing; allowed only on request.
-  if (!c.allow_unstable_gains && !lyapunov::SatisfiesStabilityCondition(c.controller)) {
-    const auto& k = c.controller;
-    char buf[256];
-    std::snprintf(buf, sizeof(buf),
-                  "controller.kp, kv, alpha, lambda: the gains violate (26): need lambda kv < 4 (is %.6g) and alpha > lambda kp / "
-                  "(4 - lambda kv) (alpha = %.6g, bound %.6g); pass --allow-unstable-gains to run anyway",
-                  k.lambda * k.kv, k.alpha, k.lambda * k.kp / (4.0 - k.lambda * k.kv));
-    throw ConfigError(buf);
+  const ControllerType& type = FindControllerType(c.controller.type);
+  auto uses = [&](const std::string& key) {
+    const std::string gain = key.substr(key.find('.') + 1);
+    for (const std::string& k : type.keys)
+      if (k == gain) return true;
+    return gain == "type" || gain == "allow_unstable_gains" || gain == "mutation";
+  };
+  std::string its_keys;
+  for (const std::string& k : type.keys) its_keys += (its_keys.empty() ? "" : ", ") + k;
+  auto refuse_unused = [&](const std::string& key, const std::string& how) {
+    throw ConfigError(how + key + " is not a key of controller.type = " + type.name + " (its keys: " + its_keys + ")");
+  };
+  for (const std::string& key : c.explicit_keys)
+    if (!uses(key)) refuse_unused(key, "");
+  for (const SweptKey& sk : c.sweep.keys)
+    if (Section(sk.key) == "controller" && !uses(sk.key)) refuse_unused(sk.key, "sweep.");
+  if (c.controller.mutation != "none") {
+    std::string allowed = "none";
+    bool known = false;
+    for (const std::string& m : type.mutations) {
+      allowed += ", " + m;
+      known = known || m == c.controller.mutation;
+    }
+    if (!known) RefuseKey(c, "controller.mutation", "allowed for " + type.name + ": " + allowed);
   }
 
   if (!(c.initial.qdot.norm() < s.qdot_max))
     Fail("initial.qdot", Get(c, "initial.qdot"), "|q'(0)| must be below solver.qdot_max (" + Get(c, "solver.qdot_max") + " rad/s)");
 
-  // The true J at q(0), and J^ at t = 0.
-  const camera::FixedCamera cam(c.camera, c.robot.l1, c.robot.l2);
-  const Eigen::Vector2d q0 = c.initial.q;
-  const double det_true = camera::JacobianDeterminant(q0, cam.theta_k());
-  if (std::fabs(det_true) < 1e-9 * c.camera.v1 * c.camera.v2 * c.robot.l1 * c.robot.l2)
+  // The true J at q(0).
+  if (TrueDetJ0(c) < 1e-9 * c.camera.v1 * c.camera.v2 * c.robot.l1 * c.robot.l2)
     Fail("initial.q", Get(c, "initial.q"), "the arm is at a kinematic singularity (det J = 0)");
-  const double det_hat = camera::JacobianDeterminant(q0, c.initial.theta_k_hat);
-  if (!(std::fabs(det_hat) > s.det_threshold * std::fabs(det_true)) || det_hat == 0.0) {
-    char buf[200];
-    std::snprintf(buf, sizeof(buf), "J^ is singular at t = 0 (|det J^| / |det J| = %.3g, solver.det_threshold = %.3g)",
-                  std::fabs(det_hat / det_true), s.det_threshold);
-    Fail("initial.theta_k_hat", Get(c, "initial.theta_k_hat"), buf);
-  }
+
+  // What only the law can check: its gains, its gain condition, its state at t = 0.
+  type.validate(c);
+  const std::unique_ptr<closed_loop::Model> model = type.make(c);
+  const size_t blocks = model->blocks().size();
+  if (s.linear_solver == solver::LinearSolver::kFixed && model->size() > solver::kMaxFixedSize)
+    Fail("solver.linear_solver", Get(c, "solver.linear_solver"),
+         "fixed serves at most " + std::to_string(solver::kMaxFixedSize) + " states; " + type.name + " has " +
+             std::to_string(model->size()) + " (use dense)");
+  if (s.atol.size() != 1 && s.atol.size() != blocks)
+    Fail("solver.atol", Get(c, "solver.atol"),
+         "expected 1 number or " + std::to_string(blocks) + " (one per state block of " + type.name + ")");
+}
+
+std::string KeyValue(const Config& cfg, const std::string& key) { return Get(cfg, key); }
+
+void RefuseKey(const Config& cfg, const std::string& key, const std::string& why) { Fail(key, Get(cfg, key), why); }
+
+void RequirePositive(const Config& cfg, const std::string& key, const double* v, int n) {
+  for (int i = 0; i < n; ++i)
+    if (!(v[i] > 0.0)) Fail(key, Get(cfg, key), n == 1 ? "must be > 0" : "every entry must be > 0");
 }
 
 std::string ToIni(const Config& cfg) {
   std::string out, section;
+  const ControllerType& type = FindControllerType(cfg.controller.type);
+  auto unused_gain = [&](const std::string& name) {
+    if (Section(name) != "controller") return false;
+    const std::string gain = name.substr(11);
+    if (gain == "type" || gain == "allow_unstable_gains" || gain == "mutation") return false;
+    for (const std::string& k : type.keys)
+      if (k == gain) return false;
+    return true;
+  };
   for (const KeySpec& k : ConfigKeys()) {
+    if (unused_gain(k.name)) continue;  // another type's gain: replaying must not set it
     const std::string sec = Section(k.name);
     if (sec != section) {
       out += (section.empty() ? "[" : "\n[") + sec + "]\n";
@@ -631,7 +654,7 @@ control::DesiredTrajectory MakeTrajectory(const TrajectoryConfig& t) {
   return d;
 }
 
-solver::SolverOptions MakeSolverOptions(const SolverConfig& s) {
+solver::SolverOptions MakeSolverOptions(const SolverConfig& s, const std::vector<int>& block_sizes) {
   solver::SolverOptions o;
   o.method = s.method;
   o.rtol = s.rtol;
@@ -639,8 +662,8 @@ solver::SolverOptions MakeSolverOptions(const SolverConfig& s) {
     o.atol = s.atol;
   } else {  // per block: expand to one value per state component
     o.atol.clear();
-    for (int b = 0; b < closed_loop::StateLayout::kBlocks; ++b)
-      for (int i = 0; i < closed_loop::StateLayout::kBlockSize[b]; ++i) o.atol.push_back(s.atol[b]);
+    for (size_t b = 0; b < block_sizes.size() && b < s.atol.size(); ++b)
+      for (int i = 0; i < block_sizes[b]; ++i) o.atol.push_back(s.atol[b]);
   }
   o.max_step = s.max_step;
   o.initial_step = s.initial_step;

@@ -1,8 +1,11 @@
 #include "atc/experiment/sweep.h"
 
+#include "atc/experiment/registry.h"
+
 #include <Random123/philox.h>
 
 #include <cmath>
+#include <limits>
 #include <condition_variable>
 #include <cstdio>
 #include <deque>
@@ -66,15 +69,8 @@ std::string Join(const std::vector<double>& v) {
 /// Reference values for `factor`: the true parameters for the two estimates, the configured
 /// value otherwise.
 std::vector<double> Reference(const Config& base, const std::string& key) {
-  if (key == "initial.theta_d_hat") {
-    const auto t = model::DynamicParameters(base.robot);
-    return {t.data(), t.data() + 5};
-  }
-  if (key == "initial.theta_k_hat") {
-    const auto t = camera::KinematicParameters(base.camera, base.robot.l1, base.robot.l2);
-    return {t.data(), t.data() + 4};
-  }
-  return Numbers(Key(key).get(base));
+  const KeySpec& k = Key(key);
+  return k.reference ? k.reference(base) : Numbers(k.get(base));
 }
 
 }  // namespace
@@ -144,6 +140,9 @@ long RunSweep(const Config& base, const std::vector<long>& runs, const SweepOpti
   const size_t capacity = 2 * static_cast<size_t>(std::max(1, options.threads));
   int active = std::max(1, options.threads);
   auto stopped = [&] { return options.stop && options.stop->load(); };
+  // The loop's declarations (sizes, figures), for the records of refused draws: controller.type
+  // cannot be swept, so every run has these.
+  const std::unique_ptr<closed_loop::Model> shape = MakeModel(base);
 
   auto worker = [&] {
     Simulator sim;
@@ -161,10 +160,10 @@ long RunSweep(const Config& base, const std::vector<long>& runs, const SweepOpti
       } catch (const ConfigError& e) {
         // The drawn configuration is refused (e.g. J^ singular at t = 0): record it, go on.
         rec->result = RunResult{};
-        rec->result.time.resize(SampleCount(base));
-        for (size_t k = 0; k < rec->result.time.size(); ++k) rec->result.time[k] = k / base.output.rate_hz;
-        rec->result.traj.Resize(static_cast<int>(rec->result.time.size()));
-        rec->result.summary.status = "invalid_config";
+        rec->result.time = SampleTimes(base);
+        rec->result.log.Resize(static_cast<int>(rec->result.time.size()), shape->size(), shape->channel_size());
+        rec->result.summary.figures.assign(shape->figures().size(), std::numeric_limits<double>::quiet_NaN());
+        rec->result.summary.status = status::kInvalidConfig;
         rec->result.summary.message = e.what();
         rec->result.samples_reached = 0;
         if (rec->draws.names.empty()) rec->draws.names = DrawNames(base);

@@ -12,11 +12,13 @@
 #include <functional>
 #include <limits>
 #include <thread>
+#include <tuple>
 
 #include <Eigen/Core>
 #include <hdf5.h>
 
 #include "atc/version.h"
+#include "atc/experiment/registry.h"
 #include "atc/solver/cvode_integrator.h"
 
 namespace atc::io {
@@ -124,14 +126,45 @@ void WriteDoubles(hid_t loc, const char* name, const std::vector<double>& v) {
         std::string("writing ") + name);
 }
 
-Handle RunRowType() {
+/// Writes `names` as a 1-D dataset of variable-length strings.
+void WriteNames(hid_t loc, const char* name, const std::vector<std::string>& names) {
+  Handle type = StringType();
+  const hsize_t n = names.size();
+  Handle space(H5Screate_simple(1, &n, nullptr), H5Sclose, "H5Screate_simple");
+  Handle ds(H5Dcreate2(loc, name, type.get(), space.get(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Dclose,
+            std::string("creating ") + name);
+  std::vector<const char*> p;
+  for (const std::string& s : names) p.push_back(s.c_str());
+  Handle dxpl = SmallConversionBuffer();
+  if (n > 0) Check(H5Dwrite(ds.get(), type.get(), H5S_ALL, H5S_ALL, dxpl.get(), p.data()), std::string("writing ") + name);
+}
+
+/// Writes `names` as a 1-D attribute of variable-length strings.
+void WriteNamesAttribute(hid_t obj, const char* name, const std::vector<std::string>& names) {
+  Handle type = StringType();
+  const hsize_t n = names.size();
+  Handle space(H5Screate_simple(1, &n, nullptr), H5Sclose, "H5Screate_simple");
+  Handle attr(H5Acreate2(obj, name, type.get(), space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose,
+              std::string("creating attribute ") + name);
+  std::vector<const char*> p;
+  for (const std::string& s : names) p.push_back(s.c_str());
+  if (n > 0) Check(H5Awrite(attr.get(), type.get(), p.data()), std::string("writing attribute ") + name);
+}
+
+void WriteDoubleAttribute(hid_t obj, const char* name, double value) {
+  Handle space(H5Screate(H5S_SCALAR), H5Sclose, "H5Screate");
+  Handle attr(H5Acreate2(obj, name, H5T_NATIVE_DOUBLE, space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose,
+              std::string("creating attribute ") + name);
+  Check(H5Awrite(attr.get(), H5T_NATIVE_DOUBLE, &value), std::string("writing attribute ") + name);
+}
+
+/// The memory type of RunRow for reading or writing /runs of a file of that schema version. In
+/// atc.run/1 the claimed rate's maximum was called max_Vdot and max_V_rate did not exist.
+Handle RunRowType(int version = kSchemaVersion) {
   Handle t(H5Tcreate(H5T_COMPOUND, sizeof(RunRow)), H5Tclose, "H5Tcreate");
   Handle status = StringType(sizeof(RunRow::status));
   Handle message = StringType(sizeof(RunRow::message));
   Handle failed = StringType(sizeof(RunRow::failed_checks));
-  const hsize_t five = 5, four = 4;
-  Handle a5(H5Tarray_create2(H5T_NATIVE_DOUBLE, 1, &five), H5Tclose, "H5Tarray_create2");
-  Handle a4(H5Tarray_create2(H5T_NATIVE_DOUBLE, 1, &four), H5Tclose, "H5Tarray_create2");
   hid_t id = t.get();
 #define ATC_FIELD(NAME, TYPE) Check(H5Tinsert(id, #NAME, HOFFSET(RunRow, NAME), TYPE), "H5Tinsert " #NAME)
   ATC_FIELD(run, H5T_NATIVE_INT64);
@@ -139,8 +172,6 @@ Handle RunRowType() {
   ATC_FIELD(message, message.get());
   ATC_FIELD(t_end, H5T_NATIVE_DOUBLE);
   ATC_FIELD(seed, H5T_NATIVE_UINT64);
-  ATC_FIELD(theta_d_hat0, a5.get());
-  ATC_FIELD(theta_k_hat0, a4.get());
   ATC_FIELD(steps, H5T_NATIVE_INT64);
   ATC_FIELD(rhs_evals, H5T_NATIVE_INT64);
   ATC_FIELD(lin_rhs_evals, H5T_NATIVE_INT64);
@@ -150,26 +181,60 @@ Handle RunRowType() {
   ATC_FIELD(nonlin_conv_fails, H5T_NATIVE_INT64);
   ATC_FIELD(last_step, H5T_NATIVE_DOUBLE);
   ATC_FIELD(wall_time_s, H5T_NATIVE_DOUBLE);
-  ATC_FIELD(final_e_x, H5T_NATIVE_DOUBLE);
   ATC_FIELD(final_position_error, H5T_NATIVE_DOUBLE);
-  ATC_FIELD(final_x_tilde, H5T_NATIVE_DOUBLE);
-  ATC_FIELD(final_theta_k_rel_error, H5T_NATIVE_DOUBLE);
-  ATC_FIELD(final_theta_d_rel_error, H5T_NATIVE_DOUBLE);
   ATC_FIELD(V0, H5T_NATIVE_DOUBLE);
   ATC_FIELD(V_end, H5T_NATIVE_DOUBLE);
   ATC_FIELD(max_V_increase, H5T_NATIVE_DOUBLE);
-  ATC_FIELD(max_Vdot, H5T_NATIVE_DOUBLE);
+  if (version >= 2) {
+    ATC_FIELD(max_V_rate_claimed, H5T_NATIVE_DOUBLE);
+    ATC_FIELD(max_V_rate, H5T_NATIVE_DOUBLE);
+  } else {
+    Check(H5Tinsert(id, "max_Vdot", HOFFSET(RunRow, max_V_rate_claimed), H5T_NATIVE_DOUBLE), "H5Tinsert max_Vdot");
+  }
   ATC_FIELD(peak_tau, H5T_NATIVE_DOUBLE);
-  ATC_FIELD(min_det_ratio, H5T_NATIVE_DOUBLE);
   ATC_FIELD(convergence_time, H5T_NATIVE_DOUBLE);
-  ATC_FIELD(final_e_v, H5T_NATIVE_DOUBLE);
-  ATC_FIELD(pe_index, H5T_NATIVE_DOUBLE);
   ATC_FIELD(control_effort, H5T_NATIVE_DOUBLE);
   ATC_FIELD(verified, H5T_NATIVE_INT32);
   ATC_FIELD(failed_checks, failed.get());
   ATC_FIELD(identity_residual, H5T_NATIVE_DOUBLE);
 #undef ATC_FIELD
   return t;
+}
+
+/// atc.run/1 kept yih_wu_2020's figures as columns of /runs; these are their names, the same as
+/// the law's kFigures.
+const std::vector<std::string>& V1Figures() {
+  static const std::vector<std::string> names = {"final_e_x", "final_e_v", "final_x_tilde", "final_theta_k_rel_error",
+                                                 "final_theta_d_rel_error", "min_det_ratio", "pe_index"};
+  return names;
+}
+/// A compound of those columns, as doubles one after the other.
+Handle V1FigureType() {
+  const auto& names = V1Figures();
+  Handle t(H5Tcreate(H5T_COMPOUND, names.size() * sizeof(double)), H5Tclose, "H5Tcreate");
+  for (size_t i = 0; i < names.size(); ++i)
+    Check(H5Tinsert(t.get(), names[i].c_str(), i * sizeof(double), H5T_NATIVE_DOUBLE), "H5Tinsert " + names[i]);
+  return t;
+}
+
+/// The blocks and channels of an atc.run/1 file (its /trajectories held both; Vdot was the
+/// claimed rate). Offsets are those of a SampleLog row.
+void V1Layout(std::vector<closed_loop::Slice>* blocks, std::vector<closed_loop::Slice>* channels,
+              std::vector<std::string>* channel_datasets) {
+  int at = 0;
+  for (const auto& [name, n] : std::vector<std::pair<const char*, int>>{
+           {"q", 2}, {"qdot", 2}, {"x_hat", 2}, {"theta_d_hat", 5}, {"theta_k_hat", 4}}) {
+    blocks->push_back({name, at, n, "", 1.0});
+    at += n;
+  }
+  at = 0;
+  for (const auto& [name, stored, n] : std::vector<std::tuple<const char*, const char*, int>>{
+           {"x", "x", 2}, {"x_d", "x_d", 2}, {"xdot", "xdot", 2}, {"x_d_dot", "x_d_dot", 2}, {"tau", "tau", 2},
+           {"V", "V", 1}, {"V_rate_claimed", "Vdot", 1}, {"x_hat_dot", "x_hat_dot", 2}, {"det_J_hat", "det_J_hat", 1}}) {
+    channels->push_back({name, at, n, "", 1.0});
+    channel_datasets->push_back(std::string("trajectories/") + stored);
+    at += n;
+  }
 }
 
 std::string UtcNow() {
@@ -298,25 +363,16 @@ Handle SelectRow(hid_t filespace, const std::vector<hsize_t>& dims, hsize_t r) {
 
 }  // namespace
 
-const std::vector<TrajectoryField>& TrajectoryFields() {
-  using T = experiment::Trajectory;
-  static const std::vector<TrajectoryField> fields = {
-      {"q", 2, &T::q},          {"qdot", 2, &T::qdot},   {"x", 2, &T::x},
-      {"x_hat", 2, &T::x_hat},  {"x_d", 2, &T::x_d},     {"xdot", 2, &T::xdot},
-      {"x_hat_dot", 2, &T::x_hat_dot}, {"x_d_dot", 2, &T::x_d_dot}, {"tau", 2, &T::tau},
-      {"theta_d_hat", 5, &T::theta_d_hat}, {"theta_k_hat", 4, &T::theta_k_hat},
-      {"V", 0, &T::V},          {"Vdot", 0, &T::Vdot},   {"det_J_hat", 0, &T::det_J_hat},
-  };
-  return fields;
-}
-
-FileMeta MakeMeta(const experiment::Config& cfg, const std::string& kind, const std::string& command_line) {
+FileMeta MakeMeta(const experiment::Config& cfg, const closed_loop::Model& model, const std::string& kind,
+                  const std::string& command_line) {
   FileMeta m;
   m.kind = kind;
   m.command_line = command_line;
   m.config = experiment::ToIni(cfg);
   m.allow_unstable_gains = cfg.allow_unstable_gains;
   m.save_trajectories = cfg.output.save_trajectories;
+  m.controller = model.type();
+  m.figure_names = model.figures();
   return m;
 }
 
@@ -324,10 +380,12 @@ FileMeta MakeMeta(const experiment::Config& cfg, const std::string& kind, const 
 
 struct RunFileWriter::Impl {
   Handle file;
-  std::vector<Handle> fields;  // one per TrajectoryField
-  Handle runs, draws;
+  std::vector<closed_loop::Slice> block_specs, channel_specs;
+  std::vector<Handle> blocks, channels;  // one dataset per block, per channel
+  int state_size = 0, channel_size = 0;
+  Handle runs, figures, draws;
   Handle row_type;
-  hsize_t N = 0, D = 0, count = 0, capacity = 0;
+  hsize_t N = 0, D = 0, F = 0, count = 0, capacity = 0;
   bool extendible = false, trajectories = true;
 
   /// A dataset of shape (R, rest...), extendible in R when capacity is 0. Contiguous if asked
@@ -381,8 +439,9 @@ struct RunFileWriter::Impl {
     Check(H5Dwrite(ds, type, mem.get(), filespace.get(), H5P_DEFAULT, data), "writing a run (disk full?)");
   }
 
-  /// Writes samples [k0, k1) of row `count` of a trajectory dataset (count, N[, k]).
-  void WriteSampleRange(hid_t ds, const double* data, hsize_t k0, hsize_t k1) {
+  /// Writes samples [k0, k1) of row `count` of the dataset of one slice (count, N[, size]) from
+  /// a row-major N x width array (the slice's columns [offset, offset + size)).
+  void WriteSlice(hid_t ds, const closed_loop::Slice& sl, const double* data, int width, hsize_t k0, hsize_t k1) {
     const std::vector<hsize_t> dims = EnsureRow(ds);
     Handle filespace(H5Dget_space(ds), H5Sclose, "H5Dget_space");
     std::vector<hsize_t> start(dims.size(), 0), n = dims;
@@ -392,21 +451,45 @@ struct RunFileWriter::Impl {
     n[1] = k1 - k0;
     Check(H5Sselect_hyperslab(filespace.get(), H5S_SELECT_SET, start.data(), nullptr, n.data(), nullptr),
           "H5Sselect_hyperslab");
-    hsize_t elements = 1;
-    for (hsize_t x : n) elements *= x;
-    Handle mem(H5Screate_simple(1, &elements, nullptr), H5Sclose, "H5Screate_simple");
+    const hsize_t mdims[2] = {N, static_cast<hsize_t>(width)};
+    const hsize_t mstart[2] = {k0, static_cast<hsize_t>(sl.offset)};
+    const hsize_t mcount[2] = {k1 - k0, static_cast<hsize_t>(sl.size)};
+    Handle mem(H5Screate_simple(2, mdims, nullptr), H5Sclose, "H5Screate_simple");
+    Check(H5Sselect_hyperslab(mem.get(), H5S_SELECT_SET, mstart, nullptr, mcount, nullptr), "H5Sselect_hyperslab");
     Check(H5Dwrite(ds, H5T_NATIVE_DOUBLE, mem.get(), filespace.get(), H5P_DEFAULT, data),
           "writing a run (disk full?)");
   }
+
+  /// A group of one dataset (R, N[, size]) per slice, with the attribute `names` (their order)
+  /// and a `unit` (and for blocks `scale`) per dataset.
+  void CreateSlices(hid_t f, const char* group, const std::vector<closed_loop::Slice>& specs, bool compress,
+                    bool with_scale, std::vector<Handle>* out) {
+    Handle g(H5Gcreate2(f, group, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose, std::string("creating /") + group);
+    std::vector<std::string> names;
+    for (const closed_loop::Slice& sl : specs) {
+      names.push_back(sl.name);
+      std::vector<hsize_t> rest{N};
+      if (sl.size > 1) rest.push_back(static_cast<hsize_t>(sl.size));
+      out->push_back(Create(g.get(), sl.name.c_str(), H5T_NATIVE_DOUBLE, rest, compress, /*contiguous=*/true));
+      WriteStringAttribute(out->back().get(), "unit", sl.unit);
+      if (with_scale) WriteDoubleAttribute(out->back().get(), "scale", sl.scale);
+    }
+    WriteNamesAttribute(g.get(), "names", names);
+  }
 };
 
-RunFileWriter::RunFileWriter(const std::string& path, const FileMeta& meta, const experiment::Config& base,
+RunFileWriter::RunFileWriter(const std::string& path, const FileMeta& meta, const closed_loop::Model& model,
                              const std::vector<double>& time, size_t expected_runs, bool compress)
     : impl_(std::make_unique<Impl>()) {
   SilenceHdf5();
   Impl& d = *impl_;
   d.N = time.size();
   d.D = meta.draw_names.size();
+  d.F = model.figures().size();
+  d.block_specs = model.blocks();
+  d.channel_specs = model.channels();
+  d.state_size = model.size();
+  d.channel_size = model.channel_size();
   d.capacity = expected_runs;
   d.extendible = expected_runs == 0;
   d.trajectories = meta.save_trajectories;
@@ -432,71 +515,64 @@ RunFileWriter::RunFileWriter(const std::string& path, const FileMeta& meta, cons
   WriteLongLongAttribute(f, "sweep_seed", static_cast<long long>(meta.sweep_seed));
   WriteStringAttribute(f, "config_hash", meta.config_hash);
   WriteStringAttribute(f, "shard", meta.shard);
+  WriteStringAttribute(f, "controller", model.type());
   WriteStringDataset(f, "config", meta.config);
   WriteDoubles(f, "time", time);
   {
     Handle params(H5Gcreate2(f, "parameters", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose,
                   "creating /parameters");
-    const model::Vec5<double> td = model::DynamicParameters(base.robot);
-    const camera::Vec4<double> tk = camera::KinematicParameters(base.camera, base.robot.l1, base.robot.l2);
-    WriteDoubles(params.get(), "theta_d", std::vector<double>(td.data(), td.data() + 5));
-    WriteDoubles(params.get(), "theta_k", std::vector<double>(tk.data(), tk.data() + 4));
+    for (const closed_loop::Parameter& p : model.true_parameters()) WriteDoubles(params.get(), p.name.c_str(), p.value);
   }
   if (d.trajectories) {
-    Handle traj(H5Gcreate2(f, "trajectories", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose,
-                "creating /trajectories");
-    for (const TrajectoryField& fl : TrajectoryFields()) {
-      std::vector<hsize_t> rest{d.N};
-      if (fl.k > 0) rest.push_back(fl.k);
-      d.fields.push_back(d.Create(traj.get(), fl.name, H5T_NATIVE_DOUBLE, rest, compress, /*contiguous=*/true));
-    }
+    d.CreateSlices(f, "trajectories", d.block_specs, compress, true, &d.blocks);
+    d.CreateSlices(f, "channels", d.channel_specs, compress, false, &d.channels);
   }
   d.row_type = RunRowType();
   d.runs = d.Create(f, "runs", d.row_type.get(), {}, compress);
+  if (d.F > 0) {
+    Handle figures(H5Gcreate2(f, "figures", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose, "creating /figures");
+    WriteNames(figures.get(), "names", model.figures());
+    d.figures = d.Create(figures.get(), "values", H5T_NATIVE_DOUBLE, {d.F}, compress);
+  }
   if (d.D > 0) {
     Handle sweep(H5Gcreate2(f, "sweep", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose, "creating /sweep");
-    Handle type = StringType();
-    const hsize_t D = d.D;
-    Handle space(H5Screate_simple(1, &D, nullptr), H5Sclose, "H5Screate_simple");
-    Handle names(H5Dcreate2(sweep.get(), "draw_names", type.get(), space.get(), H5P_DEFAULT, H5P_DEFAULT,
-                            H5P_DEFAULT),
-                 H5Dclose, "creating /sweep/draw_names");
-    std::vector<const char*> p;
-    for (const std::string& n : meta.draw_names) p.push_back(n.c_str());
-    Handle dxpl = SmallConversionBuffer();
-    Check(H5Dwrite(names.get(), type.get(), H5S_ALL, H5S_ALL, dxpl.get(), p.data()), "writing /sweep/draw_names");
+    WriteNames(sweep.get(), "draw_names", meta.draw_names);
     d.draws = d.Create(sweep.get(), "draws", H5T_NATIVE_DOUBLE, {d.D}, compress);
   }
 }
 
 RunFileWriter::~RunFileWriter() = default;
 
-void RunFileWriter::Append(const RunRow& row, const experiment::Trajectory& traj, const std::vector<double>& draws) {
-  WriteSamples(traj, 0, impl_->N);
-  AppendRow(row, draws);
+void RunFileWriter::Append(const RunRow& row, const std::vector<double>& figures, const experiment::SampleLog& log,
+                           const std::vector<double>& draws) {
+  WriteSamples(log, 0, impl_->N);
+  AppendRow(row, figures, draws);
 }
 
-void RunFileWriter::WriteSamples(const experiment::Trajectory& traj, size_t k0, size_t k1) {
+void RunFileWriter::WriteSamples(const experiment::SampleLog& log, size_t k0, size_t k1) {
   SilenceHdf5();  // this may be another thread than the constructor's
   Impl& d = *impl_;
   if (!d.extendible && d.count >= d.capacity) throw std::logic_error("RunFileWriter: more runs than expected");
   if (k0 > k1 || k1 > d.N) throw std::logic_error("RunFileWriter: sample range out of bounds");
   if (!d.trajectories || k0 == k1) return;
-  const auto& fields = TrajectoryFields();
-  for (size_t i = 0; i < fields.size(); ++i) {
-    const std::vector<double>& v = traj.*(fields[i].member);
-    const size_t width = std::max(fields[i].k, 1);
-    if (v.size() != d.N * width) throw std::logic_error(std::string("RunFileWriter: wrong size of ") + fields[i].name);
-    d.WriteSampleRange(d.fields[i].get(), v.data() + k0 * width, k0, k1);
-  }
+  if (log.state_size != d.state_size || log.channel_size != d.channel_size ||
+      log.states.size() != d.N * static_cast<size_t>(d.state_size) ||
+      log.channels.size() != d.N * static_cast<size_t>(d.channel_size))
+    throw std::logic_error("RunFileWriter: the log is not of this file's model and grid");
+  for (size_t i = 0; i < d.blocks.size(); ++i)
+    d.WriteSlice(d.blocks[i].get(), d.block_specs[i], log.states.data(), d.state_size, k0, k1);
+  for (size_t i = 0; i < d.channels.size(); ++i)
+    d.WriteSlice(d.channels[i].get(), d.channel_specs[i], log.channels.data(), d.channel_size, k0, k1);
 }
 
-void RunFileWriter::AppendRow(const RunRow& row, const std::vector<double>& draws) {
+void RunFileWriter::AppendRow(const RunRow& row, const std::vector<double>& figures, const std::vector<double>& draws) {
   SilenceHdf5();
   Impl& d = *impl_;
   if (!d.extendible && d.count >= d.capacity) throw std::logic_error("RunFileWriter: more runs than expected");
   if (draws.size() != d.D) throw std::logic_error("RunFileWriter: wrong number of draws");
+  if (figures.size() != d.F) throw std::logic_error("RunFileWriter: wrong number of figures");
   if (d.D > 0) d.WriteRow(d.draws.get(), H5T_NATIVE_DOUBLE, draws.data());
+  if (d.F > 0) d.WriteRow(d.figures.get(), H5T_NATIVE_DOUBLE, figures.data());
   d.WriteRow(d.runs.get(), d.row_type.get(), &row);
   ++d.count;
 }
@@ -505,8 +581,10 @@ size_t RunFileWriter::count() const { return impl_->count; }
 
 void RunFileWriter::Close() {
   Impl& d = *impl_;
-  d.fields.clear();
+  d.blocks.clear();
+  d.channels.clear();
   d.runs = Handle();
+  d.figures = Handle();
   d.draws = Handle();
   d.row_type = Handle();
   const hid_t f = d.file.get();
@@ -516,15 +594,13 @@ void RunFileWriter::Close() {
   if (flushed < 0) throw FileError("HDF5: could not write the file (disk full?)");
 }
 
-RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::Config& cfg, const experiment::RunSummary& s) {
+RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::RunSummary& s) {
   RunRow r;
   r.run = run;
   CopyString(r.status, sizeof(r.status), s.status);
   CopyString(r.message, sizeof(r.message), s.message);
   r.t_end = s.t_end;
   r.seed = seed;
-  for (int i = 0; i < 5; ++i) r.theta_d_hat0[i] = cfg.initial.theta_d_hat[i];
-  for (int i = 0; i < 4; ++i) r.theta_k_hat0[i] = cfg.initial.theta_k_hat[i];
   r.steps = s.stats.steps;
   r.rhs_evals = s.stats.rhs_evals;
   r.lin_rhs_evals = s.stats.lin_rhs_evals;
@@ -534,20 +610,14 @@ RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::Config& cfg, con
   r.nonlin_conv_fails = s.stats.nonlin_conv_fails;
   r.last_step = s.stats.last_step;
   r.wall_time_s = s.wall_time_s;
-  r.final_e_x = s.final_e_x;
   r.final_position_error = s.final_position_error;
-  r.final_x_tilde = s.final_x_tilde;
-  r.final_theta_k_rel_error = s.final_theta_k_rel_error;
-  r.final_theta_d_rel_error = s.final_theta_d_rel_error;
   r.V0 = s.V0;
   r.V_end = s.V_end;
   r.max_V_increase = s.max_V_increase;
-  r.max_Vdot = s.max_Vdot;
+  r.max_V_rate_claimed = s.max_V_rate_claimed;
+  r.max_V_rate = s.max_V_rate;
   r.peak_tau = s.peak_tau;
-  r.min_det_ratio = s.min_det_ratio;
   r.convergence_time = s.convergence_time;
-  r.final_e_v = s.final_e_v;
-  r.pe_index = s.pe_index;
   r.control_effort = s.control_effort;
   r.verified = s.verified;
   CopyString(r.failed_checks, sizeof(r.failed_checks), s.failed_checks);
@@ -584,24 +654,6 @@ void Publish(const std::string& tmp, const std::string& path, bool force) {
   }
 }
 
-void WriteRunFile(const std::string& path, const experiment::Config& cfg,
-                  const std::vector<const experiment::RunResult*>& runs, const WriteOptions& opt) {
-  if (runs.empty()) throw std::logic_error("WriteRunFile: no runs");
-  CheckOutputPath(path, opt.force);
-  const std::string tmp = path + ".tmp-" + std::to_string(getpid());
-  try {
-    RunFileWriter w(tmp, MakeMeta(cfg, "run", opt.command_line), cfg, runs.front()->time, runs.size(),
-                    cfg.output.compress);
-    for (size_t r = 0; r < runs.size(); ++r)
-      w.Append(MakeRunRow(static_cast<int64_t>(r), 0, cfg, runs[r]->summary), runs[r]->traj, {});
-    w.Close();
-  } catch (...) {
-    ::unlink(tmp.c_str());
-    throw;
-  }
-  Publish(tmp, path, opt.force);
-}
-
 void SimulateToFile(experiment::Simulator& sim, const experiment::Config& cfg, const std::string& path,
                     const WriteOptions& opt, experiment::RunResult* result,
                     const std::function<void(experiment::RunResult&)>& before_row) {
@@ -611,19 +663,12 @@ void SimulateToFile(experiment::Simulator& sim, const experiment::Config& cfg, c
   try {
     const std::vector<double> time = experiment::SampleTimes(cfg);
     const size_t N = time.size();
-    RunFileWriter w(tmp, MakeMeta(cfg, "run", opt.command_line), cfg, time, 1, cfg.output.compress);
-    if (opt.concurrent && std::thread::hardware_concurrency() > 1) {
-      experiment::RecordOptions ro;
-      ro.concurrent = true;
-      ro.block = [&](int k0, int k1) { w.WriteSamples(r.traj, k0, k1); };
-      sim.Run(cfg, r, ro);
-      w.WriteSamples(r.traj, static_cast<size_t>(r.samples_reached), N);  // the NaN padding of a run that stopped
-    } else {
-      sim.Run(cfg, r);
-      w.WriteSamples(r.traj, 0, N);  // one write per dataset
-    }
+    const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(cfg);  // its declarations
+    RunFileWriter w(tmp, MakeMeta(cfg, *model, "run", opt.command_line), *model, time, 1, cfg.output.compress);
+    sim.Run(cfg, r);
+    w.WriteSamples(r.log, 0, N);  // one write per dataset
     if (before_row) before_row(r);
-    w.AppendRow(MakeRunRow(0, 0, cfg, r.summary), {});
+    w.AppendRow(MakeRunRow(0, 0, r.summary), r.summary.figures, {});
     w.Close();
   } catch (...) {
     ::unlink(tmp.c_str());
@@ -634,17 +679,111 @@ void SimulateToFile(experiment::Simulator& sim, const experiment::Config& cfg, c
 
 // ---- reading
 
+namespace {
+
+/// Reads the attribute `names` of a group: a 1-D string attribute of at most `max` entries.
+std::vector<std::string> ReadNamesAttribute(hid_t obj, const std::string& where, size_t max = 64) {
+  if (H5Aexists(obj, "names") <= 0) throw FileError(where + " has no attribute 'names'");
+  Handle a(H5Aopen(obj, "names", H5P_DEFAULT), H5Aclose, "opening " + where + "/names");
+  Handle type(H5Aget_type(a.get()), H5Tclose, "reading a type");
+  Handle space(H5Aget_space(a.get()), H5Sclose, "reading a dataspace");
+  hsize_t n = 0;
+  if (H5Tget_class(type.get()) != H5T_STRING || H5Tis_variable_str(type.get()) <= 0 ||
+      H5Sget_simple_extent_ndims(space.get()) != 1 || H5Sget_simple_extent_dims(space.get(), &n, nullptr) != 1 || n > max)
+    throw FileError("attribute " + where + "/names must be a list of at most " + std::to_string(max) + " strings");
+  std::vector<char*> p(n, nullptr);
+  Handle mem = StringType();
+  if (n > 0) Check(H5Aread(a.get(), mem.get(), p.data()), "reading " + where + "/names");
+  std::vector<std::string> out;
+  for (char* c : p) {
+    out.push_back(c ? c : "");
+    H5free_memory(c);
+  }
+  return out;
+}
+
+/// Reads a 1-D dataset of variable-length strings of at most `max` entries.
+std::vector<std::string> ReadNames(hid_t loc, const std::string& name, size_t max = 100000) {
+  Handle ds(H5Dopen2(loc, name.c_str(), H5P_DEFAULT), H5Dclose, "opening /" + name);
+  const std::vector<hsize_t> nd = Dims(ds.get());
+  Handle type(H5Dget_type(ds.get()), H5Tclose, "reading a type");
+  if (nd.size() != 1 || nd[0] > max || H5Tget_class(type.get()) != H5T_STRING || H5Tis_variable_str(type.get()) <= 0)
+    throw FileError("/" + name + " must be a list of at most " + std::to_string(max) + " strings");
+  std::vector<char*> p(nd[0], nullptr);
+  Handle st = StringType();
+  if (nd[0] > 0) Check(H5Dread(ds.get(), st.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, p.data()), "reading /" + name);
+  std::vector<std::string> out;
+  for (char* c : p) {
+    out.push_back(c ? c : "");
+    H5free_memory(c);
+  }
+  return out;
+}
+
+}  // namespace
+
 struct RunFileReader::Impl {
   std::string path;
   Handle file;
+  int version = kSchemaVersion;
   FileMeta meta;
   std::map<std::string, std::string> attributes;
-  std::vector<double> time, theta_d, theta_k;
+  std::vector<double> time;
+  std::map<std::string, std::vector<double>> parameters;
   std::vector<RunRow> runs;
   size_t run_count = 0;
-  std::vector<double> draws;  // R x D
+  std::vector<double> draws;    // R x D
+  std::vector<double> figures;  // R x F
   bool trajectories = false;
-  std::vector<Handle> fields;
+  std::vector<closed_loop::Slice> blocks, channels;
+  int state_size = 0, channel_size = 0;
+  std::vector<Handle> block_ds, channel_ds;
+
+  /// Opens the dataset of each slice and checks its shape (R, N[, size]); fills offsets.
+  void OpenSlices(hid_t f, const std::vector<std::string>& datasets, std::vector<closed_loop::Slice>* slices,
+                  std::vector<Handle>* out, int* width) {
+    int at = 0;
+    for (size_t i = 0; i < datasets.size(); ++i) {
+      const std::string& name = datasets[i];
+      if (!Exists(f, name.c_str())) throw FileError("missing dataset '" + name + "'");
+      Handle dapl = NoChunkCache();
+      Handle h(H5Dopen2(f, name.c_str(), dapl.get()), H5Dclose, "opening " + name);
+      const std::vector<hsize_t> dims = Dims(h.get());
+      closed_loop::Slice& sl = (*slices)[i];
+      if (sl.size == 0) sl.size = dims.size() == 3 ? static_cast<int>(std::min<hsize_t>(dims[2], 1 << 20)) : 1;
+      const bool ok = dims.size() >= 2 && dims[0] == run_count && dims[1] == time.size() &&
+                      (sl.size == 1 ? dims.size() == 2 || (dims.size() == 3 && dims[2] == 1)
+                                    : dims.size() == 3 && dims[2] == static_cast<hsize_t>(sl.size));
+      if (!ok || sl.size > 64) throw FileError("dataset '" + name + "' has the wrong shape");
+      sl.offset = at;
+      at += sl.size;
+      out->push_back(std::move(h));
+    }
+    *width = at;
+  }
+
+  /// Reads row `slot` of each slice's dataset into a row-major N x width array.
+  void ReadSlices(size_t slot, const std::vector<closed_loop::Slice>& slices, const std::vector<Handle>& ds, int width,
+                  double* data, const char* group) const {
+    const hsize_t N = time.size();
+    for (size_t i = 0; i < slices.size(); ++i) {
+      const hid_t h = ds[i].get();
+      const std::vector<hsize_t> dims = Dims(h);
+      Handle filespace(H5Dget_space(h), H5Sclose, "H5Dget_space");
+      std::vector<hsize_t> start(dims.size(), 0), count = dims;
+      start[0] = slot;
+      count[0] = 1;
+      Check(H5Sselect_hyperslab(filespace.get(), H5S_SELECT_SET, start.data(), nullptr, count.data(), nullptr),
+            "H5Sselect_hyperslab");
+      const hsize_t mdims[2] = {N, static_cast<hsize_t>(width)};
+      const hsize_t mstart[2] = {0, static_cast<hsize_t>(slices[i].offset)};
+      const hsize_t mcount[2] = {N, static_cast<hsize_t>(slices[i].size)};
+      Handle mem(H5Screate_simple(2, mdims, nullptr), H5Sclose, "H5Screate_simple");
+      Check(H5Sselect_hyperslab(mem.get(), H5S_SELECT_SET, mstart, nullptr, mcount, nullptr), "H5Sselect_hyperslab");
+      if (N > 0 && H5Dread(h, H5T_NATIVE_DOUBLE, mem.get(), filespace.get(), H5P_DEFAULT, data) < 0)
+        throw FileError("'" + path + "': reading " + group + "/" + slices[i].name + " failed (damaged or truncated file?)");
+    }
+  }
 };
 
 RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(std::make_unique<Impl>()) {
@@ -658,10 +797,12 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
     const hid_t f = d.file.get();
     const std::string schema = ReadStringAttribute(f, "schema", "");
     if (schema.empty()) throw FileError("not an atc file (no 'schema' attribute)");
-    if (schema != kSchema) throw FileError("schema is '" + schema + "', expected '" + kSchema + "'");
+    if (schema == kSchemaV1) d.version = 1;
+    else if (schema != kSchema)
+      throw FileError("schema is '" + schema + "', expected '" + kSchema + "' or '" + kSchemaV1 + "'");
     for (const char* name : {"schema", "atc_version", "git_commit", "sundials_version", "sundials_build", "hdf5_version",
                              "eigen_version", "created_utc", "command_line", "kind", "save", "config_hash",
-                             "shard"})
+                             "shard", "controller"})
       if (H5Aexists(f, name) > 0) d.attributes[name] = ReadStringAttribute(f, name, "");
     FileMeta& m = d.meta;
     m.kind = ReadStringAttribute(f, "kind", "run");
@@ -672,44 +813,69 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
     m.sweep_seed = static_cast<uint64_t>(ReadIntAttribute(f, "sweep_seed", 0));
     m.config_hash = ReadStringAttribute(f, "config_hash", "");
     m.shard = ReadStringAttribute(f, "shard", "");
+    m.controller = d.version == 1 ? "yih_wu_2020" : ReadStringAttribute(f, "controller", "");
+    if (m.controller.empty()) throw FileError("missing attribute 'controller'");
     if (!Exists(f, "config")) throw FileError("missing dataset 'config'");
     {
       Handle ds(H5Dopen2(f, "config", H5P_DEFAULT), H5Dclose, "opening config");
       m.config = ReadStringValue(ds.get(), false);
     }
-    std::vector<hsize_t> dt, dd, dk;
+    std::vector<hsize_t> dt;
     d.time = ReadAllDoubles(f, "time", &dt);
-    d.theta_d = ReadAllDoubles(f, "parameters/theta_d", &dd);
-    d.theta_k = ReadAllDoubles(f, "parameters/theta_k", &dk);
     if (dt.size() != 1) throw FileError("dataset 'time' has the wrong shape");
-    if (dd != std::vector<hsize_t>{5} || dk != std::vector<hsize_t>{4})
-      throw FileError("/parameters/theta_d and theta_k must have shapes (5) and (4)");
+    for (const auto& [name, n] : std::vector<std::pair<const char*, hsize_t>>{{"theta_d", 5}, {"theta_k", 4}}) {
+      std::vector<hsize_t> dims;
+      d.parameters[name] = ReadAllDoubles(f, std::string("parameters/") + name, &dims);
+      if (dims != std::vector<hsize_t>{n})
+        throw FileError("/parameters/" + std::string(name) + " must have shape (" + std::to_string(n) + ")");
+    }
 
     if (!Exists(f, "runs")) throw FileError("missing dataset 'runs'");
     Handle ds(H5Dopen2(f, "runs", H5P_DEFAULT), H5Dclose, "opening runs");
     const std::vector<hsize_t> rdims = Dims(ds.get());
     if (rdims.size() != 1) throw FileError("dataset 'runs' has the wrong shape");
     d.run_count = rdims[0];
-    Handle type = RunRowType();
+    Handle type = RunRowType(d.version);
     {
       Handle stored(H5Dget_type(ds.get()), H5Tclose, "reading the type of runs");
       if (H5Tget_class(stored.get()) != H5T_COMPOUND) throw FileError("dataset 'runs' is not a table");
-      const int members = H5Tget_nmembers(type.get());
-      for (int i = 0; i < members; ++i) {
+      std::vector<std::string> wanted;
+      for (int i = 0; i < H5Tget_nmembers(type.get()); ++i) {
         char* name = H5Tget_member_name(type.get(), static_cast<unsigned>(i));
-        const std::string member = name ? name : "";
+        wanted.push_back(name ? name : "");
         H5free_memory(name);
+      }
+      if (d.version == 1) wanted.insert(wanted.end(), V1Figures().begin(), V1Figures().end());
+      for (const std::string& member : wanted)
         if (H5Tget_member_index(stored.get(), member.c_str()) < 0)
           throw FileError("dataset 'runs' has no field '" + member + "' (another layout or version?)");
-      }
     }
+    if (d.version == 1) m.figure_names = V1Figures();
+    else if (Exists(f, "figures")) m.figure_names = ReadNames(f, "figures/names", 64);
+    const size_t R = d.run_count, F = m.figure_names.size();
     if (read_rows) {
-      d.runs.resize(rdims[0]);
-      if (rdims[0] > 0)
+      d.runs.assign(R, RunRow{});
+      if (d.version == 1)
+        for (RunRow& r : d.runs) r.max_V_rate = std::numeric_limits<double>::quiet_NaN();
+      if (R > 0)
         Check(H5Dread(ds.get(), type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, d.runs.data()),
               "reading runs (damaged or truncated file?)");
+      d.figures.assign(R * F, std::numeric_limits<double>::quiet_NaN());
+      if (d.version == 1 && R > 0) {
+        Handle ft = V1FigureType();
+        Check(H5Dread(ds.get(), ft.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, d.figures.data()),
+              "reading runs (damaged or truncated file?)");
+      }
     }
-    const size_t R = d.run_count;
+    if (d.version >= 2 && F > 0) {
+      std::vector<hsize_t> fd;
+      {
+        Handle fv(H5Dopen2(f, "figures/values", H5P_DEFAULT), H5Dclose, "opening /figures/values");
+        fd = Dims(fv.get());
+      }
+      if (fd.size() != 2 || fd[0] != R || fd[1] != F) throw FileError("/figures/values has the wrong shape");
+      if (read_rows && R > 0) d.figures = ReadAllDoubles(f, "figures/values");
+    }
     // The sweep a file says it belongs to must be able to hold its runs.
     const bool whole = m.kind == "sweep" || m.kind == "run";
     if (m.sweep_runs < 0 || m.sweep_runs > 1000000000LL ||
@@ -719,17 +885,7 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
                       std::to_string(R) + " runs the file holds (kind " + m.kind + ")");
 
     if (Exists(f, "sweep")) {
-      Handle names(H5Dopen2(f, "sweep/draw_names", H5P_DEFAULT), H5Dclose, "opening /sweep/draw_names");
-      const std::vector<hsize_t> nd = Dims(names.get());
-      if (nd.size() != 1) throw FileError("/sweep/draw_names has the wrong shape");
-      std::vector<char*> p(nd[0], nullptr);
-      Handle st = StringType();
-      if (nd[0] > 0)
-        Check(H5Dread(names.get(), st.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, p.data()), "reading /sweep/draw_names");
-      for (char* c : p) {
-        m.draw_names.push_back(c ? c : "");
-        H5free_memory(c);
-      }
+      m.draw_names = ReadNames(f, "sweep/draw_names");
       if (!Exists(f, "sweep/draws")) throw FileError("missing dataset 'sweep/draws'");
       Handle dr(H5Dopen2(f, "sweep/draws", H5P_DEFAULT), H5Dclose, "opening /sweep/draws");
       const std::vector<hsize_t> dd = Dims(dr.get());
@@ -741,18 +897,25 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
     d.trajectories = Exists(f, "trajectories");
     if (m.save_trajectories && !d.trajectories) throw FileError("missing group 'trajectories'");
     if (d.trajectories) {
-      for (const TrajectoryField& fl : TrajectoryFields()) {
-        const std::string name = std::string("trajectories/") + fl.name;
-        if (!Exists(f, name.c_str())) throw FileError("missing dataset '" + name + "'");
-        Handle dapl = NoChunkCache();
-        Handle h(H5Dopen2(f, name.c_str(), dapl.get()), H5Dclose, "opening " + name);
-        const std::vector<hsize_t> dims = Dims(h.get());
-        const size_t rank = fl.k > 0 ? 3 : 2;
-        if (dims.size() != rank || dims[0] != R || dims[1] != d.time.size() ||
-            (fl.k > 0 && dims[2] != static_cast<hsize_t>(fl.k)))
-          throw FileError("dataset '" + name + "' has the wrong shape");
-        d.fields.push_back(std::move(h));
+      std::vector<std::string> block_sets, channel_sets;
+      if (d.version == 1) {
+        V1Layout(&d.blocks, &d.channels, &channel_sets);
+        for (const closed_loop::Slice& b : d.blocks) block_sets.push_back("trajectories/" + b.name);
+      } else {
+        for (const auto& [group, slices, sets] :
+             {std::make_tuple("trajectories", &d.blocks, &block_sets), std::make_tuple("channels", &d.channels, &channel_sets)}) {
+          if (!Exists(f, group)) throw FileError(std::string("missing group '") + group + "'");
+          Handle g(H5Gopen2(f, group, H5P_DEFAULT), H5Gclose, std::string("opening /") + group);
+          for (const std::string& name : ReadNamesAttribute(g.get(), std::string("/") + group)) {
+            if (name.empty() || name.find('/') != std::string::npos || name == "." || name == "..")
+              throw FileError(std::string("/") + group + " names a dataset '" + name + "'");
+            slices->push_back({name, 0, 0, "", 1.0});
+            sets->push_back(std::string(group) + "/" + name);
+          }
+        }
       }
+      d.OpenSlices(f, block_sets, &d.blocks, &d.block_ds, &d.state_size);
+      d.OpenSlices(f, channel_sets, &d.channels, &d.channel_ds, &d.channel_size);
     }
   } catch (const FileError& e) {
     throw FileError("'" + path + "': " + e.what());
@@ -764,27 +927,58 @@ const std::string& RunFileReader::path() const { return impl_->path; }
 const FileMeta& RunFileReader::meta() const { return impl_->meta; }
 const std::map<std::string, std::string>& RunFileReader::attributes() const { return impl_->attributes; }
 const std::vector<double>& RunFileReader::time() const { return impl_->time; }
-const std::vector<double>& RunFileReader::theta_d() const { return impl_->theta_d; }
-const std::vector<double>& RunFileReader::theta_k() const { return impl_->theta_k; }
+const std::vector<double>& RunFileReader::parameter(const std::string& name) const {
+  const auto it = impl_->parameters.find(name);
+  if (it == impl_->parameters.end()) throw FileError("'" + impl_->path + "' has no /parameters/" + name);
+  return it->second;
+}
+int RunFileReader::schema_version() const { return impl_->version; }
+const std::vector<closed_loop::Slice>& RunFileReader::blocks() const { return impl_->blocks; }
+const std::vector<closed_loop::Slice>& RunFileReader::channels() const { return impl_->channels; }
 const std::vector<RunRow>& RunFileReader::runs() const { return impl_->runs; }
 bool RunFileReader::has_trajectories() const { return impl_->trajectories; }
 size_t RunFileReader::run_count() const { return impl_->run_count; }
 
-void ScanRuns(const std::string& path, const std::function<void(const RunRow&)>& fn) {
+void ScanRuns(const std::string& path,
+              const std::function<void(const RunRow&, const std::vector<double>& figures)>& fn) {
   const RunFileReader r(path, false);  // checks the file
   Handle file(H5Fopen(path.c_str(), H5F_ACC_RDONLY, SmallMetadataCache().get()), H5Fclose, "opening '" + path + "'");
   Handle ds(H5Dopen2(file.get(), "runs", H5P_DEFAULT), H5Dclose, "opening runs");
-  Handle type = RunRowType();
+  const bool v1 = r.schema_version() == 1;
+  const size_t F = r.meta().figure_names.size();
+  Handle fig_ds;
+  if (!v1 && F > 0) fig_ds = Handle(H5Dopen2(file.get(), "figures/values", H5P_DEFAULT), H5Dclose, "opening /figures/values");
+  Handle type = RunRowType(r.schema_version());
+  Handle v1_figures = V1FigureType();
   const hsize_t R = r.run_count(), block = 4096;
   std::vector<RunRow> rows(block);
+  std::vector<double> figs(block * F);
+  std::vector<double> one(F);
   Handle filespace(H5Dget_space(ds.get()), H5Sclose, "H5Dget_space");
   for (hsize_t start = 0; start < R; start += block) {
     const hsize_t count = std::min(block, R - start);
+    std::fill(rows.begin(), rows.end(), RunRow{});
+    if (v1)
+      for (RunRow& row : rows) row.max_V_rate = std::numeric_limits<double>::quiet_NaN();
     Check(H5Sselect_hyperslab(filespace.get(), H5S_SELECT_SET, &start, nullptr, &count, nullptr), "H5Sselect_hyperslab");
     Handle mem(H5Screate_simple(1, &count, nullptr), H5Sclose, "H5Screate_simple");
     Check(H5Dread(ds.get(), type.get(), mem.get(), filespace.get(), H5P_DEFAULT, rows.data()),
           "'" + path + "': reading runs (damaged or truncated file?)");
-    for (hsize_t i = 0; i < count; ++i) fn(rows[i]);
+    if (v1) {
+      Check(H5Dread(ds.get(), v1_figures.get(), mem.get(), filespace.get(), H5P_DEFAULT, figs.data()),
+            "'" + path + "': reading runs (damaged or truncated file?)");
+    } else if (F > 0) {
+      Handle fspace(H5Dget_space(fig_ds.get()), H5Sclose, "H5Dget_space");
+      const hsize_t fstart[2] = {start, 0}, fcount[2] = {count, F};
+      Check(H5Sselect_hyperslab(fspace.get(), H5S_SELECT_SET, fstart, nullptr, fcount, nullptr), "H5Sselect_hyperslab");
+      Handle fmem(H5Screate_simple(2, fcount, nullptr), H5Sclose, "H5Screate_simple");
+      Check(H5Dread(fig_ds.get(), H5T_NATIVE_DOUBLE, fmem.get(), fspace.get(), H5P_DEFAULT, figs.data()),
+            "'" + path + "': reading /figures/values (damaged or truncated file?)");
+    }
+    for (hsize_t i = 0; i < count; ++i) {
+      std::copy(figs.begin() + i * F, figs.begin() + (i + 1) * F, one.begin());
+      fn(rows[i], one);
+    }
   }
 }
 
@@ -794,53 +988,20 @@ std::vector<double> RunFileReader::draws(size_t slot) const {
   return std::vector<double>(impl_->draws.begin() + slot * D, impl_->draws.begin() + (slot + 1) * D);
 }
 
-void RunFileReader::ReadTrajectory(size_t slot, experiment::Trajectory* out) const {
+std::vector<double> RunFileReader::figures(size_t slot) const {
+  const size_t F = impl_->meta.figure_names.size();
+  if (slot >= impl_->runs.size()) throw std::out_of_range("RunFileReader::figures");
+  return std::vector<double>(impl_->figures.begin() + slot * F, impl_->figures.begin() + (slot + 1) * F);
+}
+
+void RunFileReader::ReadSamples(size_t slot, experiment::SampleLog* out) const {
   SilenceHdf5();  // may be called from a worker thread
   const Impl& d = *impl_;
   if (!d.trajectories) throw FileError("'" + d.path + "' holds no trajectories (save = summary)");
-  if (slot >= d.runs.size()) throw std::out_of_range("RunFileReader::ReadTrajectory");
-  out->Resize(static_cast<int>(d.time.size()));
-  const auto& fields = TrajectoryFields();
-  for (size_t i = 0; i < fields.size(); ++i) {
-    const hid_t ds = d.fields[i].get();
-    const std::vector<hsize_t> dims = Dims(ds);
-    Handle filespace(H5Dget_space(ds), H5Sclose, "H5Dget_space");
-    Handle mem = SelectRow(filespace.get(), dims, slot);
-    std::vector<double>& v = out->*(fields[i].member);
-    if (H5Dread(ds, H5T_NATIVE_DOUBLE, mem.get(), filespace.get(), H5P_DEFAULT, v.data()) < 0)
-      throw FileError("'" + d.path + "': reading trajectories/" + fields[i].name + " failed (damaged or truncated file?)");
-  }
-}
-
-RunFile ReadRunFile(const std::string& path) {
-  const RunFileReader r(path);
-  RunFile f;
-  f.attributes = r.attributes();
-  f.meta = r.meta();
-  f.config = r.meta().config;
-  f.time = r.time();
-  f.theta_d = r.theta_d();
-  f.theta_k = r.theta_k();
-  f.runs = r.runs();
-  const size_t R = f.runs.size(), N = f.time.size();
-  for (size_t k = 0; k < R; ++k) f.draws.push_back(r.draws(k));
-  if (r.has_trajectories()) {
-    for (const TrajectoryField& fl : TrajectoryFields()) {
-      Dataset& d = f.trajectories[fl.name];
-      d.shape = {R, N};
-      if (fl.k > 0) d.shape.push_back(fl.k);
-    }
-    experiment::Trajectory t;
-    for (size_t k = 0; k < R; ++k) {
-      r.ReadTrajectory(k, &t);
-      for (const TrajectoryField& fl : TrajectoryFields()) {
-        const std::vector<double>& v = t.*(fl.member);
-        std::vector<double>& dst = f.trajectories[fl.name].data;
-        dst.insert(dst.end(), v.begin(), v.end());
-      }
-    }
-  }
-  return f;
+  if (slot >= d.run_count) throw std::out_of_range("RunFileReader::ReadSamples");
+  out->Resize(static_cast<int>(d.time.size()), d.state_size, d.channel_size);
+  d.ReadSlices(slot, d.blocks, d.block_ds, d.state_size, out->states.data(), "trajectories");
+  d.ReadSlices(slot, d.channels, d.channel_ds, d.channel_size, out->channels.data(), d.version == 1 ? "trajectories" : "channels");
 }
 
 std::string Hdf5Version() {

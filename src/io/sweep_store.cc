@@ -1,5 +1,7 @@
 #include "atc/io/sweep_store.h"
 
+#include "atc/experiment/registry.h"
+
 #include <dirent.h>
 #include <fcntl.h>
 #include <sys/file.h>
@@ -40,6 +42,18 @@ std::vector<long> ShardRuns(long runs, int shard, int shards) {
   std::vector<long> v;
   for (long r = shard; r < runs; r += shards) v.push_back(r);
   return v;
+}
+
+static void CheckLayout(const RunFileReader& in, const closed_loop::Model& model) {
+  auto same = [](const std::vector<closed_loop::Slice>& a, const std::vector<closed_loop::Slice>& b) {
+    if (a.size() != b.size()) return false;
+    for (size_t i = 0; i < a.size(); ++i)
+      if (a[i].name != b[i].name || a[i].size != b[i].size || a[i].offset != b[i].offset) return false;
+    return true;
+  };
+  if (!same(in.blocks(), model.blocks()) || !same(in.channels(), model.channels()))
+    throw FileError("'" + in.path() + "': its stored blocks and channels are not those of controller.type = " +
+                    model.type());
 }
 
 void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& output, const std::string& kind,
@@ -117,13 +131,20 @@ void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& 
   const std::string tmp = tmp_name.empty() ? output + ".tmp-" + std::to_string(getpid()) : tmp_name;
   ::unlink(tmp.c_str());
   try {
-    RunFileWriter w(tmp, meta, base, time, expected.size(), base.output.compress);
-    experiment::Trajectory traj;
+    const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(base);
+    if (meta.controller != model->type() || meta.figure_names != model->figures())
+      throw FileError("'" + inputs[0] + "': its controller (" + meta.controller + ") and figures are not those of its /config (" +
+                      model->type() + ")");
+    RunFileWriter w(tmp, meta, *model, time, expected.size(), base.output.compress);
+    experiment::SampleLog log;
     for (long r : expected) {
       const auto [i, k] = where.at(r);
       const RunFileReader& in = reader(i);
-      if (meta.save_trajectories) in.ReadTrajectory(k, &traj);
-      w.Append(in.runs()[k], traj, in.draws(k));
+      if (meta.save_trajectories) {
+        in.ReadSamples(k, &log);
+        CheckLayout(in, *model);
+      }
+      w.Append(in.runs()[k], in.figures(k), log, in.draws(k));
     }
     w.Close();
   } catch (...) {
@@ -138,6 +159,7 @@ struct SweepStore::Impl {
   FileMeta meta;
   experiment::Config base;
   std::vector<double> time;
+  std::unique_ptr<closed_loop::Model> model;  // the loop's declarations, for the batch files
   Options options;
   int lock_fd = -1;
   long seq = 0;
@@ -151,7 +173,7 @@ struct SweepStore::Impl {
     batch_tmp = batch_final + ".tmp";
     FileMeta m = meta;
     m.kind = "batch";
-    batch = std::make_unique<RunFileWriter>(batch_tmp, m, base, time, 0, false);
+    batch = std::make_unique<RunFileWriter>(batch_tmp, m, *model, time, 0, false);
     opened = std::chrono::steady_clock::now();
   }
 };
@@ -165,6 +187,7 @@ SweepStore::SweepStore(const std::string& output, const FileMeta& meta, const ex
   d.meta = meta;
   d.base = base;
   d.time = time;
+  d.model = experiment::MakeModel(base);
   d.options = options;
   if (options.create) {
     CheckOutputPath(output, options.force);
@@ -223,8 +246,8 @@ std::set<long> SweepStore::CompletedRuns() const {
 void SweepStore::Add(const experiment::SweepRecord& rec) {
   Impl& d = *impl_;
   if (!d.batch) d.Open();
-  d.batch->Append(MakeRunRow(rec.run, d.meta.sweep_seed, rec.config, rec.result.summary), rec.result.traj,
-                  rec.draws.values);
+  d.batch->Append(MakeRunRow(rec.run, d.meta.sweep_seed, rec.result.summary), rec.result.summary.figures,
+                  rec.result.log, rec.draws.values);
   const double age = std::chrono::duration<double>(std::chrono::steady_clock::now() - d.opened).count();
   if (age >= d.options.checkpoint_seconds) Commit();
 }

@@ -5,6 +5,7 @@
 #include <cstdlib>
 #include <stdexcept>
 #include <string>
+#include <utility>
 
 #include <cvode/cvode.h>
 #include <nvector/nvector_serial.h>
@@ -126,7 +127,15 @@ template <int N> class FixedLuSolver {
   int last_flag_ = SUNLS_SUCCESS;
 };
 
-constexpr int kFixedSize = 15;  // the closed loop's state
+/// A FixedLuSolver<n> for the n of the system, n in [1, kMaxFixedSize]: every loop size the
+/// registry can build gets the compile-time LU (dispatch over sizes at run time, once per
+/// integrator).
+template <int... I>
+SUNLinearSolver CreateFixedLu(int n, SUNContext ctx, std::integer_sequence<int, I...>) {
+  SUNLinearSolver out = nullptr;
+  (void)((n == I + 1 ? (out = FixedLuSolver<I + 1>::Create(ctx), true) : false) || ...);
+  return out;
+}
 
 }  // namespace
 
@@ -142,6 +151,7 @@ struct CvodeIntegrator::Impl {
   bool initialized = false;
   int n = 0;
   std::string last_error;
+  std::string ls_name;  // the linear solver actually made
 
   // C callbacks: no exception may cross them (OdeSystem's methods are noexcept).
   static int Rhs(sunrealtype t, N_Vector y, N_Vector ydot, void* user) {
@@ -190,6 +200,9 @@ CvodeIntegrator::CvodeIntegrator(OdeSystem& sys, const SolverOptions& options)
 
 CvodeIntegrator::~CvodeIntegrator() = default;
 
+int CvodeIntegrator::size() const { return impl_->n; }
+std::string CvodeIntegrator::linear_solver_name() const { return impl_->ls_name; }
+
 void CvodeIntegrator::Reset(double t0, const double* z0, const SolverOptions& options) {
   Impl& d = *impl_;
   if (options.method != options_.method)
@@ -203,9 +216,16 @@ void CvodeIntegrator::Reset(double t0, const double* z0, const SolverOptions& op
     Check(CVodeInit(d.mem, &Impl::Rhs, t0, d.y), "CVodeInit");
     Check(CVodeSetUserData(d.mem, &d), "CVodeSetUserData");
     d.A = CheckPtr(SUNDenseMatrix(d.n, d.n, d.ctx), "SUNDenseMatrix");
-    const bool fixed_ls = options.linear_solver == LinearSolver::kFixed && d.n == kFixedSize;
-    d.LS = fixed_ls ? CheckPtr(FixedLuSolver<kFixedSize>::Create(d.ctx), "SUNLinSolNewEmpty")
-                      : CheckPtr(SUNLinSol_Dense(d.y, d.A, d.ctx), "SUNLinSol_Dense");
+    if (options.linear_solver == LinearSolver::kFixed) {
+      if (d.n < 1 || d.n > kMaxFixedSize)  // refused, never a silent fallback
+        throw std::invalid_argument("solver.linear_solver = fixed supports 1 to " + std::to_string(kMaxFixedSize) +
+                                    " states; this system has " + std::to_string(d.n) + " (use dense)");
+      d.LS = CheckPtr(CreateFixedLu(d.n, d.ctx, std::make_integer_sequence<int, kMaxFixedSize>{}), "SUNLinSolNewEmpty");
+      d.ls_name = "fixed LU " + std::to_string(d.n) + "x" + std::to_string(d.n);
+    } else {
+      d.LS = CheckPtr(SUNLinSol_Dense(d.y, d.A, d.ctx), "SUNLinSol_Dense");
+      d.ls_name = "SUNDIALS dense LU";
+    }
     Check(CVodeSetLinearSolver(d.mem, d.LS, d.A), "CVodeSetLinearSolver");
     const int nr = d.sys->root_count();
     if (nr > 0) {

@@ -5,6 +5,8 @@
 
 #include <gtest/gtest.h>
 
+#include "atc/experiment/registry.h"
+
 namespace atc::analysis {
 namespace {
 
@@ -21,17 +23,29 @@ void Print(const std::string& label, const RunVerification& v) {
                 c.pass ? "pass" : "FAIL", c.violations, c.worst, c.t_worst);
 }
 
-class PaperVerificationTest : public ::testing::TestWithParam<std::string> {};
+/// A paper run (circle or setpoint) of every registered controller type.
+struct PaperCase {
+  std::string type, trajectory;
+};
+std::vector<PaperCase> PaperCases() {
+  std::vector<PaperCase> v;
+  for (const experiment::ControllerType& t : experiment::Registry())
+    for (const char* traj : {"circle", "setpoint"}) v.push_back({t.name, traj});
+  return v;
+}
+
+class PaperVerificationTest : public ::testing::TestWithParam<PaperCase> {};
 
 TEST_P(PaperVerificationTest, PaperRunsPassEveryCheck) {
   experiment::Config c;
-  c.trajectory.type = GetParam();
+  c.controller.type = GetParam().type;
+  c.trajectory.type = GetParam().trajectory;
   const experiment::RunResult r = Simulate(c);
   const auto start = std::chrono::steady_clock::now();
-  const RunVerification v = VerifyRun(c, r.time, r.traj);
+  const RunVerification v = VerifyRun(c, r.time, r.log);
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   std::printf("[ measured ] verified %d samples in %.3f s (%.0f samples/s)\n", v.samples, secs, v.samples / secs);
-  Print(GetParam(), v);
+  Print(GetParam().type + " " + GetParam().trajectory, v);
   EXPECT_EQ(v.samples, 10001);
   for (const CheckResult& ch : v.checks) EXPECT_TRUE(ch.pass) << ch.name << " worst " << ch.worst << " at " << ch.t_worst;
   // The recomputed figures of merit equal the simulator's.
@@ -39,38 +53,76 @@ TEST_P(PaperVerificationTest, PaperRunsPassEveryCheck) {
   EXPECT_EQ(v.stats.convergence_time, r.summary.convergence_time);
 }
 
-INSTANTIATE_TEST_SUITE_P(Paper, PaperVerificationTest, ::testing::Values("circle", "setpoint"));
+INSTANTIATE_TEST_SUITE_P(Types, PaperVerificationTest, ::testing::ValuesIn(PaperCases()),
+                         [](const auto& info) { return info.param.type + "__" + info.param.trajectory; });
 
-TEST(VerificationTest, ADoctoredSampleBreaksMonotonicityAndBalance) {
+class DoctoredTest : public ::testing::TestWithParam<std::string> {};
+
+/// One doctored sample of the last block of every type (yih_wu_2020: theta_k^_1 + 5 px;
+/// slotine_li_known_kinematics: theta_d^_1 + 5 % of its block's largest value).
+TEST_P(DoctoredTest, ADoctoredSampleBreaksMonotonicityAndBalance) {
   experiment::Config c;
+  c.controller.type = GetParam();
   experiment::RunResult r = Simulate(c);
-  r.traj.theta_k_hat[4 * 5000 + 0] += 5.0;  // one sample of theta_k^_1, +5 px
-  const RunVerification v = VerifyRun(c, r.time, r.traj);
-  Print("doctored", v);
+  const std::unique_ptr<closed_loop::Model> m = experiment::MakeModel(c);
+  const closed_loop::Slice& last = m->blocks().back();
+  r.log.state(5000)[last.offset] += last.name == "theta_k_hat" ? 5.0 : 0.05 * std::fabs(r.log.state(5000)[last.offset]) + 0.5;
+  const RunVerification v = VerifyRun(c, r.time, r.log);
+  Print("doctored " + GetParam(), v);
   EXPECT_FALSE(v.check("monotone").pass);
   EXPECT_FALSE(v.check("balance").pass);
   EXPECT_NEAR(v.check("balance").t_worst, 5.0, 0.0015);
   EXPECT_FALSE(v.check("derivative").pass);
-  EXPECT_TRUE(v.check("identity").pass);  // (24) holds at any state, doctored or not
+  EXPECT_TRUE(v.check("identity").pass);  // the certificate's identity holds at any state, doctored or not
 }
 
-TEST(VerificationTest, ARunOfAnotherControllerIsCaught) {
+INSTANTIATE_TEST_SUITE_P(Types, DoctoredTest, ::testing::Values("yih_wu_2020", "slotine_li_known_kinematics"));
+
+/// A run of a law with a flipped sign, stored as if it were the production law: every testing
+/// mutation of every registered type is caught (the stored states are not a solution of the
+/// loop the file claims), and the same run passes against the law that made it. A mutant that
+/// blows up within its first 100 samples is caught by its own run failing.
+struct Mutant {
+  std::string type, mutation;
+};
+std::vector<Mutant> Mutants() {
+  std::vector<Mutant> v;
+  for (const experiment::ControllerType& t : experiment::Registry())
+    for (const std::string& m : t.mutations) v.push_back({t.name, m});
+  return v;
+}
+class WrongControllerTest : public ::testing::TestWithParam<Mutant> {};
+
+TEST_P(WrongControllerTest, ARunOfAnotherControllerIsCaught) {
   experiment::Config wrong;
-  wrong.controller.mutation = control::Mutation::kObserverSign;
+  wrong.controller.type = GetParam().type;
+  wrong.controller.mutation = GetParam().mutation;
   wrong.solver.t_final = 2.0;
   const experiment::RunResult r = Simulate(wrong);
+  if (r.samples_reached < 100) {  // the mutant blows up at once: the run itself fails
+    std::printf("[ measured ] %s %s stops at t = %.4g s (%s)\n", GetParam().type.c_str(), GetParam().mutation.c_str(),
+                r.summary.t_end, r.summary.status.c_str());
+    EXPECT_FALSE(r.summary.ok());
+    return;
+  }
   experiment::Config labelled = wrong;
-  labelled.controller.mutation = control::Mutation::kNone;  // stored as if the true controller
-  const RunVerification v = VerifyRun(labelled, r.time, r.traj);
-  Print("flipped observer", v);
-  EXPECT_FALSE(v.check("balance").pass);
+  labelled.controller.mutation = "none";  // stored as if the true controller
+  const RunVerification v = VerifyRun(labelled, r.time, r.log);
+  Print(GetParam().type + " " + GetParam().mutation, v);
+  EXPECT_FALSE(v.pass());
   EXPECT_FALSE(v.check("derivative").pass);
-  EXPECT_FALSE(v.check("logged").pass);
+  if (GetParam().mutation == "observer_sign") {  // and it breaks V's balance and the logged claims
+    EXPECT_FALSE(v.check("balance").pass);
+    EXPECT_FALSE(v.check("logged").pass);
+  }
   // Verified against the controller that made it, the same run passes: the checks see the model.
-  const RunVerification same = VerifyRun(wrong, r.time, r.traj);
+  const RunVerification same = VerifyRun(wrong, r.time, r.log);
   EXPECT_TRUE(same.check("balance").pass);
   EXPECT_TRUE(same.check("derivative").pass);
 }
+
+INSTANTIATE_TEST_SUITE_P(Types, WrongControllerTest, ::testing::ValuesIn(Mutants()),
+                         [](const auto& info) { return info.param.type + "__" + info.param.mutation; });
 
 TEST(VerificationTest, GainsFarOutsideTheConditionGiveARealRateViolation) {
   experiment::Config c;
@@ -79,7 +131,7 @@ TEST(VerificationTest, GainsFarOutsideTheConditionGiveARealRateViolation) {
   c.solver.t_final = 2.0;
   const experiment::RunResult r = Simulate(c);
   ASSERT_TRUE(r.summary.ok()) << r.summary.status;
-  const RunVerification v = VerifyRun(c, r.time, r.traj);
+  const RunVerification v = VerifyRun(c, r.time, r.log);
   Print("unstable gains", v);
   EXPECT_FALSE(v.check("rate").pass);
   EXPECT_GT(v.check("rate").worst, 0.0);

@@ -93,8 +93,12 @@ TEST_P(FixedCameraTest, DeterminantFormula) {
   for (int n = 0; n < 100; ++n) {
     const Eigen::Vector2d q = Rand(M_PI);
     const Vec4<double> k = RandomTheta();
-    const double det = ImageJacobian(q, k).determinant();
-    EXPECT_NEAR(JacobianDeterminant(q, k), det, 1e-9 * (1.0 + std::fabs(det)));
+    // The expanded form k2 k3 s12 c1 - k1 k4 s1 c12 (the s12 c12 terms cancel), independent of
+    // the 2x2 formula JacobianDeterminant uses.
+    const double s1 = std::sin(q(0)), c1 = std::cos(q(0)), s12 = std::sin(q(0) + q(1)), c12 = std::cos(q(0) + q(1));
+    const double det = k(1) * k(2) * s12 * c1 - k(0) * k(3) * s1 * c12;
+    const double scale = std::fabs(k(1) * k(2)) + std::fabs(k(0) * k(3));
+    EXPECT_NEAR(JacobianDeterminant(q, k), det, 1e-12 * scale);
   }
   // With the true theta_k, det J = v1 v2 l1 l2 sin q2.
   const auto& c = GetParam().config;
@@ -103,7 +107,7 @@ TEST_P(FixedCameraTest, DeterminantFormula) {
               c.camera.v1 * c.camera.v2 * c.robot.l1 * c.robot.l2 * std::sin(q(1)), 1e-8);
 }
 
-INSTANTIATE_TEST_SUITE_P(Variants, FixedCameraTest, ::testing::ValuesIn(atc::testing::ClosedLoopVariants()),
+INSTANTIATE_TEST_SUITE_P(Variants, FixedCameraTest, ::testing::ValuesIn(atc::testing::PlantVariants()),
                          [](const auto& info) { return info.param.name; });
 
 }  // namespace

@@ -116,7 +116,7 @@ TEST_F(AtcAnalyzeTest, UnreadableTruncatedAndForeignFilesGiveOneLineAndExitTwo) 
   ASSERT_EQ(Shell(": > '" + Path("empty.h5") + "' && echo text > '" + Path("text.h5") + "'"), 0);
   ASSERT_EQ(Py(Path("foreign.h5"), "h = h5py.File(F, 'w'); h.attrs['schema'] = 'other/1'; h['x'] = [1]; h.close()"), 0);
   ASSERT_EQ(Shell("cp '" + good + "' '" + Path("nodata.h5") + "'"), 0);
-  ASSERT_EQ(Py(Path("nodata.h5"), "h = h5py.File(F, 'r+'); del h['trajectories/V']; h.close()"), 0);
+  ASSERT_EQ(Py(Path("nodata.h5"), "h = h5py.File(F, 'r+'); del h['channels/V']; h.close()"), 0);
   ASSERT_EQ(Atc("run -q -o " + Path("summary.h5") + " --solver.t_final=1 --output.save=summary"), 0);
   for (const std::string name : {"cut.h5", "empty.h5", "text.h5", "foreign.h5", "nodata.h5", "summary.h5", "absent.h5"}) {
     EXPECT_EQ(Atc("analyze " + Path(name)), 2) << name << ": " << Err();

@@ -10,6 +10,7 @@
 
 #include "../scratch_dir.h"
 #include "atc/io/hdf5_file.h"
+#include "../run_file.h"
 
 namespace {
 
@@ -60,7 +61,7 @@ TEST_F(AtcCliTest, PaperRunsEndToEnd) {
     EXPECT_NE(r.out.find("status           ok"), std::string::npos) << r.out;
     EXPECT_NE(r.out.find("V(0)"), std::string::npos);
     EXPECT_NE(r.out.find("RHS evals"), std::string::npos);
-    const atc::io::RunFile f = atc::io::ReadRunFile(out);
+    const atc::testing::RunFile f = atc::testing::ReadRunFile(out);
     EXPECT_EQ(f.time.size(), 10001u);
     EXPECT_EQ(f.trajectories.at("x").shape, (std::vector<size_t>{1, 10001, 2}));
     EXPECT_EQ(f.trajectories.at("theta_d_hat").shape, (std::vector<size_t>{1, 10001, 5}));
@@ -74,7 +75,7 @@ TEST_F(AtcCliTest, PaperRunsEndToEnd) {
 TEST_F(AtcCliTest, OverridesApplyAndAreRecorded) {
   const Outcome r = Atc("run --output " + Path("o.h5") + " --solver.t_final=0.5 --output.rate_hz 100");
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  const atc::io::RunFile f = atc::io::ReadRunFile(Path("o.h5"));
+  const atc::testing::RunFile f = atc::testing::ReadRunFile(Path("o.h5"));
   EXPECT_EQ(f.time.size(), 51u);
   EXPECT_NE(f.config.find("t_final = 0.5"), std::string::npos);
 }
@@ -135,14 +136,14 @@ TEST_F(AtcCliTest, ExistingOutputIsKeptWithoutForce) {
   EXPECT_NE(r.err.find("--force"), std::string::npos);
   EXPECT_EQ(Slurp(Path("mine.h5")), "my data");
   EXPECT_EQ(Atc("run --solver.t_final=0.1 --force -q -o " + Path("mine.h5")).exit_code, 0);
-  EXPECT_NO_THROW(atc::io::ReadRunFile(Path("mine.h5")));
+  EXPECT_NO_THROW(atc::testing::ReadRunFile(Path("mine.h5")));
 }
 
 TEST_F(AtcCliTest, FailedRunExitsThreeWithACompleteFile) {
   const Outcome r = Atc("run -o " + Path("fail.h5") + " --solver.qdot_max=1");
   EXPECT_EQ(r.exit_code, 3) << r.err;
   EXPECT_NE(r.out.find("diverged"), std::string::npos) << r.out;
-  const atc::io::RunFile f = atc::io::ReadRunFile(Path("fail.h5"));
+  const atc::testing::RunFile f = atc::testing::ReadRunFile(Path("fail.h5"));
   EXPECT_STREQ(f.runs.at(0).status, "diverged");
   EXPECT_LT(f.runs.at(0).t_end, 10.0);
 }
@@ -151,7 +152,7 @@ TEST_F(AtcCliTest, UnstableGainsRunOnlyWhenAllowedAndSaySo) {
   const Outcome r = Atc("run -o " + Path("u.h5") + " --controller.alpha=0.5 --solver.t_final=1 --allow-unstable-gains");
   EXPECT_NE(r.exit_code, 2) << r.err;
   EXPECT_NE(r.out.find("violate (26)"), std::string::npos) << r.out;
-  const atc::io::RunFile f = atc::io::ReadRunFile(Path("u.h5"));
+  const atc::testing::RunFile f = atc::testing::ReadRunFile(Path("u.h5"));
   EXPECT_NE(f.config.find("allow_unstable_gains = true"), std::string::npos);
 }
 

@@ -18,6 +18,7 @@
 
 #include "../scratch_dir.h"
 #include "atc/io/hdf5_file.h"
+#include "../run_file.h"
 
 namespace {
 
@@ -46,7 +47,7 @@ bool SameValues(const std::vector<double>& a, const std::vector<double>& b) {
 
 /// Same data bit for bit: every trajectory, every draw, every /runs field but the wall time.
 void ExpectSameData(const std::string& a_path, const std::string& b_path) {
-  const atc::io::RunFile a = atc::io::ReadRunFile(a_path), b = atc::io::ReadRunFile(b_path);
+  const atc::testing::RunFile a = atc::testing::ReadRunFile(a_path), b = atc::testing::ReadRunFile(b_path);
   ASSERT_EQ(a.runs.size(), b.runs.size()) << a_path << " vs " << b_path;
   EXPECT_EQ(a.time, b.time);
   EXPECT_EQ(a.meta.config_hash, b.meta.config_hash);
@@ -83,7 +84,7 @@ TEST_F(AtcSweepTest, SameResultsOnOneAndTwoThreads) {
   const std::string ref = Reference();
   ASSERT_EQ(Atc("sweep -q --threads 2 -o " + Path("t2.h5") + kSweep), 3) << Log();
   ExpectSameData(ref, Path("t2.h5"));
-  const atc::io::RunFile f = atc::io::ReadRunFile(ref);
+  const atc::testing::RunFile f = atc::testing::ReadRunFile(ref);
   EXPECT_EQ(f.meta.sweep_runs, 24);
   EXPECT_EQ(f.meta.draw_names.size(), 9u);
   EXPECT_EQ(f.trajectories.at("theta_k_hat").shape, (std::vector<size_t>{24, 101, 4}));
@@ -105,11 +106,11 @@ TEST_F(AtcSweepTest, SameResultsOnOneAndThreeMpiRanks) {
 
 TEST_F(AtcSweepTest, ReplayOfOneRunEqualsItsRow) {
   const std::string ref = Reference();
-  const atc::io::RunFile f = atc::io::ReadRunFile(ref);
+  const atc::testing::RunFile f = atc::testing::ReadRunFile(ref);
   for (int k : {0, 7, 23}) {
     const std::string one = Path("one" + std::to_string(k) + ".h5");
     Atc("run -q --from " + ref + " --run " + std::to_string(k) + " -o " + one);
-    const atc::io::RunFile g = atc::io::ReadRunFile(one);
+    const atc::testing::RunFile g = atc::testing::ReadRunFile(one);
     for (const auto& [name, d] : f.trajectories) {
       const size_t per_run = d.data.size() / 24;
       const std::vector<double> row(d.data.begin() + k * per_run, d.data.begin() + (k + 1) * per_run);
@@ -247,7 +248,7 @@ TEST_F(AtcSweepTest, ASecondSweepOnTheSameOutputRefuses) {
   waitpid(pid, &status, 0);
   ASSERT_TRUE(WIFEXITED(status));
   EXPECT_EQ(WEXITSTATUS(status), 0);  // the first one is unharmed
-  EXPECT_EQ(atc::io::ReadRunFile(out).runs.size(), static_cast<size_t>(kRuns));
+  EXPECT_EQ(atc::testing::ReadRunFile(out).runs.size(), static_cast<size_t>(kRuns));
 }
 
 TEST_F(AtcSweepTest, ThreeShardsMergeToTheUnshardedSweep) {
@@ -257,7 +258,7 @@ TEST_F(AtcSweepTest, ThreeShardsMergeToTheUnshardedSweep) {
     const std::string s = Path("shard" + std::to_string(i) + ".h5");
     Atc("sweep -q --shard " + std::to_string(i) + "/3 -o " + s + kSweep);
     ASSERT_TRUE(Exists(s)) << Log();
-    EXPECT_EQ(atc::io::ReadRunFile(s).meta.shard, std::to_string(i) + "/3");
+    EXPECT_EQ(atc::testing::ReadRunFile(s).meta.shard, std::to_string(i) + "/3");
     shards += " " + s;
   }
   EXPECT_EQ(Atc("merge -q " + Path("merged.h5") + shards), 3) << Log();
@@ -290,7 +291,7 @@ TEST_F(AtcSweepTest, ForcedFailuresGetTheirStatusesAndTheSweepCompletes) {
   for (const Case& c : cases) {
     const std::string out = Path("fail" + std::to_string(i++) + ".h5");
     EXPECT_EQ(Atc("sweep -q --runs 3 --solver.t_final=2 --output.rate_hz=10 -o " + out + " " + c.args), 3) << Log();
-    const atc::io::RunFile f = atc::io::ReadRunFile(out);
+    const atc::testing::RunFile f = atc::testing::ReadRunFile(out);
     ASSERT_EQ(f.runs.size(), 3u);
     for (const auto& row : f.runs) EXPECT_EQ(std::string(row.status), c.status) << c.args;
   }
@@ -298,11 +299,11 @@ TEST_F(AtcSweepTest, ForcedFailuresGetTheirStatusesAndTheSweepCompletes) {
 
 TEST_F(AtcSweepTest, SummaryModeKeepsOnlyTheRunsTable) {
   ASSERT_EQ(Atc("sweep -q --output.save=summary -o " + Path("s.h5") + kSweep), 3) << Log();
-  const atc::io::RunFile f = atc::io::ReadRunFile(Path("s.h5"));
+  const atc::testing::RunFile f = atc::testing::ReadRunFile(Path("s.h5"));
   EXPECT_TRUE(f.trajectories.empty());
   EXPECT_EQ(f.runs.size(), 24u);
-  const atc::io::RunFile ref = atc::io::ReadRunFile(Reference());
-  for (size_t r = 0; r < 24; ++r) EXPECT_EQ(f.runs[r].final_e_x, ref.runs[r].final_e_x);
+  const atc::testing::RunFile ref = atc::testing::ReadRunFile(Reference());
+  for (size_t r = 0; r < 24; ++r) EXPECT_EQ(f.Figure(r, "final_e_x"), ref.Figure(r, "final_e_x"));
 }
 
 TEST_F(AtcSweepTest, BadSweepArgumentsExitTwoAndWriteNothing) {

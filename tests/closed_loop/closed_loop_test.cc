@@ -1,15 +1,15 @@
 #include "atc/closed_loop/closed_loop.h"
 
 #include <atomic>
+#include <cmath>
 #include <cstdlib>
 #include <new>
 #include <vector>
-#include <cmath>
 
 #include <gtest/gtest.h>
 
 #include "../test_support.h"
-#include "atc/experiment/simulation.h"
+#include "atc/experiment/registry.h"
 
 // Every heap allocation of this test program is counted, whoever makes it.
 // (GCC cannot see that these operator new/delete pair malloc with free.)
@@ -31,103 +31,160 @@ void operator delete[](void* p, std::size_t) noexcept { std::free(p); }
 namespace atc::closed_loop {
 namespace {
 
-TEST(StateLayoutTest, BlocksAreContiguousAndCoverTheState) {
+// The compile-time layouts of the registered loops.
+static_assert(ClosedLoop<control::YihWu2020>::kSize == 15, "q, q', x^, theta_d^, theta_k^");
+static_assert(ClosedLoop<control::SlotineLiKnownKinematics>::kSize == 9, "q, q', theta_d^");
+static_assert(ClosedLoop<control::YihWu2020>::kChannels == channel::kLoopSize + 3, "x^' (2) and det J^");
+static_assert(kPlantStates == control::TotalSize(kPlantBlocks), "the plant's blocks cover its states");
+static_assert(channel::kLoopSize == control::TotalSize(kLoopChannels), "the loop's channels");
+
+class ModelTest : public ::testing::TestWithParam<atc::testing::Variant> {};
+
+/// The declared blocks are contiguous, cover the state, start with the plant's q and q', and
+/// the channels start with the loop's own.
+TEST_P(ModelTest, DeclarationsCoverTheStateAndChannels) {
+  const std::unique_ptr<Model> m = experiment::MakeModel(GetParam().config);
   int next = 0;
-  for (int b = 0; b < StateLayout::kBlocks; ++b) {
-    EXPECT_EQ(StateLayout::kBlockStart[b], next);
-    next += StateLayout::kBlockSize[b];
+  for (const Slice& b : m->blocks()) {
+    EXPECT_EQ(b.offset, next) << b.name;
+    EXPECT_GT(b.size, 0) << b.name;
+    EXPECT_GT(b.scale, 0.0) << b.name;
+    next += b.size;
   }
-  EXPECT_EQ(next, StateLayout::kSize);
-  EXPECT_EQ(StateLayout::kSize, 15);
-}
-
-TEST(ClosedLoopTest, PaperInitialStateReproducesTheImagePosition) {
-  const experiment::Config cfg;
-  const ClosedLoop loop = experiment::MakeClosedLoop(cfg);
-  const State<double> z = experiment::MakeInitialState(loop, cfg);
-  EXPECT_NEAR(z(StateLayout::kXHat), 862.84, 0.005);     // the paper prints [863, 554]
-  EXPECT_NEAR(z(StateLayout::kXHat + 1), 553.55, 0.005);
-  EXPECT_EQ(z.segment<5>(StateLayout::kThetaDHat)(3), 0.125);
-}
-
-/// The right-hand side runs millions of times: evaluating it must not touch the heap.
-TEST(ClosedLoopTest, DerivativesDoNotAllocate) {
-  for (const auto& v : atc::testing::ClosedLoopVariants()) {
-    const ClosedLoop loop = experiment::MakeClosedLoop(v.config);
-    atc::testing::StateSampler sampler(loop);
-    const State<double> z = sampler.Draw();
-    State<double> f;
-    const long before = g_allocations.load();
-    for (int n = 0; n < 100; ++n) loop.CalcDerivatives(0.01 * n, z, f);
-    EXPECT_EQ(g_allocations.load() - before, 0) << v.name;
-    EXPECT_TRUE(f.allFinite()) << v.name;
-    // The counter works: a std::vector does allocate.
-    const long probe = g_allocations.load();
-    std::vector<double> heap(10);
-    EXPECT_GT(g_allocations.load(), probe);
+  EXPECT_EQ(next, m->size());
+  ASSERT_GE(m->blocks().size(), 2u);
+  EXPECT_EQ(m->blocks()[0].name, "q");
+  EXPECT_EQ(m->blocks()[1].name, "qdot");
+  EXPECT_EQ(m->blocks()[1].offset, kQdot);
+  next = 0;
+  for (const Slice& c : m->channels()) {
+    EXPECT_EQ(c.offset, next) << c.name;
+    next += c.size;
   }
+  EXPECT_EQ(next, m->channel_size());
+  for (size_t i = 0; i < kLoopChannels.size(); ++i) EXPECT_EQ(m->channels()[i].name, kLoopChannels[i].name);
+  EXPECT_EQ(m->stops().back().status, "diverged");
+  EXPECT_EQ(m->type(), GetParam().config.controller.type);
 }
 
-/// The blocks of f are the paper's equations (14), (12), (13) and q' = q'.
-TEST(ClosedLoopTest, DerivativeBlocksAreTheControlLaw) {
-  const experiment::Config cfg;
-  const ClosedLoop loop = experiment::MakeClosedLoop(cfg);
-  atc::testing::StateSampler sampler(loop);
-  for (int n = 0; n < 50; ++n) {
-    const State<double> z = sampler.Draw();
+/// The right-hand side runs millions of times: evaluating it (through the model, as the solver
+/// does) must not touch the heap; nor may its Jacobian, stop functions or certificate.
+TEST_P(ModelTest, EvaluationsDoNotAllocate) {
+  const std::unique_ptr<Model> m = experiment::MakeModel(GetParam().config);
+  atc::testing::StateSampler sampler(GetParam().config);
+  const Eigen::VectorXd z = sampler.Draw();
+  std::vector<double> f(m->size()), J(m->size() * m->size()), g(m->stops().size()), ch(m->channel_size()),
+      grad(m->size() + 1);
+  const long before = g_allocations.load();
+  for (int n = 0; n < 100; ++n) m->CalcRhs(0.01 * n, z.data(), f.data());
+  EXPECT_EQ(g_allocations.load() - before, 0) << "CalcRhs";
+  const long b2 = g_allocations.load();
+  m->CalcJacobian(0.3, z.data(), J.data());
+  m->CalcStops(0.3, z.data(), g.data());
+  m->CalcChannels(0.3, z.data(), ch.data());
+  m->Certify(0.3, z.data(), f.data());
+  m->CalcLyapunovGradient(0.3, z.data(), grad.data());
+  EXPECT_EQ(g_allocations.load() - b2, 0) << "Jacobian, stops, channels, certificate";
+  for (double v : f) EXPECT_TRUE(std::isfinite(v));
+  // The counter works: a std::vector does allocate.
+  const long probe = g_allocations.load();
+  std::vector<double> heap(10);
+  EXPECT_GT(g_allocations.load(), probe);
+}
+
+/// ∂f/∂z by automatic differentiation equals central differences of f.
+TEST_P(ModelTest, JacobianMatchesCentralDifferences) {
+  const std::unique_ptr<Model> m = experiment::MakeModel(GetParam().config);
+  atc::testing::StateSampler sampler(GetParam().config);
+  const int n = m->size();
+  Eigen::MatrixXd J(n, n);
+  Eigen::VectorXd fp(n), fm(n);
+  double worst = 0.0;
+  for (int k = 0; k < 200; ++k) {
+    const Eigen::VectorXd z = sampler.Draw();
     const double t = sampler.DrawTime();
-    State<double> f;
-    const control::ControlTerms<double> c = loop.CalcDerivatives(t, z, f);
-    EXPECT_EQ(f.segment<2>(StateLayout::kQ), z.segment<2>(StateLayout::kQdot));
-    const Eigen::Vector2d q = z.segment<2>(StateLayout::kQ), qd = z.segment<2>(StateLayout::kQdot);
-    const Eigen::Vector2d x_tilde = loop.camera().Position(q) - z.segment<2>(StateLayout::kXHat);
-    const Eigen::Vector2d xhd = camera::ImageJacobian(q, Eigen::Vector4d(z.segment<4>(StateLayout::kThetaKHat))) * qd +
-                                cfg.controller.lambda * x_tilde;
-    EXPECT_LT((f.segment<2>(StateLayout::kXHat) - xhd).norm(), 1e-9 * (1 + xhd.norm()));
-    const Eigen::Vector4d tkd = cfg.controller.gamma_k.asDiagonal() *
-                                (camera::KinematicRegressorMatrix(q, qd).transpose() * x_tilde);
-    EXPECT_LT((f.segment<4>(StateLayout::kThetaKHat) - tkd).norm(), 1e-9 * (1 + tkd.norm()));
-    const model::Vec5<double> tdd = -(cfg.controller.gamma_d.asDiagonal() * (c.Y_r.transpose() * c.s));
-    EXPECT_LT((f.segment<5>(StateLayout::kThetaDHat) - tdd).norm(), 1e-9 * (1 + tdd.norm()));
-    // M q'' + C q' + G = tau with the true parameters.
-    const Eigen::Vector2d qdd = f.segment<2>(StateLayout::kQdot);
-    const auto& th = loop.arm().theta_d();
-    const Eigen::Vector2d lhs = model::InertiaMatrix(q, th) * qdd + model::CoriolisMatrix(q, qd, th) * qd +
-                                model::GravityVector(q, th, cfg.robot.g);
-    EXPECT_LT((lhs - c.tau).norm(), 1e-9 * (1 + c.tau.norm()));
+    m->CalcJacobian(t, z.data(), J.data());
+    for (int j = 0; j < n; ++j) {
+      // Richardson extrapolation of central differences: error O(h^4).
+      auto central = [&](double h) {
+        Eigen::VectorXd zp = z, zm = z;
+        zp(j) += h;
+        zm(j) -= h;
+        m->CalcRhs(t, zp.data(), fp.data());
+        m->CalcRhs(t, zm.data(), fm.data());
+        return Eigen::VectorXd((fp - fm) / (2 * h));
+      };
+      // The best of three steps: truncation (h^4) dominates above, rounding below.
+      double best = INFINITY;
+      for (double rel : {1e-2, 1e-3, 1e-4}) {
+        const double h = rel * std::max(1.0, std::fabs(z(j)));
+        const Eigen::VectorXd col = (4.0 * central(h / 2) - central(h)) / 3.0;
+        best = std::min(best, (J.col(j) - col).norm() / (1.0 + J.col(j).norm()));
+      }
+      worst = std::max(worst, best);
+    }
+  }
+  atc::testing::Report("Jacobian vs central differences, " + GetParam().name, worst);
+  EXPECT_LT(worst, 1e-7);
+}
+
+/// M q'' + C q' + G = tau with the true parameters, and q's derivative is q': the plant's
+/// blocks of f, for every law.
+TEST_P(ModelTest, PlantBlocksAreTheDynamics) {
+  const experiment::Config& cfg = GetParam().config;
+  const std::unique_ptr<Model> m = experiment::MakeModel(cfg);
+  atc::testing::StateSampler sampler(cfg);
+  Eigen::VectorXd f(m->size()), ch(m->channel_size());
+  const Eigen::Matrix<double, 5, 1> th = experiment::TrueThetaD(cfg);
+  for (int k = 0; k < 50; ++k) {
+    const Eigen::VectorXd z = sampler.Draw();
+    const double t = sampler.DrawTime();
+    m->CalcRhs(t, z.data(), f.data());
+    m->CalcChannels(t, z.data(), ch.data());
+    const Eigen::Vector2d q = z.segment<2>(kQ), qd = z.segment<2>(kQdot), qdd = f.segment<2>(kQdot);
+    const Eigen::Vector2d tau = ch.segment<2>(channel::kTau);
+    EXPECT_EQ(Eigen::Vector2d(f.segment<2>(kQ)), qd);
+    const Eigen::Vector2d lhs =
+        model::InertiaMatrix(q, th) * qdd + model::CoriolisMatrix(q, qd, th) * qd + model::GravityVector(q, th, cfg.robot.g);
+    EXPECT_LT((lhs - tau).norm(), 1e-9 * (1 + tau.norm()));
   }
 }
 
-/// ∂f/∂z by automatic differentiation equals central differences of f (step 1e-6 relative).
-TEST(ClosedLoopTest, JacobianMatchesCentralDifferences) {
-  for (const auto& v : atc::testing::ClosedLoopVariants()) {
-    const ClosedLoop loop = experiment::MakeClosedLoop(v.config);
-    atc::testing::StateSampler sampler(loop);
-    double worst = 0.0;
-    for (int n = 0; n < 200; ++n) {
-      const State<double> z = sampler.Draw();
-      const double t = sampler.DrawTime();
-      const auto J = loop.Jacobian(t, z);
-      for (int j = 0; j < StateLayout::kSize; ++j) {
-        // Richardson extrapolation of central differences: error O(h^4).
-        auto central = [&](double h) {
-          State<double> zp = z, zm = z;
-          zp(j) += h;
-          zm(j) -= h;
-          return State<double>((loop.Derivatives(t, zp) - loop.Derivatives(t, zm)) / (2 * h));
-        };
-        // The best of three steps: truncation (h^4) dominates above, rounding below.
-        double best = INFINITY;
-        for (double rel : {1e-2, 1e-3, 1e-4}) {
-          const double h = rel * std::max(1.0, std::fabs(z(j)));
-          const State<double> col = (4.0 * central(h / 2) - central(h)) / 3.0;
-          best = std::min(best, (J.col(j) - col).norm() / (1.0 + J.col(j).norm()));
-        }
-        worst = std::max(worst, best);
-      }
-    }
-    atc::testing::Report("Jacobian vs central differences, " + v.name, worst);
-    EXPECT_LT(worst, 1e-7) << v.name;
+INSTANTIATE_TEST_SUITE_P(Types, ModelTest, ::testing::ValuesIn(atc::testing::ClosedLoopVariants()),
+                         [](const auto& info) { return info.param.name; });
+
+/// yih_wu_2020: the paper's initial state, and the law's blocks of f are (14), (12), (13).
+TEST(YihWu2020LoopTest, PaperInitialStateReproducesTheImagePosition) {
+  const experiment::Config cfg;
+  const std::unique_ptr<Model> m = experiment::MakeModel(cfg);
+  Eigen::VectorXd z(m->size());
+  m->InitialState(z.data());
+  const int x_hat = m->block("x_hat")->offset;
+  EXPECT_NEAR(z(x_hat), 862.84, 0.005);  // the paper prints [863, 554]
+  EXPECT_NEAR(z(x_hat + 1), 553.55, 0.005);
+  EXPECT_EQ(z(m->block("theta_d_hat")->offset + 3), 0.125);
+}
+
+TEST(YihWu2020LoopTest, DerivativeBlocksAreTheControlLaw) {
+  const experiment::Config cfg;
+  const ClosedLoop<control::YihWu2020> loop = experiment::MakeLoop<control::YihWu2020>(cfg);
+  atc::testing::StateSampler sampler(cfg);
+  constexpr int kXHat = 4, kThetaDHat = 6, kThetaKHat = 11;  // the layout of this law's loop
+  for (int n = 0; n < 50; ++n) {
+    const ClosedLoop<control::YihWu2020>::State<double> z = sampler.Draw();
+    const double t = sampler.DrawTime();
+    ClosedLoop<control::YihWu2020>::State<double> f;
+    const control::YihWu2020Terms<double> c = loop.CalcDerivatives(t, z, f);
+    const Eigen::Vector2d q = z.segment<2>(kQ), qd = z.segment<2>(kQdot);
+    const Eigen::Vector2d x_tilde = loop.camera().Position(q) - z.segment<2>(kXHat);
+    const Eigen::Vector2d xhd =
+        camera::ImageJacobian(q, Eigen::Vector4d(z.segment<4>(kThetaKHat))) * qd + cfg.controller.lambda * x_tilde;
+    EXPECT_LT((f.segment<2>(kXHat) - xhd).norm(), 1e-9 * (1 + xhd.norm()));
+    const Eigen::Vector4d tkd =
+        cfg.controller.gamma_k.asDiagonal() * (camera::KinematicRegressorMatrix(q, qd).transpose() * x_tilde);
+    EXPECT_LT((f.segment<4>(kThetaKHat) - tkd).norm(), 1e-9 * (1 + tkd.norm()));
+    const model::Vec5<double> tdd = -(cfg.controller.gamma_d.asDiagonal() * (c.Y_r.transpose() * c.s));
+    EXPECT_LT((f.segment<5>(kThetaDHat) - tdd).norm(), 1e-9 * (1 + tdd.norm()));
   }
 }
 

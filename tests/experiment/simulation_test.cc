@@ -6,17 +6,21 @@
 #include <gtest/gtest.h>
 
 #include "../test_support.h"
-#include "atc/lyapunov/lyapunov.h"
+#include "atc/closed_loop/closed_loop.h"
+#include "atc/experiment/registry.h"
 
 namespace atc::experiment {
 namespace {
 
-using closed_loop::State;
-using closed_loop::StateLayout;
+using atc::testing::BlockValues;
+using atc::testing::ChannelValues;
+using atc::testing::Figure;
+namespace ch = closed_loop::channel;
 
-Config Paper(const std::string& type) {
+Config Paper(const std::string& trajectory, const std::string& type = "yih_wu_2020") {
   Config c;
-  c.trajectory.type = type;
+  c.trajectory.type = trajectory;
+  c.controller.type = type;
   return c;
 }
 
@@ -28,34 +32,40 @@ RunResult Simulate(const Config& c) {
   return r;
 }
 
-/// The state z at stored sample k.
-State<double> StateAt(const RunResult& r, int k) {
-  State<double> z;
-  z << r.traj.q[2 * k], r.traj.q[2 * k + 1], r.traj.qdot[2 * k], r.traj.qdot[2 * k + 1], r.traj.x_hat[2 * k],
-      r.traj.x_hat[2 * k + 1];
-  for (int i = 0; i < 5; ++i) z(StateLayout::kThetaDHat + i) = r.traj.theta_d_hat[5 * k + i];
-  for (int i = 0; i < 4; ++i) z(StateLayout::kThetaKHat + i) = r.traj.theta_k_hat[4 * k + i];
-  return z;
+/// A paper run (circle or setpoint) of one registered controller type.
+struct PaperCase {
+  std::string type, trajectory;
+};
+std::vector<PaperCase> PaperCases() {
+  std::vector<PaperCase> v;
+  for (const ControllerType& t : Registry())
+    for (const char* traj : {"circle", "setpoint"}) v.push_back({t.name, traj});
+  return v;
 }
+class PaperRunTest : public ::testing::TestWithParam<PaperCase> {
+ protected:
+  Config config() const { return Paper(GetParam().trajectory, GetParam().type); }
+  std::string label() const { return GetParam().type + " " + GetParam().trajectory; }
+};
 
-class PaperRunTest : public ::testing::TestWithParam<std::string> {};
-
-/// Along both paper trajectories: V' <= 0 at every sample, with V' recomputed from the stored
-/// state by automatic differentiation (not the logged value), and the logged Vdot = -y^T A y
-/// agrees with it.
+/// Along the paper's trajectories, for every type: V' <= 0 at every sample, with V' recomputed
+/// from the stored state by automatic differentiation (not the logged value), and the logged
+/// claimed rate (yih_wu_2020: -y^T A y) agrees with it.
 TEST_P(PaperRunTest, LyapunovRateIsNonPositiveAtEverySample) {
-  const Config cfg = Paper(GetParam());
+  const Config cfg = config();
   const RunResult r = Simulate(cfg);
   ASSERT_TRUE(r.summary.ok()) << r.summary.status;
-  const closed_loop::ClosedLoop loop = MakeClosedLoop(cfg);
+  const std::unique_ptr<closed_loop::Model> m = MakeModel(cfg);
+  std::vector<double> f(m->size());
   double worst_rate = -INFINITY, worst_mismatch = 0.0;
   for (int k = 0; k < r.samples_reached; ++k) {
-    const double vdot = lyapunov::LyapunovRateByAutoDiff(loop, r.time[k], StateAt(r, k));
+    const double vdot = m->Certify(r.time[k], r.log.state(k), f.data()).rate;
     worst_rate = std::max(worst_rate, vdot);
-    worst_mismatch = std::max(worst_mismatch, std::fabs(vdot - r.traj.Vdot[k]) / (std::fabs(vdot) + 1e-300));
+    const double claimed = r.log.channel(k)[ch::kVRateClaimed];
+    worst_mismatch = std::max(worst_mismatch, std::fabs(vdot - claimed) / (std::fabs(vdot) + 1e-300));
   }
-  atc::testing::Report("max V' over samples, " + GetParam(), worst_rate);
-  atc::testing::Report("max |V'_AD - (-y^T A y)| / |V'| over samples, " + GetParam(), worst_mismatch);
+  atc::testing::Report("max V' over samples, " + label(), worst_rate);
+  atc::testing::Report("max |V'_AD - claimed| / |V'| over samples, " + label(), worst_mismatch);
   EXPECT_LE(worst_rate, 0.0);
   EXPECT_LT(worst_mismatch, 1e-9);
 }
@@ -67,52 +77,74 @@ TEST_P(PaperRunTest, LyapunovRateIsNonPositiveAtEverySample) {
 /// sum of quadratic forms, whose relative error is at most about twice that of its arguments:
 /// 2 x 57 rtol = 114 rtol < 200 rtol. (Measured: V never rises between samples.)
 TEST_P(PaperRunTest, LyapunovFunctionIsNonIncreasing) {
-  const Config cfg = Paper(GetParam());
+  const Config cfg = config();
   const RunResult r = Simulate(cfg);
+  auto V = [&](int k) { return r.log.channel(k)[ch::kV]; };
   double worst = 0.0;
   for (int k = 0; k + 1 < r.samples_reached; ++k) {
-    const double rise = r.traj.V[k + 1] - r.traj.V[k];
-    worst = std::max(worst, rise / r.traj.V[k]);
-    EXPECT_LE(rise, 200.0 * cfg.solver.rtol * r.traj.V[k]) << "at t = " << r.time[k];
+    const double rise = V(k + 1) - V(k);
+    worst = std::max(worst, rise / V(k));
+    EXPECT_LE(rise, 200.0 * cfg.solver.rtol * V(k)) << "at t = " << r.time[k];
   }
-  atc::testing::Report("largest relative V increase between samples, " + GetParam(), worst);
+  atc::testing::Report("largest relative V increase between samples, " + label(), worst);
 }
 
-INSTANTIATE_TEST_SUITE_P(Paper, PaperRunTest, ::testing::Values("circle", "setpoint"));
+/// The run used the compile-time LU of its own size: no silent fallback to the dense solver.
+TEST_P(PaperRunTest, UsesTheFixedSizeLinearSolver) {
+  Config cfg = config();
+  cfg.solver.t_final = 0.1;
+  Validate(cfg);
+  Simulator sim;
+  RunResult r;
+  sim.Run(cfg, r);
+  const int n = sim.model().size();
+  EXPECT_EQ(sim.linear_solver_used(), "fixed LU " + std::to_string(n) + "x" + std::to_string(n));
+  cfg.solver.linear_solver = solver::LinearSolver::kDense;
+  sim.Run(cfg, r);
+  EXPECT_EQ(sim.linear_solver_used(), "SUNDIALS dense LU");
+}
+
+INSTANTIATE_TEST_SUITE_P(Types, PaperRunTest, ::testing::ValuesIn(PaperCases()),
+                         [](const auto& info) { return info.param.type + "__" + info.param.trajectory; });
 
 /// Section 5.3: tracking and observer errors go to zero and theta_k^ converges to theta_k.
 /// Thresholds are about twice what this implementation measures at rtol 1e-8
 /// (|x - x_d| = 0.088 px, |x~| = 0.011 px, |theta_k^ - theta_k| / |theta_k| = 2.4e-4 at t = 10 s).
 TEST(PaperClaimsTest, TrackingConvergesAndIdentifiesTheCamera) {
-  const RunResult r = Simulate(Paper("circle"));
+  const Config cfg = Paper("circle");
+  const RunResult r = Simulate(cfg);
+  const std::unique_ptr<closed_loop::Model> m = MakeModel(cfg);
   ASSERT_TRUE(r.summary.ok());
   EXPECT_LT(r.summary.final_position_error, 0.2);
-  EXPECT_LT(r.summary.final_x_tilde, 0.03);
-  EXPECT_LT(r.summary.final_theta_k_rel_error, 5e-4);
+  EXPECT_LT(Figure(*m, r.summary, "final_x_tilde"), 0.03);
+  EXPECT_LT(Figure(*m, r.summary, "final_theta_k_rel_error"), 5e-4);
   const int last = r.samples_reached - 1;
-  EXPECT_LT(std::hypot(r.traj.xdot[2 * last] - r.traj.x_d_dot[2 * last],
-                       r.traj.xdot[2 * last + 1] - r.traj.x_d_dot[2 * last + 1]),
+  const double* c = r.log.channel(last);
+  EXPECT_LT(std::hypot(c[ch::kXdot] - c[ch::kXdDot], c[ch::kXdot + 1] - c[ch::kXdDot + 1]),
             2.0);  // px/s, against a desired speed of 480-600 px/s
   EXPECT_LT(r.summary.V_end, 1e-3 * r.summary.V0);
   // theta_d^ stays bounded (no convergence to theta_d is claimed).
-  for (double v : r.traj.theta_d_hat) EXPECT_LT(std::fabs(v), 20.0);
+  for (double v : BlockValues(*m, r.log, "theta_d_hat")) EXPECT_LT(std::fabs(v), 20.0);
 }
 
 /// Section 5.4: the set-point is reached in about 0.5 s (measured here: |x - x_d| stays below
 /// 5 px from t = 0.471 s on); theta_k^ need not converge (rank-deficient regressor).
 TEST(PaperClaimsTest, SetPointIsReachedInAboutHalfASecond) {
-  const RunResult r = Simulate(Paper("setpoint"));
+  const Config cfg = Paper("setpoint");
+  const RunResult r = Simulate(cfg);
+  const std::unique_ptr<closed_loop::Model> m = MakeModel(cfg);
   ASSERT_TRUE(r.summary.ok());
   double settled = 0.0;
-  for (int k = 0; k < r.samples_reached; ++k)
-    if (std::hypot(r.traj.x[2 * k] - r.traj.x_d[2 * k], r.traj.x[2 * k + 1] - r.traj.x_d[2 * k + 1]) >= 5.0)
-      settled = r.time[k + 1];
+  for (int k = 0; k < r.samples_reached; ++k) {
+    const double* c = r.log.channel(k);
+    if (std::hypot(c[ch::kX] - c[ch::kXd], c[ch::kX + 1] - c[ch::kXd + 1]) >= 5.0) settled = r.time[k + 1];
+  }
   atc::testing::Report("set-point: time after which |x - x_d| < 5 px", settled);
   EXPECT_GT(settled, 0.3);
   EXPECT_LT(settled, 0.7);
   EXPECT_LT(r.summary.final_position_error, 0.1);
-  EXPECT_LT(r.summary.final_x_tilde, 1e-3);
-  EXPECT_GT(r.summary.final_theta_k_rel_error, 0.05);  // not identified, as the paper says
+  EXPECT_LT(Figure(*m, r.summary, "final_x_tilde"), 1e-3);
+  EXPECT_GT(Figure(*m, r.summary, "final_theta_k_rel_error"), 0.05);  // not identified, as the paper says
 }
 
 /// The paper's runs at rtol 1e-6 and 1e-8 agree with rtol 1e-11 to within 100 rtol, block by
@@ -130,10 +162,10 @@ TEST(IntegrationAccuracyTest, ErrorScalesWithTheTolerance) {
       c.solver.atol = {rtol * 1e-2};
       const RunResult r = Simulate(c);
       double worst = 0.0;
-      for (auto member : {&Trajectory::q, &Trajectory::qdot, &Trajectory::x_hat, &Trajectory::theta_d_hat,
-                          &Trajectory::theta_k_hat}) {
-        const std::vector<double>& a = r.traj.*member;
-        const std::vector<double>& b = ref.traj.*member;
+      const std::unique_ptr<closed_loop::Model> m = MakeModel(c);
+      for (const closed_loop::Slice& block : m->blocks()) {
+        const std::vector<double> a = BlockValues(*m, r.log, block.name);
+        const std::vector<double> b = BlockValues(*m, ref.log, block.name);
         double err = 0.0, scale = 0.0;
         for (size_t i = 0; i < a.size(); ++i) {
           err = std::max(err, std::fabs(a[i] - b[i]));
@@ -158,11 +190,21 @@ TEST(SimulatorTest, ReuseIsBitwiseIdentical) {
   sim.Run(a, first);
   sim.Run(b, other);
   sim.Run(a, again);
-  EXPECT_EQ(first.traj.theta_k_hat, again.traj.theta_k_hat);
-  EXPECT_EQ(first.traj.V, again.traj.V);
+  EXPECT_EQ(first.log.states, again.log.states);
+  EXPECT_EQ(first.log.channels, again.log.channels);
   EXPECT_EQ(first.summary.stats.steps, again.summary.stats.steps);
   const RunResult fresh = Simulate(a);
-  EXPECT_EQ(fresh.traj.q, first.traj.q);
+  EXPECT_EQ(fresh.log.states, first.log.states);
+  // Another controller type in between (another size) and back.
+  Simulator mixed;
+  RunResult x, y, z;
+  mixed.Run(a, x);
+  Config sl = a;
+  sl.controller.type = "slotine_li_known_kinematics";
+  mixed.Run(sl, y);
+  EXPECT_EQ(y.log.state_size, 9);
+  mixed.Run(a, z);
+  EXPECT_EQ(x.log.states, z.log.states);
 }
 
 // Initial estimates drawn from U(0.2, 1.8) x truth that make J^ singular, and that diverge
@@ -186,23 +228,23 @@ void ExpectPaddedAfterStop(const RunResult& r) {
   ASSERT_LT(r.samples_reached, static_cast<int>(r.time.size()));
   EXPECT_GT(r.time[r.samples_reached], r.summary.t_end - 1e-12);
   EXPECT_LE(r.time[r.samples_reached - 1], r.summary.t_end);
-  for (size_t k = r.samples_reached; k < r.time.size(); ++k) ASSERT_TRUE(std::isnan(r.traj.V[k]));
-  for (int k = 0; k < r.samples_reached; ++k) ASSERT_TRUE(std::isfinite(r.traj.V[k]));
+  for (size_t k = r.samples_reached; k < r.time.size(); ++k) ASSERT_TRUE(std::isnan(r.log.channel(k)[ch::kV]));
+  for (int k = 0; k < r.samples_reached; ++k) ASSERT_TRUE(std::isfinite(r.log.channel(k)[ch::kV]));
 }
 
 TEST(FailureTest, SingularJacobianEstimateIsDetectedByRootFinding) {
   const Config c = SingularCase();
   const RunResult r = Simulate(c);
-  EXPECT_EQ(r.summary.status, status::kSingularJacobianEstimate);
+  EXPECT_EQ(r.summary.status, "singular_jacobian_estimate");
   EXPECT_NEAR(r.summary.t_end, 0.733, 0.01);
   ExpectPaddedAfterStop(r);
   // Stopped at the threshold: the last stored sample is above it.
-  EXPECT_GT(r.summary.min_det_ratio, c.solver.det_threshold);
+  EXPECT_GT(Figure(*MakeModel(c), r.summary, "min_det_ratio"), c.solver.det_threshold);
 }
 
 TEST(FailureTest, DivergenceIsDetected) {
   const RunResult r = Simulate(DivergingCase());
-  EXPECT_EQ(r.summary.status, status::kDiverged);
+  EXPECT_EQ(r.summary.status, "diverged");
   EXPECT_LT(r.summary.t_end, 1.0);
   ExpectPaddedAfterStop(r);
 }
@@ -211,7 +253,7 @@ TEST(FailureTest, TooSmallQdotBoundDiverges) {
   Config c;
   c.solver.qdot_max = 1.0;
   const RunResult r = Simulate(c);
-  EXPECT_EQ(r.summary.status, status::kDiverged);
+  EXPECT_EQ(r.summary.status, "diverged");
   ExpectPaddedAfterStop(r);
 }
 
@@ -230,13 +272,14 @@ TEST(FailureTest, StepLimitNamesTheCvodeFlag) {
 TEST(SimulatorTest, OutputGridDoesNotChangeTheSteps) {
   Config c = Paper("circle");
   c.solver.t_final = 2.0;
-  ClosedLoopSystem sys;
-  sys.Set(c);
-  const solver::SolverOptions o = MakeSolverOptions(c.solver);
+  const std::unique_ptr<closed_loop::Model> m = MakeModel(c);
+  ModelSystem sys;
+  sys.Set(*m);
+  const solver::SolverOptions o = MakeSolverOptions(c, *m);
   solver::CvodeIntegrator cv(sys, o);
-  const State<double> z0 = MakeInitialState(sys.loop(), c);
+  Eigen::VectorXd z0(m->size()), bare(m->size());
+  m->InitialState(z0.data());
   cv.Reset(0.0, z0.data(), o);
-  State<double> bare;
   ASSERT_EQ(cv.AdvanceTo(c.solver.t_final, bare.data()).kind, solver::AdvanceResult::Kind::kReached);
   for (double rate : {1.0, 1000.0}) {
     c.output.rate_hz = rate;
@@ -244,7 +287,7 @@ TEST(SimulatorTest, OutputGridDoesNotChangeTheSteps) {
     ASSERT_TRUE(r.summary.ok());
     EXPECT_EQ(r.summary.stats.steps, cv.stats().steps) << rate;
     EXPECT_EQ(r.summary.stats.rhs_evals, cv.stats().rhs_evals) << rate;
-    const State<double> last = StateAt(r, r.samples_reached - 1);
+    const Eigen::Map<const Eigen::VectorXd> last(r.log.state(r.samples_reached - 1), m->size());
     EXPECT_LE((last - bare).cwiseAbs().maxCoeff(), 1e-9 * bare.cwiseAbs().maxCoeff()) << rate;
   }
 }
@@ -254,28 +297,26 @@ bool SameBits(const std::vector<double>& a, const std::vector<double>& b) {
   return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(double)) == 0;
 }
 
-/// Recording on a second thread gives the same bits as recording inline, for a run that
-/// finishes and for one stopped by a root; the block callback sees every sample once, in order.
-TEST(SimulatorTest, ConcurrentRecordingIsBitwiseIdentical) {
+/// Recording block by block gives the same bits as one block, for a run that finishes and for
+/// one stopped by a root; the block callback sees every sample once, in order.
+TEST(SimulatorTest, BlockRecordingIsBitwiseIdentical) {
   Config finishing = Paper("circle");
   finishing.solver.t_final = 2.0;
   for (const Config& c : {finishing, SingularCase()}) {
     Simulator sim;
-    RunResult inline_run, threaded;
-    sim.Run(c, inline_run);
+    RunResult whole, blocked;
+    sim.Run(c, whole);
     RecordOptions ro;
-    ro.concurrent = true;
     ro.block_samples = 37;
     std::vector<std::pair<int, int>> blocks;
     ro.block = [&](int k0, int k1) { blocks.emplace_back(k0, k1); };
-    sim.Run(c, threaded, ro);
-    SCOPED_TRACE(inline_run.summary.status);
-    EXPECT_EQ(inline_run.summary.status, threaded.summary.status);
-    EXPECT_EQ(inline_run.samples_reached, threaded.samples_reached);
-    EXPECT_TRUE(SameBits(inline_run.traj.q, threaded.traj.q));
-    EXPECT_TRUE(SameBits(inline_run.traj.tau, threaded.traj.tau));
-    EXPECT_TRUE(SameBits(inline_run.traj.V, threaded.traj.V));
-    EXPECT_EQ(inline_run.summary.control_effort, threaded.summary.control_effort);
+    sim.Run(c, blocked, ro);
+    SCOPED_TRACE(whole.summary.status);
+    EXPECT_EQ(whole.summary.status, blocked.summary.status);
+    EXPECT_EQ(whole.samples_reached, blocked.samples_reached);
+    EXPECT_TRUE(SameBits(whole.log.states, blocked.log.states));
+    EXPECT_TRUE(SameBits(whole.log.channels, blocked.log.channels));
+    EXPECT_EQ(whole.summary.control_effort, blocked.summary.control_effort);
     ASSERT_FALSE(blocks.empty());
     int next = 0;
     for (const auto& [k0, k1] : blocks) {
@@ -284,7 +325,7 @@ TEST(SimulatorTest, ConcurrentRecordingIsBitwiseIdentical) {
       EXPECT_LE(k1 - k0, 37);
       next = k1;
     }
-    EXPECT_EQ(next, threaded.samples_reached);
+    EXPECT_EQ(next, blocked.samples_reached);
   }
 }
 
@@ -292,11 +333,10 @@ TEST(SimulatorTest, ConcurrentRecordingIsBitwiseIdentical) {
 TEST(SimulatorTest, BlockCallbackErrorIsRethrown) {
   Config c = Paper("circle");
   c.solver.t_final = 1.0;
-  for (bool concurrent : {false, true}) {
+  {
     Simulator sim;
     RunResult r;
     RecordOptions ro;
-    ro.concurrent = concurrent;
     ro.block_samples = 100;
     int calls = 0;
     ro.block = [&](int, int) {
@@ -318,7 +358,8 @@ TEST(SimulatorTest, GridIsTheOutputRate) {
   const RunResult r = Simulate(c);
   ASSERT_EQ(r.time.size(), 251u);
   EXPECT_EQ(r.time[250], 1.0);
-  EXPECT_EQ(r.traj.theta_k_hat.size(), 4u * 251u);
+  EXPECT_EQ(r.log.states.size(), 15u * 251u);
+  EXPECT_EQ(r.log.samples(), 251);
 }
 
 }  // namespace

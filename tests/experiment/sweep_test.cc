@@ -119,7 +119,7 @@ TEST(SweepTest, ResultsDoNotDependOnThreadsOrOrder) {
     std::map<long, std::vector<double>> out;
     SweepOptions o;
     o.threads = threads;
-    RunSweep(c, order, o, [&](SweepRecord& rec) { out[rec.run] = rec.result.traj.theta_k_hat; });
+    RunSweep(c, order, o, [&](SweepRecord& rec) { out[rec.run] = rec.result.log.states; });
     return out;
   };
   const auto one = collect(1, runs);
@@ -144,7 +144,7 @@ TEST(SweepTest, InvalidDrawsAreRecordedAndTheSweepGoesOn) {
       ++invalid;
       EXPECT_NE(rec.result.summary.message.find("(26)"), std::string::npos);
       EXPECT_EQ(rec.draws.values.size(), 1u);
-      EXPECT_EQ(rec.result.traj.V.size(), rec.result.time.size());
+      EXPECT_EQ(rec.result.log.samples(), static_cast<int>(rec.result.time.size()));
     } else {
       ok += rec.result.summary.ok();
     }

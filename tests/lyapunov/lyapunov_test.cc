@@ -1,100 +1,135 @@
+// The Lyapunov certificate of every registered controller type (experiment::Registry()),
+// through the model interface: registering a law adds its cases here with no new test code.
 #include "atc/lyapunov/lyapunov.h"
 
 #include <gtest/gtest.h>
 
 #include "../test_support.h"
-#include "atc/experiment/simulation.h"
+#include "atc/experiment/registry.h"
 
 namespace atc::lyapunov {
 namespace {
 
-using control::Mutation;
-
-/// Largest relative residual of the identity (24), grad V . f = -y^T A y, over random states;
-/// grad V by automatic differentiation of (18). Relative to |y^T A y| plus the magnitude of
-/// V's time derivative, so that it is scale free.
-double WorstIdentityResidual(const experiment::Config& cfg, int states) {
-  const ClosedLoop loop = experiment::MakeClosedLoop(cfg);
-  atc::testing::StateSampler sampler(loop);
-  double worst = 0.0;
-  for (int n = 0; n < states; ++n) {
-    const State<double> z = sampler.Draw();
+/// Largest relative residual of the certificate's identity
+///   ∂V/∂z · f + ∂V/∂t = dissipation + defect
+/// over random states, with the full gradient of V by forward AD (independent of the
+/// directional derivative Certify uses, which is checked against it too). Relative to the
+/// claimed rate's magnitude, so that it is scale free.
+struct IdentityResiduals {
+  double identity = 0.0;     ///< full gradient against the claimed rate
+  double directional = 0.0;  ///< Certify's directional V' against the full gradient
+};
+IdentityResiduals WorstIdentityResidual(const experiment::Config& cfg, int states) {
+  const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(cfg);
+  atc::testing::StateSampler sampler(cfg);
+  const int n = model->size();
+  Eigen::VectorXd f(n), g(n + 1);
+  IdentityResiduals worst;
+  for (int k = 0; k < states; ++k) {
+    const Eigen::VectorXd z = sampler.Draw();
     const double t = sampler.DrawTime();
-    const double lhs = LyapunovRateByAutoDiff(loop, t, z);
-    const double rhs = DissipationRate(loop.CalcControl(t, z), cfg.controller);
-    worst = std::max(worst, std::fabs(lhs - rhs) / (std::fabs(rhs) + 1e-300));
+    const closed_loop::CertificateSample c = model->Certify(t, z.data(), f.data());
+    model->CalcLyapunovGradient(t, z.data(), g.data());
+    const double lhs = g.head(n).dot(f) + g(n);
+    const double rhs = c.claimed();
+    worst.identity = std::max(worst.identity, std::fabs(lhs - rhs) / (std::fabs(rhs) + 1e-300));
+    worst.directional = std::max(worst.directional, std::fabs(c.rate - lhs) / (std::fabs(lhs) + 1e-300));
   }
   return worst;
 }
 
-class LyapunovTest : public ::testing::TestWithParam<atc::testing::Variant> {};
+class CertificateTest : public ::testing::TestWithParam<atc::testing::Variant> {};
 
-TEST_P(LyapunovTest, RateEqualsMinusYTransposeAY) {
-  const double worst = WorstIdentityResidual(GetParam().config, atc::testing::kRandomStates);
-  atc::testing::Report("Lyapunov identity residual, " + GetParam().name, worst);
-  EXPECT_LT(worst, 1e-9);
+TEST_P(CertificateTest, RateEqualsDissipationPlusDefect) {
+  const IdentityResiduals worst = WorstIdentityResidual(GetParam().config, atc::testing::kRandomStates);
+  atc::testing::Report("certificate identity residual, " + GetParam().name, worst.identity);
+  atc::testing::Report("directional V' against the full gradient, " + GetParam().name, worst.directional);
+  EXPECT_LT(worst.identity, 1e-9);
+  EXPECT_LT(worst.directional, 1e-12);
 }
 
-/// The same test must fail for a controller with one sign flipped: this is what shows that the
-/// identity test can fail at all.
-std::string MutationName(const ::testing::TestParamInfo<Mutation>& info) {
-  static const char* const names[] = {"none", "observer_sign", "dynamic_update_sign", "kinematic_update_sign",
-                                      "feedback_sign"};
-  return names[static_cast<int>(info.param)];
+/// V >= 0 at random states, and V = 0 at rest on a set point with exact estimates.
+TEST_P(CertificateTest, VIsNonNegativeAndZeroAtTheEquilibrium) {
+  const experiment::Config& cfg = GetParam().config;
+  const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(cfg);
+  atc::testing::StateSampler sampler(cfg);
+  Eigen::VectorXd f(model->size());
+  for (int n = 0; n < 200; ++n) {
+    const Eigen::VectorXd z = sampler.Draw();
+    EXPECT_GT(model->Certify(sampler.DrawTime(), z.data(), f.data()).V, 0.0);
+  }
+  // The set point x_d = x(q*) with q* elbow-down; the arm at rest there, exact estimates.
+  experiment::Config sp = cfg;
+  sp.trajectory.type = "setpoint";
+  const model::ArmParameters& p = cfg.robot;
+  const double r = 0.8 * (p.l1 + p.l2), c2 = (r * r - p.l1 * p.l1 - p.l2 * p.l2) / (2 * p.l1 * p.l2), q2 = -std::acos(c2);
+  const double q1 = 0.3 - std::atan2(p.l2 * std::sin(q2), p.l1 + p.l2 * c2);
+  sp.initial.q = {q1, q2};
+  sp.initial.qdot = {0.0, 0.0};
+  sp.initial.x_tilde = {0.0, 0.0};
+  sp.initial.theta_d_hat = experiment::TrueThetaD(cfg);
+  sp.initial.theta_k_hat = experiment::TrueThetaK(cfg);
+  sp.trajectory.point = camera::FixedCamera(cfg.camera, p.l1, p.l2).Position<double>(sp.initial.q);
+  const std::unique_ptr<closed_loop::Model> msp = experiment::MakeModel(sp);
+  Eigen::VectorXd z(msp->size());
+  msp->InitialState(z.data());
+  EXPECT_NEAR(msp->Certify(1.0, z.data(), f.data()).V, 0.0, 1e-18);
 }
 
-class LyapunovMutationTest : public ::testing::TestWithParam<Mutation> {};
+INSTANTIATE_TEST_SUITE_P(Types, CertificateTest, ::testing::ValuesIn(atc::testing::ClosedLoopVariants()),
+                         [](const auto& info) { return info.param.name; });
 
-TEST_P(LyapunovMutationTest, IdentityFailsForAWrongSign) {
+/// The same identity must fail for a law with one sign flipped (each type's testing mutations):
+/// this is what shows that the identity test can fail at all.
+struct Mutant {
+  std::string type, mutation;
+};
+std::vector<Mutant> Mutants() {
+  std::vector<Mutant> v;
+  for (const experiment::ControllerType& t : experiment::Registry())
+    for (const std::string& m : t.mutations) v.push_back({t.name, m});
+  return v;
+}
+class CertificateMutationTest : public ::testing::TestWithParam<Mutant> {};
+
+TEST_P(CertificateMutationTest, IdentityFailsForAWrongSign) {
   experiment::Config cfg;
-  cfg.controller.mutation = GetParam();
-  const double worst = WorstIdentityResidual(cfg, atc::testing::kRandomStates);
-  atc::testing::Report("Lyapunov identity residual with a flipped sign", worst);
+  cfg.controller.type = GetParam().type;
+  cfg.controller.mutation = GetParam().mutation;
+  const double worst = WorstIdentityResidual(cfg, atc::testing::kRandomStates).identity;
+  atc::testing::Report("certificate identity residual, " + GetParam().type + " with " + GetParam().mutation, worst);
   EXPECT_GT(worst, 1e-3);
 }
 
-INSTANTIATE_TEST_SUITE_P(Variants, LyapunovTest, ::testing::ValuesIn(atc::testing::ClosedLoopVariants()),
-                         [](const auto& info) { return info.param.name; });
-INSTANTIATE_TEST_SUITE_P(Mutations, LyapunovMutationTest,
-                         ::testing::Values(Mutation::kObserverSign, Mutation::kDynamicUpdateSign,
-                                           Mutation::kKinematicUpdateSign, Mutation::kFeedbackSign),
-                         MutationName);
+INSTANTIATE_TEST_SUITE_P(Types, CertificateMutationTest, ::testing::ValuesIn(Mutants()),
+                         [](const auto& info) { return info.param.type + "__" + info.param.mutation; });
 
-TEST(LyapunovValueTest, IsNonNegativeAndZeroAtTheEquilibrium) {
-  const experiment::Config cfg;
-  const ClosedLoop loop = experiment::MakeClosedLoop(cfg);
-  atc::testing::StateSampler sampler(loop);
-  for (int n = 0; n < 200; ++n) EXPECT_GT(LyapunovValue(loop, sampler.DrawTime(), sampler.Draw()), 0.0);
-  // Set-point, arm at rest on the target, exact estimates, no observer error: V = 0.
-  experiment::Config sp;
-  sp.trajectory.type = "setpoint";
-  const ClosedLoop lsp = experiment::MakeClosedLoop(sp);
-  // q with x(q) = [540, 200]: p = [1.1, 0] m; elbow-down inverse kinematics.
-  const double r = 1.1, c2 = (r * r - 1.0 - 1.44) / (2 * 1.2), q2 = -std::acos(c2);
-  const double q1 = -std::atan2(1.2 * std::sin(q2), 1.0 + 1.2 * c2);
-  const State<double> z = lsp.InitialState({q1, q2}, {0, 0}, {0, 0}, lsp.arm().theta_d(), lsp.camera().theta_k());
-  EXPECT_NEAR(LyapunovValue(lsp, 1.0, z), 0.0, 1e-18);
+TEST(CertificateMutationTest, EveryTypeHasAtLeastTwoMutations) {
+  for (const experiment::ControllerType& t : experiment::Registry()) EXPECT_GE(t.mutations.size(), 2u) << t.name;
 }
 
-TEST(StabilityConditionTest, AgreesWithThePositiveDefinitenessOfA) {
+/// yih_wu_2020: (26) is exactly the positive definiteness of A (25).
+TEST(YihWu2020GainConditionTest, AgreesWithThePositiveDefinitenessOfA) {
   std::mt19937_64 rng(26);
   std::uniform_real_distribution<double> u(0.01, 10.0);
   int agree = 0, definite = 0;
   for (int n = 0; n < 2000; ++n) {
-    control::Gains k;
+    control::YihWu2020Gains k;
     k.kp = u(rng);
     k.kv = u(rng) / 5.0;
     k.alpha = u(rng) * 3.0;
     k.lambda = u(rng);
-    const bool pd = MinEigenvalue(k) > 0.0;
+    const control::YihWu2020 law(k, 9.81);
+    const bool pd = law.MarginCoefficient() > 0.0;
     definite += pd;
-    agree += pd == SatisfiesStabilityCondition(k);
+    agree += pd == law.SatisfiesGainCondition();
   }
   EXPECT_EQ(agree, 2000);
   EXPECT_GT(definite, 200);  // both outcomes were exercised
   EXPECT_LT(definite, 1800);
-  EXPECT_TRUE(SatisfiesStabilityCondition(control::Gains{}));  // the paper's gains
-  EXPECT_GT(MinEigenvalue(control::Gains{}), 0.0);
+  const control::YihWu2020 paper({}, 9.81);
+  EXPECT_TRUE(paper.SatisfiesGainCondition());
+  EXPECT_GT(paper.MarginCoefficient(), 0.0);
 }
 
 }  // namespace

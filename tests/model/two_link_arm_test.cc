@@ -102,7 +102,7 @@ TEST_P(TwoLinkArmTest, AccelerationInvertsTheDynamics) {
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(Variants, TwoLinkArmTest, ::testing::ValuesIn(atc::testing::ClosedLoopVariants()),
+INSTANTIATE_TEST_SUITE_P(Variants, TwoLinkArmTest, ::testing::ValuesIn(atc::testing::PlantVariants()),
                          [](const auto& info) { return info.param.name; });
 
 }  // namespace

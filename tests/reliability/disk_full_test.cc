@@ -16,6 +16,7 @@
 #include <string>
 
 #include "atc/io/hdf5_file.h"
+#include "../run_file.h"
 #include "reliability_support.h"
 
 namespace atc::reliability {
@@ -93,7 +94,7 @@ TEST_F(ReliabilityDiskFull, SweepOverTheFileSizeLimitKeepsBatchesAndResumes) {
   const std::string out = dir_ / "sweep.h5";
   TempDir ref_dir("diskfull_ref");
   ASSERT_EQ(Atc("sweep -o " + Q(ref_dir / "ref.h5") + sweep, scratch_.path()).exit_code, 0);
-  const io::RunFile ref = io::ReadRunFile(ref_dir / "ref.h5");
+  const atc::testing::RunFile ref = atc::testing::ReadRunFile(ref_dir / "ref.h5");
   for (const bool ignore : {false, true}) {
     SCOPED_TRACE(ignore ? "SIGXFSZ ignored" : "SIGXFSZ default");
     const Outcome r = Shell(
@@ -124,7 +125,7 @@ TEST_F(ReliabilityDiskFull, SweepOverTheFileSizeLimitKeepsBatchesAndResumes) {
     // Without the limit, --resume completes the same sweep from the batches.
     const Outcome resumed = Atc("sweep -o " + Q(out) + " --resume" + sweep, scratch_.path());
     ASSERT_EQ(resumed.exit_code, 0) << resumed.err;
-    const io::RunFile f = io::ReadRunFile(out);
+    const atc::testing::RunFile f = atc::testing::ReadRunFile(out);
     ASSERT_EQ(f.runs.size(), ref.runs.size());
     for (size_t k = 0; k < f.runs.size(); ++k) {
       EXPECT_EQ(f.runs[k].run, ref.runs[k].run);
@@ -166,7 +167,7 @@ TEST_F(ReliabilityDiskFull, SweepWhoseFirstBatchCannotBeWrittenStopsCleanly) {
     ExpectPreviousIntact();
     const Outcome resumed = Atc("sweep -o " + Q(out) + " --resume" + sweep, scratch_.path());
     EXPECT_EQ(resumed.exit_code, 0) << resumed.err;
-    EXPECT_EQ(io::ReadRunFile(out).runs.size(), 3u);
+    EXPECT_EQ(atc::testing::ReadRunFile(out).runs.size(), 3u);
     ::unlink(out.c_str());
   }
 }

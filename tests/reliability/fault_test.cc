@@ -10,6 +10,7 @@
 #include <string>
 
 #include "atc/io/hdf5_file.h"
+#include "../run_file.h"
 #include "reliability_support.h"
 
 namespace atc::reliability {
@@ -38,9 +39,9 @@ class ReliabilityFault : public ::testing::Test {
     return n;
   }
   /// The file is complete: full time grid, finite samples up to t_end, NaN after it.
-  static void ExpectCompleteFile(const io::RunFile& f, size_t samples) {
+  static void ExpectCompleteFile(const atc::testing::RunFile& f, size_t samples) {
     EXPECT_EQ(f.time.size(), samples);
-    const io::Dataset& q = f.trajectories.at("q");
+    const atc::testing::Dataset& q = f.trajectories.at("q");
     ASSERT_EQ(q.shape.size(), 3u);
     for (size_t r = 0; r < f.runs.size(); ++r) {
       const double t_end = f.runs[r].t_end;
@@ -65,7 +66,7 @@ TEST_F(ReliabilityFault, RecoverableOnceIsSurvivedAndMatchesTheCleanRun) {
                         " --solver.fault=recoverable_once --solver.fault_time=0.05");
   EXPECT_EQ(r.exit_code, 0) << r.err;
   EXPECT_NE(r.out.find("status           ok"), std::string::npos) << r.out;
-  const io::RunFile clean = io::ReadRunFile(dir_ / "clean.h5"), once = io::ReadRunFile(dir_ / "once.h5");
+  const atc::testing::RunFile clean = atc::testing::ReadRunFile(dir_ / "clean.h5"), once = atc::testing::ReadRunFile(dir_ / "once.h5");
   ASSERT_EQ(once.runs.size(), 1u);
   EXPECT_STREQ(once.runs[0].status, "ok");
   EXPECT_DOUBLE_EQ(once.runs[0].t_end, 0.2);
@@ -104,7 +105,7 @@ TEST_F(ReliabilityFault, PersistentFaultsStopTheRunWithTheirStatusAndACompleteFi
     EXPECT_EQ(r.exit_code, 3) << r.out << r.err;
     EXPECT_TRUE(r.err.empty()) << r.err;
     EXPECT_NE(r.out.find(std::string("status           ") + f.status), std::string::npos) << r.out;
-    const io::RunFile file = io::ReadRunFile(out);
+    const atc::testing::RunFile file = atc::testing::ReadRunFile(out);
     ASSERT_EQ(file.runs.size(), 1u);
     EXPECT_STREQ(file.runs[0].status, f.status);
     EXPECT_GT(file.runs[0].t_end, 0.04);
@@ -132,7 +133,7 @@ TEST_F(ReliabilityFault, FaultsAtTheFirstCallStopAtTimeZero) {
     const Outcome r =
         Run("run -q -o " + Q(out) + kShort + " --solver.fault=" + f.fault + " --solver.fault_time=0");
     EXPECT_EQ(r.exit_code, 3) << r.err;
-    const io::RunFile file = io::ReadRunFile(out);
+    const atc::testing::RunFile file = atc::testing::ReadRunFile(out);
     EXPECT_STREQ(file.runs.at(0).status, f.status);
     EXPECT_EQ(file.runs.at(0).t_end, 0.0);
     EXPECT_EQ(file.time.size(), 21u);
@@ -148,7 +149,7 @@ TEST_F(ReliabilityFault, SweepRecordsFailingRunsAndGoesOn) {
   const Outcome r = Run("sweep -o " + Q(out) + " --threads 2 --runs 12 --seed 3" + kShort +
                         " --solver.fault=recoverable_always '--sweep.solver.fault_time=uniform 0 0.4'");
   EXPECT_EQ(r.exit_code, 3) << r.out << r.err;
-  const io::RunFile f = io::ReadRunFile(out);
+  const atc::testing::RunFile f = atc::testing::ReadRunFile(out);
   ASSERT_EQ(f.runs.size(), 12u);
   ASSERT_EQ(f.meta.draw_names, std::vector<std::string>{"solver.fault_time"});
   int failed = 0, ok = 0;
@@ -175,7 +176,7 @@ TEST_F(ReliabilityFault, SweepRecordsFailingRunsAndGoesOn) {
   const Outcome replay = Run("run -q --from " + Q(out) + " --run " + std::to_string(failed_run) + " -o " +
                              Q(dir_ / "replay.h5"));
   EXPECT_EQ(replay.exit_code, 3) << replay.err;
-  EXPECT_STREQ(io::ReadRunFile(dir_ / "replay.h5").runs.at(0).status, f.runs[failed_run].status);
+  EXPECT_STREQ(atc::testing::ReadRunFile(dir_ / "replay.h5").runs.at(0).status, f.runs[failed_run].status);
   std::printf("[ measured ] sweep over solver.fault_time: %d of 12 runs failed and were recorded, %d ok\n",
               failed, ok);
   Tally(before);
@@ -189,7 +190,7 @@ TEST_F(ReliabilityFault, SweepOfNaNRunsRecordsEveryRun) {
                         " --solver.fault=nan '--sweep.solver.fault_time=uniform 0.02 0.15'");
   EXPECT_EQ(r.exit_code, 3) << r.out << r.err;
   EXPECT_NE(r.out.find("6 non_finite_state"), std::string::npos) << r.out;
-  const io::RunFile f = io::ReadRunFile(out);
+  const atc::testing::RunFile f = atc::testing::ReadRunFile(out);
   ASSERT_EQ(f.runs.size(), 6u);
   for (const io::RunRow& row : f.runs) EXPECT_STREQ(row.status, "non_finite_state");
   ExpectCompleteFile(f, 21);
@@ -204,7 +205,7 @@ TEST_F(ReliabilityFault, SweepRecordsInvalidDrawsAndGoesOn) {
   const Outcome r = Run("sweep -o " + Q(out) + " --threads 2 --runs 10 --seed 7" + kShort +
                         " '--sweep.output.converged_px=uniform -1 1'");
   EXPECT_EQ(r.exit_code, 3) << r.out << r.err;
-  const io::RunFile f = io::ReadRunFile(out);
+  const atc::testing::RunFile f = atc::testing::ReadRunFile(out);
   ASSERT_EQ(f.runs.size(), 10u);
   int invalid = 0, ok = 0;
   long invalid_run = -1;

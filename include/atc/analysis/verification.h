@@ -1,9 +1,11 @@
 #pragma once
 /// @file
-/// Layer 8 (analysis): proves, sample by sample, that a stored trajectory satisfies the paper's
-/// Lyapunov argument, and that it really is a solution of the stored closed loop. Everything is
-/// recomputed from the stored states z_k and the stored configuration; the V and Vdot the
-/// simulator logged are only compared with, never used.
+/// Layer 8 (analysis): proves, sample by sample, that a stored run satisfies its law's Lyapunov
+/// certificate (closed_loop::Model::Certify), and that it really is a solution of the stored
+/// closed loop. Everything is recomputed from the stored states z_k and the stored
+/// configuration, for whichever controller.type it names; the V and claimed V' the simulator
+/// logged are only compared with, never used. Below, "(24)" and "-y^T A y" are yih_wu_2020's
+/// instance of the certificate's claimed rate D = dissipation + defect.
 ///
 /// Notation: z_k the state at t_k, h = t_k+1 - t_k, V_k = V(t_k, z_k) of (18) with the true
 /// parameters, V'_k = ∂V/∂t + ∂V/∂z · f(t_k, z_k) by forward automatic differentiation in the
@@ -66,7 +68,7 @@ struct CheckResult {
   std::string name;
   bool pass = true;
   long violations = 0;     ///< samples (or windows) that fail
-  long unresolved = 0;     ///< windows skipped by the resolution guard (derivative)
+  long unresolved = 0;     ///< windows skipped by the resolution guard (balance and derivative)
   double worst = 0.0;      ///< the check's worst value (see worst_what)
   double t_worst = 0.0;    ///< time of the worst sample
   std::string worst_what;  ///< what `worst` measures
@@ -78,16 +80,20 @@ struct RunVerification {
   experiment::RunSummary stats;      ///< the figures of merit, recomputed from the states
   double max_V_increase_rel = 0.0;   ///< max_k (V_k+1 - V_k) / V_0
   double worst_identity_rel = 0.0;
+  double max_V_rate = 0.0;           ///< max_k V'_k by AD (what can reveal a violation)
   bool pass() const;
   const CheckResult& check(const std::string& name) const;
 };
 
-/// Number of leading samples of traj with a finite state (the rest is NaN padding).
-int FiniteSamples(const experiment::Trajectory& traj, size_t n);
+/// Number of leading samples (of the first n) of log with a finite state (the rest is NaN padding).
+int FiniteSamples(const experiment::SampleLog& log, size_t n);
 
 /// Verifies one stored run of configuration cfg (its own, drawn configuration for a sweep).
 RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<double>& time,
-                          const experiment::Trajectory& traj);
+                          const experiment::SampleLog& log);
+/// The same with the model already made (experiment::MakeModel(cfg)).
+RunVerification VerifyRun(const experiment::Config& cfg, const closed_loop::Model& model,
+                          const std::vector<double>& time, const experiment::SampleLog& log);
 
 /// Verifies a finished simulation and records the verdict in its summary (verified,
 /// failed_checks, identity_residual).

@@ -49,11 +49,15 @@ Mat2<T> ImageJacobian(const Vec2<T>& q, const Eigen::MatrixBase<P>& k) {
   return ImageJacobian(model::JointTrig<T>::From(q), k);
 }
 
-/// det J(q, k) = k2 k3 s12 c1 - k1 k4 s1 c12. Equals v1 v2 l1 l2 sin q2 only when k2 k3 = k1 k4,
-/// so an adapting estimate can make J^ singular away from the true arm's singularities.
+/// det of a 2x2 matrix, the one formula for det J and det J^ everywhere.
+template <typename T> T Determinant(const Mat2<T>& J) { return J(0, 0) * J(1, 1) - J(0, 1) * J(1, 0); }
+
+/// det J(q, k) = k2 k3 s12 c1 - k1 k4 s1 c12 (the s12 c12 terms cancel). It equals
+/// v1 v2 l1 l2 sin q2 only when k2 k3 = k1 k4, so an adapting estimate can make J^ singular away
+/// from the true arm's singularities.
 template <typename T, typename P>
 T JacobianDeterminant(const model::JointTrig<T>& tr, const Eigen::MatrixBase<P>& k) {
-  return k(1) * k(2) * tr.s12 * tr.c1 - k(0) * k(3) * tr.s1 * tr.c12;
+  return Determinant(ImageJacobian(tr, k));
 }
 template <typename T, typename P>
 T JacobianDeterminant(const Vec2<T>& q, const Eigen::MatrixBase<P>& k) {

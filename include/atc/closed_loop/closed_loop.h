@@ -1,20 +1,23 @@
 #pragma once
 /// @file
-/// Layer 4 (closed loop): the plant, camera, controller and desired trajectory as ONE ODE
-///   z' = f(t, z),   z = [q (2), q' (2), x^ (2), theta_d^ (5), theta_k^ (4)]  (15 states)
+/// Layer 4 (closed loop): the plant, the sensor, a control law and the desired trajectory as ONE
+/// ODE
+///   z' = f(t, z),   z = [q (2), q' (2), the law's own states (Law::kStates)]
 /// with
-///   q''        = M(q)^-1 (tau - C(q, q') q' - G(q))                      (1), tau from (11)
-///   x^'        = J^ q' + lambda x~                                       (14)
-///   theta_d^'  = -Gamma_d Y_r^T s                                        (12)
-///   theta_k^'  =  Gamma_k Y_k^T x~                                       (13)
-/// The camera's x = x(q) is a function of the state, so x~ needs no state of its own.
-/// Fixed-size types throughout: evaluating f never allocates.
+///   q''  = M(q)^-1 (tau - C(q, q') q' - G(q))       (1), tau from the law
+///   own' = the law's rates
+/// The layout is computed at compile time from the law's declared blocks (control/declarations.h):
+/// nothing outside the law indexes into its states by hand. The camera's x = x(q) is a function
+/// of the state, so the sensor has no state of its own. Fixed-size types throughout: evaluating f
+/// never allocates.
+
+#include <array>
 
 #include <Eigen/Core>
 #include <unsupported/Eigen/AutoDiff>
 
 #include "atc/camera/fixed_camera.h"
-#include "atc/control/adaptive_controller.h"
+#include "atc/control/declarations.h"
 #include "atc/control/trajectory.h"
 #include "atc/model/two_link_arm.h"
 
@@ -22,111 +25,119 @@ namespace atc::closed_loop {
 
 using model::Vec2;
 
-/// Offsets of each block in z. Blocks are contiguous and in this order.
-struct StateLayout {
-  static constexpr int kQ = 0;
-  static constexpr int kQdot = 2;
-  static constexpr int kXHat = 4;
-  static constexpr int kThetaDHat = 6;
-  static constexpr int kThetaKHat = 11;
-  static constexpr int kSize = 15;
-  static constexpr int kBlocks = 5;
-  /// Start and length of block b (0 = q, 1 = q', 2 = x^, 3 = theta_d^, 4 = theta_k^).
-  static constexpr int kBlockStart[kBlocks] = {kQ, kQdot, kXHat, kThetaDHat, kThetaKHat};
-  static constexpr int kBlockSize[kBlocks] = {2, 2, 2, 5, 4};
-};
+/// The plant's blocks, which come first in every loop's state.
+inline constexpr std::array<control::BlockSpec, 2> kPlantBlocks{{
+    {"q", 2, "rad", 1.0},
+    {"qdot", 2, "rad/s", 10.0},
+}};
+inline constexpr int kPlantStates = 4;
+inline constexpr int kQ = 0;     ///< offset of q in every loop's state
+inline constexpr int kQdot = 2;  ///< offset of q' in every loop's state
 
-template <typename T> using State = Eigen::Matrix<T, StateLayout::kSize, 1>;
+/// The channels every loop logs, first and in this order; a law's own channels follow.
+inline constexpr std::array<control::ChannelSpec, 7> kLoopChannels{{
+    {"x", 2, "px"},            ///< the camera's image position x(q)
+    {"x_d", 2, "px"},          ///< desired image position
+    {"xdot", 2, "px/s"},       ///< the true image velocity J(q, theta_k) q'
+    {"x_d_dot", 2, "px/s"},    ///< desired image velocity
+    {"tau", 2, "N m"},         ///< the applied torque
+    {"V", 1, ""},              ///< the law's Lyapunov function, with the true parameters
+    {"V_rate_claimed", 1, ""}, ///< the certificate's claimed V' = dissipation + defect (not V' itself)
+}};
+/// Offsets of the loop's channels in a sample's channel vector.
+namespace channel {
+inline constexpr int kX = 0, kXd = 2, kXdot = 4, kXdDot = 6, kTau = 8, kV = 10, kVRateClaimed = 11;
+inline constexpr int kLoopSize = 12;
+}  // namespace channel
 
-/// Named views of a state vector (copies; cheap at these sizes).
-template <typename T> struct StateParts {
-  Vec2<T> q, qd, x_hat;
-  model::Vec5<T> theta_d_hat;
-  camera::Vec4<T> theta_k_hat;
-
-  template <typename Derived> static StateParts From(const Eigen::MatrixBase<Derived>& z) {
-    StateParts p;
-    p.q = z.template segment<2>(StateLayout::kQ);
-    p.qd = z.template segment<2>(StateLayout::kQdot);
-    p.x_hat = z.template segment<2>(StateLayout::kXHat);
-    p.theta_d_hat = z.template segment<5>(StateLayout::kThetaDHat);
-    p.theta_k_hat = z.template segment<4>(StateLayout::kThetaKHat);
-    return p;
-  }
-};
-
-/// The whole closed loop of the paper. Holds only constants; evaluation is const and reentrant.
-class ClosedLoop {
+/// The whole closed loop of `Law` (control/declarations.h) with the two-link arm and the ideal
+/// fixed camera (continuous, exact x; x' = J(q, theta_k) q' for laws that need it). Holds only
+/// constants; evaluation is const and reentrant.
+template <class Law, class Plant = model::TwoLinkArm, class Sensor = camera::FixedCamera> class ClosedLoop {
  public:
-  ClosedLoop(const model::TwoLinkArm& arm, const camera::FixedCamera& cam,
-             const control::AdaptiveController& ctrl, const control::DesiredTrajectory& traj)
-      : arm_(arm), camera_(cam), controller_(ctrl), trajectory_(traj) {}
+  static constexpr int kOwn = Law::kStates;
+  static constexpr int kSize = kPlantStates + kOwn;
+  static constexpr int kChannels = channel::kLoopSize + control::TotalSize(Law::kChannels);
+  static_assert(control::TotalSize(Law::kBlocks) == Law::kStates, "a law's blocks must cover its states");
+  template <typename T> using State = Eigen::Matrix<T, kSize, 1>;
+  template <typename T> using Terms = typename Law::template Terms<T>;
 
-  const model::TwoLinkArm& arm() const { return arm_; }
-  const camera::FixedCamera& camera() const { return camera_; }
-  const control::AdaptiveController& controller() const { return controller_; }
+  ClosedLoop(const Plant& arm, const Sensor& cam, const Law& law, const control::DesiredTrajectory& traj)
+      : arm_(arm), camera_(cam), law_(law), trajectory_(traj) {}
+
+  const Plant& arm() const { return arm_; }
+  const Sensor& camera() const { return camera_; }
+  const Law& law() const { return law_; }
   const control::DesiredTrajectory& trajectory() const { return trajectory_; }
 
-  /// The control law's terms at (t, z).
+  /// What the sensor delivers at state z (the joint encoders and the ideal camera).
   template <typename T, typename Derived>
-  control::ControlTerms<T> CalcControl(const T& t, const Eigen::MatrixBase<Derived>& z) const {
-    const StateParts<T> p = StateParts<T>::From(z);
-    const model::JointTrig<T> tr = model::JointTrig<T>::From(p.q);  // once for everything below
-    return controller_.Calc(tr, p.qd, camera_.Position(tr), p.x_hat, p.theta_d_hat, p.theta_k_hat,
-                            trajectory_.template Evaluate<T>(t));
+  control::Measurement<T> Measure(const Eigen::MatrixBase<Derived>& z) const {
+    control::Measurement<T> m;
+    const Vec2<T> q = z.template segment<2>(kQ);
+    m.trig = model::JointTrig<T>::From(q);  // once for everything below
+    m.qd = z.template segment<2>(kQdot);
+    m.x = camera_.Position(m.trig);
+    if constexpr (Law::kNeedsImageVelocity) m.xdot = camera::ImageJacobian(m.trig, camera_.theta_k()) * m.qd;
+    return m;
   }
 
-  /// z' = f(t, z), writing into zdot. Returns the control terms it used.
+  /// The law's terms at (t, z).
+  template <typename T, typename Derived> Terms<T> CalcControl(const T& t, const Eigen::MatrixBase<Derived>& z) const {
+    return law_.Calc(Measure<T>(z), z.template segment<kOwn>(kPlantStates), trajectory_.template Evaluate<T>(t));
+  }
+
+  /// z' = f(t, z), writing into zdot. Returns the terms it used.
   template <typename T, typename Derived, typename DerivedOut>
-  control::ControlTerms<T> CalcDerivatives(const T& t, const Eigen::MatrixBase<Derived>& z,
-                                           Eigen::MatrixBase<DerivedOut>& zdot) const {
-    const control::ControlTerms<T> c = CalcControl(t, z);
-    const Vec2<T> qd = z.template segment<2>(StateLayout::kQdot);
-    zdot.template segment<2>(StateLayout::kQ) = qd;
-    zdot.template segment<2>(StateLayout::kQdot) = arm_.Acceleration(c.trig, qd, c.tau);  // (1)
-    zdot.template segment<2>(StateLayout::kXHat) = c.x_hat_dot;                      // (14)
-    zdot.template segment<5>(StateLayout::kThetaDHat) = c.theta_d_hat_dot;           // (12)
-    zdot.template segment<4>(StateLayout::kThetaKHat) = c.theta_k_hat_dot;           // (13)
+  Terms<T> CalcDerivatives(const T& t, const Eigen::MatrixBase<Derived>& z, Eigen::MatrixBase<DerivedOut>& zdot) const {
+    const Terms<T> c = CalcControl(t, z);
+    const Vec2<T> qd = z.template segment<2>(kQdot);
+    zdot.template segment<2>(kQ) = qd;
+    zdot.template segment<2>(kQdot) = arm_.Acceleration(c.trig, qd, c.tau);  // (1)
+    zdot.template segment<kOwn>(kPlantStates) = c.rates;
     return c;
   }
 
-  /// ∂f/∂z at (t, z), 15x15, by forward automatic differentiation with fixed-size derivative
-  /// vectors (no heap allocation).
-  Eigen::Matrix<double, StateLayout::kSize, StateLayout::kSize> Jacobian(double t, const State<double>& z) const {
-    using AD = Eigen::AutoDiffScalar<Eigen::Matrix<double, StateLayout::kSize, 1>>;
+  /// ∂f/∂z at (t, z), kSize x kSize, by forward automatic differentiation with fixed-size
+  /// derivative vectors (no heap allocation).
+  Eigen::Matrix<double, kSize, kSize> Jacobian(double t, const State<double>& z) const {
+    using AD = Eigen::AutoDiffScalar<Eigen::Matrix<double, kSize, 1>>;
     State<AD> za, fa;
-    for (int i = 0; i < StateLayout::kSize; ++i) za(i) = AD(z(i), StateLayout::kSize, i);
+    for (int i = 0; i < kSize; ++i) za(i) = AD(z(i), kSize, i);
     CalcDerivatives(AD(t), za, fa);
-    Eigen::Matrix<double, StateLayout::kSize, StateLayout::kSize> J;
-    for (int i = 0; i < StateLayout::kSize; ++i) J.row(i) = fa(i).derivatives().transpose();
+    Eigen::Matrix<double, kSize, kSize> J;
+    for (int i = 0; i < kSize; ++i) J.row(i) = fa(i).derivatives().transpose();
     return J;
   }
 
-  /// Convenience: f(t, z) as a value.
-  template <typename T> State<T> Derivatives(const T& t, const State<T>& z) const {
-    State<T> zdot;
-    CalcDerivatives(t, z, zdot);
-    return zdot;
-  }
-
-  /// The paper's initial state: q(0), q'(0), x^(0) = x(q(0)) - x~(0), and the estimates.
+  /// The initial state: q(0), q'(0), and the law's own initial states from the estimates.
   State<double> InitialState(const Eigen::Vector2d& q0, const Eigen::Vector2d& qd0,
-                             const Eigen::Vector2d& x_tilde0,
-                             const Eigen::Matrix<double, 5, 1>& theta_d_hat0,
-                             const Eigen::Vector4d& theta_k_hat0) const {
+                             const control::InitialEstimates& estimates) const {
     State<double> z;
-    z.segment<2>(StateLayout::kQ) = q0;
-    z.segment<2>(StateLayout::kQdot) = qd0;
-    z.segment<2>(StateLayout::kXHat) = camera_.Position<double>(q0) - x_tilde0;
-    z.segment<5>(StateLayout::kThetaDHat) = theta_d_hat0;
-    z.segment<4>(StateLayout::kThetaKHat) = theta_k_hat0;
+    z.template segment<2>(kQ) = q0;
+    z.template segment<2>(kQdot) = qd0;
+    z.template segment<kOwn>(kPlantStates) = law_.InitialState(camera_.template Position<double>(q0), estimates);
     return z;
   }
 
+  // ---- The certificate (the analyst's: true parameters) ------------------------------------
+
+  /// V at (t, z) from the terms c there, so that a caller that has them does not compute them twice.
+  template <typename T, typename Derived> T LyapunovValue(const Terms<T>& c, const Eigen::MatrixBase<Derived>& z) const {
+    const control::Truth<T> truth{model::InertiaMatrix(c.trig, arm_.theta_d()), arm_.theta_d(), camera_.theta_k()};
+    return law_.V(c, z.template segment<kOwn>(kPlantStates), truth);
+  }
+  /// V(t, z); any scalar type (AutoDiff gives its gradient).
+  template <typename T, typename Derived> T LyapunovValue(const T& t, const Eigen::MatrixBase<Derived>& z) const {
+    return LyapunovValue(CalcControl(t, z), z);
+  }
+  /// The certificate's claimed V' = dissipation + defect.
+  template <typename T> T ClaimedRate(const Terms<T>& c) const { return law_.Dissipation(c) + law_.Defect(c); }
+
  private:
-  model::TwoLinkArm arm_;
-  camera::FixedCamera camera_;
-  control::AdaptiveController controller_;
+  Plant arm_;
+  Sensor camera_;
+  Law law_;
   control::DesiredTrajectory trajectory_;
 };
 

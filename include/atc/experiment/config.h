@@ -1,14 +1,16 @@
 #pragma once
 /// @file
 /// Layer 7 (experiment): the configuration of one simulation, as a plain struct with the paper's
-/// defaults (Section 5.2, trajectory tracking), read from INI text with Boost.Program_options.
+/// defaults (Section 5.2, trajectory tracking), read from INI text.
 ///
 /// Keys are `section.key`; sections are robot, camera, controller, initial, trajectory, solver,
 /// output. Vectors are space- or comma-separated numbers. Every key has a default, a unit and a
-/// help line in ConfigKeys(), which drives parsing, `atc run --help` and ToIni() alike.
+/// help line in ConfigKeys(), which drives parsing, `atc run --help` and ToIni() alike. The INI
+/// text is read by atc's own reader (ApplyIni), not by Boost.
 
 #include <cmath>
 #include <map>
+#include <set>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -16,7 +18,6 @@
 #include <Eigen/Core>
 
 #include "atc/camera/fixed_camera.h"
-#include "atc/control/adaptive_controller.h"
 #include "atc/control/trajectory.h"
 #include "atc/model/two_link_arm.h"
 #include "atc/solver/cvode_integrator.h"
@@ -27,6 +28,20 @@ namespace atc::experiment {
 class ConfigError : public std::runtime_error {
  public:
   using std::runtime_error::runtime_error;
+};
+
+/// The [controller] section: the law (`type`, a name of the registry, experiment/registry.h) and
+/// the gains of every law; a law reads the ones it declares and refuses the others.
+struct ControllerConfig {
+  std::string type = "yih_wu_2020";
+  double kp = 1.0;
+  double kv = 0.1;
+  double alpha = 10.0;
+  double lambda = 4.0;
+  Eigen::Matrix<double, 5, 1> gamma_d = Eigen::Matrix<double, 5, 1>::Constant(0.5);
+  Eigen::Matrix<double, 4, 1> gamma_k = Eigen::Matrix<double, 4, 1>::Constant(100.0);
+  /// TESTING ONLY: a deliberate sign error of the law ("none" or one the type declares).
+  std::string mutation = "none";
 };
 
 struct InitialConfig {
@@ -51,7 +66,8 @@ struct TrajectoryConfig {
 struct SolverConfig {
   solver::Method method = solver::Method::kBdf;
   double rtol = 1e-8;
-  /// One value, or five: per block q, q', x^, theta_d^, theta_k^.
+  /// One value, or one per state block of the controller type (e.g. five for yih_wu_2020:
+  /// q, q', x^, theta_d^, theta_k^).
   std::vector<double> atol{1e-8};
   double t_final = 10.0;       ///< s
   double max_step = 0.0;       ///< s, 0: no limit
@@ -110,13 +126,16 @@ struct SweepConfig {
 struct Config {
   model::ArmParameters robot;
   camera::CameraParameters camera;
-  control::Gains controller;
-  bool allow_unstable_gains = false;  ///< run even if (26) fails
+  ControllerConfig controller;
+  bool allow_unstable_gains = false;  ///< run even if the type's gain condition ((26) for yih_wu_2020) fails
   InitialConfig initial;
   TrajectoryConfig trajectory;
   SolverConfig solver;
   OutputConfig output;
   SweepConfig sweep;
+  /// Keys of [controller] given explicitly (INI or command line): a key the type does not use
+  /// is refused by Validate, naming the type.
+  std::set<std::string> explicit_keys;
 };
 
 /// One configuration key: its name, unit and help, and how to read and write it.
@@ -127,6 +146,9 @@ struct KeySpec {
   void (*set)(Config&, const std::string& key, const std::string& value);
   std::string (*get)(const Config&);
   bool integer = false;  ///< a swept draw is rounded to the nearest integer
+  /// What `factor` multiplies in a sweep: the true parameters for the initial estimates; null
+  /// for the configured value.
+  std::vector<double> (*reference)(const Config&) = nullptr;
 };
 
 /// Every key, in section order. Section names are the part before the dot.
@@ -148,11 +170,19 @@ void Validate(const Config& cfg);
 /// exactly (numbers are written with 17 significant digits).
 std::string ToIni(const Config& cfg);
 
+/// The value of `key` in cfg, as ToIni writes it.
+std::string KeyValue(const Config& cfg, const std::string& key);
+/// Throws ConfigError "KEY = 'VALUE': WHY" with the key's value in cfg.
+[[noreturn]] void RefuseKey(const Config& cfg, const std::string& key, const std::string& why);
+/// Refuses (RefuseKey) a `key` whose value v is not > 0, or has an entry that is not.
+void RequirePositive(const Config& cfg, const std::string& key, const double* v, int n = 1);
+
 /// Parses a distribution spec of [sweep] for `key` (throws ConfigError naming sweep.KEY).
 SweptKey ParseSweptKey(const std::string& key, const std::string& spec);
 
 /// The objects of the closed loop that a configuration describes.
 control::DesiredTrajectory MakeTrajectory(const TrajectoryConfig& t);
-solver::SolverOptions MakeSolverOptions(const SolverConfig& s);
+/// The solver options for a loop with these state blocks (sizes in order; solver.atol per block).
+solver::SolverOptions MakeSolverOptions(const SolverConfig& s, const std::vector<int>& block_sizes);
 
 }  // namespace atc::experiment

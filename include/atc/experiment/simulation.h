@@ -1,147 +1,164 @@
 #pragma once
 /// @file
-/// Layer 7 (experiment): one simulation of the closed loop, from a Config to a stored trajectory.
+/// Layer 7 (experiment): one simulation of a closed loop, from a Config to a stored sample log.
 ///
-/// The states are sampled on the fixed grid t_k = k / output.rate_hz, k = 0 .. floor(t_final
-/// rate_hz), each one the solver's interpolant over the step that covers t_k (CV_ONE_STEP, then
-/// CVodeGetDky): the grid never changes the steps, which are those of one CVode call to
-/// t_final. Derived quantities (tau, V, V' = -y^T A y, det J^, ...) are computed from those
-/// states afterwards, never logged from inside the right-hand side; optionally on a second
-/// thread while the solver runs (RecordOptions::concurrent).
+/// The loop is the registry's model of `controller.type` (experiment/registry.h). The states are
+/// sampled on the fixed grid t_k = k / output.rate_hz, k = 0 .. floor(t_final rate_hz), each one
+/// the solver's interpolant over the step that covers t_k (CV_ONE_STEP, then CVodeGetDky): the
+/// grid never changes the steps, which are those of one CVode call to t_final. The channels the
+/// model declares (x, x_d, tau, V, the claimed V', the law's own) are computed from those states
+/// afterwards, never logged from inside the right-hand side.
 
-#include <cmath>
 #include <functional>
 #include <limits>
 #include <memory>
-#include <optional>
 #include <string>
 #include <vector>
 
-#include "atc/closed_loop/closed_loop.h"
+#include "atc/closed_loop/model.h"
+#include "atc/control/declarations.h"
 #include "atc/experiment/config.h"
 #include "atc/solver/cvode_integrator.h"
 #include "atc/solver/ode_system.h"
 
 namespace atc::experiment {
 
-/// Run outcomes: "ok", these, or a CVODE flag name such as "CV_TOO_MUCH_WORK".
+/// Run outcomes: "ok", a stop condition the model declares (e.g. "diverged",
+/// "singular_jacobian_estimate"), these, or a CVODE flag name such as "CV_TOO_MUCH_WORK".
 namespace status {
 inline constexpr const char* kOk = "ok";
-inline constexpr const char* kSingularJacobianEstimate = "singular_jacobian_estimate";
-inline constexpr const char* kDiverged = "diverged";
 inline constexpr const char* kNonFiniteState = "non_finite_state";
+/// A sweep's draw that Validate refused (e.g. J^ singular at t = 0): recorded, not simulated.
+inline constexpr const char* kInvalidConfig = "invalid_config";
 }  // namespace status
 
-/// Sampled trajectory of one run, row-major (sample, component). Samples after the run stopped
-/// are NaN.
-struct Trajectory {
-  std::vector<double> q, qdot, x, x_hat, x_d, xdot, x_hat_dot, x_d_dot, tau;  // N x 2
-  std::vector<double> theta_d_hat;  // N x 5
-  std::vector<double> theta_k_hat;  // N x 4
-  std::vector<double> V, Vdot, det_J_hat;  // N
+/// The stored samples of one run: the states and the model's channels, row-major (sample,
+/// component). Samples after the run stopped are NaN. (A sample log, not a trajectory: the
+/// solution between samples is not in it.)
+struct SampleLog {
+  int state_size = 0;
+  int channel_size = 0;
+  std::vector<double> states;    ///< N x state_size
+  std::vector<double> channels;  ///< N x channel_size
 
-  void Resize(int n);  ///< to n samples, all NaN (keeps capacity)
+  /// To n samples of these sizes, all NaN (keeps capacity).
+  void Resize(int n, int state_size, int channel_size);
+  int samples() const { return state_size > 0 ? static_cast<int>(states.size() / state_size) : 0; }
+  const double* state(int k) const { return states.data() + static_cast<size_t>(k) * state_size; }
+  double* state(int k) { return states.data() + static_cast<size_t>(k) * state_size; }
+  const double* channel(int k) const { return channels.data() + static_cast<size_t>(k) * channel_size; }
+  double* channel(int k) { return channels.data() + static_cast<size_t>(k) * channel_size; }
+  control::SampleLogView View(const std::vector<double>& time, int reached) const {
+    return {time.data(), states.data(), state_size, channels.data(), channel_size, reached};
+  }
 };
 
-/// Outcome, statistics and figures of merit of one run.
+/// Outcome, statistics and figures of merit of one run. The figures every loop has are fields;
+/// the law's own are `figures`, named by the model (closed_loop::Model::figures()).
 struct RunSummary {
   std::string status = status::kOk;
   std::string message;     ///< human-readable reason when status != ok
   double t_end = 0.0;      ///< the last time the solution reached (the root's time, if any)
   solver::SolverStats stats;
   double wall_time_s = 0.0;
-  // At the last stored sample:
-  double final_e_x = 0.0;              ///< |x^ - x_d| (px)
-  double final_position_error = 0.0;   ///< |x - x_d| (px)
-  double final_x_tilde = 0.0;          ///< |x - x^| (px)
-  double final_theta_k_rel_error = 0.0;  ///< |theta_k^ - theta_k| / |theta_k|
-  double final_theta_d_rel_error = 0.0;  ///< |theta_d^ - theta_d| / |theta_d|
+  double final_position_error = 0.0;  ///< |x - x_d| at the last stored sample (px)
   double V0 = 0.0, V_end = 0.0;
-  double max_V_increase = 0.0;  ///< max_k V(t_k+1) - V(t_k), 0 if V never rises
-  double max_Vdot = 0.0;        ///< max_k V'(t_k) (<= 0 when (26) holds)
-  double peak_tau = 0.0;        ///< max_k |tau|_inf (N m)
-  double min_det_ratio = 0.0;   ///< min_k |det J^| / |det J(q(0))|
+  double max_V_increase = 0.0;       ///< max_k V(t_k+1) - V(t_k), 0 if V never rises
+  double max_V_rate_claimed = 0.0;   ///< max_k of the certificate's claimed V' (<= 0 by construction where its gain condition holds)
+  /// max_k of V' measured by automatic differentiation along f (can reveal a violation); NaN
+  /// until the run is verified (analysis::VerifyInto).
+  double max_V_rate = std::numeric_limits<double>::quiet_NaN();
+  double peak_tau = 0.0;          ///< max_k |tau|_inf (N m)
   double convergence_time = 0.0;  ///< first t after which |x - x_d| < output.converged_px (inf: never)
-  double final_e_v = 0.0;       ///< |x^' - x_d'| (px/s)
-  double pe_index = 0.0;        ///< lambda_min(int Y_k^T Y_k dt) / T: persistency of excitation
-  double control_effort = 0.0;  ///< int |tau|^2 dt (N^2 m^2 s)
-  // Filled by the analysis layer (analysis::VerifyRun) when the run is verified:
+  double control_effort = 0.0;    ///< int |tau|^2 dt (N^2 m^2 s)
+  std::vector<double> figures;    ///< the law's figures of merit
+  // Filled by the analysis layer (analysis::VerifyInto) when the run is verified:
   int verified = -1;            ///< 1 every Lyapunov check passed, 0 some failed, -1 not verified
   std::string failed_checks;    ///< comma-separated names of the failed checks
-  double identity_residual = 0.0;  ///< worst relative residual of (24) over the samples
+  double identity_residual = 0.0;  ///< worst relative residual of the certificate's identity over the samples
   bool ok() const { return status == status::kOk; }
 };
 
 struct RunResult {
   std::vector<double> time;  ///< the full grid, even if the run stopped early
-  Trajectory traj;
+  SampleLog log;
   RunSummary summary;
   int samples_reached = 0;   ///< samples before the stop
 };
 
-/// The figures of merit of a stored trajectory (its first `reached` samples) for configuration
-/// cfg: everything in RunSummary after `wall_time_s`. Used by the simulator and by analysis.
-void CalcFiguresOfMerit(const Config& cfg, const std::vector<double>& time, const Trajectory& traj, int reached,
-                        RunSummary* summary);
+/// The figures of merit of a stored log (its first `reached` samples) of model's loop for
+/// configuration cfg: everything in RunSummary after `wall_time_s` up to `figures`. Used by the
+/// simulator and by analysis.
+void CalcFiguresOfMerit(const Config& cfg, const closed_loop::Model& model, const std::vector<double>& time,
+                        const SampleLog& log, int reached, RunSummary* summary);
 
-/// The state z stored at sample k of a trajectory.
-closed_loop::State<double> StateAt(const Trajectory& traj, int k);
-
-/// The closed loop a configuration describes.
-closed_loop::ClosedLoop MakeClosedLoop(const Config& cfg);
-/// The paper's initial state for cfg.
-closed_loop::State<double> MakeInitialState(const closed_loop::ClosedLoop& loop, const Config& cfg);
 /// Number of stored samples, floor(t_final rate_hz) + 1.
 int SampleCount(const Config& cfg);
-/// The output grid t_k = k / rate_hz, k < SampleCount(cfg).
+/// The output grid t_k = k / rate_hz, k < SampleCount(cfg): the one place it is computed.
 std::vector<double> SampleTimes(const Config& cfg);
+/// The solver options of cfg for model's blocks.
+solver::SolverOptions MakeSolverOptions(const Config& cfg, const closed_loop::Model& model);
 
-/// The closed loop seen by the solver (solver::OdeSystem): f, its Jacobian by AD, and the two
-/// stop conditions as root functions
-///   g0 = det(J^)^2 - (det_threshold det J(q(0)))^2   (J^ becoming singular; decreasing)
-///   g1 = qdot_max^2 - |q'|^2                          (divergence; decreasing)
-/// A non-finite f is reported as a recoverable failure, so CVODE first retries with a smaller
-/// step; if it gives up, the run is classified non_finite_state.
-class ClosedLoopSystem final : public solver::OdeSystem {
+/// A model as the solver sees it (solver::OdeSystem): f, its Jacobian by AD, and the model's
+/// stop conditions as root functions (each decreasing through zero). A non-finite f is reported
+/// as a recoverable failure, so CVODE first retries with a smaller step; if it gives up, the run
+/// is classified non_finite_state.
+class ModelSystem final : public solver::OdeSystem {
  public:
-  /// Takes the closed loop, thresholds and fault injection of cfg.
-  void Set(const Config& cfg);
-  const closed_loop::ClosedLoop& loop() const { return *loop_; }
+  void Set(const closed_loop::Model& model);
+  const closed_loop::Model& model() const { return *model_; }
   bool saw_non_finite() const { return saw_non_finite_; }
 
-  int size() const override { return closed_loop::StateLayout::kSize; }
+  int size() const override { return model_->size(); }
   int CalcRhs(double t, const double* z, double* zdot) noexcept override;
   bool has_jacobian() const override { return true; }
   int CalcJacobian(double t, const double* z, const double* fz, double* J) noexcept override;
-  int root_count() const override { return 2; }
+  int root_count() const override { return static_cast<int>(model_->stops().size()); }
   int root_direction(int) const override { return -1; }
   int CalcRoots(double t, const double* z, double* g) noexcept override;
 
  private:
-  std::optional<closed_loop::ClosedLoop> loop_;
-  double det_floor_sq_ = 0.0;
-  double qdot_max_sq_ = 0.0;
+  const closed_loop::Model* model_ = nullptr;
   bool saw_non_finite_ = false;
-  SolverConfig::Fault fault_ = SolverConfig::Fault::kNone;
-  double fault_time_ = 0.0;
-  bool fault_fired_ = false;
+};
+
+/// TESTING ONLY (solver.fault): a decorator that makes a system's right-hand side fail from the
+/// first call at t >= fault_time on, so that the production system has no test branch.
+class FaultInjectingSystem final : public solver::OdeSystem {
+ public:
+  FaultInjectingSystem(solver::OdeSystem& inner, SolverConfig::Fault fault, double fault_time)
+      : inner_(inner), fault_(fault), fault_time_(fault_time) {}
+  int size() const override { return inner_.size(); }
+  int CalcRhs(double t, const double* z, double* zdot) noexcept override;
+  bool has_jacobian() const override { return inner_.has_jacobian(); }
+  int CalcJacobian(double t, const double* z, const double* fz, double* J) noexcept override {
+    return inner_.CalcJacobian(t, z, fz, J);
+  }
+  int root_count() const override { return inner_.root_count(); }
+  int root_direction(int i) const override { return inner_.root_direction(i); }
+  int CalcRoots(double t, const double* z, double* g) noexcept override { return inner_.CalcRoots(t, z, g); }
+  /// Whether it made f non-finite (solver.fault = nan).
+  bool injected_non_finite() const { return injected_nan_; }
+
+ private:
+  solver::OdeSystem& inner_;
+  bool injected_nan_ = false;
+  SolverConfig::Fault fault_;
+  double fault_time_;
+  bool fired_ = false;
 };
 
 /// How a run's samples are recorded.
 struct RecordOptions {
-  /// Compute the derived quantities (and call `block`) on a second thread while the solver
-  /// runs, instead of after each sample on the calling thread. Worth it for one long run with
-  /// dense output (atc run); a sweep keeps its cores busy with runs instead.
-  bool concurrent = false;
-  /// Called, in order, with each range [k0, k1) of samples of RunResult::traj once they are
-  /// complete (the states and every derived quantity), from the thread that records them. An
-  /// exception it throws stops the calls and is rethrown by Simulator::Run after the run.
+  /// Called, in order, with each range [k0, k1) of samples of RunResult::log once they are
+  /// complete (the states and every channel). An exception it throws stops the calls and is
+  /// rethrown by Simulator::Run after the run.
   std::function<void(int k0, int k1)> block;
   int block_samples = 1024;  ///< the size of the ranges (the last one may be shorter)
 };
 
 /// Runs simulations. Keeps one CVODE instance and reuses it (CVodeReInit) for every run of the
-/// same method, so that a sweep pays the set-up once per thread.
+/// same method, linear solver and size, so that a sweep pays the set-up once per thread.
 class Simulator {
  public:
   Simulator();
@@ -152,14 +169,17 @@ class Simulator {
   /// Simulates cfg (already validated) into out. Never throws for a failing run: the failure is
   /// in out.summary.status. Throws only for programming or resource errors.
   void Run(const Config& cfg, RunResult& out, const RecordOptions& record = {});
+  /// The model of the last run (valid until the next Run).
+  const closed_loop::Model& model() const { return *model_; }
+  /// The linear solver the last run's integrator actually used.
+  std::string linear_solver_used() const;
 
  private:
-  /// Fills every field of samples [k0, k1) of out.traj from the states in states_.
-  void Record(RunResult& out, int k0, int k1) const;
-
-  std::vector<double> states_;  // N x 15: the interpolated states, written by the solver loop
-  std::unique_ptr<ClosedLoopSystem> system_;
+  std::unique_ptr<closed_loop::Model> model_;
+  ModelSystem system_;
+  std::unique_ptr<FaultInjectingSystem> faulty_;
   std::unique_ptr<solver::CvodeIntegrator> integrator_;
+  solver::OdeSystem* integrated_ = nullptr;  // the system integrator_ was made for
 };
 
 }  // namespace atc::experiment

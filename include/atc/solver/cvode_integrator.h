@@ -20,9 +20,12 @@ namespace atc::solver {
 
 enum class Method { kBdf, kAdams };
 
+/// The largest system the compile-time LU (LinearSolver::kFixed) serves.
+inline constexpr int kMaxFixedSize = 16;
+
 /// The linear solver of CVODE's Newton iteration (the matrix is always SUNDIALS' dense one).
 enum class LinearSolver {
-  kFixed,  ///< LU with partial pivoting, sizes fixed at compile time (systems of 15 states)
+  kFixed,  ///< LU with partial pivoting, sizes fixed at compile time (systems of 1 to kMaxFixedSize states; others are refused)
   kDense,  ///< SUNDIALS' own dense LU (SUNLinSol_Dense), any size
 };
 
@@ -38,7 +41,7 @@ struct SolverOptions {
   /// Use the system's own Jacobian (OdeSystem::CalcJacobian) if it has one; otherwise CVODE's
   /// difference quotients.
   bool analytic_jacobian = true;
-  /// kFixed is used only for systems of its fixed size (15); others get kDense.
+  /// kFixed serves systems of 1 to kMaxFixedSize states; a larger one is refused (thrown).
   LinearSolver linear_solver = LinearSolver::kFixed;
   // CVODE's tuning knobs; 0 (false) keeps CVODE's own default, given in brackets.
   long jac_eval_frequency = 0;   ///< steps between Jacobian evaluations, CVodeSetJacEvalFrequency [51]
@@ -93,6 +96,10 @@ class CvodeIntegrator {
   bool Interpolate(double t, double* z);
   SolverStats stats() const;
   const SolverOptions& options() const { return options_; }
+  int size() const;
+  /// The linear solver actually made, e.g. "fixed LU 15x15" or "SUNDIALS dense LU" ("" before
+  /// the first Reset).
+  std::string linear_solver_name() const;
 
   /// "6.4.1", the library's own version string.
   static std::string SundialsVersion();

@@ -1,0 +1,113 @@
+#pragma once
+/// @file
+/// Layer 4 (closed loop): one closed loop as the layers above see it, whatever its law. A
+/// model is made once per run by the registry (experiment/registry.h) from `controller.type`;
+/// simulation, recording, verification, the HDF5 writer and reader, sweeps and summaries
+/// iterate over its declarations (blocks, channels, stops, figures, true parameters,
+/// certificate) instead of naming one law's quantities or state offsets.
+///
+/// Evaluation is const, reentrant, allocation-free and exception-free (one virtual call per
+/// evaluation, never per scalar).
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "atc/control/declarations.h"
+
+namespace atc::closed_loop {
+
+/// A named slice of the state or of a sample's channels.
+struct Slice {
+  std::string name;
+  int offset = 0;
+  int size = 0;
+  std::string unit;
+  double scale = 1.0;  ///< blocks only: the magnitude that scales atol and the noise bound
+};
+
+/// A stop condition: status, message; its root function (Model::CalcStops) decreases through 0.
+struct Stop {
+  std::string status;
+  std::string message;
+};
+
+/// A named vector of true parameters (e.g. theta_d, theta_k).
+struct Parameter {
+  std::string name;
+  std::vector<double> value;
+};
+
+/// The certificate at one state.
+struct CertificateSample {
+  double V = 0.0;            ///< V(t, z) with the true parameters
+  double rate = 0.0;         ///< V' = ∂V/∂t + ∂V/∂z · f by forward AD along (f, 1): measured, not claimed
+  double dissipation = 0.0;  ///< the claimed rate's dissipation term (<= 0 where the gain condition holds)
+  double defect = 0.0;       ///< the claimed rate's defect term (0 for the ideal loop)
+  double margin_norm2 = 0.0; ///< |y|^2 of the margin V' <= -margin_coefficient |y|^2
+  double claimed() const { return dissipation + defect; }
+};
+
+/// Description of a closed loop's certificate.
+struct CertificateInfo {
+  std::string dissipation;    ///< the formula of the dissipation term
+  std::string gain_condition; ///< the formula of the condition under which it is <= 0
+  bool gain_condition_holds = true;
+  double margin_coefficient = 0.0;  ///< e.g. lambda_min(A)
+};
+
+class Model {
+ public:
+  virtual ~Model() = default;
+
+  /// `controller.type`, e.g. "yih_wu_2020".
+  const std::string& type() const { return type_; }
+  int size() const { return size_; }
+  /// The state's blocks, in order (the plant's q, qdot first).
+  const std::vector<Slice>& blocks() const { return blocks_; }
+  /// The logged channels per sample, in order (closed_loop.h kLoopChannels first).
+  const std::vector<Slice>& channels() const { return channels_; }
+  int channel_size() const { return channel_size_; }
+  /// The stop conditions, in the order of CalcStops.
+  const std::vector<Stop>& stops() const { return stops_; }
+  /// Names of the per-run figures of merit that CalcFigures computes.
+  const std::vector<std::string>& figures() const { return figures_; }
+  const std::vector<Parameter>& true_parameters() const { return parameters_; }
+  const CertificateInfo& certificate() const { return certificate_; }
+  /// The block of that name, or nullptr.
+  const Slice* block(const std::string& name) const;
+
+  virtual void InitialState(double* z0) const = 0;
+  /// z' = f(t, z).
+  virtual void CalcRhs(double t, const double* z, double* zdot) const = 0;
+  /// ∂f/∂z, size x size, column-major, by automatic differentiation.
+  virtual void CalcJacobian(double t, const double* z, double* J) const = 0;
+  /// One root function per stop(); each decreases through zero when its condition is met.
+  virtual void CalcStops(double t, const double* z, double* g) const = 0;
+  /// The channels at (t, z).
+  virtual void CalcChannels(double t, const double* z, double* out) const = 0;
+  /// The figures of merit of a stored run.
+  virtual void CalcFigures(const control::SampleLogView& log, double* out) const = 0;
+  /// The certificate at (t, z), and f(t, z) into f.
+  virtual CertificateSample Certify(double t, const double* z, double* f) const = 0;
+  /// [∂V/∂z, ∂V/∂t] (size + 1 numbers) by automatic differentiation.
+  virtual void CalcLyapunovGradient(double t, const double* z, double* g) const = 0;
+
+ protected:
+  std::string type_;
+  int size_ = 0;
+  std::vector<Slice> blocks_, channels_;
+  int channel_size_ = 0;
+  std::vector<Stop> stops_;
+  std::vector<std::string> figures_;
+  std::vector<Parameter> parameters_;
+  CertificateInfo certificate_;
+};
+
+inline const Slice* Model::block(const std::string& name) const {
+  for (const Slice& b : blocks_)
+    if (b.name == name) return &b;
+  return nullptr;
+}
+
+}  // namespace atc::closed_loop

@@ -1,0 +1,66 @@
+#pragma once
+/// @file
+/// Layer 7 (experiment): the registry of control laws. `controller.type` names an entry; the
+/// entry declares which [controller] keys the law reads, its testing mutations, what it ignores,
+/// how its configuration is validated, and how the run's closed_loop::Model is made. This is the
+/// one place that knows the concrete laws: everything else reads the model's declarations.
+///
+/// A new law is: its header in include/atc/control/ (declarations.h says what it declares), one
+/// src/experiment/registry_<law>.cc with its entry, and its line in Registry() (registry.cc).
+
+#include <memory>
+#include <string>
+#include <tuple>
+#include <vector>
+
+#include "atc/closed_loop/closed_loop.h"
+#include "atc/closed_loop/model.h"
+#include "atc/control/slotine_li_known_kinematics.h"
+#include "atc/control/yih_wu_2020.h"
+#include "atc/experiment/config.h"
+#include "atc/lyapunov/loop_model.h"
+
+namespace atc::experiment {
+
+struct ControllerType {
+  std::string name;                ///< the `controller.type` value
+  std::string summary;             ///< one line for --help
+  std::vector<std::string> keys;   ///< the [controller] gain keys it reads (short names, e.g. "kp")
+  std::vector<std::string> mutations;  ///< TESTING ONLY: its `controller.mutation` values besides "none"
+  std::string ignores;             ///< what of [initial] it ignores, for --help ("" if nothing)
+  /// Checks what only this law can check (its gains, its gain condition, its state at t = 0);
+  /// throws ConfigError naming the key. The generic checks are done before.
+  void (*validate)(const Config&);
+  /// The run's model (cfg validated).
+  std::unique_ptr<closed_loop::Model> (*make)(const Config&);
+};
+
+/// Every registered law, the default (yih_wu_2020) first.
+const std::vector<ControllerType>& Registry();
+/// The entry of cfg.controller.type; ConfigError naming controller.type and the allowed values
+/// if there is none.
+const ControllerType& FindControllerType(const std::string& name);
+/// The closed loop a configuration describes (cfg validated).
+std::unique_ptr<closed_loop::Model> MakeModel(const Config& cfg);
+
+/// The parts every law's loop shares, from a configuration.
+lyapunov::LoopSetup MakeLoopSetup(const Config& cfg);
+/// True theta_d and theta_k of a configuration (the one place they are computed from it).
+Eigen::Matrix<double, 5, 1> TrueThetaD(const Config& cfg);
+Eigen::Vector4d TrueThetaK(const Config& cfg);
+/// |det J(q(0), theta_k)| of a configuration.
+double TrueDetJ0(const Config& cfg);
+
+/// The registered laws as types (their production instantiations), in Registry() order: the
+/// typed property tests run over this list, so registering a law adds its cases.
+using RegisteredLaws = std::tuple<control::YihWu2020, control::SlotineLiKnownKinematics>;
+/// The compile-time closed loop of Law for cfg (cfg validated; its controller.type is Law's).
+template <class Law> closed_loop::ClosedLoop<Law> MakeLoop(const Config& cfg);
+template <> closed_loop::ClosedLoop<control::YihWu2020> MakeLoop<control::YihWu2020>(const Config& cfg);
+template <> closed_loop::ClosedLoop<control::SlotineLiKnownKinematics> MakeLoop<control::SlotineLiKnownKinematics>(const Config& cfg);
+
+/// Registry entries, one function per law (src/experiment/registry_<law>.cc).
+ControllerType YihWu2020Entry();
+ControllerType SlotineLiKnownKinematicsEntry();
+
+}  // namespace atc::experiment

@@ -1,0 +1,135 @@
+#pragma once
+/// @file
+/// Layer 5 (Lyapunov): closed_loop::Model for the closed loop of any law (control/declarations.h):
+/// the declarations turned into the run-time description, and the evaluations forwarded to the
+/// compile-time loop. Instantiated once per registered law (src/experiment/registry_*.cc).
+
+#include <cmath>
+#include <limits>
+#include <utility>
+
+#include <Eigen/Core>
+
+#include "atc/closed_loop/closed_loop.h"
+#include "atc/closed_loop/model.h"
+#include "atc/lyapunov/lyapunov.h"
+
+namespace atc::lyapunov {
+
+/// What a loop needs besides its parts: the initial state and the stop thresholds.
+struct LoopSetup {
+  Eigen::Vector2d q0{0.0, 0.0}, qd0{0.0, 0.0};
+  control::InitialEstimates estimates;
+  double det_threshold = 1e-3;  ///< stop when |det| < det_threshold |det J(q(0), theta_k)|
+  double qdot_max = 1e3;        ///< stop as diverged when |q'| > qdot_max
+};
+
+template <class Law> class LoopModel final : public closed_loop::Model {
+ public:
+  using Loop = closed_loop::ClosedLoop<Law>;
+  using State = typename Loop::template State<double>;
+  static constexpr int kSize = Loop::kSize;
+
+  LoopModel(const Loop& loop, const LoopSetup& setup) : loop_(loop), setup_(setup) {
+    type_ = Law::kType;
+    size_ = kSize;
+    int offset = 0;
+    auto add = [](std::vector<closed_loop::Slice>& out, const auto& specs, int& at, bool block) {
+      for (const auto& s : specs) {
+        closed_loop::Slice sl{s.name, at, s.size, s.unit, 1.0};
+        if constexpr (std::is_same_v<std::decay_t<decltype(s)>, control::BlockSpec>) sl.scale = s.scale;
+        (void)block;
+        out.push_back(sl);
+        at += s.size;
+      }
+    };
+    add(blocks_, closed_loop::kPlantBlocks, offset, true);
+    add(blocks_, Law::kBlocks, offset, true);
+    int coffset = 0;
+    add(channels_, closed_loop::kLoopChannels, coffset, false);
+    add(channels_, Law::kChannels, coffset, false);
+    channel_size_ = coffset;
+    for (const control::StopSpec& s : Law::kStops) stops_.push_back({s.status, s.message});
+    stops_.push_back({"diverged", "|q'| exceeded solver.qdot_max"});
+    for (const char* f : Law::kFigures) figures_.push_back(f);
+    const auto& td = loop_.arm().theta_d();
+    const auto& tk = loop_.camera().theta_k();
+    parameters_.push_back({"theta_d", std::vector<double>(td.data(), td.data() + td.size())});
+    parameters_.push_back({"theta_k", std::vector<double>(tk.data(), tk.data() + tk.size())});
+    certificate_.dissipation = Law::kDissipation;
+    certificate_.gain_condition = Law::kGainCondition;
+    certificate_.gain_condition_holds = loop_.law().SatisfiesGainCondition();
+    certificate_.margin_coefficient = loop_.law().MarginCoefficient();
+    det0_ = std::fabs(camera::JacobianDeterminant<double>(setup.q0, tk));
+    det_floor_sq_ = std::pow(setup.det_threshold * det0_, 2);
+    qdot_max_sq_ = setup.qdot_max * setup.qdot_max;
+  }
+
+  const Loop& loop() const { return loop_; }
+
+  void InitialState(double* z0) const override {
+    Eigen::Map<State> out(z0);
+    out = loop_.InitialState(setup_.q0, setup_.qd0, setup_.estimates);
+  }
+  void CalcRhs(double t, const double* z, double* zdot) const override {
+    Eigen::Map<const State> zm(z);
+    Eigen::Map<State> fm(zdot);
+    loop_.CalcDerivatives(t, zm, fm);
+  }
+  void CalcJacobian(double t, const double* z, double* J) const override {
+    Eigen::Map<Eigen::Matrix<double, kSize, kSize>> out(J);
+    out = loop_.Jacobian(t, Eigen::Map<const State>(z));
+  }
+  void CalcStops(double, const double* z, double* g) const override {
+    Eigen::Map<const State> zm(z);
+    const model::JointTrig<double> tr = model::JointTrig<double>::From(zm.template segment<2>(closed_loop::kQ));
+    loop_.law().Stops(tr, zm.template segment<Law::kStates>(closed_loop::kPlantStates), det_floor_sq_, g);
+    g[Law::kStops.size()] = qdot_max_sq_ - zm.template segment<2>(closed_loop::kQdot).squaredNorm();
+  }
+  void CalcChannels(double t, const double* z, double* out) const override {
+    Eigen::Map<const State> zm(z);
+    const typename Loop::template Terms<double> c = loop_.CalcControl(t, zm);
+    namespace ch = closed_loop::channel;
+    const Eigen::Vector2d qd = zm.template segment<2>(closed_loop::kQdot);
+    const Eigen::Vector2d xdot = camera::ImageJacobian(c.trig, loop_.camera().theta_k()) * qd;
+    for (int i = 0; i < 2; ++i) {
+      out[ch::kX + i] = c.x(i);
+      out[ch::kXd + i] = c.desired.x(i);
+      out[ch::kXdot + i] = xdot(i);
+      out[ch::kXdDot + i] = c.desired.xdot(i);
+      out[ch::kTau + i] = c.tau(i);
+    }
+    out[ch::kV] = loop_.LyapunovValue(c, zm);
+    out[ch::kVRateClaimed] = loop_.ClaimedRate(c);
+    loop_.law().Channels(c, out + ch::kLoopSize);
+  }
+  void CalcFigures(const control::SampleLogView& log, double* out) const override {
+    namespace ch = closed_loop::channel;
+    const control::FigureContext ctx{loop_.arm().theta_d(), loop_.camera().theta_k(), det0_, closed_loop::kPlantStates,
+                                     ch::kLoopSize, ch::kXd, ch::kXdDot, ch::kX};
+    loop_.law().Figures(log, ctx, out);
+  }
+  closed_loop::CertificateSample Certify(double t, const double* z, double* f) const override {
+    Eigen::Map<const State> zm(z);
+    Eigen::Map<State> fm(f);
+    const typename Loop::template Terms<double> c = loop_.CalcDerivatives(t, zm, fm);
+    closed_loop::CertificateSample s;
+    s.V = loop_.LyapunovValue(c, zm);
+    s.dissipation = loop_.law().Dissipation(c);
+    s.defect = loop_.law().Defect(c);
+    s.margin_norm2 = loop_.law().MarginNorm2(c);
+    s.rate = fm.allFinite() ? LyapunovRateAlong(loop_, t, State(zm), State(fm)) : std::numeric_limits<double>::quiet_NaN();
+    return s;
+  }
+  void CalcLyapunovGradient(double t, const double* z, double* g) const override {
+    Eigen::Map<Eigen::Matrix<double, kSize + 1, 1>> out(g);
+    out = LyapunovGradient(loop_, t, State(Eigen::Map<const State>(z)));
+  }
+
+ private:
+  Loop loop_;
+  LoopSetup setup_;
+  double det0_ = 0.0, det_floor_sq_ = 0.0, qdot_max_sq_ = 0.0;
+};
+
+}  // namespace atc::lyapunov

@@ -1,0 +1,86 @@
+// The registry entry of yih_wu_2020 (control/yih_wu_2020.h) and its testing mutations.
+#include <cstdio>
+
+#include "atc/control/yih_wu_2020.h"
+#include "atc/experiment/registry.h"
+
+namespace atc::experiment {
+namespace {
+
+using control::YihWu2020Mutation;
+
+control::YihWu2020Gains Gains(const ControllerConfig& c) {
+  control::YihWu2020Gains g;
+  g.kp = c.kp;
+  g.kv = c.kv;
+  g.alpha = c.alpha;
+  g.lambda = c.lambda;
+  g.gamma_d = c.gamma_d;
+  g.gamma_k = c.gamma_k;
+  return g;
+}
+
+template <YihWu2020Mutation M> closed_loop::ClosedLoop<control::YihWu2020Law<M>> Loop(const Config& cfg) {
+  using Law = control::YihWu2020Law<M>;
+  return closed_loop::ClosedLoop<Law>(model::TwoLinkArm(cfg.robot), camera::FixedCamera(cfg.camera, cfg.robot.l1, cfg.robot.l2),
+                                      Law(Gains(cfg.controller), cfg.robot.g), MakeTrajectory(cfg.trajectory));
+}
+
+template <YihWu2020Mutation M> std::unique_ptr<closed_loop::Model> Make(const Config& cfg) {
+  return std::make_unique<lyapunov::LoopModel<control::YihWu2020Law<M>>>(Loop<M>(cfg), MakeLoopSetup(cfg));
+}
+
+std::unique_ptr<closed_loop::Model> MakeAny(const Config& cfg) {
+  const std::string& m = cfg.controller.mutation;
+  if (m == "observer_sign") return Make<YihWu2020Mutation::kObserverSign>(cfg);
+  if (m == "dynamic_update_sign") return Make<YihWu2020Mutation::kDynamicUpdateSign>(cfg);
+  if (m == "kinematic_update_sign") return Make<YihWu2020Mutation::kKinematicUpdateSign>(cfg);
+  if (m == "feedback_sign") return Make<YihWu2020Mutation::kFeedbackSign>(cfg);
+  return Make<YihWu2020Mutation::kNone>(cfg);
+}
+
+void ValidateLaw(const Config& c) {
+  const ControllerConfig& k = c.controller;
+  RequirePositive(c, "controller.kp", &k.kp);
+  RequirePositive(c, "controller.kv", &k.kv);
+  RequirePositive(c, "controller.alpha", &k.alpha);
+  RequirePositive(c, "controller.lambda", &k.lambda);
+  RequirePositive(c, "controller.gamma_d", k.gamma_d.data(), 5);
+  RequirePositive(c, "controller.gamma_k", k.gamma_k.data(), 4);
+  // (26): A > 0. Outside it the paper's proof says nothing; allowed only on request.
+  if (!c.allow_unstable_gains && !control::YihWu2020(Gains(k), c.robot.g).SatisfiesGainCondition()) {
+    char buf[256];
+    std::snprintf(buf, sizeof(buf),
+                  "controller.kp, kv, alpha, lambda: the gains violate (26): need lambda kv < 4 (is %.6g) and alpha > lambda kp / "
+                  "(4 - lambda kv) (alpha = %.6g, bound %.6g); pass --allow-unstable-gains to run anyway",
+                  k.lambda * k.kv, k.alpha, k.lambda * k.kp / (4.0 - k.lambda * k.kv));
+    throw ConfigError(buf);
+  }
+  // J^ at t = 0.
+  const double det_true = TrueDetJ0(c);
+  const double det_hat = camera::JacobianDeterminant<double>(c.initial.q, c.initial.theta_k_hat);
+  if (!(std::fabs(det_hat) > c.solver.det_threshold * det_true) || det_hat == 0.0) {
+    char buf[200];
+    std::snprintf(buf, sizeof(buf), "J^ is singular at t = 0 (|det J^| / |det J| = %.3g, solver.det_threshold = %.3g)",
+                  std::fabs(det_hat) / det_true, c.solver.det_threshold);
+    RefuseKey(c, "initial.theta_k_hat", buf);
+  }
+}
+
+}  // namespace
+
+template <> closed_loop::ClosedLoop<control::YihWu2020> MakeLoop<control::YihWu2020>(const Config& cfg) {
+  return Loop<YihWu2020Mutation::kNone>(cfg);
+}
+
+ControllerType YihWu2020Entry() {
+  return {control::YihWu2020::kType,
+          "Yih & Wu (2020): adaptive J^ and dynamics with a task-space observer (x^, theta_d^, theta_k^; 15 states)",
+          {"kp", "kv", "alpha", "lambda", "gamma_d", "gamma_k"},
+          {"observer_sign", "dynamic_update_sign", "kinematic_update_sign", "feedback_sign"},
+          "",
+          &ValidateLaw,
+          &MakeAny};
+}
+
+}  // namespace atc::experiment
