@@ -34,8 +34,50 @@ endif()
 find_package(SUNDIALS 6 REQUIRED CONFIG COMPONENTS cvode nvecserial sunmatrixdense sunlinsoldense)
 message(STATUS "SUNDIALS: ${ATC_SUNDIALS_BUILD} (${SUNDIALS_DIR})")
 find_package(Eigen3 3.4 REQUIRED CONFIG)
+find_package(Threads REQUIRED)
+# Start-up time (README, Performance): Debian's shared libhdf5_serial.so pulls in libcurl, GnuTLS,
+# LDAP and Kerberos for a remote-file driver atc never uses, and resolving them took ~17 ms of a
+# 29 ms `atc --version`. Linked from Debian's own static archives (libhdf5.a and its szip/zlib;
+# HDF5's ROS3 driver, the only user of curl and libcrypto, is not referenced and stays out) with
+# Boost.Program_options static too, atc loads only libstdc++, libm, libgcc_s and libc.
+# The sanitizer build keeps the shared libraries (tests/lsan.supp names libhdf5_serial.so).
+if(ATC_SANITIZE)
+  set(ATC_STATIC_DEPS_DEFAULT OFF)
+else()
+  set(ATC_STATIC_DEPS_DEFAULT ON)
+endif()
+option(ATC_STATIC_DEPS "Link HDF5 (with szip, zlib) and Boost.Program_options statically (fast start-up)"
+       ${ATC_STATIC_DEPS_DEFAULT})
+if(ATC_STATIC_DEPS)
+  set(Boost_USE_STATIC_LIBS ON)
+endif()
 find_package(Boost 1.74 REQUIRED COMPONENTS program_options)
 find_package(HDF5 REQUIRED COMPONENTS C)
+add_library(atc_hdf5 INTERFACE)
+if(ATC_STATIC_DEPS)
+  # FindHDF5 reports the shared library; Debian installs the archive beside it.
+  list(GET HDF5_C_LIBRARIES 0 ATC_HDF5_SHARED)
+  get_filename_component(ATC_HDF5_LIBDIR "${ATC_HDF5_SHARED}" DIRECTORY)
+  find_library(ATC_HDF5_STATIC NAMES libhdf5.a libhdf5_serial.a HINTS "${ATC_HDF5_LIBDIR}" NO_DEFAULT_PATH)
+  find_library(ATC_SZ_STATIC NAMES libsz.a)
+  find_library(ATC_AEC_STATIC NAMES libaec.a)
+  find_library(ATC_Z_STATIC NAMES libz.a)
+  foreach(v ATC_HDF5_STATIC ATC_SZ_STATIC ATC_AEC_STATIC ATC_Z_STATIC)
+    if(NOT ${v})
+      message(FATAL_ERROR "ATC_STATIC_DEPS: ${v} not found (libhdf5-dev, libaec-dev, zlib1g-dev); "
+                          "-DATC_STATIC_DEPS=OFF links the shared libraries")
+    endif()
+  endforeach()
+  message(STATUS "HDF5: static ${ATC_HDF5_STATIC}")
+  target_include_directories(atc_hdf5 INTERFACE ${HDF5_C_INCLUDE_DIRS})
+  target_compile_definitions(atc_hdf5 INTERFACE ${HDF5_C_DEFINITIONS})
+  # What libhdf5.a itself needs: szip (libsz over libaec), zlib, threads (thread-safe build),
+  # libdl (plugin filters), libm.
+  target_link_libraries(atc_hdf5 INTERFACE ${ATC_HDF5_STATIC} ${ATC_SZ_STATIC} ${ATC_AEC_STATIC}
+                        ${ATC_Z_STATIC} Threads::Threads ${CMAKE_DL_LIBS} m)
+else()
+  target_link_libraries(atc_hdf5 INTERFACE hdf5::hdf5)
+endif()
 # Debian's python3-h5py/numpy/matplotlib belong to /usr/bin/python3, not to whatever python3
 # comes first on PATH.
 find_program(ATC_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH REQUIRED)
@@ -81,7 +123,6 @@ target_link_libraries(atc_solver PRIVATE Eigen3::Eigen SUNDIALS::cvode SUNDIALS:
                       SUNDIALS::sunmatrixdense SUNDIALS::sunlinsoldense)
 
 find_path(RANDOM123_INCLUDE_DIR Random123/philox.h REQUIRED)
-find_package(Threads REQUIRED)
 add_library(atc_experiment STATIC src/experiment/config.cc src/experiment/simulation.cc src/experiment/sweep.cc)
 target_include_directories(atc_experiment PRIVATE ${RANDOM123_INCLUDE_DIR})
 target_link_libraries(atc_experiment PUBLIC atc_lyapunov atc_solver Threads::Threads)
@@ -90,15 +131,22 @@ add_library(atc_analysis STATIC src/analysis/verification.cc)
 target_link_libraries(atc_analysis PUBLIC atc_experiment)
 
 add_library(atc_io STATIC src/io/hdf5_file.cc src/io/sweep_store.cc)
-target_link_libraries(atc_io PUBLIC atc_experiment PRIVATE hdf5::hdf5)
+target_link_libraries(atc_io PUBLIC atc_experiment PRIVATE atc_hdf5)
 
-option(ATC_WITH_MPI "Distribute atc sweep over MPI ranks (OpenMPI)" ON)
-add_executable(atc src/cli/main.cc src/cli/commands.cc src/cli/mpi_support.cc)
-target_link_libraries(atc PRIVATE atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
+# Two executables from the same sources, as HPC codes ship them (GROMACS: gmx and gmx_mpi):
+# `atc` without MPI, which starts without loading OpenMPI (~4 ms of libraries), and `atc-mpi`,
+# built with OpenMPI, for `mpirun -n K atc-mpi sweep ...`. `atc` refuses to run under a launcher
+# that started more than one process (src/cli/mpi_support.cc).
+add_library(atc_cli OBJECT src/cli/main.cc src/cli/commands.cc)
+target_link_libraries(atc_cli PUBLIC atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
+add_executable(atc src/cli/mpi_support.cc)
+target_link_libraries(atc PRIVATE atc_cli)
+option(ATC_WITH_MPI "Build atc-mpi, the atc that distributes atc sweep over MPI ranks (OpenMPI)" ON)
 if(ATC_WITH_MPI)
   find_package(MPI REQUIRED COMPONENTS CXX)
-  target_link_libraries(atc PRIVATE MPI::MPI_CXX)
-  target_compile_definitions(atc PRIVATE ATC_WITH_MPI)
+  add_executable(atc-mpi src/cli/mpi_support.cc)
+  target_link_libraries(atc-mpi PRIVATE atc_cli MPI::MPI_CXX)
+  target_compile_definitions(atc-mpi PRIVATE ATC_WITH_MPI)
 endif()
 
 if(ATC_BUILD_TESTS)
