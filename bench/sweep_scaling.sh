@@ -2,11 +2,13 @@
 # Sweep throughput, scaling and memory, all measured in one run (the machine is shared: compare
 # the ratios, not the absolute numbers).
 #   bash bench/sweep_scaling.sh [ATC] [RUNS]     (defaults: build/bin/atc, 300; ATC_BENCH_BIG=1 adds the 100k run)
+# The MPI rows run atc-mpi beside ATC (ATC_MPI=... to choose another): atc itself has no MPI.
 # Prints runs/s on 1 and 2 threads, for two independent single-thread processes side by side,
 # and for 1 and 2 MPI ranks; the peak resident memory of a 100,000-run save=summary sweep and of
 # save=full sweeps of RUNS and 4*RUNS runs; and atc analyze's throughput against the sweep's.
 set -euo pipefail
 atc=${1:-build/bin/atc}
+atc_mpi=${ATC_MPI:-$(dirname "$atc")/atc-mpi}
 runs=${2:-300}
 cfg=experiments/mc_initial_estimates.ini
 dir=$(mktemp -d)
@@ -32,9 +34,9 @@ t1=$(now)
 rp=$(rate "$((2 * runs))" "$t0" "$t1")
 rm1=n/a
 rm=n/a
-if command -v mpirun >/dev/null; then
+if command -v mpirun >/dev/null && [ -x "$atc_mpi" ]; then
   mpi() {  # mpi N OUT: the same sweep on N MPI ranks
-    mpirun --oversubscribe -n "$1" "$atc" sweep -q --config "$cfg" --output.save=summary --runs "$runs" \
+    mpirun --oversubscribe -n "$1" "$atc_mpi" sweep -q --config "$cfg" --output.save=summary --runs "$runs" \
       "${narrow[@]}" -o "$2" >/dev/null 2>&1 || true
   }
   t0=$(now); mpi 1 "$dir/m1.h5"; t1=$(now)

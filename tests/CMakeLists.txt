@@ -2,11 +2,18 @@ find_package(GTest REQUIRED)
 include(GoogleTest)
 
 # One test executable per header, named after it. Each links the layer it tests.
+# ATC_MPI_BINARY is atc-mpi (empty when built without MPI).
+if(TARGET atc-mpi)
+  set(ATC_MPI_BINARY "$<TARGET_FILE:atc-mpi>")
+else()
+  set(ATC_MPI_BINARY "")
+endif()
 function(atc_test name source)
   add_executable(${name} ${source})
   target_link_libraries(${name} PRIVATE ${ARGN} GTest::gtest_main)
   target_compile_definitions(${name} PRIVATE
-    ATC_BINARY="$<TARGET_FILE:atc>" ATC_SOURCE_DIR="${CMAKE_SOURCE_DIR}" ATC_PYTHON="${ATC_PYTHON}")
+    ATC_BINARY="$<TARGET_FILE:atc>" ATC_MPI_BINARY="${ATC_MPI_BINARY}" ATC_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
+    ATC_PYTHON="${ATC_PYTHON}")
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 endfunction()
 
@@ -29,7 +36,18 @@ set_tests_properties(ReferenceCrossCheck.AgreesWithIndependentScipyImplementatio
 atc_test(sweep_test experiment/sweep_test.cc atc_experiment)
 atc_test(atc_sweep_test cli/atc_sweep_test.cc atc_io)
 add_dependencies(atc_sweep_test atc)
+if(TARGET atc-mpi)
+  add_dependencies(atc_sweep_test atc-mpi)
+endif()
 atc_test(verification_test analysis/verification_test.cc atc_analysis)
 atc_test(atc_analyze_test cli/atc_analyze_test.cc GTest::gtest)
 add_dependencies(atc_analyze_test atc)
 add_subdirectory(reliability)
+
+# scripts/slurm/ on a real single-node Slurm (slurm-wlm + munge, daemons private to the test):
+# a 4-task job array plus the merge equal the single-process sweep bit for bit. Exit 77 = skipped
+# (no Slurm/munge, not root, or the daemons did not come up), with the reason in the output.
+add_test(NAME Slurm.JobArrayAndMergeEqualTheSingleProcessSweep
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/slurm/slurm_array_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
+set_tests_properties(Slurm.JobArrayAndMergeEqualTheSingleProcessSweep PROPERTIES
+                     TIMEOUT 300 SKIP_RETURN_CODE 77 LABELS "slurm")

@@ -2,6 +2,7 @@
 
 #include <cstdlib>
 #include <initializer_list>
+#include <iostream>
 
 #ifdef ATC_WITH_MPI
 #include <mpi.h>
@@ -18,6 +19,16 @@ bool LaunchedByMpi() {
     if (std::getenv(v)) return true;
   return false;
 }
+#else
+/// The number of processes an MPI launcher started alongside this one (1 when none did).
+long LauncherSize() {
+  for (const char* v : {"OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "MPI_LOCALNRANKS"})
+    if (const char* s = std::getenv(v)) {
+      const long n = std::strtol(s, nullptr, 10);
+      if (n > 1) return n;
+    }
+  return 1;
+}
 #endif
 }  // namespace
 
@@ -32,6 +43,12 @@ void Init(int* argc, char*** argv) {
 #else
   (void)argc;
   (void)argv;
+  // Every process of `mpirun -n K atc` would run the whole sweep: say which executable to use.
+  if (const long n = LauncherSize(); n > 1) {
+    std::cerr << "atc: error: started as one of " << n
+              << " MPI processes, but this atc is built without MPI: run atc-mpi under mpirun\n";
+    std::exit(2);
+  }
 #endif
 }
 

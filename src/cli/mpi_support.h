@@ -1,6 +1,7 @@
 #pragma once
 /// @file
-/// Layer 9 (cli): the little MPI that `atc sweep` needs. MPI is initialised only when the
+/// Layer 9 (cli): the little MPI that `atc sweep` needs, compiled in for `atc-mpi` only
+/// (ATC_WITH_MPI; `atc` refuses to run as one of several MPI processes). MPI is initialised only when the
 /// process was started by an MPI launcher (mpirun/mpiexec, Slurm's srun), so a plain `atc`
 /// never touches it. Without MPI support compiled in, every call is the one-process answer.
 

@@ -22,6 +22,7 @@
 namespace {
 
 const std::string kAtc = ATC_BINARY;
+const std::string kAtcMpi = ATC_MPI_BINARY;  // empty when built without MPI
 // A short Monte Carlo over both initial estimates: 24 runs of 2 s at 50 Hz, two of which diverge.
 const std::string kSweep =
     " --runs 24 --solver.t_final=2 --output.rate_hz=50 --sweep.seed=2020"
@@ -90,17 +91,30 @@ TEST_F(AtcSweepTest, SameResultsOnOneAndTwoThreads) {
   for (size_t r = 0; r < f.runs.size(); ++r) EXPECT_EQ(f.runs[r].run, static_cast<int64_t>(r));
 }
 
+const std::string kMpirun = "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 mpirun --oversubscribe ";
+
 TEST_F(AtcSweepTest, SameResultsOnOneAndThreeMpiRanks) {
+  if (kAtcMpi.empty()) GTEST_SKIP() << "built without MPI (ATC_WITH_MPI=OFF): no atc-mpi";
   if (Shell("command -v mpirun >/dev/null") != 0) GTEST_SKIP() << "mpirun is not installed";
   const std::string ref = Reference();
-  const std::string mpirun = "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 mpirun --oversubscribe ";
   for (int n : {1, 3}) {
     const std::string out = Path("mpi" + std::to_string(n) + ".h5");
-    Shell(mpirun + "-n " + std::to_string(n) + " " + kAtc + " sweep -q -o " + out + kSweep + " >>'" + dir_ +
+    Shell(kMpirun + "-n " + std::to_string(n) + " " + kAtcMpi + " sweep -q -o " + out + kSweep + " >>'" + dir_ +
           "/log' 2>&1 </dev/null");
     ASSERT_TRUE(Exists(out)) << Log();
     ExpectSameData(ref, out);
   }
+}
+
+// atc itself has no MPI: started as 2 of 2 processes, each would run the whole sweep. It says to
+// use atc-mpi and writes nothing.
+TEST_F(AtcSweepTest, AtcWithoutMpiRefusesSeveralMpiProcesses) {
+  if (Shell("command -v mpirun >/dev/null") != 0) GTEST_SKIP() << "mpirun is not installed";
+  const std::string out = Path("no-mpi.h5");
+  EXPECT_NE(Shell(kMpirun + "-n 2 " + kAtc + " sweep -q -o " + out + kSweep + " >>'" + dir_ + "/log' 2>&1 </dev/null"), 0);
+  EXPECT_NE(Log().find("this atc is built without MPI: run atc-mpi under mpirun"), std::string::npos) << Log();
+  EXPECT_FALSE(Exists(out));
+  EXPECT_FALSE(Exists(out + ".parts"));
 }
 
 TEST_F(AtcSweepTest, ReplayOfOneRunEqualsItsRow) {
