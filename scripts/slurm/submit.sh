@@ -1,0 +1,47 @@
+#!/usr/bin/env bash
+# Submits an `atc sweep` as a Slurm job array of K shards plus the merge that waits for it.
+#   scripts/slurm/submit.sh CONFIG OUT.h5 K [sbatch options...] [-- atc sweep options...]
+# e.g.
+#   scripts/slurm/submit.sh experiments/mc_initial_estimates.ini mc.h5 16 -p short -t 00:30:00 -c 2
+#   scripts/slurm/submit.sh mc.ini mc.h5 4 -- --runs 200 --solver.t_final=2
+# The sbatch options (partition, time limit, account, CPUs per task...) go to both jobs; the
+# array's tasks run `atc sweep` on as many threads as CPUs per task (-c, default 1).
+# Files: OUT.h5 (the merged sweep), OUT.h5.shards/shard-I-of-K.h5 (I = 0..K-1: the array tasks'
+# SLURM_ARRAY_TASK_ID), OUT.h5.shards/logs/ (sweep-JOB_I.out, merge-JOB.out).
+# Prints the two job ids ("array JOBID" and "merge JOBID") on stdout.
+# Run it again with the same arguments to finish a sweep whose tasks failed or were cut off:
+# complete shards are skipped, interrupted ones resume from their checkpoints.
+# ATC=path/to/atc picks the executable (default: build/bin/atc of this tree).
+set -euo pipefail
+here=$(cd "$(dirname "$0")" && pwd)
+if [ $# -lt 3 ]; then
+  sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//' >&2
+  exit 2
+fi
+config=$1 out=$2 k=$3
+shift 3
+case $k in '' | *[!0-9]* | 0*) echo "submit.sh: K = '$k': expected a whole number >= 1" >&2; exit 2 ;; esac
+sbatch_opts=()
+while [ $# -gt 0 ] && [ "$1" != -- ]; do sbatch_opts+=("$1"); shift; done
+[ $# -gt 0 ] && shift  # the --
+atc_opts=("$@")
+
+abs() { case $1 in /*) printf '%s\n' "$1" ;; *) printf '%s/%s\n' "$PWD" "$1" ;; esac; }
+atc=$(abs "${ATC:-$here/../../build/bin/atc}")
+config=$(abs "$config")
+out=$(abs "$out")
+[ -x "$atc" ] || { echo "submit.sh: $atc is not an executable (build it, or set ATC=...)" >&2; exit 2; }
+[ -r "$config" ] || { echo "submit.sh: cannot read $config" >&2; exit 2; }
+shard_dir="$out.shards"
+mkdir -p "$shard_dir/logs"
+
+array=$(sbatch --parsable --array="0-$((k - 1))" --job-name=atc-sweep \
+  --output="$shard_dir/logs/sweep-%A_%a.out" "${sbatch_opts[@]}" \
+  "$here/array.sh" "$atc" "$config" "$shard_dir" "$k" "${atc_opts[@]}")
+array=${array%%;*}  # --parsable prints JOBID[;CLUSTER]
+merge=$(sbatch --parsable --dependency="afterok:$array" --kill-on-invalid-dep=yes --job-name=atc-merge \
+  --output="$shard_dir/logs/merge-%j.out" "${sbatch_opts[@]}" \
+  "$here/merge.sh" "$atc" "$out" "$shard_dir" "$k")
+merge=${merge%%;*}
+echo "array $array"
+echo "merge $merge"
