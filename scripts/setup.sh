@@ -9,6 +9,7 @@ packages=(
   libsundials-dev libeigen3-dev libboost-program-options-dev
   libhdf5-dev hdf5-tools libgtest-dev librandom123-dev libopenmpi-dev openmpi-bin libbenchmark-dev
   python3-h5py python3-numpy python3-matplotlib
+  slurm-wlm munge   # tests/slurm: a single-node Slurm runs scripts/slurm/ (the test starts its own daemons)
 )
 
 # scripts/fuzz.sh also needs clang and its libFuzzer runtime.
