@@ -141,6 +141,12 @@ add_library(atc_cli OBJECT src/cli/main.cc src/cli/commands.cc)
 target_link_libraries(atc_cli PUBLIC atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
 add_executable(atc src/cli/mpi_support.cc)
 target_link_libraries(atc PRIVATE atc_cli)
+if(ATC_STATIC_DEPS)
+  # atc loads no C++ shared library now, so libstdc++ can be static too: ld.so then resolves
+  # ~100 symbols instead of ~1800 (LD_DEBUG=statistics). Not for atc-mpi: libmpi_cxx.so brings
+  # its own shared libstdc++.
+  target_link_options(atc PRIVATE -static-libstdc++ -static-libgcc)
+endif()
 option(ATC_WITH_MPI "Build atc-mpi, the atc that distributes atc sweep over MPI ranks (OpenMPI)" ON)
 if(ATC_WITH_MPI)
   find_package(MPI REQUIRED COMPONENTS CXX)
