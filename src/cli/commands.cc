@@ -545,7 +545,7 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
     if (a.has("help")) {
       if (root)
         std::cout << "usage: atc sweep --config FILE --output OUT.h5 [options] [--section.key=value ...]\n"
-                     "       mpirun -n K atc sweep ...   (the runs are shared among the ranks)\n\n"
+                     "       mpirun -n K atc-mpi sweep ...   (the runs are shared among the ranks)\n\n"
                   << opts << "\n" << KeysHelp();
       return kExitOk;
     }
