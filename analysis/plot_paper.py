@@ -1,5 +1,5 @@
 #!/usr/bin/python3
-"""Draw the figures of Yih & Wu (2020) from one atc run file.
+"""Draw the figures of Yih & Wu (2020) from one atc run file (atc.run/2 or /1).
 
     plot_paper.py RUN.h5 [--run K] [--outdir DIR] [--prefix NAME] [--format png]
 
@@ -14,7 +14,13 @@ directory of RUN.h5; prefix default: the file stem) and prints each path.
     observer_position_error   x - x_hat                         (Fig 7 / 15)
     observer_velocity_error   xdot - x_hat_dot                  (Fig 8 / 16)
     torques                   tau                               (Fig 9 / 17)
-    lyapunov                  V and -Vdot, log scale
+    lyapunov                  V and the claimed rate -V_rate_claimed, log scale
+
+The series are found by the names the file declares (/trajectories and
+/channels, see analysis/atc_h5.py).  Every controller logs x, x_d, xdot,
+x_d_dot, tau, V and V_rate_claimed; a figure whose other series the file's
+controller does not have (slotine_li_known_kinematics: no x_hat, x_hat_dot,
+theta_k_hat) is skipped with a note on stderr.
 
 Exit status: 0 ok, 2 on a bad command line or a missing, unreadable,
 non-atc or incomplete run file (one line on stderr, no traceback).
@@ -37,8 +43,10 @@ from atc_h5 import AtcFileError, open_run  # noqa: E402
 
 PROG = "plot_paper.py"
 DPI = 120
-NEEDED = ("x", "x_d", "xdot", "x_d_dot", "x_hat", "x_hat_dot",
-          "theta_d_hat", "theta_k_hat", "tau", "V", "Vdot")
+# The channels every controller logs (atc.run/2 /channels; mapped from
+# /trajectories for atc.run/1): without them no figure can be drawn.
+NEEDED = ("x", "x_d", "xdot", "x_d_dot", "tau", "V", "V_rate_claimed")
+DEFAULT_CONTROLLER = "yih_wu_2020"
 COLORS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
 
 
@@ -85,8 +93,13 @@ class Plotter:
         r = self.run
         if r.n_runs > 1:
             text += f" (run {r.index})"
+        notes = []
+        if r.controller != DEFAULT_CONTROLLER:
+            notes.append(f"controller {r.controller}")
         if not r.ok:
-            text += f"\n[status: {r.status}, t_end = {r.t_end:.4g} s]"
+            notes.append(f"status: {r.status}, t_end = {r.t_end:.4g} s")
+        if notes:
+            text += "\n[" + "; ".join(notes) + "]"
         return text
 
     def save(self, fig, key):
@@ -182,7 +195,9 @@ class Plotter:
         self.save(fig, "torques")
 
     def lyapunov(self):
-        V, Vdot = self.run["V"], self.run["Vdot"]
+        # V_rate_claimed is the certificate's claimed V' (-y^T A y for
+        # yih_wu_2020; atc.run/1 called it Vdot), not V' itself.
+        V, Vdot = self.run["V"], self.run["V_rate_claimed"]
         tV, v = finite(self.t, V)
         fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
         if v.size:
@@ -199,11 +214,13 @@ class Plotter:
 
         tD, d = finite(self.t, -Vdot)
         a2.plot(tD, np.where(d > 0, d, np.nan), color=COLORS[3], lw=1.0,
-                label=r"$-\dot V(t)$ (gaps where $\dot V \geq 0$)")
-        self.log_or_note(a2, (d > 0).any(), r"no samples with $\dot V < 0$")
+                label=r"claimed $-\dot V(t)$ (gaps where it is $\leq 0$)")
+        self.log_or_note(a2, (d > 0).any(),
+                         r"no samples with claimed $\dot V < 0$")
         a2.set_ylabel(r"$-\dot V$ (model units / s, log scale)")
         a2.set_xlabel("time t (s)")
-        a2.set_title(r"Decrease rate $-\dot V$")
+        a2.set_title(r"Decrease rate claimed by the certificate, "
+                     r"$-\dot V_\mathrm{claimed}$")
         for ax in (a1, a2):
             ax.grid(True, which="major", alpha=0.4)
             ax.grid(True, which="minor", alpha=0.15)
@@ -218,6 +235,30 @@ class Plotter:
             ax.text(0.5, 0.5, note, transform=ax.transAxes,
                     ha="center", va="center", color="0.3")
 
+    def skip(self, key, names):
+        """Note on stderr that figure `key` is not drawn; False if it can be."""
+        absent = [n for n in names if n not in self.run]
+        if not absent:
+            return False
+        what = ", ".join(absent)
+        print(f"{PROG}: note: skipping {key}: controller "
+              f"{self.run.controller} has no {what}", file=sys.stderr,
+              flush=True)
+        return True
+
+    def estimate_figure(self, key, block, sym, title, ylabel):
+        r = self.run
+        if self.skip(key, (block,)):
+            return
+        param = block[:-len("_hat")] if block.endswith("_hat") else block
+        true = r.parameters.get(param)
+        if true is None:
+            print(f"{PROG}: note: {key}: the file has no /parameters/{param}; "
+                  "drawing the estimates without the true values",
+                  file=sys.stderr, flush=True)
+            true = np.zeros(0)
+        self.estimates(key, r[block], true, sym, title, ylabel)
+
     def all(self):
         r = self.run
         uv = ["u (horizontal)", "v (vertical)"]
@@ -229,24 +270,27 @@ class Plotter:
                         r"Task-space velocity error $\dot x - \dot x_d$",
                         [rf"$\dot e_{{{c[0]}}}$, {c}" for c in uv],
                         "velocity error (px/s)")
-        self.estimates("dynamic_estimates", r["theta_d_hat"], r.theta_d, "d",
-                       r"Dynamic parameter estimates $\hat\theta_d$"
-                       " (dashed: true)",
-                       "value (SI units, per component)")
-        self.estimates("kinematic_estimates", r["theta_k_hat"], r.theta_k,
-                       "k",
-                       r"Kinematic parameter estimates $\hat\theta_k$"
-                       " (dashed: true)",
-                       "value (px-based units, per component)")
-        self.components("observer_position_error", r["x"] - r["x_hat"],
-                        r"Observer position error $x - \hat x$",
-                        [rf"$\tilde x_{{{c[0]}}}$, {c}" for c in uv],
-                        "error (px)")
-        self.components("observer_velocity_error",
-                        r["xdot"] - r["x_hat_dot"],
-                        r"Observer velocity error $\dot x - \dot{\hat x}$",
-                        [rf"$\dot{{\tilde x}}_{{{c[0]}}}$, {c}" for c in uv],
-                        "velocity error (px/s)")
+        self.estimate_figure("dynamic_estimates", "theta_d_hat", "d",
+                             r"Dynamic parameter estimates $\hat\theta_d$"
+                             " (dashed: true)",
+                             "value (SI units, per component)")
+        self.estimate_figure("kinematic_estimates", "theta_k_hat", "k",
+                             r"Kinematic parameter estimates $\hat\theta_k$"
+                             " (dashed: true)",
+                             "value (px-based units, per component)")
+        if not self.skip("observer_position_error", ("x_hat",)):
+            self.components("observer_position_error", r["x"] - r["x_hat"],
+                            r"Observer position error $x - \hat x$",
+                            [rf"$\tilde x_{{{c[0]}}}$, {c}" for c in uv],
+                            "error (px)")
+        if not self.skip("observer_velocity_error", ("x_hat_dot",)):
+            self.components("observer_velocity_error",
+                            r["xdot"] - r["x_hat_dot"],
+                            r"Observer velocity error "
+                            r"$\dot x - \dot{\hat x}$",
+                            [rf"$\dot{{\tilde x}}_{{{c[0]}}}$, {c}"
+                             for c in uv],
+                            "velocity error (px/s)")
         self.torques()
         self.lyapunov()
 

@@ -13,6 +13,7 @@ Usage:
     reference_closed_loop.py simulate --mode tracking|setpoint --t-final T \
         --rtol R --method BDF|Radau|LSODA|DOP853 [--atol A] [--out FILE.npz]
     reference_closed_loop.py compare FILE.h5 [--rtol 1e-10] [--method Radau]
+        (yih_wu_2020 files only, atc.run/2 or /1; exit 2 for another controller)
     reference_closed_loop.py timing   # LSODA/BDF/Radau/DOP853 at rtol 1e-6, 1e-8
 """
 from __future__ import annotations
@@ -531,23 +532,63 @@ def params_from_config(text):
     return P, notes
 
 
+REFERENCE_CONTROLLER = "yih_wu_2020"
+
+
+class CompareRefused(Exception):
+    """The file cannot be compared with this reference (exit 2)."""
+
+
+def read_atc_run(path):
+    """(config text, time, stored state blocks, V, claimed V', row info) of run 0
+    of an atc run file, through analysis/atc_h5.py (atc.run/2 by the names the
+    file declares; atc.run/1 mapped to the same view).  Raises CompareRefused
+    for a file this reference does not implement or cannot read."""
+    import os
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import atc_h5
+    try:
+        run = atc_h5.open_run(path, 0)
+    except atc_h5.AtcFileError as exc:
+        raise CompareRefused(str(exc)) from None
+    if run.controller != REFERENCE_CONTROLLER:
+        raise CompareRefused(
+            "%s: controller %s: this reference implements only %s "
+            "(the file's state blocks are %s)" % (
+                path, run.controller, REFERENCE_CONTROLLER,
+                " ".join(run.block_names) or "not stored"))
+    if run.config is None:
+        raise CompareRefused("%s: missing dataset /config" % path)
+    if not run.has_trajectories:
+        raise CompareRefused("%s: no stored states to compare (save = %s)" % (
+            path, run.attrs.get("save", "?")))
+    want = [(name, sl.stop - sl.start) for name, sl in BLOCKS.items()]
+    have = [(b.name, b.size) for b in run.blocks]
+    if have != want:
+        raise CompareRefused(
+            "%s: state blocks %s, expected %s (the %s state layout)" % (
+                path, " ".join("%s(%d)" % b for b in have) or "(none stored)",
+                " ".join("%s(%d)" % b for b in want), REFERENCE_CONTROLLER))
+    try:
+        run.require("V", "V_rate_claimed")
+    except atc_h5.AtcFileError as exc:
+        raise CompareRefused(str(exc)) from None
+    A = {name: run[name] for name in BLOCKS}
+    return run.config, run.time, A, run["V"], run["V_rate_claimed"], run.info
+
+
 def cmd_compare(a):
-    import h5py
-    with h5py.File(a.file, "r") as h:
-        cfg = h["config"][()]
-        cfg = cfg.decode() if isinstance(cfg, bytes) else str(cfg)
-        T = h["time"][:]
-        tr = h["trajectories"]
-        A = {"q": tr["q"][0], "qdot": tr["qdot"][0], "x_hat": tr["x_hat"][0],
-             "theta_d_hat": tr["theta_d_hat"][0], "theta_k_hat": tr["theta_k_hat"][0]}
-        AV, AVd = tr["V"][0], tr["Vdot"][0]
-        try:
-            run = h["runs"][0]
-            print("atc run 0: status %s t_end %g steps %d rhs_evals %d wall %.3f s" % (
-                run["status"].decode().strip("\0"), run["t_end"], run["steps"],
-                run["rhs_evals"], run["wall_time_s"]))
-        except Exception:
-            pass
+    try:
+        cfg, T, A, AV, AVd, info = read_atc_run(a.file)
+    except CompareRefused as exc:
+        print("reference_closed_loop.py compare: error: %s" % exc, file=sys.stderr)
+        return 2
+    try:
+        print("atc run 0: status %s t_end %g steps %d rhs_evals %d wall %.3f s" % (
+            info["status"], info["t_end"], info["steps"], info["rhs_evals"],
+            info["wall_time_s"]))
+    except (KeyError, TypeError, ValueError):
+        pass
     P, notes = params_from_config(cfg)
     for n in notes:
         print(n)
@@ -594,15 +635,16 @@ def cmd_compare(a):
     V = np.array([lyapunov(ti, zi, P) for ti, zi in zip(t, Z)])
     Vd = np.array([lyapunov_dot(ti, zi, P) for ti, zi in zip(t, Z)])
     report("V", V, AV[idx])
-    report("Vdot", Vd, AVd[idx])
-    # Also check the file's own V and Vdot against this module's formulas evaluated at
+    report("V_rate_clm", Vd, AVd[idx])   # the file's V_rate_claimed (v1: Vdot), -y'Ay
+    # Also check the file's own V and claimed V' against this module's formulas evaluated at
     # the file's states (separates "different trajectory" from "different formula").
     Zf = np.column_stack([A[n][idx] for n in BLOCKS])
     Vf = np.array([lyapunov(ti, zi, P) for ti, zi in zip(ts, Zf)])
     Vdf = np.array([lyapunov_dot(ti, zi, P) for ti, zi in zip(ts, Zf)])
     print("formula check at the file's own states (not part of pass/fail):")
     print("  V   : max rel %.3e" % (np.max(np.abs(Vf - AV[idx])) / np.max(np.abs(AV[idx]))))
-    print("  Vdot: max rel %.3e" % (np.max(np.abs(Vdf - AVd[idx])) / np.max(np.abs(AVd[idx]))))
+    print("  V_rate_claimed (-y'Ay): max rel %.3e" % (
+        np.max(np.abs(Vdf - AVd[idx])) / np.max(np.abs(AVd[idx]))))
     print("RESULT: %s (tolerance %.0e relative to each block's max magnitude)" % (
         "AGREE" if ok else "DISAGREE", a.tol))
     return 0 if ok else 1

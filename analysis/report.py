@@ -13,26 +13,41 @@ Writes into DIR (default: <dir of FILE>/<stem>_report/) and prints each path:
                                 early) sit at +inf
     ecdf_final_error.png        ECDFs over the runs with status "ok" of the
                                 final |x - x_d|, |x - x_hat| (px) and of
-                                |theta_k_hat(T) - theta_k| / |theta_k|
+                                |theta_k_hat(T) - theta_k| / |theta_k| and the
+                                law's final_theta_d_rel_error (those the
+                                file's controller has)
     lyapunov_envelope.png       V(t)/V(0): median and 5-95 % band over the
                                 runs still running at t; the first 20 failed
                                 runs (by index) as thin lines coloured by
                                 outcome; below, the number still running
     initial_estimates_scatter.png
-                                scatter matrix (lower triangle) of the nine
-                                initial-estimate factors theta_hat(0)/theta,
-                                coloured by outcome; diagonal: stacked
-                                histograms per outcome
+                                scatter matrix (lower triangle) of the
+                                initial-estimate factors theta_hat(0)/theta
+                                (every estimate block B = P_hat of the file
+                                with a true /parameters/P: theta_d, theta_k
+                                for yih_wu_2020), coloured by outcome;
+                                diagonal: stacked histograms per outcome.
+                                theta_hat(0) is /sweep/draws where a draw is
+                                named initial.B[i], else the base
+                                configuration's [initial] B (atc.run/1: the
+                                /runs column B0); other draws are shown as
+                                drawn values
     kinematic_estimates.png     theta_k_hat_i(t) of at most 200 runs (evenly
                                 spaced run indices), coloured by outcome,
-                                true value dashed
+                                true value dashed (only for a controller
+                                with a theta_k_hat block)
     <stem>_report.md            attributes, status counts, quantiles, links
 
-Everything is computed from /time, /parameters, /runs and /trajectories
-(x, x_d, x_hat, V, theta_k_hat); the final values are the last stored
-sample.  Quantiles are empirical (inverted CDF: the smallest value whose
-ECDF reaches q), so they read straight off the ECDF plots and are defined
-with +inf entries.
+Everything is computed from /time, /parameters, /runs, /figures, /sweep and
+the blocks and channels the file declares (x, x_d, V; x_hat and theta_k_hat
+where the controller has them), read with atc_h5.py (atc.run/2 and /1); the
+final values are the last stored sample.  A figure the controller's series do
+not allow is skipped with a note on stderr.  Quantiles interpolate linearly
+between order statistics (numpy's np.quantile(..., method="linear")), the
+definition of the C++ summaries of `atc sweep` and `atc analyze`, evaluated as
+the C++ does, so the medians here and there agree on the same file to the
+bit; with +inf entries (runs that never converge) a quantile that falls
+between a finite value and +inf is +inf, as in the C++.
 
 Outcome classes (scatter plot and markdown):
     converged        status ok and the convergence time is finite
@@ -53,6 +68,7 @@ non-atc file, or a file without trajectories (one line on stderr).
 """
 
 import argparse
+import configparser
 import os
 import sys
 import time as _time
@@ -73,7 +89,10 @@ from atc_h5 import AtcFileError, open_file  # noqa: E402
 
 PROG = "report.py"
 DPI = 120
-NEEDED = ("x", "x_d", "x_hat", "V", "theta_k_hat")
+# Channels every controller logs, needed for the trajectory figures; and the
+# series only some controllers have (yih_wu_2020: both).
+NEEDED = ("x", "x_d", "V")
+OPTIONAL = ("x_hat", "theta_k_hat")
 MAX_FAILED_LINES = 20
 MAX_KIN_RUNS = 200
 
@@ -93,7 +112,6 @@ OUTCOMES = {
     "other": ("solver / other failure", "#202020", "X"),
 }
 
-THETA_D_LABELS = [rf"$\theta_{{d{i + 1}}}$" for i in range(5)]
 THETA_K_LABELS = [r"$\theta_{k1} = v_1 l_1$", r"$\theta_{k2} = v_1 l_2$",
                   r"$\theta_{k3} = v_2 l_1$", r"$\theta_{k4} = v_2 l_2$"]
 
@@ -104,14 +122,26 @@ class UsageError(Exception):
 
 # ---------------------------------------------------------------- numerics
 
-def ecdf_quantile(values, q):
-    """Empirical (inverted-CDF) quantile; values may contain +inf.
-    NaN for an empty input."""
-    v = np.sort(np.asarray(values, dtype=float))
-    if v.size == 0:
+def quantile(values, q):
+    """Quantile q of values (no NaN; +inf allowed): linear interpolation
+    between order statistics at the virtual index q (n - 1), the definition of
+    np.quantile(..., method="linear") and of the C++ summaries (Quantile in
+    src/cli/commands.cc).  It is evaluated as the C++ does, v[i] + f (v[i+1] -
+    v[i]), so the values agree to the bit (numpy's own evaluation can differ
+    in the last bit).  Between an infinite and another value, the C++ rule:
+    the lower one if q falls exactly on it, else the upper one.  NaN for an
+    empty input."""
+    v = np.sort(np.asarray(values, dtype=float).reshape(-1))
+    n = v.size
+    if n == 0:
         return np.nan
-    k = int(np.ceil(q * v.size)) - 1
-    return float(v[min(max(k, 0), v.size - 1)])
+    pos = q * (n - 1)
+    i = int(pos)
+    if i + 1 >= n or v[i] == v[i + 1]:
+        return float(v[i])
+    if not (np.isfinite(v[i]) and np.isfinite(v[i + 1])):
+        return float(v[i] if pos == i else v[i + 1])
+    return float(v[i] + (pos - i) * (v[i + 1] - v[i]))
 
 
 def convergence_times(time, err, threshold):
@@ -230,15 +260,23 @@ def fig_final(d, outdir, written):
         # run still draws a visible step.
         ax.step(np.concatenate([[xs[0]], xs]), np.concatenate([[0], ys]),
                 where="post", lw=2, color=color,
-                label=f"{label}: median {ecdf_quantile(v, .5):.3g}{extra}")
+                label=f"{label}: median {quantile(v, .5):.3g}{extra}")
 
     if n_ok:
         curve(a1, d["final_e"][ok], r"final $|x - x_d|$", "#4c72b0")
-        curve(a1, d["final_xt"][ok], r"final $|x - \hat x|$", "#dd8452")
+        if d["final_xt"] is not None:
+            curve(a1, d["final_xt"][ok], r"final $|x - \hat x|$", "#dd8452")
         a1.axvline(thr, color="0.4", ls="--", lw=1,
                    label=f"threshold {thr:g} px")
-        curve(a2, d["final_tk"][ok],
-              r"$|\hat\theta_k(T) - \theta_k| / |\theta_k|$", "#55a868")
+        if d["final_tk"] is not None:
+            curve(a2, d["final_tk"][ok],
+                  r"$|\hat\theta_k(T) - \theta_k| / |\theta_k|$", "#55a868")
+        if d["final_td"] is not None:
+            curve(a2, d["final_td"][ok],
+                  r"final_theta_d_rel_error ($\hat\theta_d$)", "#c44e52")
+        if not a2.lines:
+            no_data(a2, f"controller {d['controller']} records no final "
+                        "parameter error")
     else:
         no_data(a1, 'no run with status "ok"')
         no_data(a2, 'no run with status "ok"')
@@ -258,8 +296,8 @@ def fig_final(d, outdir, written):
             ax.legend(loc="upper left", fontsize=9)
     a1.set_xlabel("final error (px)")
     a1.set_title("Final image-plane errors at T", fontsize=11)
-    a2.set_xlabel(r"relative error of $\hat\theta_k(T)$ (-)")
-    a2.set_title("Final kinematic parameter error", fontsize=11)
+    a2.set_xlabel(r"relative error of the estimate at T (-)")
+    a2.set_title("Final parameter estimate errors", fontsize=11)
     fig.suptitle(f"Final errors over runs with status ok ({n_ok} of {d['R']})"
                  f" - {d['name']}", fontsize=12)
     save(fig, outdir, FIG_FINAL, written)
@@ -331,7 +369,7 @@ def fig_lyapunov(d, outdir, written):
 
 
 def fig_scatter(d, outdir, written):
-    F = d["factors"]                     # (R, 9)
+    F = d["factors"]                     # (R, m)
     labels = d["factor_labels"]
     outcome = d["outcome"]
     R, m = F.shape
@@ -351,7 +389,8 @@ def fig_scatter(d, outdir, written):
         pad = 0.05 * (b - a) if b > a else max(0.05 * abs(a), 0.05)
         lims.append((a - pad, b + pad))
 
-    fig, axes = plt.subplots(m, m, figsize=(18, 18))
+    side = min(18.0, max(6.0, 2.0 * m))
+    fig, axes = plt.subplots(m, m, figsize=(side, side), squeeze=False)
     fig.subplots_adjust(left=0.06, right=0.985, bottom=0.05, top=0.95,
                         wspace=0.08, hspace=0.08)
     for i in range(m):
@@ -402,9 +441,11 @@ def fig_scatter(d, outdir, written):
                       color=OUTCOMES[k][1],
                       label=f"{OUTCOMES[k][0]}: {counts[k]}")
                for k in present]
+    big_font = 14 if m >= 7 else 10
     fig.legend(handles=handles, loc="upper right",
-               bbox_to_anchor=(0.97, 0.90), fontsize=14,
-               title=f"outcome ({R} run{'s' if R != 1 else ''})", title_fontsize=14)
+               bbox_to_anchor=(0.97, 0.90), fontsize=big_font,
+               title=f"outcome ({R} run{'s' if R != 1 else ''})",
+               title_fontsize=big_font)
     extra = ""
     if d["tc"] is not None:
         extra = (f"; converged = ok and $|x - x_d| < {d['threshold']:g}$ px "
@@ -413,10 +454,11 @@ def fig_scatter(d, outdir, written):
              "lower triangle: factor of row vs factor of column\n"
              "diagonal: stacked histograms (run counts) per outcome\n"
              r"factor = initial estimate / true value, $\hat\theta(0)/\theta$"
+             f"\n{d['factor_source']}"
              f"\n{extra.lstrip('; ')}",
-             fontsize=12, va="top", ha="left", color="0.2")
+             fontsize=12 if m >= 7 else 8, va="top", ha="left", color="0.2")
     fig.suptitle("Initial-estimate factors by outcome - " + d["name"],
-                 fontsize=16)
+                 fontsize=16 if m >= 7 else 12)
     save(fig, outdir, FIG_SCATTER, written)
 
 
@@ -494,9 +536,11 @@ def write_markdown(d, outdir, stem, figures, written):
     L += [f"File: `{os.path.abspath(d['path'])}`", ""]
     L += ["| attribute | value |", "|---|---|"]
     for key in ("atc_version", "git_commit", "created_utc", "command_line",
-                "schema", "kind", "save", "sweep_runs", "sweep_seed",
-                "config_hash"):
+                "schema", "controller", "kind", "save", "sweep_runs",
+                "sweep_seed", "config_hash"):
         val = attrs.get(key, None)
+        if key == "controller" and val is None:
+            val = d["controller"]      # atc.run/1: always yih_wu_2020
         if val is None:
             L.append(f"| {key} | (absent) |")
         elif str(val) == "":
@@ -523,7 +567,9 @@ def write_markdown(d, outdir, stem, figures, written):
     L.append("")
 
     L += ["## Quantiles", "",
-          "Empirical (inverted-CDF) quantiles, as read off the ECDFs.", "",
+          "Linear interpolation between order statistics (numpy's "
+          "`np.quantile(..., method=\"linear\")`), the definition of the "
+          "summaries of `atc sweep` and `atc analyze`.", "",
           "| quantity | over | n | median | p95 | max |",
           "|---|---|---:|---:|---:|---:|"]
 
@@ -531,8 +577,8 @@ def write_markdown(d, outdir, stem, figures, written):
         v = np.asarray(v, dtype=float)
         v = v[~np.isnan(v)]
         L.append(f"| {name} | {over} | {v.size} | "
-                 f"{fmt(ecdf_quantile(v, .5))} | {fmt(ecdf_quantile(v, .95))}"
-                 f" | {fmt(ecdf_quantile(v, 1.0))} |")
+                 f"{fmt(quantile(v, .5))} | {fmt(quantile(v, .95))}"
+                 f" | {fmt(quantile(v, 1.0))} |")
 
     ok = d["ok"]
     if d["tc"] is not None:
@@ -541,11 +587,16 @@ def write_markdown(d, outdir, stem, figures, written):
         row("convergence time (s)", "converged runs", tc[np.isfinite(tc)])
     src = "" if d["from_traj"] else " (from /runs)"
     row("final abs(x - x_d) (px)" + src, "ok runs", d["final_e"][ok])
-    row("final abs(x - x_hat) (px)" + src, "ok runs", d["final_xt"][ok])
-    row("final theta_k rel. error (-)" + src, "ok runs", d["final_tk"][ok])
-    if d["final_td"] is not None:
-        row("final theta_d rel. error (-) (from /runs)", "ok runs",
-            d["final_td"][ok])
+    if d["final_xt"] is not None:
+        row("final abs(x - x_hat) (px)" + d["src_xt"], "ok runs",
+            d["final_xt"][ok])
+    if d["final_tk"] is not None:
+        row("final theta_k rel. error (-)" + d["src_tk"], "ok runs",
+            d["final_tk"][ok])
+    where = "/runs" if d["schema_version"] == 1 else "/figures"
+    for j, name in enumerate(d["figure_names"]):
+        row(f"`{md_escape(name)}` (from {where})", "ok runs",
+            d["figures"][ok, j])
     L.append("")
 
     bad = np.flatnonzero(status != "ok")
@@ -563,9 +614,12 @@ def write_markdown(d, outdir, stem, figures, written):
     L += ["## Figures", "", "| figure | shows |", "|---|---|"]
     for name, what in figures:
         L.append(f"| [{name}]({name}) | {what} |")
+    for note in d["notes"]:
+        L += ["", md_escape(note) + "."]
     if not d["from_traj"]:
         L += ["", f"Only the scatter plot is drawn: {d['why']}. The final "
-              "errors above are the values recorded in /runs."]
+              "errors above are the values recorded in the file's /runs and "
+              "figures."]
     L.append("")
 
     path = os.path.join(outdir, f"{stem}_report.md")
@@ -577,8 +631,8 @@ def write_markdown(d, outdir, stem, figures, written):
 
 FIGURE_TEXT = {
     FIG_CONV: "ECDF of the convergence time over all runs; never = +inf",
-    FIG_FINAL: "ECDFs of final abs(x - x_d), abs(x - x_hat) and theta_k "
-               "relative error over ok runs",
+    FIG_FINAL: "ECDFs of final abs(x - x_d), abs(x - x_hat) and the "
+               "parameter estimates' relative errors over ok runs",
     FIG_LYAP: "V(t)/V(0): median, 5-95 % band over running runs, failed "
               "runs",
     FIG_SCATTER: "initial-estimate factors theta_hat(0)/theta, by outcome",
@@ -588,74 +642,169 @@ FIGURE_TEXT = {
 
 # ---------------------------------------------------------------- main
 
+def _config_vectors(text):
+    """[initial] KEY = numbers of the stored base configuration -> dict."""
+    out = {}
+    if not text:
+        return out
+    cp = configparser.ConfigParser(interpolation=None)
+    try:
+        cp.read_string(text)
+    except configparser.Error:
+        return out
+    if cp.has_section("initial"):
+        for key, val in cp.items("initial"):
+            try:
+                out[key] = np.array([float(v) for v in val.split()])
+            except ValueError:
+                pass
+    return out
+
+
+def factor_label(param, i):
+    """Axis label of the initial-estimate factor of component i of param."""
+    if param.startswith("theta_") and len(param) > 6:
+        sub = param[6:]
+        return rf"$\theta_{{{sub}{i + 1}}}$ factor"
+    return f"{param}[{i}] factor"
+
+
+def initial_factors(f):
+    """(factors (R, m), labels, source note) for the scatter plot: for every
+    estimate block B = P_hat with a true /parameters/P of the same size,
+    B(0) / P, B(0) from the draws named initial.B[i], else the /runs column
+    B0 (atc.run/1), else the base configuration's [initial] B; then every
+    other draw as drawn.  Raises AtcFileError on draws that do not fit."""
+    R = f.n_runs
+    draws = {}
+    if f.draws is not None:
+        for j, name in enumerate(f.draw_names):
+            draws[name] = f.draws[:, j]
+    used = set()
+    base = _config_vectors(f.config)
+    cols, labels, sources = [], [], set()
+    for blk in f.blocks:
+        if not blk.name.endswith("_hat"):
+            continue
+        param = blk.name[:-len("_hat")]
+        true = f.parameters.get(param)
+        if true is None or true.size != blk.size:
+            continue
+        init = np.full((R, blk.size), np.nan)
+        if blk.name in base and base[blk.name].size == blk.size:
+            init[:] = base[blk.name]
+            src = "configuration"
+        else:
+            src = None
+        column = blk.name + "0"
+        if column in f.runs.dtype.names:
+            init = np.asarray(f.runs[column], dtype=float).reshape(R, -1)
+            if init.shape[1] != blk.size:
+                raise AtcFileError(f"{f.path}: /runs {column} has width "
+                                   f"{init.shape[1]}, /parameters/{param} "
+                                   f"{true.size}")
+            src = f"/runs {column}"
+        for i in range(blk.size):
+            key = f"initial.{blk.name}[{i}]"
+            if key in draws:
+                init[:, i] = draws[key]
+                used.add(key)
+                src = "/sweep/draws"
+        if src is None:
+            continue
+        sources.add(src)
+        cols.append(safe_ratio(init, true))
+        labels += [factor_label(param, i) for i in range(blk.size)]
+    for name, v in draws.items():
+        if name not in used:
+            cols.append(v.reshape(R, 1))
+            labels.append(f"{name} (drawn)")
+            sources.add("/sweep/draws")
+    F = np.column_stack(cols) if cols else np.zeros((R, 0))
+    note = "initial estimates from " + ", ".join(sorted(sources)) if sources else ""
+    return F, labels, note
+
+
 def load(path, threshold):
-    f = open_file(path, NEEDED)
+    f = open_file(path, NEEDED + OPTIONAL)
     R = f.n_runs
     if R == 0:
         raise AtcFileError(f"{path}: /runs is empty")
-    for name in ("theta_d_hat0", "theta_k_hat0"):
-        if name not in f.runs.dtype.names:
-            raise AtcFileError(f"{path}: /runs has no field {name!r}")
-    td0 = np.asarray(f.runs["theta_d_hat0"], dtype=float).reshape(R, -1)
-    tk0 = np.asarray(f.runs["theta_k_hat0"], dtype=float).reshape(R, -1)
-    if td0.shape[1] != f.theta_d.size or tk0.shape[1] != f.theta_k.size:
-        raise AtcFileError(f"{path}: /runs theta_d_hat0/theta_k_hat0 widths "
-                           f"{td0.shape[1]}/{tk0.shape[1]} do not match "
-                           "/parameters")
+    factors, factor_labels, factor_source = initial_factors(f)
 
     def runs_field(name, default=np.nan):
         if name in f.runs.dtype.names:
             return f.field(name)
         return np.full(R, default, dtype=object if default == "" else float)
 
+    def figure(name):
+        return f.figure(name) if name in f.figure_names else None
+
     d = {
         "path": path, "name": os.path.basename(path), "attrs": f.attrs,
+        "controller": f.controller, "schema_version": f.schema_version,
         "R": R, "time": f.time, "theta_d": f.theta_d, "theta_k": f.theta_k,
         "status": f.status, "ok": np.array(f.status) == "ok",
         "threshold": threshold,
         "run_ids": runs_field("run"), "t_end": runs_field("t_end"),
         "messages": runs_field("message", ""),
-        "final_td": (np.asarray(f.runs["final_theta_d_rel_error"], float)
-                     if "final_theta_d_rel_error" in f.runs.dtype.names
-                     else None),
-        "factors": np.column_stack([safe_ratio(td0, f.theta_d),
-                                    safe_ratio(tk0, f.theta_k)]),
-        "factor_labels": ([lab + " factor" for lab in THETA_D_LABELS] +
-                          [rf"$\theta_{{k{i + 1}}}$ factor"
-                           for i in range(f.theta_k.size)]),
+        "figure_names": f.figure_names, "figures": f.figures,
+        "final_td": figure("final_theta_d_rel_error"),
+        "factors": factors, "factor_labels": factor_labels,
+        "factor_source": factor_source,
+        "notes": [],
     }
     missing = f.missing(*NEEDED)
     d["missing"] = missing
     d["has_traj"] = f.has_trajectories
     d["save"] = f.attrs.get("save", "?")
     if not f.has_trajectories:
-        d["why"] = (f"no /trajectories (save = {d['save']}): the figures "
+        d["why"] = (f"no trajectories (save = {d['save']}): the figures "
                     "need a file written with save = full")
     elif missing:
-        d["why"] = ("missing " + ", ".join(f"/trajectories/{n}"
-                                           for n in missing) +
-                    ": the figures need them")
+        d["why"] = (f"controller {f.controller} has no "
+                    + ", ".join(missing) + ": the figures need them")
+    has = {n: n in f.data for n in OPTIONAL}
+    if has["theta_k_hat"] and f.data["theta_k_hat"].shape[-1] != f.theta_k.size:
+        d["notes"].append(f"/trajectories/theta_k_hat has "
+                          f"{f.data['theta_k_hat'].shape[-1]} components, "
+                          f"/parameters/theta_k {f.theta_k.size}: ignored")
+        has["theta_k_hat"] = False
+    if has["x_hat"] and f.data["x_hat"].shape[-1] != 2:
+        has["x_hat"] = False
+    if f.has_trajectories and not missing:
+        for name, what in (("x_hat", "final abs(x - x_hat)"),
+                           ("theta_k_hat", f"{FIG_KIN} and the final theta_k "
+                                           "error")):
+            if not has[name]:
+                d["notes"].append(f"controller {f.controller} has no {name}: "
+                                  f"no {what}")
     if not missing:
-        x, xd, xh = f.data["x"], f.data["x_d"], f.data["x_hat"]
+        x, xd = f.data["x"], f.data["x_d"]
         err = np.hypot(x[..., 0] - xd[..., 0], x[..., 1] - xd[..., 1])
         d["tc"] = convergence_times(f.time, err, threshold)
         d["final_e"] = err[:, -1]
-        d["final_xt"] = np.hypot(x[:, -1, 0] - xh[:, -1, 0],
-                                 x[:, -1, 1] - xh[:, -1, 1])
-        tkT = f.data["theta_k_hat"][:, -1, :]
-        d["final_tk"] = (np.linalg.norm(tkT - f.theta_k, axis=1) /
-                         np.linalg.norm(f.theta_k))
+        d["final_xt"] = d["final_tk"] = d["theta_k_hat"] = None
+        if has["x_hat"]:
+            xh = f.data["x_hat"]
+            d["final_xt"] = np.hypot(x[:, -1, 0] - xh[:, -1, 0],
+                                     x[:, -1, 1] - xh[:, -1, 1])
+        if has["theta_k_hat"]:
+            tkT = f.data["theta_k_hat"][:, -1, :]
+            d["final_tk"] = (np.linalg.norm(tkT - f.theta_k, axis=1) /
+                             np.linalg.norm(f.theta_k))
+            d["theta_k_hat"] = f.data["theta_k_hat"]
         d["V"] = f.data["V"]
-        d["theta_k_hat"] = f.data["theta_k_hat"]
         d["from_traj"] = True
+        d["src_xt"] = d["src_tk"] = ""
     else:
         d["tc"] = None
-        for key, field in (("final_e", "final_position_error"),
-                           ("final_xt", "final_x_tilde"),
-                           ("final_tk", "final_theta_k_rel_error")):
-            d[key] = (np.asarray(f.runs[field], float)
-                      if field in f.runs.dtype.names else np.full(R, np.nan))
+        d["final_e"] = np.asarray(runs_field("final_position_error"), float)
+        # The law's figures (final_x_tilde, final_theta_k_rel_error, ...)
+        # are listed in the markdown as they are.
+        d["final_xt"] = d["final_tk"] = d["theta_k_hat"] = None
         d["from_traj"] = False
+        d["src_xt"] = d["src_tk"] = ""
     d["outcome"] = classify(f.status, d["tc"])
     return d
 
@@ -677,6 +826,9 @@ def main(argv=None):
         print(f"{PROG}: error: {msg}", file=sys.stderr)
         return 2
 
+    def note(msg):
+        print(f"{PROG}: note: {msg}", file=sys.stderr, flush=True)
+
     if not (np.isfinite(args.threshold) and args.threshold > 0):
         return fail(f"--threshold must be a positive number, "
                     f"got {args.threshold:g}")
@@ -692,18 +844,26 @@ def main(argv=None):
     outdir = args.outdir or os.path.join(
         os.path.dirname(args.file) or ".", f"{stem}_report")
     written = []
+    figs = []
+    scatter = d["factors"].shape[1] > 0
+    if not scatter:
+        note(f"skipping {FIG_SCATTER}: no initial estimates or draws in "
+             f"{args.file}")
+    for n in d["notes"]:
+        note(n)
     try:
         os.makedirs(outdir, exist_ok=True)
         if d["from_traj"]:
             fig_convergence(d, outdir, written)
             fig_final(d, outdir, written)
             fig_lyapunov(d, outdir, written)
+            figs += [FIG_CONV, FIG_FINAL, FIG_LYAP]
+        if scatter:
             fig_scatter(d, outdir, written)
+            figs.append(FIG_SCATTER)
+        if d["from_traj"] and d["theta_k_hat"] is not None:
             fig_kinematic(d, outdir, written)
-            figs = [FIG_CONV, FIG_FINAL, FIG_LYAP, FIG_SCATTER, FIG_KIN]
-        else:
-            fig_scatter(d, outdir, written)
-            figs = [FIG_SCATTER]
+            figs.append(FIG_KIN)
         write_markdown(d, outdir, stem, [(n, FIGURE_TEXT[n]) for n in figs],
                        written)
     except OSError as exc:
@@ -711,8 +871,9 @@ def main(argv=None):
     if os.environ.get("ATC_REPORT_TIMING"):
         print(f"{PROG}: {_time.perf_counter() - t0:.2f} s", file=sys.stderr)
     if not d["from_traj"]:
+        drawn = f" and {FIG_SCATTER}" if scatter else ""
         return fail(f"{args.file}: {d['why']}; wrote only the markdown "
-                    f"summary and {FIG_SCATTER}")
+                    f"summary{drawn}")
     return 0
 
 

@@ -6,21 +6,58 @@
 #include <benchmark/benchmark.h>
 
 #include "atc/analysis/verification.h"
+#include "atc/experiment/registry.h"
 #include "atc/experiment/simulation.h"
 #include "atc/io/hdf5_file.h"
 #include "atc/lyapunov/lyapunov.h"
 
 namespace {
 
-using atc::closed_loop::State;
-using atc::closed_loop::StateLayout;
+using Loop = atc::closed_loop::ClosedLoop<atc::control::YihWu2020>;
+template <typename T> using State = Loop::State<T>;
+using atc::closed_loop::kQdot;
 
+// The yih_wu_2020 loop of the paper's tracking run, at a generic state.
 struct Fixture {
   atc::experiment::Config cfg;
-  atc::closed_loop::ClosedLoop loop = atc::experiment::MakeClosedLoop(cfg);
-  State<double> z = atc::experiment::MakeInitialState(loop, cfg);
-  Fixture() { z(StateLayout::kQdot) = 0.3; z(StateLayout::kQdot + 1) = -0.2; }  // a generic state
+  Loop loop = atc::experiment::MakeLoop<atc::control::YihWu2020>(cfg);
+  std::unique_ptr<atc::closed_loop::Model> model = atc::experiment::MakeModel(cfg);
+  State<double> z;
+  Fixture() {
+    model->InitialState(z.data());
+    z(kQdot) = 0.3;  // a generic state
+    z(kQdot + 1) = -0.2;
+  }
 };
+
+/// A bare solve set-up for a configuration: its model, the solver's view of it, the options
+/// and the initial state.
+struct Solve {
+  explicit Solve(const atc::experiment::Config& c)
+      : cfg(c), model(atc::experiment::MakeModel(c)), options(atc::experiment::MakeSolverOptions(c, *model)),
+        z0(model->size()), z(model->size()) {
+    sys.Set(*model);
+    model->InitialState(z0.data());
+  }
+  atc::experiment::Config cfg;
+  std::unique_ptr<atc::closed_loop::Model> model;
+  atc::experiment::ModelSystem sys;
+  atc::solver::SolverOptions options;
+  Eigen::VectorXd z0, z;
+};
+
+// f through the model interface, as the solver calls it (one virtual call per evaluation).
+void BM_RhsModel(benchmark::State& st) {
+  Fixture fx;
+  State<double> f;
+  double t = 0.1;
+  for (auto _ : st) {
+    fx.model->CalcRhs(t, fx.z.data(), f.data());
+    benchmark::DoNotOptimize(f.data());
+    t += 1e-9;
+  }
+}
+BENCHMARK(BM_RhsModel);
 
 void BM_Rhs(benchmark::State& st) {
   Fixture fx;
@@ -61,7 +98,7 @@ BENCHMARK(BM_JacobianDifferenceQuotients);
 
 void BM_LyapunovValue(benchmark::State& st) {
   Fixture fx;
-  for (auto _ : st) benchmark::DoNotOptimize(atc::lyapunov::LyapunovValue(fx.loop, 0.1, fx.z));
+  for (auto _ : st) benchmark::DoNotOptimize(fx.loop.LyapunovValue(0.1, fx.z));
 }
 BENCHMARK(BM_LyapunovValue);
 
@@ -99,33 +136,49 @@ void Counters(benchmark::State& st, const atc::solver::SolverStats& s) {
 void BM_SolveBare(benchmark::State& st) {
   atc::experiment::Config cfg = RunConfig(std::pow(10.0, -st.range(0)), st.range(1) != 0);
   cfg.solver.linear_solver = st.range(2) == 0 ? atc::solver::LinearSolver::kFixed : atc::solver::LinearSolver::kDense;
-  atc::experiment::ClosedLoopSystem sys;
-  sys.Set(cfg);
-  const atc::solver::SolverOptions o = atc::experiment::MakeSolverOptions(cfg.solver);
-  atc::solver::CvodeIntegrator cv(sys, o);
-  State<double> z0 = atc::experiment::MakeInitialState(sys.loop(), cfg), z;
+  Solve s(cfg);
+  atc::solver::CvodeIntegrator cv(s.sys, s.options);
   for (auto _ : st) {
-    sys.Set(cfg);
-    cv.Reset(0.0, z0.data(), o);
-    const auto r = cv.AdvanceTo(cfg.solver.t_final, z.data());
+    s.sys.Set(*s.model);
+    cv.Reset(0.0, s.z0.data(), s.options);
+    const auto r = cv.AdvanceTo(cfg.solver.t_final, s.z.data());
     if (r.kind != atc::solver::AdvanceResult::Kind::kReached) st.SkipWithError("solve failed");
   }
   Counters(st, cv.stats());
 }
 BENCHMARK(BM_SolveBare)->ArgsProduct({{6, 8, 10}, {1, 0}, {0, 1}})->ArgNames({"rtol_exp", "ad_jac", "dense_ls"})->Unit(benchmark::kMillisecond);
 
-// The same run with output at 1 kHz (CV_NORMAL to each of 10,001 times, tau, V, ... recorded).
-// Recorded inline (as in a sweep) or on a second thread while the solver runs (as in atc run).
+// (a) for every registered controller type (Registry() order): the paper's 10 s run, rtol 1e-8,
+// tracking (circle 1) or set point (0), each type with its own state size and fixed-size LU.
+void BM_SolveBareType(benchmark::State& st) {
+  atc::experiment::Config cfg = RunConfig(1e-8, true);
+  cfg.controller.type = atc::experiment::Registry().at(static_cast<size_t>(st.range(0))).name;
+  if (st.range(1) == 0) cfg.trajectory.type = "setpoint";
+  st.SetLabel(cfg.controller.type + (st.range(1) ? " circle" : " setpoint"));
+  Solve s(cfg);
+  atc::solver::CvodeIntegrator cv(s.sys, s.options);
+  for (auto _ : st) {
+    s.sys.Set(*s.model);
+    cv.Reset(0.0, s.z0.data(), s.options);
+    const auto r = cv.AdvanceTo(cfg.solver.t_final, s.z.data());
+    if (r.kind != atc::solver::AdvanceResult::Kind::kReached) st.SkipWithError("solve failed");
+  }
+  Counters(st, cv.stats());
+}
+BENCHMARK(BM_SolveBareType)
+    ->ArgsProduct({benchmark::CreateDenseRange(0, static_cast<int>(atc::experiment::Registry().size()) - 1, 1), {1, 0}})
+    ->ArgNames({"type", "circle"})
+    ->Unit(benchmark::kMillisecond);
+
+// The same run with output at 1 kHz (each of 10,001 samples interpolated, its channels recorded).
 void BM_SimulateOutput(benchmark::State& st) {
   const atc::experiment::Config cfg = RunConfig(std::pow(10.0, -st.range(0)), true);
   atc::experiment::Simulator sim;
   atc::experiment::RunResult r;
-  atc::experiment::RecordOptions ro;
-  ro.concurrent = st.range(1) != 0;
-  for (auto _ : st) sim.Run(cfg, r, ro);
+  for (auto _ : st) sim.Run(cfg, r);
   Counters(st, r.summary.stats);
 }
-BENCHMARK(BM_SimulateOutput)->ArgsProduct({{6, 8, 10}, {0, 1}})->ArgNames({"rtol_exp", "concurrent"})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_SimulateOutput)->ArgsProduct({{6, 8, 10}})->ArgNames({"rtol_exp"})->Unit(benchmark::kMillisecond);
 
 // The cost of the output grid: rtol 1e-8, output at 1, 100 and 1000 Hz.
 void BM_SimulateOutputRate(benchmark::State& st) {
@@ -140,16 +193,14 @@ BENCHMARK(BM_SimulateOutputRate)->Arg(1)->Arg(100)->Arg(1000)->ArgName("rate_hz"
 
 // (b) `atc run` as shipped, minus process start: io::SimulateToFile, the function atc run calls,
 // into a new file each time as a user would; with and without the Lyapunov verification atc run
-// does by default (output.verify); and with the trajectory streamed to the file from a second
-// thread while the solver runs (concurrent 1, not the default).
+// does by default (output.verify).
 void BM_AtcRun(benchmark::State& st) {
   const atc::experiment::Config cfg = RunConfig(std::pow(10.0, -st.range(0)), true);
   const bool verify = st.range(1) != 0;
   atc::experiment::Simulator sim;
   atc::experiment::RunResult r;
   const std::string path = "/tmp/atc_bench_" + std::to_string(getpid()) + ".h5";
-  atc::io::WriteOptions wo;
-  wo.concurrent = st.range(2) != 0;  // streamed from a second thread while the solver runs
+  const atc::io::WriteOptions wo;
   for (auto _ : st) {
     atc::io::SimulateToFile(sim, cfg, path, wo, &r, [&](atc::experiment::RunResult& res) {
       if (verify) atc::analysis::VerifyInto(cfg, &res);
@@ -159,32 +210,29 @@ void BM_AtcRun(benchmark::State& st) {
     st.ResumeTiming();
   }
 }
-BENCHMARK(BM_AtcRun)->ArgsProduct({{6, 8, 10}, {0, 1}, {0, 1}})->ArgNames({"rtol_exp", "verify", "concurrent"})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_AtcRun)->ArgsProduct({{6, 8, 10}, {0, 1}})->ArgNames({"rtol_exp", "verify"})->Unit(benchmark::kMillisecond);
 
 // The output grid alone, nothing recorded: CV_NORMAL to each of the 10,001 times of 1 kHz
 // output (one_step 0), or CV_ONE_STEP and an interpolation at each time a step covers (1, what
 // the simulator does).
 void BM_SolveGridOnly(benchmark::State& st) {
   const atc::experiment::Config cfg = RunConfig(1e-8, true);
-  atc::experiment::ClosedLoopSystem sys;
-  sys.Set(cfg);
-  const atc::solver::SolverOptions o = atc::experiment::MakeSolverOptions(cfg.solver);
-  atc::solver::CvodeIntegrator cv(sys, o);
-  State<double> z0 = atc::experiment::MakeInitialState(sys.loop(), cfg), z;
+  Solve s(cfg);
+  atc::solver::CvodeIntegrator cv(s.sys, s.options);
   const std::vector<double> time = atc::experiment::SampleTimes(cfg);
   const int N = static_cast<int>(time.size());
   for (auto _ : st) {
-    sys.Set(cfg);
-    cv.Reset(0.0, z0.data(), o);
+    s.sys.Set(*s.model);
+    cv.Reset(0.0, s.z0.data(), s.options);
     if (st.range(0) == 0) {
-      for (int k = 1; k < N; ++k) cv.AdvanceTo(time[k], z.data());
+      for (int k = 1; k < N; ++k) cv.AdvanceTo(time[k], s.z.data());
     } else {
       for (int k = 1; k < N;) {
         const double t = cv.Step(cfg.solver.t_final).t;
-        for (; k < N && time[k] <= t; ++k) cv.Interpolate(time[k], z.data());
+        for (; k < N && time[k] <= t; ++k) cv.Interpolate(time[k], s.z.data());
       }
     }
-    benchmark::DoNotOptimize(z.data());
+    benchmark::DoNotOptimize(s.z.data());
   }
   Counters(st, cv.stats());
 }
@@ -198,9 +246,11 @@ void BM_WriteRunFile(benchmark::State& st) {
   atc::experiment::RunResult r;
   sim.Run(cfg, r);
   const std::string path = "/tmp/atc_bench_w" + std::to_string(getpid()) + ".h5";
-  const atc::io::WriteOptions wo;
+  const std::unique_ptr<atc::closed_loop::Model> m = atc::experiment::MakeModel(cfg);
   for (auto _ : st) {
-    atc::io::WriteRunFile(path, cfg, {&r}, wo);
+    atc::io::RunFileWriter w(path, atc::io::MakeMeta(cfg, *m, "run", "bench"), *m, r.time, 1, false);
+    w.Append(atc::io::MakeRunRow(0, 0, r.summary), r.summary.figures, r.log, {});
+    w.Close();
     st.PauseTiming();
     ::unlink(path.c_str());
     st.ResumeTiming();
@@ -211,13 +261,12 @@ BENCHMARK(BM_WriteRunFile)->Unit(benchmark::kMillisecond);
 // Per-run set-up in a sweep: a fresh CVODE instance per run, or the reused one (CVodeReInit).
 void BM_SetupFresh(benchmark::State& st) {
   const atc::experiment::Config cfg;
-  atc::experiment::ClosedLoopSystem sys;
-  const atc::solver::SolverOptions o = atc::experiment::MakeSolverOptions(cfg.solver);
+  Solve s(cfg);
   for (auto _ : st) {
-    sys.Set(cfg);
-    State<double> z0 = atc::experiment::MakeInitialState(sys.loop(), cfg);
-    atc::solver::CvodeIntegrator cv(sys, o);
-    cv.Reset(0.0, z0.data(), o);
+    s.sys.Set(*s.model);
+    s.model->InitialState(s.z0.data());
+    atc::solver::CvodeIntegrator cv(s.sys, s.options);
+    cv.Reset(0.0, s.z0.data(), s.options);
     benchmark::DoNotOptimize(&cv);
   }
 }
@@ -225,16 +274,13 @@ BENCHMARK(BM_SetupFresh)->Unit(benchmark::kMicrosecond);
 
 void BM_SetupReused(benchmark::State& st) {
   const atc::experiment::Config cfg;
-  atc::experiment::ClosedLoopSystem sys;
-  const atc::solver::SolverOptions o = atc::experiment::MakeSolverOptions(cfg.solver);
-  sys.Set(cfg);
-  atc::solver::CvodeIntegrator cv(sys, o);
-  State<double> z0 = atc::experiment::MakeInitialState(sys.loop(), cfg);
-  cv.Reset(0.0, z0.data(), o);
+  Solve s(cfg);
+  atc::solver::CvodeIntegrator cv(s.sys, s.options);
+  cv.Reset(0.0, s.z0.data(), s.options);
   for (auto _ : st) {
-    sys.Set(cfg);
-    z0 = atc::experiment::MakeInitialState(sys.loop(), cfg);
-    cv.Reset(0.0, z0.data(), o);
+    s.sys.Set(*s.model);
+    s.model->InitialState(s.z0.data());
+    cv.Reset(0.0, s.z0.data(), s.options);
   }
 }
 BENCHMARK(BM_SetupReused)->Unit(benchmark::kMicrosecond);
@@ -245,7 +291,7 @@ void BM_VerifyRun(benchmark::State& st) {
   atc::experiment::Simulator sim;
   atc::experiment::RunResult r;
   sim.Run(cfg, r);
-  for (auto _ : st) benchmark::DoNotOptimize(atc::analysis::VerifyRun(cfg, r.time, r.traj));
+  for (auto _ : st) benchmark::DoNotOptimize(atc::analysis::VerifyRun(cfg, r.time, r.log));
   st.SetItemsProcessed(st.iterations() * static_cast<int64_t>(r.time.size()));
 }
 BENCHMARK(BM_VerifyRun)->Unit(benchmark::kMillisecond);

@@ -14,11 +14,12 @@
 #include <string>
 #include <vector>
 
+#include "atc/experiment/registry.h"
 #include "atc/experiment/simulation.h"
 
 namespace {
 
-using atc::closed_loop::State;
+template <typename T> using State = atc::closed_loop::ClosedLoop<atc::control::YihWu2020>::State<T>;
 using atc::experiment::Config;
 
 /// atol per block q, q', x^, theta_d^, theta_k^, relative to rtol: the blocks' magnitudes
@@ -54,11 +55,13 @@ double Error(const State<double>& z, const State<double>& ref) {
 
 /// One bare solve of cfg; returns false if it did not reach t_final.
 bool Solve(const Config& cfg, State<double>* z, atc::solver::SolverStats* stats, double* seconds) {
-  atc::experiment::ClosedLoopSystem sys;
-  sys.Set(cfg);
-  const atc::solver::SolverOptions o = atc::experiment::MakeSolverOptions(cfg.solver);
+  const std::unique_ptr<atc::closed_loop::Model> model = atc::experiment::MakeModel(cfg);
+  atc::experiment::ModelSystem sys;
+  sys.Set(*model);
+  const atc::solver::SolverOptions o = atc::experiment::MakeSolverOptions(cfg, *model);
   atc::solver::CvodeIntegrator cv(sys, o);
-  const State<double> z0 = atc::experiment::MakeInitialState(sys.loop(), cfg);
+  State<double> z0;
+  model->InitialState(z0.data());
   const auto t0 = std::chrono::steady_clock::now();
   cv.Reset(0.0, z0.data(), o);
   const auto r = cv.AdvanceTo(cfg.solver.t_final, z->data());
