@@ -1,7 +1,8 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
-# One test executable per header, named after it. Each links the layer it tests.
+# One test executable per header, named after it. Each links the library of the layer it tests
+# (and what that layer needs); the CLI tests also run the built executables.
 # ATC_MPI_BINARY is atc-mpi (empty when built without MPI).
 if(TARGET atc-mpi)
   set(ATC_MPI_BINARY "$<TARGET_FILE:atc-mpi>")

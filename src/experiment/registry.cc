@@ -22,8 +22,8 @@ std::unique_ptr<closed_loop::Model> MakeModel(const Config& cfg) {
   return FindControllerType(cfg.controller.type).make(cfg);
 }
 
-Eigen::Matrix<double, 5, 1> TrueThetaD(const Config& cfg) { return model::DynamicParameters(cfg.robot); }
-Eigen::Vector4d TrueThetaK(const Config& cfg) {
+model::ThetaD TrueThetaD(const Config& cfg) { return model::DynamicParameters(cfg.robot); }
+camera::ThetaK TrueThetaK(const Config& cfg) {
   return camera::KinematicParameters(cfg.camera, cfg.robot.l1, cfg.robot.l2);
 }
 double TrueDetJ0(const Config& cfg) {

@@ -34,7 +34,7 @@ void ValidateLaw(const Config& c) {
   RequirePositive(c, "controller.kp", &c.controller.kp);
   RequirePositive(c, "controller.kv", &c.controller.kv);
   RequirePositive(c, "controller.alpha", &c.controller.alpha);
-  RequirePositive(c, "controller.gamma_d", c.controller.gamma_d.data(), 5);
+  RequirePositive(c, "controller.gamma_d", c.controller.gamma_d.data(), model::kDynamicParameters);
 }
 
 }  // namespace

@@ -45,8 +45,8 @@ void ValidateLaw(const Config& c) {
   RequirePositive(c, "controller.kv", &k.kv);
   RequirePositive(c, "controller.alpha", &k.alpha);
   RequirePositive(c, "controller.lambda", &k.lambda);
-  RequirePositive(c, "controller.gamma_d", k.gamma_d.data(), 5);
-  RequirePositive(c, "controller.gamma_k", k.gamma_k.data(), 4);
+  RequirePositive(c, "controller.gamma_d", k.gamma_d.data(), model::kDynamicParameters);
+  RequirePositive(c, "controller.gamma_k", k.gamma_k.data(), camera::kKinematicParameters);
   // (26): A > 0. Outside it the paper's proof says nothing; allowed only on request.
   if (!c.allow_unstable_gains && !control::YihWu2020(Gains(k), c.robot.g).SatisfiesGainCondition()) {
     char buf[256];

@@ -137,7 +137,8 @@ TEST(PaperClaimsTest, SetPointIsReachedInAboutHalfASecond) {
   double settled = 0.0;
   for (int k = 0; k < r.samples_reached; ++k) {
     const double* c = r.log.channel(k);
-    if (std::hypot(c[ch::kX] - c[ch::kXd], c[ch::kX + 1] - c[ch::kXd + 1]) >= 5.0) settled = r.time[k + 1];
+    if (std::hypot(c[ch::kX] - c[ch::kXd], c[ch::kX + 1] - c[ch::kXd + 1]) >= 5.0)
+      settled = k + 1 < r.samples_reached ? r.time[k + 1] : INFINITY;  // never past the last sample
   }
   atc::testing::Report("set-point: time after which |x - x_d| < 5 px", settled);
   EXPECT_GT(settled, 0.3);

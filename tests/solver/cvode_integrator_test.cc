@@ -1,6 +1,9 @@
 #include "atc/solver/cvode_integrator.h"
 
 #include <cmath>
+#include <stdexcept>
+#include <string>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -178,6 +181,27 @@ class CoupledSystem final : public OdeSystem {
 
 /// Both linear solvers (the fixed-size LU and SUNDIALS' dense LU) meet the tolerance on the
 /// same problem, with the same amount of work give or take rounding.
+/// A system larger than the compile-time LU serves is refused, never solved with another solver.
+struct LargeSystem final : OdeSystem {
+  int size() const override { return kMaxFixedSize + 1; }
+  int CalcRhs(double, const double* y, double* ydot) noexcept override {
+    for (int i = 0; i < size(); ++i) ydot[i] = -y[i];
+    return 0;
+  }
+};
+TEST(CvodeIntegratorTest, FixedLinearSolverRefusesASystemItDoesNotServe) {
+  LargeSystem sys;
+  SolverOptions o;
+  o.linear_solver = LinearSolver::kFixed;
+  CvodeIntegrator cv(sys, o);
+  std::vector<double> y(sys.size(), 1.0);
+  EXPECT_THROW(cv.Reset(0.0, y.data(), o), std::invalid_argument);
+  o.linear_solver = LinearSolver::kDense;
+  CvodeIntegrator dense(sys, o);
+  dense.Reset(0.0, y.data(), o);
+  EXPECT_EQ(dense.linear_solver_name(), "SUNDIALS dense LU");
+}
+
 TEST(CvodeIntegratorTest, FixedAndDenseLinearSolversAgree) {
   CoupledSystem sys;
   SolverStats stats[2];
@@ -191,6 +215,9 @@ TEST(CvodeIntegratorTest, FixedAndDenseLinearSolversAgree) {
     double y[CoupledSystem::kN];
     for (int i = 0; i < CoupledSystem::kN; ++i) y[i] = std::cos(i);
     cv.Reset(0.0, y, o);
+    // The solver that ran is the one asked for: no silent fallback to the dense one.
+    const std::string n = std::to_string(CoupledSystem::kN);
+    EXPECT_EQ(cv.linear_solver_name(), which == 0 ? "fixed LU " + n + "x" + n : "SUNDIALS dense LU");
     ASSERT_EQ(cv.AdvanceTo(3.0, y).kind, AdvanceResult::Kind::kReached);
     for (int i = 0; i < CoupledSystem::kN; ++i) {
       EXPECT_NEAR(y[i], std::cos(3.0 + i), 1e-7) << i;

@@ -18,8 +18,12 @@ namespace atc::camera {
 
 using model::Mat2;
 using model::Vec2;
-template <typename T> using Vec4 = Eigen::Matrix<T, 4, 1>;
-template <typename T> using KinematicRegressor = Eigen::Matrix<T, 2, 4>;
+/// Entries of theta_k (the camera/kinematic parameters).
+inline constexpr int kKinematicParameters = 4;
+template <typename T> using Vec4 = Eigen::Matrix<T, kKinematicParameters, 1>;
+template <typename T> using KinematicRegressor = Eigen::Matrix<T, 2, kKinematicParameters>;
+/// theta_k as numbers.
+using ThetaK = Vec4<double>;
 
 /// Camera constants: scale factors v1, v2 (px/m) and the image offset x0 (px).
 struct CameraParameters {
@@ -104,8 +108,6 @@ KinematicRegressor<T> KinematicRegressorMatrix(const Vec2<T>& q, const Vec2<T>& 
 /// The camera as a model object: its constants, the arm's link lengths, and the true theta_k.
 class FixedCamera {
  public:
-  static constexpr int kKinematicParameters = 4;
-
   FixedCamera(const CameraParameters& c, double l1, double l2)
       : params_(c), l1_(l1), l2_(l2), theta_k_(KinematicParameters(c, l1, l2)) {}
 

@@ -25,6 +25,7 @@
 
 #include <Eigen/Core>
 
+#include "atc/camera/fixed_camera.h"
 #include "atc/control/trajectory.h"
 #include "atc/model/two_link_arm.h"
 
@@ -66,7 +67,7 @@ template <typename T> struct Measurement {
 /// true theta_d at the current q, theta_d and theta_k.
 template <typename T> struct Truth {
   model::Mat2<T> M;
-  const Eigen::Matrix<double, 5, 1>& theta_d;
+  const model::ThetaD& theta_d;
   const Eigen::Matrix<double, 4, 1>& theta_k;
 };
 
@@ -74,8 +75,8 @@ template <typename T> struct Truth {
 /// it): so that two sweeps with the same seed draw the same estimates for every law.
 struct InitialEstimates {
   Eigen::Vector2d x_tilde{0.0, 0.0};  ///< x~(0) = x(0) - x^(0), for laws with an observer
-  Eigen::Matrix<double, 5, 1> theta_d_hat = Eigen::Matrix<double, 5, 1>::Zero();
-  Eigen::Vector4d theta_k_hat = Eigen::Vector4d::Zero();
+  model::ThetaD theta_d_hat = model::ThetaD::Zero();
+  camera::ThetaK theta_k_hat = camera::ThetaK::Zero();
 };
 
 /// Inverse of a 2x2 matrix in closed form (AutoDiff friendly, no pivoting needed at this size).
@@ -123,8 +124,8 @@ struct SampleLogView {
 
 /// The constants a law's figures of merit are measured against.
 struct FigureContext {
-  const Eigen::Matrix<double, 5, 1>& theta_d;  ///< true
-  const Eigen::Vector4d& theta_k;              ///< true
+  const model::ThetaD& theta_d;  ///< true
+  const camera::ThetaK& theta_k;              ///< true
   double det0;                                 ///< |det J(q(0), theta_k)|
   int own_state_offset;                        ///< where the law's states start in z
   int own_channel_offset;                      ///< where the law's channels start

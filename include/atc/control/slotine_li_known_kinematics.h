@@ -35,7 +35,7 @@ struct SlotineLiGains {
   double kp = 1.0;
   double kv = 0.1;
   double alpha = 10.0;
-  Eigen::Matrix<double, 5, 1> gamma_d = Eigen::Matrix<double, 5, 1>::Constant(0.5);
+  model::ThetaD gamma_d = model::ThetaD::Constant(0.5);
 };
 
 template <typename T> struct SlotineLiTerms {
@@ -50,7 +50,7 @@ template <typename T> struct SlotineLiTerms {
   model::Vec2<T> qr_dot, qr_ddot, s;
   model::Regressor<T> Y_r;
   model::Vec2<T> tau;
-  Eigen::Matrix<T, 5, 1> rates;  ///< theta_d^'
+  model::Vec5<T> rates;  ///< theta_d^'
 };
 
 /// Deliberate sign errors (tests only; separate instantiations, see YihWu2020Mutation).
@@ -76,7 +76,7 @@ template <SlotineLiMutation kMutation = SlotineLiMutation::kNone> class SlotineL
   using Gains = SlotineLiGains;
 
   /// theta_k: the TRUE kinematic parameters, which this law knows.
-  SlotineLiLaw(const Gains& gains, double g, const Eigen::Vector4d& theta_k) : gains_(gains), g_(g), theta_k_(theta_k) {}
+  SlotineLiLaw(const Gains& gains, double g, const camera::ThetaK& theta_k) : gains_(gains), g_(g), theta_k_(theta_k) {}
   const Gains& gains() const { return gains_; }
 
   template <typename T, typename Derived>
@@ -96,11 +96,11 @@ template <SlotineLiMutation kMutation = SlotineLiMutation::kNone> class SlotineL
     c.det_J = camera::Determinant(c.J);
     const model::Mat2<T> J_inv = Inverse2(c.J, c.det_J);
     c.qr_dot = J_inv * (desired.xdot - k.alpha * c.dx);
-    const model::Mat2<T> J_dot = camera::ImageJacobianRate(m.trig, m.qd, theta_k_, Eigen::Vector4d::Zero());
+    const model::Mat2<T> J_dot = camera::ImageJacobianRate(m.trig, m.qd, theta_k_, camera::ThetaK::Zero());
     c.qr_ddot = J_inv * (desired.xddot - k.alpha * c.dxdot - J_dot * c.qr_dot);
     c.s = m.qd - c.qr_dot;
     c.Y_r = model::DynamicRegressor(m.trig, m.qd, c.qr_dot, c.qr_ddot, g_);
-    const Eigen::Matrix<T, 5, 1> theta_d_hat = own.template segment<5>(0);
+    const model::Vec5<T> theta_d_hat = own.template segment<5>(0);
     c.tau = fb * (c.J.transpose() * (k.kv * c.dxdot + k.kp * c.dx)) + c.Y_r * theta_d_hat;
     c.rates = dyn * (k.gamma_d.template cast<T>().asDiagonal() * (c.Y_r.transpose() * c.s));
     return c;
@@ -114,7 +114,7 @@ template <SlotineLiMutation kMutation = SlotineLiMutation::kNone> class SlotineL
   template <typename T, typename Derived>
   T V(const Terms<T>& c, const Eigen::MatrixBase<Derived>& own, const Truth<T>& truth) const {
     const Gains& k = gains_;
-    const Eigen::Matrix<T, 5, 1> td = own.template segment<5>(0) - truth.theta_d.template cast<T>();
+    const model::Vec5<T> td = own.template segment<5>(0) - truth.theta_d.template cast<T>();
     T V = 0.5 * c.s.dot(truth.M * c.s) + 0.5 * (k.kp + k.alpha * k.kv) * c.dx.squaredNorm();
     for (int i = 0; i < 5; ++i) V += 0.5 * td(i) * td(i) / k.gamma_d(i);
     return V;
@@ -149,7 +149,7 @@ template <SlotineLiMutation kMutation = SlotineLiMutation::kNone> class SlotineL
  private:
   Gains gains_;
   double g_;
-  Eigen::Vector4d theta_k_;
+  camera::ThetaK theta_k_;
 };
 
 using SlotineLiKnownKinematics = SlotineLiLaw<>;

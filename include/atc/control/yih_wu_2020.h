@@ -53,7 +53,7 @@ struct YihWu2020Gains {
   double kv = 0.1;
   double alpha = 10.0;
   double lambda = 4.0;
-  Eigen::Matrix<double, 5, 1> gamma_d = Eigen::Matrix<double, 5, 1>::Constant(0.5);
+  model::ThetaD gamma_d = model::ThetaD::Constant(0.5);
   Eigen::Matrix<double, 4, 1> gamma_k = Eigen::Matrix<double, 4, 1>::Constant(100.0);
 };
 
@@ -92,6 +92,8 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone> class YihWu202
  public:
   static constexpr const char* kType = "yih_wu_2020";
   static constexpr int kStates = 11;
+  /// Offsets of the blocks in the law's own states [x^ (2); theta_d^ (5); theta_k^ (4)].
+  static constexpr int kXHatAt = 0, kThetaDAt = 2, kThetaKAt = 2 + model::kDynamicParameters;
   static constexpr std::array<BlockSpec, 3> kBlocks{{
       {"x_hat", 2, "px", 1000.0},
       {"theta_d_hat", 5, "kg m^2 | kg m", 1.0},
@@ -134,9 +136,9 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone> class YihWu202
     const Gains& k = gains_;
     const model::JointTrig<T>& tr = m.trig;
     const Vec2<T>& qd = m.qd;
-    const Vec2<T> x_hat = own.template segment<2>(0);
-    const Vec5<T> theta_d_hat = own.template segment<5>(2);
-    const Vec4<T> theta_k_hat = own.template segment<4>(7);
+    const Vec2<T> x_hat = own.template segment<2>(kXHatAt);
+    const Vec5<T> theta_d_hat = own.template segment<model::kDynamicParameters>(kThetaDAt);
+    const Vec4<T> theta_k_hat = own.template segment<camera::kKinematicParameters>(kThetaKAt);
     Terms<T> c;
     c.trig = tr;
     c.x = m.x;
@@ -160,10 +162,10 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone> class YihWu202
 
     c.Y_r = model::DynamicRegressor(tr, qd, c.qr_dot, c.qr_ddot, g_);
     c.tau = fb * (c.J_hat.transpose() * (k.kv * c.e_v + k.kp * c.e_x)) + c.Y_r * theta_d_hat;  // (11)
-    c.rates.template segment<2>(0) = c.x_hat_dot;                                             // (14)
-    c.rates.template segment<5>(2) =
+    c.rates.template segment<2>(kXHatAt) = c.x_hat_dot;                                             // (14)
+    c.rates.template segment<model::kDynamicParameters>(kThetaDAt) =
         dyn * (k.gamma_d.template cast<T>().asDiagonal() * (c.Y_r.transpose() * c.s));         // (12)
-    c.rates.template segment<4>(7) = theta_k_hat_dot;                                         // (13)
+    c.rates.template segment<camera::kKinematicParameters>(kThetaKAt) = theta_k_hat_dot;                                         // (13)
     return c;
   }
 
@@ -180,8 +182,8 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone> class YihWu202
   template <typename T, typename Derived>
   T V(const Terms<T>& c, const Eigen::MatrixBase<Derived>& own, const Truth<T>& truth) const {
     const Gains& k = gains_;
-    const Vec5<T> td = own.template segment<5>(2) - truth.theta_d.template cast<T>();
-    const Vec4<T> tk = own.template segment<4>(7) - truth.theta_k.template cast<T>();
+    const Vec5<T> td = own.template segment<model::kDynamicParameters>(kThetaDAt) - truth.theta_d.template cast<T>();
+    const Vec4<T> tk = own.template segment<camera::kKinematicParameters>(kThetaKAt) - truth.theta_k.template cast<T>();
     T V = 0.5 * c.s.dot(truth.M * c.s) + 0.5 * (k.kp + k.alpha * k.kv) * c.e_x.squaredNorm() +
           0.5 * c.x_tilde.squaredNorm();
     for (int i = 0; i < 5; ++i) V += 0.5 * td(i) * td(i) / k.gamma_d(i);
@@ -242,8 +244,8 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone> class YihWu202
     out[0] = (x_hat - x_d).norm();
     out[1] = (log.channel<2>(last, oc) - log.channel<2>(last, ctx.x_d_dot_channel)).norm();
     out[2] = (log.channel<2>(last, ctx.x_channel) - x_hat).norm();
-    out[3] = (log.state<4>(last, o + 7) - ctx.theta_k).norm() / ctx.theta_k.norm();
-    out[4] = (log.state<5>(last, o + 2) - ctx.theta_d).norm() / ctx.theta_d.norm();
+    out[3] = (log.state<camera::kKinematicParameters>(last, o + kThetaKAt) - ctx.theta_k).norm() / ctx.theta_k.norm();
+    out[4] = (log.state<model::kDynamicParameters>(last, o + kThetaDAt) - ctx.theta_d).norm() / ctx.theta_d.norm();
     double min_det = std::numeric_limits<double>::infinity();
     Eigen::Matrix4d gram = Eigen::Matrix4d::Zero(), prev = Eigen::Matrix4d::Zero();
     for (int k = 0; k <= last; ++k) {
@@ -263,7 +265,7 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone> class YihWu202
   template <typename Derived>
   void Stops(const model::JointTrig<double>& tr, const Eigen::MatrixBase<Derived>& own, double det_floor_sq,
              double* g) const {
-    const double det = camera::JacobianDeterminant(tr, own.template segment<4>(7));
+    const double det = camera::JacobianDeterminant(tr, own.template segment<camera::kKinematicParameters>(kThetaKAt));
     g[0] = det * det - det_floor_sq;
   }
 

@@ -38,7 +38,7 @@ struct ControllerConfig {
   double kv = 0.1;
   double alpha = 10.0;
   double lambda = 4.0;
-  Eigen::Matrix<double, 5, 1> gamma_d = Eigen::Matrix<double, 5, 1>::Constant(0.5);
+  model::ThetaD gamma_d = model::ThetaD::Constant(0.5);
   Eigen::Matrix<double, 4, 1> gamma_k = Eigen::Matrix<double, 4, 1>::Constant(100.0);
   /// TESTING ONLY: a deliberate sign error of the law ("none" or one the type declares).
   std::string mutation = "none";
@@ -48,8 +48,8 @@ struct InitialConfig {
   Eigen::Vector2d q{0.78539816339744830962, -0.78539816339744830962};  ///< rad
   Eigen::Vector2d qdot{0.0, 0.0};                                       ///< rad/s
   Eigen::Vector2d x_tilde{0.0, 0.0};  ///< px: x~(0) = x(0) - x^(0); the paper starts at 0
-  Eigen::Matrix<double, 5, 1> theta_d_hat{1.67, 0.485, 0.6, 0.125, 0.6};
-  Eigen::Vector4d theta_k_hat{200.0, 400.0, 250.0, 300.0};
+  model::ThetaD theta_d_hat{1.67, 0.485, 0.6, 0.125, 0.6};
+  camera::ThetaK theta_k_hat{200.0, 400.0, 250.0, 300.0};
 };
 
 struct TrajectoryConfig {

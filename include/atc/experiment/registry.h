@@ -46,8 +46,8 @@ std::unique_ptr<closed_loop::Model> MakeModel(const Config& cfg);
 /// The parts every law's loop shares, from a configuration.
 lyapunov::LoopSetup MakeLoopSetup(const Config& cfg);
 /// True theta_d and theta_k of a configuration (the one place they are computed from it).
-Eigen::Matrix<double, 5, 1> TrueThetaD(const Config& cfg);
-Eigen::Vector4d TrueThetaK(const Config& cfg);
+model::ThetaD TrueThetaD(const Config& cfg);
+camera::ThetaK TrueThetaK(const Config& cfg);
 /// |det J(q(0), theta_k)| of a configuration.
 double TrueDetJ0(const Config& cfg);
 

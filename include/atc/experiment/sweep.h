@@ -4,7 +4,7 @@
 /// [sweep] keys drawn from a counter-based Philox4x64-10 stream keyed by (seed, K) alone, so a
 /// run's values do not depend on threads, ranks, completion order or resumption.
 ///
-/// Draw d of run K is philox4x64(counter = {K, d, 0, 0}, key = {seed, "atc-sweep"}): its first
+/// Draw d of run K is philox4x64(counter = {K, d, 0, 0}, key = {seed, "atc-swep"}): its first
 /// word gives a uniform in (0, 1) (53 bits), the first two give a normal by Box-Muller. Draws are
 /// numbered over the swept keys in ConfigKeys() order, element by element.
 

@@ -29,8 +29,13 @@ struct ArmParameters {
 
 template <typename T> using Vec2 = Eigen::Matrix<T, 2, 1>;
 template <typename T> using Mat2 = Eigen::Matrix<T, 2, 2>;
-template <typename T> using Vec5 = Eigen::Matrix<T, 5, 1>;
-template <typename T> using Regressor = Eigen::Matrix<T, 2, 5>;
+/// Joints of the arm and entries of theta_d (the dynamic parameters).
+inline constexpr int kJoints = 2;
+inline constexpr int kDynamicParameters = 5;
+template <typename T> using Vec5 = Eigen::Matrix<T, kDynamicParameters, 1>;
+template <typename T> using Regressor = Eigen::Matrix<T, kJoints, kDynamicParameters>;
+/// theta_d as numbers.
+using ThetaD = Vec5<double>;
 
 /// The minimal dynamic parameter vector (Property 3), size 5:
 ///   theta_d = [I1 + I2 + m1 lc1^2 + m2 (l1^2 + lc2^2),  I2 + m2 lc2^2,  m2 l1 lc2,
@@ -139,9 +144,6 @@ Regressor<T> DynamicRegressor(const Vec2<T>& q, const Vec2<T>& qd, const Vec2<T>
 /// The arm as a model object: its constants and the true theta_d derived from them.
 class TwoLinkArm {
  public:
-  static constexpr int kJoints = 2;
-  static constexpr int kDynamicParameters = 5;
-
   explicit TwoLinkArm(const ArmParameters& p = {}) : params_(p), theta_d_(DynamicParameters(p)) {}
 
   const ArmParameters& params() const { return params_; }
