@@ -50,7 +50,8 @@ inline std::vector<Variant> PlantVariants() {
 }
 
 /// The closed-loop variants of one controller type: the paper's tracking and set-point runs, a
-/// sum-of-sines trajectory with other gains, and another arm and camera.
+/// sum-of-sines trajectory with other gains, and another arm and camera (tracking and set
+/// point); those the type refuses (a set-point law refuses tracking) are left out.
 inline std::vector<Variant> LoopVariants(const std::string& type) {
   std::vector<Variant> v;
   experiment::Config base;
@@ -68,13 +69,30 @@ inline std::vector<Variant> LoopVariants(const std::string& type) {
   sines.controller.kv = 0.5;
   sines.controller.alpha = 5.0;
   sines.controller.lambda = 2.0;
+  sines.controller.k_s = 3.0;
+  sines.controller.kd = 50.0;
   sines.controller.gamma_d << 0.1, 0.2, 0.3, 0.4, 0.5;
   sines.controller.gamma_k << 10.0, 20.0, 30.0, 40.0;
   v.push_back({type + "__sines_other_gains", sines});
+  experiment::Config sp_gains = sines;  // the other gains on a set point
+  sp_gains.trajectory.type = "setpoint";
+  sp_gains.trajectory.point = {500.0, 300.0};
+  v.push_back({type + "__setpoint_other_gains", sp_gains});
   experiment::Config arm = PlantVariants()[1].config;
   arm.controller.type = type;
   v.push_back({type + "__other_arm_camera", arm});
-  return v;
+  experiment::Config arm_sp = arm;
+  arm_sp.trajectory.type = "setpoint";
+  v.push_back({type + "__other_arm_camera_setpoint", arm_sp});
+  std::vector<Variant> accepted;
+  for (Variant& x : v) {
+    try {
+      experiment::Validate(x.config);
+      accepted.push_back(std::move(x));
+    } catch (const experiment::ConfigError&) {
+    }
+  }
+  return accepted;
 }
 
 /// LoopVariants of every registered type.

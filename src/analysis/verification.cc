@@ -98,6 +98,7 @@ RunVerification VerifyRun(const experiment::Config& cfg, const closed_loop::Mode
 
   std::vector<Vec> z(n, Vec(N)), f(n, Vec(N));
   std::vector<double> V(n), Vd(n), D(n);
+  std::vector<double> Y2(n);
   for (int k = 0; k < n; ++k) {
     z[k] = Eigen::Map<const Vec>(log.state(k), N);
     const closed_loop::CertificateSample c = model.Certify(time[k], z[k].data(), f[k].data());
@@ -108,14 +109,25 @@ RunVerification VerifyRun(const experiment::Config& cfg, const closed_loop::Mode
     }
     Vd[k] = c.rate;
     D[k] = c.claimed();
-    const double res = std::fabs(Vd[k] - D[k]) / (std::fabs(D[k]) + 1e-300);
+    Y2[k] = c.margin_norm2;
+  }
+  // Rounding: V' is a sum of terms that cancel down to D (for a law with V' = -kd |q'|^2, D is
+  // exactly 0 at rest while the terms are not), so its rounding error scales with the run's
+  // rates, not with |D_k| alone: the floor is 1e-12 of the largest |D| of the run.
+  double D_max = 0.0;
+  for (int k = 0; k < n; ++k) D_max = std::max(D_max, std::fabs(D[k]));
+  const double floor = 1e-12 * D_max + 1e-300;
+  for (int k = 0; k < n; ++k) {
+    const double scale = std::fabs(D[k]) + floor;
+    const double res = std::fabs(Vd[k] - D[k]) / scale;
     Record(identity, res <= 1e-8, res, time[k]);
-    const double round = 1e-9 * std::fabs(D[k]);
+    const double round = 1e-9 * scale;
     Record(rate, Vd[k] <= round, Vd[k], time[k]);
-    Record(margin, Vd[k] <= -margin_coefficient * c.margin_norm2 + round, Vd[k] + margin_coefficient * c.margin_norm2,
-           time[k]);
+    // The margin can be the identity itself (transpose_jacobian_adaptive: D = -kd |q'|^2 exactly):
+    // the identity's rounding tolerance.
+    Record(margin, Vd[k] <= -margin_coefficient * Y2[k] + 1e-8 * scale, Vd[k] + margin_coefficient * Y2[k], time[k]);
     const double lv = std::fabs(log.channel(k)[ch::kV] - V[k]) / (std::fabs(V[k]) + 1e-300);
-    const double ld = std::fabs(log.channel(k)[ch::kVRateClaimed] - D[k]) / (std::fabs(D[k]) + 1e-300);
+    const double ld = std::fabs(log.channel(k)[ch::kVRateClaimed] - D[k]) / scale;
     Record(logged, lv <= 1e-9 && ld <= 1e-9, std::max(lv, ld), time[k]);
   }
   out.samples = n;

@@ -1,11 +1,13 @@
 #include "atc/experiment/registry.h"
 
 #include <cmath>
+#include <cstdio>
 
 namespace atc::experiment {
 
 const std::vector<ControllerType>& Registry() {
-  static const std::vector<ControllerType> types = {YihWu2020Entry(), SlotineLiKnownKinematicsEntry()};
+  static const std::vector<ControllerType> types = {YihWu2020Entry(), SlotineLiKnownKinematicsEntry(),
+                                                    CheahLiuSlotine2006Entry(), TransposeJacobianAdaptiveEntry()};
   return types;
 }
 
@@ -28,6 +30,17 @@ camera::ThetaK TrueThetaK(const Config& cfg) {
 }
 double TrueDetJ0(const Config& cfg) {
   return std::fabs(camera::JacobianDeterminant<double>(cfg.initial.q, TrueThetaK(cfg)));
+}
+
+void ValidateEstimatedJacobianAtStart(const Config& c) {
+  const double det_true = TrueDetJ0(c);
+  const double det_hat = camera::JacobianDeterminant<double>(c.initial.q, c.initial.theta_k_hat);
+  if (!(std::fabs(det_hat) > c.solver.det_threshold * det_true) || det_hat == 0.0) {
+    char buf[200];
+    std::snprintf(buf, sizeof(buf), "J^ is singular at t = 0 (|det J^| / |det J| = %.3g, solver.det_threshold = %.3g)",
+                  std::fabs(det_hat) / det_true, c.solver.det_threshold);
+    RefuseKey(c, "initial.theta_k_hat", buf);
+  }
 }
 
 lyapunov::LoopSetup MakeLoopSetup(const Config& cfg) {

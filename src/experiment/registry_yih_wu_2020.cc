@@ -56,15 +56,7 @@ void ValidateLaw(const Config& c) {
                   k.lambda * k.kv, k.alpha, k.lambda * k.kp / (4.0 - k.lambda * k.kv));
     throw ConfigError(buf);
   }
-  // J^ at t = 0.
-  const double det_true = TrueDetJ0(c);
-  const double det_hat = camera::JacobianDeterminant<double>(c.initial.q, c.initial.theta_k_hat);
-  if (!(std::fabs(det_hat) > c.solver.det_threshold * det_true) || det_hat == 0.0) {
-    char buf[200];
-    std::snprintf(buf, sizeof(buf), "J^ is singular at t = 0 (|det J^| / |det J| = %.3g, solver.det_threshold = %.3g)",
-                  std::fabs(det_hat) / det_true, c.solver.det_threshold);
-    RefuseKey(c, "initial.theta_k_hat", buf);
-  }
+  ValidateEstimatedJacobianAtStart(c);
 }
 
 }  // namespace

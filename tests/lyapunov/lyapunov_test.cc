@@ -13,8 +13,9 @@ namespace {
 /// Largest relative residual of the certificate's identity
 ///   ∂V/∂z · f + ∂V/∂t = dissipation + defect
 /// over random states, with the full gradient of V by forward AD (independent of the
-/// directional derivative Certify uses, which is checked against it too). Relative to the
-/// claimed rate's magnitude, so that it is scale free.
+/// directional derivative Certify uses, which is checked against it too). Relative to the sum of
+/// the magnitudes of its terms, sum_i |∂V/∂z_i f_i| + |∂V/∂t|: they cancel down to the claimed
+/// rate (for a set-point law, -kd |q'|^2, small beside them), so that is the scale of rounding.
 struct IdentityResiduals {
   double identity = 0.0;     ///< full gradient against the claimed rate
   double directional = 0.0;  ///< Certify's directional V' against the full gradient
@@ -32,8 +33,9 @@ IdentityResiduals WorstIdentityResidual(const experiment::Config& cfg, int state
     model->CalcLyapunovGradient(t, z.data(), g.data());
     const double lhs = g.head(n).dot(f) + g(n);
     const double rhs = c.claimed();
-    worst.identity = std::max(worst.identity, std::fabs(lhs - rhs) / (std::fabs(rhs) + 1e-300));
-    worst.directional = std::max(worst.directional, std::fabs(c.rate - lhs) / (std::fabs(lhs) + 1e-300));
+    const double scale = g.head(n).cwiseProduct(f).cwiseAbs().sum() + std::fabs(g(n)) + 1e-300;
+    worst.identity = std::max(worst.identity, std::fabs(lhs - rhs) / scale);
+    worst.directional = std::max(worst.directional, std::fabs(c.rate - lhs) / scale);
   }
   return worst;
 }
@@ -44,7 +46,7 @@ TEST_P(CertificateTest, RateEqualsDissipationPlusDefect) {
   const IdentityResiduals worst = WorstIdentityResidual(GetParam().config, atc::testing::kRandomStates);
   atc::testing::Report("certificate identity residual, " + GetParam().name, worst.identity);
   atc::testing::Report("directional V' against the full gradient, " + GetParam().name, worst.directional);
-  EXPECT_LT(worst.identity, 1e-9);
+  EXPECT_LT(worst.identity, 1e-12);
   EXPECT_LT(worst.directional, 1e-12);
 }
 
@@ -93,8 +95,7 @@ std::vector<Mutant> Mutants() {
 class CertificateMutationTest : public ::testing::TestWithParam<Mutant> {};
 
 TEST_P(CertificateMutationTest, IdentityFailsForAWrongSign) {
-  experiment::Config cfg;
-  cfg.controller.type = GetParam().type;
+  experiment::Config cfg = atc::testing::LoopVariants(GetParam().type).front().config;
   cfg.controller.mutation = GetParam().mutation;
   const double worst = WorstIdentityResidual(cfg, atc::testing::kRandomStates).identity;
   atc::testing::Report("certificate identity residual, " + GetParam().type + " with " + GetParam().mutation, worst);
@@ -104,8 +105,11 @@ TEST_P(CertificateMutationTest, IdentityFailsForAWrongSign) {
 INSTANTIATE_TEST_SUITE_P(Types, CertificateMutationTest, ::testing::ValuesIn(Mutants()),
                          [](const auto& info) { return info.param.type + "__" + info.param.mutation; });
 
-TEST(CertificateMutationTest, EveryTypeHasAtLeastTwoMutations) {
-  for (const experiment::ControllerType& t : experiment::Registry()) EXPECT_GE(t.mutations.size(), 2u) << t.name;
+TEST(CertificateMutationTest, EveryTypeHasAtLeastTwoMutationsAndTwoVariants) {
+  for (const experiment::ControllerType& t : experiment::Registry()) {
+    EXPECT_GE(t.mutations.size(), 2u) << t.name;
+    EXPECT_GE(atc::testing::LoopVariants(t.name).size(), 2u) << t.name;
+  }
 }
 
 /// yih_wu_2020: (26) is exactly the positive definiteness of A (25).

@@ -18,11 +18,15 @@
 /// is eps_k = sum_i |∂V/∂z_i(t_k, z_k)| nu_i.
 ///
 /// Checks, each pass/fail with its worst sample:
-///   identity   |V'_k - D_k| <= 1e-8 |D_k|: (24) holds at every state, so this is a self-check of
-///              the model code and of the stored gains, at rounding level.
-///   rate       V'_k <= 1e-9 |D_k| (rounding): the derivative of V is non-positive. With gains
-///              outside (26) a positive V'_k is a real violation, not noise.
-///   margin     V'_k <= -lambda_min(A) |y_k|^2 (+ rounding).
+///   identity   |V'_k - D_k| <= 1e-8 (|D_k| + rho): the certificate's identity holds at every
+///              state, so this is a self-check of the model code and of the stored gains, at
+///              rounding level. rho = 1e-12 max_k |D_k|: V' is a sum of terms that cancel down to
+///              D (for transpose_jacobian_adaptive, D = -kd |q'|^2 is exactly 0 at rest while the
+///              terms are not), so its rounding scales with the run's rates, not with |D_k| alone.
+///   rate       V'_k <= 1e-9 (|D_k| + rho) (rounding): the derivative of V is non-positive. With
+///              gains outside (26) a positive V'_k is a real violation, not noise.
+///   margin     V'_k <= -lambda_min(A) |y_k|^2 + 1e-8 (|D_k| + rho) (the identity's rounding: for a
+///              law whose dissipation is exactly -c |y|^2 the margin is the identity).
 ///   monotone   V_k+1 - V_k <= eps_k + eps_k+1.
 ///   balance    over [t_k-1, t_k+1]: |V_k+1 - V_k-1 - S| <= K_b |S - T| + eps_k-1 + eps_k+1, with S
 ///              Simpson's rule h/3 (V'_k-1 + 4 V'_k + V'_k+1) and T the trapezoid rule on the same samples:
@@ -52,7 +56,8 @@
 ///              window of a run that stopped early. Measured: with the guard, the 1000 runs of
 ///              experiments/mc_initial_estimates.ini and 100,000 shorter ones (t_final = 1 s) pass
 ///              every check; without it, 21 of the 1000 failed in such windows (ratios up to 15).
-///   logged     the logged V and Vdot equal the recomputed V_k and D_k to 1e-9 relative.
+///   logged     the logged V and claimed rate equal the recomputed V_k and D_k to 1e-9 relative
+///              (of |V_k|, and of |D_k| + rho).
 /// A run made by another controller (a flipped sign, say) breaks balance and derivative even
 /// where V happens to decrease; a doctored sample breaks balance and derivative around it.
 

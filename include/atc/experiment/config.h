@@ -38,6 +38,8 @@ struct ControllerConfig {
   double kv = 0.1;
   double alpha = 10.0;
   double lambda = 4.0;
+  double k_s = 0.0;     ///< cheah_liu_slotine_2006: joint-space damping on s (>= 0)
+  double kd = 1000.0;   ///< transpose_jacobian_adaptive: joint damping, N m s/rad
   model::ThetaD gamma_d = model::ThetaD::Constant(0.5);
   Eigen::Matrix<double, 4, 1> gamma_k = Eigen::Matrix<double, 4, 1>::Constant(100.0);
   /// TESTING ONLY: a deliberate sign error of the law ("none" or one the type declares).

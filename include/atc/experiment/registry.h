@@ -15,7 +15,9 @@
 
 #include "atc/closed_loop/closed_loop.h"
 #include "atc/closed_loop/model.h"
+#include "atc/control/cheah_liu_slotine_2006.h"
 #include "atc/control/slotine_li_known_kinematics.h"
+#include "atc/control/transpose_jacobian_adaptive.h"
 #include "atc/control/yih_wu_2020.h"
 #include "atc/experiment/config.h"
 #include "atc/lyapunov/loop_model.h"
@@ -50,17 +52,26 @@ model::ThetaD TrueThetaD(const Config& cfg);
 camera::ThetaK TrueThetaK(const Config& cfg);
 /// |det J(q(0), theta_k)| of a configuration.
 double TrueDetJ0(const Config& cfg);
+/// For laws that invert J^: refuses (ConfigError naming initial.theta_k_hat) a J^ that is
+/// singular at t = 0, |det J^(q(0))| <= solver.det_threshold |det J(q(0))|.
+void ValidateEstimatedJacobianAtStart(const Config& cfg);
 
 /// The registered laws as types (their production instantiations), in Registry() order: the
 /// typed property tests run over this list, so registering a law adds its cases.
-using RegisteredLaws = std::tuple<control::YihWu2020, control::SlotineLiKnownKinematics>;
+using RegisteredLaws = std::tuple<control::YihWu2020, control::SlotineLiKnownKinematics, control::CheahLiuSlotine2006,
+                                  control::TransposeJacobianAdaptive>;
 /// The compile-time closed loop of Law for cfg (cfg validated; its controller.type is Law's).
 template <class Law> closed_loop::ClosedLoop<Law> MakeLoop(const Config& cfg);
 template <> closed_loop::ClosedLoop<control::YihWu2020> MakeLoop<control::YihWu2020>(const Config& cfg);
 template <> closed_loop::ClosedLoop<control::SlotineLiKnownKinematics> MakeLoop<control::SlotineLiKnownKinematics>(const Config& cfg);
+template <> closed_loop::ClosedLoop<control::CheahLiuSlotine2006> MakeLoop<control::CheahLiuSlotine2006>(const Config& cfg);
+template <>
+closed_loop::ClosedLoop<control::TransposeJacobianAdaptive> MakeLoop<control::TransposeJacobianAdaptive>(const Config& cfg);
 
 /// Registry entries, one function per law (src/experiment/registry_<law>.cc).
 ControllerType YihWu2020Entry();
 ControllerType SlotineLiKnownKinematicsEntry();
+ControllerType CheahLiuSlotine2006Entry();
+ControllerType TransposeJacobianAdaptiveEntry();
 
 }  // namespace atc::experiment

@@ -114,6 +114,20 @@ Vec2<T> GravityVector(const Vec2<T>& q, const Eigen::MatrixBase<P>& theta, doubl
   return GravityVector(JointTrig<T>::From(q), theta, g);
 }
 
+/// The gravity parameters theta_g = [t4, t5] (entries 4 and 5 of theta_d) and their regressor:
+///   G(q) = Y_g(q) theta_g,   Y_g = g [[c1, c12], [0, c12]]
+inline constexpr int kGravityParameters = 2;
+inline constexpr int kGravityAt = 3;  ///< theta_g = theta_d.segment<2>(3)
+template <typename T> using GravityRegressor = Eigen::Matrix<T, kJoints, kGravityParameters>;
+template <typename T> GravityRegressor<T> GravityRegressorMatrix(const JointTrig<T>& tr, double g) {
+  GravityRegressor<T> Y;
+  Y(0, 0) = g * tr.c1;
+  Y(0, 1) = g * tr.c12;
+  Y(1, 0) = T(0.0);
+  Y(1, 1) = g * tr.c12;
+  return Y;
+}
+
 /// Dynamic regressor (Property 3), 2x5, linear in theta_d:
 ///   Y_r(q, q', q_r', q_r'') theta_d = M(q) q_r'' + C(q, q') q_r' + G(q)
 ///   row 1 = [a1, a2, (2 a1 + a2) c2 - (q2' v1 + (q1' + q2') v2) s2, g c1, g c12]

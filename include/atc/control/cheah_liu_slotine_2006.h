@@ -1,0 +1,184 @@
+#pragma once
+/// @file
+/// Layer 3 (control): adaptive Jacobian tracking with the measured image velocity, after C. C.
+/// Cheah, C. Liu, J.-J. E. Slotine, "Adaptive Tracking Control for Robots with Unknown Kinematic
+/// and Dynamic Properties", IJRR 25(3):283-296, 2006 (the paper's [7]); shared/docs/
+/// beyond-the-paper.md 1a; `controller.type = cheah_liu_slotine_2006`. Notation: Δx = x - x_d,
+/// Δx' = x' - x_d' with the camera's x' = J(q, theta_k) q'; J^ = J(q, theta_k^).
+///
+///   q_r'  = J^^-1 (x_d' - alpha Δx)
+///   q_r'' = J^^-1 (x_d'' - alpha Δx' - J^' q_r'),   J^' = sum_i dJ/dq_i q_i' + J(q, theta_k^')
+///   s = q' - q_r'
+///   tau = -J^^T (kv Δx' + kp Δx) - k_s s + Y_r(q, q', q_r', q_r'') theta_d^      (k_s >= 0)
+///   theta_d^' = -Gamma_d Y_r^T s
+///   theta_k^' = +Gamma_k Y_k(q, q')^T (kv Δx' + kp Δx)
+///
+/// Certificate: with J^ q' = x' + Y_k theta_k~, J^ s = Δx' + alpha Δx + Y_k theta_k~, so
+///   V  = 1/2 s^T M s + 1/2 (kp + alpha kv) |Δx|^2 + 1/2 theta_d~^T Gamma_d^-1 theta_d~
+///        + 1/2 theta_k~^T Gamma_k^-1 theta_k~
+///   V' = -k_s |s|^2 - kv |Δx'|^2 - alpha kp |Δx|^2    (no defect) <= 0 for any positive gains.
+/// Yih & Wu is this law with the observer's x^ in place of the measured x, k_s = 0, and the
+/// kinematic update driven by x~.
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <limits>
+
+#include <Eigen/Core>
+
+#include "atc/camera/fixed_camera.h"
+#include "atc/control/declarations.h"
+#include "atc/control/trajectory.h"
+#include "atc/model/two_link_arm.h"
+
+namespace atc::control {
+
+struct CheahLiuSlotineGains {
+  double kp = 1.0;
+  double kv = 0.1;
+  double alpha = 10.0;
+  double k_s = 0.0;
+  model::ThetaD gamma_d = model::ThetaD::Constant(0.5);
+  camera::ThetaK gamma_k = camera::ThetaK::Constant(100.0);
+};
+
+template <typename T> struct CheahLiuSlotineTerms {
+  model::JointTrig<T> trig;
+  model::Vec2<T> x, xdot;    ///< measured image position and velocity
+  DesiredSample<T> desired;
+  model::Vec2<T> dx, dxdot;  ///< Δx, Δx'
+  model::Mat2<T> J_hat;
+  T det_J_hat;
+  model::Vec2<T> qr_dot, qr_ddot, s;
+  model::Regressor<T> Y_r;
+  model::Vec2<T> tau;
+  Eigen::Matrix<T, model::kDynamicParameters + camera::kKinematicParameters, 1> rates;  ///< [theta_d^'; theta_k^']
+};
+
+/// Deliberate sign errors (tests only; separate instantiations, see YihWu2020Mutation).
+enum class CheahLiuSlotineMutation { kNone, kDynamicUpdateSign, kKinematicUpdateSign, kFeedbackSign };
+
+template <CheahLiuSlotineMutation kMutation = CheahLiuSlotineMutation::kNone> class CheahLiuSlotineLaw {
+ public:
+  static constexpr const char* kType = "cheah_liu_slotine_2006";
+  static constexpr int kThetaDAt = 0, kThetaKAt = model::kDynamicParameters;
+  static constexpr int kStates = model::kDynamicParameters + camera::kKinematicParameters;
+  static constexpr std::array<BlockSpec, 2> kBlocks{{
+      {"theta_d_hat", model::kDynamicParameters, "kg m^2 | kg m", 1.0},
+      {"theta_k_hat", camera::kKinematicParameters, "px/rad", 1000.0},
+  }};
+  static constexpr std::array<ChannelSpec, 1> kChannels{{{"det_J_hat", 1, "px^2"}}};
+  static constexpr std::array<StopSpec, 1> kStops{{
+      {"singular_jacobian_estimate", "|det J^| fell below solver.det_threshold * |det J(q(0))|"},
+  }};
+  static constexpr std::array<const char*, 3> kFigures{{
+      "final_theta_k_rel_error",  ///< |theta_k^ - theta_k| / |theta_k| at the last sample
+      "final_theta_d_rel_error",  ///< |theta_d^ - theta_d| / |theta_d|
+      "min_det_ratio",            ///< min_k |det J^| / |det J(q(0))|
+  }};
+  static constexpr bool kNeedsImageVelocity = true;
+  static constexpr const char* kGainCondition = "kp, kv, alpha, gamma_d, gamma_k > 0 and k_s >= 0";
+  static constexpr const char* kDissipation = "-k_s |s|^2 - kv |x' - x_d'|^2 - alpha kp |x - x_d|^2";
+  template <typename T> using Terms = CheahLiuSlotineTerms<T>;
+  using Gains = CheahLiuSlotineGains;
+
+  CheahLiuSlotineLaw(const Gains& gains, double g) : gains_(gains), g_(g) {}
+  const Gains& gains() const { return gains_; }
+
+  template <typename T, typename Derived>
+  Terms<T> Calc(const Measurement<T>& m, const Eigen::MatrixBase<Derived>& own, const DesiredSample<T>& desired) const {
+    constexpr double fb = kMutation == CheahLiuSlotineMutation::kFeedbackSign ? 1.0 : -1.0;
+    constexpr double dyn = kMutation == CheahLiuSlotineMutation::kDynamicUpdateSign ? 1.0 : -1.0;
+    constexpr double kin = kMutation == CheahLiuSlotineMutation::kKinematicUpdateSign ? -1.0 : 1.0;
+    const Gains& k = gains_;
+    const model::Vec5<T> theta_d_hat = own.template segment<model::kDynamicParameters>(kThetaDAt);
+    const camera::Vec4<T> theta_k_hat = own.template segment<camera::kKinematicParameters>(kThetaKAt);
+    Terms<T> c;
+    c.trig = m.trig;
+    c.x = m.x;
+    c.xdot = m.xdot;
+    c.desired = desired;
+    c.dx = m.x - desired.x;
+    c.dxdot = m.xdot - desired.xdot;
+    const model::Vec2<T> e = k.kv * c.dxdot + k.kp * c.dx;  // kv Δx' + kp Δx
+    c.J_hat = camera::ImageJacobian(m.trig, theta_k_hat);
+    c.det_J_hat = camera::Determinant(c.J_hat);
+    const camera::Vec4<T> theta_k_hat_dot =
+        kin * (k.gamma_k.template cast<T>().asDiagonal() * (camera::KinematicRegressorMatrix(m.trig, m.qd).transpose() * e));
+    const model::Mat2<T> J_inv = Inverse2(c.J_hat, c.det_J_hat);
+    c.qr_dot = J_inv * (desired.xdot - k.alpha * c.dx);
+    const model::Mat2<T> J_hat_dot = camera::ImageJacobianRate(m.trig, m.qd, theta_k_hat, theta_k_hat_dot);
+    c.qr_ddot = J_inv * (desired.xddot - k.alpha * c.dxdot - J_hat_dot * c.qr_dot);
+    c.s = m.qd - c.qr_dot;
+    c.Y_r = model::DynamicRegressor(m.trig, m.qd, c.qr_dot, c.qr_ddot, g_);
+    c.tau = fb * (c.J_hat.transpose() * e) - k.k_s * c.s + c.Y_r * theta_d_hat;
+    c.rates.template segment<model::kDynamicParameters>(kThetaDAt) =
+        dyn * (k.gamma_d.template cast<T>().asDiagonal() * (c.Y_r.transpose() * c.s));
+    c.rates.template segment<camera::kKinematicParameters>(kThetaKAt) = theta_k_hat_dot;
+    return c;
+  }
+
+  Eigen::Matrix<double, kStates, 1> InitialState(const model::Vec2<double>&, const InitialEstimates& e) const {
+    Eigen::Matrix<double, kStates, 1> own;
+    own << e.theta_d_hat, e.theta_k_hat;
+    return own;
+  }
+
+  // ---- Certificate --------------------------------------------------------------------------
+  template <typename T, typename Derived>
+  T V(const Terms<T>& c, const Eigen::MatrixBase<Derived>& own, const Truth<T>& truth) const {
+    const Gains& k = gains_;
+    const model::Vec5<T> td = own.template segment<model::kDynamicParameters>(kThetaDAt) - truth.theta_d.template cast<T>();
+    const camera::Vec4<T> tk =
+        own.template segment<camera::kKinematicParameters>(kThetaKAt) - truth.theta_k.template cast<T>();
+    T V = 0.5 * c.s.dot(truth.M * c.s) + 0.5 * (k.kp + k.alpha * k.kv) * c.dx.squaredNorm();
+    for (int i = 0; i < model::kDynamicParameters; ++i) V += 0.5 * td(i) * td(i) / k.gamma_d(i);
+    for (int i = 0; i < camera::kKinematicParameters; ++i) V += 0.5 * tk(i) * tk(i) / k.gamma_k(i);
+    return V;
+  }
+  template <typename T> T Dissipation(const Terms<T>& c) const {
+    const Gains& k = gains_;
+    return -k.k_s * c.s.squaredNorm() - k.kv * c.dxdot.squaredNorm() - k.alpha * k.kp * c.dx.squaredNorm();
+  }
+  template <typename T> T Defect(const Terms<T>&) const { return T(0.0); }
+  /// |y|^2 with y = [Δx; Δx'] (and s when k_s > 0).
+  template <typename T> T MarginNorm2(const Terms<T>& c) const {
+    return c.dx.squaredNorm() + c.dxdot.squaredNorm() + (gains_.k_s > 0 ? c.s.squaredNorm() : T(0.0));
+  }
+  double MarginCoefficient() const {
+    const double m = std::min(gains_.alpha * gains_.kp, gains_.kv);
+    return gains_.k_s > 0 ? std::min(m, gains_.k_s) : m;
+  }
+  bool SatisfiesGainCondition() const {
+    const Gains& k = gains_;
+    return k.kp > 0 && k.kv > 0 && k.alpha > 0 && k.k_s >= 0 && (k.gamma_d.array() > 0).all() &&
+           (k.gamma_k.array() > 0).all();
+  }
+
+  // ---- Declared outputs ---------------------------------------------------------------------
+  void Channels(const Terms<double>& c, double* out) const { out[0] = c.det_J_hat; }
+  void Figures(const SampleLogView& log, const FigureContext& ctx, double* out) const {
+    const int last = log.last(), o = ctx.own_state_offset;
+    out[0] = (log.state<camera::kKinematicParameters>(last, o + kThetaKAt) - ctx.theta_k).norm() / ctx.theta_k.norm();
+    out[1] = (log.state<model::kDynamicParameters>(last, o + kThetaDAt) - ctx.theta_d).norm() / ctx.theta_d.norm();
+    double min_det = std::numeric_limits<double>::infinity();
+    for (int k = 0; k <= last; ++k)
+      min_det = std::min(min_det, std::fabs(log.channel<1>(k, ctx.own_channel_offset)(0)) / ctx.det0);
+    out[2] = min_det;
+  }
+  template <typename Derived>
+  void Stops(const model::JointTrig<double>& tr, const Eigen::MatrixBase<Derived>& own, double det_floor_sq,
+             double* g) const {
+    const double det = camera::JacobianDeterminant(tr, own.template segment<camera::kKinematicParameters>(kThetaKAt));
+    g[0] = det * det - det_floor_sq;
+  }
+
+ private:
+  Gains gains_;
+  double g_;
+};
+
+using CheahLiuSlotine2006 = CheahLiuSlotineLaw<>;
+
+}  // namespace atc::control

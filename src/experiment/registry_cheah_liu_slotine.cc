@@ -1,0 +1,61 @@
+// The registry entry of cheah_liu_slotine_2006 (control/cheah_liu_slotine_2006.h).
+#include "atc/control/cheah_liu_slotine_2006.h"
+#include "atc/experiment/registry.h"
+
+namespace atc::experiment {
+namespace {
+
+using control::CheahLiuSlotineMutation;
+
+template <CheahLiuSlotineMutation M> closed_loop::ClosedLoop<control::CheahLiuSlotineLaw<M>> Loop(const Config& cfg) {
+  using Law = control::CheahLiuSlotineLaw<M>;
+  control::CheahLiuSlotineGains g;
+  g.kp = cfg.controller.kp;
+  g.kv = cfg.controller.kv;
+  g.alpha = cfg.controller.alpha;
+  g.k_s = cfg.controller.k_s;
+  g.gamma_d = cfg.controller.gamma_d;
+  g.gamma_k = cfg.controller.gamma_k;
+  return closed_loop::ClosedLoop<Law>(model::TwoLinkArm(cfg.robot), camera::FixedCamera(cfg.camera, cfg.robot.l1, cfg.robot.l2),
+                                      Law(g, cfg.robot.g), MakeTrajectory(cfg.trajectory));
+}
+
+template <CheahLiuSlotineMutation M> std::unique_ptr<closed_loop::Model> Make(const Config& cfg) {
+  return std::make_unique<lyapunov::LoopModel<control::CheahLiuSlotineLaw<M>>>(Loop<M>(cfg), MakeLoopSetup(cfg));
+}
+
+std::unique_ptr<closed_loop::Model> MakeAny(const Config& cfg) {
+  const std::string& m = cfg.controller.mutation;
+  if (m == "dynamic_update_sign") return Make<CheahLiuSlotineMutation::kDynamicUpdateSign>(cfg);
+  if (m == "kinematic_update_sign") return Make<CheahLiuSlotineMutation::kKinematicUpdateSign>(cfg);
+  if (m == "feedback_sign") return Make<CheahLiuSlotineMutation::kFeedbackSign>(cfg);
+  return Make<CheahLiuSlotineMutation::kNone>(cfg);
+}
+
+void ValidateLaw(const Config& c) {
+  RequirePositive(c, "controller.kp", &c.controller.kp);
+  RequirePositive(c, "controller.kv", &c.controller.kv);
+  RequirePositive(c, "controller.alpha", &c.controller.alpha);
+  if (!(c.controller.k_s >= 0.0)) RefuseKey(c, "controller.k_s", "must be >= 0");
+  RequirePositive(c, "controller.gamma_d", c.controller.gamma_d.data(), model::kDynamicParameters);
+  RequirePositive(c, "controller.gamma_k", c.controller.gamma_k.data(), camera::kKinematicParameters);
+  ValidateEstimatedJacobianAtStart(c);
+}
+
+}  // namespace
+
+template <> closed_loop::ClosedLoop<control::CheahLiuSlotine2006> MakeLoop<control::CheahLiuSlotine2006>(const Config& cfg) {
+  return Loop<CheahLiuSlotineMutation::kNone>(cfg);
+}
+
+ControllerType CheahLiuSlotine2006Entry() {
+  return {control::CheahLiuSlotine2006::kType,
+          "Cheah, Liu & Slotine (2006): adaptive J^ and dynamics with the measured x' (theta_d^, theta_k^; 13 states)",
+          {"kp", "kv", "alpha", "k_s", "gamma_d", "gamma_k"},
+          {"dynamic_update_sign", "kinematic_update_sign", "feedback_sign"},
+          "initial.x_tilde (it has no observer)",
+          &ValidateLaw,
+          &MakeAny};
+}
+
+}  // namespace atc::experiment
