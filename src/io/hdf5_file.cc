@@ -220,37 +220,92 @@ Handle SmallMetadataCache() {
   return fapl;
 }
 
-std::string ReadStringValue(hid_t obj, bool attribute) {
-  Handle type(attribute ? H5Aget_type(obj) : H5Dget_type(obj), H5Tclose, "reading a type");
-  if (H5Tget_class(type.get()) != H5T_STRING) throw FileError("expected a string");
-  Handle mem = StringType();
+// ---- checked reading: every value read from a file is checked for rank, shape, class and size
+// before a byte is read, so that no file can make a read overrun its buffer or allocate without
+// bound. The limits are those of README "Reliability" (the budget of a file).
+
+constexpr size_t kMaxStringBytes = 1 << 20;  ///< an attribute or /config: at most 1 MiB of text
+
+/// "attribute 'kind'" or "dataset '/config'", for messages.
+std::string ObjectName(bool attribute, const std::string& name) {
+  return attribute ? "attribute '" + name + "'" : "dataset '/" + name + "'";
+}
+
+/// The dataspace of an attribute or dataset must be scalar (one value, rank 0).
+void RequireScalar(hid_t obj, bool attribute, const std::string& what) {
+  Handle space(attribute ? H5Aget_space(obj) : H5Dget_space(obj), H5Sclose, "reading the dataspace of " + what);
+  const H5S_class_t c = H5Sget_simple_extent_type(space.get());
+  if (c == H5S_SCALAR) return;
+  const hssize_t n = H5Sget_simple_extent_npoints(space.get());
+  throw FileError(what + " holds " + (c == H5S_NULL ? std::string("no value") : std::to_string(n) + " values") +
+                  ", expected a single value");
+}
+
+std::string ClassName(H5T_class_t c) {
+  switch (c) {
+    case H5T_INTEGER: return "an integer";
+    case H5T_FLOAT: return "a floating-point number";
+    case H5T_STRING: return "a string";
+    case H5T_COMPOUND: return "a compound";
+    case H5T_ARRAY: return "an array type";
+    case H5T_ENUM: return "an enum";
+    case H5T_VLEN: return "a variable-length sequence";
+    default: return "another type";
+  }
+}
+
+/// One string (scalar dataspace, class string, fixed or variable length, at most
+/// kMaxStringBytes) from an attribute or a dataset.
+std::string ReadStringValue(hid_t obj, bool attribute, const std::string& what) {
+  RequireScalar(obj, attribute, what);
+  Handle type(attribute ? H5Aget_type(obj) : H5Dget_type(obj), H5Tclose, "reading the type of " + what);
+  const H5T_class_t cls = H5Tget_class(type.get());
+  if (cls != H5T_STRING) throw FileError(what + " is " + ClassName(cls) + ", expected a string");
   if (H5Tis_variable_str(type.get()) > 0) {
+    Handle mem = StringType();
     char* p = nullptr;
     Check(attribute ? H5Aread(obj, mem.get(), &p) : H5Dread(obj, mem.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, &p),
-          "reading a string");
-    std::string out = p ? p : "";
+          "reading " + what);
+    const size_t n = p ? std::strlen(p) : 0;
+    std::string out = n <= kMaxStringBytes ? std::string(p ? p : "") : std::string();
     H5free_memory(p);
+    if (n > kMaxStringBytes)
+      throw FileError(what + " is " + std::to_string(n) + " bytes long, at most " + std::to_string(kMaxStringBytes));
     return out;
   }
   const size_t n = H5Tget_size(type.get());
-  std::string buf(n, '\0');
-  Check(attribute ? H5Aread(obj, type.get(), buf.data())
-                  : H5Dread(obj, type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, buf.data()),
-        "reading a string");
+  if (n == 0 || n > kMaxStringBytes)
+    throw FileError(what + " declares a string of " + std::to_string(n) + " bytes, at most " +
+                    std::to_string(kMaxStringBytes));
+  Handle mem(H5Tcopy(H5T_C_S1), H5Tclose, "H5Tcopy");
+  Check(H5Tset_size(mem.get(), n + 1), "H5Tset_size");  // room for a terminating NUL
+  Check(H5Tset_strpad(mem.get(), H5T_STR_NULLTERM), "H5Tset_strpad");
+  std::string buf(n + 1, '\0');
+  Check(attribute ? H5Aread(obj, mem.get(), buf.data())
+                  : H5Dread(obj, mem.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, buf.data()),
+        "reading " + what);
   return std::string(buf.c_str());
 }
 
 std::string ReadStringAttribute(hid_t obj, const char* name, const std::string& fallback) {
   if (H5Aexists(obj, name) <= 0) return fallback;
-  Handle a(H5Aopen(obj, name, H5P_DEFAULT), H5Aclose, std::string("opening attribute ") + name);
-  return ReadStringValue(a.get(), true);
+  const std::string what = ObjectName(true, name);
+  Handle a(H5Aopen(obj, name, H5P_DEFAULT), H5Aclose, "opening " + what);
+  return ReadStringValue(a.get(), true, what);
 }
 
+/// One integer (scalar dataspace, class integer, at most 8 bytes).
 long long ReadIntAttribute(hid_t obj, const char* name, long long fallback) {
   if (H5Aexists(obj, name) <= 0) return fallback;
-  Handle a(H5Aopen(obj, name, H5P_DEFAULT), H5Aclose, std::string("opening attribute ") + name);
+  const std::string what = ObjectName(true, name);
+  Handle a(H5Aopen(obj, name, H5P_DEFAULT), H5Aclose, "opening " + what);
+  RequireScalar(a.get(), true, what);
+  Handle type(H5Aget_type(a.get()), H5Tclose, "reading the type of " + what);
+  const H5T_class_t cls = H5Tget_class(type.get());
+  if (cls != H5T_INTEGER) throw FileError(what + " is " + ClassName(cls) + ", expected an integer");
+  if (H5Tget_size(type.get()) > sizeof(long long)) throw FileError(what + " is an integer wider than 64 bits");
   long long v = 0;
-  Check(H5Aread(a.get(), H5T_NATIVE_LLONG, &v), std::string("reading attribute ") + name);
+  Check(H5Aread(a.get(), H5T_NATIVE_LLONG, &v), "reading " + what + " (out of range?)");
   return v;
 }
 
@@ -265,15 +320,34 @@ std::vector<hsize_t> Dims(hid_t ds) {
   Handle space(H5Dget_space(ds), H5Sclose, "H5Dget_space");
   const int rank = H5Sget_simple_extent_ndims(space.get());
   if (rank < 0) throw FileError("unreadable dataspace");
+  if (H5Sget_simple_extent_type(space.get()) != H5S_SIMPLE) throw FileError("a dataset holds no array (scalar or null dataspace)");
   std::vector<hsize_t> d(rank);
   H5Sget_simple_extent_dims(space.get(), d.data(), nullptr);
   return d;
+}
+
+/// The values of dataset `name` must be floating-point numbers (an integer-typed or string
+/// dataset is refused, not converted).
+void RequireFloat(hid_t ds, const std::string& name) {
+  Handle type(H5Dget_type(ds), H5Tclose, "reading the type of " + name);
+  const H5T_class_t cls = H5Tget_class(type.get());
+  if (cls != H5T_FLOAT)
+    throw FileError("dataset '/" + name + "' holds " + ClassName(cls) + " values, expected floating-point numbers");
+}
+
+/// Every string field of a row read from a file ends with a NUL (a fixed-length field that
+/// the file fills completely has none).
+void Terminate(RunRow& row) {
+  row.status[sizeof(row.status) - 1] = '\0';
+  row.message[sizeof(row.message) - 1] = '\0';
+  row.failed_checks[sizeof(row.failed_checks) - 1] = '\0';
 }
 
 /// Reads the whole float64 dataset `name`.
 std::vector<double> ReadAllDoubles(hid_t loc, const std::string& name, std::vector<hsize_t>* dims = nullptr) {
   if (!Exists(loc, name.c_str())) throw FileError("missing dataset '" + name + "'");
   Handle ds(H5Dopen2(loc, name.c_str(), H5P_DEFAULT), H5Dclose, "opening " + name);
+  RequireFloat(ds.get(), name);
   const std::vector<hsize_t> d = Dims(ds.get());
   size_t n = 1;
   for (hsize_t x : d) n *= x;
@@ -675,7 +749,7 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
     if (!Exists(f, "config")) throw FileError("missing dataset 'config'");
     {
       Handle ds(H5Dopen2(f, "config", H5P_DEFAULT), H5Dclose, "opening config");
-      m.config = ReadStringValue(ds.get(), false);
+      m.config = ReadStringValue(ds.get(), false, "dataset '/config'");
     }
     std::vector<hsize_t> dt, dd, dk;
     d.time = ReadAllDoubles(f, "time", &dt);
@@ -699,8 +773,13 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
         char* name = H5Tget_member_name(type.get(), static_cast<unsigned>(i));
         const std::string member = name ? name : "";
         H5free_memory(name);
-        if (H5Tget_member_index(stored.get(), member.c_str()) < 0)
-          throw FileError("dataset 'runs' has no field '" + member + "' (another layout or version?)");
+        const int j = H5Tget_member_index(stored.get(), member.c_str());
+        if (j < 0) throw FileError("dataset 'runs' has no field '" + member + "' (another layout or version?)");
+        const H5T_class_t want = H5Tget_member_class(type.get(), static_cast<unsigned>(i));
+        const H5T_class_t got = H5Tget_member_class(stored.get(), static_cast<unsigned>(j));
+        if (got != want)
+          throw FileError("field '" + member + "' of dataset 'runs' is " + ClassName(got) + ", expected " +
+                          ClassName(want));
       }
     }
     if (read_rows) {
@@ -708,6 +787,7 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
       if (rdims[0] > 0)
         Check(H5Dread(ds.get(), type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, d.runs.data()),
               "reading runs (damaged or truncated file?)");
+      for (RunRow& row : d.runs) Terminate(row);
     }
     const size_t R = d.run_count;
     // The sweep a file says it belongs to must be able to hold its runs.
@@ -721,7 +801,13 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
     if (Exists(f, "sweep")) {
       Handle names(H5Dopen2(f, "sweep/draw_names", H5P_DEFAULT), H5Dclose, "opening /sweep/draw_names");
       const std::vector<hsize_t> nd = Dims(names.get());
-      if (nd.size() != 1) throw FileError("/sweep/draw_names has the wrong shape");
+      if (nd.size() != 1 || nd[0] > 100000) throw FileError("/sweep/draw_names has the wrong shape");
+      {
+        Handle nt(H5Dget_type(names.get()), H5Tclose, "reading the type of /sweep/draw_names");
+        if (H5Tget_class(nt.get()) != H5T_STRING || H5Tis_variable_str(nt.get()) <= 0)
+          throw FileError("dataset '/sweep/draw_names' holds " + ClassName(H5Tget_class(nt.get())) +
+                          " values, expected variable-length strings");
+      }
       std::vector<char*> p(nd[0], nullptr);
       Handle st = StringType();
       if (nd[0] > 0)
@@ -732,6 +818,7 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
       }
       if (!Exists(f, "sweep/draws")) throw FileError("missing dataset 'sweep/draws'");
       Handle dr(H5Dopen2(f, "sweep/draws", H5P_DEFAULT), H5Dclose, "opening /sweep/draws");
+      RequireFloat(dr.get(), "sweep/draws");
       const std::vector<hsize_t> dd = Dims(dr.get());
       if (dd.size() != 2 || dd[0] != R || dd[1] != m.draw_names.size())
         throw FileError("/sweep/draws has the wrong shape");
@@ -746,6 +833,7 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
         if (!Exists(f, name.c_str())) throw FileError("missing dataset '" + name + "'");
         Handle dapl = NoChunkCache();
         Handle h(H5Dopen2(f, name.c_str(), dapl.get()), H5Dclose, "opening " + name);
+        RequireFloat(h.get(), name);
         const std::vector<hsize_t> dims = Dims(h.get());
         const size_t rank = fl.k > 0 ? 3 : 2;
         if (dims.size() != rank || dims[0] != R || dims[1] != d.time.size() ||
@@ -784,7 +872,10 @@ void ScanRuns(const std::string& path, const std::function<void(const RunRow&)>&
     Handle mem(H5Screate_simple(1, &count, nullptr), H5Sclose, "H5Screate_simple");
     Check(H5Dread(ds.get(), type.get(), mem.get(), filespace.get(), H5P_DEFAULT, rows.data()),
           "'" + path + "': reading runs (damaged or truncated file?)");
-    for (hsize_t i = 0; i < count; ++i) fn(rows[i]);
+    for (hsize_t i = 0; i < count; ++i) {
+      Terminate(rows[i]);
+      fn(rows[i]);
+    }
   }
 }
 

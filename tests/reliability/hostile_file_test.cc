@@ -65,17 +65,21 @@ class ReliabilityHostileFile : public ::testing::Test {
     return refused;
   }
   /// Writes the variants of make_hostile_files.py into dir_; returns the names of those whose
-  /// content (not layout) is wrong (`content_*`), or of all the others.
-  std::vector<std::string> Generate(bool content) {
+  /// content (not layout) is wrong (`content_*`), or of all the others but `value_*`.
+  std::vector<std::string> Generate(bool content) { return GenerateNamed(content ? "content_" : ""); }
+  /// The variants whose names start with `prefix`; "" for those that start with none of
+  /// content_ and value_.
+  std::vector<std::string> GenerateNamed(const std::string& prefix) {
     const Outcome gen =
         Shell(Q(kPython) + " " + Q(kHere + "/make_hostile_files.py") + " " + Q(good_) + " " + Q(dir_.path()),
               dir_.path());
     EXPECT_EQ(gen.exit_code, 0) << gen.err;
     std::vector<std::string> files;
     for (const auto& [name, size] : Snapshot(dir_.path()))
-      if (name.size() > 3 && name.compare(name.size() - 3, 3, ".h5") == 0 &&
-          (name.rfind("content_", 0) == 0) == content)
-        files.push_back(name);
+      if (name.size() > 3 && name.compare(name.size() - 3, 3, ".h5") == 0) {
+        const bool special = name.rfind("content_", 0) == 0 || name.rfind("value_", 0) == 0;
+        if (prefix.empty() ? !special : name.rfind(prefix, 0) == 0) files.push_back(name);
+      }
     return files;
   }
   void Summary(const char* what, int refused) {
@@ -161,6 +165,22 @@ TEST_F(ReliabilityHostileFile, FilesWhoseContentIsWrongAreRefusedNamingTheFile) 
   ASSERT_EQ(files.size(), 4u);
   for (const std::string& f : files) refused += RefusedByEveryReader(dir_ / f, f);
   Summary("right layout, wrong content", refused);
+  EXPECT_EQ(refused, tried_);
+}
+
+/// Every attribute and dataset the readers read, with a value of the wrong rank, shape, class or
+/// size: arrays where one value is expected, integers for strings and strings for integers,
+/// floats for integers, integer-typed trajectories, a /config declaring 1 GB. When these tests
+/// were written an array-valued string attribute (schema, kind, save, config_hash, shard,
+/// command_line, ...) or integer attribute (sweep_runs, sweep_seed, allow_unstable_gains) made
+/// every reader read several values into a one-element buffer (SIGSEGV, SIGABRT, heap
+/// corruption); sweep_runs = 4.5 and integer-typed /time or q were converted and accepted.
+TEST_F(ReliabilityHostileFile, ValuesOfTheWrongRankClassOrSizeAreRefused) {
+  int refused = 0;
+  const std::vector<std::string> files = GenerateNamed("value_");
+  ASSERT_GE(files.size(), 116u);
+  for (const std::string& f : files) refused += RefusedByEveryReader(dir_ / f, f);
+  Summary("values of the wrong rank, shape, class or size", refused);
   EXPECT_EQ(refused, tried_);
 }
 

@@ -95,6 +95,94 @@ def main():
     variant("wrong_content_config_not_ini", replace("config", "this is not an INI file"))
     variant("wrong_content_config_unknown_key", replace("config", "[robot]\nmass = 3\n"))
     semantic(variant, replace)
+    values(variant, replace, R, N)
+
+
+STRING_ATTRIBUTES = ["schema", "kind", "save", "config_hash", "shard", "command_line", "atc_version", "git_commit",
+                     "sundials_version", "sundials_build", "hdf5_version", "eigen_version", "created_utc"]
+INT_ATTRIBUTES = ["sweep_runs", "sweep_seed", "allow_unstable_gains"]
+
+
+def values(variant, replace, R, N):
+    """`value_*`: every attribute and dataset the readers read, with a value of the wrong rank,
+    shape, class or size. Each once made a reader read into a one-element buffer (SIGSEGV,
+    SIGABRT) or convert silently."""
+    vlen = h5py.string_dtype()
+
+    def set_attr(name, value, dtype=None):
+        def change(f):
+            good = f.attrs[name]
+            if isinstance(good, bytes):
+                good = good.decode()
+            del f.attrs[name]
+            v = value(good) if callable(value) else value
+            if dtype is None:
+                f.attrs[name] = v
+            else:
+                f.attrs.create(name, v, dtype=dtype)
+        return change
+
+    for name in STRING_ATTRIBUTES:
+        variant("value_attr_%s_array_vlen" % name, set_attr(name, lambda g: np.array([g] * 3, dtype=object), vlen))
+        variant("value_attr_%s_array_fixed" % name,
+                set_attr(name, lambda g: np.array([g.encode() or b"x"] * 3)))
+        variant("value_attr_%s_one_element_array" % name, set_attr(name, lambda g: np.array([g], dtype=object), vlen))
+        variant("value_attr_%s_integer" % name, set_attr(name, np.int64(7)))
+        variant("value_attr_%s_float" % name, set_attr(name, 4.5))
+        variant("value_attr_%s_empty_dataspace" % name, set_attr(name, h5py.Empty("S10")))
+    # A fixed-length string attribute as long as the schema text, without its NUL.
+    variant("value_attr_schema_fixed_2d", set_attr("schema", np.array([[b"atc.run/1"] * 2] * 2)))
+    variant("value_attr_command_line_2MB", set_attr("command_line", "x" * (2 << 20)))
+    for name in INT_ATTRIBUTES:
+        variant("value_attr_%s_array" % name, set_attr(name, np.array([2, 2, 2], dtype=np.int64)))
+        variant("value_attr_%s_one_element_array" % name, set_attr(name, np.array([2], dtype=np.int64)))
+        variant("value_attr_%s_float" % name, set_attr(name, 4.5))
+        variant("value_attr_%s_whole_float" % name, set_attr(name, 2.0))
+        variant("value_attr_%s_string" % name, set_attr(name, "2"))
+        variant("value_attr_%s_2d" % name, set_attr(name, np.ones((2, 2), dtype=np.int64)))
+
+    def config_text(f):
+        return f["config"][()].decode()
+
+    def config_as(make):
+        def change(f):
+            text = config_text(f)
+            del f["config"]
+            make(f, text)
+        return change
+    variant("value_config_array_vlen", config_as(lambda f, t: f.create_dataset("config", data=np.array([t] * 3, dtype=object), dtype=vlen)))
+    variant("value_config_array_fixed", config_as(lambda f, t: f.create_dataset("config", data=np.array([t.encode()] * 3))))
+    variant("value_config_one_element_array", config_as(lambda f, t: f.create_dataset("config", data=np.array([t], dtype=object), dtype=vlen)))
+    variant("value_config_2d", config_as(lambda f, t: f.create_dataset("config", data=np.array([[t] * 2] * 2, dtype=object), dtype=vlen)))
+    variant("value_config_float", config_as(lambda f, t: f.create_dataset("config", data=4.5)))
+    # Declared 1 GB, stored nothing: the reader would allocate the declared size.
+    variant("value_config_fixed_1GB_declared", config_as(lambda f, t: f.create_dataset("config", shape=(), dtype="S1000000000")))
+    variant("value_config_empty_dataspace", config_as(lambda f, t: f.create_dataset("config", data=h5py.Empty("S10"))))
+
+    # Numbers of another class: an integer q would be converted and judged.
+    variant("value_time_integers", replace("time", np.arange(N, dtype=np.int64)))
+    variant("value_time_scalar", replace("time", 0.5))
+    variant("value_theta_d_integers", replace("parameters/theta_d", np.ones(5, dtype=np.int32)))
+    variant("value_q_integers", replace("trajectories/q", np.zeros((R, N, 2), dtype=np.int64)))
+    variant("value_V_integers", replace("trajectories/V", np.zeros((R, N), dtype=np.int32)))
+    variant("value_draws_integers", replace("sweep/draws", np.ones((R, 1), dtype=np.int64)))
+    variant("value_draw_names_fixed", replace("sweep/draw_names", np.array([b"controller.kp"])))
+
+    def runs_field(field, dtype, fill):
+        def change(f):
+            r = f["runs"][:]
+            names = list(r.dtype.names)
+            dt = [(n, dtype if n == field else r.dtype[n]) for n in names]
+            out = np.zeros(r.shape, dtype=dt)
+            for n in names:
+                out[n] = fill if n == field else r[n]
+            del f["runs"]
+            f["runs"] = out
+        return change
+    variant("value_runs_status_integer", runs_field("status", np.int64, 1))
+    variant("value_runs_run_float", runs_field("run", np.float64, 0.5))
+    variant("value_runs_seed_string", runs_field("seed", "S8", b"1"))
+    variant("value_runs_t_end_string", runs_field("t_end", "S8", b"0.2"))
 
 
 def semantic(variant, replace):
