@@ -192,7 +192,42 @@ void CopyString(char* dst, size_t n, const std::string& src) {
   std::memcpy(dst, src.data(), std::min(n - 1, src.size()));
 }
 
-bool Exists(hid_t loc, const char* path) { return H5Lexists(loc, path, H5P_DEFAULT) > 0; }
+/// Whether `path` exists in the file. Every link along it must be a hard link: a soft link, an
+/// external link (another file) or a user-defined one in an input is refused, never followed.
+bool Exists(hid_t loc, const char* path) {
+  const std::string p = path;
+  for (size_t end = p.find('/'); ; end = p.find('/', end + 1)) {
+    const std::string prefix = p.substr(0, end);
+    if (H5Lexists(loc, prefix.c_str(), H5P_DEFAULT) <= 0) return false;
+    H5L_info_t info;
+    if (H5Lget_info(loc, prefix.c_str(), &info, H5P_DEFAULT) < 0) throw FileError("cannot read the link '/" + prefix + "'");
+    if (info.type != H5L_TYPE_HARD)
+      throw FileError("'/" + prefix + "' is " + (info.type == H5L_TYPE_SOFT ? "a soft link" :
+                      info.type == H5L_TYPE_EXTERNAL ? "an external link (to another file)" : "a user-defined link") +
+                      "; atc reads only objects stored in the file itself");
+    if (end == std::string::npos) return true;
+  }
+}
+
+/// Opens a dataset whose path Exists() checked, refusing data stored outside the file: external
+/// storage (raw data in other files) and virtual datasets (views of other datasets or files).
+hid_t OpenStoredDataset(hid_t loc, const std::string& name, hid_t dapl = H5P_DEFAULT) {
+  if (!Exists(loc, name.c_str())) throw FileError("missing dataset '" + name + "'");
+  const hid_t ds = H5Dopen2(loc, name.c_str(), dapl);
+  if (ds < 0) return ds;
+  const hid_t dcpl = H5Dget_create_plist(ds);
+  const bool virt = dcpl >= 0 && H5Pget_layout(dcpl) == H5D_VIRTUAL;
+  const int external = dcpl >= 0 ? H5Pget_external_count(dcpl) : -1;
+  if (dcpl >= 0) H5Pclose(dcpl);
+  if (dcpl < 0 || virt || external != 0) {
+    H5Dclose(ds);
+    throw FileError("dataset '/" + name + "' " +
+                    (virt ? std::string("is a virtual dataset") :
+                     external > 0 ? std::string("keeps its data in external files") : std::string("is unreadable")) +
+                    "; atc reads only data stored in the file itself");
+  }
+  return ds;
+}
 
 /// Dataset access without a chunk cache. Every chunk here is one run's row, read or written
 /// whole exactly once, so caching gains nothing; HDF5's default (1 MiB per open dataset) would
@@ -345,8 +380,7 @@ void Terminate(RunRow& row) {
 
 /// Reads the whole float64 dataset `name`.
 std::vector<double> ReadAllDoubles(hid_t loc, const std::string& name, std::vector<hsize_t>* dims = nullptr) {
-  if (!Exists(loc, name.c_str())) throw FileError("missing dataset '" + name + "'");
-  Handle ds(H5Dopen2(loc, name.c_str(), H5P_DEFAULT), H5Dclose, "opening " + name);
+  Handle ds(OpenStoredDataset(loc, name), H5Dclose, "opening " + name);
   RequireFloat(ds.get(), name);
   const std::vector<hsize_t> d = Dims(ds.get());
   size_t n = 1;
@@ -748,7 +782,7 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
     m.shard = ReadStringAttribute(f, "shard", "");
     if (!Exists(f, "config")) throw FileError("missing dataset 'config'");
     {
-      Handle ds(H5Dopen2(f, "config", H5P_DEFAULT), H5Dclose, "opening config");
+      Handle ds(OpenStoredDataset(f, "config"), H5Dclose, "opening config");
       m.config = ReadStringValue(ds.get(), false, "dataset '/config'");
     }
     std::vector<hsize_t> dt, dd, dk;
@@ -760,7 +794,7 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
       throw FileError("/parameters/theta_d and theta_k must have shapes (5) and (4)");
 
     if (!Exists(f, "runs")) throw FileError("missing dataset 'runs'");
-    Handle ds(H5Dopen2(f, "runs", H5P_DEFAULT), H5Dclose, "opening runs");
+    Handle ds(OpenStoredDataset(f, "runs"), H5Dclose, "opening runs");
     const std::vector<hsize_t> rdims = Dims(ds.get());
     if (rdims.size() != 1) throw FileError("dataset 'runs' has the wrong shape");
     d.run_count = rdims[0];
@@ -799,7 +833,7 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
                       std::to_string(R) + " runs the file holds (kind " + m.kind + ")");
 
     if (Exists(f, "sweep")) {
-      Handle names(H5Dopen2(f, "sweep/draw_names", H5P_DEFAULT), H5Dclose, "opening /sweep/draw_names");
+      Handle names(OpenStoredDataset(f, "sweep/draw_names"), H5Dclose, "opening /sweep/draw_names");
       const std::vector<hsize_t> nd = Dims(names.get());
       if (nd.size() != 1 || nd[0] > 100000) throw FileError("/sweep/draw_names has the wrong shape");
       {
@@ -817,7 +851,7 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
         H5free_memory(c);
       }
       if (!Exists(f, "sweep/draws")) throw FileError("missing dataset 'sweep/draws'");
-      Handle dr(H5Dopen2(f, "sweep/draws", H5P_DEFAULT), H5Dclose, "opening /sweep/draws");
+      Handle dr(OpenStoredDataset(f, "sweep/draws"), H5Dclose, "opening /sweep/draws");
       RequireFloat(dr.get(), "sweep/draws");
       const std::vector<hsize_t> dd = Dims(dr.get());
       if (dd.size() != 2 || dd[0] != R || dd[1] != m.draw_names.size())
@@ -832,7 +866,7 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
         const std::string name = std::string("trajectories/") + fl.name;
         if (!Exists(f, name.c_str())) throw FileError("missing dataset '" + name + "'");
         Handle dapl = NoChunkCache();
-        Handle h(H5Dopen2(f, name.c_str(), dapl.get()), H5Dclose, "opening " + name);
+        Handle h(OpenStoredDataset(f, name, dapl.get()), H5Dclose, "opening " + name);
         RequireFloat(h.get(), name);
         const std::vector<hsize_t> dims = Dims(h.get());
         const size_t rank = fl.k > 0 ? 3 : 2;

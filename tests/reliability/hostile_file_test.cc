@@ -77,7 +77,8 @@ class ReliabilityHostileFile : public ::testing::Test {
     std::vector<std::string> files;
     for (const auto& [name, size] : Snapshot(dir_.path()))
       if (name.size() > 3 && name.compare(name.size() - 3, 3, ".h5") == 0) {
-        const bool special = name.rfind("content_", 0) == 0 || name.rfind("value_", 0) == 0;
+        const bool special = name.rfind("content_", 0) == 0 || name.rfind("value_", 0) == 0 ||
+                             name.rfind("outside_", 0) == 0;
         if (prefix.empty() ? !special : name.rfind(prefix, 0) == 0) files.push_back(name);
       }
     return files;
@@ -181,6 +182,34 @@ TEST_F(ReliabilityHostileFile, ValuesOfTheWrongRankClassOrSizeAreRefused) {
   ASSERT_GE(files.size(), 116u);
   for (const std::string& f : files) refused += RefusedByEveryReader(dir_ / f, f);
   Summary("values of the wrong rank, shape, class or size", refused);
+  EXPECT_EQ(refused, tried_);
+}
+
+/// Objects that reach outside the file: external storage, external links, virtual datasets (also
+/// with a missing source, whose fill values were judged as data) and soft links. When these tests
+/// were written the readers followed them: a /config kept in a private file made the error line
+/// print that file's bytes, merge copied them into its output, and a virtual /time or q whose
+/// source was missing was read as zeros. Each must be refused, and the private bytes must reach
+/// neither stdout, stderr nor any file written.
+TEST_F(ReliabilityHostileFile, ObjectsStoredOutsideTheFileAreRefusedAndNeverRead) {
+  const std::string secret = "SECRET-PRIVATE-BYTES-7c1f";
+  int refused = 0;
+  const std::vector<std::string> files = GenerateNamed("outside_");
+  ASSERT_GE(files.size(), 14u);
+  for (const std::string& f : files) {
+    refused += RefusedByEveryReader(dir_ / f, f);
+    for (const Reader& rd : kReaders) {
+      TempDir out("hostile_out");
+      const Outcome r = Atc(rd.args(dir_ / f, out.path()), dir_.path());
+      EXPECT_EQ(r.out.find(secret), std::string::npos) << rd.name << " on " << f << " printed the private bytes";
+      EXPECT_EQ(r.err.find(secret), std::string::npos) << rd.name << " on " << f << ": " << r.err.substr(0, 300);
+      for (const auto& [name, size] : Snapshot(out.path()))
+        if (size > 0) {
+          EXPECT_EQ(Slurp(out / name).find(secret), std::string::npos) << rd.name << " wrote them to " << name;
+        }
+    }
+  }
+  Summary("objects stored outside the file", refused);
   EXPECT_EQ(refused, tried_);
 }
 

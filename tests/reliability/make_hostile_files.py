@@ -96,6 +96,7 @@ def main():
     variant("wrong_content_config_unknown_key", replace("config", "[robot]\nmass = 3\n"))
     semantic(variant, replace)
     values(variant, replace, R, N)
+    outside(variant, out, R, N)
 
 
 STRING_ATTRIBUTES = ["schema", "kind", "save", "config_hash", "shard", "command_line", "atc_version", "git_commit",
@@ -183,6 +184,76 @@ def values(variant, replace, R, N):
     variant("value_runs_run_float", runs_field("run", np.float64, 0.5))
     variant("value_runs_seed_string", runs_field("seed", "S8", b"1"))
     variant("value_runs_t_end_string", runs_field("t_end", "S8", b"0.2"))
+
+
+SECRET = "SECRET-PRIVATE-BYTES-7c1f"
+
+
+def outside(variant, out, R, N):
+    """`outside_*`: files whose objects reach other files (external storage, external links,
+    virtual datasets) or other places (soft links). The readers followed them: a /config kept in
+    a private file made the error line print that file's bytes, and merge copied them."""
+    private_text = os.path.join(out, "private.txt")
+    with open(private_text, "w") as p:
+        p.write(SECRET + " is not an INI line\n[robot]\n")
+    size = os.path.getsize(private_text)
+    private_h5 = os.path.join(out, "private.data")
+    with h5py.File(private_h5, "w") as p:
+        p["config"] = "[robot]\n" + SECRET + " = 1\n"
+        p["time"] = np.full(N, 0.25)
+        p["q"] = np.zeros((R, N, 2))
+        g = p.create_group("trajectories")
+        for name in ["q", "qdot", "x", "x_hat", "x_d", "xdot", "x_hat_dot", "x_d_dot", "tau"]:
+            g[name] = np.zeros((R, N, 2))
+    private_bin = os.path.join(out, "private.bin")
+    np.full(N, 0.125).tofile(private_bin)
+
+    def config_external(f):
+        del f["config"]
+        f.create_dataset("config", shape=(1,), dtype="S%d" % size, external=[(private_text, 0, size)])
+    variant("outside_config_external_storage", config_external)
+
+    def config_external_scalar(f):
+        del f["config"]
+        f.create_dataset("config", shape=(), dtype="S%d" % size, external=[(private_text, 0, size)])
+    variant("outside_config_external_storage_scalar", config_external_scalar)
+
+    def time_external(f):
+        del f["time"]
+        f.create_dataset("time", shape=(N,), dtype="f8", external=[(private_bin, 0, N * 8)])
+    variant("outside_time_external_storage", time_external)
+
+    def link(name, target):
+        def change(f):
+            del f[name]
+            f[name] = target
+        return change
+    variant("outside_config_external_link", link("config", h5py.ExternalLink(private_h5, "/config")))
+    variant("outside_time_external_link", link("time", h5py.ExternalLink(private_h5, "/time")))
+    variant("outside_trajectories_external_link", link("trajectories", h5py.ExternalLink(private_h5, "/trajectories")))
+    variant("outside_q_external_link", link("trajectories/q", h5py.ExternalLink(private_h5, "/q")))
+
+    def soft(name):
+        def change(f):
+            f.move(name, name + "_elsewhere")
+            f[name] = h5py.SoftLink("/" + name + "_elsewhere")
+        return change
+    variant("outside_config_soft_link", soft("config"))
+    variant("outside_runs_soft_link", soft("runs"))
+    variant("outside_parameters_soft_link", soft("parameters"))
+
+    def virtual(name, source, shape, missing=False):
+        def change(f):
+            del f[name]
+            layout = h5py.VirtualLayout(shape=shape, dtype="f8")
+            src = os.path.join(out, "no_such_file.h5") if missing else private_h5
+            layout[...] = h5py.VirtualSource(src, source, shape=shape)
+            f.create_virtual_dataset(name, layout, fillvalue=0.0)
+        return change
+    variant("outside_time_virtual", virtual("time", "time", (N,)))
+    variant("outside_time_virtual_missing_source", virtual("time", "time", (N,), missing=True))
+    variant("outside_q_virtual", virtual("trajectories/q", "q", (R, N, 2)))
+    variant("outside_q_virtual_missing_source", virtual("trajectories/q", "q", (R, N, 2), missing=True))
 
 
 def semantic(variant, replace):
