@@ -220,6 +220,26 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
   return out;
 }
 
+int ImpliedSamples(const std::vector<double>& time, bool ok, double t_end) {
+  if (ok) return static_cast<int>(time.size());
+  int n = 0;
+  while (n < static_cast<int>(time.size()) && time[n] < t_end) ++n;  // a stop at t_end reaches no sample at t_end
+  return n;
+}
+
+void JudgeCompleteness(int implied, RunVerification* v) {
+  CheckResult c;
+  c.name = "complete";
+  c.worst_what = "samples missing or not usable, of those the run's status and t_end imply";
+  c.worst = std::max(0, implied - v->samples);
+  if (v->samples == 0 || v->samples < implied) {  // nothing analysable is no pass either
+    c.pass = false;
+    c.violations = std::max(1, implied - v->samples);
+    c.t_worst = v->samples;
+  }
+  v->checks.push_back(c);
+}
+
 void VerifyInto(const experiment::Config& cfg, experiment::RunResult* r) {
   const RunVerification v = VerifyRun(cfg, r->time, r->traj);
   if (v.samples == 0) {  // nothing to verify (e.g. the run stopped at t = 0)

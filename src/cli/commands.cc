@@ -821,6 +821,11 @@ void Audit(const experiment::Config& cfg, const std::vector<double>& time, Analy
   for (const analysis::CheckResult& c : a->v.checks) {
     if (c.pass) continue;
     any_failed = true;
+    if (c.name == "complete") {  // the stored data, not the solver: a re-simulation cannot tell
+      a->audit_checks.emplace_back(c.name, "real (the stored trajectory lacks samples its row implies)");
+      any_real = true;
+      continue;
+    }
     const analysis::CheckResult& ct = t.check(c.name);
     if (c.name == "rate" || c.name == "margin") verdict(c.name, c.worst, ct.worst, ct.pass);
     else verdict(c.name, static_cast<double>(c.violations), static_cast<double>(ct.violations), ct.pass);
@@ -857,6 +862,8 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
       io::CheckOutputPath(j, a.has("force"), "--json");
     }
     in = std::make_unique<io::RunFileReader>(a.positional.front());
+    if (in->run_count() == 0)
+      throw io::FileError("'" + a.positional.front() + "' holds no runs: nothing to analyse");
     if (!in->has_trajectories())
       throw io::FileError("'" + a.positional.front() +
                           "' holds no trajectories (save = summary): atc analyze needs a file written with save = full");
@@ -905,6 +912,9 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
         }
         results[i].row = in->runs()[slots[i]];
         results[i].v = analysis::VerifyRun(run_config(slots[i]), in->time(), traj);
+        const io::RunRow& row = results[i].row;
+        analysis::JudgeCompleteness(
+            analysis::ImpliedSamples(in->time(), std::string(row.status) == "ok", row.t_end), &results[i].v);
         samples += results[i].v.samples;
       } catch (...) {
         std::lock_guard<std::mutex> lock(error_lock);

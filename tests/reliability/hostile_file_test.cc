@@ -78,7 +78,7 @@ class ReliabilityHostileFile : public ::testing::Test {
     for (const auto& [name, size] : Snapshot(dir_.path()))
       if (name.size() > 3 && name.compare(name.size() - 3, 3, ".h5") == 0) {
         const bool special = name.rfind("content_", 0) == 0 || name.rfind("value_", 0) == 0 ||
-                             name.rfind("outside_", 0) == 0;
+                             name.rfind("outside_", 0) == 0 || name.rfind("judged_", 0) == 0;
         if (prefix.empty() ? !special : name.rfind(prefix, 0) == 0) files.push_back(name);
       }
     return files;
@@ -211,6 +211,27 @@ TEST_F(ReliabilityHostileFile, ObjectsStoredOutsideTheFileAreRefusedAndNeverRead
   }
   Summary("objects stored outside the file", refused);
   EXPECT_EQ(refused, tried_);
+}
+
+/// False passes: atc analyze judged only the samples before the first non-finite one and called
+/// a run with none "passed every check", and never compared the trajectories with /runs. So one
+/// NaN at sample 0 of a run that fails (judged_perturbed, exit 4) made it exit 0; so did a NaN in
+/// a run whose status is ok, all-NaN trajectories, and a file of 0 runs ("0 of 0 runs"). Each
+/// must now fail (4: the check "complete") or be refused (2); none may pass.
+TEST_F(ReliabilityHostileFile, IncompleteTrajectoriesAreNeverAPass) {
+  const std::vector<std::string> files = GenerateNamed("judged_");
+  ASSERT_EQ(files.size(), 7u);
+  for (const std::string& f : files) {
+    const Outcome r = Atc("analyze " + Q(dir_ / f) + " --threads 1", dir_.path());
+    const bool refused = r.exit_code == 2 && RefusalProblems(r).empty();
+    EXPECT_TRUE(r.exit_code == 4 || refused) << f << ": exit " << r.exit_code << "\n" << r.out << r.err;
+    if (f != "judged_perturbed.h5" && r.exit_code == 4) {
+      EXPECT_NE(r.out.find("failed complete:"), std::string::npos) << f << ":\n" << r.out;
+    }
+  }
+  const Outcome none = Atc("analyze " + Q(dir_ / "judged_no_runs.h5"), dir_.path());
+  EXPECT_EQ(none.exit_code, 2) << none.out << none.err;
+  EXPECT_NE(none.err.find("no runs"), std::string::npos) << none.err;
 }
 
 /// A file another process (h5py) holds open for writing: HDF5's file lock refuses it; with

@@ -97,6 +97,7 @@ def main():
     semantic(variant, replace)
     values(variant, replace, R, N)
     outside(variant, out, R, N)
+    judged(variant, R, N)
 
 
 STRING_ATTRIBUTES = ["schema", "kind", "save", "config_hash", "shard", "command_line", "atc_version", "git_commit",
@@ -184,6 +185,67 @@ def values(variant, replace, R, N):
     variant("value_runs_run_float", runs_field("run", np.float64, 0.5))
     variant("value_runs_seed_string", runs_field("seed", "S8", b"1"))
     variant("value_runs_t_end_string", runs_field("t_end", "S8", b"0.2"))
+
+
+def judged(variant, R, N):
+    """`judged_*`: valid layouts whose trajectories atc analyze must judge a failure (exit 4) or
+    refuse (exit 2), never pass. `judged_perturbed` (q of run 0 off by 1 %: the logged V no
+    longer matches) is the reference that fails; the others hid such a failure or had nothing
+    to judge, and analyze said "passed every check" (exit 0)."""
+    def edit(fn):
+        def change(f):
+            for name in ["q", "qdot", "theta_k_hat", "V"]:
+                d = f["trajectories/" + name]
+                v = d[...]
+                fn(name, v)
+                d[...] = v
+        return change
+
+    def perturb(name, v):
+        if name == "q":
+            v[0, 2:] *= 1.01
+
+    variant("judged_perturbed", edit(perturb))
+
+    def nan_first(name, v):
+        perturb(name, v)
+        if name == "qdot":
+            v[0, 0, 0] = np.nan
+    variant("judged_perturbed_then_nan_at_sample_0", edit(nan_first))
+
+    def nan_middle(name, v):
+        perturb(name, v)
+        if name == "qdot":
+            v[0, 3, 1] = np.nan
+    variant("judged_perturbed_then_nan_at_sample_3", edit(nan_middle))
+
+    def nan_only(name, v):
+        if name == "theta_k_hat":
+            v[1, N // 2, 0] = np.nan
+    variant("judged_ok_run_with_one_nan", edit(nan_only))
+
+    def inf_last(name, v):
+        if name == "q":
+            v[1, N - 1, 0] = np.inf
+    variant("judged_ok_run_with_inf_at_the_end", edit(inf_last))
+
+    def all_nan(name, v):
+        v[...] = np.nan
+    variant("judged_all_nan", edit(all_nan))
+
+    def no_runs(f):
+        for name in list(f["trajectories"]):
+            d = f["trajectories/" + name][...]
+            del f["trajectories/" + name]
+            f["trajectories/" + name] = d[:0]
+        r = f["runs"][...]
+        del f["runs"]
+        f["runs"] = r[:0]
+        d = f["sweep/draws"][...]
+        del f["sweep/draws"]
+        f["sweep/draws"] = d[:0]
+        f.attrs["sweep_runs"] = np.int64(0)
+    variant("judged_no_runs", no_runs)
 
 
 SECRET = "SECRET-PRIVATE-BYTES-7c1f"

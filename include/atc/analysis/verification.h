@@ -89,6 +89,15 @@ int FiniteSamples(const experiment::Trajectory& traj, size_t n);
 RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<double>& time,
                           const experiment::Trajectory& traj);
 
+/// Samples a stored run must hold, by its /runs row: all of them if it finished ok, else those
+/// before t_end (where it stopped).
+int ImpliedSamples(const std::vector<double>& time, bool ok, double t_end);
+
+/// Adds the check "complete" to v (atc analyze, on stored data): it fails if fewer samples were
+/// analysable (finite, with a finite V) than `implied`, or none at all. Without it a NaN written
+/// into a run, or a trajectory of NaN, made the samples after it (or all) unjudged: a pass.
+void JudgeCompleteness(int implied, RunVerification* v);
+
 /// Verifies a finished simulation and records the verdict in its summary (verified,
 /// failed_checks, identity_residual).
 void VerifyInto(const experiment::Config& cfg, experiment::RunResult* result);
