@@ -217,13 +217,27 @@ int GuardBadInput(const std::function<int()>& body) {
 }
 constexpr int kContinue = -1;  ///< GuardBadInput's body: the input is fine, go on
 
-long ParseCount(const std::string& option, const std::string& text, long min) {
-  char* end = nullptr;
-  errno = 0;
-  const long v = std::strtol(text.c_str(), &end, 10);
-  if (text.empty() || *end != '\0' || errno == ERANGE || v < min)
-    throw UsageError("--" + option + " = '" + text + "': expected an integer >= " + std::to_string(min));
-  return v;
+/// The ranges of the count options (one place; the messages quote them).
+constexpr long kMaxThreads = 1024;
+constexpr long kMaxRuns = 1000000000L;          ///< sweep.runs' own limit (config.cc)
+constexpr long kMaxSeed = 9000000000000000L;    ///< sweep.seed's own limit (config.cc)
+constexpr long kMaxShards = 1000000000L;
+
+/// Parses a count: decimal digits only (no sign, space, exponent or fraction), in [min, max],
+/// parsed once into the type the caller keeps it in, so that no value wraps through a
+/// narrower type (4294967296 threads used to become 0). The error names the option and range.
+template <typename T>
+T ParseCount(const std::string& option, const std::string& text, T min, T max) {
+  unsigned long long v = 0;
+  bool ok = !text.empty() && text.size() <= 19;
+  for (char ch : text) {
+    if (ch < '0' || ch > '9') ok = false;
+    else v = v * 10 + static_cast<unsigned>(ch - '0');
+  }
+  if (!ok || v < static_cast<unsigned long long>(min) || v > static_cast<unsigned long long>(max))
+    throw UsageError("--" + option + " = '" + text + "': expected an integer in [" + std::to_string(min) + ", " +
+                     std::to_string(max) + "]");
+  return static_cast<T>(v);
 }
 
 /// The configuration a command line describes: --config file, then overrides, then flags.
@@ -477,7 +491,7 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
       if (a.has("config") || !a.overrides.empty())
         throw UsageError("--from replays a stored run: --config and --section.key overrides are not allowed with it");
       if (!a.has("run")) throw UsageError("--from needs --run K (the run index)");
-      const long k = ParseCount("run", a.str("run"), 0);
+      const long k = ParseCount<long>("run", a.str("run"), 0, kMaxRuns - 1);
       const io::RunFileReader in(a.str("from"));
       size_t slot = in.runs().size();
       for (size_t i = 0; i < in.runs().size(); ++i)
@@ -551,10 +565,9 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
     }
     if (!a.has("output")) throw UsageError("--output is required (the HDF5 file to write)");
     base = LoadConfig(a);
-    if (a.has("runs")) base.sweep.runs = ParseCount("runs", a.str("runs"), 1);
-    if (a.has("seed")) base.sweep.seed = static_cast<unsigned long long>(ParseCount("seed", a.str("seed"), 0));
-    if (a.has("threads")) threads = static_cast<int>(ParseCount("threads", a.str("threads"), 1));
-    if (threads > 1024) throw UsageError("--threads = " + std::to_string(threads) + ": at most 1024");
+    if (a.has("runs")) base.sweep.runs = ParseCount<long>("runs", a.str("runs"), 1, kMaxRuns);
+    if (a.has("seed")) base.sweep.seed = ParseCount<unsigned long long>("seed", a.str("seed"), 0, kMaxSeed);
+    if (a.has("threads")) threads = ParseCount<int>("threads", a.str("threads"), 1, kMaxThreads);
     if (a.has("checkpoint-seconds")) {
       char* end = nullptr;
       const std::string t = a.str("checkpoint-seconds");
@@ -566,8 +579,8 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
       const std::string s = a.str("shard");
       const size_t slash = s.find('/');
       if (slash == std::string::npos) throw UsageError("--shard = '" + s + "': expected I/K with 0 <= I < K");
-      shard = static_cast<int>(ParseCount("shard", s.substr(0, slash), 0));
-      shards = static_cast<int>(ParseCount("shard", s.substr(slash + 1), 1));
+      shard = ParseCount<int>("shard", s.substr(0, slash), 0, kMaxShards - 1);
+      shards = ParseCount<int>("shard", s.substr(slash + 1), 1, kMaxShards);
       if (shard >= shards) throw UsageError("--shard = '" + s + "': expected I/K with 0 <= I < K");
     }
     if (base.sweep.runs <= 0)
@@ -730,9 +743,10 @@ std::set<long> ParseRunList(const std::string& text) {
   for (std::string item; std::getline(ss, item, ',');) {
     const size_t dash = item.find('-');
     if (dash == std::string::npos) {
-      out.insert(ParseCount("runs", item, 0));
+      out.insert(ParseCount<long>("runs", item, 0, kMaxRuns - 1));
     } else {
-      const long a = ParseCount("runs", item.substr(0, dash), 0), b = ParseCount("runs", item.substr(dash + 1), 0);
+      const long a = ParseCount<long>("runs", item.substr(0, dash), 0, kMaxRuns - 1),
+                 b = ParseCount<long>("runs", item.substr(dash + 1), 0, kMaxRuns - 1);
       if (b < a) throw UsageError("--runs = '" + text + "': a range must go up (" + item + ")");
       for (long r = a; r <= b; ++r) out.insert(r);
     }
@@ -855,8 +869,8 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
       return kExitOk;
     }
     if (a.positional.size() != 1) throw UsageError("usage: atc analyze FILE.h5 [options] (one file)");
-    if (a.has("threads")) threads = static_cast<int>(ParseCount("threads", a.str("threads"), 1));
-    if (a.has("audit")) audit = ParseCount("audit", a.str("audit"), 1);
+    if (a.has("threads")) threads = ParseCount<int>("threads", a.str("threads"), 1, kMaxThreads);
+    if (a.has("audit")) audit = ParseCount<long>("audit", a.str("audit"), 1, kMaxRuns);
     if (a.has("json")) {
       const std::string j = a.str("json");
       io::CheckOutputPath(j, a.has("force"), "--json");
