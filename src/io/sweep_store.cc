@@ -34,6 +34,19 @@ bool EndsWith(const std::string& s, const std::string& suffix) {
 
 bool IsBatch(const std::string& name) { return name.rfind("batch-", 0) == 0 && EndsWith(name, ".h5"); }
 
+/// Whether a file's metadata says it belongs to the sweep `meta` describes: everything that
+/// defines a sweep (configuration, seed, number of runs, shard). The number of runs is not part
+/// of the configuration hash (shards of one sweep share it), so it is compared here.
+bool SameSweep(const FileMeta& a, const FileMeta& b) {
+  return a.config_hash == b.config_hash && a.sweep_seed == b.sweep_seed && a.sweep_runs == b.sweep_runs &&
+         a.shard == b.shard;
+}
+
+std::string Identity(const FileMeta& m) {
+  return "configuration " + m.config_hash + ", seed " + std::to_string(m.sweep_seed) + ", " +
+         std::to_string(m.sweep_runs) + " runs" + (m.shard.empty() ? "" : ", shard " + m.shard);
+}
+
 }  // namespace
 
 std::vector<long> ShardRuns(long runs, int shard, int shards) {
@@ -212,9 +225,9 @@ std::set<long> SweepStore::CompletedRuns() const {
   for (const std::string& n : ListDir(d.dir)) {
     if (!IsBatch(n)) continue;
     const RunFileReader r(d.dir + "/" + n);
-    if (r.meta().config_hash != d.meta.config_hash || r.meta().sweep_seed != d.meta.sweep_seed)
-      throw FileError("'" + d.dir + "/" + n + "' belongs to another sweep (different configuration or seed); "
-                      "pass --force to start over");
+    if (!SameSweep(r.meta(), d.meta))
+      throw FileError("'" + d.dir + "/" + n + "' belongs to another sweep (" + Identity(r.meta()) + ", not " +
+                      Identity(d.meta) + "); pass --force to start over");
     for (const RunRow& row : r.runs()) done.insert(row.run);
   }
   return done;
@@ -257,9 +270,11 @@ bool SweepStore::AlreadyFinished(const std::string& output, const FileMeta& meta
   if (stat(output.c_str(), &st) != 0 || stat(dir.c_str(), &st) != 0) return false;
   try {
     const RunFileReader r(output, false);
-    if (r.meta().config_hash != meta.config_hash || r.meta().sweep_seed != meta.sweep_seed ||
-        r.meta().shard != meta.shard)
-      return false;
+    if (!SameSweep(r.meta(), meta) || r.meta().kind != meta.kind) return false;
+    // The parts must be this very sweep's (a sweep of other runs or seed started with --force
+    // after this one finished and was interrupted: its batches are not this file's).
+    for (const std::string& n : ListDir(dir))
+      if (IsBatch(n) && !SameSweep(RunFileReader(dir + "/" + n, false).meta(), meta)) return false;
   } catch (const FileError&) {
     return false;
   }

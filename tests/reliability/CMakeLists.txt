@@ -16,3 +16,4 @@ atc_reliability_test(reliability_hostile_file_test hostile_file_test.cc "reliabi
 atc_reliability_test(reliability_fault_test fault_test.cc "reliability" atc_io)
 atc_reliability_test(reliability_disk_full_test disk_full_test.cc "reliability" atc_io)
 atc_reliability_test(reliability_found_bugs_test found_bugs_test.cc "reliability")
+atc_reliability_test(reliability_sequence_test sequence_test.cc "reliability" atc_io)
