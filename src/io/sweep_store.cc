@@ -47,6 +47,47 @@ std::string Identity(const FileMeta& m) {
          std::to_string(m.sweep_runs) + " runs" + (m.shard.empty() ? "" : ", shard " + m.shard);
 }
 
+/// A regular file (not a symbolic link, folder, FIFO...) at `path`.
+bool IsRegularFile(const std::string& path) {
+  struct stat st {};
+  return lstat(path.c_str(), &st) == 0 && S_ISREG(st.st_mode);
+}
+
+/// The files of a parts folder that atc itself creates, by name: the lock, batches and their
+/// temporary names, the merged file's temporary name. Anything else is the user's.
+bool IsOurName(const std::string& n) {
+  return n == "lock" || n == "merged.h5.tmp" || IsBatch(n) || (n.rfind("batch-", 0) == 0 && EndsWith(n, ".h5.tmp"));
+}
+
+/// Deletes from the parts folder `dir` the files atc created: by name (IsOurName), regular
+/// files only, and a complete batch only if its content is a batch of the sweep `meta` (or of
+/// any sweep, if meta is null). Leaves everything else, and the folder if it is not empty then.
+void RemoveOurFiles(const std::string& dir, const FileMeta* meta) {
+  for (const std::string& n : ListDir(dir)) {
+    const std::string p = dir + "/" + n;
+    if (!IsOurName(n) || !IsRegularFile(p)) continue;
+    if (IsBatch(n)) {
+      try {
+        const RunFileReader r(p, false);
+        if (r.meta().kind != "batch" || (meta && !SameSweep(r.meta(), *meta))) continue;
+      } catch (const FileError&) {
+        continue;  // not an atc batch: not ours to delete
+      }
+    }
+    ::unlink(p.c_str());
+  }
+  ::rmdir(dir.c_str());
+}
+
+/// The parts folder must be a real folder: atc never writes or deletes through a symbolic link.
+void RefuseLinkedFolder(const std::string& dir) {
+  struct stat st {};
+  if (lstat(dir.c_str(), &st) != 0) return;
+  if (S_ISLNK(st.st_mode))
+    throw FileError("'" + dir + "' is a symbolic link; atc keeps a sweep's parts only in a folder it created itself");
+  if (!S_ISDIR(st.st_mode)) throw FileError("'" + dir + "' exists and is not a folder");
+}
+
 }  // namespace
 
 std::vector<long> ShardRuns(long runs, int shard, int shards) {
@@ -179,6 +220,7 @@ SweepStore::SweepStore(const std::string& output, const FileMeta& meta, const ex
   d.base = base;
   d.time = time;
   d.options = options;
+  RefuseLinkedFolder(d.dir);
   if (options.create) {
     CheckOutputPath(output, options.force);
     struct stat st {};
@@ -186,7 +228,7 @@ SweepStore::SweepStore(const std::string& output, const FileMeta& meta, const ex
     if (!existed && ::mkdir(d.dir.c_str(), 0777) != 0 && errno != EEXIST)
       throw FileError("cannot create '" + d.dir + "' (" + std::strerror(errno) + ")");
     if (options.take_lock) {
-      d.lock_fd = ::open((d.dir + "/lock").c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0666);
+      d.lock_fd = ::open((d.dir + "/lock").c_str(), O_RDWR | O_CREAT | O_CLOEXEC | O_NOFOLLOW, 0666);
       if (d.lock_fd < 0 || ::flock(d.lock_fd, LOCK_EX | LOCK_NB) != 0)
         throw FileError("another sweep is writing '" + output + "' (" + d.dir + "/lock is held)");
     }
@@ -197,9 +239,18 @@ SweepStore::SweepStore(const std::string& output, const FileMeta& meta, const ex
         throw FileError("an interrupted sweep left '" + d.dir +
                         "': pass --resume to finish it, or --force to start over");
       for (const std::string& n : ListDir(d.dir)) {
-        // Temporary files are batches that never closed; with --force everything goes.
-        if (EndsWith(n, ".tmp") || (options.force && !options.resume && IsBatch(n)))
-          ::unlink((d.dir + "/" + n).c_str());
+        // Temporary files are batches that never closed; with --force every batch goes. Only
+        // atc's own files (RemoveOurFiles' rules) are deleted.
+        const std::string p = d.dir + "/" + n;
+        if (!IsOurName(n) || n == "lock" || !IsRegularFile(p)) continue;
+        if (EndsWith(n, ".tmp")) {
+          ::unlink(p.c_str());
+        } else if (options.force && !options.resume) {
+          try {
+            if (RunFileReader(p, false).meta().kind == "batch") ::unlink(p.c_str());
+          } catch (const FileError&) {
+          }
+        }
       }
     }
   } else {
@@ -260,14 +311,13 @@ void SweepStore::Finish(const std::string& kind, const std::vector<long>& expect
   // nothing beside the output; the parts go only once the output is published.
   MergeSweepFiles(inputs, d.output, kind, expected, command_line, d.options.force, d.meta.shard,
                   d.dir + "/merged.h5.tmp");
-  for (const std::string& n : ListDir(d.dir)) ::unlink((d.dir + "/" + n).c_str());
-  ::rmdir(d.dir.c_str());
+  RemoveOurFiles(d.dir, &d.meta);
 }
 
 bool SweepStore::AlreadyFinished(const std::string& output, const FileMeta& meta) {
   const std::string dir = output + ".parts";
   struct stat st {};
-  if (stat(output.c_str(), &st) != 0 || stat(dir.c_str(), &st) != 0) return false;
+  if (stat(output.c_str(), &st) != 0 || lstat(dir.c_str(), &st) != 0 || !S_ISDIR(st.st_mode)) return false;
   try {
     const RunFileReader r(output, false);
     if (!SameSweep(r.meta(), meta) || r.meta().kind != meta.kind) return false;
@@ -278,13 +328,12 @@ bool SweepStore::AlreadyFinished(const std::string& output, const FileMeta& meta
   } catch (const FileError&) {
     return false;
   }
-  const int fd = ::open((dir + "/lock").c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0666);
+  const int fd = ::open((dir + "/lock").c_str(), O_RDWR | O_CREAT | O_CLOEXEC | O_NOFOLLOW, 0666);
   if (fd < 0 || ::flock(fd, LOCK_EX | LOCK_NB) != 0) {
     if (fd >= 0) ::close(fd);
     return false;  // a sweep is still at work there
   }
-  for (const std::string& n : ListDir(dir)) ::unlink((dir + "/" + n).c_str());
-  ::rmdir(dir.c_str());
+  RemoveOurFiles(dir, &meta);
   ::close(fd);
   return true;
 }

@@ -115,5 +115,38 @@ TEST_F(ReliabilitySequence, InterruptedSweepsPartsAreNeverDiscardedWithoutForce)
   }
 }
 
+/// The end of a sweep unlinked every entry of OUT.h5.parts: where that was a symbolic link to a
+/// folder of the user's, their files went. And a file of the user's inside a real parts folder
+/// went too. A symlinked parts folder is now refused; atc deletes only the files it created
+/// (by name, regular files, batches by content).
+TEST_F(ReliabilitySequence, SweepDeletesOnlyWhatItCreated) {
+  const std::string victim = dir_ / "mine";
+  ASSERT_EQ(::mkdir(victim.c_str(), 0755), 0);
+  { std::ofstream(victim + "/thesis.txt") << "years of work\n"; }
+  { std::ofstream(victim + "/batch-mine.h5") << "not an atc file\n"; }
+  ASSERT_EQ(::symlink(victim.c_str(), (dir_ / "out.h5.parts").c_str()), 0);
+  const Outcome r = Run("sweep -o " + Q(dir_ / "out.h5") + kQuick + " --runs 3");
+  EXPECT_EQ(r.exit_code, 2) << r.out << r.err;
+  EXPECT_NE(r.err.find("symbolic link"), std::string::npos) << r.err;
+  EXPECT_TRUE(Exists(victim + "/thesis.txt"));
+  EXPECT_TRUE(Exists(victim + "/batch-mine.h5"));
+  EXPECT_FALSE(Exists(dir_ / "out.h5"));
+  const Outcome forced = Run("sweep -o " + Q(dir_ / "out.h5") + kQuick + " --runs 3 --force");
+  EXPECT_EQ(forced.exit_code, 2) << forced.err;
+  EXPECT_TRUE(Exists(victim + "/thesis.txt"));
+
+  // A real parts folder holding a file of the user's, and a stale temporary name that is a
+  // symbolic link to another of their files.
+  const std::string out2 = dir_ / "two.h5", parts2 = out2 + ".parts";
+  ASSERT_EQ(::mkdir(parts2.c_str(), 0755), 0);
+  { std::ofstream(parts2 + "/notes.txt") << "mine\n"; }
+  ASSERT_EQ(::symlink((victim + "/thesis.txt").c_str(), (parts2 + "/batch-x.h5.tmp").c_str()), 0);
+  const Outcome s = Run("sweep -o " + Q(out2) + kQuick + " --runs 3");
+  EXPECT_EQ(s.exit_code, 0) << s.err;
+  EXPECT_TRUE(Exists(out2));
+  EXPECT_TRUE(Exists(parts2 + "/notes.txt")) << Describe(Snapshot(parts2));
+  EXPECT_EQ(Slurp(victim + "/thesis.txt"), "years of work\n");
+}
+
 }  // namespace
 }  // namespace atc::reliability
