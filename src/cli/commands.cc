@@ -514,6 +514,7 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
     }
     experiment::Validate(cfg);
     io::CheckOutputPath(a.str("output"), a.has("force"));
+    io::RefuseInputAsOutput(a.str("output"), {a.has("from") ? a.str("from") : a.str("config")});
     return kContinue;
   });
   if (input != kContinue) return input;
@@ -593,9 +594,12 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
     meta.draw_names = experiment::DrawNames(base);
     if (shards > 1) meta.shard = std::to_string(shard) + "/" + std::to_string(shards);
     expected = io::ShardRuns(base.sweep.runs, shard, shards);
+    if (a.has("config")) io::RefuseInputAsOutput(a.str("output"), {a.str("config")});
   } catch (const UsageError& e) {
     return bad(e.what());
   } catch (const experiment::ConfigError& e) {
+    return bad(e.what());
+  } catch (const io::FileError& e) {
     return bad(e.what());
   }
 
@@ -711,6 +715,7 @@ int MergeCommand(const std::vector<std::string>& words, const std::string& comma
     }
     if (a.positional.size() < 2) throw UsageError("usage: atc merge OUT.h5 SHARD.h5 [SHARD.h5 ...]");
     const std::vector<std::string> inputs(a.positional.begin() + 1, a.positional.end());
+    io::RefuseInputAsOutput(a.positional.front(), inputs, "the output");
     long runs = 0, held = 0;
     for (const std::string& in : inputs) {
       const io::RunFileReader r(in, false);
@@ -874,6 +879,7 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
     if (a.has("json")) {
       const std::string j = a.str("json");
       io::CheckOutputPath(j, a.has("force"), "--json");
+      io::RefuseInputAsOutput(j, a.positional, "--json");
     }
     in = std::make_unique<io::RunFileReader>(a.positional.front());
     if (in->run_count() == 0)

@@ -682,6 +682,17 @@ void CheckOutputPath(const std::string& path, bool force, const std::string& opt
   ::unlink(probe.c_str());
 }
 
+void RefuseInputAsOutput(const std::string& output, const std::vector<std::string>& inputs, const std::string& option) {
+  struct stat out {};
+  if (stat(output.c_str(), &out) != 0) return;  // nothing there yet: it is none of the inputs
+  for (const std::string& in : inputs) {
+    struct stat st {};
+    if (stat(in.c_str(), &st) == 0 && st.st_dev == out.st_dev && st.st_ino == out.st_ino)
+      throw FileError(option + " '" + output + "' is the input '" + in +
+                      "' (the same file); it is never replaced, not even with --force");
+  }
+}
+
 void Publish(const std::string& tmp, const std::string& path, bool force) {
   const int rc = force ? ::rename(tmp.c_str(), path.c_str())
                        : ::renameat2(AT_FDCWD, tmp.c_str(), AT_FDCWD, path.c_str(), RENAME_NOREPLACE);

@@ -101,6 +101,7 @@ void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& 
                      const std::string& shard, const std::string& tmp_name) {
   if (inputs.empty()) throw FileError("merge: no input files");
   CheckOutputPath(output, force);
+  RefuseInputAsOutput(output, inputs, "the output");
   // Pass 1: which input holds which run; every input is opened once and closed again, so
   // memory and open files do not grow with the number of inputs.
   FileMeta first;

@@ -148,5 +148,44 @@ TEST_F(ReliabilitySequence, SweepDeletesOnlyWhatItCreated) {
   EXPECT_EQ(Slurp(victim + "/thesis.txt"), "years of work\n");
 }
 
+/// `analyze g.h5 --json g.h5 --force`, `run --from g.h5 --output g.h5 --force` and `merge --force
+/// s0.h5 s0.h5 s1.h5` replaced their input; so did --config c.ini -o c.ini. An output that is an
+/// input (also through a symbolic or hard link) is refused even with --force, and the input is
+/// left as it was.
+TEST_F(ReliabilitySequence, AnOutputThatIsAnInputIsRefusedEvenWithForce) {
+  const SharedFixtures& fx = SharedFixtures::Get();
+  const std::string g = dir_ / "g.h5", s0 = dir_ / "s0.h5", s1 = dir_ / "s1.h5", ini = dir_ / "c.ini";
+  ASSERT_EQ(Shell("cp " + Q(fx / "sweep.h5") + " " + Q(g) + " && cp " + Q(fx / "shard0.h5") + " " + Q(s0) +
+                      " && cp " + Q(fx / "shard1.h5") + " " + Q(s1),
+                  scratch_.path())
+                .exit_code,
+            0);
+  { std::ofstream(ini) << "[solver]\nt_final = 0.1\n"; }
+  ASSERT_EQ(::link(g.c_str(), (dir_ / "hard.h5").c_str()), 0);
+  ASSERT_EQ(::symlink(g.c_str(), (dir_ / "soft.h5").c_str()), 0);
+  ASSERT_EQ(::symlink(s0.c_str(), (dir_ / "s0link.h5").c_str()), 0);
+  const std::string before_g = Checksum(g), before_s0 = Checksum(s0), before_ini = Checksum(ini);
+  const std::vector<std::string> cases = {
+      "analyze " + Q(g) + " --json " + Q(g) + " --force",
+      "analyze " + Q(g) + " --json " + Q(dir_ / "hard.h5") + " --force",
+      "analyze " + Q(dir_ / "soft.h5") + " --json " + Q(g) + " --force",
+      "run --from " + Q(g) + " --run 0 --output " + Q(g) + " --force",
+      "run --from " + Q(dir_ / "soft.h5") + " --run 0 --output " + Q(g) + " --force",
+      "run --from " + Q(g) + " --run 0 --output " + Q(dir_ / "hard.h5") + " --force",
+      "merge --force " + Q(s0) + " " + Q(s0) + " " + Q(s1),
+      "merge --force " + Q(s0) + " " + Q(dir_ / "s0link.h5") + " " + Q(s1),
+      "run -q --config " + Q(ini) + " -o " + Q(ini) + " --force",
+      "sweep --config " + Q(ini) + " -o " + Q(ini) + " --force" + kQuick + " --runs 2",
+  };
+  for (const std::string& c : cases) {
+    const Outcome r = Run(c);
+    EXPECT_EQ(RefusalProblems(r), "") << c << "\n" << r.out << r.err;
+    EXPECT_NE(r.err.find("never replaced"), std::string::npos) << c << ": " << r.err;
+  }
+  EXPECT_EQ(Checksum(g), before_g);
+  EXPECT_EQ(Checksum(s0), before_s0);
+  EXPECT_EQ(Checksum(ini), before_ini);
+}
+
 }  // namespace
 }  // namespace atc::reliability

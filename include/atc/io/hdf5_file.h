@@ -88,6 +88,11 @@ FileMeta MakeMeta(const experiment::Config& cfg, const std::string& kind, const 
 /// `option` names the setting in messages ("--output", "--json").
 void CheckOutputPath(const std::string& path, bool force, const std::string& option = "--output");
 
+/// Refuses (FileError) an output that is one of the inputs: the same file (device and inode),
+/// also through a symbolic or hard link. --force replaces an output, never an input.
+void RefuseInputAsOutput(const std::string& output, const std::vector<std::string>& inputs,
+                         const std::string& option = "--output");
+
 /// Moves a finished temporary file onto its final name; without force it never replaces a file.
 void Publish(const std::string& tmp, const std::string& path, bool force);
 
