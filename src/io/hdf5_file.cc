@@ -370,6 +370,38 @@ void RequireFloat(hid_t ds, const std::string& name) {
     throw FileError("dataset '/" + name + "' holds " + ClassName(cls) + " values, expected floating-point numbers");
 }
 
+/// The budget of a file (README "Reliability"): /time holds at most kMaxSamples values (the
+/// configuration's own limit, output.rate_hz * solver.t_final <= 1e7, plus one), and no dataset
+/// declares more data than its stored bytes can hold. Both are checked before anything is
+/// allocated: a 124 KB file declaring a chunked /time of 2e8 values, never written, made analyze
+/// and merge allocate 1.6 GB before refusing it.
+constexpr hsize_t kMaxSamples = 10000001;
+/// Deflate compresses at most about 1032:1; with the shuffle filter and headroom, 1100.
+constexpr double kMaxCompression = 1100.0;
+
+void RequireStored(hid_t ds, const std::string& name) {
+  Handle space(H5Dget_space(ds), H5Sclose, "H5Dget_space");
+  Handle type(H5Dget_type(ds), H5Tclose, "reading the type of " + name);
+  const hssize_t n = H5Sget_simple_extent_npoints(space.get());
+  const size_t elem = H5Tget_size(type.get());
+  if (n < 0 || elem == 0) throw FileError("dataset '/" + name + "' has an unreadable size");
+  const double declared = static_cast<double>(n) * static_cast<double>(elem);
+  const double stored = static_cast<double>(H5Dget_storage_size(ds));
+  Handle dcpl(H5Dget_create_plist(ds), H5Pclose, "reading the layout of " + name);
+  const int filters = H5Pget_nfilters(dcpl.get());
+  H5D_space_status_t status = H5D_SPACE_STATUS_ERROR;
+  // (An extendible dataset whose chunks are all written reports "partly allocated": its last
+  // chunk reaches beyond its extent. Unfiltered, the stored bytes below decide.)
+  if (n > 0 && (H5Dget_space_status(ds, &status) < 0 || status == H5D_SPACE_STATUS_NOT_ALLOCATED))
+    throw FileError("dataset '/" + name + "' declares " + std::to_string(n) +
+                    " values but the file does not store them all (never written: damaged or crafted file?)");
+  const double can_hold = filters > 0 ? kMaxCompression * stored + 65536.0 : stored;
+  if (declared > can_hold)
+    throw FileError("dataset '/" + name + "' declares " + std::to_string(n) + " values (" +
+                    std::to_string(static_cast<long long>(declared)) + " bytes) but the file stores " +
+                    std::to_string(static_cast<long long>(stored)) + " bytes of it (damaged or crafted file?)");
+}
+
 /// Every string field of a row read from a file ends with a NUL (a fixed-length field that
 /// the file fills completely has none).
 void Terminate(RunRow& row) {
@@ -382,6 +414,7 @@ void Terminate(RunRow& row) {
 std::vector<double> ReadAllDoubles(hid_t loc, const std::string& name, std::vector<hsize_t>* dims = nullptr) {
   Handle ds(OpenStoredDataset(loc, name), H5Dclose, "opening " + name);
   RequireFloat(ds.get(), name);
+  RequireStored(ds.get(), name);
   const std::vector<hsize_t> d = Dims(ds.get());
   size_t n = 1;
   for (hsize_t x : d) n *= x;
@@ -797,6 +830,14 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
       m.config = ReadStringValue(ds.get(), false, "dataset '/config'");
     }
     std::vector<hsize_t> dt, dd, dk;
+    {
+      Handle t(OpenStoredDataset(f, "time"), H5Dclose, "opening time");
+      const std::vector<hsize_t> shape = Dims(t.get());
+      if (shape.size() != 1) throw FileError("dataset 'time' has the wrong shape");
+      if (shape[0] > kMaxSamples)
+        throw FileError("dataset '/time' declares " + std::to_string(shape[0]) + " samples, at most " +
+                        std::to_string(kMaxSamples) + " (output.rate_hz * solver.t_final <= 1e7)");
+    }
     d.time = ReadAllDoubles(f, "time", &dt);
     d.theta_d = ReadAllDoubles(f, "parameters/theta_d", &dd);
     d.theta_k = ReadAllDoubles(f, "parameters/theta_k", &dk);
@@ -808,6 +849,7 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
     Handle ds(OpenStoredDataset(f, "runs"), H5Dclose, "opening runs");
     const std::vector<hsize_t> rdims = Dims(ds.get());
     if (rdims.size() != 1) throw FileError("dataset 'runs' has the wrong shape");
+    RequireStored(ds.get(), "runs");
     d.run_count = rdims[0];
     Handle type = RunRowType();
     {
@@ -864,6 +906,7 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
       if (!Exists(f, "sweep/draws")) throw FileError("missing dataset 'sweep/draws'");
       Handle dr(OpenStoredDataset(f, "sweep/draws"), H5Dclose, "opening /sweep/draws");
       RequireFloat(dr.get(), "sweep/draws");
+      RequireStored(dr.get(), "sweep/draws");
       const std::vector<hsize_t> dd = Dims(dr.get());
       if (dd.size() != 2 || dd[0] != R || dd[1] != m.draw_names.size())
         throw FileError("/sweep/draws has the wrong shape");
@@ -879,6 +922,7 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
         Handle dapl = NoChunkCache();
         Handle h(OpenStoredDataset(f, name, dapl.get()), H5Dclose, "opening " + name);
         RequireFloat(h.get(), name);
+        RequireStored(h.get(), name);
         const std::vector<hsize_t> dims = Dims(h.get());
         const size_t rank = fl.k > 0 ? 3 : 2;
         if (dims.size() != rank || dims[0] != R || dims[1] != d.time.size() ||

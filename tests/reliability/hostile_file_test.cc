@@ -2,6 +2,7 @@
 // `atc run --from`. Each must exit 2 with one line on stderr that starts with `atc: error: ` and
 // names the file, never crash or hang (timeout 60), and write nothing.
 #include <gtest/gtest.h>
+#include <sys/resource.h>
 #include <sys/stat.h>
 
 #include <cstdio>
@@ -78,7 +79,8 @@ class ReliabilityHostileFile : public ::testing::Test {
     for (const auto& [name, size] : Snapshot(dir_.path()))
       if (name.size() > 3 && name.compare(name.size() - 3, 3, ".h5") == 0) {
         const bool special = name.rfind("content_", 0) == 0 || name.rfind("value_", 0) == 0 ||
-                             name.rfind("outside_", 0) == 0 || name.rfind("judged_", 0) == 0;
+                             name.rfind("outside_", 0) == 0 || name.rfind("judged_", 0) == 0 ||
+                             name.rfind("huge_", 0) == 0;
         if (prefix.empty() ? !special : name.rfind(prefix, 0) == 0) files.push_back(name);
       }
     return files;
@@ -232,6 +234,22 @@ TEST_F(ReliabilityHostileFile, IncompleteTrajectoriesAreNeverAPass) {
   const Outcome none = Atc("analyze " + Q(dir_ / "judged_no_runs.h5"), dir_.path());
   EXPECT_EQ(none.exit_code, 2) << none.out << none.err;
   EXPECT_NE(none.err.find("no runs"), std::string::npos) << none.err;
+}
+
+/// Small files declaring datasets far larger than they store (chunked and never written): /time of
+/// 2e8 and 1e7 values, /runs of 1e7 rows, draws of 1e7. When these tests were written analyze and
+/// merge allocated the declared size (1.6 GB for the 2e8 /time) before refusing. Each must be
+/// refused by every reader, none of which may grow beyond 400 MB (the largest child's peak RSS).
+TEST_F(ReliabilityHostileFile, HugeDeclaredShapesAreRefusedBeforeAllocating) {
+  int refused = 0;
+  const std::vector<std::string> files = GenerateNamed("huge_");
+  ASSERT_EQ(files.size(), 5u);
+  for (const std::string& f : files) refused += RefusedByEveryReader(dir_ / f, f);
+  struct rusage ru {};
+  ASSERT_EQ(getrusage(RUSAGE_CHILDREN, &ru), 0);
+  EXPECT_LT(ru.ru_maxrss, 400L * 1024) << "a reader (or the generator) peaked at " << ru.ru_maxrss / 1024 << " MB";
+  Summary("huge declared shapes", refused);
+  EXPECT_EQ(refused, tried_);
 }
 
 /// A file another process (h5py) holds open for writing: HDF5's file lock refuses it; with

@@ -98,6 +98,7 @@ def main():
     values(variant, replace, R, N)
     outside(variant, out, R, N)
     judged(variant, R, N)
+    huge(variant)
 
 
 STRING_ATTRIBUTES = ["schema", "kind", "save", "config_hash", "shard", "command_line", "atc_version", "git_commit",
@@ -246,6 +247,23 @@ def judged(variant, R, N):
         f["sweep/draws"] = d[:0]
         f.attrs["sweep_runs"] = np.int64(0)
     variant("judged_no_runs", no_runs)
+
+
+def huge(variant):
+    """`huge_*`: small files declaring datasets far larger than they store (chunked, never
+    written). analyze and merge allocated the declared size (1.6 GB for /time) before refusing."""
+    def declare(name, shape, chunks, dtype="f8", like=None):
+        def change(f):
+            dt = f[like].dtype if like else dtype
+            del f[name]
+            f.create_dataset(name, shape=shape, chunks=chunks, dtype=dt, maxshape=(None,) * len(shape))
+        return change
+    variant("huge_time_2e8_declared", declare("time", (2 * 10 ** 8,), (1 << 16,)))
+    variant("huge_time_1e7_declared", declare("time", (10 ** 7,), (1 << 16,)))
+    variant("huge_runs_1e7_declared", declare("runs", (10 ** 7,), (256,), like="runs"))
+    variant("huge_draws_declared", declare("sweep/draws", (10 ** 7, 1), (1 << 16, 1)))
+    variant("huge_theta_d_declared_compressed", lambda f: (f.__delitem__("parameters/theta_d"), f.create_dataset(
+        "parameters/theta_d", shape=(5,), chunks=(5,), dtype="f8", compression="gzip")))
 
 
 SECRET = "SECRET-PRIVATE-BYTES-7c1f"
