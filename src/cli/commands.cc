@@ -16,6 +16,8 @@
 #include <set>
 #include <sstream>
 #include <thread>
+#include <utility>
+#include <vector>
 
 #include <boost/program_options.hpp>
 
@@ -741,19 +743,21 @@ int MergeCommand(const std::vector<std::string>& words, const std::string& comma
 
 namespace {
 
-/// "0,3,5-9" -> {0, 3, 5, 6, 7, 8, 9}.
-std::set<long> ParseRunList(const std::string& text) {
-  std::set<long> out;
+/// "0,3,5-9" -> [0, 0], [3, 3], [5, 9]. Ranges stay ranges: `0-1000000000` is checked against
+/// the file's runs, never expanded (it used to build a set of 1e9 runs first: 38 s, 3.9 GB).
+std::vector<std::pair<long, long>> ParseRunList(const std::string& text) {
+  std::vector<std::pair<long, long>> out;
   std::stringstream ss(text);
   for (std::string item; std::getline(ss, item, ',');) {
     const size_t dash = item.find('-');
     if (dash == std::string::npos) {
-      out.insert(ParseCount<long>("runs", item, 0, kMaxRuns - 1));
+      const long r = ParseCount<long>("runs", item, 0, kMaxRuns - 1);
+      out.emplace_back(r, r);
     } else {
       const long a = ParseCount<long>("runs", item.substr(0, dash), 0, kMaxRuns - 1),
                  b = ParseCount<long>("runs", item.substr(dash + 1), 0, kMaxRuns - 1);
       if (b < a) throw UsageError("--runs = '" + text + "': a range must go up (" + item + ")");
-      for (long r = a; r <= b; ++r) out.insert(r);
+      out.emplace_back(a, b);
     }
   }
   if (out.empty()) throw UsageError("--runs = '" + text + "': expected a list such as 0,3,5-9");
@@ -895,15 +899,25 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
     }
     if (in->meta().draw_names != experiment::DrawNames(base))
       throw io::FileError("'" + a.positional.front() + "': /sweep/draw_names do not match the stored [sweep] section");
-    std::set<long> wanted;
+    std::vector<std::pair<long, long>> wanted;
     if (a.has("runs")) wanted = ParseRunList(a.str("runs"));
-    for (size_t k = 0; k < in->runs().size(); ++k)
-      if (wanted.empty() || wanted.count(in->runs()[k].run)) slots.push_back(k);
-    for (long r : wanted) {
-      bool found = false;
-      for (const io::RunRow& row : in->runs()) found |= row.run == r;
-      if (!found) throw UsageError("--runs: run " + std::to_string(r) + " is not in '" + a.positional.front() + "'");
+    auto listed = [&](long r) {
+      for (const auto& [lo, hi] : wanted)
+        if (lo <= r && r <= hi) return true;
+      return false;
+    };
+    std::set<long> present;
+    for (size_t k = 0; k < in->runs().size(); ++k) {
+      present.insert(in->runs()[k].run);
+      if (wanted.empty() || listed(in->runs()[k].run)) slots.push_back(k);
     }
+    // Every listed run must be in the file: a range is walked only while its runs are present,
+    // so this takes at most as many steps per range as the file has runs.
+    for (const auto& [lo, hi] : wanted)
+      for (long r = lo; r <= hi; ++r)
+        if (!present.count(r))
+          throw UsageError("--runs: run " + std::to_string(r) + " is not in '" + a.positional.front() + "' (it holds " +
+                           std::to_string(present.size()) + " runs)");
     return kContinue;
   });
   if (input != kContinue) return input;

@@ -2,11 +2,14 @@
 // outside this folder, that no other reliability test covers. Each one failed when it was
 // written (the behaviour then is in its comment) and was fixed the same day.
 #include <gtest/gtest.h>
+#include <sys/resource.h>
 #include <sys/stat.h>
 
+#include <chrono>
 #include <cstdio>
 #include <string>
 
+#include "fixtures.h"
 #include "reliability_support.h"
 
 namespace atc::reliability {
@@ -109,6 +112,23 @@ TEST_F(ReliabilityFoundBug, OptionQuotingBoostsPlaceholderIsRefusedAtOnce) {
   EXPECT_EQ(bad.exit_code, 2) << bad.err;
   // The 0x1f byte came through as itself (not as '%'), and the message shows it as \x1f.
   EXPECT_NE(bad.err.find("trajectory.type = '%prefix%\\x1fp'"), std::string::npos) << bad.err;
+}
+
+/// `analyze --runs 0-999999999` expanded the range into a set of 1e9 runs before looking at the
+/// file (38 s, 3.9 GB). Ranges are now checked against the file's runs without being expanded.
+TEST_F(ReliabilityFoundBug, RunListRangesAreCheckedWithoutExpandingThem) {
+  ASSERT_TRUE(SharedFixtures::Get().ok()) << SharedFixtures::Get().error();
+  const auto start = std::chrono::steady_clock::now();
+  const Outcome r = Run("analyze " + Q(SharedFixtures::Get() / "sweep.h5") + " --runs 0-999999999,5");
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  EXPECT_EQ(RefusalProblems(r), "") << r.err;
+  EXPECT_NE(r.err.find("run 2 is not in"), std::string::npos) << r.err;
+  EXPECT_LT(seconds, 10.0);
+  struct rusage ru {};
+  ASSERT_EQ(getrusage(RUSAGE_CHILDREN, &ru), 0);
+  EXPECT_LT(ru.ru_maxrss, 400L * 1024) << "peak " << ru.ru_maxrss / 1024 << " MB";
+  const Outcome ok = Run("analyze -q " + Q(SharedFixtures::Get() / "sweep.h5") + " --runs 1,0-1");
+  EXPECT_EQ(ok.exit_code, 0) << ok.err;
 }
 
 }  // namespace
