@@ -15,6 +15,7 @@
 #include <mutex>
 #include <set>
 #include <sstream>
+#include <system_error>
 #include <thread>
 #include <utility>
 #include <vector>
@@ -666,13 +667,28 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
   if (base.output.verify)
     opt.process = [](experiment::SweepRecord& rec) { analysis::VerifyInto(rec.config, &rec.result); };
   long done = 0;
+  bool store_failed = false;
   try {
     done = experiment::RunSweep(base, todo, opt, [&](experiment::SweepRecord& rec) {
-      store->Add(rec);
+      try {
+        store->Add(rec);
+      } catch (...) {
+        store_failed = true;
+        throw;
+      }
       progress.Update(!rec.result.summary.ok());
     });
     store->Commit();
   } catch (const std::exception& e) {
+    // A worker failed (std::bad_alloc, a thread that could not start): the runs that finished
+    // are in the open batch, which is closed and kept. (Not after a failed write: that batch
+    // may hold half a row, and is dropped.)
+    if (!store_failed) {
+      try {
+        store->Commit();
+      } catch (const std::exception&) {
+      }
+    }
     progress.Finish();
     std::cerr << "atc: error: " << OneLine(e.what()) << " (completed runs are kept; fix the cause and pass --resume)\n";
     return kExitError;
@@ -957,8 +973,19 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
     }
   };
   std::vector<std::thread> pool;
-  for (int t = 0; t < threads; ++t) pool.emplace_back(worker);
+  std::string start_error;
+  try {
+    for (int t = 0; t < threads; ++t) pool.emplace_back(worker);
+  } catch (const std::system_error& e) {  // a process limit: stop, and say so (no std::terminate)
+    next.store(slots.size());
+    start_error = "could not start worker thread " + std::to_string(pool.size() + 1) + " of " +
+                  std::to_string(threads) + " (" + e.what() + "); pass fewer --threads";
+  }
   for (std::thread& t : pool) t.join();
+  if (!start_error.empty()) {
+    std::cerr << "atc: error: " << OneLine(start_error) << "\n";
+    return kExitError;
+  }
   if (error) {
     try {
       std::rethrow_exception(error);

@@ -9,6 +9,8 @@
 #include <memory>
 #include <mutex>
 #include <sstream>
+#include <stdexcept>
+#include <system_error>
 #include <thread>
 
 namespace atc::experiment {
@@ -144,6 +146,9 @@ long RunSweep(const Config& base, const std::vector<long>& runs, const SweepOpti
   const size_t capacity = 2 * static_cast<size_t>(std::max(1, options.threads));
   int active = std::max(1, options.threads);
   auto stopped = [&] { return options.stop && options.stop->load(); };
+  // An exception in a worker (std::bad_alloc...) must not leave its thread (std::terminate): the
+  // first is kept, no new runs start, and it is rethrown once every worker has finished.
+  std::exception_ptr worker_error;
 
   auto worker = [&] {
     Simulator sim;
@@ -169,6 +174,11 @@ long RunSweep(const Config& base, const std::vector<long>& runs, const SweepOpti
         rec->result.samples_reached = 0;
         if (rec->draws.names.empty()) rec->draws.names = DrawNames(base);
         if (rec->config.sweep.keys.empty()) rec->config = base;
+      } catch (...) {
+        std::lock_guard<std::mutex> lock(m);
+        if (!worker_error) worker_error = std::current_exception();
+        next.store(runs.size());
+        break;
       }
       std::unique_lock<std::mutex> lock(m);
       space.wait(lock, [&] { return queue.size() < capacity; });
@@ -181,9 +191,21 @@ long RunSweep(const Config& base, const std::vector<long>& runs, const SweepOpti
   };
 
   std::vector<std::thread> pool;
-  for (int t = 0; t < std::max(1, options.threads); ++t) pool.emplace_back(worker);
-  long done = 0;
   std::exception_ptr error;
+  try {
+    for (int t = 0; t < std::max(1, options.threads); ++t) pool.emplace_back(worker);
+  } catch (const std::system_error& e) {
+    // Fewer threads than asked for (a process limit): the ones running finish their run and
+    // stop; what they finished reaches the sink; then the failure is reported.
+    std::lock_guard<std::mutex> lock(m);
+    next.store(runs.size());
+    active -= std::max(1, options.threads) - static_cast<int>(pool.size());
+    error = std::make_exception_ptr(std::runtime_error(
+        "could not start worker thread " + std::to_string(pool.size() + 1) + " of " +
+        std::to_string(std::max(1, options.threads)) + " (" + e.what() + "); pass fewer --threads"));
+  }
+  long done = 0;
+  bool sink_failed = false;
   for (;;) {
     std::unique_ptr<SweepRecord> rec;
     {
@@ -194,17 +216,19 @@ long RunSweep(const Config& base, const std::vector<long>& runs, const SweepOpti
       queue.pop_front();
       space.notify_one();
     }
-    if (error) continue;  // drain so that workers can finish
+    if (sink_failed) continue;  // drain so that workers can finish
     try {
-      sink(*rec);
+      sink(*rec);  // also after a failed thread start: the runs that finished are kept
       ++done;
     } catch (...) {
-      error = std::current_exception();
+      sink_failed = true;
+      if (!error) error = std::current_exception();
       next.store(runs.size());  // no new runs
     }
   }
   for (std::thread& t : pool) t.join();
   if (error) std::rethrow_exception(error);
+  if (worker_error) std::rethrow_exception(worker_error);
   return done;
 }
 

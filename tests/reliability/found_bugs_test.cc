@@ -131,5 +131,38 @@ TEST_F(ReliabilityFoundBug, RunListRangesAreCheckedWithoutExpandingThem) {
   EXPECT_EQ(ok.exit_code, 0) << ok.err;
 }
 
+/// A thread that could not start (`--threads 1000` under a memory or process limit) and an
+/// exception inside a worker (std::bad_alloc for 1e7 samples under `ulimit -v`) ended in
+/// std::terminate (exit 134, no message, the open batch lost). Each is now an error: one line,
+/// exit 1, and a sweep keeps the runs that finished (resumable).
+TEST_F(ReliabilityFoundBug, ThreadFailuresAreReportedNotTerminate) {
+#if defined(__SANITIZE_ADDRESS__)
+  GTEST_SKIP() << "ulimit -v cannot be combined with AddressSanitizer's shadow memory";
+#endif
+  ASSERT_TRUE(SharedFixtures::Get().ok()) << SharedFixtures::Get().error();
+  const std::string limited = "ulimit -v 3000000; ";
+  const struct {
+    std::string what, args;
+    bool parts;
+  } cases[] = {
+      {"sweep, 1000 threads", "sweep -q -o " + Q(dir_ / "a.h5") + " --runs 3000 --threads 1000 --solver.t_final=0.2 "
+                              "--output.rate_hz=100", true},
+      {"analyze, 1000 threads", "analyze -q " + Q(SharedFixtures::Get() / "sweep.h5") + " --threads 1000", false},
+      {"sweep, bad_alloc in a worker", "sweep -q -o " + Q(dir_ / "b.h5") + " --runs 2 --threads 1 --solver.t_final=1 "
+                                       "--output.rate_hz=9999999", false},
+  };
+  for (const auto& c : cases) {
+    const Outcome r = Shell("(" + limited + "timeout -k 5 120 " + Q(kAtc) + " " + c.args + ")", scratch_.path());
+    EXPECT_EQ(r.exit_code, 1) << c.what << ": " << r.err;
+    EXPECT_EQ(Count(r.err, '\n'), 1) << c.what << ": " << r.err;
+    EXPECT_EQ(r.err.rfind("atc: error: ", 0), 0u) << c.what << ": " << r.err;
+    if (c.parts) {
+      bool batch = false;
+      for (const auto& [name, size] : Snapshot(dir_ / "a.h5.parts")) batch |= name.rfind("batch-", 0) == 0;
+      EXPECT_TRUE(batch) << c.what << ": the finished runs were not kept: " << Describe(Snapshot(dir_ / "a.h5.parts"));
+    }
+  }
+}
+
 }  // namespace
 }  // namespace atc::reliability
