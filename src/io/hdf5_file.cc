@@ -1,6 +1,7 @@
 #include "atc/io/hdf5_file.h"
 
 #include <fcntl.h>
+#include <signal.h>
 #include <stdio.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -437,7 +438,60 @@ Handle SelectRow(hid_t filespace, const std::vector<hsize_t>& dims, hsize_t r) {
                 "H5Screate_simple");
 }
 
+// ---- the metadata deadline. libhdf5 1.10.8 loops forever on some damaged global heaps (where
+// variable-length strings live), inside H5Aread/H5Dread: a 20 KB file found by hdf5_fuzzer made
+// every reader hang. No HDF5 call can be interrupted, so while a file's metadata (attributes,
+// /config, names: a few KB) is read an alarm runs; if it fires, the process prints one error line
+// and exits 2. Only async-signal-safe calls in the handler: the line is formatted beforehand.
+
+unsigned g_deadline_seconds = 10;
+char g_deadline_line[1024];
+size_t g_deadline_length = 0;
+
+extern "C" void OnReadDeadline(int) {
+  ssize_t ignored = ::write(2, g_deadline_line, g_deadline_length);
+  (void)ignored;
+  ::_exit(2);
+}
+
+class ReadDeadline {
+ public:
+  explicit ReadDeadline(const std::string& path) : seconds_(g_deadline_seconds) {
+    if (seconds_ == 0) return;
+    std::string p;
+    for (char c : path.substr(0, 400)) p += static_cast<unsigned char>(c) < 0x20 || c == 0x7f ? '?' : c;
+    const std::string line = "atc: error: '" + p + "': reading its metadata did not finish within " +
+                             std::to_string(seconds_) + " s (a damaged file: libhdf5 loops on some damaged heaps)\n";
+    g_deadline_length = std::min(line.size(), sizeof(g_deadline_line));
+    std::memcpy(g_deadline_line, line.data(), g_deadline_length);
+    struct sigaction sa {};
+    sa.sa_handler = OnReadDeadline;
+    sigemptyset(&sa.sa_mask);
+    sigaction(SIGALRM, &sa, &old_);
+    Resume();
+  }
+  ~ReadDeadline() {
+    if (seconds_ == 0) return;
+    Pause();
+    sigaction(SIGALRM, &old_, nullptr);
+  }
+  void Pause() {
+    if (seconds_) alarm(0);
+  }
+  void Resume() {
+    if (seconds_) alarm(seconds_);
+  }
+  ReadDeadline(const ReadDeadline&) = delete;
+  ReadDeadline& operator=(const ReadDeadline&) = delete;
+
+ private:
+  unsigned seconds_;
+  struct sigaction old_ {};
+};
+
 }  // namespace
+
+void SetReadDeadlineSeconds(unsigned seconds) { g_deadline_seconds = seconds; }
 
 const std::vector<TrajectoryField>& TrajectoryFields() {
   using T = experiment::Trajectory;
@@ -805,6 +859,7 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
   d.path = path;
   if (access(path.c_str(), R_OK) != 0) throw FileError("'" + path + "': cannot read it");
   if (H5Fis_hdf5(path.c_str()) <= 0) throw FileError("'" + path + "' is not an HDF5 file (or is truncated)");
+  ReadDeadline deadline(path);
   try {
     d.file = Handle(H5Fopen(path.c_str(), H5F_ACC_RDONLY, SmallMetadataCache().get()), H5Fclose, "opening the file");
     const hid_t f = d.file.get();
@@ -870,11 +925,13 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
       }
     }
     if (read_rows) {
+      deadline.Pause();  // the rows are data (fixed-size, no heap), as many as the file holds
       d.runs.resize(rdims[0]);
       if (rdims[0] > 0)
         Check(H5Dread(ds.get(), type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, d.runs.data()),
               "reading runs (damaged or truncated file?)");
       for (RunRow& row : d.runs) Terminate(row);
+      deadline.Resume();
     }
     const size_t R = d.run_count;
     // The sweep a file says it belongs to must be able to hold its runs.

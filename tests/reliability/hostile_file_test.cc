@@ -252,6 +252,18 @@ TEST_F(ReliabilityHostileFile, HugeDeclaredShapesAreRefusedBeforeAllocating) {
   EXPECT_EQ(refused, tried_);
 }
 
+/// Found by fuzz/hdf5_fuzzer: a run file with one damaged byte in its global heap (where
+/// variable-length strings live) makes libhdf5 1.10.8 loop forever inside H5Aread, so every
+/// reader hung (killed by the test's 60 s timeout). No HDF5 call can be interrupted: the readers
+/// now read a file's metadata under a 10 s deadline and then exit 2 with one line naming the file.
+TEST_F(ReliabilityHostileFile, FileOnWhichLibhdf5LoopsIsRefusedInTime) {
+  const std::string f = dir_ / "heap_loop.h5";
+  ASSERT_EQ(Shell("cp " + Q(kHere + "/data/heap_loop.h5") + " " + Q(f), dir_.path()).exit_code, 0);
+  int refused = RefusedByEveryReader(f, "heap_loop.h5");
+  Summary("a file on which libhdf5 loops", refused);
+  EXPECT_EQ(refused, tried_);
+}
+
 /// A file another process (h5py) holds open for writing: HDF5's file lock refuses it; with
 /// locking disabled the reader sees the half-written file and must refuse it as incomplete.
 TEST_F(ReliabilityHostileFile, FileHeldOpenForWritingIsRefused) {

@@ -208,6 +208,12 @@ struct TrajectoryField {
 };
 const std::vector<TrajectoryField>& TrajectoryFields();
 
+/// RunFileReader reads a file's metadata under a deadline (default 10 s, 0: none): libhdf5
+/// 1.10.8 loops forever on some damaged heaps, and then the process prints one error line naming
+/// the file and exits 2 (SIGALRM; call from the main thread only). The fuzzers turn it off
+/// (libFuzzer's own -timeout uses SIGALRM).
+void SetReadDeadlineSeconds(unsigned seconds);
+
 /// The HDF5 library's version, "1.10.8".
 std::string Hdf5Version();
 
