@@ -7,6 +7,8 @@
 #   args_fuzzer       input = a command byte and the words after it: the command-line parser of
 #                     run/sweep/merge/analyze (src/cli/commands.cc over Boost.Program_options),
 #                     then the overrides as above
+#   hdf5_fuzzer       input = the bytes of an HDF5 file (seeds: small atc files): the reader code
+#                     paths of analyze, run --from and merge (src/io, VerifyRun)
 # A ConfigError is the expected rejection; any other exception, a sanitizer report or a round
 # trip that changes the text is a crash.
 if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
@@ -19,9 +21,9 @@ set(ATC_FUZZ_COMMON -fno-omit-frame-pointer -fno-sanitize-recover=undefined -g)
 # Coverage instrumentation and sanitizers on the code under test. The libraries are defined in
 # the top CMakeLists.txt, before this folder is added, so flags go onto them here (CMake >= 3.13
 # allows target_compile_options/target_link_options on targets of another directory).
-# atc_experiment compiles config.cc, and with it the header-only layers that Validate uses
+# atc_io and atc_analysis are instrumented for hdf5_fuzzer. atc_experiment compiles config.cc, and with it the header-only layers that Validate uses
 # (model, camera, control, lyapunov).
-foreach(lib atc_experiment atc_solver)
+foreach(lib atc_experiment atc_solver atc_io atc_analysis)
   target_compile_options(${lib} PRIVATE -fsanitize=fuzzer-no-link,${ATC_FUZZ_SANITIZE} ${ATC_FUZZ_COMMON})
 endforeach()
 
@@ -37,3 +39,9 @@ add_executable(args_fuzzer args_fuzzer.cc ${CMAKE_SOURCE_DIR}/src/cli/commands.c
 target_link_libraries(args_fuzzer PRIVATE atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
 target_compile_options(args_fuzzer PRIVATE -fsanitize=fuzzer,${ATC_FUZZ_SANITIZE} ${ATC_FUZZ_COMMON})
 target_link_options(args_fuzzer PRIVATE -fsanitize=fuzzer,${ATC_FUZZ_SANITIZE})
+
+# HDF5 files: the readers of src/io and the analysis, over mutated atc files.
+add_executable(hdf5_fuzzer hdf5_fuzzer.cc)
+target_link_libraries(hdf5_fuzzer PRIVATE atc_io atc_analysis atc_experiment Threads::Threads)
+target_compile_options(hdf5_fuzzer PRIVATE -fsanitize=fuzzer,${ATC_FUZZ_SANITIZE} ${ATC_FUZZ_COMMON})
+target_link_options(hdf5_fuzzer PRIVATE -fsanitize=fuzzer,${ATC_FUZZ_SANITIZE})

@@ -1,11 +1,13 @@
 #!/bin/bash
-# Fuzzes the configuration parser and validator, and the command-line parser, with libFuzzer (fuzz/).
+# Fuzzes the configuration parser and validator, the command-line parser and the HDF5 file readers
+# with libFuzzer (fuzz/).
 #
 #   scripts/fuzz.sh [SECONDS]     each target runs SECONDS (default 60)
 #
 # Configures build-fuzz/ with clang (the whole project, RelWithDebInfo, ATC_FUZZ=ON, no tests),
-# builds config_fuzzer, overrides_fuzzer and args_fuzzer, and runs each for SECONDS with the seed corpus of
-# fuzz/corpus/<target>/ (read only) and the dictionary fuzz/config.dict. New corpus entries and
+# builds config_fuzzer, overrides_fuzzer, args_fuzzer and hdf5_fuzzer, and runs each for SECONDS with the seed
+# corpus of fuzz/corpus/<target>/ (read only) and the dictionary fuzz/config.dict (hdf5_fuzzer: no
+# dictionary, inputs up to 128 KiB). New corpus entries and
 # crash reproducers go to a scratch folder (ATC_FUZZ_WORK, default a new /tmp/atc-fuzz.XXXXXX),
 # never into the repository. Prints executions, coverage and crashes per target; exits 1 if a
 # target crashed (reproducer: <scratch>/<target>/artifacts/crash-*; replay it with
@@ -33,7 +35,7 @@ mkdir -p "$build"
 cmake -S "$root" -B "$build" -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ -DATC_FUZZ=ON \
   -DATC_BUILD_TESTS=OFF -DCMAKE_BUILD_TYPE=RelWithDebInfo >"$build/fuzz-configure.log" 2>&1 ||
   { cat "$build/fuzz-configure.log" >&2; echo "fuzz.sh: cmake configure failed" >&2; exit 2; }
-cmake --build "$build" -j"$jobs" --target config_fuzzer overrides_fuzzer args_fuzzer >"$build/fuzz-build.log" 2>&1 ||
+cmake --build "$build" -j"$jobs" --target config_fuzzer overrides_fuzzer args_fuzzer hdf5_fuzzer >"$build/fuzz-build.log" 2>&1 ||
   { tail -50 "$build/fuzz-build.log" >&2; echo "fuzz.sh: build failed (log: $build/fuzz-build.log)" >&2; exit 2; }
 
 work=${ATC_FUZZ_WORK:-$(mktemp -d /tmp/atc-fuzz.XXXXXX)}
@@ -41,7 +43,7 @@ mkdir -p "$work"
 echo "fuzz.sh: $seconds s per target; new corpus entries and crashes in $work"
 status=0
 summary=()
-for name in config overrides args; do
+for name in config overrides args hdf5; do
   target=${name}_fuzzer
   corpus=$work/$name/corpus
   artifacts=$work/$name/artifacts
@@ -50,8 +52,19 @@ for name in config overrides args; do
   keep_going=()
   [ "${ATC_FUZZ_KEEP_GOING:-0}" = 1 ] && keep_going=(-fork=1 -ignore_crashes=1)
   # The first corpus folder receives new entries; the seed corpus is only read.
-  "$build/bin/$target" "$corpus" "$root/fuzz/corpus/$name" -dict="$root/fuzz/config.dict" \
-    -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -max_len=8192 -print_final_stats=1 \
+  options=(-dict="$root/fuzz/config.dict" -max_len=8192)
+  # hdf5_fuzzer: libhdf5 1.10.8 itself loops forever or reads out of bounds on some damaged
+  # global heaps (README, Reliability): atc bounds the loop with a deadline, which the fuzzer
+  # cannot use (libFuzzer's -timeout owns SIGALRM), and cannot mend the library. Fork mode keeps
+  # fuzzing past them; each reproducer is replayed afterwards and a hang, or a sanitizer report
+  # whose faulting frame is inside libhdf5, is counted apart ("known libhdf5 bugs") and does not
+  # fail the run. Any other crash (atc's code, an uncaught exception, a leak outside libhdf5) does.
+  [ "$name" = hdf5 ] && options=(-max_len=131072 -fork=1 -ignore_timeouts=1 -ignore_crashes=1)
+  # libhdf5 leaks buffers on the error paths of damaged files (hdf5_fuzzer): tests/lsan.supp
+  # suppresses allocations made inside libhdf5 only, as for scripts/sanitize.sh.
+  LSAN_OPTIONS=suppressions="$root/tests/lsan.supp":print_suppressions=0 \
+  "$build/bin/$target" "$corpus" "$root/fuzz/corpus/$name" "${options[@]}" \
+    -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
     -artifact_prefix="$artifacts/" "${keep_going[@]}" >"$log" 2>&1
   rc=$?
   last=$(grep -E '^#[0-9]+' "$log" | tail -1)
@@ -62,11 +75,32 @@ for name in config overrides args; do
   cov=$(sed -n 's/.* cov: \([0-9]*\).*/\1/p' <<<"$last")
   ft=$(sed -n 's/.* ft: \([0-9]*\).*/\1/p' <<<"$last")
   crashes=$(find "$artifacts" -type f | wc -l)
+  known=0
+  if [ "$name" = hdf5 ]; then
+    mkdir -p "$work/$name/known"
+    for a in "$artifacts"/*; do
+      [ -f "$a" ] || continue
+      case $(basename "$a") in
+        timeout-*) ;;
+        *)
+          # The first stack frame outside the sanitizer's interceptors decides.
+          replay=$(LSAN_OPTIONS=suppressions="$root/tests/lsan.supp" timeout 60 "$build/bin/$target" "$a" 2>&1)
+          frame=$(grep -E '^ +#[0-9]+ ' <<<"$replay" | grep -v -E '__interceptor_|__asan_|__sanitizer|compiler-rt' | head -1)
+          grep -q 'libhdf5' <<<"$frame" || continue
+          ;;
+      esac
+      mv "$a" "$work/$name/known/"
+      known=$((known + 1))
+      crashes=$((crashes - 1))
+    done
+  fi
   entries=$(find "$corpus" -type f | wc -l)
   line=$(printf '%-18s executions %s (%s/s), coverage %s edges (%s features), corpus +%s, crashes %s, exit %s' \
     "$target" "${execs:-?}" "${rate:-?}" "${cov:-?}" "${ft:-?}" "$entries" "$crashes" "$rc")
+  [ "$name" = hdf5 ] && line="$line, known libhdf5 bugs $known (in $work/$name/known)"
   summary+=("$line")
   echo "$line"
+  [ "$name" = hdf5 ] && [ "$crashes" -eq 0 ] && rc=0  # fork mode's exit code counts the known ones
   if [ "$rc" -ne 0 ] || [ "$crashes" -gt 0 ]; then
     status=1
     grep -E '^==[0-9]+==ERROR|^==== |SUMMARY:|deadly signal|uncaught exception|Test unit written' "$log" | head -20
