@@ -80,6 +80,10 @@ int main(int argc, char** argv) {
   // A file size limit (ulimit -f) must make write() fail with EFBIG, which is reported, rather
   // than kill the process before it can say anything.
   std::signal(SIGXFSZ, SIG_IGN);
+  // A closed stdout or stderr (`atc run ... | true`, `2>&1 | head -c1`) must not kill the process
+  // (exit 141, the verdict lost, a sweep dead at its next progress line): writes then fail with
+  // EPIPE, which iostreams and stdio absorb, and the verdict stays in the exit code.
+  std::signal(SIGPIPE, SIG_IGN);
   atc::cli::mpi::Init(&argc, &argv);
   const int code = Main(argc, argv);
   atc::cli::mpi::Finalize();

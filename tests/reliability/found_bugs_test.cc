@@ -164,5 +164,26 @@ TEST_F(ReliabilityFoundBug, ThreadFailuresAreReportedNotTerminate) {
   }
 }
 
+/// With stdout or stderr a closed pipe (`| true`, `2>&1 | head -c1`), atc died of SIGPIPE (exit
+/// 141): run lost its verdict and a sweep died at its next progress line, leaving its parts.
+/// SIGPIPE is ignored now; the verdict stays in the exit code.
+TEST_F(ReliabilityFoundBug, AClosedPipeDoesNotKillTheVerdict) {
+  const struct {
+    std::string what, args, pipe, output;
+  } cases[] = {
+      {"run | true", "run -o " + Q(dir_ / "r.h5") + " --solver.t_final=0.2", " | true", dir_ / "r.h5"},
+      {"sweep 2>&1 | head -c1",
+       "sweep -o " + Q(dir_ / "s.h5") + " --runs 2 --threads 1 --solver.t_final=0.2 --output.rate_hz=100",
+       " 2>&1 | head -c1 >/dev/null", dir_ / "s.h5"},
+  };
+  for (const auto& c : cases) {
+    const Outcome r =
+        Shell("bash -c " + Q(Q(kAtc) + " " + c.args + c.pipe + "; exit ${PIPESTATUS[0]}"), scratch_.path());
+    EXPECT_EQ(r.exit_code, 0) << c.what << ": " << r.err;
+    EXPECT_TRUE(Exists(c.output)) << c.what;
+    EXPECT_FALSE(Exists(c.output + ".parts")) << c.what;
+  }
+}
+
 }  // namespace
 }  // namespace atc::reliability
