@@ -50,7 +50,7 @@ TEST_F(AtcAnalyzeTest, PaperRunsPassAndTheJsonReportParses) {
     EXPECT_EQ(Slurp(f), before) << "analyze modified its input";
     EXPECT_EQ(Json(j, "j['runs_analysed'], j['runs_passed'], j['failing_runs']"), "1 1 []");
     EXPECT_EQ(Json(j, "sorted(j['runs'][0]['checks'].keys())"),
-              "['balance', 'derivative', 'identity', 'logged', 'margin', 'monotone', 'rate']");
+              "['balance', 'complete', 'derivative', 'identity', 'logged', 'margin', 'monotone', 'rate']");
     EXPECT_EQ(Json(j, "all(c['pass'] for c in j['runs'][0]['checks'].values())"), "True");
     EXPECT_EQ(Json(j, "j['runs'][0]['samples']"), "10001");
     EXPECT_EQ(Json(j, "j['runs'][0]['checks']['identity']['worst'] < 1e-10"), "True");
