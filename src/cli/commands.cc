@@ -1,5 +1,6 @@
 #include "commands.h"
 
+#include <fcntl.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -1074,8 +1075,16 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
   PrintQuantiles(os, "PE index          ", pe, " rad^2/s^2 (lambda_min of the integral of Y_k^T Y_k, over T)");
 
   if (a.has("json")) {
-    const std::string path = a.str("json"), tmp = path + ".tmp-" + std::to_string(getpid());
+    const std::string path = a.str("json"), tmp = io::TemporaryName(path);
     {
+      // Created here (O_EXCL): an entry at that name, a link to a file of the user's included,
+      // is never written through.
+      const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
+      if (fd < 0) {
+        std::cerr << "atc: error: cannot create '" << OneLine(tmp) << "'\n";
+        return kExitError;
+      }
+      ::close(fd);
       std::ofstream js(tmp);
       js << "{\n  \"file\": " << JsonString(a.positional.front()) << ",\n  \"schema\": " << JsonString(io::kSchema)
          << ",\n  \"runs_analysed\": " << results.size() << ",\n  \"samples\": " << samples.load()

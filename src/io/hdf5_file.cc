@@ -769,6 +769,14 @@ void CheckOutputPath(const std::string& path, bool force, const std::string& opt
   ::unlink(probe.c_str());
 }
 
+std::string TemporaryName(const std::string& path) {
+  const std::string base = path + ".tmp-" + std::to_string(getpid());
+  std::string name = base;
+  struct stat st {};
+  for (int k = 1; lstat(name.c_str(), &st) == 0; ++k) name = base + "-" + std::to_string(k);
+  return name;
+}
+
 void RefuseInputAsOutput(const std::string& output, const std::vector<std::string>& inputs, const std::string& option) {
   struct stat out {};
   if (stat(output.c_str(), &out) != 0) return;  // nothing there yet: it is none of the inputs
@@ -794,15 +802,17 @@ void WriteRunFile(const std::string& path, const experiment::Config& cfg,
                   const std::vector<const experiment::RunResult*>& runs, const WriteOptions& opt) {
   if (runs.empty()) throw std::logic_error("WriteRunFile: no runs");
   CheckOutputPath(path, opt.force);
-  const std::string tmp = path + ".tmp-" + std::to_string(getpid());
+  const std::string tmp = TemporaryName(path);
+  bool created = false;  // a file at tmp that this call did not create is not deleted
   try {
     RunFileWriter w(tmp, MakeMeta(cfg, "run", opt.command_line), cfg, runs.front()->time, runs.size(),
                     cfg.output.compress);
+    created = true;
     for (size_t r = 0; r < runs.size(); ++r)
       w.Append(MakeRunRow(static_cast<int64_t>(r), 0, cfg, runs[r]->summary), runs[r]->traj, {});
     w.Close();
   } catch (...) {
-    ::unlink(tmp.c_str());
+    if (created) ::unlink(tmp.c_str());
     throw;
   }
   Publish(tmp, path, opt.force);
@@ -812,12 +822,14 @@ void SimulateToFile(experiment::Simulator& sim, const experiment::Config& cfg, c
                     const WriteOptions& opt, experiment::RunResult* result,
                     const std::function<void(experiment::RunResult&)>& before_row) {
   CheckOutputPath(path, opt.force);
-  const std::string tmp = path + ".tmp-" + std::to_string(getpid());
+  const std::string tmp = TemporaryName(path);
+  bool created = false;  // a file at tmp that this call did not create is not deleted
   experiment::RunResult& r = *result;
   try {
     const std::vector<double> time = experiment::SampleTimes(cfg);
     const size_t N = time.size();
     RunFileWriter w(tmp, MakeMeta(cfg, "run", opt.command_line), cfg, time, 1, cfg.output.compress);
+    created = true;
     if (opt.concurrent && std::thread::hardware_concurrency() > 1) {
       experiment::RecordOptions ro;
       ro.concurrent = true;
@@ -832,7 +844,7 @@ void SimulateToFile(experiment::Simulator& sim, const experiment::Config& cfg, c
     w.AppendRow(MakeRunRow(0, 0, cfg, r.summary), {});
     w.Close();
   } catch (...) {
-    ::unlink(tmp.c_str());
+    if (created) ::unlink(tmp.c_str());
     throw;
   }
   Publish(tmp, path, opt.force);

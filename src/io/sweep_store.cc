@@ -169,10 +169,15 @@ void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& 
     open.emplace_back(i, std::make_unique<RunFileReader>(inputs[i]));
     return *open.back().second;
   };
-  const std::string tmp = tmp_name.empty() ? output + ".tmp-" + std::to_string(getpid()) : tmp_name;
-  ::unlink(tmp.c_str());
+  // Beside the output: a fresh name (a stale entry there is not atc's to delete). In a parts
+  // folder (tmp_name): atc's own name, left by a killed merge, replaced if it is a regular file.
+  const std::string tmp = tmp_name.empty() ? TemporaryName(output) : tmp_name;
+  struct stat st {};
+  if (!tmp_name.empty() && lstat(tmp.c_str(), &st) == 0 && S_ISREG(st.st_mode)) ::unlink(tmp.c_str());
+  bool created = false;
   try {
     RunFileWriter w(tmp, meta, base, time, expected.size(), base.output.compress);
+    created = true;
     experiment::Trajectory traj;
     for (long r : expected) {
       const auto [i, k] = where.at(r);
@@ -182,7 +187,7 @@ void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& 
     }
     w.Close();
   } catch (...) {
-    ::unlink(tmp.c_str());
+    if (created) ::unlink(tmp.c_str());
     throw;
   }
   Publish(tmp, output, force);

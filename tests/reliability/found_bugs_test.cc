@@ -185,5 +185,41 @@ TEST_F(ReliabilityFoundBug, AClosedPipeDoesNotKillTheVerdict) {
   }
 }
 
+/// atc writes OUT.tmp-PID beside its output and, when that failed, deleted whatever was at that
+/// name: a stale entry that was not atc's (another process's of the same PID, or the user's) was
+/// deleted by run and merge, and written through (a symbolic link's target truncated) by
+/// analyze --json. atc now picks a name at which nothing exists and deletes only what it created.
+TEST_F(ReliabilityFoundBug, AStaleEntryAtTheTemporaryNameIsNotDeletedOrWrittenThrough) {
+  ASSERT_TRUE(SharedFixtures::Get().ok()) << SharedFixtures::Get().error();
+  const SharedFixtures& fx = SharedFixtures::Get();
+  const std::string mine = dir_ / "mine.txt";
+  const struct {
+    std::string what, out, args;
+  } cases[] = {
+      {"run", dir_ / "r.h5", "run -q -o " + Q(dir_ / "r.h5") + " --solver.t_final=0.2"},
+      {"merge", dir_ / "m.h5", "merge -q " + Q(dir_ / "m.h5") + " " + Q(fx / "shard0.h5") + " " + Q(fx / "shard1.h5")},
+      {"analyze --json", dir_ / "a.json", "analyze -q " + Q(fx / "run.h5") + " --json " + Q(dir_ / "a.json")},
+  };
+  for (const auto& c : cases) {
+    for (const bool link : {false, true}) {
+      { std::ofstream(mine) << "mine\n"; }
+      ::unlink(c.out.c_str());
+      // exec keeps the shell's PID, so $$ is the PID atc will have.
+      const std::string stale = c.out + ".tmp-$$";
+      const std::string make = link ? "ln -s " + Q(mine) + " " + stale : "echo theirs > " + stale;
+      const Outcome r = Shell("sh -c " + Q(make + "; exec " + Q(kAtc) + " " + c.args), scratch_.path());
+      EXPECT_EQ(r.exit_code, 0) << c.what << (link ? " (link)" : "") << ": " << r.err;
+      EXPECT_TRUE(Exists(c.out)) << c.what;
+      EXPECT_EQ(Slurp(mine), "mine\n") << c.what << ": the link's target was written through";
+      int stale_entries = 0;
+      for (const auto& [name, size] : Snapshot(dir_.path()))
+        if (name.find(".tmp-") != std::string::npos) ++stale_entries;
+      EXPECT_EQ(stale_entries, 1) << c.what << (link ? " (link)" : "") << ": the stale entry was deleted: "
+                                  << Describe(Snapshot(dir_.path()));
+      Shell("rm -f " + Q(c.out) + ".tmp-*", scratch_.path());
+    }
+  }
+}
+
 }  // namespace
 }  // namespace atc::reliability

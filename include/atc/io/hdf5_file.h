@@ -93,6 +93,10 @@ void CheckOutputPath(const std::string& path, bool force, const std::string& opt
 void RefuseInputAsOutput(const std::string& output, const std::vector<std::string>& inputs,
                          const std::string& option = "--output");
 
+/// A temporary name beside `path` at which nothing exists yet: PATH.tmp-PID, or PATH.tmp-PID-N if
+/// a stale entry (another process's, or the user's) has that name. Never deleted unless created.
+std::string TemporaryName(const std::string& path);
+
 /// Moves a finished temporary file onto its final name; without force it never replaces a file.
 void Publish(const std::string& tmp, const std::string& path, bool force);
 
