@@ -889,12 +889,24 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
     m.allow_unstable_gains = ReadIntAttribute(f, "allow_unstable_gains", 0) != 0;
     m.sweep_runs = ReadIntAttribute(f, "sweep_runs", 0);
     m.sweep_seed = static_cast<uint64_t>(ReadIntAttribute(f, "sweep_seed", 0));
+    if (m.kind != "run" && m.kind != "sweep" && m.kind != "shard" && m.kind != "batch")
+      throw FileError("attribute 'kind' is '" + m.kind.substr(0, 40) + "', expected run, sweep, shard or batch");
+    if (H5Aexists(f, "save") > 0) {
+      const std::string save = ReadStringAttribute(f, "save", "");
+      if (save != "full" && save != "summary")
+        throw FileError("attribute 'save' is '" + save.substr(0, 40) + "', expected full or summary");
+    }
+    if (m.allow_unstable_gains != (ReadIntAttribute(f, "allow_unstable_gains", 0) == 1))
+      throw FileError("attribute 'allow_unstable_gains' must be 0 or 1");
     m.config_hash = ReadStringAttribute(f, "config_hash", "");
     m.shard = ReadStringAttribute(f, "shard", "");
     if (!Exists(f, "config")) throw FileError("missing dataset 'config'");
     {
       Handle ds(OpenStoredDataset(f, "config"), H5Dclose, "opening config");
       m.config = ReadStringValue(ds.get(), false, "dataset '/config'");
+      // An empty /config would replay the built-in defaults as if they were the file's.
+      if (m.config.find_first_not_of(" \t\r\n") == std::string::npos)
+        throw FileError("dataset '/config' is empty (expected the resolved configuration as INI text)");
     }
     std::vector<hsize_t> dt, dd, dk;
     {

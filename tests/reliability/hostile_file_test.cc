@@ -161,11 +161,13 @@ TEST_F(ReliabilityHostileFile, ForeignLayoutsMissingDatasetsAndWrongShapesAreRef
 /// The layout is right, the content is not: a stored configuration that does not validate, draws
 /// of a key that does not exist, a /runs table with two of its fields, an absurd sweep_runs. When
 /// these tests were written analyze and merge accepted all but the last, and merge died of
-/// std::bad_alloc (exit 1) on sweep_runs = 1e15.
+/// std::bad_alloc (exit 1) on sweep_runs = 1e15. Later: kind = banana, save = partial,
+/// allow_unstable_gains = 7 and an empty or blank /config (which replayed the built-in defaults as
+/// the file's configuration) were accepted by every reader.
 TEST_F(ReliabilityHostileFile, FilesWhoseContentIsWrongAreRefusedNamingTheFile) {
   int refused = 0;
   const std::vector<std::string> files = Generate(true);
-  ASSERT_EQ(files.size(), 4u);
+  ASSERT_EQ(files.size(), 9u);
   for (const std::string& f : files) refused += RefusedByEveryReader(dir_ / f, f);
   Summary("right layout, wrong content", refused);
   EXPECT_EQ(refused, tried_);

@@ -359,6 +359,18 @@ def semantic(variant, replace):
     # /parameters/theta_k as a 2 x 2 matrix: the reader checks only the number of elements.
     variant("wrong_shape_theta_k_2x2", replace("parameters/theta_k", np.zeros((2, 2))))
 
+    # Attributes outside their vocabulary, and an empty /config (which replayed the defaults).
+    def attr(name, value):
+        def change(f):
+            del f.attrs[name]
+            f.attrs[name] = value
+        return change
+    variant("content_kind_banana", attr("kind", "banana"))
+    variant("content_save_other", attr("save", "partial"))
+    variant("content_allow_unstable_gains_7", attr("allow_unstable_gains", np.int64(7)))
+    variant("content_config_empty", replace("config", ""))
+    variant("content_config_blank", replace("config", "  \n\n"))
+
     # The number of runs of the sweep, as stored, absurdly large.
     def huge_sweep(f):
         f.attrs["sweep_runs"] = 10 ** 15
