@@ -81,11 +81,13 @@ for name in config overrides args hdf5; do
     for a in "$artifacts"/*; do
       [ -f "$a" ] || continue
       case $(basename "$a") in
-        timeout-*) ;;
+        timeout-*) ;;  # hangs: the loop of libhdf5 (atc's reader deadline is off in the fuzzer)
         *)
-          # The first stack frame outside the sanitizer's interceptors decides.
+          # The first stack frame outside the fuzzer binary's runtime (the sanitizers' interceptors
+          # and libFuzzer: frames of the binary without a source location) decides; atc's own
+          # code is compiled into the binary with debug information, so its frames have one.
           replay=$(LSAN_OPTIONS=suppressions="$root/tests/lsan.supp" timeout 60 "$build/bin/$target" "$a" 2>&1)
-          frame=$(grep -E '^ +#[0-9]+ ' <<<"$replay" | grep -v -E '__interceptor_|__asan_|__sanitizer|compiler-rt' | head -1)
+          frame=$(grep -E '^ +#[0-9]+ ' <<<"$replay" | grep -v -E "\\($build/bin/$target\\+0x" | head -1)
           grep -q 'libhdf5' <<<"$frame" || continue
           ;;
       esac
