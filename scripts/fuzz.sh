@@ -87,6 +87,12 @@ for name in config overrides args hdf5; do
           # and libFuzzer: frames of the binary without a source location) decides; atc's own
           # code is compiled into the binary with debug information, so its frames have one.
           replay=$(LSAN_OPTIONS=suppressions="$root/tests/lsan.supp" timeout 60 "$build/bin/$target" "$a" 2>&1)
+          # An RSS out-of-memory report lists the live allocations, largest first: that context
+          # decides (the stack printed first is only where libFuzzer noticed).
+          if [[ $(basename "$a") == oom-* ]]; then
+            profile=$(sed -n '/byte(s) (/,$p' <<<"$replay")
+            [ -n "$profile" ] && replay=$profile
+          fi
           frame=$(grep -E '^ +#[0-9]+ ' <<<"$replay" | grep -v -E "\\($build/bin/$target\\+0x" | head -1)
           grep -q 'libhdf5' <<<"$frame" || continue
           ;;
