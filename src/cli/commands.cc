@@ -1,5 +1,6 @@
 #include "commands.h"
 
+#include <fcntl.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -15,7 +16,10 @@
 #include <mutex>
 #include <set>
 #include <sstream>
+#include <system_error>
 #include <thread>
+#include <utility>
+#include <vector>
 
 #include <boost/program_options.hpp>
 
@@ -218,13 +222,27 @@ int GuardBadInput(const std::function<int()>& body) {
 }
 constexpr int kContinue = -1;  ///< GuardBadInput's body: the input is fine, go on
 
-long ParseCount(const std::string& option, const std::string& text, long min) {
-  char* end = nullptr;
-  errno = 0;
-  const long v = std::strtol(text.c_str(), &end, 10);
-  if (text.empty() || *end != '\0' || errno == ERANGE || v < min)
-    throw UsageError("--" + option + " = '" + text + "': expected an integer >= " + std::to_string(min));
-  return v;
+/// The ranges of the count options (one place; the messages quote them).
+constexpr long kMaxThreads = 1024;
+constexpr long kMaxRuns = 1000000000L;          ///< sweep.runs' own limit (config.cc)
+constexpr long kMaxSeed = 9000000000000000L;    ///< sweep.seed's own limit (config.cc)
+constexpr long kMaxShards = 1000000000L;
+
+/// Parses a count: decimal digits only (no sign, space, exponent or fraction), in [min, max],
+/// parsed once into the type the caller keeps it in, so that no value wraps through a
+/// narrower type (4294967296 threads used to become 0). The error names the option and range.
+template <typename T>
+T ParseCount(const std::string& option, const std::string& text, T min, T max) {
+  unsigned long long v = 0;
+  bool ok = !text.empty() && text.size() <= 19;
+  for (char ch : text) {
+    if (ch < '0' || ch > '9') ok = false;
+    else v = v * 10 + static_cast<unsigned>(ch - '0');
+  }
+  if (!ok || v < static_cast<unsigned long long>(min) || v > static_cast<unsigned long long>(max))
+    throw UsageError("--" + option + " = '" + text + "': expected an integer in [" + std::to_string(min) + ", " +
+                     std::to_string(max) + "]");
+  return static_cast<T>(v);
 }
 
 /// The configuration a command line describes: --config file, then overrides, then flags.
@@ -492,7 +510,7 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
       if (a.has("config") || !a.overrides.empty())
         throw UsageError("--from replays a stored run: --config and --section.key overrides are not allowed with it");
       if (!a.has("run")) throw UsageError("--from needs --run K (the run index)");
-      const long k = ParseCount("run", a.str("run"), 0);
+      const long k = ParseCount<long>("run", a.str("run"), 0, kMaxRuns - 1);
       const io::RunFileReader in(a.str("from"));
       size_t slot = in.runs().size();
       for (size_t i = 0; i < in.runs().size(); ++i)
@@ -515,6 +533,7 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
     }
     experiment::Validate(cfg);
     io::CheckOutputPath(a.str("output"), a.has("force"));
+    io::RefuseInputAsOutput(a.str("output"), {a.has("from") ? a.str("from") : a.str("config")});
     return kContinue;
   });
   if (input != kContinue) return input;
@@ -566,10 +585,9 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
     }
     if (!a.has("output")) throw UsageError("--output is required (the HDF5 file to write)");
     base = LoadConfig(a);
-    if (a.has("runs")) base.sweep.runs = ParseCount("runs", a.str("runs"), 1);
-    if (a.has("seed")) base.sweep.seed = static_cast<unsigned long long>(ParseCount("seed", a.str("seed"), 0));
-    if (a.has("threads")) threads = static_cast<int>(ParseCount("threads", a.str("threads"), 1));
-    if (threads > 1024) throw UsageError("--threads = " + std::to_string(threads) + ": at most 1024");
+    if (a.has("runs")) base.sweep.runs = ParseCount<long>("runs", a.str("runs"), 1, kMaxRuns);
+    if (a.has("seed")) base.sweep.seed = ParseCount<unsigned long long>("seed", a.str("seed"), 0, kMaxSeed);
+    if (a.has("threads")) threads = ParseCount<int>("threads", a.str("threads"), 1, kMaxThreads);
     if (a.has("checkpoint-seconds")) {
       char* end = nullptr;
       const std::string t = a.str("checkpoint-seconds");
@@ -581,8 +599,8 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
       const std::string s = a.str("shard");
       const size_t slash = s.find('/');
       if (slash == std::string::npos) throw UsageError("--shard = '" + s + "': expected I/K with 0 <= I < K");
-      shard = static_cast<int>(ParseCount("shard", s.substr(0, slash), 0));
-      shards = static_cast<int>(ParseCount("shard", s.substr(slash + 1), 1));
+      shard = ParseCount<int>("shard", s.substr(0, slash), 0, kMaxShards - 1);
+      shards = ParseCount<int>("shard", s.substr(slash + 1), 1, kMaxShards);
       if (shard >= shards) throw UsageError("--shard = '" + s + "': expected I/K with 0 <= I < K");
     }
     if (base.sweep.runs <= 0)
@@ -595,9 +613,12 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
     meta.draw_names = experiment::DrawNames(base);
     if (shards > 1) meta.shard = std::to_string(shard) + "/" + std::to_string(shards);
     expected = io::ShardRuns(base.sweep.runs, shard, shards);
+    if (a.has("config")) io::RefuseInputAsOutput(a.str("output"), {a.str("config")});
   } catch (const UsageError& e) {
     return bad(e.what());
   } catch (const experiment::ConfigError& e) {
+    return bad(e.what());
+  } catch (const io::FileError& e) {
     return bad(e.what());
   }
 
@@ -662,13 +683,28 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
   if (base.output.verify)
     opt.process = [](experiment::SweepRecord& rec) { analysis::VerifyInto(rec.config, &rec.result); };
   long done = 0;
+  bool store_failed = false;
   try {
     done = experiment::RunSweep(base, todo, opt, [&](experiment::SweepRecord& rec) {
-      store->Add(rec);
+      try {
+        store->Add(rec);
+      } catch (...) {
+        store_failed = true;
+        throw;
+      }
       progress.Update(!rec.result.summary.ok());
     });
     store->Commit();
   } catch (const std::exception& e) {
+    // A worker failed (std::bad_alloc, a thread that could not start): the runs that finished
+    // are in the open batch, which is closed and kept. (Not after a failed write: that batch
+    // may hold half a row, and is dropped.)
+    if (!store_failed) {
+      try {
+        store->Commit();
+      } catch (const std::exception&) {
+      }
+    }
     progress.Finish();
     std::cerr << "atc: error: " << OneLine(e.what()) << " (completed runs are kept; fix the cause and pass --resume)\n";
     return kExitError;
@@ -713,6 +749,7 @@ int MergeCommand(const std::vector<std::string>& words, const std::string& comma
     }
     if (a.positional.size() < 2) throw UsageError("usage: atc merge OUT.h5 SHARD.h5 [SHARD.h5 ...]");
     const std::vector<std::string> inputs(a.positional.begin() + 1, a.positional.end());
+    io::RefuseInputAsOutput(a.positional.front(), inputs, "the output");
     long runs = 0, held = 0;
     for (const std::string& in : inputs) {
       const io::RunFileReader r(in, false);
@@ -757,18 +794,21 @@ void CheckFileMatchesModel(const io::RunFileReader& in, const closed_loop::Model
     throw io::FileError("'" + path + "': its /figures/names are not those of controller.type = " + model.type());
 }
 
-/// "0,3,5-9" -> {0, 3, 5, 6, 7, 8, 9}.
-std::set<long> ParseRunList(const std::string& text) {
-  std::set<long> out;
+/// "0,3,5-9" -> [0, 0], [3, 3], [5, 9]. Ranges stay ranges: `0-1000000000` is checked against
+/// the file's runs, never expanded (it used to build a set of 1e9 runs first: 38 s, 3.9 GB).
+std::vector<std::pair<long, long>> ParseRunList(const std::string& text) {
+  std::vector<std::pair<long, long>> out;
   std::stringstream ss(text);
   for (std::string item; std::getline(ss, item, ',');) {
     const size_t dash = item.find('-');
     if (dash == std::string::npos) {
-      out.insert(ParseCount("runs", item, 0));
+      const long r = ParseCount<long>("runs", item, 0, kMaxRuns - 1);
+      out.emplace_back(r, r);
     } else {
-      const long a = ParseCount("runs", item.substr(0, dash), 0), b = ParseCount("runs", item.substr(dash + 1), 0);
+      const long a = ParseCount<long>("runs", item.substr(0, dash), 0, kMaxRuns - 1),
+                 b = ParseCount<long>("runs", item.substr(dash + 1), 0, kMaxRuns - 1);
       if (b < a) throw UsageError("--runs = '" + text + "': a range must go up (" + item + ")");
-      for (long r = a; r <= b; ++r) out.insert(r);
+      out.emplace_back(a, b);
     }
   }
   if (out.empty()) throw UsageError("--runs = '" + text + "': expected a list such as 0,3,5-9");
@@ -798,6 +838,11 @@ void Audit(const experiment::Config& cfg, const std::vector<double>& time, Analy
   for (const analysis::CheckResult& c : a->v.checks) {
     if (c.pass) continue;
     any_failed = true;
+    if (c.name == "complete") {  // the stored data, not the solver: a re-simulation cannot tell
+      a->audit_checks.emplace_back(c.name, "real (the stored trajectory lacks samples its row implies)");
+      any_real = true;
+      continue;
+    }
     const analysis::CheckResult& ct = t.check(c.name);
     if (c.name == "rate" || c.name == "margin") verdict(c.name, c.worst, ct.worst, ct.pass);
     else verdict(c.name, static_cast<double>(c.violations), static_cast<double>(ct.violations), ct.pass);
@@ -827,13 +872,16 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
       return kExitOk;
     }
     if (a.positional.size() != 1) throw UsageError("usage: atc analyze FILE.h5 [options] (one file)");
-    if (a.has("threads")) threads = static_cast<int>(ParseCount("threads", a.str("threads"), 1));
-    if (a.has("audit")) audit = ParseCount("audit", a.str("audit"), 1);
+    if (a.has("threads")) threads = ParseCount<int>("threads", a.str("threads"), 1, kMaxThreads);
+    if (a.has("audit")) audit = ParseCount<long>("audit", a.str("audit"), 1, kMaxRuns);
     if (a.has("json")) {
       const std::string j = a.str("json");
       io::CheckOutputPath(j, a.has("force"), "--json");
+      io::RefuseInputAsOutput(j, a.positional, "--json");
     }
     in = std::make_unique<io::RunFileReader>(a.positional.front());
+    if (in->run_count() == 0)
+      throw io::FileError("'" + a.positional.front() + "' holds no runs: nothing to analyse");
     if (!in->has_trajectories())
       throw io::FileError("'" + a.positional.front() +
                           "' holds no trajectories (save = summary): atc analyze needs a file written with save = full");
@@ -846,15 +894,25 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
     if (in->meta().draw_names != experiment::DrawNames(base))
       throw io::FileError("'" + a.positional.front() + "': /sweep/draw_names do not match the stored [sweep] section");
     CheckFileMatchesModel(*in, *experiment::MakeModel(base));
-    std::set<long> wanted;
+    std::vector<std::pair<long, long>> wanted;
     if (a.has("runs")) wanted = ParseRunList(a.str("runs"));
-    for (size_t k = 0; k < in->runs().size(); ++k)
-      if (wanted.empty() || wanted.count(in->runs()[k].run)) slots.push_back(k);
-    for (long r : wanted) {
-      bool found = false;
-      for (const io::RunRow& row : in->runs()) found |= row.run == r;
-      if (!found) throw UsageError("--runs: run " + std::to_string(r) + " is not in '" + a.positional.front() + "'");
+    auto listed = [&](long r) {
+      for (const auto& [lo, hi] : wanted)
+        if (lo <= r && r <= hi) return true;
+      return false;
+    };
+    std::set<long> present;
+    for (size_t k = 0; k < in->runs().size(); ++k) {
+      present.insert(in->runs()[k].run);
+      if (wanted.empty() || listed(in->runs()[k].run)) slots.push_back(k);
     }
+    // Every listed run must be in the file: a range is walked only while its runs are present,
+    // so this takes at most as many steps per range as the file has runs.
+    for (const auto& [lo, hi] : wanted)
+      for (long r = lo; r <= hi; ++r)
+        if (!present.count(r))
+          throw UsageError("--runs: run " + std::to_string(r) + " is not in '" + a.positional.front() + "' (it holds " +
+                           std::to_string(present.size()) + " runs)");
     return kContinue;
   });
   if (input != kContinue) return input;
@@ -884,6 +942,9 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
         results[i].row = in->runs()[slots[i]];
         const experiment::Config c = run_config(slots[i]);
         results[i].v = analysis::VerifyRun(c, *experiment::MakeModel(c), in->time(), log);
+        const io::RunRow& row = results[i].row;
+        analysis::JudgeCompleteness(
+            analysis::ImpliedSamples(in->time(), std::string(row.status) == "ok", row.t_end), &results[i].v);
         samples += results[i].v.samples;
       } catch (...) {
         std::lock_guard<std::mutex> lock(error_lock);
@@ -892,8 +953,19 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
     }
   };
   std::vector<std::thread> pool;
-  for (int t = 0; t < threads; ++t) pool.emplace_back(worker);
+  std::string start_error;
+  try {
+    for (int t = 0; t < threads; ++t) pool.emplace_back(worker);
+  } catch (const std::system_error& e) {  // a process limit: stop, and say so (no std::terminate)
+    next.store(slots.size());
+    start_error = "could not start worker thread " + std::to_string(pool.size() + 1) + " of " +
+                  std::to_string(threads) + " (" + e.what() + "); pass fewer --threads";
+  }
   for (std::thread& t : pool) t.join();
+  if (!start_error.empty()) {
+    std::cerr << "atc: error: " << OneLine(start_error) << "\n";
+    return kExitError;
+  }
   if (error) {
     try {
       std::rethrow_exception(error);
@@ -983,8 +1055,16 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
   }
 
   if (a.has("json")) {
-    const std::string path = a.str("json"), tmp = path + ".tmp-" + std::to_string(getpid());
+    const std::string path = a.str("json"), tmp = io::TemporaryName(path);
     {
+      // Created here (O_EXCL): an entry at that name, a link to a file of the user's included,
+      // is never written through.
+      const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
+      if (fd < 0) {
+        std::cerr << "atc: error: cannot create '" << OneLine(tmp) << "'\n";
+        return kExitError;
+      }
+      ::close(fd);
       ReportTotals totals;
       totals.file = a.positional.front();
       totals.samples = samples.load();

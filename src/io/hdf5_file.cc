@@ -1,6 +1,7 @@
 #include "atc/io/hdf5_file.h"
 
 #include <fcntl.h>
+#include <signal.h>
 #include <stdio.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -257,7 +258,42 @@ void CopyString(char* dst, size_t n, const std::string& src) {
   std::memcpy(dst, src.data(), std::min(n - 1, src.size()));
 }
 
-bool Exists(hid_t loc, const char* path) { return H5Lexists(loc, path, H5P_DEFAULT) > 0; }
+/// Whether `path` exists in the file. Every link along it must be a hard link: a soft link, an
+/// external link (another file) or a user-defined one in an input is refused, never followed.
+bool Exists(hid_t loc, const char* path) {
+  const std::string p = path;
+  for (size_t end = p.find('/'); ; end = p.find('/', end + 1)) {
+    const std::string prefix = p.substr(0, end);
+    if (H5Lexists(loc, prefix.c_str(), H5P_DEFAULT) <= 0) return false;
+    H5L_info_t info;
+    if (H5Lget_info(loc, prefix.c_str(), &info, H5P_DEFAULT) < 0) throw FileError("cannot read the link '/" + prefix + "'");
+    if (info.type != H5L_TYPE_HARD)
+      throw FileError("'/" + prefix + "' is " + (info.type == H5L_TYPE_SOFT ? "a soft link" :
+                      info.type == H5L_TYPE_EXTERNAL ? "an external link (to another file)" : "a user-defined link") +
+                      "; atc reads only objects stored in the file itself");
+    if (end == std::string::npos) return true;
+  }
+}
+
+/// Opens a dataset whose path Exists() checked, refusing data stored outside the file: external
+/// storage (raw data in other files) and virtual datasets (views of other datasets or files).
+hid_t OpenStoredDataset(hid_t loc, const std::string& name, hid_t dapl = H5P_DEFAULT) {
+  if (!Exists(loc, name.c_str())) throw FileError("missing dataset '" + name + "'");
+  const hid_t ds = H5Dopen2(loc, name.c_str(), dapl);
+  if (ds < 0) return ds;
+  const hid_t dcpl = H5Dget_create_plist(ds);
+  const bool virt = dcpl >= 0 && H5Pget_layout(dcpl) == H5D_VIRTUAL;
+  const int external = dcpl >= 0 ? H5Pget_external_count(dcpl) : -1;
+  if (dcpl >= 0) H5Pclose(dcpl);
+  if (dcpl < 0 || virt || external != 0) {
+    H5Dclose(ds);
+    throw FileError("dataset '/" + name + "' " +
+                    (virt ? std::string("is a virtual dataset") :
+                     external > 0 ? std::string("keeps its data in external files") : std::string("is unreadable")) +
+                    "; atc reads only data stored in the file itself");
+  }
+  return ds;
+}
 
 /// Dataset access without a chunk cache. Every chunk here is one run's row, read or written
 /// whole exactly once, so caching gains nothing; HDF5's default (1 MiB per open dataset) would
@@ -285,37 +321,92 @@ Handle SmallMetadataCache() {
   return fapl;
 }
 
-std::string ReadStringValue(hid_t obj, bool attribute) {
-  Handle type(attribute ? H5Aget_type(obj) : H5Dget_type(obj), H5Tclose, "reading a type");
-  if (H5Tget_class(type.get()) != H5T_STRING) throw FileError("expected a string");
-  Handle mem = StringType();
+// ---- checked reading: every value read from a file is checked for rank, shape, class and size
+// before a byte is read, so that no file can make a read overrun its buffer or allocate without
+// bound. The limits are those of README "Reliability" (the budget of a file).
+
+constexpr size_t kMaxStringBytes = 1 << 20;  ///< an attribute or /config: at most 1 MiB of text
+
+/// "attribute 'kind'" or "dataset '/config'", for messages.
+std::string ObjectName(bool attribute, const std::string& name) {
+  return attribute ? "attribute '" + name + "'" : "dataset '/" + name + "'";
+}
+
+/// The dataspace of an attribute or dataset must be scalar (one value, rank 0).
+void RequireScalar(hid_t obj, bool attribute, const std::string& what) {
+  Handle space(attribute ? H5Aget_space(obj) : H5Dget_space(obj), H5Sclose, "reading the dataspace of " + what);
+  const H5S_class_t c = H5Sget_simple_extent_type(space.get());
+  if (c == H5S_SCALAR) return;
+  const hssize_t n = H5Sget_simple_extent_npoints(space.get());
+  throw FileError(what + " holds " + (c == H5S_NULL ? std::string("no value") : std::to_string(n) + " values") +
+                  ", expected a single value");
+}
+
+std::string ClassName(H5T_class_t c) {
+  switch (c) {
+    case H5T_INTEGER: return "an integer";
+    case H5T_FLOAT: return "a floating-point number";
+    case H5T_STRING: return "a string";
+    case H5T_COMPOUND: return "a compound";
+    case H5T_ARRAY: return "an array type";
+    case H5T_ENUM: return "an enum";
+    case H5T_VLEN: return "a variable-length sequence";
+    default: return "another type";
+  }
+}
+
+/// One string (scalar dataspace, class string, fixed or variable length, at most
+/// kMaxStringBytes) from an attribute or a dataset.
+std::string ReadStringValue(hid_t obj, bool attribute, const std::string& what) {
+  RequireScalar(obj, attribute, what);
+  Handle type(attribute ? H5Aget_type(obj) : H5Dget_type(obj), H5Tclose, "reading the type of " + what);
+  const H5T_class_t cls = H5Tget_class(type.get());
+  if (cls != H5T_STRING) throw FileError(what + " is " + ClassName(cls) + ", expected a string");
   if (H5Tis_variable_str(type.get()) > 0) {
+    Handle mem = StringType();
     char* p = nullptr;
     Check(attribute ? H5Aread(obj, mem.get(), &p) : H5Dread(obj, mem.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, &p),
-          "reading a string");
-    std::string out = p ? p : "";
+          "reading " + what);
+    const size_t n = p ? std::strlen(p) : 0;
+    std::string out = n <= kMaxStringBytes ? std::string(p ? p : "") : std::string();
     H5free_memory(p);
+    if (n > kMaxStringBytes)
+      throw FileError(what + " is " + std::to_string(n) + " bytes long, at most " + std::to_string(kMaxStringBytes));
     return out;
   }
   const size_t n = H5Tget_size(type.get());
-  std::string buf(n, '\0');
-  Check(attribute ? H5Aread(obj, type.get(), buf.data())
-                  : H5Dread(obj, type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, buf.data()),
-        "reading a string");
+  if (n == 0 || n > kMaxStringBytes)
+    throw FileError(what + " declares a string of " + std::to_string(n) + " bytes, at most " +
+                    std::to_string(kMaxStringBytes));
+  Handle mem(H5Tcopy(H5T_C_S1), H5Tclose, "H5Tcopy");
+  Check(H5Tset_size(mem.get(), n + 1), "H5Tset_size");  // room for a terminating NUL
+  Check(H5Tset_strpad(mem.get(), H5T_STR_NULLTERM), "H5Tset_strpad");
+  std::string buf(n + 1, '\0');
+  Check(attribute ? H5Aread(obj, mem.get(), buf.data())
+                  : H5Dread(obj, mem.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, buf.data()),
+        "reading " + what);
   return std::string(buf.c_str());
 }
 
 std::string ReadStringAttribute(hid_t obj, const char* name, const std::string& fallback) {
   if (H5Aexists(obj, name) <= 0) return fallback;
-  Handle a(H5Aopen(obj, name, H5P_DEFAULT), H5Aclose, std::string("opening attribute ") + name);
-  return ReadStringValue(a.get(), true);
+  const std::string what = ObjectName(true, name);
+  Handle a(H5Aopen(obj, name, H5P_DEFAULT), H5Aclose, "opening " + what);
+  return ReadStringValue(a.get(), true, what);
 }
 
+/// One integer (scalar dataspace, class integer, at most 8 bytes).
 long long ReadIntAttribute(hid_t obj, const char* name, long long fallback) {
   if (H5Aexists(obj, name) <= 0) return fallback;
-  Handle a(H5Aopen(obj, name, H5P_DEFAULT), H5Aclose, std::string("opening attribute ") + name);
+  const std::string what = ObjectName(true, name);
+  Handle a(H5Aopen(obj, name, H5P_DEFAULT), H5Aclose, "opening " + what);
+  RequireScalar(a.get(), true, what);
+  Handle type(H5Aget_type(a.get()), H5Tclose, "reading the type of " + what);
+  const H5T_class_t cls = H5Tget_class(type.get());
+  if (cls != H5T_INTEGER) throw FileError(what + " is " + ClassName(cls) + ", expected an integer");
+  if (H5Tget_size(type.get()) > sizeof(long long)) throw FileError(what + " is an integer wider than 64 bits");
   long long v = 0;
-  Check(H5Aread(a.get(), H5T_NATIVE_LLONG, &v), std::string("reading attribute ") + name);
+  Check(H5Aread(a.get(), H5T_NATIVE_LLONG, &v), "reading " + what + " (out of range?)");
   return v;
 }
 
@@ -330,15 +421,66 @@ std::vector<hsize_t> Dims(hid_t ds) {
   Handle space(H5Dget_space(ds), H5Sclose, "H5Dget_space");
   const int rank = H5Sget_simple_extent_ndims(space.get());
   if (rank < 0) throw FileError("unreadable dataspace");
+  if (H5Sget_simple_extent_type(space.get()) != H5S_SIMPLE) throw FileError("a dataset holds no array (scalar or null dataspace)");
   std::vector<hsize_t> d(rank);
   H5Sget_simple_extent_dims(space.get(), d.data(), nullptr);
   return d;
 }
 
+/// The values of dataset `name` must be floating-point numbers (an integer-typed or string
+/// dataset is refused, not converted).
+void RequireFloat(hid_t ds, const std::string& name) {
+  Handle type(H5Dget_type(ds), H5Tclose, "reading the type of " + name);
+  const H5T_class_t cls = H5Tget_class(type.get());
+  if (cls != H5T_FLOAT)
+    throw FileError("dataset '/" + name + "' holds " + ClassName(cls) + " values, expected floating-point numbers");
+}
+
+/// The budget of a file (README "Reliability"): /time holds at most kMaxSamples values (the
+/// configuration's own limit, output.rate_hz * solver.t_final <= 1e7, plus one), and no dataset
+/// declares more data than its stored bytes can hold. Both are checked before anything is
+/// allocated: a 124 KB file declaring a chunked /time of 2e8 values, never written, made analyze
+/// and merge allocate 1.6 GB before refusing it.
+constexpr hsize_t kMaxSamples = 10000001;
+/// Deflate compresses at most about 1032:1; with the shuffle filter and headroom, 1100.
+constexpr double kMaxCompression = 1100.0;
+
+void RequireStored(hid_t ds, const std::string& name) {
+  Handle space(H5Dget_space(ds), H5Sclose, "H5Dget_space");
+  Handle type(H5Dget_type(ds), H5Tclose, "reading the type of " + name);
+  const hssize_t n = H5Sget_simple_extent_npoints(space.get());
+  const size_t elem = H5Tget_size(type.get());
+  if (n < 0 || elem == 0) throw FileError("dataset '/" + name + "' has an unreadable size");
+  const double declared = static_cast<double>(n) * static_cast<double>(elem);
+  const double stored = static_cast<double>(H5Dget_storage_size(ds));
+  Handle dcpl(H5Dget_create_plist(ds), H5Pclose, "reading the layout of " + name);
+  const int filters = H5Pget_nfilters(dcpl.get());
+  H5D_space_status_t status = H5D_SPACE_STATUS_ERROR;
+  // (An extendible dataset whose chunks are all written reports "partly allocated": its last
+  // chunk reaches beyond its extent. Unfiltered, the stored bytes below decide.)
+  if (n > 0 && (H5Dget_space_status(ds, &status) < 0 || status == H5D_SPACE_STATUS_NOT_ALLOCATED))
+    throw FileError("dataset '/" + name + "' declares " + std::to_string(n) +
+                    " values but the file does not store them all (never written: damaged or crafted file?)");
+  const double can_hold = filters > 0 ? kMaxCompression * stored + 65536.0 : stored;
+  if (declared > can_hold)
+    throw FileError("dataset '/" + name + "' declares " + std::to_string(n) + " values (" +
+                    std::to_string(static_cast<long long>(declared)) + " bytes) but the file stores " +
+                    std::to_string(static_cast<long long>(stored)) + " bytes of it (damaged or crafted file?)");
+}
+
+/// Every string field of a row read from a file ends with a NUL (a fixed-length field that
+/// the file fills completely has none).
+void Terminate(RunRow& row) {
+  row.status[sizeof(row.status) - 1] = '\0';
+  row.message[sizeof(row.message) - 1] = '\0';
+  row.failed_checks[sizeof(row.failed_checks) - 1] = '\0';
+}
+
 /// Reads the whole float64 dataset `name`.
 std::vector<double> ReadAllDoubles(hid_t loc, const std::string& name, std::vector<hsize_t>* dims = nullptr) {
-  if (!Exists(loc, name.c_str())) throw FileError("missing dataset '" + name + "'");
-  Handle ds(H5Dopen2(loc, name.c_str(), H5P_DEFAULT), H5Dclose, "opening " + name);
+  Handle ds(OpenStoredDataset(loc, name), H5Dclose, "opening " + name);
+  RequireFloat(ds.get(), name);
+  RequireStored(ds.get(), name);
   const std::vector<hsize_t> d = Dims(ds.get());
   size_t n = 1;
   for (hsize_t x : d) n *= x;
@@ -361,7 +503,60 @@ Handle SelectRow(hid_t filespace, const std::vector<hsize_t>& dims, hsize_t r) {
                 "H5Screate_simple");
 }
 
+// ---- the metadata deadline. libhdf5 1.10.8 loops forever on some damaged global heaps (where
+// variable-length strings live), inside H5Aread/H5Dread: a 20 KB file found by hdf5_fuzzer made
+// every reader hang. No HDF5 call can be interrupted, so while a file's metadata (attributes,
+// /config, names: a few KB) is read an alarm runs; if it fires, the process prints one error line
+// and exits 2. Only async-signal-safe calls in the handler: the line is formatted beforehand.
+
+unsigned g_deadline_seconds = 10;
+char g_deadline_line[1024];
+size_t g_deadline_length = 0;
+
+extern "C" void OnReadDeadline(int) {
+  ssize_t ignored = ::write(2, g_deadline_line, g_deadline_length);
+  (void)ignored;
+  ::_exit(2);
+}
+
+class ReadDeadline {
+ public:
+  explicit ReadDeadline(const std::string& path) : seconds_(g_deadline_seconds) {
+    if (seconds_ == 0) return;
+    std::string p;
+    for (char c : path.substr(0, 400)) p += static_cast<unsigned char>(c) < 0x20 || c == 0x7f ? '?' : c;
+    const std::string line = "atc: error: '" + p + "': reading its metadata did not finish within " +
+                             std::to_string(seconds_) + " s (a damaged file: libhdf5 loops on some damaged heaps)\n";
+    g_deadline_length = std::min(line.size(), sizeof(g_deadline_line));
+    std::memcpy(g_deadline_line, line.data(), g_deadline_length);
+    struct sigaction sa {};
+    sa.sa_handler = OnReadDeadline;
+    sigemptyset(&sa.sa_mask);
+    sigaction(SIGALRM, &sa, &old_);
+    Resume();
+  }
+  ~ReadDeadline() {
+    if (seconds_ == 0) return;
+    Pause();
+    sigaction(SIGALRM, &old_, nullptr);
+  }
+  void Pause() {
+    if (seconds_) alarm(0);
+  }
+  void Resume() {
+    if (seconds_) alarm(seconds_);
+  }
+  ReadDeadline(const ReadDeadline&) = delete;
+  ReadDeadline& operator=(const ReadDeadline&) = delete;
+
+ private:
+  unsigned seconds_;
+  struct sigaction old_ {};
+};
+
 }  // namespace
+
+void SetReadDeadlineSeconds(unsigned seconds) { g_deadline_seconds = seconds; }
 
 FileMeta MakeMeta(const experiment::Config& cfg, const closed_loop::Model& model, const std::string& kind,
                   const std::string& command_line) {
@@ -644,6 +839,25 @@ void CheckOutputPath(const std::string& path, bool force, const std::string& opt
   ::unlink(probe.c_str());
 }
 
+std::string TemporaryName(const std::string& path) {
+  const std::string base = path + ".tmp-" + std::to_string(getpid());
+  std::string name = base;
+  struct stat st {};
+  for (int k = 1; lstat(name.c_str(), &st) == 0; ++k) name = base + "-" + std::to_string(k);
+  return name;
+}
+
+void RefuseInputAsOutput(const std::string& output, const std::vector<std::string>& inputs, const std::string& option) {
+  struct stat out {};
+  if (stat(output.c_str(), &out) != 0) return;  // nothing there yet: it is none of the inputs
+  for (const std::string& in : inputs) {
+    struct stat st {};
+    if (stat(in.c_str(), &st) == 0 && st.st_dev == out.st_dev && st.st_ino == out.st_ino)
+      throw FileError(option + " '" + output + "' is the input '" + in +
+                      "' (the same file); it is never replaced, not even with --force");
+  }
+}
+
 void Publish(const std::string& tmp, const std::string& path, bool force) {
   const int rc = force ? ::rename(tmp.c_str(), path.c_str())
                        : ::renameat2(AT_FDCWD, tmp.c_str(), AT_FDCWD, path.c_str(), RENAME_NOREPLACE);
@@ -658,20 +872,22 @@ void SimulateToFile(experiment::Simulator& sim, const experiment::Config& cfg, c
                     const WriteOptions& opt, experiment::RunResult* result,
                     const std::function<void(experiment::RunResult&)>& before_row) {
   CheckOutputPath(path, opt.force);
-  const std::string tmp = path + ".tmp-" + std::to_string(getpid());
+  const std::string tmp = TemporaryName(path);
+  bool created = false;  // a file at tmp that this call did not create is not deleted
   experiment::RunResult& r = *result;
   try {
     const std::vector<double> time = experiment::SampleTimes(cfg);
     const size_t N = time.size();
     const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(cfg);  // its declarations
     RunFileWriter w(tmp, MakeMeta(cfg, *model, "run", opt.command_line), *model, time, 1, cfg.output.compress);
+    created = true;
     sim.Run(cfg, r);
     w.WriteSamples(r.log, 0, N);  // one write per dataset
     if (before_row) before_row(r);
     w.AppendRow(MakeRunRow(0, 0, r.summary), r.summary.figures, {});
     w.Close();
   } catch (...) {
-    ::unlink(tmp.c_str());
+    if (created) ::unlink(tmp.c_str());
     throw;
   }
   Publish(tmp, path, opt.force);
@@ -704,7 +920,7 @@ std::vector<std::string> ReadNamesAttribute(hid_t obj, const std::string& where,
 
 /// Reads a 1-D dataset of variable-length strings of at most `max` entries.
 std::vector<std::string> ReadNames(hid_t loc, const std::string& name, size_t max = 100000) {
-  Handle ds(H5Dopen2(loc, name.c_str(), H5P_DEFAULT), H5Dclose, "opening /" + name);
+  Handle ds(OpenStoredDataset(loc, name), H5Dclose, "opening /" + name);
   const std::vector<hsize_t> nd = Dims(ds.get());
   Handle type(H5Dget_type(ds.get()), H5Tclose, "reading a type");
   if (nd.size() != 1 || nd[0] > max || H5Tget_class(type.get()) != H5T_STRING || H5Tis_variable_str(type.get()) <= 0)
@@ -747,7 +963,9 @@ struct RunFileReader::Impl {
       const std::string& name = datasets[i];
       if (!Exists(f, name.c_str())) throw FileError("missing dataset '" + name + "'");
       Handle dapl = NoChunkCache();
-      Handle h(H5Dopen2(f, name.c_str(), dapl.get()), H5Dclose, "opening " + name);
+      Handle h(OpenStoredDataset(f, name, dapl.get()), H5Dclose, "opening " + name);
+      RequireFloat(h.get(), name);
+      RequireStored(h.get(), name);
       const std::vector<hsize_t> dims = Dims(h.get());
       closed_loop::Slice& sl = (*slices)[i];
       if (sl.size == 0) sl.size = dims.size() == 3 ? static_cast<int>(std::min<hsize_t>(dims[2], 1 << 20)) : 1;
@@ -792,6 +1010,7 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
   d.path = path;
   if (access(path.c_str(), R_OK) != 0) throw FileError("'" + path + "': cannot read it");
   if (H5Fis_hdf5(path.c_str()) <= 0) throw FileError("'" + path + "' is not an HDF5 file (or is truncated)");
+  ReadDeadline deadline(path);
   try {
     d.file = Handle(H5Fopen(path.c_str(), H5F_ACC_RDONLY, SmallMetadataCache().get()), H5Fclose, "opening the file");
     const hid_t f = d.file.get();
@@ -811,16 +1030,36 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
     m.allow_unstable_gains = ReadIntAttribute(f, "allow_unstable_gains", 0) != 0;
     m.sweep_runs = ReadIntAttribute(f, "sweep_runs", 0);
     m.sweep_seed = static_cast<uint64_t>(ReadIntAttribute(f, "sweep_seed", 0));
+    if (m.kind != "run" && m.kind != "sweep" && m.kind != "shard" && m.kind != "batch")
+      throw FileError("attribute 'kind' is '" + m.kind.substr(0, 40) + "', expected run, sweep, shard or batch");
+    if (H5Aexists(f, "save") > 0) {
+      const std::string save = ReadStringAttribute(f, "save", "");
+      if (save != "full" && save != "summary")
+        throw FileError("attribute 'save' is '" + save.substr(0, 40) + "', expected full or summary");
+    }
+    if (m.allow_unstable_gains != (ReadIntAttribute(f, "allow_unstable_gains", 0) == 1))
+      throw FileError("attribute 'allow_unstable_gains' must be 0 or 1");
     m.config_hash = ReadStringAttribute(f, "config_hash", "");
     m.shard = ReadStringAttribute(f, "shard", "");
     m.controller = d.version == 1 ? "yih_wu_2020" : ReadStringAttribute(f, "controller", "");
     if (m.controller.empty()) throw FileError("missing attribute 'controller'");
     if (!Exists(f, "config")) throw FileError("missing dataset 'config'");
     {
-      Handle ds(H5Dopen2(f, "config", H5P_DEFAULT), H5Dclose, "opening config");
-      m.config = ReadStringValue(ds.get(), false);
+      Handle ds(OpenStoredDataset(f, "config"), H5Dclose, "opening config");
+      m.config = ReadStringValue(ds.get(), false, "dataset '/config'");
+      // An empty /config would replay the built-in defaults as if they were the file's.
+      if (m.config.find_first_not_of(" \t\r\n") == std::string::npos)
+        throw FileError("dataset '/config' is empty (expected the resolved configuration as INI text)");
     }
     std::vector<hsize_t> dt;
+    {
+      Handle t(OpenStoredDataset(f, "time"), H5Dclose, "opening time");
+      const std::vector<hsize_t> shape = Dims(t.get());
+      if (shape.size() != 1) throw FileError("dataset 'time' has the wrong shape");
+      if (shape[0] > kMaxSamples)
+        throw FileError("dataset '/time' declares " + std::to_string(shape[0]) + " samples, at most " +
+                        std::to_string(kMaxSamples) + " (output.rate_hz * solver.t_final <= 1e7)");
+    }
     d.time = ReadAllDoubles(f, "time", &dt);
     if (dt.size() != 1) throw FileError("dataset 'time' has the wrong shape");
     for (const auto& [name, n] : std::vector<std::pair<const char*, hsize_t>>{{"theta_d", 5}, {"theta_k", 4}}) {
@@ -831,9 +1070,10 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
     }
 
     if (!Exists(f, "runs")) throw FileError("missing dataset 'runs'");
-    Handle ds(H5Dopen2(f, "runs", H5P_DEFAULT), H5Dclose, "opening runs");
+    Handle ds(OpenStoredDataset(f, "runs"), H5Dclose, "opening runs");
     const std::vector<hsize_t> rdims = Dims(ds.get());
     if (rdims.size() != 1) throw FileError("dataset 'runs' has the wrong shape");
+    RequireStored(ds.get(), "runs");
     d.run_count = rdims[0];
     Handle type = RunRowType(d.version);
     {
@@ -846,31 +1086,43 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
         H5free_memory(name);
       }
       if (d.version == 1) wanted.insert(wanted.end(), V1Figures().begin(), V1Figures().end());
-      for (const std::string& member : wanted)
-        if (H5Tget_member_index(stored.get(), member.c_str()) < 0)
-          throw FileError("dataset 'runs' has no field '" + member + "' (another layout or version?)");
+      for (const std::string& member : wanted) {
+        const int j = H5Tget_member_index(stored.get(), member.c_str());
+        if (j < 0) throw FileError("dataset 'runs' has no field '" + member + "' (another layout or version?)");
+        const int i = H5Tget_member_index(type.get(), member.c_str());
+        const H5T_class_t want = i >= 0 ? H5Tget_member_class(type.get(), static_cast<unsigned>(i)) : H5T_FLOAT;
+        const H5T_class_t got = H5Tget_member_class(stored.get(), static_cast<unsigned>(j));
+        if (got != want)
+          throw FileError("field '" + member + "' of dataset 'runs' is " + ClassName(got) + ", expected " +
+                          ClassName(want));
+      }
     }
     if (d.version == 1) m.figure_names = V1Figures();
     else if (Exists(f, "figures")) m.figure_names = ReadNames(f, "figures/names", 64);
     const size_t R = d.run_count, F = m.figure_names.size();
     if (read_rows) {
+      deadline.Pause();  // the rows are data (fixed-size, no heap), as many as the file holds
       d.runs.assign(R, RunRow{});
       if (d.version == 1)
         for (RunRow& r : d.runs) r.max_V_rate = std::numeric_limits<double>::quiet_NaN();
       if (R > 0)
         Check(H5Dread(ds.get(), type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, d.runs.data()),
               "reading runs (damaged or truncated file?)");
+      for (RunRow& row : d.runs) Terminate(row);
       d.figures.assign(R * F, std::numeric_limits<double>::quiet_NaN());
       if (d.version == 1 && R > 0) {
         Handle ft = V1FigureType();
         Check(H5Dread(ds.get(), ft.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, d.figures.data()),
               "reading runs (damaged or truncated file?)");
       }
+      deadline.Resume();
     }
     if (d.version >= 2 && F > 0) {
       std::vector<hsize_t> fd;
       {
-        Handle fv(H5Dopen2(f, "figures/values", H5P_DEFAULT), H5Dclose, "opening /figures/values");
+        Handle fv(OpenStoredDataset(f, "figures/values"), H5Dclose, "opening /figures/values");
+        RequireFloat(fv.get(), "figures/values");
+        RequireStored(fv.get(), "figures/values");
         fd = Dims(fv.get());
       }
       if (fd.size() != 2 || fd[0] != R || fd[1] != F) throw FileError("/figures/values has the wrong shape");
@@ -887,7 +1139,9 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
     if (Exists(f, "sweep")) {
       m.draw_names = ReadNames(f, "sweep/draw_names");
       if (!Exists(f, "sweep/draws")) throw FileError("missing dataset 'sweep/draws'");
-      Handle dr(H5Dopen2(f, "sweep/draws", H5P_DEFAULT), H5Dclose, "opening /sweep/draws");
+      Handle dr(OpenStoredDataset(f, "sweep/draws"), H5Dclose, "opening /sweep/draws");
+      RequireFloat(dr.get(), "sweep/draws");
+      RequireStored(dr.get(), "sweep/draws");
       const std::vector<hsize_t> dd = Dims(dr.get());
       if (dd.size() != 2 || dd[0] != R || dd[1] != m.draw_names.size())
         throw FileError("/sweep/draws has the wrong shape");
@@ -947,7 +1201,7 @@ void ScanRuns(const std::string& path,
   const bool v1 = r.schema_version() == 1;
   const size_t F = r.meta().figure_names.size();
   Handle fig_ds;
-  if (!v1 && F > 0) fig_ds = Handle(H5Dopen2(file.get(), "figures/values", H5P_DEFAULT), H5Dclose, "opening /figures/values");
+  if (!v1 && F > 0) fig_ds = Handle(OpenStoredDataset(file.get(), "figures/values"), H5Dclose, "opening /figures/values");
   Handle type = RunRowType(r.schema_version());
   Handle v1_figures = V1FigureType();
   const hsize_t R = r.run_count(), block = 4096;
@@ -976,6 +1230,7 @@ void ScanRuns(const std::string& path,
             "'" + path + "': reading /figures/values (damaged or truncated file?)");
     }
     for (hsize_t i = 0; i < count; ++i) {
+      Terminate(rows[i]);
       std::copy(figs.begin() + i * F, figs.begin() + (i + 1) * F, one.begin());
       fn(rows[i], one);
     }

@@ -36,6 +36,60 @@ bool EndsWith(const std::string& s, const std::string& suffix) {
 
 bool IsBatch(const std::string& name) { return name.rfind("batch-", 0) == 0 && EndsWith(name, ".h5"); }
 
+/// Whether a file's metadata says it belongs to the sweep `meta` describes: everything that
+/// defines a sweep (configuration, seed, number of runs, shard). The number of runs is not part
+/// of the configuration hash (shards of one sweep share it), so it is compared here.
+bool SameSweep(const FileMeta& a, const FileMeta& b) {
+  return a.config_hash == b.config_hash && a.sweep_seed == b.sweep_seed && a.sweep_runs == b.sweep_runs &&
+         a.shard == b.shard;
+}
+
+std::string Identity(const FileMeta& m) {
+  return "configuration " + m.config_hash + ", seed " + std::to_string(m.sweep_seed) + ", " +
+         std::to_string(m.sweep_runs) + " runs" + (m.shard.empty() ? "" : ", shard " + m.shard);
+}
+
+/// A regular file (not a symbolic link, folder, FIFO...) at `path`.
+bool IsRegularFile(const std::string& path) {
+  struct stat st {};
+  return lstat(path.c_str(), &st) == 0 && S_ISREG(st.st_mode);
+}
+
+/// The files of a parts folder that atc itself creates, by name: the lock, batches and their
+/// temporary names, the merged file's temporary name. Anything else is the user's.
+bool IsOurName(const std::string& n) {
+  return n == "lock" || n == "merged.h5.tmp" || IsBatch(n) || (n.rfind("batch-", 0) == 0 && EndsWith(n, ".h5.tmp"));
+}
+
+/// Deletes from the parts folder `dir` the files atc created: by name (IsOurName), regular
+/// files only, and a complete batch only if its content is a batch of the sweep `meta` (or of
+/// any sweep, if meta is null). Leaves everything else, and the folder if it is not empty then.
+void RemoveOurFiles(const std::string& dir, const FileMeta* meta) {
+  for (const std::string& n : ListDir(dir)) {
+    const std::string p = dir + "/" + n;
+    if (!IsOurName(n) || !IsRegularFile(p)) continue;
+    if (IsBatch(n)) {
+      try {
+        const RunFileReader r(p, false);
+        if (r.meta().kind != "batch" || (meta && !SameSweep(r.meta(), *meta))) continue;
+      } catch (const FileError&) {
+        continue;  // not an atc batch: not ours to delete
+      }
+    }
+    ::unlink(p.c_str());
+  }
+  ::rmdir(dir.c_str());
+}
+
+/// The parts folder must be a real folder: atc never writes or deletes through a symbolic link.
+void RefuseLinkedFolder(const std::string& dir) {
+  struct stat st {};
+  if (lstat(dir.c_str(), &st) != 0) return;
+  if (S_ISLNK(st.st_mode))
+    throw FileError("'" + dir + "' is a symbolic link; atc keeps a sweep's parts only in a folder it created itself");
+  if (!S_ISDIR(st.st_mode)) throw FileError("'" + dir + "' exists and is not a folder");
+}
+
 }  // namespace
 
 std::vector<long> ShardRuns(long runs, int shard, int shards) {
@@ -61,6 +115,7 @@ void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& 
                      const std::string& shard, const std::string& tmp_name) {
   if (inputs.empty()) throw FileError("merge: no input files");
   CheckOutputPath(output, force);
+  RefuseInputAsOutput(output, inputs, "the output");
   // Pass 1: which input holds which run; every input is opened once and closed again, so
   // memory and open files do not grow with the number of inputs.
   FileMeta first;
@@ -128,14 +183,19 @@ void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& 
     open.emplace_back(i, std::make_unique<RunFileReader>(inputs[i]));
     return *open.back().second;
   };
-  const std::string tmp = tmp_name.empty() ? output + ".tmp-" + std::to_string(getpid()) : tmp_name;
-  ::unlink(tmp.c_str());
+  // Beside the output: a fresh name (a stale entry there is not atc's to delete). In a parts
+  // folder (tmp_name): atc's own name, left by a killed merge, replaced if it is a regular file.
+  const std::string tmp = tmp_name.empty() ? TemporaryName(output) : tmp_name;
+  struct stat st {};
+  if (!tmp_name.empty() && lstat(tmp.c_str(), &st) == 0 && S_ISREG(st.st_mode)) ::unlink(tmp.c_str());
+  bool created = false;
   try {
     const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(base);
     if (meta.controller != model->type() || meta.figure_names != model->figures())
       throw FileError("'" + inputs[0] + "': its controller (" + meta.controller + ") and figures are not those of its /config (" +
                       model->type() + ")");
     RunFileWriter w(tmp, meta, *model, time, expected.size(), base.output.compress);
+    created = true;
     experiment::SampleLog log;
     for (long r : expected) {
       const auto [i, k] = where.at(r);
@@ -148,7 +208,7 @@ void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& 
     }
     w.Close();
   } catch (...) {
-    ::unlink(tmp.c_str());
+    if (created) ::unlink(tmp.c_str());
     throw;
   }
   Publish(tmp, output, force);
@@ -189,6 +249,7 @@ SweepStore::SweepStore(const std::string& output, const FileMeta& meta, const ex
   d.time = time;
   d.model = experiment::MakeModel(base);
   d.options = options;
+  RefuseLinkedFolder(d.dir);
   if (options.create) {
     CheckOutputPath(output, options.force);
     struct stat st {};
@@ -196,7 +257,7 @@ SweepStore::SweepStore(const std::string& output, const FileMeta& meta, const ex
     if (!existed && ::mkdir(d.dir.c_str(), 0777) != 0 && errno != EEXIST)
       throw FileError("cannot create '" + d.dir + "' (" + std::strerror(errno) + ")");
     if (options.take_lock) {
-      d.lock_fd = ::open((d.dir + "/lock").c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0666);
+      d.lock_fd = ::open((d.dir + "/lock").c_str(), O_RDWR | O_CREAT | O_CLOEXEC | O_NOFOLLOW, 0666);
       if (d.lock_fd < 0 || ::flock(d.lock_fd, LOCK_EX | LOCK_NB) != 0)
         throw FileError("another sweep is writing '" + output + "' (" + d.dir + "/lock is held)");
     }
@@ -207,9 +268,18 @@ SweepStore::SweepStore(const std::string& output, const FileMeta& meta, const ex
         throw FileError("an interrupted sweep left '" + d.dir +
                         "': pass --resume to finish it, or --force to start over");
       for (const std::string& n : ListDir(d.dir)) {
-        // Temporary files are batches that never closed; with --force everything goes.
-        if (EndsWith(n, ".tmp") || (options.force && !options.resume && IsBatch(n)))
-          ::unlink((d.dir + "/" + n).c_str());
+        // Temporary files are batches that never closed; with --force every batch goes. Only
+        // atc's own files (RemoveOurFiles' rules) are deleted.
+        const std::string p = d.dir + "/" + n;
+        if (!IsOurName(n) || n == "lock" || !IsRegularFile(p)) continue;
+        if (EndsWith(n, ".tmp")) {
+          ::unlink(p.c_str());
+        } else if (options.force && !options.resume) {
+          try {
+            if (RunFileReader(p, false).meta().kind == "batch") ::unlink(p.c_str());
+          } catch (const FileError&) {
+          }
+        }
       }
     }
   } else {
@@ -235,9 +305,9 @@ std::set<long> SweepStore::CompletedRuns() const {
   for (const std::string& n : ListDir(d.dir)) {
     if (!IsBatch(n)) continue;
     const RunFileReader r(d.dir + "/" + n);
-    if (r.meta().config_hash != d.meta.config_hash || r.meta().sweep_seed != d.meta.sweep_seed)
-      throw FileError("'" + d.dir + "/" + n + "' belongs to another sweep (different configuration or seed); "
-                      "pass --force to start over");
+    if (!SameSweep(r.meta(), d.meta))
+      throw FileError("'" + d.dir + "/" + n + "' belongs to another sweep (" + Identity(r.meta()) + ", not " +
+                      Identity(d.meta) + "); pass --force to start over");
     for (const RunRow& row : r.runs()) done.insert(row.run);
   }
   return done;
@@ -270,29 +340,29 @@ void SweepStore::Finish(const std::string& kind, const std::vector<long>& expect
   // nothing beside the output; the parts go only once the output is published.
   MergeSweepFiles(inputs, d.output, kind, expected, command_line, d.options.force, d.meta.shard,
                   d.dir + "/merged.h5.tmp");
-  for (const std::string& n : ListDir(d.dir)) ::unlink((d.dir + "/" + n).c_str());
-  ::rmdir(d.dir.c_str());
+  RemoveOurFiles(d.dir, &d.meta);
 }
 
 bool SweepStore::AlreadyFinished(const std::string& output, const FileMeta& meta) {
   const std::string dir = output + ".parts";
   struct stat st {};
-  if (stat(output.c_str(), &st) != 0 || stat(dir.c_str(), &st) != 0) return false;
+  if (stat(output.c_str(), &st) != 0 || lstat(dir.c_str(), &st) != 0 || !S_ISDIR(st.st_mode)) return false;
   try {
     const RunFileReader r(output, false);
-    if (r.meta().config_hash != meta.config_hash || r.meta().sweep_seed != meta.sweep_seed ||
-        r.meta().shard != meta.shard)
-      return false;
+    if (!SameSweep(r.meta(), meta) || r.meta().kind != meta.kind) return false;
+    // The parts must be this very sweep's (a sweep of other runs or seed started with --force
+    // after this one finished and was interrupted: its batches are not this file's).
+    for (const std::string& n : ListDir(dir))
+      if (IsBatch(n) && !SameSweep(RunFileReader(dir + "/" + n, false).meta(), meta)) return false;
   } catch (const FileError&) {
     return false;
   }
-  const int fd = ::open((dir + "/lock").c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0666);
+  const int fd = ::open((dir + "/lock").c_str(), O_RDWR | O_CREAT | O_CLOEXEC | O_NOFOLLOW, 0666);
   if (fd < 0 || ::flock(fd, LOCK_EX | LOCK_NB) != 0) {
     if (fd >= 0) ::close(fd);
     return false;  // a sweep is still at work there
   }
-  for (const std::string& n : ListDir(dir)) ::unlink((dir + "/" + n).c_str());
-  ::rmdir(dir.c_str());
+  RemoveOurFiles(dir, &meta);
   ::close(fd);
   return true;
 }

@@ -2,11 +2,14 @@
 // outside this folder, that no other reliability test covers. Each one failed when it was
 // written (the behaviour then is in its comment) and was fixed the same day.
 #include <gtest/gtest.h>
+#include <sys/resource.h>
 #include <sys/stat.h>
 
+#include <chrono>
 #include <cstdio>
 #include <string>
 
+#include "fixtures.h"
 #include "reliability_support.h"
 
 namespace atc::reliability {
@@ -109,6 +112,113 @@ TEST_F(ReliabilityFoundBug, OptionQuotingBoostsPlaceholderIsRefusedAtOnce) {
   EXPECT_EQ(bad.exit_code, 2) << bad.err;
   // The 0x1f byte came through as itself (not as '%'), and the message shows it as \x1f.
   EXPECT_NE(bad.err.find("trajectory.type = '%prefix%\\x1fp'"), std::string::npos) << bad.err;
+}
+
+/// `analyze --runs 0-999999999` expanded the range into a set of 1e9 runs before looking at the
+/// file (38 s, 3.9 GB). Ranges are now checked against the file's runs without being expanded.
+TEST_F(ReliabilityFoundBug, RunListRangesAreCheckedWithoutExpandingThem) {
+  ASSERT_TRUE(SharedFixtures::Get().ok()) << SharedFixtures::Get().error();
+  const auto start = std::chrono::steady_clock::now();
+  const Outcome r = Run("analyze " + Q(SharedFixtures::Get() / "sweep.h5") + " --runs 0-999999999,5");
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  EXPECT_EQ(RefusalProblems(r), "") << r.err;
+  EXPECT_NE(r.err.find("run 2 is not in"), std::string::npos) << r.err;
+  EXPECT_LT(seconds, 10.0);
+  struct rusage ru {};
+  ASSERT_EQ(getrusage(RUSAGE_CHILDREN, &ru), 0);
+  EXPECT_LT(ru.ru_maxrss, 400L * 1024) << "peak " << ru.ru_maxrss / 1024 << " MB";
+  const Outcome ok = Run("analyze -q " + Q(SharedFixtures::Get() / "sweep.h5") + " --runs 1,0-1");
+  EXPECT_EQ(ok.exit_code, 0) << ok.err;
+}
+
+/// A thread that could not start (`--threads 1000` under a memory or process limit) and an
+/// exception inside a worker (std::bad_alloc for 1e7 samples under `ulimit -v`) ended in
+/// std::terminate (exit 134, no message, the open batch lost). Each is now an error: one line,
+/// exit 1, and a sweep keeps the runs that finished (resumable).
+TEST_F(ReliabilityFoundBug, ThreadFailuresAreReportedNotTerminate) {
+#if defined(__SANITIZE_ADDRESS__)
+  GTEST_SKIP() << "ulimit -v cannot be combined with AddressSanitizer's shadow memory";
+#endif
+  ASSERT_TRUE(SharedFixtures::Get().ok()) << SharedFixtures::Get().error();
+  const std::string limited = "ulimit -v 3000000; ";
+  const struct {
+    std::string what, args;
+    bool parts;
+  } cases[] = {
+      {"sweep, 1000 threads", "sweep -q -o " + Q(dir_ / "a.h5") + " --runs 3000 --threads 1000 --solver.t_final=0.2 "
+                              "--output.rate_hz=100", true},
+      {"analyze, 1000 threads", "analyze -q " + Q(SharedFixtures::Get() / "sweep.h5") + " --threads 1000", false},
+      {"sweep, bad_alloc in a worker", "sweep -q -o " + Q(dir_ / "b.h5") + " --runs 2 --threads 1 --solver.t_final=1 "
+                                       "--output.rate_hz=9999999", false},
+  };
+  for (const auto& c : cases) {
+    const Outcome r = Shell("(" + limited + "timeout -k 5 120 " + Q(kAtc) + " " + c.args + ")", scratch_.path());
+    EXPECT_EQ(r.exit_code, 1) << c.what << ": " << r.err;
+    EXPECT_EQ(Count(r.err, '\n'), 1) << c.what << ": " << r.err;
+    EXPECT_EQ(r.err.rfind("atc: error: ", 0), 0u) << c.what << ": " << r.err;
+    if (c.parts) {
+      bool batch = false;
+      for (const auto& [name, size] : Snapshot(dir_ / "a.h5.parts")) batch |= name.rfind("batch-", 0) == 0;
+      EXPECT_TRUE(batch) << c.what << ": the finished runs were not kept: " << Describe(Snapshot(dir_ / "a.h5.parts"));
+    }
+  }
+}
+
+/// With stdout or stderr a closed pipe (`| true`, `2>&1 | head -c1`), atc died of SIGPIPE (exit
+/// 141): run lost its verdict and a sweep died at its next progress line, leaving its parts.
+/// SIGPIPE is ignored now; the verdict stays in the exit code.
+TEST_F(ReliabilityFoundBug, AClosedPipeDoesNotKillTheVerdict) {
+  const struct {
+    std::string what, args, pipe, output;
+  } cases[] = {
+      {"run | true", "run -o " + Q(dir_ / "r.h5") + " --solver.t_final=0.2", " | true", dir_ / "r.h5"},
+      {"sweep 2>&1 | head -c1",
+       "sweep -o " + Q(dir_ / "s.h5") + " --runs 2 --threads 1 --solver.t_final=0.2 --output.rate_hz=100",
+       " 2>&1 | head -c1 >/dev/null", dir_ / "s.h5"},
+  };
+  for (const auto& c : cases) {
+    const Outcome r =
+        Shell("bash -c " + Q(Q(kAtc) + " " + c.args + c.pipe + "; exit ${PIPESTATUS[0]}"), scratch_.path());
+    EXPECT_EQ(r.exit_code, 0) << c.what << ": " << r.err;
+    EXPECT_TRUE(Exists(c.output)) << c.what;
+    EXPECT_FALSE(Exists(c.output + ".parts")) << c.what;
+  }
+}
+
+/// atc writes OUT.tmp-PID beside its output and, when that failed, deleted whatever was at that
+/// name: a stale entry that was not atc's (another process's of the same PID, or the user's) was
+/// deleted by run and merge, and written through (a symbolic link's target truncated) by
+/// analyze --json. atc now picks a name at which nothing exists and deletes only what it created.
+TEST_F(ReliabilityFoundBug, AStaleEntryAtTheTemporaryNameIsNotDeletedOrWrittenThrough) {
+  ASSERT_TRUE(SharedFixtures::Get().ok()) << SharedFixtures::Get().error();
+  const SharedFixtures& fx = SharedFixtures::Get();
+  const std::string mine = dir_ / "mine.txt";
+  const struct {
+    std::string what, out, args;
+  } cases[] = {
+      {"run", dir_ / "r.h5", "run -q -o " + Q(dir_ / "r.h5") + " --solver.t_final=0.2"},
+      {"merge", dir_ / "m.h5", "merge -q " + Q(dir_ / "m.h5") + " " + Q(fx / "shard0.h5") + " " + Q(fx / "shard1.h5")},
+      {"analyze --json", dir_ / "a.json", "analyze -q " + Q(fx / "run.h5") + " --json " + Q(dir_ / "a.json")},
+  };
+  for (const auto& c : cases) {
+    for (const bool link : {false, true}) {
+      { std::ofstream(mine) << "mine\n"; }
+      ::unlink(c.out.c_str());
+      // exec keeps the shell's PID, so $$ is the PID atc will have.
+      const std::string stale = c.out + ".tmp-$$";
+      const std::string make = link ? "ln -s " + Q(mine) + " " + stale : "echo theirs > " + stale;
+      const Outcome r = Shell("sh -c " + Q(make + "; exec " + Q(kAtc) + " " + c.args), scratch_.path());
+      EXPECT_EQ(r.exit_code, 0) << c.what << (link ? " (link)" : "") << ": " << r.err;
+      EXPECT_TRUE(Exists(c.out)) << c.what;
+      EXPECT_EQ(Slurp(mine), "mine\n") << c.what << ": the link's target was written through";
+      int stale_entries = 0;
+      for (const auto& [name, size] : Snapshot(dir_.path()))
+        if (name.find(".tmp-") != std::string::npos) ++stale_entries;
+      EXPECT_EQ(stale_entries, 1) << c.what << (link ? " (link)" : "") << ": the stale entry was deleted: "
+                                  << Describe(Snapshot(dir_.path()));
+      Shell("rm -f " + Q(c.out) + ".tmp-*", scratch_.path());
+    }
+  }
 }
 
 }  // namespace

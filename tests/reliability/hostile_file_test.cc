@@ -2,6 +2,7 @@
 // `atc run --from`. Each must exit 2 with one line on stderr that starts with `atc: error: ` and
 // names the file, never crash or hang (timeout 60), and write nothing.
 #include <gtest/gtest.h>
+#include <sys/resource.h>
 #include <sys/stat.h>
 
 #include <cstdio>
@@ -65,17 +66,23 @@ class ReliabilityHostileFile : public ::testing::Test {
     return refused;
   }
   /// Writes the variants of make_hostile_files.py into dir_; returns the names of those whose
-  /// content (not layout) is wrong (`content_*`), or of all the others.
-  std::vector<std::string> Generate(bool content) {
+  /// content (not layout) is wrong (`content_*`), or of all the others but `value_*`.
+  std::vector<std::string> Generate(bool content) { return GenerateNamed(content ? "content_" : ""); }
+  /// The variants whose names start with `prefix`; "" for those that start with none of
+  /// content_ and value_.
+  std::vector<std::string> GenerateNamed(const std::string& prefix) {
     const Outcome gen =
         Shell(Q(kPython) + " " + Q(kHere + "/make_hostile_files.py") + " " + Q(good_) + " " + Q(dir_.path()),
               dir_.path());
     EXPECT_EQ(gen.exit_code, 0) << gen.err;
     std::vector<std::string> files;
     for (const auto& [name, size] : Snapshot(dir_.path()))
-      if (name.size() > 3 && name.compare(name.size() - 3, 3, ".h5") == 0 &&
-          (name.rfind("content_", 0) == 0) == content)
-        files.push_back(name);
+      if (name.size() > 3 && name.compare(name.size() - 3, 3, ".h5") == 0) {
+        const bool special = name.rfind("content_", 0) == 0 || name.rfind("value_", 0) == 0 ||
+                             name.rfind("outside_", 0) == 0 || name.rfind("judged_", 0) == 0 ||
+                             name.rfind("huge_", 0) == 0;
+        if (prefix.empty() ? !special : name.rfind(prefix, 0) == 0) files.push_back(name);
+      }
     return files;
   }
   void Summary(const char* what, int refused) {
@@ -154,13 +161,108 @@ TEST_F(ReliabilityHostileFile, ForeignLayoutsMissingDatasetsAndWrongShapesAreRef
 /// The layout is right, the content is not: a stored configuration that does not validate, draws
 /// of a key that does not exist, a /runs table with two of its fields, an absurd sweep_runs. When
 /// these tests were written analyze and merge accepted all but the last, and merge died of
-/// std::bad_alloc (exit 1) on sweep_runs = 1e15.
+/// std::bad_alloc (exit 1) on sweep_runs = 1e15. Later: kind = banana, save = partial,
+/// allow_unstable_gains = 7 and an empty or blank /config (which replayed the built-in defaults as
+/// the file's configuration) were accepted by every reader.
 TEST_F(ReliabilityHostileFile, FilesWhoseContentIsWrongAreRefusedNamingTheFile) {
   int refused = 0;
   const std::vector<std::string> files = Generate(true);
-  ASSERT_EQ(files.size(), 4u);
+  ASSERT_EQ(files.size(), 9u);
   for (const std::string& f : files) refused += RefusedByEveryReader(dir_ / f, f);
   Summary("right layout, wrong content", refused);
+  EXPECT_EQ(refused, tried_);
+}
+
+/// Every attribute and dataset the readers read, with a value of the wrong rank, shape, class or
+/// size: arrays where one value is expected, integers for strings and strings for integers,
+/// floats for integers, integer-typed trajectories, a /config declaring 1 GB. When these tests
+/// were written an array-valued string attribute (schema, kind, save, config_hash, shard,
+/// command_line, ...) or integer attribute (sweep_runs, sweep_seed, allow_unstable_gains) made
+/// every reader read several values into a one-element buffer (SIGSEGV, SIGABRT, heap
+/// corruption); sweep_runs = 4.5 and integer-typed /time or q were converted and accepted.
+TEST_F(ReliabilityHostileFile, ValuesOfTheWrongRankClassOrSizeAreRefused) {
+  int refused = 0;
+  const std::vector<std::string> files = GenerateNamed("value_");
+  ASSERT_GE(files.size(), 116u);
+  for (const std::string& f : files) refused += RefusedByEveryReader(dir_ / f, f);
+  Summary("values of the wrong rank, shape, class or size", refused);
+  EXPECT_EQ(refused, tried_);
+}
+
+/// Objects that reach outside the file: external storage, external links, virtual datasets (also
+/// with a missing source, whose fill values were judged as data) and soft links. When these tests
+/// were written the readers followed them: a /config kept in a private file made the error line
+/// print that file's bytes, merge copied them into its output, and a virtual /time or q whose
+/// source was missing was read as zeros. Each must be refused, and the private bytes must reach
+/// neither stdout, stderr nor any file written.
+TEST_F(ReliabilityHostileFile, ObjectsStoredOutsideTheFileAreRefusedAndNeverRead) {
+  const std::string secret = "SECRET-PRIVATE-BYTES-7c1f";
+  int refused = 0;
+  const std::vector<std::string> files = GenerateNamed("outside_");
+  ASSERT_GE(files.size(), 14u);
+  for (const std::string& f : files) {
+    refused += RefusedByEveryReader(dir_ / f, f);
+    for (const Reader& rd : kReaders) {
+      TempDir out("hostile_out");
+      const Outcome r = Atc(rd.args(dir_ / f, out.path()), dir_.path());
+      EXPECT_EQ(r.out.find(secret), std::string::npos) << rd.name << " on " << f << " printed the private bytes";
+      EXPECT_EQ(r.err.find(secret), std::string::npos) << rd.name << " on " << f << ": " << r.err.substr(0, 300);
+      for (const auto& [name, size] : Snapshot(out.path()))
+        if (size > 0) {
+          EXPECT_EQ(Slurp(out / name).find(secret), std::string::npos) << rd.name << " wrote them to " << name;
+        }
+    }
+  }
+  Summary("objects stored outside the file", refused);
+  EXPECT_EQ(refused, tried_);
+}
+
+/// False passes: atc analyze judged only the samples before the first non-finite one and called
+/// a run with none "passed every check", and never compared the trajectories with /runs. So one
+/// NaN at sample 0 of a run that fails (judged_perturbed, exit 4) made it exit 0; so did a NaN in
+/// a run whose status is ok, all-NaN trajectories, and a file of 0 runs ("0 of 0 runs"). Each
+/// must now fail (4: the check "complete") or be refused (2); none may pass.
+TEST_F(ReliabilityHostileFile, IncompleteTrajectoriesAreNeverAPass) {
+  const std::vector<std::string> files = GenerateNamed("judged_");
+  ASSERT_EQ(files.size(), 7u);
+  for (const std::string& f : files) {
+    const Outcome r = Atc("analyze " + Q(dir_ / f) + " --threads 1", dir_.path());
+    const bool refused = r.exit_code == 2 && RefusalProblems(r).empty();
+    EXPECT_TRUE(r.exit_code == 4 || refused) << f << ": exit " << r.exit_code << "\n" << r.out << r.err;
+    if (f != "judged_perturbed.h5" && r.exit_code == 4) {
+      EXPECT_NE(r.out.find("failed complete:"), std::string::npos) << f << ":\n" << r.out;
+    }
+  }
+  const Outcome none = Atc("analyze " + Q(dir_ / "judged_no_runs.h5"), dir_.path());
+  EXPECT_EQ(none.exit_code, 2) << none.out << none.err;
+  EXPECT_NE(none.err.find("no runs"), std::string::npos) << none.err;
+}
+
+/// Small files declaring datasets far larger than they store (chunked and never written): /time of
+/// 2e8 and 1e7 values, /runs of 1e7 rows, draws of 1e7. When these tests were written analyze and
+/// merge allocated the declared size (1.6 GB for the 2e8 /time) before refusing. Each must be
+/// refused by every reader, none of which may grow beyond 400 MB (the largest child's peak RSS).
+TEST_F(ReliabilityHostileFile, HugeDeclaredShapesAreRefusedBeforeAllocating) {
+  int refused = 0;
+  const std::vector<std::string> files = GenerateNamed("huge_");
+  ASSERT_EQ(files.size(), 5u);
+  for (const std::string& f : files) refused += RefusedByEveryReader(dir_ / f, f);
+  struct rusage ru {};
+  ASSERT_EQ(getrusage(RUSAGE_CHILDREN, &ru), 0);
+  EXPECT_LT(ru.ru_maxrss, 400L * 1024) << "a reader (or the generator) peaked at " << ru.ru_maxrss / 1024 << " MB";
+  Summary("huge declared shapes", refused);
+  EXPECT_EQ(refused, tried_);
+}
+
+/// Found by fuzz/hdf5_fuzzer: a run file with one damaged byte in its global heap (where
+/// variable-length strings live) makes libhdf5 1.10.8 loop forever inside H5Aread, so every
+/// reader hung (killed by the test's 60 s timeout). No HDF5 call can be interrupted: the readers
+/// now read a file's metadata under a 10 s deadline and then exit 2 with one line naming the file.
+TEST_F(ReliabilityHostileFile, FileOnWhichLibhdf5LoopsIsRefusedInTime) {
+  const std::string f = dir_ / "heap_loop.h5";
+  ASSERT_EQ(Shell("cp " + Q(kHere + "/data/heap_loop.h5") + " " + Q(f), dir_.path()).exit_code, 0);
+  int refused = RefusedByEveryReader(f, "heap_loop.h5");
+  Summary("a file on which libhdf5 loops", refused);
   EXPECT_EQ(refused, tried_);
 }
 

@@ -95,6 +95,245 @@ def main():
     variant("wrong_content_config_not_ini", replace("config", "this is not an INI file"))
     variant("wrong_content_config_unknown_key", replace("config", "[robot]\nmass = 3\n"))
     semantic(variant, replace)
+    values(variant, replace, R, N)
+    outside(variant, out, R, N)
+    judged(variant, R, N)
+    huge(variant)
+
+
+STRING_ATTRIBUTES = ["schema", "kind", "save", "config_hash", "shard", "command_line", "atc_version", "git_commit",
+                     "sundials_version", "sundials_build", "hdf5_version", "eigen_version", "created_utc"]
+INT_ATTRIBUTES = ["sweep_runs", "sweep_seed", "allow_unstable_gains"]
+
+
+def values(variant, replace, R, N):
+    """`value_*`: every attribute and dataset the readers read, with a value of the wrong rank,
+    shape, class or size. Each once made a reader read into a one-element buffer (SIGSEGV,
+    SIGABRT) or convert silently."""
+    vlen = h5py.string_dtype()
+
+    def set_attr(name, value, dtype=None):
+        def change(f):
+            good = f.attrs[name]
+            if isinstance(good, bytes):
+                good = good.decode()
+            del f.attrs[name]
+            v = value(good) if callable(value) else value
+            if dtype is None:
+                f.attrs[name] = v
+            else:
+                f.attrs.create(name, v, dtype=dtype)
+        return change
+
+    for name in STRING_ATTRIBUTES:
+        variant("value_attr_%s_array_vlen" % name, set_attr(name, lambda g: np.array([g] * 3, dtype=object), vlen))
+        variant("value_attr_%s_array_fixed" % name,
+                set_attr(name, lambda g: np.array([g.encode() or b"x"] * 3)))
+        variant("value_attr_%s_one_element_array" % name, set_attr(name, lambda g: np.array([g], dtype=object), vlen))
+        variant("value_attr_%s_integer" % name, set_attr(name, np.int64(7)))
+        variant("value_attr_%s_float" % name, set_attr(name, 4.5))
+        variant("value_attr_%s_empty_dataspace" % name, set_attr(name, h5py.Empty("S10")))
+    # A fixed-length string attribute as long as the schema text, without its NUL.
+    variant("value_attr_schema_fixed_2d", set_attr("schema", np.array([[b"atc.run/1"] * 2] * 2)))
+    variant("value_attr_command_line_2MB", set_attr("command_line", "x" * (2 << 20)))
+    for name in INT_ATTRIBUTES:
+        variant("value_attr_%s_array" % name, set_attr(name, np.array([2, 2, 2], dtype=np.int64)))
+        variant("value_attr_%s_one_element_array" % name, set_attr(name, np.array([2], dtype=np.int64)))
+        variant("value_attr_%s_float" % name, set_attr(name, 4.5))
+        variant("value_attr_%s_whole_float" % name, set_attr(name, 2.0))
+        variant("value_attr_%s_string" % name, set_attr(name, "2"))
+        variant("value_attr_%s_2d" % name, set_attr(name, np.ones((2, 2), dtype=np.int64)))
+
+    def config_text(f):
+        return f["config"][()].decode()
+
+    def config_as(make):
+        def change(f):
+            text = config_text(f)
+            del f["config"]
+            make(f, text)
+        return change
+    variant("value_config_array_vlen", config_as(lambda f, t: f.create_dataset("config", data=np.array([t] * 3, dtype=object), dtype=vlen)))
+    variant("value_config_array_fixed", config_as(lambda f, t: f.create_dataset("config", data=np.array([t.encode()] * 3))))
+    variant("value_config_one_element_array", config_as(lambda f, t: f.create_dataset("config", data=np.array([t], dtype=object), dtype=vlen)))
+    variant("value_config_2d", config_as(lambda f, t: f.create_dataset("config", data=np.array([[t] * 2] * 2, dtype=object), dtype=vlen)))
+    variant("value_config_float", config_as(lambda f, t: f.create_dataset("config", data=4.5)))
+    # Declared 1 GB, stored nothing: the reader would allocate the declared size.
+    variant("value_config_fixed_1GB_declared", config_as(lambda f, t: f.create_dataset("config", shape=(), dtype="S1000000000")))
+    variant("value_config_empty_dataspace", config_as(lambda f, t: f.create_dataset("config", data=h5py.Empty("S10"))))
+
+    # Numbers of another class: an integer q would be converted and judged.
+    variant("value_time_integers", replace("time", np.arange(N, dtype=np.int64)))
+    variant("value_time_scalar", replace("time", 0.5))
+    variant("value_theta_d_integers", replace("parameters/theta_d", np.ones(5, dtype=np.int32)))
+    variant("value_q_integers", replace("trajectories/q", np.zeros((R, N, 2), dtype=np.int64)))
+    variant("value_V_integers", replace("trajectories/V", np.zeros((R, N), dtype=np.int32)))
+    variant("value_draws_integers", replace("sweep/draws", np.ones((R, 1), dtype=np.int64)))
+    variant("value_draw_names_fixed", replace("sweep/draw_names", np.array([b"controller.kp"])))
+
+    def runs_field(field, dtype, fill):
+        def change(f):
+            r = f["runs"][:]
+            names = list(r.dtype.names)
+            dt = [(n, dtype if n == field else r.dtype[n]) for n in names]
+            out = np.zeros(r.shape, dtype=dt)
+            for n in names:
+                out[n] = fill if n == field else r[n]
+            del f["runs"]
+            f["runs"] = out
+        return change
+    variant("value_runs_status_integer", runs_field("status", np.int64, 1))
+    variant("value_runs_run_float", runs_field("run", np.float64, 0.5))
+    variant("value_runs_seed_string", runs_field("seed", "S8", b"1"))
+    variant("value_runs_t_end_string", runs_field("t_end", "S8", b"0.2"))
+
+
+def judged(variant, R, N):
+    """`judged_*`: valid layouts whose trajectories atc analyze must judge a failure (exit 4) or
+    refuse (exit 2), never pass. `judged_perturbed` (q of run 0 off by 1 %: the logged V no
+    longer matches) is the reference that fails; the others hid such a failure or had nothing
+    to judge, and analyze said "passed every check" (exit 0)."""
+    def edit(fn):
+        def change(f):
+            for name in ["q", "qdot", "theta_k_hat", "V"]:
+                d = f["trajectories/" + name]
+                v = d[...]
+                fn(name, v)
+                d[...] = v
+        return change
+
+    def perturb(name, v):
+        if name == "q":
+            v[0, 2:] *= 1.01
+
+    variant("judged_perturbed", edit(perturb))
+
+    def nan_first(name, v):
+        perturb(name, v)
+        if name == "qdot":
+            v[0, 0, 0] = np.nan
+    variant("judged_perturbed_then_nan_at_sample_0", edit(nan_first))
+
+    def nan_middle(name, v):
+        perturb(name, v)
+        if name == "qdot":
+            v[0, 3, 1] = np.nan
+    variant("judged_perturbed_then_nan_at_sample_3", edit(nan_middle))
+
+    def nan_only(name, v):
+        if name == "theta_k_hat":
+            v[1, N // 2, 0] = np.nan
+    variant("judged_ok_run_with_one_nan", edit(nan_only))
+
+    def inf_last(name, v):
+        if name == "q":
+            v[1, N - 1, 0] = np.inf
+    variant("judged_ok_run_with_inf_at_the_end", edit(inf_last))
+
+    def all_nan(name, v):
+        v[...] = np.nan
+    variant("judged_all_nan", edit(all_nan))
+
+    def no_runs(f):
+        for name in list(f["trajectories"]):
+            d = f["trajectories/" + name][...]
+            del f["trajectories/" + name]
+            f["trajectories/" + name] = d[:0]
+        r = f["runs"][...]
+        del f["runs"]
+        f["runs"] = r[:0]
+        d = f["sweep/draws"][...]
+        del f["sweep/draws"]
+        f["sweep/draws"] = d[:0]
+        f.attrs["sweep_runs"] = np.int64(0)
+    variant("judged_no_runs", no_runs)
+
+
+def huge(variant):
+    """`huge_*`: small files declaring datasets far larger than they store (chunked, never
+    written). analyze and merge allocated the declared size (1.6 GB for /time) before refusing."""
+    def declare(name, shape, chunks, dtype="f8", like=None):
+        def change(f):
+            dt = f[like].dtype if like else dtype
+            del f[name]
+            f.create_dataset(name, shape=shape, chunks=chunks, dtype=dt, maxshape=(None,) * len(shape))
+        return change
+    variant("huge_time_2e8_declared", declare("time", (2 * 10 ** 8,), (1 << 16,)))
+    variant("huge_time_1e7_declared", declare("time", (10 ** 7,), (1 << 16,)))
+    variant("huge_runs_1e7_declared", declare("runs", (10 ** 7,), (256,), like="runs"))
+    variant("huge_draws_declared", declare("sweep/draws", (10 ** 7, 1), (1 << 16, 1)))
+    variant("huge_theta_d_declared_compressed", lambda f: (f.__delitem__("parameters/theta_d"), f.create_dataset(
+        "parameters/theta_d", shape=(5,), chunks=(5,), dtype="f8", compression="gzip")))
+
+
+SECRET = "SECRET-PRIVATE-BYTES-7c1f"
+
+
+def outside(variant, out, R, N):
+    """`outside_*`: files whose objects reach other files (external storage, external links,
+    virtual datasets) or other places (soft links). The readers followed them: a /config kept in
+    a private file made the error line print that file's bytes, and merge copied them."""
+    private_text = os.path.join(out, "private.txt")
+    with open(private_text, "w") as p:
+        p.write(SECRET + " is not an INI line\n[robot]\n")
+    size = os.path.getsize(private_text)
+    private_h5 = os.path.join(out, "private.data")
+    with h5py.File(private_h5, "w") as p:
+        p["config"] = "[robot]\n" + SECRET + " = 1\n"
+        p["time"] = np.full(N, 0.25)
+        p["q"] = np.zeros((R, N, 2))
+        g = p.create_group("trajectories")
+        for name in ["q", "qdot", "x", "x_hat", "x_d", "xdot", "x_hat_dot", "x_d_dot", "tau"]:
+            g[name] = np.zeros((R, N, 2))
+    private_bin = os.path.join(out, "private.bin")
+    np.full(N, 0.125).tofile(private_bin)
+
+    def config_external(f):
+        del f["config"]
+        f.create_dataset("config", shape=(1,), dtype="S%d" % size, external=[(private_text, 0, size)])
+    variant("outside_config_external_storage", config_external)
+
+    def config_external_scalar(f):
+        del f["config"]
+        f.create_dataset("config", shape=(), dtype="S%d" % size, external=[(private_text, 0, size)])
+    variant("outside_config_external_storage_scalar", config_external_scalar)
+
+    def time_external(f):
+        del f["time"]
+        f.create_dataset("time", shape=(N,), dtype="f8", external=[(private_bin, 0, N * 8)])
+    variant("outside_time_external_storage", time_external)
+
+    def link(name, target):
+        def change(f):
+            del f[name]
+            f[name] = target
+        return change
+    variant("outside_config_external_link", link("config", h5py.ExternalLink(private_h5, "/config")))
+    variant("outside_time_external_link", link("time", h5py.ExternalLink(private_h5, "/time")))
+    variant("outside_trajectories_external_link", link("trajectories", h5py.ExternalLink(private_h5, "/trajectories")))
+    variant("outside_q_external_link", link("trajectories/q", h5py.ExternalLink(private_h5, "/q")))
+
+    def soft(name):
+        def change(f):
+            f.move(name, name + "_elsewhere")
+            f[name] = h5py.SoftLink("/" + name + "_elsewhere")
+        return change
+    variant("outside_config_soft_link", soft("config"))
+    variant("outside_runs_soft_link", soft("runs"))
+    variant("outside_parameters_soft_link", soft("parameters"))
+
+    def virtual(name, source, shape, missing=False):
+        def change(f):
+            del f[name]
+            layout = h5py.VirtualLayout(shape=shape, dtype="f8")
+            src = os.path.join(out, "no_such_file.h5") if missing else private_h5
+            layout[...] = h5py.VirtualSource(src, source, shape=shape)
+            f.create_virtual_dataset(name, layout, fillvalue=0.0)
+        return change
+    variant("outside_time_virtual", virtual("time", "time", (N,)))
+    variant("outside_time_virtual_missing_source", virtual("time", "time", (N,), missing=True))
+    variant("outside_q_virtual", virtual("trajectories/q", "q", (R, N, 2)))
+    variant("outside_q_virtual_missing_source", virtual("trajectories/q", "q", (R, N, 2), missing=True))
 
 
 def semantic(variant, replace):
@@ -119,6 +358,18 @@ def semantic(variant, replace):
 
     # /parameters/theta_k as a 2 x 2 matrix: the reader checks only the number of elements.
     variant("wrong_shape_theta_k_2x2", replace("parameters/theta_k", np.zeros((2, 2))))
+
+    # Attributes outside their vocabulary, and an empty /config (which replayed the defaults).
+    def attr(name, value):
+        def change(f):
+            del f.attrs[name]
+            f.attrs[name] = value
+        return change
+    variant("content_kind_banana", attr("kind", "banana"))
+    variant("content_save_other", attr("save", "partial"))
+    variant("content_allow_unstable_gains_7", attr("allow_unstable_gains", np.int64(7)))
+    variant("content_config_empty", replace("config", ""))
+    variant("content_config_blank", replace("config", "  \n\n"))
 
     # The number of runs of the sweep, as stored, absurdly large.
     def huge_sweep(f):

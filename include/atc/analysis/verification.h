@@ -100,6 +100,15 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
 RunVerification VerifyRun(const experiment::Config& cfg, const closed_loop::Model& model,
                           const std::vector<double>& time, const experiment::SampleLog& log);
 
+/// Samples a stored run must hold, by its /runs row: all of them if it finished ok, else those
+/// before t_end (where it stopped).
+int ImpliedSamples(const std::vector<double>& time, bool ok, double t_end);
+
+/// Adds the check "complete" to v (atc analyze, on stored data): it fails if fewer samples were
+/// analysable (finite, with a finite V) than `implied`, or none at all. Without it a NaN written
+/// into a run, or a trajectory of NaN, made the samples after it (or all) unjudged: a pass.
+void JudgeCompleteness(int implied, RunVerification* v);
+
 /// Verifies a finished simulation and records the verdict in its summary (verified,
 /// failed_checks, identity_residual).
 void VerifyInto(const experiment::Config& cfg, experiment::RunResult* result);

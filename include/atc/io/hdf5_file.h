@@ -102,6 +102,15 @@ FileMeta MakeMeta(const experiment::Config& cfg, const closed_loop::Model& model
 /// `option` names the setting in messages ("--output", "--json").
 void CheckOutputPath(const std::string& path, bool force, const std::string& option = "--output");
 
+/// Refuses (FileError) an output that is one of the inputs: the same file (device and inode),
+/// also through a symbolic or hard link. --force replaces an output, never an input.
+void RefuseInputAsOutput(const std::string& output, const std::vector<std::string>& inputs,
+                         const std::string& option = "--output");
+
+/// A temporary name beside `path` at which nothing exists yet: PATH.tmp-PID, or PATH.tmp-PID-N if
+/// a stale entry (another process's, or the user's) has that name. Never deleted unless created.
+std::string TemporaryName(const std::string& path);
+
 /// Moves a finished temporary file onto its final name; without force it never replaces a file.
 void Publish(const std::string& tmp, const std::string& path, bool force);
 
@@ -192,6 +201,12 @@ class RunFileReader {
 /// Calls fn for every row of /runs of a run file with its figures (names: meta().figure_names),
 /// reading 4096 rows at a time (memory does not grow with the number of runs).
 void ScanRuns(const std::string& path, const std::function<void(const RunRow&, const std::vector<double>& figures)>& fn);
+
+/// RunFileReader reads a file's metadata under a deadline (default 10 s, 0: none): libhdf5
+/// 1.10.8 loops forever on some damaged heaps, and then the process prints one error line naming
+/// the file and exits 2 (SIGALRM; call from the main thread only). The fuzzers turn it off
+/// (libFuzzer's own -timeout uses SIGALRM).
+void SetReadDeadlineSeconds(unsigned seconds);
 
 /// The HDF5 library's version, "1.10.8".
 std::string Hdf5Version();
