@@ -1,19 +1,27 @@
 #!/usr/bin/python3
-"""Independent numpy reference of the atc closed loop (Yih & Wu 2020).
+"""Independent numpy reference of the atc closed loop (Yih & Wu 2020) and of three
+comparison laws.
 
-Written only from /work/shared/docs/equations.md (signs restored there); it does
-not share code or derivations with the C++ sources.  Equation numbers (1)-(28)
-are the paper's, as used in equations.md.
+Written only from /work/shared/docs/equations.md (signs restored there) and, for the
+comparison laws, section 1 of /work/shared/docs/beyond-the-paper.md; it does not
+share code or derivations with the C++ sources.  Equation numbers (1)-(28) are the
+paper's, as used in equations.md.
 
-State (15 numbers):
+State of yih_wu_2020 (15 numbers):
     z = [q (2), q' (2), x_hat (2), theta_d_hat (5), theta_k_hat (4)]
+Comparison laws (controller.type; see LAWS):
+    slotine_li_known_kinematics (1b)   z = [q, q', theta_d_hat]                 (9)
+    cheah_liu_slotine_2006 (1a)        z = [q, q', theta_d_hat, theta_k_hat]    (13)
+    transpose_jacobian_adaptive (1c)   z = [q, q', theta_k_hat, theta_g_hat]    (10)
 
 Usage:
     reference_closed_loop.py selfcheck
     reference_closed_loop.py simulate --mode tracking|setpoint --t-final T \
         --rtol R --method BDF|Radau|LSODA|DOP853 [--atol A] [--out FILE.npz]
-    reference_closed_loop.py compare FILE.h5 [--rtol 1e-10] [--method Radau]
-        (yih_wu_2020 files only, atc.run/2 or /1; exit 2 for another controller)
+    reference_closed_loop.py selfcheck TYPE   # V' identity of a comparison law, with sign flips
+    reference_closed_loop.py compare FILE.h5 [--rtol 1e-10] [--method auto|Radau|BDF|DOP853]
+        (atc.run/2 or /1 files of the types in LAWS; exit 2 for another controller, or for
+        transpose_jacobian_adaptive on a tracking run)
     reference_closed_loop.py timing   # LSODA/BDF/Radau/DOP853 at rtol 1e-6, 1e-8
 """
 from __future__ import annotations
@@ -66,6 +74,9 @@ class Params:
     lam: float = 4.0
     gamma_d: np.ndarray = field(default_factory=lambda: 0.5 * np.ones(5))   # diag of Gamma_d
     gamma_k: np.ndarray = field(default_factory=lambda: 100.0 * np.ones(4))  # diag of Gamma_k
+    # comparison laws (beyond-the-paper.md section 1); unused by yih_wu_2020
+    k_s: float = 0.0      # 1a: -k_s s in tau (controller.k_s, default 0)
+    kd: float = 1.0       # 1c: joint damping, N m s/rad (controller.kd)
     # initial conditions (Section 5.2)
     q0: np.ndarray = field(default_factory=lambda: np.array([np.pi / 4, -np.pi / 4]))
     qd0: np.ndarray = field(default_factory=lambda: np.zeros(2))
@@ -377,35 +388,420 @@ def selfcheck(n=200, seed=1, verbose=True):
 
 
 # ---------------------------------------------------------------------------
+# Comparison laws: beyond-the-paper.md section 1 (1a, 1b, 1c)
+# ---------------------------------------------------------------------------
+# Written from beyond-the-paper.md section 1 and equations.md only.  Notation there:
+# Dx = x - x_d (measured image error; x = camera(q) includes x0), Dx' = x' - x_d' with
+# the ideal camera's x' = J(q, theta_k) q' (TRUE theta_k), theta~ = theta^ - theta.
+# Every signals function takes an optional collection `flip` of term names whose sign is
+# reversed: only for `selfcheck TYPE`, to show that the stated V' identity is sharp.
+
+def _sg(flip, name):
+    """-1 if the term `name` is to be sign-flipped, else +1."""
+    return -1.0 if flip and name in flip else 1.0
+
+
+def _diag(gamma, n):
+    """Diagonal of Gamma from a config value of 1 (times I_n) or n entries."""
+    g = np.atleast_1d(np.asarray(gamma, float))
+    return np.broadcast_to(g, (n,)).astype(float)
+
+
+def jac_dot_q(q, qd, tk):
+    """sum_i dJ/dq_i q_i' of J(q, tk), tk held fixed."""
+    d1, d2 = jac_dq(q, tk)
+    return d1 * qd[0] + d2 * qd[1]
+
+
+def Y_g(q, g):
+    """Gravity regressor of 1c: G(q) = Y_g(q) [t4, t5],  Y_g = g [[c1, c12], [0, c12]]."""
+    c1, c12 = np.cos(q[0]), np.cos(q[0] + q[1])
+    return g * np.array([[c1, c12], [0.0, c12]])
+
+
+def gamma_g(P: Params):
+    """Gamma_g of 1c: entries 4 and 5 (1-based) of controller.gamma_d."""
+    return _diag(P.gamma_d, 5)[3:5]
+
+
+def _closed_loop(z, tau, P, est_dot):
+    """z' = [q', M^-1 (tau - C q' - G) (true theta_d), estimate rates...]."""
+    q, qd = z[0:2], z[2:4]
+    return np.concatenate([qd, plant_accel(q, qd, tau, P)] + list(est_dot))
+
+
+def _image_errors(t, q, qd, P):
+    """x, x_d, Dx = x - x_d, x' = J(q, theta_k) q' (ideal camera), Dx' = x' - x_d', x_d''."""
+    xd, xdd, xddd = desired(t, P)
+    x = camera(q, P)
+    xdot = jac(q, P.theta_k) @ qd
+    return x, xd, x - xd, xdot, xdot - xdd, xdd, xddd
+
+
+# ---- 1b slotine_li_known_kinematics: z = [q, q', theta_d^]  (9) ------------
+SL_BLOCKS = {"q": slice(0, 2), "qdot": slice(2, 4), "theta_d_hat": slice(4, 9)}
+SL_FLIPS = ("qr_alpha", "qrdd_alpha", "qrdd_Jdot", "tau_J", "tau_kp", "tau_Y", "upd_d")
+
+
+def sl_signals(t, z, P: Params, flip=()):
+    """1b:  q_r' = J^-1 (x_d' - alpha Dx),  q_r'' = J^-1 (x_d'' - alpha Dx') - J^-1 J' q_r',
+    s = q' - q_r',  tau = -J^T (kv Dx' + kp Dx) + Y_r theta_d^,  theta_d^' = -Gamma_d Y_r^T s,
+    J = J(q, theta_k) exact, J' = sum_i dJ/dq_i q_i'."""
+    q, qd, tdh = z[0:2], z[2:4], z[4:9]
+    x, xd, dx, xdot, dxd, xdd, xddd = _image_errors(t, q, qd, P)
+    J = jac(q, P.theta_k)
+    Jd = jac_dot_q(q, qd, P.theta_k)
+    qrd = np.linalg.solve(J, xdd - _sg(flip, "qr_alpha") * P.alpha * dx)
+    qrdd = np.linalg.solve(J, xddd - _sg(flip, "qrdd_alpha") * P.alpha * dxd
+                           - _sg(flip, "qrdd_Jdot") * Jd @ qrd)
+    s = qd - qrd
+    Yr = Y_r(q, qd, qrd, qrdd, P.g)
+    tau = (-_sg(flip, "tau_J") * J.T @ (P.kv * dxd + _sg(flip, "tau_kp") * P.kp * dx)
+           + _sg(flip, "tau_Y") * Yr @ tdh)
+    tdhd = -_sg(flip, "upd_d") * _diag(P.gamma_d, 5) * (Yr.T @ s)
+    return dict(x=x, x_d=xd, dx=dx, xdot=xdot, dxd=dxd, J=J, qr_dot=qrd, qr_ddot=qrdd,
+                s=s, Y_r=Yr, tau=tau, theta_d_hat_dot=tdhd, det_J=np.linalg.det(J))
+
+
+def sl_rhs(t, z, P: Params, flip=()):
+    c = sl_signals(t, z, P, flip)
+    return _closed_loop(z, c["tau"], P, [c["theta_d_hat_dot"]])
+
+
+def sl_initial_state(P: Params):
+    return np.concatenate([P.q0, P.qd0, _diag(P.theta_d_hat0, 5)])
+
+
+def sl_lyapunov(t, z, P: Params, flip=()):
+    """V = 1/2 s^T M s + 1/2 (kp + alpha kv) |Dx|^2 + 1/2 theta_d~^T Gamma_d^-1 theta_d~."""
+    c = sl_signals(t, z, P, flip)
+    s, dx = c["s"], c["dx"]
+    tdt = z[4:9] - P.theta_d
+    return (0.5 * s @ inertia(z[0:2], P.theta_d) @ s + 0.5 * (P.kp + P.alpha * P.kv) * dx @ dx
+            + 0.5 * np.sum(tdt ** 2 / _diag(P.gamma_d, 5)))
+
+
+def sl_lyapunov_dot(t, z, P: Params, flip=()):
+    """Stated V' = -kv |Dx'|^2 - alpha kp |Dx|^2."""
+    c = sl_signals(t, z, P, flip)
+    return -P.kv * c["dxd"] @ c["dxd"] - P.alpha * P.kp * c["dx"] @ c["dx"]
+
+
+def sl_random_state(rng, P: Params, t_range=(0.0, 10.0)):
+    while True:
+        q = rng.uniform(-np.pi, np.pi, 2)
+        if abs(np.sin(q[1])) > 0.2:        # det J = v1 v2 l1 l2 sin q2
+            break
+    z = np.concatenate([q, rng.normal(0, 2, 2), P.theta_d * rng.uniform(0.2, 1.8, 5)])
+    return rng.uniform(*t_range), z
+
+
+# ---- 1a cheah_liu_slotine_2006: z = [q, q', theta_d^, theta_k^]  (13) ------
+CLS_BLOCKS = {"q": slice(0, 2), "qdot": slice(2, 4), "theta_d_hat": slice(4, 9),
+              "theta_k_hat": slice(9, 13)}
+CLS_FLIPS = ("qr_alpha", "qrdd_alpha", "qrdd_Jhdot", "Jhdot_theta", "tau_J", "tau_kp",
+             "tau_ks", "tau_Y", "upd_d", "upd_k", "upd_k_kp")
+
+
+def cls_signals(t, z, P: Params, flip=()):
+    """1a:  J^ = J(q, theta_k^),  q_r' = J^^-1 (x_d' - alpha Dx),
+    q_r'' = J^^-1 (x_d'' - alpha Dx') - J^^-1 J^' q_r',  J^' = sum_i dJ/dq_i(theta_k^) q_i'
+    + J(q, theta_k^'),  s = q' - q_r',  tau = -J^^T (kv Dx' + kp Dx) - k_s s + Y_r theta_d^,
+    theta_d^' = -Gamma_d Y_r^T s,  theta_k^' = +Gamma_k Y_k(q, q')^T (kv Dx' + kp Dx);
+    Dx' from the ideal camera x' = J(q, theta_k) q' (true theta_k)."""
+    q, qd, tdh, tkh = z[0:2], z[2:4], z[4:9], z[9:13]
+    x, xd, dx, xdot, dxd, xdd, xddd = _image_errors(t, q, qd, P)
+    Jh = jac(q, tkh)
+    tkhd = _sg(flip, "upd_k") * _diag(P.gamma_k, 4) * (
+        Y_k(q, qd).T @ (P.kv * dxd + _sg(flip, "upd_k_kp") * P.kp * dx))
+    Jhd = jac_dot_q(q, qd, tkh) + _sg(flip, "Jhdot_theta") * jac(q, tkhd)
+    qrd = np.linalg.solve(Jh, xdd - _sg(flip, "qr_alpha") * P.alpha * dx)
+    qrdd = np.linalg.solve(Jh, xddd - _sg(flip, "qrdd_alpha") * P.alpha * dxd
+                           - _sg(flip, "qrdd_Jhdot") * Jhd @ qrd)
+    s = qd - qrd
+    Yr = Y_r(q, qd, qrd, qrdd, P.g)
+    tau = (-_sg(flip, "tau_J") * Jh.T @ (P.kv * dxd + _sg(flip, "tau_kp") * P.kp * dx)
+           - _sg(flip, "tau_ks") * P.k_s * s + _sg(flip, "tau_Y") * Yr @ tdh)
+    tdhd = -_sg(flip, "upd_d") * _diag(P.gamma_d, 5) * (Yr.T @ s)
+    return dict(x=x, x_d=xd, dx=dx, xdot=xdot, dxd=dxd, J_hat=Jh, J_hat_dot=Jhd,
+                qr_dot=qrd, qr_ddot=qrdd, s=s, Y_r=Yr, tau=tau, theta_d_hat_dot=tdhd,
+                theta_k_hat_dot=tkhd, det_J_hat=np.linalg.det(Jh))
+
+
+def cls_rhs(t, z, P: Params, flip=()):
+    c = cls_signals(t, z, P, flip)
+    return _closed_loop(z, c["tau"], P, [c["theta_d_hat_dot"], c["theta_k_hat_dot"]])
+
+
+def cls_initial_state(P: Params):
+    return np.concatenate([P.q0, P.qd0, _diag(P.theta_d_hat0, 5), _diag(P.theta_k_hat0, 4)])
+
+
+def cls_lyapunov(t, z, P: Params, flip=()):
+    """V = 1/2 s^T M s + 1/2 (kp + alpha kv) |Dx|^2 + 1/2 theta_d~^T Gamma_d^-1 theta_d~
+    + 1/2 theta_k~^T Gamma_k^-1 theta_k~."""
+    c = cls_signals(t, z, P, flip)
+    s, dx = c["s"], c["dx"]
+    tdt = z[4:9] - P.theta_d
+    tkt = z[9:13] - P.theta_k
+    return (0.5 * s @ inertia(z[0:2], P.theta_d) @ s + 0.5 * (P.kp + P.alpha * P.kv) * dx @ dx
+            + 0.5 * np.sum(tdt ** 2 / _diag(P.gamma_d, 5))
+            + 0.5 * np.sum(tkt ** 2 / _diag(P.gamma_k, 4)))
+
+
+def cls_lyapunov_dot(t, z, P: Params, flip=()):
+    """Stated V' = -k_s |s|^2 - kv |Dx'|^2 - alpha kp |Dx|^2."""
+    c = cls_signals(t, z, P, flip)
+    return (-P.k_s * c["s"] @ c["s"] - P.kv * c["dxd"] @ c["dxd"]
+            - P.alpha * P.kp * c["dx"] @ c["dx"])
+
+
+def cls_random_state(rng, P: Params, t_range=(0.0, 10.0)):
+    while True:
+        q = rng.uniform(-np.pi, np.pi, 2)
+        tkh = P.theta_k * rng.uniform(0.5, 1.5, 4)
+        if abs(np.linalg.det(jac(q, tkh))) > 0.2 * P.v1 * P.v2 * P.l1 * P.l2:
+            break
+    z = np.concatenate([q, rng.normal(0, 2, 2), P.theta_d * rng.uniform(0.2, 1.8, 5), tkh])
+    return rng.uniform(*t_range), z
+
+
+# ---- 1c transpose_jacobian_adaptive: z = [q, q', theta_k^, theta_g^]  (10) --
+TJ_BLOCKS = {"q": slice(0, 2), "qdot": slice(2, 4), "theta_k_hat": slice(4, 8),
+             "theta_g_hat": slice(8, 10)}
+TJ_FLIPS = ("tau_J", "tau_kd", "tau_Yg", "upd_k", "upd_g")
+
+
+def tj_signals(t, z, P: Params, flip=()):
+    """1c (constant x_d only):  J^ = J(q, theta_k^),  tau = -J^^T kp Dx - kd q' + Y_g(q) theta_g^,
+    theta_k^' = +Gamma_k Y_k(q, q')^T kp Dx,  theta_g^' = -Gamma_g Y_g^T q'."""
+    if P.mode != "setpoint":
+        raise ValueError("transpose_jacobian_adaptive is a set-point law (mode %s)" % P.mode)
+    q, qd, tkh, tgh = z[0:2], z[2:4], z[4:8], z[8:10]
+    x, xd, dx, xdot, dxd, _, _ = _image_errors(t, q, qd, P)
+    Jh = jac(q, tkh)
+    Yg = Y_g(q, P.g)
+    tau = (-_sg(flip, "tau_J") * P.kp * Jh.T @ dx - _sg(flip, "tau_kd") * P.kd * qd
+           + _sg(flip, "tau_Yg") * Yg @ tgh)
+    tkhd = _sg(flip, "upd_k") * _diag(P.gamma_k, 4) * (Y_k(q, qd).T @ (P.kp * dx))
+    tghd = -_sg(flip, "upd_g") * gamma_g(P) * (Yg.T @ qd)
+    return dict(x=x, x_d=xd, dx=dx, xdot=xdot, J_hat=Jh, Y_g=Yg, tau=tau,
+                theta_k_hat_dot=tkhd, theta_g_hat_dot=tghd, det_J_hat=np.linalg.det(Jh))
+
+
+def tj_rhs(t, z, P: Params, flip=()):
+    c = tj_signals(t, z, P, flip)
+    return _closed_loop(z, c["tau"], P, [c["theta_k_hat_dot"], c["theta_g_hat_dot"]])
+
+
+def tj_theta_g(P: Params):
+    """True theta_g = [t4, t5]."""
+    return P.theta_d[3:5]
+
+
+def tj_initial_state(P: Params):
+    """theta_g^(0) = entries 4, 5 (1-based) of initial.theta_d_hat."""
+    return np.concatenate([P.q0, P.qd0, _diag(P.theta_k_hat0, 4),
+                           _diag(P.theta_d_hat0, 5)[3:5]])
+
+
+def tj_lyapunov(t, z, P: Params, flip=()):
+    """V = 1/2 q'^T M q' + 1/2 kp |Dx|^2 + 1/2 theta_k~^T Gamma_k^-1 theta_k~
+    + 1/2 theta_g~^T Gamma_g^-1 theta_g~."""
+    q, qd = z[0:2], z[2:4]
+    dx = camera(q, P) - desired(t, P)[0]
+    tkt = z[4:8] - P.theta_k
+    tgt = z[8:10] - tj_theta_g(P)
+    return (0.5 * qd @ inertia(q, P.theta_d) @ qd + 0.5 * P.kp * dx @ dx
+            + 0.5 * np.sum(tkt ** 2 / _diag(P.gamma_k, 4))
+            + 0.5 * np.sum(tgt ** 2 / gamma_g(P)))
+
+
+def tj_lyapunov_dot(t, z, P: Params, flip=()):
+    """Stated V' = -kd |q'|^2."""
+    return -P.kd * z[2:4] @ z[2:4]
+
+
+def tj_random_state(rng, P: Params, t_range=(0.0, 10.0)):
+    z = np.concatenate([rng.uniform(-np.pi, np.pi, 2), rng.normal(0, 2, 2),
+                        P.theta_k * rng.uniform(0.2, 1.8, 4),
+                        tj_theta_g(P) * rng.uniform(0.2, 1.8, 2)])
+    return rng.uniform(*t_range), z
+
+
+@dataclass(frozen=True)
+class Law:
+    """One control law of the reference: its state blocks (in state order), vector field,
+    initial state, V, stated V', random states for the self-check, the sign names the
+    self-check flips, the trajectory modes it supports and its per-state atol scale."""
+    name: str
+    blocks: dict
+    rhs: object
+    initial_state: object
+    lyapunov: object
+    lyapunov_dot: object
+    random_state: object = None
+    flips: tuple = ()
+    modes: tuple = ("tracking", "setpoint")
+    scale: np.ndarray = None
+    keys: tuple = ()                 # [controller] keys the law reads (besides type)
+    vdot_text: str = ""
+    method: str = "Radau"            # compare's default integrator for this law
+    dt: float = 0.1                  # compare's default sample spacing, s
+
+    @property
+    def nstate(self):
+        return max(sl.stop for sl in self.blocks.values())
+
+
+# per-block state scales for the absolute tolerance (as STATE_SCALE for yih_wu_2020)
+BLOCK_SCALE = {"q": 1.0, "qdot": 10.0, "x_hat": 1e3, "theta_d_hat": 1.0, "theta_k_hat": 1e3,
+               "theta_g_hat": 1.0}
+
+
+def _scale(blocks):
+    s = np.empty(max(sl.stop for sl in blocks.values()))
+    for name, sl in blocks.items():
+        s[sl] = BLOCK_SCALE[name]
+    return s
+
+
+def selfcheck_law(law, n=200, seed=1, verbose=True):
+    """dV/dt along the reference's own vector field (Richardson-extrapolated central
+    differences, as in selfcheck()) against the stated V', at n random states per mode,
+    for the paper's gains and for a 'varied' gain set (kp, kv of order 1e-3 so that the
+    image terms and the dynamic terms of V' are of similar size, non-uniform Gamma
+    diagonals, k_s > 0); then, on the varied set, with each sign of law.flips reversed in
+    the field.  Residuals: |dV/dt - V'_stated| relative to |V'_stated| and relative to
+    C = sum_i |dV/dz_i f_i| + |dV/dt|_z (the size of the terms that cancel; the
+    finite-difference error scales with C, so this is the pass/fail measure; rel |V'| is
+    ill-conditioned where V'_stated ~ 0, e.g. q' ~ 0 in 1c)."""
+    rng = np.random.default_rng(seed)
+    paper = Params()
+    varied = dataclasses.replace(
+        paper, kp=2e-3, kv=3e-4, alpha=6.5, k_s=0.8, kd=3.0,
+        gamma_d=np.array([0.5, 1.3, 0.2, 2.1, 0.7]),
+        gamma_k=np.array([100.0, 40.0, 250.0, 70.0]))
+
+    def one(P, t, z, flip):
+        f = law.rhs(t, z, P, flip)
+        V = lambda tt, zz: law.lyapunov(tt, zz, P, flip)  # noqa: E731
+        scale = np.max(np.abs(f) / (np.abs(z) + 1.0))
+        h = 1e-3 / max(scale, 1.0)
+
+        def cd(hh, dz=f, dt=1.0):
+            return (V(t + hh * dt, z + hh * dz) - V(t - hh * dt, z - hh * dz)) / (2 * hh)
+        dV = (4 * cd(h / 2) - cd(h)) / 3
+        W = law.lyapunov_dot(t, z, P, flip)
+        C = abs(cd(h, np.zeros_like(z), 1.0))
+        for i in range(len(z)):
+            e = np.zeros_like(z)
+            e[i] = f[i]
+            C += abs(cd(h, e, 0.0))
+        return abs(dV - W) / max(abs(W), 1e-12), abs(dV - W) / max(C, 1e-300)
+
+    res = {}
+    states = {m: [law.random_state(rng, dataclasses.replace(paper, mode=m)) for _ in range(n)]
+              for m in law.modes}
+    for label, P0 in (("paper", paper), ("varied", varied)):
+        for m in law.modes:
+            P = dataclasses.replace(P0, mode=m)
+            r = np.array([one(P, t, z, ()) for t, z in states[m]])
+            res[(label, m)] = (r[:, 0].max(), np.median(r[:, 0]), r[:, 1].max(),
+                               np.median(r[:, 1]))
+    flips = {}
+    for name in law.flips:
+        rs = []
+        for m in law.modes:
+            P = dataclasses.replace(varied, mode=m)
+            rs += [one(P, t, z, (name,)) for t, z in states[m]]
+        rs = np.array(rs)
+        flips[name] = (np.median(rs[:, 0]), np.median(rs[:, 1]), rs[:, 1].min())
+    if verbose:
+        print("V' self-check of %s (%d random states per mode, seed %d)" % (law.name, n, seed))
+        print("  stated V' = %s" % law.vdot_text)
+        print("  residual |dV/dt(FD along f) - V'_stated|, relative to |V'_stated| and to the"
+              " cancelling terms C:")
+        for (label, m), (mx, md, mc, mcd) in res.items():
+            print("    %-6s gains, %-8s  rel|V'| max %.2e median %.2e   rel C max %.2e "
+                  "median %.2e" % (label, m, mx, md, mc, mcd))
+        base = max(v[2] for (label, m), v in res.items() if label == "varied")
+        print("  one sign flipped in the vector field (varied gains, all modes of the law; "
+              "unflipped rel C max there %.2e):" % base)
+        for name, (md, mcd, mcn) in flips.items():
+            print("    flip %-12s  rel|V'| median %.2e   rel C median %.2e min %.2e  "
+                  "(min / unflipped max %.1e)%s" % (
+                      name, md, mcd, mcn, mcn / base,
+                      "" if mcd > 1e-3 and mcn > 100 * base else "   <-- NOT broken"))
+    return res, flips
+
+
+# ---------------------------------------------------------------------------
 # Integration
 # ---------------------------------------------------------------------------
 STATE_SCALE = np.array([1, 1, 10, 10, 1e3, 1e3, 1, 1, 1, 1, 1, 1e3, 1e3, 1e3, 1e3], float)
 
 
-def default_atol(rtol):
-    return rtol * 1e-2 * STATE_SCALE
+def default_atol(rtol, scale=None):
+    return rtol * 1e-2 * (STATE_SCALE if scale is None else scale)
+
+
+YW_LAW = Law("yih_wu_2020", BLOCKS, rhs, initial_state,
+             lambda t, z, P, flip=(): lyapunov(t, z, P),
+             lambda t, z, P, flip=(): lyapunov_dot(t, z, P),
+             scale=STATE_SCALE, vdot_text="-y^T A y (24)")
+LAWS = {
+    "yih_wu_2020": YW_LAW,
+    "slotine_li_known_kinematics": Law(
+        "slotine_li_known_kinematics", SL_BLOCKS, sl_rhs, sl_initial_state, sl_lyapunov,
+        sl_lyapunov_dot, sl_random_state, SL_FLIPS, scale=_scale(SL_BLOCKS),
+        keys=("kp", "kv", "alpha", "gamma_d"),
+        vdot_text="-kv |Dx'|^2 - alpha kp |Dx|^2"),
+    "cheah_liu_slotine_2006": Law(
+        "cheah_liu_slotine_2006", CLS_BLOCKS, cls_rhs, cls_initial_state, cls_lyapunov,
+        cls_lyapunov_dot, cls_random_state, CLS_FLIPS, scale=_scale(CLS_BLOCKS),
+        keys=("kp", "kv", "alpha", "k_s", "gamma_d", "gamma_k"),
+        vdot_text="-k_s |s|^2 - kv |Dx'|^2 - alpha kp |Dx|^2"),
+    "transpose_jacobian_adaptive": Law(
+        "transpose_jacobian_adaptive", TJ_BLOCKS, tj_rhs, tj_initial_state, tj_lyapunov,
+        tj_lyapunov_dot, tj_random_state, TJ_FLIPS, modes=("setpoint",),
+        scale=_scale(TJ_BLOCKS), keys=("kp", "kd", "gamma_k", "gamma_d"),
+        vdot_text="-kd |q'|^2",
+        # with pixel gains through J^^T and joint damping only, the loop is a lightly damped
+        # ~500 rad/s oscillator, not stiff: Radau's finite-difference Jacobians make it ~10x
+        # slower than DOP853 at the same tolerance
+        method="DOP853",
+        # the default joint damping (kd 1000 in atc) ends the transient within ~50 ms and
+        # q' is ~1e-8 rad/s by t = 0.1 s: 0.1 s samples would compare rounding noise
+        # (relative to max|q'| ~ 1e-8); compare every sample of a 1 kHz file instead
+        dt=0.001),
+}
 
 
 def simulate(P: Params, t_final, rtol=1e-10, method="Radau", atol=None, t_eval=None,
-             segmented=False):
+             segmented=False, law=None):
     """Integrate z' = f(t, z) with scipy.integrate.solve_ivp.
 
     If segmented, integrate each interval between consecutive t_eval points with a
     separate solve_ivp call (each sample is a step endpoint: no dense-output error;
     the final state of one call is the initial state of the next).
-    Returns (t, Z (len(t) x 15), ncall, wall, sol_or_None, status_message), where
+    law: a Law of LAWS (default yih_wu_2020, whose state has 15 numbers).
+    Returns (t, Z (len(t) x nstate), ncall, wall, sol_or_None, status_message), where
     ncall counts every call of the RHS, including those scipy makes to build
     finite-difference Jacobians (which scipy's own nfev leaves out).
     """
     from scipy.integrate import solve_ivp
+    if law is None:
+        law = YW_LAW
     if atol is None:
-        atol = default_atol(rtol)
-    z0 = initial_state(P)
+        atol = default_atol(rtol, law.scale)
+    z0 = law.initial_state(P)
     ncall = [0]
+    field_ = law.rhs
 
     def f(t, z):
         ncall[0] += 1
-        return rhs(t, z, P)
+        return field_(t, z, P)
     w0 = time.perf_counter()
     if t_eval is None:
         t_eval = np.linspace(0.0, t_final, int(round(t_final * 1000)) + 1)
@@ -506,6 +902,8 @@ def params_from_config(text):
     get("controller", "lambda", float, "lam")
     get("controller", "gamma_d", _vec, "gamma_d")
     get("controller", "gamma_k", _vec, "gamma_k")
+    get("controller", "k_s", float, "k_s")
+    get("controller", "kd", float, "kd")
     get("initial", "q", _vec, "q0")
     get("initial", "qdot", _vec, "qd0")
     get("initial", "x_tilde", _vec, "x_tilde0")
@@ -532,7 +930,7 @@ def params_from_config(text):
     return P, notes
 
 
-REFERENCE_CONTROLLER = "yih_wu_2020"
+REFERENCE_CONTROLLER = "yih_wu_2020"   # the paper's law; LAWS holds every implemented one
 
 
 class CompareRefused(Exception):
@@ -540,10 +938,12 @@ class CompareRefused(Exception):
 
 
 def read_atc_run(path):
-    """(config text, time, stored state blocks, V, claimed V', row info) of run 0
+    """(law, config text, time, stored state blocks, V, claimed V', row info) of run 0
     of an atc run file, through analysis/atc_h5.py (atc.run/2 by the names the
     file declares; atc.run/1 mapped to the same view).  Raises CompareRefused
-    for a file this reference does not implement or cannot read."""
+    for a file this reference does not implement or cannot read.  V and the
+    claimed V' are required for yih_wu_2020; for the other laws they are None
+    when the file does not hold them."""
     import os
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     import atc_h5
@@ -551,35 +951,39 @@ def read_atc_run(path):
         run = atc_h5.open_run(path, 0)
     except atc_h5.AtcFileError as exc:
         raise CompareRefused(str(exc)) from None
-    if run.controller != REFERENCE_CONTROLLER:
+    if run.controller not in LAWS:
         raise CompareRefused(
             "%s: controller %s: this reference implements only %s "
             "(the file's state blocks are %s)" % (
-                path, run.controller, REFERENCE_CONTROLLER,
+                path, run.controller, ", ".join(LAWS),
                 " ".join(run.block_names) or "not stored"))
+    law = LAWS[run.controller]
     if run.config is None:
         raise CompareRefused("%s: missing dataset /config" % path)
     if not run.has_trajectories:
         raise CompareRefused("%s: no stored states to compare (save = %s)" % (
             path, run.attrs.get("save", "?")))
-    want = [(name, sl.stop - sl.start) for name, sl in BLOCKS.items()]
+    want = [(name, sl.stop - sl.start) for name, sl in law.blocks.items()]
     have = [(b.name, b.size) for b in run.blocks]
     if have != want:
         raise CompareRefused(
             "%s: state blocks %s, expected %s (the %s state layout)" % (
                 path, " ".join("%s(%d)" % b for b in have) or "(none stored)",
-                " ".join("%s(%d)" % b for b in want), REFERENCE_CONTROLLER))
-    try:
-        run.require("V", "V_rate_claimed")
-    except atc_h5.AtcFileError as exc:
-        raise CompareRefused(str(exc)) from None
-    A = {name: run[name] for name in BLOCKS}
-    return run.config, run.time, A, run["V"], run["V_rate_claimed"], run.info
+                " ".join("%s(%d)" % b for b in want), law.name))
+    if law is YW_LAW:
+        try:
+            run.require("V", "V_rate_claimed")
+        except atc_h5.AtcFileError as exc:
+            raise CompareRefused(str(exc)) from None
+    A = {name: run[name] for name in law.blocks}
+    V = run["V"] if "V" in run else None
+    Vd = run["V_rate_claimed"] if "V_rate_claimed" in run else None
+    return law, run.config, run.time, A, V, Vd, run.info
 
 
 def cmd_compare(a):
     try:
-        cfg, T, A, AV, AVd, info = read_atc_run(a.file)
+        law, cfg, T, A, AV, AVd, info = read_atc_run(a.file)
     except CompareRefused as exc:
         print("reference_closed_loop.py compare: error: %s" % exc, file=sys.stderr)
         return 2
@@ -590,21 +994,39 @@ def cmd_compare(a):
     except (KeyError, TypeError, ValueError):
         pass
     P, notes = params_from_config(cfg)
+    if P.mode not in law.modes:
+        print("reference_closed_loop.py compare: error: %s: controller %s supports only %s "
+              "(trajectory mode %s)" % (a.file, law.name, "/".join(law.modes), P.mode),
+              file=sys.stderr)
+        return 2
+    if law is not YW_LAW:
+        print("controller %s (state %s, %d numbers)" % (
+            law.name, " ".join(law.blocks), law.nstate))
+        cp = configparser.ConfigParser()
+        cp.read_string(cfg)
+        for k in law.keys:
+            if not cp.has_option("controller", k):
+                notes.append("WARNING: [controller] %s absent from /config; using the "
+                             "reference default %s" % (k, getattr(Params(), k)))
     for n in notes:
         print(n)
+    if a.dt is None:
+        a.dt = law.dt
     # common sample times: every a.dt seconds (matched to the file's time grid)
     tf = T[-1] if np.all(np.isfinite(A["q"][-1])) else T[np.isfinite(A["q"][:, 0])][-1]
     grid = np.arange(0.0, tf + 1e-9, a.dt)
     idx = np.array([np.argmin(np.abs(T - g)) for g in grid])
     if np.max(np.abs(T[idx] - grid)) > 1e-9:
-        print("note: file time grid does not contain the 0.1 s samples exactly; using file times")
+        print("note: file time grid does not contain the %g s samples exactly; using file times"
+              % a.dt)
     ts = T[idx]
     print("file %s: mode %s, %d samples, t in [0, %g]; comparing at %d times (dt %g)"
           % (a.file, P.mode, len(T), tf, len(ts), a.dt))
-    t, Z, nfev, wall, _, msg = simulate(P, ts[-1], a.rtol, a.method, t_eval=ts,
-                                        segmented=True,
-                                        atol=None if a.atol is None else a.atol * STATE_SCALE)
-    print("reference: %s rtol %g, %d RHS evals, %.1f s wall (%s)" % (a.method, a.rtol, nfev, wall, msg))
+    method = law.method if a.method == "auto" else a.method
+    t, Z, nfev, wall, _, msg = simulate(P, ts[-1], a.rtol, method, t_eval=ts,
+                                        segmented=True, law=law,
+                                        atol=None if a.atol is None else a.atol * law.scale)
+    print("reference: %s rtol %g, %d RHS evals, %.1f s wall (%s)" % (method, a.rtol, nfev, wall, msg))
     if len(t) < len(ts):
         print("reference integration stopped early at t = %g" % t[-1])
         ts, idx = ts[:len(t)], idx[:len(t)]
@@ -630,21 +1052,30 @@ def cmd_compare(a):
             print("    first exceeds %.0e at t = %.3f; per-component max|diff| = %s" % (
                 a.tol, ts[first], np.array2string(comp.max(axis=0), precision=3)))
         return rel
-    for name, sl in BLOCKS.items():
+    for name, sl in law.blocks.items():
         report(name, Z[:, sl], A[name][idx])
-    V = np.array([lyapunov(ti, zi, P) for ti, zi in zip(t, Z)])
-    Vd = np.array([lyapunov_dot(ti, zi, P) for ti, zi in zip(t, Z)])
-    report("V", V, AV[idx])
-    report("V_rate_clm", Vd, AVd[idx])   # the file's V_rate_claimed (v1: Vdot), -y'Ay
+    V = np.array([law.lyapunov(ti, zi, P) for ti, zi in zip(t, Z)])
+    Vd = np.array([law.lyapunov_dot(ti, zi, P) for ti, zi in zip(t, Z)])
+    if AV is not None:
+        report("V", V, AV[idx])
+    else:
+        print("note: the file holds no channel V; not compared")
+    if AVd is not None:
+        report("V_rate_clm", Vd, AVd[idx])   # the file's V_rate_claimed (v1: Vdot), stated V'
+    else:
+        print("note: the file holds no channel V_rate_claimed; not compared")
     # Also check the file's own V and claimed V' against this module's formulas evaluated at
     # the file's states (separates "different trajectory" from "different formula").
-    Zf = np.column_stack([A[n][idx] for n in BLOCKS])
-    Vf = np.array([lyapunov(ti, zi, P) for ti, zi in zip(ts, Zf)])
-    Vdf = np.array([lyapunov_dot(ti, zi, P) for ti, zi in zip(ts, Zf)])
+    Zf = np.column_stack([A[n][idx] for n in law.blocks])
+    Vf = np.array([law.lyapunov(ti, zi, P) for ti, zi in zip(ts, Zf)])
+    Vdf = np.array([law.lyapunov_dot(ti, zi, P) for ti, zi in zip(ts, Zf)])
     print("formula check at the file's own states (not part of pass/fail):")
-    print("  V   : max rel %.3e" % (np.max(np.abs(Vf - AV[idx])) / np.max(np.abs(AV[idx]))))
-    print("  V_rate_claimed (-y'Ay): max rel %.3e" % (
-        np.max(np.abs(Vdf - AVd[idx])) / np.max(np.abs(AVd[idx]))))
+    if AV is not None:
+        print("  V   : max rel %.3e" % (np.max(np.abs(Vf - AV[idx])) / np.max(np.abs(AV[idx]))))
+    if AVd is not None:
+        print("  V_rate_claimed (%s): max rel %.3e" % (
+            "-y'Ay" if law is YW_LAW else law.vdot_text,
+            np.max(np.abs(Vdf - AVd[idx])) / np.max(np.abs(AVd[idx]))))
     print("RESULT: %s (tolerance %.0e relative to each block's max magnitude)" % (
         "AGREE" if ok else "DISAGREE", a.tol))
     return 0 if ok else 1
@@ -668,6 +1099,8 @@ def main(argv=None):
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
     s = sub.add_parser("selfcheck")
+    s.add_argument("type", nargs="?", default="yih_wu_2020", choices=list(LAWS),
+                   help="controller type (default yih_wu_2020: the paper's checks)")
     s.add_argument("--n", type=int, default=200)
     s.add_argument("--seed", type=int, default=1)
     s = sub.add_parser("simulate")
@@ -683,8 +1116,10 @@ def main(argv=None):
     s.add_argument("file")
     s.add_argument("--rtol", type=float, default=1e-10)
     s.add_argument("--atol", type=float, default=None)
-    s.add_argument("--method", choices=["BDF", "Radau"], default="Radau")
-    s.add_argument("--dt", type=float, default=0.1)
+    s.add_argument("--method", choices=["auto", "BDF", "Radau", "DOP853"], default="auto",
+                   help="auto: Radau, except DOP853 for transpose_jacobian_adaptive")
+    s.add_argument("--dt", type=float, default=None,
+                   help="sample spacing, s (default 0.1; 0.001 for transpose_jacobian_adaptive)")
     s.add_argument("--tol", type=float, default=1e-5)
     s = sub.add_parser("timing")
     s.add_argument("--mode", choices=["tracking", "setpoint"], default="tracking")
@@ -692,6 +1127,13 @@ def main(argv=None):
     s.add_argument("--rtols", type=float, nargs="+", default=[1e-6, 1e-8])
     s.add_argument("--methods", nargs="+", default=["LSODA", "BDF", "Radau", "DOP853"])
     a = ap.parse_args(argv)
+    if a.cmd == "selfcheck" and a.type != "yih_wu_2020":
+        res, flips = selfcheck_law(LAWS[a.type], a.n, a.seed)
+        base = max(v[2] for (label, m), v in res.items() if label == "varied")
+        ok = (all(v[2] < 1e-6 for v in res.values())
+              and all(v[1] > 1e-3 and v[2] > 100 * base for v in flips.values()))
+        print("SELFCHECK %s: %s" % (a.type, "PASS" if ok else "FAIL"))
+        return 0 if ok else 1
     if a.cmd == "selfcheck":
         r = selfcheck(a.n, a.seed)
         return 0 if (r["regressor"] < 1e-12 and r["Yk"] < 1e-12 and r["J_fd"] < 1e-6

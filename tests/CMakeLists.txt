@@ -35,6 +35,17 @@ add_dependencies(atc_cli_test atc)
 add_test(NAME ReferenceCrossCheck.AgreesWithIndependentScipyImplementation
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cross_check_reference.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
 set_tests_properties(ReferenceCrossCheck.AgreesWithIndependentScipyImplementation PROPERTIES TIMEOUT 300)
+# The comparison laws against their independent NumPy/SciPy implementations (2 s each), written
+# from beyond-the-paper.md alone; each first checks its own V' against the stated one.
+foreach(type slotine_li_known_kinematics cheah_liu_slotine_2006 transpose_jacobian_adaptive)
+  add_test(NAME ReferenceCrossCheck.${type}
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cross_check_reference.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR} ${type})
+  set_tests_properties(ReferenceCrossCheck.${type} PROPERTIES TIMEOUT 300)
+endforeach()
+# analysis/compare.py on a small paired sweep of every type, and its refusals.
+add_test(NAME CompareStudy.PairedSweepsFiguresTableAndRefusals
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/compare_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
+set_tests_properties(CompareStudy.PairedSweepsFiguresTableAndRefusals PROPERTIES TIMEOUT 300)
 atc_test(sweep_test experiment/sweep_test.cc atc_experiment)
 atc_test(atc_sweep_test cli/atc_sweep_test.cc atc_io)
 add_dependencies(atc_sweep_test atc)

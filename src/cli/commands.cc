@@ -520,8 +520,8 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
       try {
         experiment::Config base;
         experiment::ApplyIni(base, in.meta().config, a.str("from") + ":/config");
-        cfg = experiment::ApplyDraws(base, in.meta().draw_names, in.draws(slot));
-        cfg.sweep = experiment::SweepConfig{};
+        io::CheckFileMatchesModel(in, *experiment::MakeModel(base));
+        cfg = experiment::StoredRunConfig(base, in.meta().draw_names, in.draws(slot));
         cfg.output.save_trajectories = true;
         experiment::Validate(cfg);
       } catch (const experiment::ConfigError& e) {
@@ -775,25 +775,6 @@ int MergeCommand(const std::vector<std::string>& words, const std::string& comma
 
 namespace {
 
-/// Refuses (FileError) a file whose controller, stored blocks, channels or figures are not those
-/// of the model its /config describes.
-void CheckFileMatchesModel(const io::RunFileReader& in, const closed_loop::Model& model) {
-  auto same = [](const std::vector<closed_loop::Slice>& a, const std::vector<closed_loop::Slice>& b) {
-    if (a.size() != b.size()) return false;
-    for (size_t i = 0; i < a.size(); ++i)
-      if (a[i].name != b[i].name || a[i].size != b[i].size) return false;
-    return true;
-  };
-  const std::string& path = in.path();
-  if (in.meta().controller != model.type())
-    throw io::FileError("'" + path + "': its runs are of controller " + in.meta().controller + " but its /config says " +
-                        model.type());
-  if (!same(in.blocks(), model.blocks()) || !same(in.channels(), model.channels()))
-    throw io::FileError("'" + path + "': its stored blocks and channels are not those of controller.type = " + model.type());
-  if (in.meta().figure_names != model.figures())
-    throw io::FileError("'" + path + "': its /figures/names are not those of controller.type = " + model.type());
-}
-
 /// "0,3,5-9" -> [0, 0], [3, 3], [5, 9]. Ranges stay ranges: `0-1000000000` is checked against
 /// the file's runs, never expanded (it used to build a set of 1e9 runs first: 38 s, 3.9 GB).
 std::vector<std::pair<long, long>> ParseRunList(const std::string& text) {
@@ -893,7 +874,7 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
     }
     if (in->meta().draw_names != experiment::DrawNames(base))
       throw io::FileError("'" + a.positional.front() + "': /sweep/draw_names do not match the stored [sweep] section");
-    CheckFileMatchesModel(*in, *experiment::MakeModel(base));
+    io::CheckFileMatchesModel(*in, *experiment::MakeModel(base));
     std::vector<std::pair<long, long>> wanted;
     if (a.has("runs")) wanted = ParseRunList(a.str("runs"));
     auto listed = [&](long r) {
@@ -919,11 +900,7 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
 
   const auto start = std::chrono::steady_clock::now();
   auto run_config = [&](size_t slot) {
-    experiment::Config c = in->meta().draw_names.empty()
-                               ? base
-                               : experiment::ApplyDraws(base, in->meta().draw_names, in->draws(slot));
-    c.sweep = experiment::SweepConfig{};
-    return c;
+    return experiment::StoredRunConfig(base, in->meta().draw_names, in->draws(slot));
   };
   std::vector<AnalysedRun> results(slots.size());
   std::mutex read_lock;  // HDF5 is not thread safe: one reader at a time

@@ -119,6 +119,12 @@ Config ApplyDraws(const Config& base, const std::vector<std::string>& names, con
   return c;
 }
 
+Config StoredRunConfig(const Config& base, const std::vector<std::string>& names, const std::vector<double>& values) {
+  Config c = names.empty() && values.empty() ? base : ApplyDraws(base, names, values);
+  c.sweep = SweepConfig{};
+  return c;
+}
+
 std::string ConfigHash(const Config& base) {
   Config c = base;
   c.sweep.runs = 0;  // the same sweep may be run with more or fewer runs (shards, --runs)

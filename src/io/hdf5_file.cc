@@ -968,10 +968,10 @@ struct RunFileReader::Impl {
       RequireStored(h.get(), name);
       const std::vector<hsize_t> dims = Dims(h.get());
       closed_loop::Slice& sl = (*slices)[i];
+      // A slice of one component is stored as (R, N), of k > 1 as (R, N, k): exactly as written.
       if (sl.size == 0) sl.size = dims.size() == 3 ? static_cast<int>(std::min<hsize_t>(dims[2], 1 << 20)) : 1;
       const bool ok = dims.size() >= 2 && dims[0] == run_count && dims[1] == time.size() &&
-                      (sl.size == 1 ? dims.size() == 2 || (dims.size() == 3 && dims[2] == 1)
-                                    : dims.size() == 3 && dims[2] == static_cast<hsize_t>(sl.size));
+                      (sl.size == 1 ? dims.size() == 2 : dims.size() == 3 && dims[2] == static_cast<hsize_t>(sl.size));
       if (!ok || sl.size > 64) throw FileError("dataset '" + name + "' has the wrong shape");
       sl.offset = at;
       at += sl.size;
@@ -1257,6 +1257,23 @@ void RunFileReader::ReadSamples(size_t slot, experiment::SampleLog* out) const {
   out->Resize(static_cast<int>(d.time.size()), d.state_size, d.channel_size);
   d.ReadSlices(slot, d.blocks, d.block_ds, d.state_size, out->states.data(), "trajectories");
   d.ReadSlices(slot, d.channels, d.channel_ds, d.channel_size, out->channels.data(), d.version == 1 ? "trajectories" : "channels");
+}
+
+void CheckFileMatchesModel(const RunFileReader& in, const closed_loop::Model& model) {
+  auto same = [](const std::vector<closed_loop::Slice>& a, const std::vector<closed_loop::Slice>& b) {
+    if (a.size() != b.size()) return false;
+    for (size_t i = 0; i < a.size(); ++i)
+      if (a[i].name != b[i].name || a[i].size != b[i].size || a[i].offset != b[i].offset) return false;
+    return true;
+  };
+  const std::string& path = in.path();
+  if (in.meta().controller != model.type())
+    throw FileError("'" + path + "': its runs are of controller " + in.meta().controller + " but its /config says " +
+                    model.type());
+  if (in.has_trajectories() && (!same(in.blocks(), model.blocks()) || !same(in.channels(), model.channels())))
+    throw FileError("'" + path + "': its stored blocks and channels are not those of controller.type = " + model.type());
+  if (in.meta().figure_names != model.figures())
+    throw FileError("'" + path + "': its /figures/names are not those of controller.type = " + model.type());
 }
 
 std::string Hdf5Version() {

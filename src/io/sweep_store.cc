@@ -98,18 +98,6 @@ std::vector<long> ShardRuns(long runs, int shard, int shards) {
   return v;
 }
 
-static void CheckLayout(const RunFileReader& in, const closed_loop::Model& model) {
-  auto same = [](const std::vector<closed_loop::Slice>& a, const std::vector<closed_loop::Slice>& b) {
-    if (a.size() != b.size()) return false;
-    for (size_t i = 0; i < a.size(); ++i)
-      if (a[i].name != b[i].name || a[i].size != b[i].size || a[i].offset != b[i].offset) return false;
-    return true;
-  };
-  if (!same(in.blocks(), model.blocks()) || !same(in.channels(), model.channels()))
-    throw FileError("'" + in.path() + "': its stored blocks and channels are not those of controller.type = " +
-                    model.type());
-}
-
 void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& output, const std::string& kind,
                      const std::vector<long>& expected, const std::string& command_line, bool force,
                      const std::string& shard, const std::string& tmp_name) {
@@ -201,8 +189,8 @@ void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& 
       const auto [i, k] = where.at(r);
       const RunFileReader& in = reader(i);
       if (meta.save_trajectories) {
+        CheckFileMatchesModel(in, *model);
         in.ReadSamples(k, &log);
-        CheckLayout(in, *model);
       }
       w.Append(in.runs()[k], in.figures(k), log, in.draws(k));
     }

@@ -15,7 +15,7 @@ import numpy as np
 def main():
     good, out = sys.argv[1], sys.argv[2]
     with h5py.File(good, "r") as f:
-        R, N = f["trajectories/x"].shape[:2]
+        R, N = f["channels/x"].shape[:2]
         assert "sweep" in f, "the good file must be a sweep with drawn keys"
 
     def path(name):
@@ -52,22 +52,23 @@ def main():
         f.attrs["schema"] = "atc.run/1"
     with h5py.File(path("foreign_empty_hdf5"), "w") as f:
         pass
-    variant("schema_other_version", set_attr("schema", "atc.run/2"))
+    variant("schema_other_version", set_attr("schema", "atc.run/3"))
+    variant("schema_v2_layout_labelled_v1", set_attr("schema", "atc.run/1"))
     variant("schema_is_integer", set_attr("schema", 3))
     variant("schema_missing", lambda f: f.attrs.__delitem__("schema"))
 
     # A dataset or group missing.
-    for name in ["time", "runs", "config", "parameters/theta_d", "trajectories/x", "trajectories/V",
-                 "trajectories/theta_k_hat", "sweep/draws", "sweep/draw_names", "trajectories"]:
+    for name in ["time", "runs", "config", "parameters/theta_d", "channels/x", "channels/V",
+                 "trajectories/theta_k_hat", "sweep/draws", "sweep/draw_names", "trajectories", "channels", "figures/values"]:
         variant("missing_" + name.replace("/", "_"), delete(name))
 
     # Datasets of the wrong shape or type.
-    variant("wrong_shape_x_components", replace("trajectories/x", np.zeros((R, N, 3))))
-    variant("wrong_shape_x_runs", replace("trajectories/x", np.zeros((R + 1, N, 2))))
-    variant("wrong_shape_x_samples", replace("trajectories/x", np.zeros((R, N - 1, 2))))
-    variant("wrong_shape_x_rank", replace("trajectories/x", np.zeros((R, N))))
-    variant("wrong_shape_V_rank", replace("trajectories/V", np.zeros((R, N, 1))))
-    variant("wrong_type_x_string", replace("trajectories/x", "not numbers"))
+    variant("wrong_shape_x_components", replace("channels/x", np.zeros((R, N, 3))))
+    variant("wrong_shape_x_runs", replace("channels/x", np.zeros((R + 1, N, 2))))
+    variant("wrong_shape_x_samples", replace("channels/x", np.zeros((R, N - 1, 2))))
+    variant("wrong_shape_x_rank", replace("channels/x", np.zeros((R, N))))
+    variant("wrong_shape_V_rank", replace("channels/V", np.zeros((R, N, 1))))
+    variant("wrong_type_x_string", replace("channels/x", "not numbers"))
     variant("wrong_shape_time_2d", replace("time", np.zeros((2, N))))
     variant("wrong_shape_time_short", replace("time", np.zeros(N - 5)))
     variant("wrong_type_time_strings", replace("time", np.array([b"t"] * N, dtype="S1")))
@@ -167,7 +168,7 @@ def values(variant, replace, R, N):
     variant("value_time_scalar", replace("time", 0.5))
     variant("value_theta_d_integers", replace("parameters/theta_d", np.ones(5, dtype=np.int32)))
     variant("value_q_integers", replace("trajectories/q", np.zeros((R, N, 2), dtype=np.int64)))
-    variant("value_V_integers", replace("trajectories/V", np.zeros((R, N), dtype=np.int32)))
+    variant("value_V_integers", replace("channels/V", np.zeros((R, N), dtype=np.int32)))
     variant("value_draws_integers", replace("sweep/draws", np.ones((R, 1), dtype=np.int64)))
     variant("value_draw_names_fixed", replace("sweep/draw_names", np.array([b"controller.kp"])))
 
@@ -196,7 +197,7 @@ def judged(variant, R, N):
     def edit(fn):
         def change(f):
             for name in ["q", "qdot", "theta_k_hat", "V"]:
-                d = f["trajectories/" + name]
+                d = f[("channels/" if name == "V" else "trajectories/") + name]
                 v = d[...]
                 fn(name, v)
                 d[...] = v
@@ -235,16 +236,24 @@ def judged(variant, R, N):
     variant("judged_all_nan", edit(all_nan))
 
     def no_runs(f):
-        for name in list(f["trajectories"]):
-            d = f["trajectories/" + name][...]
-            del f["trajectories/" + name]
-            f["trajectories/" + name] = d[:0]
+        for group in ["trajectories", "channels"]:
+            for name in list(f[group]):
+                d = f[group + "/" + name][...]
+                attrs = dict(f[group + "/" + name].attrs)
+                del f[group + "/" + name]
+                f[group + "/" + name] = d[:0]
+                for k, v in attrs.items():
+                    f[group + "/" + name].attrs[k] = v
         r = f["runs"][...]
         del f["runs"]
         f["runs"] = r[:0]
         d = f["sweep/draws"][...]
         del f["sweep/draws"]
         f["sweep/draws"] = d[:0]
+        if "figures/values" in f:
+            d = f["figures/values"][...]
+            del f["figures/values"]
+            f["figures/values"] = d[:0]
         f.attrs["sweep_runs"] = np.int64(0)
     variant("judged_no_runs", no_runs)
 

@@ -33,6 +33,10 @@ Config DrawRun(const Config& base, long run, Draws* draws);
 
 /// Applies stored draws (as written in a sweep file) to the base configuration: the replay of a
 /// run does not depend on the generator code staying the same.
+/// The configuration of one stored run: a file's base configuration with the run's stored draws
+/// applied (none for a single run) and the [sweep] section cleared; what `atc run --from` replays
+/// and `atc analyze` verifies against. Throws ConfigError.
+Config StoredRunConfig(const Config& base, const std::vector<std::string>& names, const std::vector<double>& values);
 Config ApplyDraws(const Config& base, const std::vector<std::string>& names, const std::vector<double>& values);
 
 /// 64-bit FNV-1a of ToIni(base) less its [sweep] runs/seed lines: identifies "the same sweep".

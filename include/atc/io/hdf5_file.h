@@ -208,6 +208,10 @@ void ScanRuns(const std::string& path, const std::function<void(const RunRow&, c
 /// (libFuzzer's own -timeout uses SIGALRM).
 void SetReadDeadlineSeconds(unsigned seconds);
 
+/// Refuses (FileError naming the file) a file whose controller, stored blocks, channels or
+/// figures are not those of `model`, the loop its /config describes.
+void CheckFileMatchesModel(const RunFileReader& in, const closed_loop::Model& model);
+
 /// The HDF5 library's version, "1.10.8".
 std::string Hdf5Version();
 
