@@ -4,7 +4,7 @@
 // The bytes are written to one scratch file per process (on tmpfs when /dev/shm exists) and go
 // through the reader code paths of the three commands that read files:
 //   analyze     RunFileReader, the stored configuration (ApplyIni, Validate, DrawNames), every
-//               run's trajectory (ReadTrajectory), VerifyRun and JudgeCompleteness
+//               run's samples (ReadSamples), VerifyRun and JudgeCompleteness
 //   run --from  the draws of the first run (ApplyDraws, Validate)
 //   merge       ScanRuns, and MergeSweepFiles into a scratch output
 // io::FileError and experiment::ConfigError are the expected refusals; any other exception
@@ -22,6 +22,7 @@
 #include "atc/analysis/verification.h"
 #include "atc/experiment/config.h"
 #include "atc/experiment/sweep.h"
+#include "atc/experiment/registry.h"
 #include "atc/io/hdf5_file.h"
 #include "atc/io/sweep_store.h"
 
@@ -47,14 +48,13 @@ void WriteFile(const std::string& path, const uint8_t* data, size_t size) {
 
 void Analyze(const atc::io::RunFileReader& in, const atc::experiment::Config& base) {
   if (!in.has_trajectories()) return;
-  atc::experiment::Trajectory traj;
+  atc::io::CheckFileMatchesModel(in, *atc::experiment::MakeModel(base));
+  atc::experiment::SampleLog log;
   for (size_t k = 0; k < in.runs().size() && k < 8; ++k) {
-    in.ReadTrajectory(k, &traj);
-    atc::experiment::Config c =
-        in.meta().draw_names.empty() ? base : atc::experiment::ApplyDraws(base, in.meta().draw_names, in.draws(k));
-    c.sweep = atc::experiment::SweepConfig{};
+    in.ReadSamples(k, &log);
+    const atc::experiment::Config c = atc::experiment::StoredRunConfig(base, in.meta().draw_names, in.draws(k));
     if (in.time().size() > 4096) continue;  // keep executions fast
-    atc::analysis::RunVerification v = atc::analysis::VerifyRun(c, in.time(), traj);
+    atc::analysis::RunVerification v = atc::analysis::VerifyRun(c, in.time(), log);
     const atc::io::RunRow& row = in.runs()[k];
     atc::analysis::JudgeCompleteness(
         atc::analysis::ImpliedSamples(in.time(), std::string(row.status) == "ok", row.t_end), &v);
@@ -69,8 +69,7 @@ void Readers(const std::string& path, const std::string& out) {
   if (in.meta().draw_names != atc::experiment::DrawNames(base)) return;
   // run --from: the first run's configuration.
   if (!in.runs().empty()) {
-    atc::experiment::Config c = atc::experiment::ApplyDraws(base, in.meta().draw_names, in.draws(0));
-    c.sweep = atc::experiment::SweepConfig{};
+    const atc::experiment::Config c = atc::experiment::StoredRunConfig(base, in.meta().draw_names, in.draws(0));
     atc::experiment::Validate(c);
   }
   Analyze(in, base);

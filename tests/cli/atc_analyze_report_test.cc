@@ -77,6 +77,22 @@ class AtcAnalyzeReportTest : public atc::testing::ScratchDirTest {
   }
 };
 
+/// A report of a run of each controller type validates, and names the type and its figures.
+TEST_F(AtcAnalyzeReportTest, EachControllerTypesReportValidates) {
+  for (const std::string type :
+       {"yih_wu_2020", "slotine_li_known_kinematics", "cheah_liu_slotine_2006", "transpose_jacobian_adaptive"}) {
+    SCOPED_TRACE(type);
+    const std::string f = Path(type + ".h5"), j = Path(type + ".json");
+    std::vector<std::string> run = {"run", "-q", "-o", f, "--controller.type=" + type, "--trajectory.type=setpoint",
+                                    "--solver.t_final=1"};
+    if (type == "transpose_jacobian_adaptive") run.push_back("--controller.gamma_k=0.01");  // experiments/compare
+    ASSERT_EQ(Atc(run), 0) << Err();
+    ASSERT_EQ(Atc({"analyze", f, "--json", j}), 0) << Out() << Err();
+    EXPECT_EQ(Check("validate", j), 0) << Out();
+    EXPECT_EQ(Json(j, "j['controller'], j['schema'], len(j['runs'][0]['figures']) > 0"), type + " atc.run/2 True");
+  }
+}
+
 TEST_F(AtcAnalyzeReportTest, APaperRunsReportValidates) {
   const std::string f = Path("paper.h5"), j = Path("paper.json");
   ASSERT_EQ(Atc({"run", "-q", "-o", f, "--solver.t_final=1"}), 0) << Err();
