@@ -36,7 +36,7 @@ endforeach()
 
 # The command line: commands.cc is compiled into the target itself (instrumented), without MPI.
 add_executable(args_fuzzer args_fuzzer.cc ${CMAKE_SOURCE_DIR}/src/cli/commands.cc ${CMAKE_SOURCE_DIR}/src/cli/mpi_support.cc)
-target_link_libraries(args_fuzzer PRIVATE atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
+target_link_libraries(args_fuzzer PRIVATE atc_report atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
 target_compile_options(args_fuzzer PRIVATE -fsanitize=fuzzer,${ATC_FUZZ_SANITIZE} ${ATC_FUZZ_COMMON})
 target_link_options(args_fuzzer PRIVATE -fsanitize=fuzzer,${ATC_FUZZ_SANITIZE})
 

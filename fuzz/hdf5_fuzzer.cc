@@ -75,7 +75,7 @@ void Readers(const std::string& path, const std::string& out) {
   Analyze(in, base);
   // merge: the rows, then the merge of this one file into a whole sweep.
   long rows = 0;
-  atc::io::ScanRuns(path, [&](const atc::io::RunRow&) { ++rows; });
+  atc::io::ScanRuns(path, [&](const atc::io::RunRow&, const std::vector<double>&) { ++rows; });
   const long runs = in.meta().sweep_runs;
   if (runs <= 0 || runs > 64 || rows != runs) return;
   std::vector<long> all(static_cast<size_t>(runs));
