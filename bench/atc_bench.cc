@@ -155,6 +155,12 @@ void BM_SolveBareType(benchmark::State& st) {
   cfg.controller.type = atc::experiment::Registry().at(static_cast<size_t>(st.range(0))).name;
   if (st.range(1) == 0) cfg.trajectory.type = "setpoint";
   st.SetLabel(cfg.controller.type + (st.range(1) ? " circle" : " setpoint"));
+  try {
+    atc::experiment::Validate(cfg);
+  } catch (const atc::experiment::ConfigError& e) {  // a set-point law refuses the circle
+    st.SkipWithError(e.what());
+    return;
+  }
   Solve s(cfg);
   atc::solver::CvodeIntegrator cv(s.sys, s.options);
   for (auto _ : st) {
