@@ -40,8 +40,10 @@ find_package(Threads REQUIRED)
 # 29 ms `atc --version`. Linked from Debian's own static archives (libhdf5.a and its szip/zlib;
 # HDF5's ROS3 driver, the only user of curl and libcrypto, is not referenced and stays out) with
 # Boost.Program_options static too, atc loads only libstdc++, libm, libgcc_s and libc.
-# The sanitizer build keeps the shared libraries (tests/lsan.supp names libhdf5_serial.so).
-if(ATC_SANITIZE)
+# The sanitizer and fuzz builds keep the shared libraries: tests/lsan.supp names
+# libhdf5_serial.so, and scripts/fuzz.sh tells libhdf5's own bugs from atc's by the library a
+# crash's frame is in (statically linked, every frame would be in the fuzzer binary).
+if(ATC_SANITIZE OR ATC_FUZZ)
   set(ATC_STATIC_DEPS_DEFAULT OFF)
 else()
   set(ATC_STATIC_DEPS_DEFAULT ON)

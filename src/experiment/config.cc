@@ -171,7 +171,18 @@ std::vector<KeySpec> BuildKeys() {
               [](Config& c, const std::string& key, const std::string& v) { c.allow_unstable_gains = ParseBool(key, v); },
               [](const Config& c) { return std::string(c.allow_unstable_gains ? "true" : "false"); }},
       KeySpec{"controller.mutation", "", "TESTING ONLY, a deliberate sign error of the law: none, or one of the type's (listed with the types below)",
-              [](Config& c, const std::string&, const std::string& v) { c.controller.mutation = v; },
+              [](Config& c, const std::string& key, const std::string& v) {
+                // One of the words some type declares (Validate checks it against the type's own).
+                std::string allowed = "none";
+                bool known = v == "none";
+                for (const ControllerType& t : Registry())
+                  for (const std::string& m : t.mutations) {
+                    if (allowed.find(m) == std::string::npos) allowed += ", " + m;
+                    known = known || m == v;
+                  }
+                if (!known) Fail(key, v, "allowed: " + allowed);
+                c.controller.mutation = v;
+              },
               [](const Config& c) { return c.controller.mutation; }},
       ATC_FIXED("initial.q", initial.q, 2, "rad", "q(0)"),
       ATC_FIXED("initial.qdot", initial.qdot, 2, "rad/s", "q'(0)"),
@@ -569,7 +580,7 @@ std::string ToIni(const Config& cfg) {
   std::string out, section;
   const ControllerType& type = FindControllerType(cfg.controller.type);
   auto unused_gain = [&](const std::string& name) {
-    if (Section(name) != "controller") return false;
+    if (Section(name) != "controller" || cfg.explicit_keys.count(name)) return false;
     const std::string gain = name.substr(11);
     if (gain == "type" || gain == "allow_unstable_gains" || gain == "mutation") return false;
     for (const std::string& k : type.keys)
@@ -577,7 +588,7 @@ std::string ToIni(const Config& cfg) {
     return true;
   };
   for (const KeySpec& k : ConfigKeys()) {
-    if (unused_gain(k.name)) continue;  // another type's gain: replaying must not set it
+    if (unused_gain(k.name)) continue;  // another type's gain, not given: replaying must not set it
     const std::string sec = Section(k.name);
     if (sec != section) {
       out += (section.empty() ? "[" : "\n[") + sec + "]\n";
