@@ -93,7 +93,9 @@ for name in config overrides args hdf5; do
             profile=$(sed -n '/byte(s) (/,$p' <<<"$replay")
             [ -n "$profile" ] && replay=$profile
           fi
-          frame=$(grep -E '^ +#[0-9]+ ' <<<"$replay" | grep -v -E "\\($build/bin/$target\\+0x" | head -1)
+          # (libc's start-up frames under main are no one's: a profile's first entry can be
+          # libFuzzer's own input buffer, allocated from main, which says nothing.)
+          frame=$(grep -E '^ +#[0-9]+ ' <<<"$replay" | grep -v -E "\\($build/bin/$target\\+0x|__libc_start|libc_start_call_main" | head -1)
           grep -q 'libhdf5' <<<"$frame" || continue
           ;;
       esac
