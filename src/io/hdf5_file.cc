@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cstdio>
 #include <cstring>
 #include <ctime>
 #include <functional>
@@ -462,10 +463,13 @@ void RequireStored(hid_t ds, const std::string& name) {
     throw FileError("dataset '/" + name + "' declares " + std::to_string(n) +
                     " values but the file does not store them all (never written: damaged or crafted file?)");
   const double can_hold = filters > 0 ? kMaxCompression * stored + 65536.0 : stored;
-  if (declared > can_hold)
-    throw FileError("dataset '/" + name + "' declares " + std::to_string(n) + " values (" +
-                    std::to_string(static_cast<long long>(declared)) + " bytes) but the file stores " +
-                    std::to_string(static_cast<long long>(stored)) + " bytes of it (damaged or crafted file?)");
+  if (declared > can_hold) {
+    // As doubles: a crafted declaration can exceed what a long long holds (hdf5_fuzzer).
+    char bytes[96];
+    std::snprintf(bytes, sizeof(bytes), "%.6g bytes) but the file stores %.6g", declared, stored);
+    throw FileError("dataset '/" + name + "' declares " + std::to_string(n) + " values (" + bytes +
+                    " bytes of it (damaged or crafted file?)");
+  }
 }
 
 /// Every string field of a row read from a file ends with a NUL (a fixed-length field that
