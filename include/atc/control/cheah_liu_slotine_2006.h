@@ -160,12 +160,9 @@ template <CheahLiuSlotineMutation kMutation = CheahLiuSlotineMutation::kNone> cl
   void Channels(const Terms<double>& c, double* out) const { out[0] = c.det_J_hat; }
   void Figures(const SampleLogView& log, const FigureContext& ctx, double* out) const {
     const int last = log.last(), o = ctx.own_state_offset;
-    out[0] = (log.state<camera::kKinematicParameters>(last, o + kThetaKAt) - ctx.theta_k).norm() / ctx.theta_k.norm();
-    out[1] = (log.state<model::kDynamicParameters>(last, o + kThetaDAt) - ctx.theta_d).norm() / ctx.theta_d.norm();
-    double min_det = std::numeric_limits<double>::infinity();
-    for (int k = 0; k <= last; ++k)
-      min_det = std::min(min_det, std::fabs(log.channel<1>(k, ctx.own_channel_offset)(0)) / ctx.det0);
-    out[2] = min_det;
+    out[0] = RelativeError(log.state<camera::kKinematicParameters>(last, o + kThetaKAt), ctx.theta_k);
+    out[1] = RelativeError(log.state<model::kDynamicParameters>(last, o + kThetaDAt), ctx.theta_d);
+    out[2] = log.MinAbsRatio(ctx.own_channel_offset, ctx.det0);
   }
   template <typename Derived>
   void Stops(const model::JointTrig<double>& tr, const Eigen::MatrixBase<Derived>& own, double det_floor_sq,

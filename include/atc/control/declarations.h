@@ -21,7 +21,10 @@
 ///   MarginCoefficient() ; SatisfiesGainCondition() ; kGainCondition (its text)
 /// such that, at every state,  ∂V/∂t + ∂V/∂z · f(t, z) = Dissipation + Defect.
 
+#include <algorithm>
 #include <array>
+#include <cmath>
+#include <limits>
 
 #include <Eigen/Core>
 
@@ -116,11 +119,22 @@ struct SampleLogView {
   template <int n> Eigen::Map<const Eigen::Matrix<double, n, 1>> state(int k, int offset) const {
     return Eigen::Map<const Eigen::Matrix<double, n, 1>>(states + static_cast<size_t>(k) * state_size + offset);
   }
+  /// min_k |channel at offset| / scale over the samples reached (a one-component channel).
+  double MinAbsRatio(int offset, double scale) const {
+    double m = std::numeric_limits<double>::infinity();
+    for (int k = 0; k <= last(); ++k) m = std::min(m, std::fabs(channels[static_cast<size_t>(k) * channel_size + offset]) / scale);
+    return m;
+  }
   /// Components [offset, offset + n) of the channels at sample k.
   template <int n> Eigen::Map<const Eigen::Matrix<double, n, 1>> channel(int k, int offset) const {
     return Eigen::Map<const Eigen::Matrix<double, n, 1>>(channels + static_cast<size_t>(k) * channel_size + offset);
   }
 };
+
+/// |estimate - truth| / |truth|: a relative parameter error.
+template <typename A, typename B> double RelativeError(const A& estimate, const B& truth) {
+  return (estimate - truth).norm() / truth.norm();
+}
 
 /// The constants a law's figures of merit are measured against.
 struct FigureContext {

@@ -133,11 +133,8 @@ template <SlotineLiMutation kMutation = SlotineLiMutation::kNone> class SlotineL
   void Channels(const Terms<double>& c, double* out) const { out[0] = c.det_J; }
   void Figures(const SampleLogView& log, const FigureContext& ctx, double* out) const {
     const int last = log.last();
-    out[0] = (log.state<5>(last, ctx.own_state_offset) - ctx.theta_d).norm() / ctx.theta_d.norm();
-    double min_det = std::numeric_limits<double>::infinity();
-    for (int k = 0; k <= last; ++k)
-      min_det = std::min(min_det, std::fabs(log.channel<1>(k, ctx.own_channel_offset)(0)) / ctx.det0);
-    out[1] = min_det;
+    out[0] = RelativeError(log.state<model::kDynamicParameters>(last, ctx.own_state_offset), ctx.theta_d);
+    out[1] = log.MinAbsRatio(ctx.own_channel_offset, ctx.det0);
   }
   template <typename Derived>
   void Stops(const model::JointTrig<double>& tr, const Eigen::MatrixBase<Derived>&, double det_floor_sq,

@@ -244,8 +244,8 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone> class YihWu202
     out[0] = (x_hat - x_d).norm();
     out[1] = (log.channel<2>(last, oc) - log.channel<2>(last, ctx.x_d_dot_channel)).norm();
     out[2] = (log.channel<2>(last, ctx.x_channel) - x_hat).norm();
-    out[3] = (log.state<camera::kKinematicParameters>(last, o + kThetaKAt) - ctx.theta_k).norm() / ctx.theta_k.norm();
-    out[4] = (log.state<model::kDynamicParameters>(last, o + kThetaDAt) - ctx.theta_d).norm() / ctx.theta_d.norm();
+    out[3] = RelativeError(log.state<camera::kKinematicParameters>(last, o + kThetaKAt), ctx.theta_k);
+    out[4] = RelativeError(log.state<model::kDynamicParameters>(last, o + kThetaDAt), ctx.theta_d);
     double min_det = std::numeric_limits<double>::infinity();
     Eigen::Matrix4d gram = Eigen::Matrix4d::Zero(), prev = Eigen::Matrix4d::Zero();
     for (int k = 0; k <= last; ++k) {
