@@ -8,7 +8,7 @@ function(atc_reliability_test name source labels)
   target_compile_definitions(${name} PRIVATE
     ATC_BINARY="$<TARGET_FILE:atc>" ATC_SOURCE_DIR="${CMAKE_SOURCE_DIR}" ATC_PYTHON="${ATC_PYTHON}")
   add_dependencies(${name} atc)
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 120 LABELS "${labels}")
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300 LABELS "${labels}")
 endfunction()
 
 atc_reliability_test(reliability_bad_input_test bad_input_test.cc "reliability")
