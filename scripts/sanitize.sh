@@ -1,12 +1,23 @@
 #!/usr/bin/env bash
 # Builds the whole project with AddressSanitizer + UndefinedBehaviorSanitizer in build-asan/ and
 # runs every test there (ctest). Exits non-zero on any failure or sanitizer report.
+#
+# Compiler and flags: clang at -O1 -g1, assertions on (Eigen's bounds checks too). g++ 12 with
+# the sanitizers at -O2 -g spent 488 s on src/experiment/registry_yih_wu_2020.cc alone (clang
+# -O1 -g1: 70 s; g++ -O3 without sanitizers: 60 s), which made this build about 25 minutes;
+# with clang it is about 5 (2 cores). Measured with /usr/bin/time on that file, 2026-12-15.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
+ATC_SETUP_FUZZ=1 bash scripts/setup.sh   # clang and its sanitizer runtimes
 bash scripts/build_sundials.sh .deps/sundials-opt
 jobs=$(nproc)
-cmake -S . -B build-asan -DCMAKE_BUILD_TYPE=RelWithDebInfo -DATC_SANITIZE=ON >/dev/null
+# A build-asan/ configured by an earlier release with g++ cannot switch compilers in place.
+if [ -f build-asan/CMakeCache.txt ] && ! grep -q '^CMAKE_CXX_COMPILER:.*clang' build-asan/CMakeCache.txt; then
+  echo "sanitize.sh: build-asan/ was configured with another compiler; configuring it afresh" >&2
+  rm -rf build-asan
+fi
+cmake -S . -B build-asan -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=Sanitize \
+  -DCMAKE_C_FLAGS_SANITIZE="-O1 -g1" -DCMAKE_CXX_FLAGS_SANITIZE="-O1 -g1" -DATC_SANITIZE=ON >/dev/null
 cmake --build build-asan -j"$jobs"
 cd build-asan
 ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \

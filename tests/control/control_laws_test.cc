@@ -29,7 +29,9 @@ struct HasReference<T, std::void_t<decltype(std::declval<T>().qr_dot), decltype(
     : std::true_type {};
 
 template <class Law> class ControlLawTest : public ::testing::Test {};
-TYPED_TEST_SUITE(ControlLawTest, Laws);
+// The empty third argument (gtest's default name generator) keeps clang's
+// -Wgnu-zero-variadic-macro-arguments quiet; ctest names the tests by their C++ type.
+TYPED_TEST_SUITE(ControlLawTest, Laws, );
 
 /// q_r'' is the exact time derivative of q_r' along the closed loop: d/dt q_r'(t, z(t)) with
 /// z' = f(t, z), by forward automatic differentiation in the direction (f, 1). For yih_wu_2020

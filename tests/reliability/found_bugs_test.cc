@@ -136,7 +136,14 @@ TEST_F(ReliabilityFoundBug, RunListRangesAreCheckedWithoutExpandingThem) {
 /// std::terminate (exit 134, no message, the open batch lost). Each is now an error: one line,
 /// exit 1, and a sweep keeps the runs that finished (resumable).
 TEST_F(ReliabilityFoundBug, ThreadFailuresAreReportedNotTerminate) {
-#if defined(__SANITIZE_ADDRESS__)
+#if defined(__SANITIZE_ADDRESS__)  // g++
+#define ATC_UNDER_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)  // clang
+#define ATC_UNDER_ASAN 1
+#endif
+#endif
+#if defined(ATC_UNDER_ASAN)
   GTEST_SKIP() << "ulimit -v cannot be combined with AddressSanitizer's shadow memory";
 #endif
   ASSERT_TRUE(SharedFixtures::Get().ok()) << SharedFixtures::Get().error();
