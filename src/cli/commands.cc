@@ -1032,16 +1032,12 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
   }
 
   if (a.has("json")) {
-    const std::string path = a.str("json"), tmp = io::TemporaryName(path);
-    {
+    const std::string path = a.str("json");
+    try {
+      io::PendingOutput out(path, a.has("force"));
       // Created here (O_EXCL): an entry at that name, a link to a file of the user's included,
       // is never written through.
-      const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
-      if (fd < 0) {
-        std::cerr << "atc: error: cannot create '" << OneLine(tmp) << "'\n";
-        return kExitError;
-      }
-      ::close(fd);
+      ::close(out.CreateExclusive());
       ReportTotals totals;
       totals.file = a.positional.front();
       totals.samples = samples.load();
@@ -1059,17 +1055,11 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
       totals.controller = in->meta().controller;
       totals.figure_names = figure_names;
       const std::string text = AnalyzeReportJson(totals, results);
-      std::ofstream js(tmp);
+      std::ofstream js(out.tmp());
       js << text;
       js.close();  // a failed final flush counts too
-      if (!js) {
-        ::unlink(tmp.c_str());
-        std::cerr << "atc: error: cannot write '" << OneLine(path) << "'\n";
-        return kExitError;
-      }
-    }
-    try {
-      io::Publish(tmp, path, a.has("force"));
+      if (!js) throw io::FileError("cannot write '" + path + "'");
+      out.Commit();
     } catch (const io::FileError& e) {
       std::cerr << "atc: error: " << OneLine(e.what()) << "\n";
       return kExitError;

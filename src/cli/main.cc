@@ -5,6 +5,7 @@
 #include <string>
 #include <vector>
 
+#include "atc/io/output_file.h"
 #include "atc/version.h"
 #include "commands.h"
 #include "mpi_support.h"
@@ -85,6 +86,10 @@ int main(int argc, char** argv) {
   // EPIPE, which iostreams and stdio absorb, and the verdict stays in the exit code.
   std::signal(SIGPIPE, SIG_IGN);
   atc::cli::mpi::Init(&argc, &argv);
+  // Ctrl-C, SIGTERM or SIGHUP while a run, merge or JSON report is being written delete its
+  // temporary file (OUT.tmp-PID) and then end the process with that signal. A sweep replaces
+  // these with its own handlers (it stops cleanly, keeping its finished batches).
+  atc::io::RemovePendingOutputsOnSignals();
   const int code = Main(argc, argv);
   atc::cli::mpi::Finalize();
   return code;

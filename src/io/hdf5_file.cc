@@ -248,12 +248,6 @@ std::string UtcNow() {
   return buf;
 }
 
-std::string Folder(const std::string& path) {
-  const size_t slash = path.find_last_of('/');
-  if (slash == std::string::npos) return ".";
-  return slash == 0 ? "/" : path.substr(0, slash);
-}
-
 void CopyString(char* dst, size_t n, const std::string& src) {
   std::memset(dst, 0, n);
   std::memcpy(dst, src.data(), std::min(n - 1, src.size()));
@@ -824,77 +818,23 @@ RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::RunSummary& s) {
   return r;
 }
 
-void CheckOutputPath(const std::string& path, bool force, const std::string& option) {
-  if (path.empty()) throw FileError(option + ": a file name is required");
-  const std::string folder = Folder(path);
-  struct stat st {};
-  if (stat(folder.c_str(), &st) != 0 || !S_ISDIR(st.st_mode))
-    throw FileError(option + " '" + path + "': folder '" + folder + "' does not exist");
-  if (lstat(path.c_str(), &st) == 0) {
-    if (S_ISDIR(st.st_mode)) throw FileError(option + " '" + path + "' is a folder");
-    if (!S_ISREG(st.st_mode)) throw FileError(option + " '" + path + "' exists and is not a regular file; not replaced");
-    if (!force) throw FileError(option + " '" + path + "' exists already; pass --force to replace it");
-  }
-  // access(W_OK) says yes to root everywhere; creating a file is the only real test.
-  const std::string probe = path + ".probe-" + std::to_string(getpid());
-  const int fd = ::open(probe.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
-  if (fd < 0) throw FileError(option + " '" + path + "': cannot create files in '" + folder + "' (" + std::strerror(errno) + ")");
-  ::close(fd);
-  ::unlink(probe.c_str());
-}
-
-std::string TemporaryName(const std::string& path) {
-  const std::string base = path + ".tmp-" + std::to_string(getpid());
-  std::string name = base;
-  struct stat st {};
-  for (int k = 1; lstat(name.c_str(), &st) == 0; ++k) name = base + "-" + std::to_string(k);
-  return name;
-}
-
-void RefuseInputAsOutput(const std::string& output, const std::vector<std::string>& inputs, const std::string& option) {
-  struct stat out {};
-  if (stat(output.c_str(), &out) != 0) return;  // nothing there yet: it is none of the inputs
-  for (const std::string& in : inputs) {
-    struct stat st {};
-    if (stat(in.c_str(), &st) == 0 && st.st_dev == out.st_dev && st.st_ino == out.st_ino)
-      throw FileError(option + " '" + output + "' is the input '" + in +
-                      "' (the same file); it is never replaced, not even with --force");
-  }
-}
-
-void Publish(const std::string& tmp, const std::string& path, bool force) {
-  const int rc = force ? ::rename(tmp.c_str(), path.c_str())
-                       : ::renameat2(AT_FDCWD, tmp.c_str(), AT_FDCWD, path.c_str(), RENAME_NOREPLACE);
-  if (rc != 0) {
-    const int err = errno;
-    ::unlink(tmp.c_str());
-    throw FileError("'" + path + "': cannot create it (" + std::strerror(err) + ")");
-  }
-}
-
 void SimulateToFile(experiment::Simulator& sim, const experiment::Config& cfg, const std::string& path,
                     const WriteOptions& opt, experiment::RunResult* result,
                     const std::function<void(experiment::RunResult&)>& before_row) {
   CheckOutputPath(path, opt.force);
-  const std::string tmp = TemporaryName(path);
-  bool created = false;  // a file at tmp that this call did not create is not deleted
+  PendingOutput out(path, opt.force);
   experiment::RunResult& r = *result;
-  try {
-    const std::vector<double> time = experiment::SampleTimes(cfg);
-    const size_t N = time.size();
-    const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(cfg);  // its declarations
-    RunFileWriter w(tmp, MakeMeta(cfg, *model, "run", opt.command_line), *model, time, 1, cfg.output.compress);
-    created = true;
-    sim.Run(cfg, r);
-    w.WriteSamples(r.log, 0, N);  // one write per dataset
-    if (before_row) before_row(r);
-    w.AppendRow(MakeRunRow(0, 0, r.summary), r.summary.figures, {});
-    w.Close();
-  } catch (...) {
-    if (created) ::unlink(tmp.c_str());
-    throw;
-  }
-  Publish(tmp, path, opt.force);
+  const std::vector<double> time = experiment::SampleTimes(cfg);
+  const size_t N = time.size();
+  const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(cfg);  // its declarations
+  RunFileWriter w(out.tmp(), MakeMeta(cfg, *model, "run", opt.command_line), *model, time, 1, cfg.output.compress);
+  out.Created();
+  sim.Run(cfg, r);
+  w.WriteSamples(r.log, 0, N);  // one write per dataset
+  if (before_row) before_row(r);
+  w.AppendRow(MakeRunRow(0, 0, r.summary), r.summary.figures, {});
+  w.Close();
+  out.Commit();
 }
 
 // ---- reading

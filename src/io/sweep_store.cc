@@ -173,33 +173,25 @@ void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& 
   };
   // Beside the output: a fresh name (a stale entry there is not atc's to delete). In a parts
   // folder (tmp_name): atc's own name, left by a killed merge, replaced if it is a regular file.
-  const std::string tmp = tmp_name.empty() ? TemporaryName(output) : tmp_name;
-  struct stat st {};
-  if (!tmp_name.empty() && lstat(tmp.c_str(), &st) == 0 && S_ISREG(st.st_mode)) ::unlink(tmp.c_str());
-  bool created = false;
-  try {
-    const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(base);
-    if (meta.controller != model->type() || meta.figure_names != model->figures())
-      throw FileError("'" + inputs[0] + "': its controller (" + meta.controller + ") and figures are not those of its /config (" +
-                      model->type() + ")");
-    RunFileWriter w(tmp, meta, *model, time, expected.size(), base.output.compress);
-    created = true;
-    experiment::SampleLog log;
-    for (long r : expected) {
-      const auto [i, k] = where.at(r);
-      const RunFileReader& in = reader(i);
-      if (meta.save_trajectories) {
-        CheckFileMatchesModel(in, *model);
-        in.ReadSamples(k, &log);
-      }
-      w.Append(in.runs()[k], in.figures(k), log, in.draws(k));
+  PendingOutput out(output, force, tmp_name);
+  const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(base);
+  if (meta.controller != model->type() || meta.figure_names != model->figures())
+    throw FileError("'" + inputs[0] + "': its controller (" + meta.controller + ") and figures are not those of its /config (" +
+                    model->type() + ")");
+  RunFileWriter w(out.tmp(), meta, *model, time, expected.size(), base.output.compress);
+  out.Created();
+  experiment::SampleLog log;
+  for (long r : expected) {
+    const auto [i, k] = where.at(r);
+    const RunFileReader& in = reader(i);
+    if (meta.save_trajectories) {
+      CheckFileMatchesModel(in, *model);
+      in.ReadSamples(k, &log);
     }
-    w.Close();
-  } catch (...) {
-    if (created) ::unlink(tmp.c_str());
-    throw;
+    w.Append(in.runs()[k], in.figures(k), log, in.draws(k));
   }
-  Publish(tmp, output, force);
+  w.Close();
+  out.Commit();
 }
 
 struct SweepStore::Impl {
@@ -211,17 +203,18 @@ struct SweepStore::Impl {
   Options options;
   int lock_fd = -1;
   long seq = 0;
+  std::unique_ptr<PendingOutput> batch_out;  // declared first: the writer closes before it deletes
   std::unique_ptr<RunFileWriter> batch;
-  std::string batch_tmp, batch_final;
   std::chrono::steady_clock::time_point opened;
 
   void Open() {
     ++seq;
-    batch_final = dir + "/batch-" + options.writer_id + "-" + std::to_string(getpid()) + "-" + std::to_string(seq) + ".h5";
-    batch_tmp = batch_final + ".tmp";
+    const std::string name = dir + "/batch-" + options.writer_id + "-" + std::to_string(getpid()) + "-" + std::to_string(seq) + ".h5";
+    batch_out = std::make_unique<PendingOutput>(name, false, name + ".tmp");
     FileMeta m = meta;
     m.kind = "batch";
-    batch = std::make_unique<RunFileWriter>(batch_tmp, m, *model, time, 0, false);
+    batch = std::make_unique<RunFileWriter>(batch_out->tmp(), m, *model, time, 0, false);
+    batch_out->Created();
     opened = std::chrono::steady_clock::now();
   }
 };
@@ -278,10 +271,8 @@ SweepStore::SweepStore(const std::string& output, const FileMeta& meta, const ex
 
 SweepStore::~SweepStore() {
   Impl& d = *impl_;
-  if (d.batch) {  // an exception is on its way: keep what is complete, drop the open batch
-    d.batch.reset();
-    ::unlink(d.batch_tmp.c_str());
-  }
+  d.batch.reset();  // an exception is on its way: keep what is complete, drop the open batch
+  d.batch_out.reset();
   if (d.lock_fd >= 0) ::close(d.lock_fd);
 }
 
@@ -315,7 +306,8 @@ void SweepStore::Commit() {
   if (!d.batch) return;
   d.batch->Close();
   d.batch.reset();
-  Publish(d.batch_tmp, d.batch_final, false);
+  d.batch_out->Commit();
+  d.batch_out.reset();
 }
 
 void SweepStore::Finish(const std::string& kind, const std::vector<long>& expected, const std::string& command_line) {

@@ -228,5 +228,51 @@ TEST_F(ReliabilityFoundBug, AStaleEntryAtTheTemporaryNameIsNotDeletedOrWrittenTh
   }
 }
 
+/// Ctrl-C, SIGTERM or SIGHUP while `run`, `merge` or `analyze --json` wrote its output left
+/// OUT.tmp-PID behind (960 MB once): only `sweep` handled signals. Every output is now a
+/// PendingOutput (src/io/output_file.cc), whose temporary file a signal handler deletes before
+/// the process ends with that signal (exit status 128 + signal, as before). A signal that was
+/// ignored when atc started (nohup) stays ignored.
+TEST_F(ReliabilityFoundBug, ASignalWhileWritingLeavesNoTemporaryFile) {
+  // merge needs inputs big enough to be caught in the act: 2 x 60 runs of 1000 samples (14 MB).
+  const std::string common = " -q --runs 120 --threads 2 --solver.t_final=1 --output.rate_hz=1000";
+  ASSERT_EQ(Run("sweep -o " + Q(dir_ / "s0.h5") + common + " --shard 0/2").exit_code, 0);
+  ASSERT_EQ(Run("sweep -o " + Q(dir_ / "s1.h5") + common + " --shard 1/2").exit_code, 0);
+  const struct {
+    std::string what, out, args;
+  } cases[] = {
+      {"run", dir_ / "r.h5", "run -q -o " + Q(dir_ / "r.h5") + " --solver.t_final=300"},
+      {"merge", dir_ / "m.h5", "merge -q " + Q(dir_ / "m.h5") + " " + Q(dir_ / "s0.h5") + " " + Q(dir_ / "s1.h5")},
+  };
+  const struct {
+    const char* name;
+    int number;
+  } signals[] = {{"INT", 2}, {"TERM", 15}, {"HUP", 1}};
+  for (const auto& c : cases) {
+    for (const auto& sig : signals) {
+      const std::string label = std::string(c.what) + ", SIG" + sig.name;
+      // set -m: a background job of a script would otherwise start with SIGINT ignored.
+      const std::string script = "set -m; " + Q(kAtc) + " " + c.args + " & p=$!; seen=0; for i in $(seq 1 4000); do " +
+                                 "if ls " + Q(c.out) + ".tmp-* >/dev/null 2>&1; then seen=1; break; fi; sleep 0.002; done; " +
+                                 "kill -" + sig.name + " $p; wait $p; echo \"$seen $?\"";
+      const Outcome r = Shell("bash -c " + Q(script), scratch_.path());
+      int seen = -1, rc = -1;
+      ASSERT_EQ(std::sscanf(r.out.c_str(), "%d %d", &seen, &rc), 2) << label << ": " << r.out << r.err;
+      ASSERT_EQ(seen, 1) << label << ": the temporary file never appeared (finished before the signal?)";
+      EXPECT_EQ(rc, 128 + sig.number) << label << ": " << r.err;
+      EXPECT_FALSE(Exists(c.out)) << label;
+      for (const auto& [name, size] : Snapshot(dir_.path()))
+        EXPECT_EQ(name.find(".tmp-"), std::string::npos) << label << ": left behind: " << name << " (" << size << " B)";
+    }
+  }
+  // nohup: SIGHUP ignored by the parent stays ignored; the run finishes and publishes its file.
+  const std::string out = dir_ / "n.h5";
+  const Outcome r = Shell("bash -c " + Q("trap '' HUP; " + Q(kAtc) + " run -q -o " + Q(out) +
+                                         " --solver.t_final=1 & p=$!; sleep 0.2; kill -HUP $p; wait $p"),
+                          scratch_.path());
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_TRUE(Exists(out));
+}
+
 }  // namespace
 }  // namespace atc::reliability

@@ -41,6 +41,7 @@
 #include <vector>
 
 #include "atc/experiment/simulation.h"
+#include "atc/io/output_file.h"
 
 namespace atc::io {
 
@@ -49,10 +50,6 @@ inline constexpr int kSchemaVersion = 2;
 inline constexpr const char* kSchemaV1 = "atc.run/1";  ///< still read
 
 /// A problem with a file the user named (unreadable, foreign, truncated, exists already...).
-class FileError : public std::runtime_error {
- public:
-  using std::runtime_error::runtime_error;
-};
 
 /// One row of /runs: what every run has, whatever its controller.
 struct RunRow {
@@ -97,25 +94,8 @@ struct FileMeta {
 FileMeta MakeMeta(const experiment::Config& cfg, const closed_loop::Model& model, const std::string& kind,
                   const std::string& command_line);
 
-/// Refuses (FileError) an output path whose folder is missing or not writable, or that exists
-/// already unless force is set. Call before simulating, so bad input costs nothing.
-/// `option` names the setting in messages ("--output", "--json").
-void CheckOutputPath(const std::string& path, bool force, const std::string& option = "--output");
-
-/// Refuses (FileError) an output that is one of the inputs: the same file (device and inode),
-/// also through a symbolic or hard link. --force replaces an output, never an input.
-void RefuseInputAsOutput(const std::string& output, const std::vector<std::string>& inputs,
-                         const std::string& option = "--output");
-
-/// A temporary name beside `path` at which nothing exists yet: PATH.tmp-PID, or PATH.tmp-PID-N if
-/// a stale entry (another process's, or the user's) has that name. Never deleted unless created.
-std::string TemporaryName(const std::string& path);
-
-/// Moves a finished temporary file onto its final name; without force it never replaces a file.
-void Publish(const std::string& tmp, const std::string& path, bool force);
-
 /// Writes a run file one run at a time (memory does not grow with the number of runs). The file
-/// is only valid after Close(); use a temporary name and Publish.
+/// is only valid after Close(); write it under a PendingOutput's temporary name.
 ///
 /// Layout: with `expected_runs` > 0 and no compression the trajectory datasets are contiguous
 /// (no chunk index to build or hold in memory, and writes go straight from the caller's
