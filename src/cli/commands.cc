@@ -29,6 +29,7 @@
 #include "atc/experiment/sweep.h"
 #include "atc/io/hdf5_file.h"
 #include "atc/io/sweep_store.h"
+#include "atc/experiment/memory.h"
 #include "atc/experiment/registry.h"
 #include "analyze_report.h"
 #include "mpi_support.h"
@@ -252,6 +253,11 @@ experiment::Config LoadConfig(const Args& a) {
   experiment::ApplyOverrides(cfg, a.overrides);
   if (a.has("allow-unstable-gains")) cfg.allow_unstable_gains = true;
   return cfg;
+}
+
+/// "1000001 samples at 1000 Hz" (the output grid of one run).
+std::string SamplesText(const experiment::Config& cfg) {
+  return std::to_string(experiment::SampleCount(cfg)) + " samples";
 }
 
 std::string Fmt(const char* f, double v) {
@@ -532,6 +538,8 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
       cfg = LoadConfig(a);
     }
     experiment::Validate(cfg);
+    experiment::RequireWithinBudget(experiment::RunBytes(cfg, cfg.output.verify), "this run",
+                                    SamplesText(cfg) + (cfg.output.verify ? ", verified" : ""));
     io::CheckOutputPath(a.str("output"), a.has("force"));
     io::RefuseInputAsOutput(a.str("output"), {a.has("from") ? a.str("from") : a.str("config")});
     return kContinue;
@@ -612,6 +620,17 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
     meta.config_hash = experiment::ConfigHash(base);
     meta.draw_names = experiment::DrawNames(base);
     if (shards > 1) meta.shard = std::to_string(shard) + "/" + std::to_string(shards);
+    {
+      // Running: `threads` runs in memory and the index of runs; at the end, the merge reads
+      // every run's /runs row (and one run's samples at a time).
+      const double runs = static_cast<double>(base.sweep.runs) / shards;
+      const double running = std::min<double>(threads, runs) * experiment::RunBytes(base, base.output.verify) +
+                             runs * experiment::kBytesPerIndexedRun;
+      const double merging = runs * experiment::kBytesPerSweepMergeRun + experiment::RunBytes(base, false);
+      experiment::RequireWithinBudget(
+          std::max(running, merging), "this sweep",
+          Fmt("%.0f", runs) + " runs of " + SamplesText(base) + ", " + std::to_string(threads) + " thread(s)");
+    }
     expected = io::ShardRuns(base.sweep.runs, shard, shards);
     if (a.has("config")) io::RefuseInputAsOutput(a.str("output"), {a.str("config")});
   } catch (const UsageError& e) {
@@ -760,6 +779,8 @@ int MergeCommand(const std::vector<std::string>& words, const std::string& comma
     if (held != runs)
       throw io::FileError("the files hold " + std::to_string(held) + " runs, the sweep has " + std::to_string(runs) +
                           " (missing or overlapping shards?)");
+    experiment::RequireWithinBudget(static_cast<double>(runs) * experiment::kBytesPerRunRow, "this merge",
+                                    std::to_string(runs) + " runs");
     std::vector<long> all(runs);
     for (long r = 0; r < runs; ++r) all[r] = r;
     io::MergeSweepFiles(inputs, a.positional.front(), "sweep", all, command_line, a.has("force"));
@@ -894,6 +915,13 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
         if (!present.count(r))
           throw UsageError("--runs: run " + std::to_string(r) + " is not in '" + a.positional.front() + "' (it holds " +
                            std::to_string(present.size()) + " runs)");
+    // Each thread verifies one run at a time; the rows are read whole; an audit re-simulates.
+    const double verifying = std::min<double>(threads, slots.size()) * experiment::RunBytes(base, true);
+    experiment::RequireWithinBudget(
+        verifying + in->run_count() * experiment::kBytesPerRunRow + (audit > 0 ? experiment::RunBytes(base, true, true) : 0),
+        "analyzing '" + a.positional.front() + "'",
+        std::to_string(slots.size()) + " runs of " + SamplesText(base) + ", " + std::to_string(threads) + " thread(s)" +
+            (audit > 0 ? ", an audit" : ""));
     return kContinue;
   });
   if (input != kContinue) return input;

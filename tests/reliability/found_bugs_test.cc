@@ -8,9 +8,18 @@
 #include <chrono>
 #include <cstdio>
 #include <string>
+#include <vector>
 
 #include "fixtures.h"
 #include "reliability_support.h"
+
+#if defined(__SANITIZE_ADDRESS__)  // g++
+#define ATC_UNDER_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)  // clang
+#define ATC_UNDER_ASAN 1
+#endif
+#endif
 
 namespace atc::reliability {
 namespace {
@@ -136,13 +145,6 @@ TEST_F(ReliabilityFoundBug, RunListRangesAreCheckedWithoutExpandingThem) {
 /// std::terminate (exit 134, no message, the open batch lost). Each is now an error: one line,
 /// exit 1, and a sweep keeps the runs that finished (resumable).
 TEST_F(ReliabilityFoundBug, ThreadFailuresAreReportedNotTerminate) {
-#if defined(__SANITIZE_ADDRESS__)  // g++
-#define ATC_UNDER_ASAN 1
-#elif defined(__has_feature)
-#if __has_feature(address_sanitizer)  // clang
-#define ATC_UNDER_ASAN 1
-#endif
-#endif
 #if defined(ATC_UNDER_ASAN)
   GTEST_SKIP() << "ulimit -v cannot be combined with AddressSanitizer's shadow memory";
 #endif
@@ -155,11 +157,14 @@ TEST_F(ReliabilityFoundBug, ThreadFailuresAreReportedNotTerminate) {
       {"sweep, 1000 threads", "sweep -q -o " + Q(dir_ / "a.h5") + " --runs 3000 --threads 1000 --solver.t_final=0.2 "
                               "--output.rate_hz=100", true},
       {"analyze, 1000 threads", "analyze -q " + Q(SharedFixtures::Get() / "sweep.h5") + " --threads 1000", false},
+      // The memory budget refuses this up front (WhatCannotFitInMemoryIsRefusedUpFront); lifted
+      // here, so that the worker's bad_alloc is what stops it.
       {"sweep, bad_alloc in a worker", "sweep -q -o " + Q(dir_ / "b.h5") + " --runs 2 --threads 1 --solver.t_final=1 "
                                        "--output.rate_hz=9999999", false},
   };
   for (const auto& c : cases) {
-    const Outcome r = Shell("(" + limited + "timeout -k 5 120 " + Q(kAtc) + " " + c.args + ")", scratch_.path());
+    const Outcome r = Shell("(" + limited + "ATC_MEMORY_BUDGET_MB=1000000 timeout -k 5 120 " + Q(kAtc) + " " + c.args + ")",
+                            scratch_.path());
     EXPECT_EQ(r.exit_code, 1) << c.what << ": " << r.err;
     EXPECT_EQ(Count(r.err, '\n'), 1) << c.what << ": " << r.err;
     EXPECT_EQ(r.err.rfind("atc: error: ", 0), 0u) << c.what << ": " << r.err;
@@ -272,6 +277,44 @@ TEST_F(ReliabilityFoundBug, ASignalWhileWritingLeavesNoTemporaryFile) {
                           scratch_.path());
   EXPECT_EQ(r.exit_code, 0) << r.err;
   EXPECT_TRUE(Exists(out));
+}
+
+/// `sweep --runs 1e9` was accepted and then spent minutes building its index of runs before
+/// bad_alloc (16 B per run running, ~900 B per run merging); a run at the allowed 1e7 samples
+/// needs about 7 GB to verify. Each command now estimates its peak memory before it allocates
+/// (src/experiment/memory.cc, constants measured) and refuses, exit 2, what exceeds the budget:
+/// 80 % of the machine's memory or of ulimit -v, or ATC_MEMORY_BUDGET_MB.
+TEST_F(ReliabilityFoundBug, WhatCannotFitInMemoryIsRefusedUpFront) {
+  struct Case {
+    std::string what, env, args;
+  };
+  std::vector<Case> cases = {
+      {"sweep, 1e9 runs", "", "sweep -q -o " + Q(dir_ / "a.h5") + " --runs 1000000000 --solver.t_final=0.1"},
+      {"run, a budget of 1 MiB", "ATC_MEMORY_BUDGET_MB=1 ", "run -q -o " + Q(dir_ / "b.h5") + " --solver.t_final=10"},
+      {"merge, a budget of 0.001 MiB", "ATC_MEMORY_BUDGET_MB=0.001 ",
+       "merge -q " + Q(dir_ / "c.h5") + " " + Q(dir_ / "s.h5")},
+  };
+#if !defined(ATC_UNDER_ASAN)  // ulimit -v and ASan's shadow memory do not mix
+  cases.push_back({"run, 1e7 samples under ulimit -v 3000000", "ulimit -v 3000000; ",
+                   "run -q -o " + Q(dir_ / "d.h5") + " --solver.t_final=9999 --output.rate_hz=1000"});
+#endif
+  ASSERT_EQ(Run("sweep -q -o " + Q(dir_ / "s.h5") + " --runs 2 --threads 1 --solver.t_final=0.1 --output.rate_hz=100").exit_code, 0);
+  for (const Case& c : cases) {
+    const auto t0 = std::chrono::steady_clock::now();
+    const Outcome r = Shell("(" + c.env + "timeout -k 5 60 " + Q(kAtc) + " " + c.args + ")", scratch_.path());
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    EXPECT_EQ(r.exit_code, 2) << c.what << ": " << r.err;
+    EXPECT_EQ(Count(r.err, '\n'), 1) << c.what << ": " << r.err;
+    EXPECT_NE(r.err.find("the memory budget is"), std::string::npos) << c.what << ": " << r.err;
+    EXPECT_LT(seconds, 10) << c.what << ": refused only after " << seconds << " s";
+  }
+  for (const char* name : {"a.h5", "b.h5", "c.h5", "d.h5"}) EXPECT_FALSE(Exists(dir_ / name)) << name;
+  EXPECT_FALSE(Exists(dir_ / "a.h5.parts"));
+  // A budget that is not a number is refused naming the variable.
+  const Outcome bad = Shell("ATC_MEMORY_BUDGET_MB=lots " + Q(kAtc) + " run -q -o " + Q(dir_ / "e.h5") + " --solver.t_final=0.1",
+                            scratch_.path());
+  EXPECT_EQ(bad.exit_code, 2) << bad.err;
+  EXPECT_NE(bad.err.find("ATC_MEMORY_BUDGET_MB = 'lots'"), std::string::npos) << bad.err;
 }
 
 }  // namespace

@@ -1,0 +1,64 @@
+#include "atc/experiment/memory.h"
+
+#include <sys/resource.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <memory>
+
+#include "atc/closed_loop/model.h"
+#include "atc/experiment/registry.h"
+#include "atc/experiment/simulation.h"
+
+namespace atc::experiment {
+namespace {
+
+std::string Gb(double bytes) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.3g GB", bytes / 1e9);
+  return buf;
+}
+
+}  // namespace
+
+double RunBytes(const Config& cfg, bool verify, bool audit) {
+  const std::unique_ptr<closed_loop::Model> model = MakeModel(cfg);
+  int values = 1;  // time
+  for (const auto& b : model->blocks()) values += b.size;
+  for (const auto& c : model->channels()) values += c.size;
+  const double factor = (verify ? kVerifyFactor : kWriteFactor) + (audit ? kAuditFactor : 0.0);
+  return static_cast<double>(SampleCount(cfg)) * values * 8.0 * factor;
+}
+
+double MemoryBudget() {
+  if (const char* env = std::getenv("ATC_MEMORY_BUDGET_MB")) {
+    char* end = nullptr;
+    errno = 0;
+    const double mb = std::strtod(env, &end);
+    if (end == env || *end != '\0' || errno != 0 || !std::isfinite(mb) || mb <= 0 || mb > 1e12)
+      throw ConfigError("ATC_MEMORY_BUDGET_MB = '" + std::string(env).substr(0, 40) +
+                        "': must be a positive number of MiB (at most 1e12)");
+    return mb * 1024 * 1024;
+  }
+  double limit = static_cast<double>(sysconf(_SC_PHYS_PAGES)) * static_cast<double>(sysconf(_SC_PAGESIZE));
+  struct rlimit rl {};
+  if (getrlimit(RLIMIT_AS, &rl) == 0 && rl.rlim_cur != RLIM_INFINITY)
+    limit = std::min(limit, static_cast<double>(rl.rlim_cur));
+  return 0.8 * limit;
+}
+
+void RequireWithinBudget(double bytes, const std::string& what, const std::string& detail) {
+  const double budget = MemoryBudget();
+  if (bytes <= budget) return;
+  const std::string source = std::getenv("ATC_MEMORY_BUDGET_MB") ? "ATC_MEMORY_BUDGET_MB"
+                                                                  : "80 % of this machine's memory or of ulimit -v; "
+                                                                    "ATC_MEMORY_BUDGET_MB=MiB sets it";
+  throw ConfigError(what + " needs about " + Gb(bytes) + " of memory (" + detail + "); the memory budget is " +
+                    Gb(budget) + " (" + source + ")");
+}
+
+}  // namespace atc::experiment
