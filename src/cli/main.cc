@@ -65,6 +65,14 @@ int Main(int argc, char** argv) {
       std::cout << "atc " << ATC_VERSION << " (" << ATC_GIT_COMMIT << ")\n";
       return atc::cli::kExitOk;
     }
+    // Only a sweep shares its work among MPI ranks; run, merge and analyze under
+    // `mpirun -n K` (K > 1) had every rank do the whole job and write the same output.
+    if ((cmd == "run" || cmd == "merge" || cmd == "analyze") && atc::cli::mpi::size() > 1) {
+      if (atc::cli::mpi::rank() == 0)
+        std::cerr << "atc: error: atc " << cmd << " is one process; under mpirun it needs -n 1 (" << atc::cli::mpi::size()
+                  << " ranks were started); only atc sweep shares its runs among ranks\n";
+      return atc::cli::kExitBadInput;
+    }
     if (cmd == "run") return atc::cli::RunCommand(rest, command_line);
     if (cmd == "sweep") return atc::cli::SweepCommand(rest, command_line);
     if (cmd == "merge") return atc::cli::MergeCommand(rest, command_line);

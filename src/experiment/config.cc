@@ -227,7 +227,7 @@ std::vector<KeySpec> BuildKeys() {
       ATC_BOUNDED_INT("solver.max_order", solver.max_order, 0, 12, "must be in [0, 5] for bdf, [0, 12] for adams", "",
                       "largest method order, 0 for the maximum (BDF 5, Adams 12)"),
       ATC_INTEGER("solver.max_steps", solver.max_steps, "", "most steps over the whole run (CVODE's own default, 500 per call, is far too low)"),
-      ATC_SCALAR("solver.det_threshold", solver.det_threshold, "", "stop with singular_jacobian_estimate when |det J^| < this * |det J(q(0))|"),
+      ATC_SCALAR("solver.det_threshold", solver.det_threshold, "", "stop with singular_jacobian_estimate when |det J^| < this * |det J(q(0))| (0: never)"),
       ATC_SCALAR("solver.qdot_max", solver.qdot_max, "rad/s", "stop with diverged when |q'| exceeds this"),
       KeySpec{"solver.jacobian", "", "ad (df/dz by automatic differentiation, given to CVODE) | dq (CVODE's difference quotients)",
               [](Config& c, const std::string& key, const std::string& v) {
@@ -458,8 +458,11 @@ void ApplyIniFile(Config& cfg, const std::string& path) {
 }
 
 void ApplyOverrides(Config& cfg, const std::vector<std::pair<std::string, std::string>>& kv) {
+  std::set<std::string> seen;
   for (const auto& [key, value] : kv) {
     if (value.empty()) throw ConfigError("--" + key + " has an empty value");
+    // As in an INI file: a key given twice is refused, not silently the last value.
+    if (!seen.insert(key).second) throw ConfigError("--" + key + " is given more than once on the command line");
     if (ApplySweptKey(cfg, key, value)) continue;
     const KeySpec* k = FindKey(key);
     if (k == nullptr) UnknownKey(key, "command line");
@@ -501,9 +504,13 @@ void Validate(const Config& c) {
           Get(c, "solver.nonlin_conv_coef"), "must be in [0, 1) (0: CVODE's default)");
   Require(!s.stab_lim_det || s.method == solver::Method::kBdf, "solver.stab_lim_det", Get(c, "solver.stab_lim_det"),
           "applies to solver.method = bdf only");
-  Require(s.det_threshold >= 0.0 && s.det_threshold < 1.0, "solver.det_threshold",
-          Get(c, "solver.det_threshold"), "must be in [0, 1)");
-  positive("solver.qdot_max", s.qdot_max);
+  // The stop rules compare squares (|det J^|^2 with (det_threshold |det J(q(0))|)^2, |q'|^2 with
+  // qdot_max^2): a threshold whose square underflows to 0 or overflows to inf silently stops
+  // nothing (solver.qdot_max = 1e-300 used to be accepted and never stopped a run).
+  Require(s.det_threshold == 0.0 || (s.det_threshold >= 1e-12 && s.det_threshold < 1.0), "solver.det_threshold",
+          Get(c, "solver.det_threshold"), "must be 0 (no singularity stop) or in [1e-12, 1)");
+  Require(s.qdot_max >= 1e-6 && s.qdot_max <= 1e12, "solver.qdot_max", Get(c, "solver.qdot_max"),
+          "must be in [1e-6, 1e12] rad/s (its square must stay a normal number)");
   positive("output.rate_hz", c.output.rate_hz);
   positive("output.converged_px", c.output.converged_px);
   const double samples = std::floor(s.t_final * c.output.rate_hz + 1e-9) + 1.0;

@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstring>
 #include <fstream>
+#include <iterator>
 #include <sstream>
 #include <thread>
 #include <array>
@@ -116,6 +117,33 @@ TEST_F(AtcSweepTest, AtcWithoutMpiRefusesSeveralMpiProcesses) {
   EXPECT_NE(Log().find("this atc is built without MPI: run atc-mpi under mpirun"), std::string::npos) << Log();
   EXPECT_FALSE(Exists(out));
   EXPECT_FALSE(Exists(out + ".parts"));
+}
+
+// atc-mpi run/merge/analyze under mpirun -n 2: every rank did the whole job (and raced to write
+// the same output). Only sweep shares work among ranks; the others refuse, one line, no file.
+TEST_F(AtcSweepTest, OnlySweepRunsOnSeveralMpiRanks) {
+  if (kAtcMpi.empty()) GTEST_SKIP() << "built without MPI (ATC_WITH_MPI=OFF): no atc-mpi";
+  if (Shell("command -v mpirun >/dev/null") != 0) GTEST_SKIP() << "mpirun is not installed";
+  const std::string ref = Reference();
+  const struct {
+    const char* what;
+    std::string args, out;
+  } cases[] = {
+      {"run", "run -q -o " + Path("r.h5") + " --solver.t_final=0.1", Path("r.h5")},
+      {"merge", "merge -q " + Path("m.h5") + " " + ref, Path("m.h5")},
+      {"analyze", "analyze -q " + ref + " --json " + Path("a.json"), Path("a.json")},
+  };
+  for (const auto& c : cases) {
+    const std::string log = dir_ + "/log-" + c.what;
+    EXPECT_NE(Shell(kMpirun + "-n 2 " + kAtcMpi + " " + c.args + " >'" + log + "' 2>&1 </dev/null"), 0) << c.what;
+    std::ifstream in(log);
+    const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    size_t lines = 0;
+    for (size_t at = 0; (at = text.find("atc: error: atc ", at)) != std::string::npos; ++at) ++lines;
+    EXPECT_EQ(lines, 1u) << c.what << ": " << text;
+    EXPECT_NE(text.find("under mpirun it needs -n 1"), std::string::npos) << c.what << ": " << text;
+    EXPECT_FALSE(Exists(c.out)) << c.what;
+  }
 }
 
 TEST_F(AtcSweepTest, ReplayOfOneRunEqualsItsRow) {
