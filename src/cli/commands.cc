@@ -208,10 +208,14 @@ po::options_description CommandOptions(const std::string& command) {
 }
 
 /// Runs a command's input checks: every kind of bad input (command line, configuration, files)
-/// gives one line on stderr and exit code 2. Returns body()'s code otherwise.
+/// gives one line on stderr and exit code 2; a failed write of the output (io::WriteError), 1.
+/// Returns body()'s code otherwise.
 int GuardBadInput(const std::function<int()>& body) {
   try {
     return body();
+  } catch (const io::WriteError& e) {  // the output could not be written (disk full): not bad input
+    std::cerr << "atc: error: " << OneLine(e.what()) << "\n";
+    return kExitError;
   } catch (const UsageError& e) {
     std::cerr << "atc: error: " << OneLine(e.what()) << "\n";
   } catch (const experiment::ConfigError& e) {

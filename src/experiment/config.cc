@@ -322,6 +322,11 @@ bool ApplySweptKey(Config& cfg, const std::string& name, const std::string& valu
   const std::string key = name.substr(6);
   const KeySpec* k = FindKey(key);
   if (k == nullptr || Section(key) == "sweep") return false;
+  // Every run of a sweep is stored on one output grid: a swept grid used to be accepted and to
+  // fail at the first batch ("the log is not of this file's model and grid ... pass --resume").
+  if (key == "solver.t_final" || key == "output.rate_hz")
+    throw ConfigError(name + ": " + key + " cannot be swept: every run of a sweep is stored on one output grid "
+                      "(solver.t_final x output.rate_hz); run one sweep per value");
   SweptKey swept = ParseSweptKey(key, value);
   // Keep the table's order, one entry per key (a later line replaces an earlier one).
   std::vector<SweptKey>& keys = cfg.sweep.keys;

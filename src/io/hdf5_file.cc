@@ -55,6 +55,11 @@ void Check(herr_t status, const std::string& what) {
   if (status < 0) throw FileError("HDF5: " + what + " failed");
 }
 
+/// Writing an output: a failure is the machine's (disk full, I/O error), not the input's.
+void CheckWrite(herr_t status, const std::string& what) {
+  if (status < 0) throw WriteError("HDF5: " + what + " failed");
+}
+
 /// HDF5 prints its error stack to stderr by default; this library reports errors itself. The
 /// setting is per thread in Debian's thread-safe HDF5, so every thread that calls HDF5 runs
 /// this. HDF5's own atexit clean-up is turned off: after a failed write (disk full) it would
@@ -597,17 +602,17 @@ struct RunFileWriter::Impl {
     Handle space(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), max.data()), H5Sclose,
                  "H5Screate_simple");
     Handle dcpl(H5Pcreate(H5P_DATASET_CREATE), H5Pclose, "H5Pcreate");
-    if (!contiguous) Check(H5Pset_chunk(dcpl.get(), static_cast<int>(chunk.size()), chunk.data()), "H5Pset_chunk");
+    if (!contiguous) CheckWrite(H5Pset_chunk(dcpl.get(), static_cast<int>(chunk.size()), chunk.data()), "H5Pset_chunk");
     if (compress) {
-      Check(H5Pset_shuffle(dcpl.get()), "H5Pset_shuffle");
-      Check(H5Pset_deflate(dcpl.get(), 1), "H5Pset_deflate");
+      CheckWrite(H5Pset_shuffle(dcpl.get()), "H5Pset_shuffle");
+      CheckWrite(H5Pset_deflate(dcpl.get(), 1), "H5Pset_deflate");
     }
     if (type == H5T_NATIVE_DOUBLE) {
       const double nan = std::numeric_limits<double>::quiet_NaN();
-      Check(H5Pset_fill_value(dcpl.get(), H5T_NATIVE_DOUBLE, &nan), "H5Pset_fill_value");
+      CheckWrite(H5Pset_fill_value(dcpl.get(), H5T_NATIVE_DOUBLE, &nan), "H5Pset_fill_value");
       // A contiguous dataset is written whole (every sample of every run, NaN padding
       // included): filling it first would write it twice.
-      if (contiguous) Check(H5Pset_fill_time(dcpl.get(), H5D_FILL_TIME_NEVER), "H5Pset_fill_time");
+      if (contiguous) CheckWrite(H5Pset_fill_time(dcpl.get(), H5D_FILL_TIME_NEVER), "H5Pset_fill_time");
     }
     Handle dapl = NoChunkCache();
     return Handle(H5Dcreate2(loc, name, type, space.get(), H5P_DEFAULT, dcpl.get(), dapl.get()), H5Dclose,
@@ -619,7 +624,7 @@ struct RunFileWriter::Impl {
     std::vector<hsize_t> dims = Dims(ds);
     if (extendible && dims[0] <= count) {
       dims[0] = count + 1;
-      Check(H5Dset_extent(ds, dims.data()), "H5Dset_extent");
+      CheckWrite(H5Dset_extent(ds, dims.data()), "H5Dset_extent");
     }
     return dims;
   }
@@ -629,7 +634,7 @@ struct RunFileWriter::Impl {
     const std::vector<hsize_t> dims = EnsureRow(ds);
     Handle filespace(H5Dget_space(ds), H5Sclose, "H5Dget_space");
     Handle mem = SelectRow(filespace.get(), dims, count);
-    Check(H5Dwrite(ds, type, mem.get(), filespace.get(), H5P_DEFAULT, data), "writing a run (disk full?)");
+    CheckWrite(H5Dwrite(ds, type, mem.get(), filespace.get(), H5P_DEFAULT, data), "writing a run (disk full?)");
   }
 
   /// Writes samples [k0, k1) of row `count` of the dataset of one slice (count, N[, size]) from
@@ -642,14 +647,14 @@ struct RunFileWriter::Impl {
     n[0] = 1;
     start[1] = k0;
     n[1] = k1 - k0;
-    Check(H5Sselect_hyperslab(filespace.get(), H5S_SELECT_SET, start.data(), nullptr, n.data(), nullptr),
+    CheckWrite(H5Sselect_hyperslab(filespace.get(), H5S_SELECT_SET, start.data(), nullptr, n.data(), nullptr),
           "H5Sselect_hyperslab");
     const hsize_t mdims[2] = {N, static_cast<hsize_t>(width)};
     const hsize_t mstart[2] = {k0, static_cast<hsize_t>(sl.offset)};
     const hsize_t mcount[2] = {k1 - k0, static_cast<hsize_t>(sl.size)};
     Handle mem(H5Screate_simple(2, mdims, nullptr), H5Sclose, "H5Screate_simple");
-    Check(H5Sselect_hyperslab(mem.get(), H5S_SELECT_SET, mstart, nullptr, mcount, nullptr), "H5Sselect_hyperslab");
-    Check(H5Dwrite(ds, H5T_NATIVE_DOUBLE, mem.get(), filespace.get(), H5P_DEFAULT, data),
+    CheckWrite(H5Sselect_hyperslab(mem.get(), H5S_SELECT_SET, mstart, nullptr, mcount, nullptr), "H5Sselect_hyperslab");
+    CheckWrite(H5Dwrite(ds, H5T_NATIVE_DOUBLE, mem.get(), filespace.get(), H5P_DEFAULT, data),
           "writing a run (disk full?)");
   }
 
@@ -784,7 +789,7 @@ void RunFileWriter::Close() {
   if (f < 0) return;
   const herr_t flushed = H5Fflush(f, H5F_SCOPE_GLOBAL);
   d.file = Handle();  // closes
-  if (flushed < 0) throw FileError("HDF5: could not write the file (disk full?)");
+  if (flushed < 0) throw WriteError("HDF5: could not write the file (disk full?)");
 }
 
 RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::RunSummary& s) {

@@ -105,7 +105,7 @@ void Publish(const std::string& tmp, const std::string& path, bool force) {
   if (rc != 0) {
     const int err = errno;
     ::unlink(tmp.c_str());
-    throw FileError("'" + path + "': cannot create it (" + std::strerror(err) + ")");
+    throw WriteError("'" + path + "': cannot create it (" + std::strerror(err) + ")");
   }
 }
 

@@ -172,5 +172,28 @@ TEST_F(ReliabilityDiskFull, SweepWhoseFirstBatchCannotBeWrittenStopsCleanly) {
   }
 }
 
+/// `merge` on a full disk exited 2 ("bad input") though its inputs were fine: the writer's
+/// failures were FileErrors, which the input guard maps to 2. They are io::WriteError now: exit 1.
+TEST_F(ReliabilityDiskFull, MergeOverTheFileSizeLimitExitsOneAndLeavesNothing) {
+  const std::string common = " -q --runs 20 --threads 1 --solver.t_final=1 --output.rate_hz=100";
+  for (int i = 0; i < 2; ++i)
+    ASSERT_EQ(Atc("sweep -o " + Q(dir_ / ("s" + std::to_string(i) + ".h5")) + common + " --shard " + std::to_string(i) + "/2",
+                  scratch_.path())
+                  .exit_code,
+              0);
+  const std::string out = dir_ / "merged.h5";
+  for (const bool ignore : {false, true}) {
+    SCOPED_TRACE(ignore ? "SIGXFSZ ignored" : "SIGXFSZ default");
+    const Outcome r = Shell(Limited(300, ignore, "merge " + Q(out) + " " + Q(dir_ / "s0.h5") + " " + Q(dir_ / "s1.h5")),
+                            scratch_.path());
+    EXPECT_EQ(r.exit_code, 1) << SignalName(r.exit_code) << ": " << r.err;
+    EXPECT_EQ(r.err.rfind("atc: error: ", 0), 0u) << r.err;
+    EXPECT_FALSE(Exists(out));
+    for (const auto& [name, code] : Leftovers(dir_.path()))
+      EXPECT_EQ(name.find(".tmp-"), std::string::npos) << "left behind: " << name;
+  }
+  ExpectPreviousIntact();
+}
+
 }  // namespace
 }  // namespace atc::reliability

@@ -18,6 +18,13 @@ class FileError : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+/// Writing an output failed (disk full, a file size limit, an I/O error): exit code 1, since the
+/// input was fine. Publish and the run-file writer throw it.
+class WriteError : public FileError {
+ public:
+  using FileError::FileError;
+};
+
 /// Refuses (FileError) an output path whose folder is missing or not writable, or that exists
 /// already unless force is set. Call before simulating, so bad input costs nothing.
 /// `option` names the setting in messages ("--output", "--json").
