@@ -401,7 +401,7 @@ SweepOutcome PrintSweepSummary(std::ostream& os, const std::string& path) {
   long total = 0;
   io::ScanRuns(path, [&](const io::RunRow& row, const std::vector<double>& figs) {
     ++total;
-    reasons[row.status]++;
+    reasons[OneLine(row.status)]++;  // a file's text: control bytes shown, not sent to the terminal
     if (row.verified == 0) violators.push_back(row.run);
     wall.push_back(row.wall_time_s);
     if (std::string(row.status) != "ok") return;
@@ -456,7 +456,14 @@ ParsedArguments ParseArguments(const std::string& command, const std::vector<std
 
 std::string OneLine(const std::string& msg) {
   std::string out;
+  // A backstop: the values inside messages are shortened where they are quoted (ShowValue);
+  // no line, whatever it holds, is longer than this.
+  constexpr size_t kMaxLine = 4000;
   for (char ch : msg) {
+    if (out.size() >= kMaxLine) {
+      out += "... (" + std::to_string(msg.size()) + " bytes)";
+      break;
+    }
     const auto u = static_cast<unsigned char>(ch);
     if (ch == '\n') out += "\\n";
     else if (ch == '\r') out += "\\r";
@@ -1036,7 +1043,7 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
   for (const AnalysedRun& r : results) {
     if (!list_all && r.v.pass() && r.audit.empty()) continue;
     if (a.has("quiet") && r.v.pass()) continue;
-    os << "  run " << r.row.run << " [" << r.row.status << (std::string(r.row.status) == "ok" ? "" : ", t_end " + Fmt("%.4g", r.row.t_end))
+    os << "  run " << r.row.run << " [" << OneLine(r.row.status) << (std::string(r.row.status) == "ok" ? "" : ", t_end " + Fmt("%.4g", r.row.t_end))
        << "]: " << (r.v.pass() ? "pass" : "FAIL") << "\n";
     for (const analysis::CheckResult& c : r.v.checks) {
       if (c.pass && !list_all) continue;

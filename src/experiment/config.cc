@@ -11,6 +11,7 @@
 #include <cstdlib>
 #include <algorithm>
 #include <fstream>
+#include <cfloat>
 #include <set>
 #include <sstream>
 
@@ -39,7 +40,7 @@ template <typename V> std::string FormatVector(const V& v) {
 }
 
 [[noreturn]] void Fail(const std::string& key, const std::string& value, const std::string& why) {
-  throw ConfigError(key + " = '" + value + "': " + why);
+  throw ConfigError(ShowValue(key) + " = '" + ShowValue(value) + "': " + why);
 }
 
 /// Parses one finite number; the whole token must be consumed.
@@ -48,9 +49,12 @@ double ParseNumber(const std::string& key, const std::string& value, const std::
   errno = 0;
   char* end = nullptr;
   const double v = std::strtod(token.c_str(), &end);
-  if (end != token.c_str() + token.size()) Fail(key, value, "'" + token + "' is not a number");
-  if (!std::isfinite(v) || errno == ERANGE)
-    Fail(key, value, "'" + token + "' is not a finite number");
+  const std::string shown = "'" + ShowValue(token) + "'";
+  if (end != token.c_str() + token.size()) Fail(key, value, shown + " is not a number");
+  if (errno == ERANGE && std::isinf(v)) Fail(key, value, shown + " is beyond the largest number (1.8e308)");
+  if (!std::isfinite(v)) Fail(key, value, shown + " is not a finite number");
+  if (errno == ERANGE)  // glibc: a subnormal result, or an underflow to 0
+    Fail(key, value, shown + " is below the smallest normal number (2.2e-308) in magnitude: write 0 or a larger value");
   return v;
 }
 
@@ -353,9 +357,9 @@ bool ApplySweptKey(Config& cfg, const std::string& name, const std::string& valu
   if (allowed.empty()) {
     std::string all;
     for (const std::string& s : sections) all += (all.empty() ? "" : ", ") + s;
-    throw ConfigError(origin + ": unknown section or key '" + name + "' (sections: " + all + ")");
+    throw ConfigError(origin + ": unknown section or key '" + ShowValue(name) + "' (sections: " + all + ")");
   }
-  throw ConfigError(origin + ": unknown key '" + name + "' (keys of [" + section + "]: " + allowed + ")");
+  throw ConfigError(origin + ": unknown key '" + ShowValue(name) + "' (keys of [" + section + "]: " + allowed + ")");
 }
 
 struct IniEntry {
@@ -371,12 +375,7 @@ std::string TrimWs(const std::string& s) {
 }
 
 /// A line as an error message may quote it: at most 60 bytes, control bytes shown as '?'.
-std::string Quote(const std::string& line) {
-  std::string q = line.substr(0, 60);
-  for (char& ch : q)
-    if (static_cast<unsigned char>(ch) < 0x20 || ch == 0x7f) ch = '?';
-  return q + (line.size() > 60 ? "..." : "");
-}
+std::string Quote(const std::string& line) { return ShowValue(line); }
 
 /// The INI grammar (the one Boost.Program_options' parse_config_file reads): per line, '#'
 /// starts a comment, blank lines are skipped, `[section]` prefixes the keys below it, and
@@ -386,7 +385,8 @@ std::string Quote(const std::string& line) {
 std::vector<IniEntry> ReadIni(const std::string& text, const std::string& origin) {
   std::vector<IniEntry> out;
   std::string prefix;
-  size_t start = 0;
+  // A UTF-8 byte order mark at the start (Windows editors write one) is not part of line 1.
+  size_t start = text.compare(0, 3, "\xEF\xBB\xBF") == 0 ? 3 : 0;
   for (int line_no = 1; start < text.size(); ++line_no) {
     size_t end = text.find('\n', start);
     if (end == std::string::npos) end = text.size();
@@ -419,6 +419,58 @@ void Require(bool ok, const std::string& key, const std::string& value, const st
 std::string Get(const Config& c, const std::string& key) { return FindKey(key)->get(c); }
 
 }  // namespace
+
+std::string ShowValue(const std::string& value, size_t max) {
+  std::string out;
+  size_t i = 0;
+  auto hex = [&](unsigned c) {
+    char buf[8];
+    std::snprintf(buf, sizeof buf, "\\x%02x", c);
+    out += buf;
+  };
+  for (; i < value.size() && i < max;) {
+    const auto c = static_cast<unsigned char>(value[i]);
+    if (c < 0x20 || c == 0x7f) {
+      hex(c);
+      ++i;
+      continue;
+    }
+    if (c < 0x80) {
+      out += static_cast<char>(c);
+      ++i;
+      continue;
+    }
+    // A UTF-8 sequence: its length from the lead byte, continuation bytes 10xxxxxx.
+    const int n = (c & 0xE0) == 0xC0 ? 2 : (c & 0xF0) == 0xE0 ? 3 : (c & 0xF8) == 0xF0 ? 4 : 0;
+    bool valid = n > 0 && i + n <= value.size();
+    unsigned cp = n == 2 ? c & 0x1F : n == 3 ? c & 0x0F : c & 0x07;
+    for (int k = 1; valid && k < n; ++k) {
+      const auto cc = static_cast<unsigned char>(value[i + k]);
+      valid = (cc & 0xC0) == 0x80;
+      cp = (cp << 6) | (cc & 0x3F);
+    }
+    if (valid && ((n == 2 && cp < 0x80) || (n == 3 && cp < 0x800) || (n == 4 && (cp < 0x10000 || cp > 0x10FFFF)) ||
+                  (cp >= 0xD800 && cp <= 0xDFFF)))
+      valid = false;  // overlong, out of range, or a surrogate
+    if (!valid) {
+      hex(c);
+      ++i;
+      continue;
+    }
+    const bool invisible = cp == 0xFEFF || cp == 0x00A0 || (cp >= 0x200B && cp <= 0x200F) || cp == 0x2060 ||
+                           (cp >= 0x2028 && cp <= 0x202E) || (cp >= 0x80 && cp < 0xA0);
+    if (invisible) {
+      char buf[12];
+      std::snprintf(buf, sizeof buf, "\\u%04X", cp);
+      out += buf;
+    } else {
+      out.append(value, i, n);
+    }
+    i += n;
+  }
+  if (i < value.size()) out += "... (" + std::to_string(value.size()) + " bytes)";
+  return out;
+}
 
 const std::vector<KeySpec>& ConfigKeys() {
   static const std::vector<KeySpec> keys = BuildKeys();
@@ -465,9 +517,9 @@ void ApplyIniFile(Config& cfg, const std::string& path) {
 void ApplyOverrides(Config& cfg, const std::vector<std::pair<std::string, std::string>>& kv) {
   std::set<std::string> seen;
   for (const auto& [key, value] : kv) {
-    if (value.empty()) throw ConfigError("--" + key + " has an empty value");
+    if (value.empty()) throw ConfigError("--" + ShowValue(key) + " has an empty value");
     // As in an INI file: a key given twice is refused, not silently the last value.
-    if (!seen.insert(key).second) throw ConfigError("--" + key + " is given more than once on the command line");
+    if (!seen.insert(key).second) throw ConfigError("--" + ShowValue(key) + " is given more than once on the command line");
     if (ApplySweptKey(cfg, key, value)) continue;
     const KeySpec* k = FindKey(key);
     if (k == nullptr) UnknownKey(key, "command line");

@@ -170,4 +170,31 @@ TEST(ConfigTest, EveryKeyHasHelpAndAUniqueName) {
 }
 
 }  // namespace
+/// What an error message shows of a value (ShowValue): everything a reader cannot see or a C
+/// string cannot carry is written out, and long values are cut with their size.
+TEST(ConfigTest, ShowValueMakesEveryByteVisibleAndBoundsTheLength) {
+  EXPECT_EQ(ShowValue(std::string("1\0zz", 4)), "1\\x00zz");                // NUL no longer ends the message
+  EXPECT_EQ(ShowValue("\x1b[2J\r\n\t\x7f"), "\\x1b[2J\\x0d\\x0a\\x09\\x7f");  // control bytes
+  EXPECT_EQ(ShowValue("\xEF\xBB\xBF" "1"), "\\uFEFF1");                     // a BOM
+  EXPECT_EQ(ShowValue("1\xE2\x80\x8B"), "1\\u200B");                        // a zero-width space
+  EXPECT_EQ(ShowValue("\xC2\xA0" "1"), "\\u00A01");                         // a no-break space
+  EXPECT_EQ(ShowValue("1\xff\xc3"), "1\\xff\\xc3");                         // not UTF-8, truncated sequence
+  EXPECT_EQ(ShowValue("\xC0\xAF"), "\\xc0\\xaf");                           // overlong
+  EXPECT_EQ(ShowValue("\xED\xA0\x80"), "\\xed\\xa0\\x80");                  // a surrogate
+  EXPECT_EQ(ShowValue("\xC2\xB5m \xE2\x86\x92 px"), "\xC2\xB5m \xE2\x86\x92 px");  // UTF-8 text stays
+  const std::string big(10000000, '9');
+  EXPECT_EQ(ShowValue(big), std::string(60, '9') + "... (10000000 bytes)");
+  try {
+    Config c;
+    ApplyIni(c, "[controller]\nkp = " + big + "\n", "big.ini");
+    ADD_FAILURE() << "a 10 MB number was accepted";
+  } catch (const ConfigError& e) {
+    EXPECT_LT(std::string(e.what()).size(), 400u) << "the message echoes the value whole";
+  }
+  // A UTF-8 byte order mark at the start of a file is not part of its first line.
+  Config c;
+  EXPECT_NO_THROW(ApplyIni(c, "\xEF\xBB\xBF[controller]\nkp = 7\n", "bom.ini"));
+  EXPECT_EQ(c.controller.kp, 7.0);
+}
+
 }  // namespace atc::experiment

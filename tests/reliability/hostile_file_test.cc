@@ -80,7 +80,7 @@ class ReliabilityHostileFile : public ::testing::Test {
       if (name.size() > 3 && name.compare(name.size() - 3, 3, ".h5") == 0) {
         const bool special = name.rfind("content_", 0) == 0 || name.rfind("value_", 0) == 0 ||
                              name.rfind("outside_", 0) == 0 || name.rfind("judged_", 0) == 0 ||
-                             name.rfind("huge_", 0) == 0;
+                             name.rfind("huge_", 0) == 0 || name.rfind("text_", 0) == 0;
         if (prefix.empty() ? !special : name.rfind(prefix, 0) == 0) files.push_back(name);
       }
     return files;
@@ -242,6 +242,30 @@ TEST_F(ReliabilityHostileFile, IncompleteTrajectoriesAreNeverAPass) {
 /// 2e8 and 1e7 values, /runs of 1e7 rows, draws of 1e7. When these tests were written analyze and
 /// merge allocated the declared size (1.6 GB for the 2e8 /time) before refusing. Each must be
 /// refused by every reader, none of which may grow beyond 400 MB (the largest child's peak RSS).
+/// Control bytes in a file's /runs text (status, message, failed_checks) reached stdout raw (a
+/// terminal cleared, retitled, rang), and a status filling its field without a NUL was read
+/// past its end. Every command that prints a file's text shows such bytes as \xHH.
+TEST_F(ReliabilityHostileFile, ControlBytesInAFilesTextNeverReachTheTerminalRaw) {
+  const std::vector<std::string> files = GenerateNamed("text_");
+  ASSERT_EQ(files.size(), 3u);
+  for (const std::string& f : files) {
+    const std::string path = dir_ / f;
+    for (const std::string& cmd : {"analyze " + Q(path), "analyze " + Q(path) + " --runs 0-1",
+                                   "merge " + Q(dir_ / ("m_" + f)) + " " + Q(path)}) {
+      const Outcome r = Atc(cmd, dir_.path());
+      EXPECT_FALSE(r.crashed()) << f << ": " << cmd;
+      for (const std::string* stream : {&r.out, &r.err})
+        for (char ch : *stream) {
+          const auto u = static_cast<unsigned char>(ch);
+          if ((u < 0x20 && ch != '\n') || u == 0x7f) {
+            ADD_FAILURE() << f << ": " << cmd << ": a raw control byte 0x" << std::hex << int(u) << " in\n" << *stream;
+            break;
+          }
+        }
+    }
+  }
+}
+
 TEST_F(ReliabilityHostileFile, HugeDeclaredShapesAreRefusedBeforeAllocating) {
   int refused = 0;
   const std::vector<std::string> files = GenerateNamed("huge_");

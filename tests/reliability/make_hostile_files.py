@@ -100,6 +100,23 @@ def main():
     outside(variant, out, R, N)
     judged(variant, R, N)
     huge(variant)
+    text(variant)
+
+
+def text(variant):
+    """`text_*`: /runs text fields holding terminal control sequences (clear screen, set the
+    window title, a bell, a carriage return) and filling the whole field with no NUL. atc printed
+    them raw on stdout, and read past the end of an unterminated field."""
+    def edit(field, value):
+        def change(f):
+            r = f["runs"][:]
+            size = r.dtype[field].itemsize
+            r[field] = (value * (size // len(value) + 1))[:size]  # no NUL anywhere
+            f["runs"][...] = r
+        return change
+    variant("text_runs_status_control_bytes", edit("status", b"\x1b[2J\x07\r"))
+    variant("text_runs_message_control_bytes", edit("message", b"\x1b]0;owned\x07\x00\n"))
+    variant("text_runs_failed_checks_control_bytes", edit("failed_checks", b"\x1b[31m\x7f\r"))
 
 
 STRING_ATTRIBUTES = ["schema", "kind", "save", "config_hash", "shard", "command_line", "atc_version", "git_commit",

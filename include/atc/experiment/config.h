@@ -156,6 +156,12 @@ struct KeySpec {
 /// Every key, in section order. Section names are the part before the dot.
 const std::vector<KeySpec>& ConfigKeys();
 
+/// A value as an error message shows it: control bytes (NUL included) and bytes that are not
+/// UTF-8 as \xHH, invisible characters (a BOM U+FEFF, zero-width spaces, U+00A0) as \uXXXX,
+/// and at most `max` bytes of the value followed by "... (N bytes)". Messages are one line that
+/// a C string can carry whole.
+std::string ShowValue(const std::string& value, size_t max = 60);
+
 /// Applies INI text (file contents) to cfg. Per line: '#' starts a comment, blank lines are
 /// skipped, `[section]` prefixes the keys below it, `key = value` splits at the first '=';
 /// whitespace around names and values is trimmed. Throws ConfigError on any other line (naming
