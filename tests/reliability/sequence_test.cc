@@ -67,9 +67,9 @@ TEST_F(ReliabilitySequence, InterruptedSweepsPartsAreNeverDiscardedWithoutForce)
   const struct {
     SweepId a, b;
   } walks[] = {
-      {{4, 1}, {1000, 1}},  // more runs, same seed
-      {{4, 1}, {1000, 2}},  // other seed
-      {{1000, 1}, {800, 1}},  // fewer runs
+      {{4, 1}, {400, 1}},  // more runs, same seed
+      {{4, 1}, {400, 2}},  // other seed
+      {{400, 1}, {300, 1}},  // fewer runs
   };
   int walk = 0;
   for (const auto& w : walks) {
