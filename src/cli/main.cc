@@ -73,6 +73,10 @@ int Main(int argc, char** argv) {
                   << " ranks were started); only atc sweep shares its runs among ranks\n";
       return atc::cli::kExitBadInput;
     }
+    // Ctrl-C, SIGTERM or SIGHUP while a run, merge or JSON report is being written delete its
+    // temporary file (OUT.tmp-PID) and then end the process with that signal. A sweep has its
+    // own handlers (it stops cleanly, keeping its finished batches for --resume).
+    if (cmd != "sweep") atc::io::RemovePendingOutputsOnSignals();
     if (cmd == "run") return atc::cli::RunCommand(rest, command_line);
     if (cmd == "sweep") return atc::cli::SweepCommand(rest, command_line);
     if (cmd == "merge") return atc::cli::MergeCommand(rest, command_line);
@@ -94,10 +98,6 @@ int main(int argc, char** argv) {
   // EPIPE, which iostreams and stdio absorb, and the verdict stays in the exit code.
   std::signal(SIGPIPE, SIG_IGN);
   atc::cli::mpi::Init(&argc, &argv);
-  // Ctrl-C, SIGTERM or SIGHUP while a run, merge or JSON report is being written delete its
-  // temporary file (OUT.tmp-PID) and then end the process with that signal. A sweep replaces
-  // these with its own handlers (it stops cleanly, keeping its finished batches).
-  atc::io::RemovePendingOutputsOnSignals();
   const int code = Main(argc, argv);
   atc::cli::mpi::Finalize();
   return code;

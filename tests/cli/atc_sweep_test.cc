@@ -308,7 +308,7 @@ TEST_F(AtcSweepTest, ThreeShardsMergeToTheUnshardedSweep) {
   // Missing, overlapping and foreign shards are refused, and nothing is written.
   EXPECT_EQ(Atc("merge -q " + Path("bad.h5") + " " + Path("shard0.h5") + " " + Path("shard1.h5")), 2);
   EXPECT_EQ(Atc("merge -q " + Path("bad.h5") + shards + " " + Path("shard1.h5")), 2);
-  Atc("sweep -q --shard 2/3 -o " + Path("foreign.h5") + kSweep + " --sweep.seed=9");
+  Atc("sweep -q --shard 2/3 -o " + Path("foreign.h5") + kSweep + " --seed 9");
   EXPECT_EQ(Atc("merge -q " + Path("bad.h5") + " " + Path("shard0.h5") + " " + Path("shard1.h5") + " " +
                 Path("foreign.h5")),
             2);

@@ -148,7 +148,7 @@ fi
 # --- refusals: exit 2, one line naming the difference, nothing written
 sweep seed "${T}_slotine_li_known_kinematics.ini" --sweep.seed=2021
 sweep radius "${T}_slotine_li_known_kinematics.ini" "--trajectory.radius=100 150"
-sweep runs "${T}_slotine_li_known_kinematics.ini" --sweep.runs=10
+sweep runs "${T}_slotine_li_known_kinematics.ini" --runs 10  # --runs wins over SMALL's --sweep.runs
 refuse() {  # WHAT PATTERN FILES...
   local what="$1" pattern="$2" rc=0
   shift 2
