@@ -117,6 +117,10 @@ PendingOutput::PendingOutput(std::string path, bool force, std::string tmp)
     struct stat st {};
     if (lstat(tmp_.c_str(), &st) == 0 && S_ISREG(st.st_mode)) ::unlink(tmp_.c_str());
   }
+  // Listed for the signal handler now, not at Created(): a signal between the file's creation
+  // (inside H5Fcreate or open) and Created() would otherwise leave it behind. Nothing was at this
+  // name when it was chosen, and it carries this process's PID.
+  slot_ = Register(tmp_);
 }
 
 PendingOutput::~PendingOutput() {
@@ -124,11 +128,7 @@ PendingOutput::~PendingOutput() {
   if (created_ && !committed_) ::unlink(tmp_.c_str());
 }
 
-void PendingOutput::Created() {
-  if (created_) return;
-  created_ = true;
-  slot_ = Register(tmp_);
-}
+void PendingOutput::Created() { created_ = true; }
 
 int PendingOutput::CreateExclusive() {
   const int fd = ::open(tmp_.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);

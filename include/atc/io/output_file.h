@@ -47,8 +47,9 @@ void Publish(const std::string& tmp, const std::string& path, bool force);
 ///   PendingOutput out(path, force);            // out.tmp() is a name nothing holds
 ///   Write(out.tmp()); out.Created();           // or: int fd = out.CreateExclusive();
 ///   ...; out.Commit();                         // renamed onto `path`
-/// Until Commit(), the destructor deletes the temporary file if Created() was called, and so
-/// does a SIGINT, SIGTERM or SIGHUP once RemovePendingOutputsOnSignals() is installed.
+/// Until Commit(), the destructor deletes the temporary file if Created() was called, and a
+/// SIGINT, SIGTERM or SIGHUP (once RemovePendingOutputsOnSignals() is installed) deletes whatever
+/// is at the temporary name: nothing was there when the name was chosen, and it carries the PID.
 class PendingOutput {
  public:
   /// `tmp`, when given, is a fixed name of atc's own (inside a sweep's parts folder), replaced
