@@ -483,6 +483,7 @@ std::string KeysHelp() {
     std::string keys, mutations = "none";
     for (const std::string& k : t.keys) keys += (keys.empty() ? "" : ", ") + k;
     for (const std::string& m : t.mutations) mutations += ", " + m;
+    for (const std::string& m : t.projection_mutations) mutations += ", " + m + " (with a projection)";
     os << "  " << t.name << (t.name == experiment::Config{}.controller.type ? " (default)" : "") << "\n      " << t.summary
        << "\n      keys: " << keys << "\n";
     if (!t.ignores.empty()) os << "      ignores " << t.ignores << "\n";

@@ -142,6 +142,13 @@ template <typename Vec> void Assign(Vec& dst, const std::vector<double>& src) {
         [](const Config& c) { return FormatVector(c.FIELD); }                                  \
   }
 
+bool IsProjectionKey(const std::string& name) {
+  for (const char* k : {"controller.projection", "controller.theta_k_min", "controller.theta_k_max", "controller.link_ratio",
+                        "controller.theta_k_floor", "controller.projection_width", "controller.workspace_sin_q2"})
+    if (name == k) return true;
+  return false;
+}
+
 std::vector<KeySpec> BuildKeys() {
   std::vector<KeySpec> k = {
       ATC_SCALAR("robot.m1", robot.m1, "kg", "mass of link 1"),
@@ -176,14 +183,27 @@ std::vector<KeySpec> BuildKeys() {
                 std::string allowed = "none";
                 bool known = v == "none";
                 for (const ControllerType& t : Registry())
-                  for (const std::string& m : t.mutations) {
-                    if (allowed.find(m) == std::string::npos) allowed += ", " + m;
-                    known = known || m == v;
-                  }
+                  for (const auto* list : {&t.mutations, &t.projection_mutations})
+                    for (const std::string& m : *list) {
+                      if (allowed.find(m) == std::string::npos) allowed += ", " + m;
+                      known = known || m == v;
+                    }
                 if (!known) Fail(key, v, "allowed: " + allowed);
                 c.controller.mutation = v;
               },
               [](const Config& c) { return c.controller.mutation; }},
+      KeySpec{"controller.projection", "", "projection of the kinematic update onto a set that keeps J^ invertible: none | box | ratio_wedge (yih_wu_2020, cheah_liu_slotine_2006)",
+              [](Config& c, const std::string& key, const std::string& v) {
+                if (v != "none" && v != "box" && v != "ratio_wedge") Fail(key, v, "allowed: none, box, ratio_wedge");
+                c.controller.projection = v;
+              },
+              [](const Config& c) { return c.controller.projection; }},
+      ATC_FIXED("controller.theta_k_min", controller.theta_k_min, 4, "px/rad", "projection = box: the lower corner of the box of theta_k^"),
+      ATC_FIXED("controller.theta_k_max", controller.theta_k_max, 4, "px/rad", "projection = box: the upper corner of the box of theta_k^"),
+      ATC_FIXED("controller.link_ratio", controller.link_ratio, 2, "", "projection = ratio_wedge: rho_lo rho_hi, the bounds of k2/k1 and k4/k3 (a prior on l2/l1)"),
+      ATC_FIXED("controller.theta_k_floor", controller.theta_k_floor, 2, "px/rad", "projection = ratio_wedge: m1 m3, the floors of k1 and k3"),
+      ATC_SCALAR("controller.projection_width", controller.projection_width, "px/rad", "projection: the operator's boundary-layer width eps (Omega1 reaches eps (1 + ln n / 10) beyond the set's faces)"),
+      ATC_SCALAR("controller.workspace_sin_q2", controller.workspace_sin_q2, "", "projection: sigma of the band |sin q2| >= sigma on which |det J^| is guaranteed (0.409 holds the paper's poses)"),
       ATC_FIXED("initial.q", initial.q, 2, "rad", "q(0)"),
       ATC_FIXED("initial.qdot", initial.qdot, 2, "rad/s", "q'(0)"),
       ATC_FIXED("initial.x_tilde", initial.x_tilde, 2, "px", "observer error x(0) - x^(0) (types with an observer)"),
@@ -540,9 +560,14 @@ void Validate(const Config& c) {
   if (c.controller.mutation != "none") {
     std::string allowed = "none";
     bool known = false;
+    const bool projected = c.controller.projection != "none";
     for (const std::string& m : type.mutations) {
-      allowed += ", " + m;
-      known = known || m == c.controller.mutation;
+      allowed += ", " + m + (type.projection_mutations.empty() ? "" : " (without a projection)");
+      known = known || (m == c.controller.mutation && !projected);
+    }
+    for (const std::string& m : type.projection_mutations) {
+      allowed += ", " + m + " (with a projection)";
+      known = known || (m == c.controller.mutation && c.controller.projection != "none");
     }
     if (!known) RefuseKey(c, "controller.mutation", "allowed for " + type.name + ": " + allowed);
   }
@@ -583,6 +608,8 @@ std::string ToIni(const Config& cfg) {
     if (Section(name) != "controller" || cfg.explicit_keys.count(name)) return false;
     const std::string gain = name.substr(11);
     if (gain == "type" || gain == "allow_unstable_gains" || gain == "mutation") return false;
+    // Without a projection its keys are left out (not given: what was written before them stays byte for byte).
+    if (cfg.controller.projection == "none" && IsProjectionKey(name)) return true;
     for (const std::string& k : type.keys)
       if (k == gain) return false;
     return true;

@@ -32,9 +32,98 @@ double TrueDetJ0(const Config& cfg) {
   return std::fabs(camera::JacobianDeterminant<double>(cfg.initial.q, TrueThetaK(cfg)));
 }
 
+const std::vector<std::string>& ProjectionKeys() {
+  static const std::vector<std::string> keys = {"projection",    "theta_k_min",        "theta_k_max",     "link_ratio",
+                                                "theta_k_floor", "projection_width", "workspace_sin_q2"};
+  return keys;
+}
+
+namespace {
+control::ProjectionSet MakeSet(const ControllerConfig& k) {
+  if (k.projection == "box") return control::ProjectionSet::Box(k.theta_k_min, k.theta_k_max, k.projection_width);
+  if (k.projection == "ratio_wedge")
+    return control::ProjectionSet::RatioWedge(k.link_ratio(0), k.link_ratio(1), k.theta_k_floor(0), k.theta_k_floor(1),
+                                              k.projection_width);
+  return {};
+}
+}  // namespace
+
+void ValidateProjection(const Config& c) {
+  const ControllerConfig& k = c.controller;
+  if (k.projection == "none") {
+    for (const std::string& key : ProjectionKeys())
+      if (key != "projection" && c.explicit_keys.count("controller." + key))
+        RefuseKey(c, "controller." + key, "applies only with controller.projection = box or ratio_wedge");
+    return;
+  }
+  if (k.projection != "box" && k.projection != "ratio_wedge")
+    RefuseKey(c, "controller.projection", "allowed: none, box, ratio_wedge");
+  RequirePositive(c, "controller.projection_width", &k.projection_width);
+  if (!(k.workspace_sin_q2 > 0.0 && k.workspace_sin_q2 < 1.0))
+    RefuseKey(c, "controller.workspace_sin_q2", "must be in (0, 1)");
+  const camera::ThetaK truth = TrueThetaK(c);
+  char buf[512];
+  if (k.projection == "box") {
+    RequirePositive(c, "controller.theta_k_min", k.theta_k_min.data(), 4);
+    if (!(k.theta_k_min.array() < k.theta_k_max.array()).all())
+      RefuseKey(c, "controller.theta_k_max", "every entry must exceed controller.theta_k_min's (" +
+                                                 KeyValue(c, "controller.theta_k_min") + ")");
+    if (!(k.theta_k_min.array() <= truth.array()).all() || !(truth.array() <= k.theta_k_max.array()).all()) {
+      std::snprintf(buf, sizeof(buf),
+                    "with controller.theta_k_max = '%s', the box must contain the true theta_k (%.6g %.6g %.6g %.6g): "
+                    "the certificate's defect is <= 0 only then",
+                    KeyValue(c, "controller.theta_k_max").c_str(), truth(0), truth(1), truth(2), truth(3));
+      RefuseKey(c, "controller.theta_k_min", buf);
+    }
+  } else {
+    RequirePositive(c, "controller.link_ratio", k.link_ratio.data(), 2);
+    RequirePositive(c, "controller.theta_k_floor", k.theta_k_floor.data(), 2);
+    if (!(k.link_ratio(0) < k.link_ratio(1))) RefuseKey(c, "controller.link_ratio", "needs rho_lo < rho_hi");
+    if (!control::ProjectionSet::RatioWedge(k.link_ratio(0), k.link_ratio(1), k.theta_k_floor(0), k.theta_k_floor(1), 1.0)
+             .Contains(truth)) {
+      std::snprintf(buf, sizeof(buf),
+                    "with controller.theta_k_floor = '%s', the wedge must contain the true theta_k (%.6g %.6g %.6g %.6g; "
+                    "ratios %.6g %.6g): the certificate's defect is <= 0 only then",
+                    KeyValue(c, "controller.theta_k_floor").c_str(), truth(0), truth(1), truth(2), truth(3),
+                    truth(1) / truth(0), truth(3) / truth(2));
+      RefuseKey(c, "controller.link_ratio", buf);
+    }
+  }
+  const control::ProjectionSet set = MakeSet(k);
+  const double sigma = k.workspace_sin_q2, bound = set.GuaranteedDetBound(sigma);
+  if (!(bound > 0.0)) {
+    const bool box = k.projection == "box";
+    std::snprintf(buf, sizeof(buf),
+                  "the set does not guarantee |det J^| > 0 on the band |sin q2| >= controller.workspace_sin_q2 = %.6g "
+                  "(guaranteed lower bound %.6g px^2 <= 0 over Omega1, which reaches %.6g px/rad beyond the set with "
+                  "controller.projection_width = %.6g; %s)",
+                  sigma, bound, set.Reach(), k.projection_width,
+                  box ? "the exact minimum over the box's vertices; narrow controller.theta_k_min/theta_k_max"
+                      : "the corner criterion needs rho_hi / rho_lo < (1 + sigma) / (1 - sigma), less the boundary layer; "
+                        "narrow controller.link_ratio or raise controller.theta_k_floor");
+    RefuseKey(c, box ? "controller.theta_k_min" : "controller.link_ratio", buf);
+  }
+}
+
+control::ProjectionSetup MakeProjection(const Config& cfg) {
+  control::ProjectionSetup p;
+  p.set = MakeSet(cfg.controller);
+  if (p.set.kind == control::ProjectionKind::kNone) return p;
+  p.sigma = cfg.controller.workspace_sin_q2;
+  p.det_bound = p.set.GuaranteedDetBound(p.sigma);
+  p.initial_distance = (InitialThetaKHat(cfg) - cfg.initial.theta_k_hat).norm();
+  return p;
+}
+
+camera::ThetaK InitialThetaKHat(const Config& cfg) {
+  const control::ProjectionSet set = MakeSet(cfg.controller);
+  if (set.kind == control::ProjectionKind::kNone) return cfg.initial.theta_k_hat;
+  return set.ProjectOnto(cfg.initial.theta_k_hat, cfg.controller.gamma_k);
+}
+
 void ValidateEstimatedJacobianAtStart(const Config& c) {
   const double det_true = TrueDetJ0(c);
-  const double det_hat = camera::JacobianDeterminant<double>(c.initial.q, c.initial.theta_k_hat);
+  const double det_hat = camera::JacobianDeterminant<double>(c.initial.q, InitialThetaKHat(c));
   if (!(std::fabs(det_hat) > c.solver.det_threshold * det_true) || det_hat == 0.0) {
     char buf[200];
     std::snprintf(buf, sizeof(buf), "J^ is singular at t = 0 (|det J^| / |det J| = %.3g, solver.det_threshold = %.3g)",
@@ -49,7 +138,7 @@ lyapunov::LoopSetup MakeLoopSetup(const Config& cfg) {
   s.qd0 = cfg.initial.qdot;
   s.estimates.x_tilde = cfg.initial.x_tilde;
   s.estimates.theta_d_hat = cfg.initial.theta_d_hat;
-  s.estimates.theta_k_hat = cfg.initial.theta_k_hat;
+  s.estimates.theta_k_hat = InitialThetaKHat(cfg);  // projected onto the set, if there is one
   s.det_threshold = cfg.solver.det_threshold;
   s.qdot_max = cfg.solver.qdot_max;
   return s;

@@ -20,18 +20,27 @@ control::YihWu2020Gains Gains(const ControllerConfig& c) {
   return g;
 }
 
-template <YihWu2020Mutation M> closed_loop::ClosedLoop<control::YihWu2020Law<M>> Loop(const Config& cfg) {
-  using Law = control::YihWu2020Law<M>;
+template <YihWu2020Mutation M, bool P = false>
+closed_loop::ClosedLoop<control::YihWu2020Law<M, P>> Loop(const Config& cfg) {
+  using Law = control::YihWu2020Law<M, P>;
+  if (P != (cfg.controller.projection != "none"))
+    throw ConfigError("controller.projection = '" + cfg.controller.projection + "' does not match the law's instantiation");
   return closed_loop::ClosedLoop<Law>(model::TwoLinkArm(cfg.robot), camera::FixedCamera(cfg.camera, cfg.robot.l1, cfg.robot.l2),
-                                      Law(Gains(cfg.controller), cfg.robot.g), MakeTrajectory(cfg.trajectory));
+                                      Law(Gains(cfg.controller), cfg.robot.g, MakeProjection(cfg)),
+                                      MakeTrajectory(cfg.trajectory));
 }
 
-template <YihWu2020Mutation M> std::unique_ptr<closed_loop::Model> Make(const Config& cfg) {
-  return std::make_unique<lyapunov::LoopModel<control::YihWu2020Law<M>>>(Loop<M>(cfg), MakeLoopSetup(cfg));
+template <YihWu2020Mutation M, bool P = false> std::unique_ptr<closed_loop::Model> Make(const Config& cfg) {
+  return std::make_unique<lyapunov::LoopModel<control::YihWu2020Law<M, P>>>(Loop<M, P>(cfg), MakeLoopSetup(cfg));
 }
 
 std::unique_ptr<closed_loop::Model> MakeAny(const Config& cfg) {
   const std::string& m = cfg.controller.mutation;
+  if (cfg.controller.projection != "none") {
+    if (m == "projection_correction_sign") return Make<YihWu2020Mutation::kProjectionCorrectionSign, true>(cfg);
+    if (m == "projection_unprojected_rate") return Make<YihWu2020Mutation::kProjectionUnprojectedRate, true>(cfg);
+    return Make<YihWu2020Mutation::kNone, true>(cfg);
+  }
   if (m == "observer_sign") return Make<YihWu2020Mutation::kObserverSign>(cfg);
   if (m == "dynamic_update_sign") return Make<YihWu2020Mutation::kDynamicUpdateSign>(cfg);
   if (m == "kinematic_update_sign") return Make<YihWu2020Mutation::kKinematicUpdateSign>(cfg);
@@ -56,6 +65,7 @@ void ValidateLaw(const Config& c) {
                   k.lambda * k.kv, k.alpha, k.lambda * k.kp / (4.0 - k.lambda * k.kv));
     throw ConfigError(buf);
   }
+  ValidateProjection(c);
   ValidateEstimatedJacobianAtStart(c);
 }
 
@@ -64,15 +74,21 @@ void ValidateLaw(const Config& c) {
 template <> closed_loop::ClosedLoop<control::YihWu2020> MakeLoop<control::YihWu2020>(const Config& cfg) {
   return Loop<YihWu2020Mutation::kNone>(cfg);
 }
+template <> closed_loop::ClosedLoop<control::YihWu2020Projected> MakeLoop<control::YihWu2020Projected>(const Config& cfg) {
+  return Loop<YihWu2020Mutation::kNone, true>(cfg);
+}
 
 ControllerType YihWu2020Entry() {
+  std::vector<std::string> keys = {"kp", "kv", "alpha", "lambda", "gamma_d", "gamma_k"};
+  keys.insert(keys.end(), ProjectionKeys().begin(), ProjectionKeys().end());
   return {control::YihWu2020::kType,
           "Yih & Wu (2020): adaptive J^ and dynamics with a task-space observer (x^, theta_d^, theta_k^; 15 states)",
-          {"kp", "kv", "alpha", "lambda", "gamma_d", "gamma_k"},
+          keys,
           {"observer_sign", "dynamic_update_sign", "kinematic_update_sign", "feedback_sign"},
           "",
           &ValidateLaw,
-          &MakeAny};
+          &MakeAny,
+          {"projection_correction_sign", "projection_unprojected_rate"}};
 }
 
 }  // namespace atc::experiment

@@ -131,8 +131,15 @@ template <class Law, class Plant = model::TwoLinkArm, class Sensor = camera::Fix
   template <typename T, typename Derived> T LyapunovValue(const T& t, const Eigen::MatrixBase<Derived>& z) const {
     return LyapunovValue(CalcControl(t, z), z);
   }
+  /// The certificate's defect term at (t, z) from the terms there (it may need the truth).
+  template <typename T, typename Derived> T Defect(const Terms<T>& c, const Eigen::MatrixBase<Derived>& z) const {
+    const control::Truth<T> truth{model::InertiaMatrix(c.trig, arm_.theta_d()), arm_.theta_d(), camera_.theta_k()};
+    return law_.Defect(c, z.template segment<kOwn>(kPlantStates), truth);
+  }
   /// The certificate's claimed V' = dissipation + defect.
-  template <typename T> T ClaimedRate(const Terms<T>& c) const { return law_.Dissipation(c) + law_.Defect(c); }
+  template <typename T, typename Derived> T ClaimedRate(const Terms<T>& c, const Eigen::MatrixBase<Derived>& z) const {
+    return law_.Dissipation(c) + Defect(c, z);
+  }
 
  private:
   Plant arm_;

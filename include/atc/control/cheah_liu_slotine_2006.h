@@ -19,6 +19,10 @@
 ///   V' = -k_s |s|^2 - kv |Δx'|^2 - alpha kp |Δx|^2    (no defect) <= 0 for any positive gains.
 /// Yih & Wu is this law with the observer's x^ in place of the measured x, k_s = 0, and the
 /// kinematic update driven by x~.
+///
+/// Projected variant (kProjected, `controller.projection = box | ratio_wedge`, control/projection.h):
+/// theta_k^' = Proj(theta_k^, Gamma_k Y_k^T (kv Δx' + kp Δx)), used in J^' too; then exactly
+///   V' = -k_s |s|^2 - kv |Δx'|^2 - alpha kp |Δx|^2 + theta_k~^T Gamma_k^-1 (Proj - tau)   (defect <= 0).
 
 #include <algorithm>
 #include <array>
@@ -29,6 +33,7 @@
 
 #include "atc/camera/fixed_camera.h"
 #include "atc/control/declarations.h"
+#include "atc/control/projection.h"
 #include "atc/control/trajectory.h"
 #include "atc/model/two_link_arm.h"
 
@@ -54,37 +59,55 @@ template <typename T> struct CheahLiuSlotineTerms {
   model::Regressor<T> Y_r;
   model::Vec2<T> tau;
   Eigen::Matrix<T, model::kDynamicParameters + camera::kKinematicParameters, 1> rates;  ///< [theta_d^'; theta_k^']
+  // Projected variant only:
+  camera::Vec4<T> theta_k_hat;            ///< the estimate the projection was evaluated at
+  camera::Vec4<T> projection_correction;  ///< Proj - tau
+  bool projection_active = false;
 };
 
 /// Deliberate sign errors (tests only; separate instantiations, see YihWu2020Mutation).
-enum class CheahLiuSlotineMutation { kNone, kDynamicUpdateSign, kKinematicUpdateSign, kFeedbackSign };
+/// The last two are of the projected variant only (as YihWu2020Mutation's).
+enum class CheahLiuSlotineMutation {
+  kNone,
+  kDynamicUpdateSign,
+  kKinematicUpdateSign,
+  kFeedbackSign,
+  kProjectionCorrectionSign,
+  kProjectionUnprojectedRate,
+};
 
-template <CheahLiuSlotineMutation kMutation = CheahLiuSlotineMutation::kNone> class CheahLiuSlotineLaw {
+template <CheahLiuSlotineMutation kMutation = CheahLiuSlotineMutation::kNone, bool kProjectedLaw = false>
+class CheahLiuSlotineLaw {
  public:
   static constexpr const char* kType = "cheah_liu_slotine_2006";
+  static constexpr bool kProjected = kProjectedLaw;
   static constexpr int kThetaDAt = 0, kThetaKAt = model::kDynamicParameters;
   static constexpr int kStates = model::kDynamicParameters + camera::kKinematicParameters;
   static constexpr std::array<BlockSpec, 2> kBlocks{{
       {"theta_d_hat", model::kDynamicParameters, "kg m^2 | kg m", 1.0},
       {"theta_k_hat", camera::kKinematicParameters, "px/rad", 1000.0},
   }};
-  static constexpr std::array<ChannelSpec, 1> kChannels{{{"det_J_hat", 1, "px^2"}}};
+  static constexpr std::array<ChannelSpec, 1> kBaseChannels{{{"det_J_hat", 1, "px^2"}}};
+  static constexpr auto kChannels = AppendIf<kProjected>(kBaseChannels, kProjectionChannels);
   static constexpr std::array<StopSpec, 1> kStops{{
       {"singular_jacobian_estimate", "|det J^| fell below solver.det_threshold * |det J(q(0))|"},
   }};
-  static constexpr std::array<const char*, 3> kFigures{{
+  static constexpr std::array<const char*, 3> kBaseFigures{{
       "final_theta_k_rel_error",  ///< |theta_k^ - theta_k| / |theta_k| at the last sample
       "final_theta_d_rel_error",  ///< |theta_d^ - theta_d| / |theta_d|
       "min_det_ratio",            ///< min_k |det J^| / |det J(q(0))|
   }};
+  static constexpr auto kFigures = AppendIf<kProjected>(kBaseFigures, kProjectionFigures);
   static constexpr bool kNeedsImageVelocity = true;
   static constexpr const char* kGainCondition = "kp, kv, alpha, gamma_d, gamma_k > 0 and k_s >= 0";
   static constexpr const char* kDissipation = "-k_s |s|^2 - kv |x' - x_d'|^2 - alpha kp |x - x_d|^2";
   template <typename T> using Terms = CheahLiuSlotineTerms<T>;
   using Gains = CheahLiuSlotineGains;
 
-  CheahLiuSlotineLaw(const Gains& gains, double g) : gains_(gains), g_(g) {}
+  CheahLiuSlotineLaw(const Gains& gains, double g, const ProjectionSetup& projection = {})
+      : gains_(gains), g_(g), projection_(projection) {}
   const Gains& gains() const { return gains_; }
+  const ProjectionSetup& projection() const { return projection_; }
 
   template <typename T, typename Derived>
   Terms<T> Calc(const Measurement<T>& m, const Eigen::MatrixBase<Derived>& own, const DesiredSample<T>& desired) const {
@@ -104,11 +127,22 @@ template <CheahLiuSlotineMutation kMutation = CheahLiuSlotineMutation::kNone> cl
     const model::Vec2<T> e = k.kv * c.dxdot + k.kp * c.dx;  // kv Δx' + kp Δx
     c.J_hat = camera::ImageJacobian(m.trig, theta_k_hat);
     c.det_J_hat = camera::Determinant(c.J_hat);
-    const camera::Vec4<T> theta_k_hat_dot =
+    const camera::Vec4<T> theta_k_hat_tau =
         kin * (k.gamma_k.template cast<T>().asDiagonal() * (camera::KinematicRegressorMatrix(m.trig, m.qd).transpose() * e));
+    camera::Vec4<T> theta_k_hat_dot = theta_k_hat_tau;
+    if constexpr (kProjected) {
+      constexpr double sign = kMutation == CheahLiuSlotineMutation::kProjectionCorrectionSign ? 1.0 : -1.0;
+      const ProjectedUpdate<T> p = Project(projection_.set, theta_k_hat, theta_k_hat_tau, k.gamma_k, sign);
+      theta_k_hat_dot = p.rate;
+      c.theta_k_hat = theta_k_hat;
+      c.projection_correction = p.correction;
+      c.projection_active = p.active;
+    }
+    constexpr bool unprojected_in_jdot = kMutation == CheahLiuSlotineMutation::kProjectionUnprojectedRate;
     const model::Mat2<T> J_inv = Inverse2(c.J_hat, c.det_J_hat);
     c.qr_dot = J_inv * (desired.xdot - k.alpha * c.dx);
-    const model::Mat2<T> J_hat_dot = camera::ImageJacobianRate(m.trig, m.qd, theta_k_hat, theta_k_hat_dot);
+    const model::Mat2<T> J_hat_dot =
+        camera::ImageJacobianRate(m.trig, m.qd, theta_k_hat, unprojected_in_jdot ? theta_k_hat_tau : theta_k_hat_dot);
     c.qr_ddot = J_inv * (desired.xddot - k.alpha * c.dxdot - J_hat_dot * c.qr_dot);
     c.s = m.qd - c.qr_dot;
     c.Y_r = model::DynamicRegressor(m.trig, m.qd, c.qr_dot, c.qr_ddot, g_);
@@ -141,7 +175,15 @@ template <CheahLiuSlotineMutation kMutation = CheahLiuSlotineMutation::kNone> cl
     const Gains& k = gains_;
     return -k.k_s * c.s.squaredNorm() - k.kv * c.dxdot.squaredNorm() - k.alpha * k.kp * c.dx.squaredNorm();
   }
-  template <typename T> T Defect(const Terms<T>&) const { return T(0.0); }
+  /// Zero; projected, theta_k~^T Gamma_k^-1 (Proj - tau).
+  template <typename T, typename Derived>
+  T Defect(const Terms<T>& c, const Eigen::MatrixBase<Derived>& own, const Truth<T>& truth) const {
+    if constexpr (kProjected)
+      return ProjectionDefect(c.projection_correction, own.template segment<camera::kKinematicParameters>(kThetaKAt),
+                              truth.theta_k, gains_.gamma_k);
+    else
+      return T(0.0);
+  }
   /// |y|^2 with y = [Δx; Δx'] (and s when k_s > 0).
   template <typename T> T MarginNorm2(const Terms<T>& c) const {
     return c.dx.squaredNorm() + c.dxdot.squaredNorm() + (gains_.k_s > 0 ? c.s.squaredNorm() : T(0.0));
@@ -157,12 +199,21 @@ template <CheahLiuSlotineMutation kMutation = CheahLiuSlotineMutation::kNone> cl
   }
 
   // ---- Declared outputs ---------------------------------------------------------------------
-  void Channels(const Terms<double>& c, double* out) const { out[0] = c.det_J_hat; }
+  void Channels(const Terms<double>& c, double* out) const {
+    out[0] = c.det_J_hat;
+    if constexpr (kProjected) {
+      out[1] = projection_.set.F<double>(c.theta_k_hat);
+      out[2] = c.projection_active ? 1.0 : 0.0;
+    }
+  }
   void Figures(const SampleLogView& log, const FigureContext& ctx, double* out) const {
     const int last = log.last(), o = ctx.own_state_offset;
     out[0] = RelativeError(log.state<camera::kKinematicParameters>(last, o + kThetaKAt), ctx.theta_k);
     out[1] = RelativeError(log.state<model::kDynamicParameters>(last, o + kThetaDAt), ctx.theta_d);
     out[2] = log.MinAbsRatio(ctx.own_channel_offset, ctx.det0);
+    if constexpr (kProjected)
+      ProjectionFigures(log, projection_, o + kThetaKAt, ctx.own_channel_offset, ctx.own_channel_offset + 1,
+                        out + kBaseFigures.size());
   }
   template <typename Derived>
   void Stops(const model::JointTrig<double>& tr, const Eigen::MatrixBase<Derived>& own, double det_floor_sq,
@@ -174,8 +225,10 @@ template <CheahLiuSlotineMutation kMutation = CheahLiuSlotineMutation::kNone> cl
  private:
   Gains gains_;
   double g_;
+  ProjectionSetup projection_;
 };
 
 using CheahLiuSlotine2006 = CheahLiuSlotineLaw<>;
+using CheahLiuSlotine2006Projected = CheahLiuSlotineLaw<CheahLiuSlotineMutation::kNone, true>;
 
 }  // namespace atc::control

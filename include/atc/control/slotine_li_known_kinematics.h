@@ -122,7 +122,10 @@ template <SlotineLiMutation kMutation = SlotineLiMutation::kNone> class SlotineL
   template <typename T> T Dissipation(const Terms<T>& c) const {
     return -gains_.kv * c.dxdot.squaredNorm() - gains_.alpha * gains_.kp * c.dx.squaredNorm();
   }
-  template <typename T> T Defect(const Terms<T>&) const { return T(0.0); }
+  template <typename T, typename Derived>
+  T Defect(const Terms<T>&, const Eigen::MatrixBase<Derived>&, const Truth<T>&) const {
+    return T(0.0);
+  }
   template <typename T> T MarginNorm2(const Terms<T>& c) const { return c.dx.squaredNorm() + c.dxdot.squaredNorm(); }
   double MarginCoefficient() const { return std::min(gains_.alpha * gains_.kp, gains_.kv); }
   bool SatisfiesGainCondition() const {

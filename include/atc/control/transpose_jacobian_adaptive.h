@@ -126,7 +126,10 @@ template <TransposeJacobianMutation kMutation = TransposeJacobianMutation::kNone
     return V;
   }
   template <typename T> T Dissipation(const Terms<T>& c) const { return -gains_.kd * c.qd.squaredNorm(); }
-  template <typename T> T Defect(const Terms<T>&) const { return T(0.0); }
+  template <typename T, typename Derived>
+  T Defect(const Terms<T>&, const Eigen::MatrixBase<Derived>&, const Truth<T>&) const {
+    return T(0.0);
+  }
   template <typename T> T MarginNorm2(const Terms<T>& c) const { return c.qd.squaredNorm(); }
   double MarginCoefficient() const { return gains_.kd; }
   bool SatisfiesGainCondition() const {

@@ -25,6 +25,12 @@
 ///        [-lambda kp/2, -lambda kv/2, lambda]] ⊗ I2                              (25)
 ///   A > 0  <=>  lambda kv < 4  and  alpha > lambda kp / (4 - lambda kv)          (26)
 /// The defect term is zero: (24) is an identity of the vector field.
+///
+/// Projected variant (kProjected, `controller.projection = box | ratio_wedge`, control/projection.h):
+///   theta_k^' = Proj(theta_k^, Gamma_k Y_k^T x~)                                  (13P)
+/// and (8) uses this projected rate in J^'. Then, exactly,
+///   V' = -y^T A y + theta_k~^T Gamma_k^-1 (Proj - tau)  <=  -y^T A y
+/// (the defect is <= 0 while the truth is in Omega0 and theta_k^ in Omega1).
 
 #include <algorithm>
 #include <array>
@@ -36,6 +42,7 @@
 
 #include "atc/camera/fixed_camera.h"
 #include "atc/control/declarations.h"
+#include "atc/control/projection.h"
 #include "atc/control/trajectory.h"
 #include "atc/model/two_link_arm.h"
 
@@ -75,6 +82,10 @@ template <typename T> struct YihWu2020Terms {
   Regressor<T> Y_r;      ///< Y_r(q, q', q_r', q_r'')
   Vec2<T> tau;           ///< (11)
   Eigen::Matrix<T, 11, 1> rates;  ///< [x^' (14); theta_d^' (12); theta_k^' (13)]
+  // Projected variant only (zero / false otherwise):
+  Vec4<T> theta_k_hat;            ///< the estimate the projection was evaluated at
+  Vec4<T> projection_correction;  ///< Proj - tau of (13P)
+  bool projection_active = false;
 };
 
 /// Deliberate sign errors of this law (template argument of YihWu2020Law), for the tests that
@@ -86,11 +97,16 @@ enum class YihWu2020Mutation {
   kDynamicUpdateSign,   ///< (12) with +Gamma_d
   kKinematicUpdateSign, ///< (13) with -Gamma_k
   kFeedbackSign,        ///< (11) with +J^^T (kv e_v + kp e_x)
+  // Of the projected variant only:
+  kProjectionCorrectionSign,  ///< (13P) with the correction's sign flipped: the defect turns positive
+  kProjectionUnprojectedRate, ///< (8) with the unprojected theta_k^' in J^': q_r'' is no longer d/dt q_r'
 };
 
-template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone> class YihWu2020Law {
+template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone, bool kProjectedLaw = false> class YihWu2020Law {
  public:
   static constexpr const char* kType = "yih_wu_2020";
+  /// Whether theta_k^' is projected (13P); `controller.projection` other than none.
+  static constexpr bool kProjected = kProjectedLaw;
   static constexpr int kStates = 11;
   /// Offsets of the blocks in the law's own states [x^ (2); theta_d^ (5); theta_k^ (4)].
   static constexpr int kXHatAt = 0, kThetaDAt = 2, kThetaKAt = 2 + model::kDynamicParameters;
@@ -99,15 +115,16 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone> class YihWu202
       {"theta_d_hat", 5, "kg m^2 | kg m", 1.0},
       {"theta_k_hat", 4, "px/rad", 1000.0},
   }};
-  static constexpr std::array<ChannelSpec, 2> kChannels{{
+  static constexpr std::array<ChannelSpec, 2> kBaseChannels{{
       {"x_hat_dot", 2, "px/s"},
       {"det_J_hat", 1, "px^2"},
   }};
+  static constexpr auto kChannels = AppendIf<kProjected>(kBaseChannels, kProjectionChannels);
   static constexpr std::array<StopSpec, 1> kStops{{
       {"singular_jacobian_estimate", "|det J^| fell below solver.det_threshold * |det J(q(0))|"},
   }};
   /// Per-run figures, at the last stored sample unless said otherwise.
-  static constexpr std::array<const char*, 7> kFigures{{
+  static constexpr std::array<const char*, 7> kBaseFigures{{
       "final_e_x",                ///< |x^ - x_d| (px)
       "final_e_v",                ///< |x^' - x_d'| (px/s)
       "final_x_tilde",            ///< |x - x^| (px)
@@ -116,14 +133,18 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone> class YihWu202
       "min_det_ratio",            ///< min_k |det J^| / |det J(q(0))|
       "pe_index",                 ///< lambda_min(int Y_k^T Y_k dt) / T: persistency of excitation
   }};
+  /// The projected variant adds kProjectionFigures.
+  static constexpr auto kFigures = AppendIf<kProjected>(kBaseFigures, kProjectionFigures);
   static constexpr bool kNeedsImageVelocity = false;
   static constexpr const char* kGainCondition = "(26): lambda kv < 4 and alpha > lambda kp / (4 - lambda kv)";
   static constexpr const char* kDissipation = "-y^T A y, y = [e_x; e_v; x~]  (24)";
   template <typename T> using Terms = YihWu2020Terms<T>;
   using Gains = YihWu2020Gains;
 
-  YihWu2020Law(const Gains& gains, double g) : gains_(gains), g_(g) {}
+  YihWu2020Law(const Gains& gains, double g, const ProjectionSetup& projection = {})
+      : gains_(gains), g_(g), projection_(projection) {}
   const Gains& gains() const { return gains_; }
+  const ProjectionSetup& projection() const { return projection_; }
 
   /// Evaluates (4)-(14) from the measurement, the law's own states [x^; theta_d^; theta_k^]
   /// and the desired sample.
@@ -151,12 +172,23 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone> class YihWu202
     c.e_v = c.x_hat_dot - desired.xdot;                                      // (6)
 
     const camera::KinematicRegressor<T> Y_k = camera::KinematicRegressorMatrix(tr, qd);
-    const Vec4<T> theta_k_hat_dot =
+    const Vec4<T> theta_k_hat_tau =
         kin * (k.gamma_k.template cast<T>().asDiagonal() * (Y_k.transpose() * c.x_tilde));  // (13)
+    Vec4<T> theta_k_hat_dot = theta_k_hat_tau;
+    if constexpr (kProjected) {
+      constexpr double sign = kMutation == YihWu2020Mutation::kProjectionCorrectionSign ? 1.0 : -1.0;
+      const ProjectedUpdate<T> p = Project(projection_.set, theta_k_hat, theta_k_hat_tau, k.gamma_k, sign);  // (13P)
+      theta_k_hat_dot = p.rate;
+      c.theta_k_hat = theta_k_hat;
+      c.projection_correction = p.correction;
+      c.projection_active = p.active;
+    }
+    constexpr bool unprojected_in_8 = kMutation == YihWu2020Mutation::kProjectionUnprojectedRate;
 
     const Mat2<T> J_inv = Inverse2(c.J_hat, c.det_J_hat);
     c.qr_dot = J_inv * (desired.xdot - k.alpha * c.e_x);                     // (7)
-    const Mat2<T> J_hat_dot = camera::ImageJacobianRate(tr, qd, theta_k_hat, theta_k_hat_dot);
+    const Mat2<T> J_hat_dot =
+        camera::ImageJacobianRate(tr, qd, theta_k_hat, unprojected_in_8 ? theta_k_hat_tau : theta_k_hat_dot);
     c.qr_ddot = J_inv * (desired.xddot - k.alpha * c.e_v - J_hat_dot * c.qr_dot);  // (8)
     c.s = qd - c.qr_dot;                                                     // (9)
 
@@ -212,8 +244,15 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone> class YihWu202
     }
     return out;
   }
-  /// Zero: (24) has no defect.
-  template <typename T> T Defect(const Terms<T>&) const { return T(0.0); }
+  /// Zero: (24) has no defect; projected, theta_k~^T Gamma_k^-1 (Proj - tau) (13P).
+  template <typename T, typename Derived>
+  T Defect(const Terms<T>& c, const Eigen::MatrixBase<Derived>& own, const Truth<T>& truth) const {
+    if constexpr (kProjected)
+      return ProjectionDefect(c.projection_correction, own.template segment<camera::kKinematicParameters>(kThetaKAt),
+                              truth.theta_k, gains_.gamma_k);
+    else
+      return T(0.0);
+  }
   /// |y|^2 of the margin  V' <= -lambda_min(A) |y|^2.
   template <typename T> T MarginNorm2(const Terms<T>& c) const {
     return c.e_x.squaredNorm() + c.e_v.squaredNorm() + c.x_tilde.squaredNorm();
@@ -236,6 +275,10 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone> class YihWu202
     out[0] = c.x_hat_dot(0);
     out[1] = c.x_hat_dot(1);
     out[2] = c.det_J_hat;
+    if constexpr (kProjected) {
+      out[3] = projection_.set.F<double>(c.theta_k_hat);
+      out[4] = c.projection_active ? 1.0 : 0.0;
+    }
   }
   /// kFigures from the stored samples.
   void Figures(const SampleLogView& log, const FigureContext& ctx, double* out) const {
@@ -260,6 +303,8 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone> class YihWu202
     const double T = log.time[last] - log.time[0];
     out[6] = T > 0 ? Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d>(gram, Eigen::EigenvaluesOnly).eigenvalues()(0) / T
                    : 0.0;
+    if constexpr (kProjected)
+      ProjectionFigures(log, projection_, o + kThetaKAt, oc + 2, oc + 3, out + kBaseFigures.size());
   }
   /// kStops' root functions: det(J^)^2 - (det_threshold det J(q(0)))^2, decreasing.
   template <typename Derived>
@@ -272,8 +317,11 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone> class YihWu202
  private:
   Gains gains_;
   double g_;
+  ProjectionSetup projection_;
 };
 
 using YihWu2020 = YihWu2020Law<>;
+/// The production law with the projected kinematic update (13P).
+using YihWu2020Projected = YihWu2020Law<YihWu2020Mutation::kNone, true>;
 
 }  // namespace atc::control

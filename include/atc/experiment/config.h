@@ -44,6 +44,15 @@ struct ControllerConfig {
   Eigen::Matrix<double, 4, 1> gamma_k = Eigen::Matrix<double, 4, 1>::Constant(100.0);
   /// TESTING ONLY: a deliberate sign error of the law ("none" or one the type declares).
   std::string mutation = "none";
+  /// The projection of the kinematic update (control/projection.h; yih_wu_2020 and
+  /// cheah_liu_slotine_2006): none | box | ratio_wedge.
+  std::string projection = "none";
+  camera::ThetaK theta_k_min{320.0, 384.0, 400.0, 480.0};  ///< box: lower corner (px/rad), here -20 % of the paper's truth
+  camera::ThetaK theta_k_max{480.0, 576.0, 600.0, 720.0};  ///< box: upper corner, +20 %
+  Eigen::Vector2d link_ratio{0.9, 1.6};                    ///< ratio_wedge: rho_lo rho_hi, the prior on l2 / l1
+  Eigen::Vector2d theta_k_floor{80.0, 100.0};              ///< ratio_wedge: m1 m3, floors of k1 and k3 (px/rad)
+  double projection_width = 2.0;                           ///< eps, the boundary layer (px/rad)
+  double workspace_sin_q2 = 0.409;                         ///< sigma: the band |sin q2| >= sigma of the guarantee
 };
 
 struct InitialConfig {

@@ -35,6 +35,8 @@ struct ControllerType {
   void (*validate)(const Config&);
   /// The run's model (cfg validated).
   std::unique_ptr<closed_loop::Model> (*make)(const Config&);
+  /// TESTING ONLY: its mutations of the projected update (allowed with a projection only).
+  std::vector<std::string> projection_mutations = {};
 };
 
 /// Every registered law, the default (yih_wu_2020) first.
@@ -52,14 +54,27 @@ model::ThetaD TrueThetaD(const Config& cfg);
 camera::ThetaK TrueThetaK(const Config& cfg);
 /// |det J(q(0), theta_k)| of a configuration.
 double TrueDetJ0(const Config& cfg);
+/// The keys of controller.projection, which a law that supports it declares among its keys.
+const std::vector<std::string>& ProjectionKeys();
+/// Checks controller.projection and its set (ConfigError naming the keys and the bound): the set
+/// must contain the true theta_k and guarantee |det J^| > 0 on the band (control/projection.h).
+void ValidateProjection(const Config& cfg);
+/// The projection of a configuration (none: kind kNone): its set, the band, the guaranteed
+/// bound, and how far initial.theta_k_hat is moved onto the set.
+control::ProjectionSetup MakeProjection(const Config& cfg);
+/// initial.theta_k_hat, projected onto the set when there is a projection.
+camera::ThetaK InitialThetaKHat(const Config& cfg);
 /// For laws that invert J^: refuses (ConfigError naming initial.theta_k_hat) a J^ that is
 /// singular at t = 0, |det J^(q(0))| <= solver.det_threshold |det J(q(0))|.
 void ValidateEstimatedJacobianAtStart(const Config& cfg);
 
-/// The registered laws as types (their production instantiations), in Registry() order: the
-/// typed property tests run over this list, so registering a law adds its cases.
+/// The registered laws as types (their production instantiations), in Registry() order, then the
+/// projected variants (a law's kProjected: controller.projection other than none): the typed
+/// property tests run over this list, so registering a law adds its cases. MakeLoop<Law> refuses
+/// a configuration whose projection does not match Law's.
 using RegisteredLaws = std::tuple<control::YihWu2020, control::SlotineLiKnownKinematics, control::CheahLiuSlotine2006,
-                                  control::TransposeJacobianAdaptive>;
+                                  control::TransposeJacobianAdaptive, control::YihWu2020Projected,
+                                  control::CheahLiuSlotine2006Projected>;
 /// The compile-time closed loop of Law for cfg (cfg validated; its controller.type is Law's).
 template <class Law> closed_loop::ClosedLoop<Law> MakeLoop(const Config& cfg);
 template <> closed_loop::ClosedLoop<control::YihWu2020> MakeLoop<control::YihWu2020>(const Config& cfg);
@@ -67,6 +82,9 @@ template <> closed_loop::ClosedLoop<control::SlotineLiKnownKinematics> MakeLoop<
 template <> closed_loop::ClosedLoop<control::CheahLiuSlotine2006> MakeLoop<control::CheahLiuSlotine2006>(const Config& cfg);
 template <>
 closed_loop::ClosedLoop<control::TransposeJacobianAdaptive> MakeLoop<control::TransposeJacobianAdaptive>(const Config& cfg);
+template <> closed_loop::ClosedLoop<control::YihWu2020Projected> MakeLoop<control::YihWu2020Projected>(const Config& cfg);
+template <>
+closed_loop::ClosedLoop<control::CheahLiuSlotine2006Projected> MakeLoop<control::CheahLiuSlotine2006Projected>(const Config& cfg);
 
 /// Registry entries, one function per law (src/experiment/registry_<law>.cc).
 ControllerType YihWu2020Entry();

@@ -100,7 +100,7 @@ template <class Law> class LoopModel final : public closed_loop::Model {
       out[ch::kTau + i] = c.tau(i);
     }
     out[ch::kV] = loop_.LyapunovValue(c, zm);
-    out[ch::kVRateClaimed] = loop_.ClaimedRate(c);
+    out[ch::kVRateClaimed] = loop_.ClaimedRate(c, zm);
     loop_.law().Channels(c, out + ch::kLoopSize);
   }
   void CalcFigures(const control::SampleLogView& log, double* out) const override {
@@ -116,7 +116,7 @@ template <class Law> class LoopModel final : public closed_loop::Model {
     closed_loop::CertificateSample s;
     s.V = loop_.LyapunovValue(c, zm);
     s.dissipation = loop_.law().Dissipation(c);
-    s.defect = loop_.law().Defect(c);
+    s.defect = loop_.Defect(c, zm);
     s.margin_norm2 = loop_.law().MarginNorm2(c);
     s.rate = fm.allFinite() ? LyapunovRateAlong(loop_, t, State(zm), State(fm)) : std::numeric_limits<double>::quiet_NaN();
     return s;
