@@ -11,6 +11,7 @@
 #include <ostream>
 #include <random>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include <Eigen/Core>
@@ -95,22 +96,59 @@ inline std::vector<Variant> LoopVariants(const std::string& type) {
   return accepted;
 }
 
-/// LoopVariants of every registered type.
+/// The projected variants of a type that supports controller.projection (none otherwise): the
+/// paper's tracking run with the box (+-20 % of the truth) and with the ratio wedge (rho in
+/// [0.9, 1.6], floors 0.2 of the truth), and the wedge on the sum of sines with other gains
+/// (a non-uniform Gamma_k, whose metric the projection uses).
+inline std::vector<Variant> ProjectedVariants(const std::string& type) {
+  std::vector<Variant> v;
+  const experiment::ControllerType& t = experiment::FindControllerType(type);
+  if (t.projection_mutations.empty()) return v;
+  const std::vector<Variant> plain = LoopVariants(type);
+  for (const Variant& base : plain) {
+    const bool tracking = base.name == type + "__paper_tracking", sines = base.name == type + "__sines_other_gains";
+    if (!tracking && !sines) continue;
+    for (const char* kind : {"box", "ratio_wedge"}) {
+      if (sines && std::string(kind) == "box") continue;
+      Variant x{base.name + "_" + kind, base.config};
+      x.config.controller.projection = kind;
+      experiment::Validate(x.config);  // these must be accepted
+      v.push_back(std::move(x));
+    }
+  }
+  return v;
+}
+
+/// The variants of a compile-time law: its type's LoopVariants, or ProjectedVariants for a
+/// projected instantiation (Law::kProjected).
+template <class Law, class = void> struct IsProjectedLaw : std::false_type {};
+template <class Law> struct IsProjectedLaw<Law, std::enable_if_t<Law::kProjected>> : std::true_type {};
+template <class Law> std::vector<Variant> LoopVariantsOf() {
+  return IsProjectedLaw<Law>::value ? ProjectedVariants(Law::kType) : LoopVariants(Law::kType);
+}
+
+/// LoopVariants and ProjectedVariants of every registered type.
 inline std::vector<Variant> ClosedLoopVariants() {
   std::vector<Variant> v;
-  for (const experiment::ControllerType& t : experiment::Registry())
+  for (const experiment::ControllerType& t : experiment::Registry()) {
     for (Variant& x : LoopVariants(t.name)) v.push_back(std::move(x));
+    for (Variant& x : ProjectedVariants(t.name)) v.push_back(std::move(x));
+  }
   return v;
 }
 
 /// Random closed-loop states around the arm's workspace, for any model, from its declared
 /// blocks: q, q' uniform; an estimate of a true parameter (a block named after one,
 /// "<parameter>_hat") within a factor [0.2, 1.8] of the truth; a block holding an estimate of
-/// x (x_hat) within 40 px of x(q); any other block within +-1 of its declared scale. States at
-/// which a stop condition is close (e.g. J^ nearly singular) are drawn again.
+/// x (x_hat) within 40 px of x(q); any other block within +-1 of its declared scale. With a
+/// projection (controller.projection), theta_k^ is then moved into the reachable Omega1 (Omega1
+/// is forward invariant): onto the set, plus up to 1.2 eps outward along the ray it came from,
+/// kept where f <= 1 (about half the states in the boundary layer, where the correction acts).
+/// States at which a stop condition is close (e.g. J^ nearly singular) are drawn again.
 class StateSampler {
  public:
-  StateSampler(const experiment::Config& cfg, unsigned long seed = 20201) : rng_(seed) {
+  StateSampler(const experiment::Config& cfg, unsigned long seed = 20201)
+      : rng_(seed), projection_(experiment::MakeProjection(cfg)), gamma_k_(cfg.controller.gamma_k) {
     experiment::Config probe = cfg;
     probe.solver.det_threshold = 0.1;  // draw away from singular Jacobians (|det| > 0.1 |det J(q(0))|)
     probe.solver.qdot_max = 1e6;
@@ -124,6 +162,7 @@ class StateSampler {
     const int n = model_->size();
     Eigen::VectorXd z(n), g(model_->stops().size());
     for (;;) {
+      bool redraw = false;
       for (const closed_loop::Slice& b : model_->blocks()) {
         const closed_loop::Parameter* truth = nullptr;
         for (const closed_loop::Parameter& p : model_->true_parameters())
@@ -136,7 +175,10 @@ class StateSampler {
           else if (b.name == "x_hat") z(j) = cam_->Position<double>(Eigen::Vector2d(z(0), z(1)))(i) + Uniform(-40.0, 40.0);
           else z(j) = b.scale * Uniform(-1.0, 1.0);
         }
+        if (b.name == "theta_k_hat" && projection_.set.kind != control::ProjectionKind::kNone && !IntoOmega1(z, b.offset))
+          redraw = true;
       }
+      if (redraw) continue;
       model_->CalcStops(0.0, z.data(), g.data());
       if ((g.array() > 0.0).all()) return z;
     }
@@ -144,7 +186,21 @@ class StateSampler {
   double DrawTime() { return Uniform(0.0, 10.0); }
 
  private:
+  bool IntoOmega1(Eigen::VectorXd& z, int at) {
+    const camera::ThetaK drawn = z.segment<4>(at), on = projection_.set.ProjectOnto(drawn, gamma_k_);
+    const camera::ThetaK out = drawn == on ? camera::ThetaK(camera::ThetaK::Zero()) : camera::ThetaK((drawn - on).normalized());
+    for (int tries = 0; tries < 20; ++tries) {
+      const camera::ThetaK th = on + out * (projection_.set.width * 1.2 * Uniform(0.0, 1.0));
+      if (projection_.set.F<double>(th) <= 1.0) {
+        z.segment<4>(at) = th;
+        return true;
+      }
+    }
+    return false;
+  }
   std::mt19937_64 rng_;
+  control::ProjectionSetup projection_;
+  camera::ThetaK gamma_k_;
   std::unique_ptr<closed_loop::Model> model_;
   std::unique_ptr<camera::FixedCamera> cam_;
 };

@@ -114,9 +114,11 @@ TEST_P(ModelTest, JacobianMatchesCentralDifferences) {
         m->CalcRhs(t, zm.data(), fm.data());
         return Eigen::VectorXd((fp - fm) / (2 * h));
       };
-      // The best of three steps: truncation (h^4) dominates above, rounding below.
+      // The best of five steps: truncation (h^4) dominates above, rounding below. The smallest
+      // two serve the projected laws, whose log-sum-exp boundary bends over eps / 10 = 0.2 px/rad
+      // (theta_k^ is ~500 px/rad: 1e-4 of it is still 0.25 of that scale).
       double best = INFINITY;
-      for (double rel : {1e-2, 1e-3, 1e-4}) {
+      for (double rel : {1e-2, 1e-3, 1e-4, 1e-5, 1e-6}) {
         const double h = rel * std::max(1.0, std::fabs(z(j)));
         const Eigen::VectorXd col = (4.0 * central(h / 2) - central(h)) / 3.0;
         best = std::min(best, (J.col(j) - col).norm() / (1.0 + J.col(j).norm()));

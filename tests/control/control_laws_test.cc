@@ -42,7 +42,7 @@ TYPED_TEST(ControlLawTest, ReferenceAccelerationIsTheTimeDerivativeOfReferenceVe
   if constexpr (!HasReference<typename Law::template Terms<double>>::value) {
     GTEST_SKIP() << Law::kType << " has no reference velocity";
   } else {
-    for (const atc::testing::Variant& v : atc::testing::LoopVariants(Law::kType)) {
+    for (const atc::testing::Variant& v : atc::testing::LoopVariantsOf<Law>()) {
       const Loop loop = experiment::MakeLoop<Law>(v.config);
       atc::testing::StateSampler sampler(v.config);
       double worst = 0.0;
@@ -68,7 +68,7 @@ TYPED_TEST(ControlLawTest, ReferenceAccelerationIsTheTimeDerivativeOfReferenceVe
 TYPED_TEST(ControlLawTest, LoopIntegratesTheLawsRatesAndTorque) {
   using Law = TypeParam;
   using Loop = closed_loop::ClosedLoop<Law>;
-  const experiment::Config cfg = atc::testing::LoopVariants(Law::kType)[0].config;
+  const experiment::Config cfg = atc::testing::LoopVariantsOf<Law>()[0].config;
   const Loop loop = experiment::MakeLoop<Law>(cfg);
   atc::testing::StateSampler sampler(cfg);
   for (int n = 0; n < 100; ++n) {

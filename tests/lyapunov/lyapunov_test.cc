@@ -112,6 +112,93 @@ TEST(CertificateMutationTest, EveryTypeHasAtLeastTwoMutationsAndTwoVariants) {
   }
 }
 
+/// The projected laws (controller.projection = box | ratio_wedge): their testing mutations.
+std::vector<Mutant> ProjectionMutants() {
+  std::vector<Mutant> v;
+  for (const experiment::ControllerType& t : experiment::Registry())
+    for (const std::string& m : t.projection_mutations) v.push_back({t.name, m});
+  return v;
+}
+
+/// The worst defect over random states of a projected loop with the truth in P ⊂ Omega0 and
+/// theta_k^ in the boundary layer 0 < f <= 1 of Omega1 (where the correction acts), relative to
+/// the size of its terms |theta~|_{Gamma^-1} |tau|_{Gamma^-1}.
+double WorstProjectedDefect(const experiment::Config& cfg, int states) {
+  const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(cfg);
+  const control::ProjectionSetup p = experiment::MakeProjection(cfg);
+  const camera::ThetaK truth = experiment::TrueThetaK(cfg), gamma = cfg.controller.gamma_k;
+  atc::testing::StateSampler sampler(cfg);
+  const closed_loop::Slice& b = atc::testing::SliceNamed(model->blocks(), "theta_k_hat");
+  std::mt19937_64 rng(17);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  Eigen::VectorXd f(model->size()), g(model->stops().size());
+  double worst = -HUGE_VAL;
+  int active = 0;
+  for (int k = 0; k < states;) {
+    Eigen::VectorXd z = sampler.Draw();
+    const camera::ThetaK outside = z.segment<4>(b.offset);
+    const camera::ThetaK on = p.set.ProjectOnto(outside, gamma);
+    if ((outside - on).norm() == 0.0) continue;
+    const camera::ThetaK hat = on + (outside - on).normalized() * (p.set.width * 1.2 * u(rng));
+    const double fv = p.set.F<double>(hat);
+    if (!(fv > 0.0 && fv <= 1.0)) continue;
+    z.segment<4>(b.offset) = hat;
+    model->CalcStops(0.0, z.data(), g.data());
+    if (!(g.array() > 0.0).all()) continue;
+    const closed_loop::CertificateSample c = model->Certify(sampler.DrawTime(), z.data(), f.data());
+    const camera::ThetaK rate = f.segment<4>(b.offset);
+    const double scale = (hat - truth).cwiseQuotient(gamma.cwiseSqrt()).norm() * rate.cwiseQuotient(gamma.cwiseSqrt()).norm();
+    worst = std::max(worst, c.defect / (scale + 1e-300));
+    active += c.defect != 0.0;
+    ++k;
+  }
+  EXPECT_GT(active, states / 10) << "the correction must be exercised";
+  return worst;
+}
+
+class ProjectedDefectTest : public ::testing::TestWithParam<atc::testing::Variant> {};
+
+/// The defect theta_k~^T Gamma_k^-1 (Proj - tau) of every projected variant is <= 0, so V' <= the
+/// dissipation (-y^T A y for yih_wu_2020).
+TEST_P(ProjectedDefectTest, DefectIsNonPositiveInOmega1) {
+  const double worst = WorstProjectedDefect(GetParam().config, 500);
+  atc::testing::Report("max defect / scale in the layer of Omega1, " + GetParam().name, worst);
+  EXPECT_LE(worst, 1e-15);
+}
+std::vector<atc::testing::Variant> AllProjectedVariants() {
+  std::vector<atc::testing::Variant> v;
+  for (const experiment::ControllerType& t : experiment::Registry())
+    for (atc::testing::Variant& x : atc::testing::ProjectedVariants(t.name)) v.push_back(std::move(x));
+  return v;
+}
+INSTANTIATE_TEST_SUITE_P(Types, ProjectedDefectTest, ::testing::ValuesIn(AllProjectedVariants()),
+                         [](const auto& info) { return info.param.name; });
+
+class ProjectionMutationTest : public ::testing::TestWithParam<Mutant> {};
+
+/// projection_correction_sign keeps the identity exact (the defect is the actual correction's)
+/// but makes the defect positive: the property test above fails for it. projection_unprojected_rate
+/// (J^' in q_r'' with the unprojected theta_k^') breaks the identity itself.
+TEST_P(ProjectionMutationTest, ThePropertyOrTheIdentityFails) {
+  for (const atc::testing::Variant& v : atc::testing::ProjectedVariants(GetParam().type)) {
+    experiment::Config cfg = v.config;
+    cfg.controller.mutation = GetParam().mutation;
+    const std::string what = v.name + " with " + GetParam().mutation;
+    if (GetParam().mutation == "projection_correction_sign") {
+      const double worst = WorstProjectedDefect(cfg, 500);
+      atc::testing::Report("max defect / scale in the layer of Omega1, " + what, worst);
+      EXPECT_GT(worst, 1e-3) << what;
+      EXPECT_LT(WorstIdentityResidual(cfg, 200).identity, 1e-12) << what;
+    } else {
+      const double worst = WorstIdentityResidual(cfg, atc::testing::kRandomStates).identity;
+      atc::testing::Report("certificate identity residual, " + what, worst);
+      EXPECT_GT(worst, 1e-3) << what;
+    }
+  }
+}
+INSTANTIATE_TEST_SUITE_P(Types, ProjectionMutationTest, ::testing::ValuesIn(ProjectionMutants()),
+                         [](const auto& info) { return info.param.type + "__" + info.param.mutation; });
+
 /// yih_wu_2020: (26) is exactly the positive definiteness of A (25).
 TEST(YihWu2020GainConditionTest, AgreesWithThePositiveDefinitenessOfA) {
   std::mt19937_64 rng(26);
