@@ -120,9 +120,9 @@ std::vector<Mutant> ProjectionMutants() {
   return v;
 }
 
-/// The worst defect over random states of a projected loop with the truth in P ⊂ Omega0 and
-/// theta_k^ in the boundary layer 0 < f <= 1 of Omega1 (where the correction acts), relative to
-/// the size of its terms |theta~|_{Gamma^-1} |tau|_{Gamma^-1}.
+/// The worst (largest) defect over random states of a projected loop where the correction acts,
+/// with the truth in P ⊂ Omega0 and theta_k^ in the boundary layer 0 < f <= 1 of Omega1,
+/// relative to the size of its terms |theta~|_{Gamma^-1} |theta_k^'|_{Gamma^-1}.
 double WorstProjectedDefect(const experiment::Config& cfg, int states) {
   const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(cfg);
   const control::ProjectionSetup p = experiment::MakeProjection(cfg);
@@ -148,7 +148,7 @@ double WorstProjectedDefect(const experiment::Config& cfg, int states) {
     const closed_loop::CertificateSample c = model->Certify(sampler.DrawTime(), z.data(), f.data());
     const camera::ThetaK rate = f.segment<4>(b.offset);
     const double scale = (hat - truth).cwiseQuotient(gamma.cwiseSqrt()).norm() * rate.cwiseQuotient(gamma.cwiseSqrt()).norm();
-    worst = std::max(worst, c.defect / (scale + 1e-300));
+    if (c.defect != 0.0) worst = std::max(worst, c.defect / (scale + 1e-300));  // where the correction acts
     active += c.defect != 0.0;
     ++k;
   }
@@ -163,7 +163,7 @@ class ProjectedDefectTest : public ::testing::TestWithParam<atc::testing::Varian
 TEST_P(ProjectedDefectTest, DefectIsNonPositiveInOmega1) {
   const double worst = WorstProjectedDefect(GetParam().config, 500);
   atc::testing::Report("max defect / scale in the layer of Omega1, " + GetParam().name, worst);
-  EXPECT_LE(worst, 1e-15);
+  EXPECT_LT(worst, 0.0);
 }
 std::vector<atc::testing::Variant> AllProjectedVariants() {
   std::vector<atc::testing::Variant> v;
