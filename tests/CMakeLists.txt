@@ -22,6 +22,7 @@ atc_test(two_link_arm_test model/two_link_arm_test.cc atc_experiment)
 atc_test(fixed_camera_test camera/fixed_camera_test.cc atc_experiment)
 atc_test(trajectory_test control/trajectory_test.cc atc_control)
 atc_test(control_laws_test control/control_laws_test.cc atc_experiment)
+atc_test(projection_test control/projection_test.cc atc_analysis)
 atc_test(lyapunov_test lyapunov/lyapunov_test.cc atc_experiment)
 atc_test(closed_loop_test closed_loop/closed_loop_test.cc atc_experiment)
 atc_test(cvode_integrator_test solver/cvode_integrator_test.cc atc_solver)
@@ -46,6 +47,10 @@ endforeach()
 add_test(NAME CompareStudy.PairedSweepsFiguresTableAndRefusals
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/compare_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
 set_tests_properties(CompareStudy.PairedSweepsFiguresTableAndRefusals PROPERTIES TIMEOUT 300)
+# A small singularity study (scripts/run_singularity.sh, analysis/singularity.py) and atc analyze on it.
+add_test(NAME SingularityStudy.SmallPairedStudyAnalyzeAndRefusals
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/singularity_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
+set_tests_properties(SingularityStudy.SmallPairedStudyAnalyzeAndRefusals PROPERTIES TIMEOUT 300)
 atc_test(sweep_test experiment/sweep_test.cc atc_experiment)
 atc_test(atc_sweep_test cli/atc_sweep_test.cc atc_io)
 add_dependencies(atc_sweep_test atc)
