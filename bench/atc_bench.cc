@@ -71,6 +71,46 @@ void BM_Rhs(benchmark::State& st) {
 }
 BENCHMARK(BM_Rhs);
 
+// f with the projected kinematic update (controller.projection = ratio_wedge, control/projection.h)
+// against the same f without it, through the model as the solver calls it:
+//   0: projection = none (the production law), at the fixture's state;
+//   1: ratio_wedge, theta_k^ inside the set (the correction off: the usual case);
+//   2: ratio_wedge, theta_k^ in the boundary layer with the update pointing out (the correction on).
+void BM_RhsProjection(benchmark::State& st) {
+  atc::experiment::Config cfg;
+  if (st.range(0) > 0) cfg.controller.projection = "ratio_wedge";
+  using PLoop = atc::closed_loop::ClosedLoop<atc::control::YihWu2020Projected>;
+  const std::unique_ptr<atc::closed_loop::Model> model = atc::experiment::MakeModel(cfg);
+  State<double> z, f;
+  model->InitialState(z.data());  // theta_k^ projected onto the face k2 = 1.6 k1
+  z(kQdot) = 0.3;
+  z(kQdot + 1) = -0.2;
+  constexpr int kTheta = 4 + atc::control::YihWu2020::kThetaKAt, kXHat = 4 + atc::control::YihWu2020::kXHatAt;
+  if (st.range(0) == 1) {
+    z(kTheta + 1) = 1.2 * z(kTheta);  // k2 / k1 = 1.2: well inside
+    z(kTheta + 3) = 1.2 * z(kTheta + 2);
+  } else if (st.range(0) == 2) {
+    const PLoop loop = atc::experiment::MakeLoop<atc::control::YihWu2020Projected>(cfg);
+    z(kTheta + 1) += 1.0;  // 1 px/rad beyond the face (half the layer)
+    bool active = false;
+    for (double dx : {5.0, -5.0})
+      for (double dy : {5.0, -5.0}) {
+        State<double> w = z;
+        w(kXHat) -= dx;
+        w(kXHat + 1) -= dy;
+        if (!active && loop.CalcControl(0.1, w).projection_active) z = w, active = true;
+      }
+    if (!active) st.SkipWithError("no state with the correction on");
+  }
+  double t = 0.1;
+  for (auto _ : st) {
+    model->CalcRhs(t, z.data(), f.data());
+    benchmark::DoNotOptimize(f.data());
+    t += 1e-9;
+  }
+}
+BENCHMARK(BM_RhsProjection)->DenseRange(0, 2)->ArgName("case");
+
 void BM_JacobianAD(benchmark::State& st) {
   Fixture fx;
   for (auto _ : st) benchmark::DoNotOptimize(fx.loop.Jacobian(0.1, fx.z));

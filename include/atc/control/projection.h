@@ -260,8 +260,9 @@ T ProjectionDefect(const camera::Vec4<T>& correction, const Eigen::MatrixBase<D>
 }
 
 /// How far past f = 1 a stored theta_k^ may be before it counts as having left Omega1: the
-/// integration's tolerance, 1e-3 eps beyond the boundary (at rtol = atol = 1e-8 the paper's run
-/// overshoots by 4e-6: CVODE keeps each block's local error near rtol |theta_k^| ~ 5e-6 px/rad).
+/// integration's tolerance, 1e-3 eps beyond the boundary. Measured at rtol = atol = 1e-8: the
+/// paper's run overshoots by 4e-6, the 1000 wedge runs of experiments/singularity/ by at most
+/// 1.1e-4 (CVODE keeps each block's local error near rtol |theta_k^| ~ 5e-6 px/rad).
 inline constexpr double kOmega1Tolerance = 1e-3;
 
 /// The channels and figures a projected law adds to its own.
