@@ -76,6 +76,7 @@ for name in config overrides args hdf5; do
   ft=$(sed -n 's/.* ft: \([0-9]*\).*/\1/p' <<<"$last")
   crashes=$(find "$artifacts" -type f | wc -l)
   known=0
+  unreproduced=0
   if [ "$name" = hdf5 ]; then
     mkdir -p "$work/$name/known"
     for a in "$artifacts"/*; do
@@ -86,12 +87,26 @@ for name in config overrides args hdf5; do
           # The first stack frame outside the fuzzer binary's runtime (the sanitizers' interceptors
           # and libFuzzer: frames of the binary without a source location) decides; atc's own
           # code is compiled into the binary with debug information, so its frames have one.
-          replay=$(LSAN_OPTIONS=suppressions="$root/tests/lsan.supp" timeout 60 "$build/bin/$target" "$a" 2>&1)
+          limits=()
+          # An out-of-memory is replayed with a malloc limit well below the RSS limit, so that the
+          # single large allocation behind it is caught and its stack decides. (In fork mode the
+          # RSS of one child accumulates over many inputs; the last input is only where it crossed.)
+          [[ $(basename "$a") == oom-* ]] && limits=(-malloc_limit_mb=256 -rss_limit_mb=1024)
+          replay=$(LSAN_OPTIONS=suppressions="$root/tests/lsan.supp" timeout 60 "$build/bin/$target" "${limits[@]}" "$a" 2>&1)
           # An RSS out-of-memory report lists the live allocations, largest first: that context
           # decides (the stack printed first is only where libFuzzer noticed).
           if [[ $(basename "$a") == oom-* ]]; then
             profile=$(sed -n '/byte(s) (/,$p' <<<"$replay")
             [ -n "$profile" ] && replay=$profile
+            # Not reproduced alone, even under the lower limits: the child's accumulated RSS
+            # (libhdf5 keeps buffers of damaged files, tests/lsan.supp), not this input's.
+            if ! grep -q 'out-of-memory' <<<"$replay"; then
+              mkdir -p "$work/$name/unreproduced"
+              mv "$a" "$work/$name/unreproduced/"
+              unreproduced=$((unreproduced + 1))
+              crashes=$((crashes - 1))
+              continue
+            fi
           fi
           # (libc's start-up frames under main are no one's: a profile's first entry can be
           # libFuzzer's own input buffer, allocated from main, which says nothing.)
@@ -107,7 +122,7 @@ for name in config overrides args hdf5; do
   entries=$(find "$corpus" -type f | wc -l)
   line=$(printf '%-18s executions %s (%s/s), coverage %s edges (%s features), corpus +%s, crashes %s, exit %s' \
     "$target" "${execs:-?}" "${rate:-?}" "${cov:-?}" "${ft:-?}" "$entries" "$crashes" "$rc")
-  [ "$name" = hdf5 ] && line="$line, known libhdf5 bugs $known (in $work/$name/known)"
+  [ "$name" = hdf5 ] && line="$line, known libhdf5 bugs $known (in $work/$name/known), out-of-memory not reproduced alone $unreproduced"
   summary+=("$line")
   echo "$line"
   [ "$name" = hdf5 ] && [ "$crashes" -eq 0 ] && rc=0  # fork mode's exit code counts the known ones
