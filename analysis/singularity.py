@@ -169,8 +169,13 @@ def scatter(entries, outdir, written, plt):
         ax.set_title(e.label, fontsize=9)
         ax.legend(fontsize=7, loc="lower right")
     axes[0][0].set_ylabel("ratio spread (k4^/k3^) / (k2^/k1^) at t = 0\n(dashed: the criterion of 2b, sigma = 0.409)")
+    save(fig, outdir, "scatter_initial_estimates.png", written, plt)
+
+
+def save(fig, outdir, name, written, plt):
+    """Writes one figure into outdir and lists it."""
     fig.tight_layout()
-    path = os.path.join(outdir, "scatter_initial_estimates.png")
+    path = os.path.join(outdir, name)
     fig.savefig(path, dpi=120)
     plt.close(fig)
     written.append(path)
@@ -200,11 +205,7 @@ def det_margin(entries, outdir, written, notes, plt):
         ax.set_xlabel("t (s)")
         ax.set_title(f"{e.label}: the {len(failing)} runs that\nfail without projection", fontsize=9)
     axes[0][0].set_ylabel("|det J^| (px^2); red diverged, purple singular, green ok")
-    fig.tight_layout()
-    path = os.path.join(outdir, "det_margin_over_time.png")
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    written.append(path)
+    save(fig, outdir, "det_margin_over_time.png", written, plt)
 
 
 def main(argv):
