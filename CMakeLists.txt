@@ -135,7 +135,7 @@ target_link_libraries(atc_experiment PUBLIC atc_lyapunov atc_solver Threads::Thr
 add_library(atc_analysis STATIC src/analysis/verification.cc)
 target_link_libraries(atc_analysis PUBLIC atc_experiment)
 
-add_library(atc_io STATIC src/io/hdf5_file.cc src/io/output_file.cc src/io/sweep_store.cc)
+add_library(atc_io STATIC src/io/hdf5_file.cc src/io/global_heap.cc src/io/output_file.cc src/io/sweep_store.cc)
 target_link_libraries(atc_io PUBLIC atc_experiment PRIVATE atc_hdf5)
 
 # The JSON report of atc analyze (schema docs/analyze-report.schema.json), a library of its own for its tests.

@@ -22,6 +22,7 @@
 #include "atc/version.h"
 #include "atc/experiment/registry.h"
 #include "atc/solver/cvode_integrator.h"
+#include "global_heap.h"
 
 namespace atc::io {
 namespace {
@@ -357,12 +358,20 @@ std::string ClassName(H5T_class_t c) {
 
 /// One string (scalar dataspace, class string, fixed or variable length, at most
 /// kMaxStringBytes) from an attribute or a dataset.
-std::string ReadStringValue(hid_t obj, bool attribute, const std::string& what) {
+/// For an attribute, parent and name are its object and name (to find its stored form).
+std::string ReadStringValue(hid_t obj, bool attribute, const std::string& what, hid_t parent = -1,
+                            const char* name = nullptr) {
   RequireScalar(obj, attribute, what);
   Handle type(attribute ? H5Aget_type(obj) : H5Dget_type(obj), H5Tclose, "reading the type of " + what);
   const H5T_class_t cls = H5Tget_class(type.get());
   if (cls != H5T_STRING) throw FileError(what + " is " + ClassName(cls) + ", expected a string");
   if (H5Tis_variable_str(type.get()) > 0) {
+    if (attribute) {
+      CheckStoredAttributeStrings(parent, name, 1, kMaxStringBytes, what);
+    } else {
+      Handle file(H5Iget_file_id(obj), H5Fclose, "finding the file of " + what);
+      CheckStoredStrings(file.get(), obj, 1, kMaxStringBytes, what);
+    }
     Handle mem = StringType();
     char* p = nullptr;
     Check(attribute ? H5Aread(obj, mem.get(), &p) : H5Dread(obj, mem.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, &p),
@@ -392,7 +401,7 @@ std::string ReadStringAttribute(hid_t obj, const char* name, const std::string& 
   if (H5Aexists(obj, name) <= 0) return fallback;
   const std::string what = ObjectName(true, name);
   Handle a(H5Aopen(obj, name, H5P_DEFAULT), H5Aclose, "opening " + what);
-  return ReadStringValue(a.get(), true, what);
+  return ReadStringValue(a.get(), true, what, obj, name);
 }
 
 /// One integer (scalar dataspace, class integer, at most 8 bytes).
@@ -856,6 +865,7 @@ std::vector<std::string> ReadNamesAttribute(hid_t obj, const std::string& where,
   if (H5Tget_class(type.get()) != H5T_STRING || H5Tis_variable_str(type.get()) <= 0 ||
       H5Sget_simple_extent_ndims(space.get()) != 1 || H5Sget_simple_extent_dims(space.get(), &n, nullptr) != 1 || n > max)
     throw FileError("attribute " + where + "/names must be a list of at most " + std::to_string(max) + " strings");
+  CheckStoredAttributeStrings(obj, "names", n, kMaxStringBytes, "attribute " + where + "/names");
   std::vector<char*> p(n, nullptr);
   Handle mem = StringType();
   if (n > 0) Check(H5Aread(a.get(), mem.get(), p.data()), "reading " + where + "/names");
@@ -874,6 +884,10 @@ std::vector<std::string> ReadNames(hid_t loc, const std::string& name, size_t ma
   Handle type(H5Dget_type(ds.get()), H5Tclose, "reading a type");
   if (nd.size() != 1 || nd[0] > max || H5Tget_class(type.get()) != H5T_STRING || H5Tis_variable_str(type.get()) <= 0)
     throw FileError("/" + name + " must be a list of at most " + std::to_string(max) + " strings");
+  {
+    Handle file(H5Iget_file_id(ds.get()), H5Fclose, "finding the file of /" + name);
+    CheckStoredStrings(file.get(), ds.get(), nd[0], kMaxStringBytes, "dataset '/" + name + "'");
+  }
   std::vector<char*> p(nd[0], nullptr);
   Handle st = StringType();
   if (nd[0] > 0) Check(H5Dread(ds.get(), st.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, p.data()), "reading /" + name);

@@ -269,7 +269,7 @@ TEST_F(ReliabilityHostileFile, ControlBytesInAFilesTextNeverReachTheTerminalRaw)
 TEST_F(ReliabilityHostileFile, HugeDeclaredShapesAreRefusedBeforeAllocating) {
   int refused = 0;
   const std::vector<std::string> files = GenerateNamed("huge_");
-  ASSERT_EQ(files.size(), 5u);
+  ASSERT_EQ(files.size(), 8u);
   for (const std::string& f : files) refused += RefusedByEveryReader(dir_ / f, f);
   struct rusage ru {};
   ASSERT_EQ(getrusage(RUSAGE_CHILDREN, &ru), 0);

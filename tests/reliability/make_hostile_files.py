@@ -25,6 +25,7 @@ def main():
         shutil.copyfile(good, path(name))
         with h5py.File(path(name), "a") as f:
             change(f)
+    variant.path = path
 
     def replace(dataset, value):
         def change(f):
@@ -288,8 +289,57 @@ def huge(variant):
     variant("huge_time_1e7_declared", declare("time", (10 ** 7,), (1 << 16,)))
     variant("huge_runs_1e7_declared", declare("runs", (10 ** 7,), (256,), like="runs"))
     variant("huge_draws_declared", declare("sweep/draws", (10 ** 7, 1), (1 << 16, 1)))
+    # A variable-length string is a 16-byte reference (length, heap collection address, object
+    # index) to a global heap object. libhdf5 1.10.8 allocates and zeroes the declared length
+    # before it reads the heap (1.8 GB from a 25 KB file, found by hdf5_fuzzer), and copies the
+    # object's own size into that buffer: a length below the object's size writes past it.
+    variant("huge_config_string_length", lambda f: None)
+    patch_reference(variant.path("huge_config_string_length"), dataset="config", length=0x7FFFFFF0)
+    variant("huge_config_hash_attribute_string_length", lambda f: None)
+    patch_reference(variant.path("huge_config_hash_attribute_string_length"), attribute="config_hash",
+                    length=0x7FFFFFF0)
+    variant("huge_config_string_below_its_heap_object", lambda f: None)
+    patch_reference(variant.path("huge_config_string_below_its_heap_object"), dataset="config", length=8)
     variant("huge_theta_d_declared_compressed", lambda f: (f.__delitem__("parameters/theta_d"), f.create_dataset(
         "parameters/theta_d", shape=(5,), chunks=(5,), dtype="f8", compression="gzip")))
+
+
+def patch_reference(path, length, dataset=None, attribute=None):
+    """Sets the declared length of the variable-length string reference of `dataset` (scalar) or
+    of the root attribute `attribute`: the reference is found through the heap object holding
+    the attribute's value."""
+    import struct
+    with h5py.File(path, "r") as f:
+        if dataset is not None:
+            at = f[dataset].id.get_offset()
+            value = None
+        else:
+            at = None
+            value = f.attrs[attribute]
+            value = value.encode() if isinstance(value, str) else bytes(value)
+    data = bytearray(open(path, "rb").read())
+    if at is None:
+        # Find the heap object holding `value`: collections are "GCOL", version, 3 reserved,
+        # size (8); objects: index (2), references (2), reserved (4), size (8), data padded to 8.
+        refs = []
+        c = data.find(b"GCOL")
+        while c >= 0:
+            size = struct.unpack_from("<Q", data, c + 8)[0]
+            o = c + 16
+            while o + 16 <= c + size:
+                index, _, _, n = struct.unpack_from("<HHIQ", data, o)
+                if index == 0:
+                    break
+                if bytes(data[o + 16:o + 16 + n]) == value:
+                    refs.append(struct.pack("<IQI", len(value), c, index))
+                o += 16 + (n + 7) // 8 * 8
+            c = data.find(b"GCOL", c + 4)
+        hits = [i for r in refs for i in [data.find(r)] if i >= 0]
+        assert len(hits) == 1, "the reference of attribute %s was not found once" % attribute
+        at = hits[0]
+    struct.pack_into("<I", data, at, length)
+    with open(path, "wb") as f:
+        f.write(data)
 
 
 SECRET = "SECRET-PRIVATE-BYTES-7c1f"
