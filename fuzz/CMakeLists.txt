@@ -5,7 +5,7 @@
 #   overrides_fuzzer  input = lines `section.key=value`: ApplyOverrides (the --section.key path of
 #                     the command line), Validate, and the same round trip
 #   args_fuzzer       input = a command byte and the words after it: the command-line parser of
-#                     run/sweep/merge/analyze (src/cli/commands.cc over Boost.Program_options),
+#                     run/sweep/merge/analyze (src/cli/arguments.cc over Boost.Program_options),
 #                     then the overrides as above
 #   hdf5_fuzzer       input = the bytes of an HDF5 file (seeds: small atc files): the reader code
 #                     paths of analyze, run --from and merge (src/io, VerifyRun)
@@ -34,8 +34,10 @@ foreach(target config_fuzzer overrides_fuzzer)
   target_link_options(${target} PRIVATE -fsanitize=fuzzer,${ATC_FUZZ_SANITIZE})
 endforeach()
 
-# The command line: commands.cc is compiled into the target itself (instrumented), without MPI.
-add_executable(args_fuzzer args_fuzzer.cc ${CMAKE_SOURCE_DIR}/src/cli/commands.cc ${CMAKE_SOURCE_DIR}/src/cli/mpi_support.cc)
+# The command line: the cli sources are compiled into the target itself (instrumented), without MPI.
+set(ATC_CLI_SOURCES arguments.cc summaries.cc run_command.cc sweep_command.cc merge_command.cc analyze_command.cc)
+list(TRANSFORM ATC_CLI_SOURCES PREPEND ${CMAKE_SOURCE_DIR}/src/cli/)
+add_executable(args_fuzzer args_fuzzer.cc ${ATC_CLI_SOURCES} ${CMAKE_SOURCE_DIR}/src/cli/mpi_support.cc)
 target_link_libraries(args_fuzzer PRIVATE atc_report atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
 target_compile_options(args_fuzzer PRIVATE -fsanitize=fuzzer,${ATC_FUZZ_SANITIZE} ${ATC_FUZZ_COMMON})
 target_link_options(args_fuzzer PRIVATE -fsanitize=fuzzer,${ATC_FUZZ_SANITIZE})

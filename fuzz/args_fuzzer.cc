@@ -1,4 +1,4 @@
-// libFuzzer target: the command line of atc run, sweep, merge and analyze (src/cli/commands.cc,
+// libFuzzer target: the command line of atc run, sweep, merge and analyze (src/cli/arguments.cc and the commands,
 // Boost.Program_options underneath). The first byte picks the command; the rest, split at '\n',
 // are the words after it. ParseArguments must return (any other exception escapes and is a
 // crash, and a hang is a timeout: Boost 1.74 looped on words holding its message placeholders).

@@ -74,7 +74,7 @@ TEST_F(ReliabilityFoundBug, WhitespaceInASweptSpecKeepsTheSweepIdentity) {
 }
 
 /// The summaries printed "median -nan" when the values were all +inf (no run converged):
-/// Quantile in src/cli/commands.cc interpolated inf + 0 * (inf - inf) = NaN.
+/// Quantile (now src/cli/summaries.cc) interpolated inf + 0 * (inf - inf) = NaN.
 TEST_F(ReliabilityFoundBug, SummaryQuantilesOfInfinitiesAreNotNaN) {
   const Outcome s =
       Run("sweep -o " + Q(dir_ / "s.h5") + " --runs 2 --threads 1 --solver.t_final=0.2 --output.rate_hz=100");
@@ -104,7 +104,7 @@ TEST_F(ReliabilityFoundBug, InvalidIniLineQuotingBoostsPlaceholderIsRefusedAtOnc
 
 /// Found while checking the bug above on the command line: `atc run '--%canonical_option%='`
 /// hung the same way in Boost's command-line parser, for every command. Parse in
-/// src/cli/commands.cc now hides every '%' from Boost; a '%' in a file name or a value still
+/// src/cli/arguments.cc now hides every '%' from Boost; a '%' in a file name or a value still
 /// reaches atc unchanged.
 TEST_F(ReliabilityFoundBug, OptionQuotingBoostsPlaceholderIsRefusedAtOnce) {
   for (const char* cmd : {"run", "sweep", "analyze", "merge"}) {

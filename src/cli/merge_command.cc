@@ -1,0 +1,80 @@
+// `atc merge`: the shards of one sweep into one file.
+#include "cli_support.h"
+
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <csignal>
+#include <cstdio>
+#include <iostream>
+#include <map>
+#include <fstream>
+#include <functional>
+#include <mutex>
+#include <set>
+#include <sstream>
+#include <system_error>
+#include <thread>
+#include <utility>
+#include <vector>
+
+#include <boost/program_options.hpp>
+
+#include "atc/analysis/verification.h"
+#include "atc/experiment/config.h"
+#include "atc/experiment/simulation.h"
+#include "atc/experiment/sweep.h"
+#include "atc/io/hdf5_file.h"
+#include "atc/io/sweep_store.h"
+#include "atc/experiment/memory.h"
+#include "atc/experiment/registry.h"
+#include "analyze_report.h"
+#include "mpi_support.h"
+
+
+namespace atc::cli {
+
+// ---- atc merge
+
+int MergeCommand(const std::vector<std::string>& words, const std::string& command_line) {
+  const po::options_description opts = CommandOptions("merge");
+  return GuardBadInput([&] {
+    const Args a = Parse(words, opts, true, false, "merge");
+    if (a.has("help")) {
+      std::cout << "usage: atc merge OUT.h5 SHARD.h5 [SHARD.h5 ...]\n"
+                   "  joins the shards of one sweep (atc sweep --shard I/K); they must share the configuration\n"
+                   "  and seed and hold every run exactly once\n\n"
+                << opts;
+      return kExitOk;
+    }
+    if (a.positional.size() < 2) throw UsageError("usage: atc merge OUT.h5 SHARD.h5 [SHARD.h5 ...]");
+    const std::vector<std::string> inputs(a.positional.begin() + 1, a.positional.end());
+    io::RefuseInputAsOutput(a.positional.front(), inputs, "the output");
+    long runs = 0, held = 0;
+    for (const std::string& in : inputs) {
+      const io::RunFileReader r(in, false);
+      if (&in == &inputs.front()) runs = r.meta().sweep_runs;
+      if (r.meta().sweep_runs <= 0) throw io::FileError("'" + in + "' is not part of a sweep");
+      held += static_cast<long>(r.run_count());
+    }
+    if (held != runs)
+      throw io::FileError("the files hold " + std::to_string(held) + " runs, the sweep has " + std::to_string(runs) +
+                          " (missing or overlapping shards?)");
+    experiment::RequireWithinBudget(static_cast<double>(runs) * experiment::kBytesPerRunRow, "this merge",
+                                    std::to_string(runs) + " runs");
+    std::vector<long> all(runs);
+    for (long r = 0; r < runs; ++r) all[r] = r;
+    io::MergeSweepFiles(inputs, a.positional.front(), "sweep", all, command_line, a.has("force"));
+    std::ostringstream summary;
+    const SweepOutcome outcome = PrintSweepSummary(summary, a.positional.front());
+    if (!a.has("quiet")) std::cout << summary.str();
+    return outcome.exit_code();
+  });
+}
+
+}  // namespace atc::cli
