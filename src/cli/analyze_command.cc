@@ -1,4 +1,5 @@
-// `atc analyze`: the Lyapunov checks run by run from a stored file, the audit, the JSON report.
+// `atc analyze`: the Lyapunov checks run by run from a stored file (analysis/verification.h), the
+// audit of the worst runs (analysis/audit.h), the report (analyze_report.h).
 #include "cli_support.h"
 
 
@@ -25,6 +26,7 @@
 
 #include <boost/program_options.hpp>
 
+#include "atc/analysis/audit.h"
 #include "atc/analysis/verification.h"
 #include "atc/experiment/config.h"
 #include "atc/experiment/simulation.h"
@@ -62,42 +64,6 @@ std::vector<std::pair<long, long>> ParseRunList(const std::string& text) {
   }
   if (out.empty()) throw UsageError("--runs = '" + text + "': expected a list such as 0,3,5-9");
   return out;
-}
-
-/// Re-simulates a run at 100x tighter tolerances and says, per failed check (or for V's
-/// largest rise if none failed), whether the violation shrinks with the tolerance (integration
-/// noise) or persists (a real violation).
-void Audit(const experiment::Config& cfg, const std::vector<double>& time, AnalysedRun* a) {
-  experiment::Config tight = cfg;
-  tight.solver.rtol /= 100.0;
-  for (double& x : tight.solver.atol) x /= 100.0;
-  experiment::Simulator sim;
-  experiment::RunResult r;
-  sim.Run(tight, r);
-  const analysis::RunVerification t = analysis::VerifyRun(tight, r.time, r.log);
-  (void)time;
-  bool any_real = false;
-  auto verdict = [&](const std::string& name, double before, double after, bool after_pass) {
-    // Noise shrinks about 100x with the tolerance; a real violation stays.
-    const bool noise = after_pass || (before > 0 && after < 0.1 * before);
-    a->audit_checks.emplace_back(name, noise ? "noise (shrinks with the tolerance)" : "real (persists at 100x tighter tolerance)");
-    any_real |= !noise;
-  };
-  bool any_failed = false;
-  for (const analysis::CheckResult& c : a->v.checks) {
-    if (c.pass) continue;
-    any_failed = true;
-    if (c.name == "complete") {  // the stored data, not the solver: a re-simulation cannot tell
-      a->audit_checks.emplace_back(c.name, "real (the stored trajectory lacks samples its row implies)");
-      any_real = true;
-      continue;
-    }
-    const analysis::CheckResult& ct = t.check(c.name);
-    if (c.name == "rate" || c.name == "margin") verdict(c.name, c.worst, ct.worst, ct.pass);
-    else verdict(c.name, static_cast<double>(c.violations), static_cast<double>(ct.violations), ct.pass);
-  }
-  if (!any_failed) verdict("monotone (largest V rise)", a->v.max_V_increase_rel, t.max_V_increase_rel, t.max_V_increase_rel <= 0.0);
-  a->audit = any_real ? "real violation" : "integration noise";
 }
 
 }  // namespace
@@ -244,7 +210,11 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
       const size_t k = std::min<size_t>(audit, results.size());
       for (size_t i = 0; i < k; ++i) pick.push_back(i * results.size() / k);
     }
-    for (size_t i : pick) Audit(run_config(slots[i]), in->time(), &results[i]);
+    for (size_t i : pick) {
+      analysis::AuditResult au = analysis::AuditRun(run_config(slots[i]), results[i].v);
+      results[i].audit = std::move(au.verdict);
+      results[i].audit_checks = std::move(au.checks);
+    }
   }
 
   // Report.
