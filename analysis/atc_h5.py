@@ -60,7 +60,7 @@ Series.__doc__ = ("One state block or channel: name, components k, unit, "
 
 # atc.run/1 files do not name their layout; it was fixed by that schema (and
 # by its only controller, yih_wu_2020).  The same table is in
-# src/io/hdf5_file.cc (V1Layout, V1Figures).
+# src/io/hdf5_support.cc (V1Layout, V1Figures).
 _V1_BLOCKS = (("q", 2), ("qdot", 2), ("x_hat", 2), ("theta_d_hat", 5),
               ("theta_k_hat", 4))
 _V1_CHANNELS = (("x", "x", 2), ("x_d", "x_d", 2), ("xdot", "xdot", 2),

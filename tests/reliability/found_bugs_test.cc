@@ -34,7 +34,7 @@ class ReliabilityFoundBug : public ::testing::Test {
 
 /// --force replaced whatever the output path was, not only a regular file: a FIFO here, and as
 /// root `atc run -o /dev/full --force` replaced the device node /dev/full with an HDF5 file
-/// (CheckOutputPath in src/io/hdf5_file.cc refused only folders).
+/// (CheckOutputPath, then in src/io/hdf5_file.cc, refused only folders).
 TEST_F(ReliabilityFoundBug, ForceDoesNotReplaceANonRegularFile) {
   const std::string fifo = dir_ / "fifo";
   ASSERT_EQ(::mkfifo(fifo.c_str(), 0644), 0);
