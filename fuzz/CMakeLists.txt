@@ -21,7 +21,7 @@ set(ATC_FUZZ_COMMON -fno-omit-frame-pointer -fno-sanitize-recover=undefined -g)
 # Coverage instrumentation and sanitizers on the code under test. The libraries are defined in
 # the top CMakeLists.txt, before this folder is added, so flags go onto them here (CMake >= 3.13
 # allows target_compile_options/target_link_options on targets of another directory).
-# atc_io and atc_analysis are instrumented for hdf5_fuzzer. atc_experiment compiles config.cc, and with it the header-only layers that Validate uses
+# atc_io and atc_analysis are instrumented for hdf5_fuzzer. atc_experiment compiles the configuration (config_*.cc, ini.cc, validation.cc), and with it the header-only layers that Validate uses
 # (model, camera, control, lyapunov).
 foreach(lib atc_experiment atc_solver atc_io atc_analysis)
   target_compile_options(${lib} PRIVATE -fsanitize=fuzzer-no-link,${ATC_FUZZ_SANITIZE} ${ATC_FUZZ_COMMON})

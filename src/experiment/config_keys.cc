@@ -1,0 +1,385 @@
+// The key table (every key: its name, unit, help, parser and formatter), the swept keys, ToIni.
+#include "atc/experiment/config.h"
+
+#include <algorithm>
+#include <set>
+#include <sstream>
+
+#include "atc/experiment/registry.h"
+
+#include "config_internal.h"
+
+namespace atc::experiment {
+using namespace detail;
+namespace {
+
+template <typename Vec> void Assign(Vec& dst, const std::vector<double>& src) {
+  for (int i = 0; i < static_cast<int>(src.size()); ++i) dst[i] = src[i];
+}
+
+// Field accessors, one macro per value type, so that the key table below stays one line a key.
+#define ATC_SCALAR(NAME, FIELD, UNIT, HELP)                                                    \
+  KeySpec {                                                                                    \
+    NAME, UNIT, HELP,                                                                          \
+        [](Config& c, const std::string& k, const std::string& v) { c.FIELD = ParseScalar(k, v); }, \
+        [](const Config& c) { return FormatDouble(c.FIELD); }                                  \
+  }
+#define ATC_INTEGER(NAME, FIELD, UNIT, HELP)                                                   \
+  KeySpec {                                                                                    \
+    NAME, UNIT, HELP,                                                                          \
+        [](Config& c, const std::string& k, const std::string& v) { c.FIELD = ParseInteger(k, v); }, \
+        [](const Config& c) { return std::to_string(c.FIELD); }, true                          \
+  }
+/// An int key in [LO, HI]; RANGE says so in the error.
+#define ATC_BOUNDED_INT(NAME, FIELD, LO, HI, RANGE, UNIT, HELP)                                \
+  KeySpec {                                                                                    \
+    NAME, UNIT, HELP,                                                                          \
+        [](Config& c, const std::string& k, const std::string& v) {                            \
+          const long n = ParseInteger(k, v);                                                   \
+          if (n < (LO) || n > (HI)) Fail(k, v, RANGE);                                         \
+          c.FIELD = static_cast<int>(n);                                                       \
+        },                                                                                     \
+        [](const Config& c) { return std::to_string(c.FIELD); }, true                          \
+  }
+#define ATC_FIXED(NAME, FIELD, N, UNIT, HELP)                                                  \
+  KeySpec {                                                                                    \
+    NAME, UNIT, HELP,                                                                          \
+        [](Config& c, const std::string& k, const std::string& v) { Assign(c.FIELD, ParseFixed(k, v, N)); }, \
+        [](const Config& c) { return FormatVector(c.FIELD); }                                  \
+  }
+#define ATC_DIAG(NAME, FIELD, N, UNIT, HELP)                                                   \
+  KeySpec {                                                                                    \
+    NAME, UNIT, HELP,                                                                          \
+        [](Config& c, const std::string& k, const std::string& v) { Assign(c.FIELD, ParseScalarOrN(k, v, N)); }, \
+        [](const Config& c) { return FormatVector(c.FIELD); }                                  \
+  }
+
+}  // namespace
+
+namespace detail {
+
+bool IsProjectionKey(const std::string& name) {
+  for (const char* k : {"controller.projection", "controller.theta_k_min", "controller.theta_k_max", "controller.link_ratio",
+                        "controller.theta_k_floor", "controller.projection_width", "controller.workspace_sin_q2"})
+    if (name == k) return true;
+  return false;
+}
+
+std::vector<KeySpec> BuildKeys() {
+  std::vector<KeySpec> k = {
+      ATC_SCALAR("robot.m1", robot.m1, "kg", "mass of link 1"),
+      ATC_SCALAR("robot.m2", robot.m2, "kg", "mass of link 2"),
+      ATC_SCALAR("robot.l1", robot.l1, "m", "length of link 1"),
+      ATC_SCALAR("robot.l2", robot.l2, "m", "length of link 2"),
+      ATC_SCALAR("robot.lc1", robot.lc1, "m", "joint 1 to the centre of mass of link 1"),
+      ATC_SCALAR("robot.lc2", robot.lc2, "m", "joint 2 to the centre of mass of link 2"),
+      ATC_SCALAR("robot.I1", robot.I1, "kg m^2", "inertia of link 1 about its centre of mass"),
+      ATC_SCALAR("robot.I2", robot.I2, "kg m^2", "inertia of link 2 about its centre of mass"),
+      ATC_SCALAR("robot.g", robot.g, "m/s^2", "gravity"),
+      ATC_SCALAR("camera.v1", camera.v1, "px/m", "horizontal scale factor"),
+      ATC_SCALAR("camera.v2", camera.v2, "px/m", "vertical scale factor"),
+      ATC_FIXED("camera.x0", camera.x0, 2, "px", "image offset (measured; never used by the controller)"),
+      KeySpec{"controller.type", "", "the control law (see the list of types below)",
+              [](Config& c, const std::string&, const std::string& v) { c.controller.type = FindControllerType(v).name; },
+              [](const Config& c) { return c.controller.type; }},
+      ATC_SCALAR("controller.kp", controller.kp, "", "position gain (yih_wu_2020 (11))"),
+      ATC_SCALAR("controller.kv", controller.kv, "", "velocity gain (yih_wu_2020 (11))"),
+      ATC_SCALAR("controller.alpha", controller.alpha, "1/s", "reference gain (yih_wu_2020 (7))"),
+      ATC_SCALAR("controller.lambda", controller.lambda, "1/s", "observer gain (yih_wu_2020 (14))"),
+      ATC_SCALAR("controller.k_s", controller.k_s, "N m s/rad", "damping on the sliding variable s, >= 0 (cheah_liu_slotine_2006)"),
+      ATC_SCALAR("controller.kd", controller.kd, "N m s/rad", "joint damping (transpose_jacobian_adaptive)"),
+      ATC_DIAG("controller.gamma_d", controller.gamma_d, 5, "", "Gamma_d of the dynamic update ((12)): 1 value (times I5) or the 5 diagonal entries; transpose_jacobian_adaptive adapts theta_g = [t4, t5] with its entries 4 and 5"),
+      ATC_DIAG("controller.gamma_k", controller.gamma_k, 4, "", "Gamma_k of the kinematic update ((13)): 1 value (times I4) or the 4 diagonal entries"),
+      KeySpec{"controller.allow_unstable_gains", "", "run even if the gains violate the type's gain condition ((26) for yih_wu_2020; also --allow-unstable-gains)",
+              [](Config& c, const std::string& key, const std::string& v) { c.allow_unstable_gains = ParseBool(key, v); },
+              [](const Config& c) { return std::string(c.allow_unstable_gains ? "true" : "false"); }},
+      KeySpec{"controller.mutation", "", "TESTING ONLY, a deliberate sign error of the law: none, or one of the type's (listed with the types below)",
+              [](Config& c, const std::string& key, const std::string& v) {
+                // One of the words some type declares (Validate checks it against the type's own).
+                std::string allowed = "none";
+                bool known = v == "none";
+                for (const ControllerType& t : Registry())
+                  for (const auto* list : {&t.mutations, &t.projection_mutations})
+                    for (const std::string& m : *list) {
+                      if (allowed.find(m) == std::string::npos) allowed += ", " + m;
+                      known = known || m == v;
+                    }
+                if (!known) Fail(key, v, "allowed: " + allowed);
+                c.controller.mutation = v;
+              },
+              [](const Config& c) { return c.controller.mutation; }},
+      KeySpec{"controller.projection", "", "projection of the kinematic update onto a set that keeps J^ invertible: none | box | ratio_wedge (yih_wu_2020, cheah_liu_slotine_2006)",
+              [](Config& c, const std::string& key, const std::string& v) {
+                if (v != "none" && v != "box" && v != "ratio_wedge") Fail(key, v, "allowed: none, box, ratio_wedge");
+                c.controller.projection = v;
+              },
+              [](const Config& c) { return c.controller.projection; }},
+      ATC_FIXED("controller.theta_k_min", controller.theta_k_min, 4, "px/rad", "projection = box: the lower corner of the box of theta_k^"),
+      ATC_FIXED("controller.theta_k_max", controller.theta_k_max, 4, "px/rad", "projection = box: the upper corner of the box of theta_k^"),
+      ATC_FIXED("controller.link_ratio", controller.link_ratio, 2, "", "projection = ratio_wedge: rho_lo rho_hi, the bounds of k2/k1 and k4/k3 (a prior on l2/l1)"),
+      ATC_FIXED("controller.theta_k_floor", controller.theta_k_floor, 2, "px/rad", "projection = ratio_wedge: m1 m3, the floors of k1 and k3"),
+      ATC_SCALAR("controller.projection_width", controller.projection_width, "px/rad", "projection: the operator's boundary-layer width eps (Omega1 reaches eps (1 + ln n / 10) beyond the set's faces)"),
+      ATC_SCALAR("controller.workspace_sin_q2", controller.workspace_sin_q2, "", "projection: sigma of the band |sin q2| >= sigma on which |det J^| is guaranteed (0.409 holds the paper's poses)"),
+      ATC_FIXED("initial.q", initial.q, 2, "rad", "q(0)"),
+      ATC_FIXED("initial.qdot", initial.qdot, 2, "rad/s", "q'(0)"),
+      ATC_FIXED("initial.x_tilde", initial.x_tilde, 2, "px", "observer error x(0) - x^(0) (types with an observer)"),
+      ATC_FIXED("initial.theta_d_hat", initial.theta_d_hat, 5, "", "theta_d^(0) (every type starts from it; a type that does not estimate theta_d ignores it)"),
+      ATC_FIXED("initial.theta_k_hat", initial.theta_k_hat, 4, "px", "theta_k^(0) (a type that does not estimate theta_k ignores it)"),
+      KeySpec{"trajectory.type", "", "circle | setpoint | sines",
+              [](Config& c, const std::string& key, const std::string& v) {
+                if (v != "circle" && v != "setpoint" && v != "sines") Fail(key, v, "allowed: circle, setpoint, sines");
+                c.trajectory.type = v;
+              },
+              [](const Config& c) { return c.trajectory.type; }},
+      ATC_FIXED("trajectory.center", trajectory.center, 2, "px", "circle: x_d = center + [r1 cos(w t), r2 sin(w t)]"),
+      ATC_FIXED("trajectory.radius", trajectory.radius, 2, "px", "circle: [r1, r2]"),
+      ATC_SCALAR("trajectory.omega", trajectory.omega, "rad/s", "circle: w"),
+      ATC_FIXED("trajectory.point", trajectory.point, 2, "px", "setpoint: x_d = point"),
+      ATC_FIXED("trajectory.offset", trajectory.offset, 2, "px", "sines: constant term c of x_d,i = c_i + sum a sin(w t + phi)"),
+      KeySpec{"trajectory.u_sines", "px rad/s rad", "sines: horizontal terms as triples 'a w phi', at most 8",
+              [](Config& c, const std::string& key, const std::string& v) { c.trajectory.u_sines = ParseList(key, v); },
+              [](const Config& c) { return FormatVector(c.trajectory.u_sines); }},
+      KeySpec{"trajectory.v_sines", "px rad/s rad", "sines: vertical terms as triples 'a w phi', at most 8",
+              [](Config& c, const std::string& key, const std::string& v) { c.trajectory.v_sines = ParseList(key, v); },
+              [](const Config& c) { return FormatVector(c.trajectory.v_sines); }},
+      KeySpec{"solver.method", "", "bdf | adams (both with Newton iteration and a dense linear solver)",
+              [](Config& c, const std::string& key, const std::string& v) {
+                if (v == "bdf") c.solver.method = solver::Method::kBdf;
+                else if (v == "adams") c.solver.method = solver::Method::kAdams;
+                else Fail(key, v, "allowed: bdf, adams");
+              },
+              [](const Config& c) { return std::string(c.solver.method == solver::Method::kBdf ? "bdf" : "adams"); }},
+      ATC_SCALAR("solver.rtol", solver.rtol, "", "relative tolerance"),
+      KeySpec{"solver.atol", "", "absolute tolerance: 1 value, or 1 per state block of the controller type (yih_wu_2020: 5, for q, q', x^, theta_d^, theta_k^)",
+              [](Config& c, const std::string& key, const std::string& v) {
+                std::vector<double> a = ParseList(key, v);
+                if (a.empty() || a.size() > 16) Fail(key, v, "expected 1 number, or 1 per state block");
+                c.solver.atol = a;
+              },
+              [](const Config& c) { return FormatVector(c.solver.atol); }},
+      ATC_SCALAR("solver.t_final", solver.t_final, "s", "end time"),
+      ATC_SCALAR("solver.max_step", solver.max_step, "s", "largest step, 0 for no limit"),
+      ATC_SCALAR("solver.initial_step", solver.initial_step, "s", "first step, 0 for CVODE's estimate"),
+      ATC_BOUNDED_INT("solver.max_order", solver.max_order, 0, 12, "must be in [0, 5] for bdf, [0, 12] for adams", "",
+                      "largest method order, 0 for the maximum (BDF 5, Adams 12)"),
+      ATC_INTEGER("solver.max_steps", solver.max_steps, "", "most steps over the whole run (CVODE's own default, 500 per call, is far too low)"),
+      ATC_SCALAR("solver.det_threshold", solver.det_threshold, "", "stop with singular_jacobian_estimate when |det J^| < this * |det J(q(0))| (0: never)"),
+      ATC_SCALAR("solver.qdot_max", solver.qdot_max, "rad/s", "stop with diverged when |q'| exceeds this"),
+      KeySpec{"solver.jacobian", "", "ad (df/dz by automatic differentiation, given to CVODE) | dq (CVODE's difference quotients)",
+              [](Config& c, const std::string& key, const std::string& v) {
+                if (v != "ad" && v != "dq") Fail(key, v, "allowed: ad, dq");
+                c.solver.ad_jacobian = v == "ad";
+              },
+              [](const Config& c) { return std::string(c.solver.ad_jacobian ? "ad" : "dq"); }},
+      KeySpec{"solver.linear_solver", "", "fixed (LU of the 15 x 15 Newton matrix with compile-time sizes) | dense (SUNDIALS' dense LU)",
+              [](Config& c, const std::string& key, const std::string& v) {
+                if (v == "fixed") c.solver.linear_solver = solver::LinearSolver::kFixed;
+                else if (v == "dense") c.solver.linear_solver = solver::LinearSolver::kDense;
+                else Fail(key, v, "allowed: fixed, dense");
+              },
+              [](const Config& c) {
+                return std::string(c.solver.linear_solver == solver::LinearSolver::kFixed ? "fixed" : "dense");
+              }},
+      ATC_INTEGER("solver.jac_eval_frequency", solver.jac_eval_frequency, "steps", "most steps between Jacobian evaluations (CVodeSetJacEvalFrequency), 0 for CVODE's 51"),
+      ATC_INTEGER("solver.lsetup_frequency", solver.lsetup_frequency, "steps", "most steps between linear-solver setups (CVodeSetLSetupFrequency), 0 for CVODE's 20"),
+      ATC_SCALAR("solver.nonlin_conv_coef", solver.nonlin_conv_coef, "", "Newton convergence test coefficient (CVodeSetNonlinConvCoef), 0 for CVODE's 0.1"),
+      ATC_BOUNDED_INT("solver.max_nonlin_iters", solver.max_nonlin_iters, 0, 100, "must be in [0, 100]", "",
+                      "Newton iterations per step attempt (CVodeSetMaxNonlinIters), 0 for CVODE's 3"),
+      KeySpec{"solver.stab_lim_det", "", "true | false: BDF stability limit detection (CVodeSetStabLimDet)",
+              [](Config& c, const std::string& key, const std::string& v) { c.solver.stab_lim_det = ParseBool(key, v); },
+              [](const Config& c) { return std::string(c.solver.stab_lim_det ? "true" : "false"); }},
+      KeySpec{"solver.fault", "", "TESTING ONLY, fault injection from solver.fault_time on: none|recoverable_once|"
+              "recoverable_always|nan|unrecoverable",
+              [](Config& c, const std::string& key, const std::string& v) {
+                using F = SolverConfig::Fault;
+                const std::pair<const char*, F> names[] = {{"none", F::kNone}, {"recoverable_once", F::kRecoverableOnce},
+                                                           {"recoverable_always", F::kRecoverableAlways},
+                                                           {"nan", F::kNaN}, {"unrecoverable", F::kUnrecoverable}};
+                for (const auto& [name, f] : names)
+                  if (v == name) { c.solver.fault = f; return; }
+                Fail(key, v, "allowed: none, recoverable_once, recoverable_always, nan, unrecoverable");
+              },
+              [](const Config& c) {
+                const char* names[] = {"none", "recoverable_once", "recoverable_always", "nan", "unrecoverable"};
+                return std::string(names[static_cast<int>(c.solver.fault)]);
+              }},
+      ATC_SCALAR("solver.fault_time", solver.fault_time, "s", "TESTING ONLY: when solver.fault starts"),
+      ATC_SCALAR("output.rate_hz", output.rate_hz, "Hz", "stored samples per second"),
+      KeySpec{"output.save", "", "full (trajectories and /runs) | summary (only the /runs table and per-run metrics)",
+              [](Config& c, const std::string& key, const std::string& v) {
+                if (v != "full" && v != "summary") Fail(key, v, "allowed: full, summary");
+                c.output.save_trajectories = v == "full";
+              },
+              [](const Config& c) { return std::string(c.output.save_trajectories ? "full" : "summary"); }},
+      ATC_SCALAR("output.converged_px", output.converged_px, "px", "convergence time: first t after which |x - x_d| stays below this"),
+      KeySpec{"output.compress", "", "deflate the datasets (true|false): about 25 % smaller files, several times slower to write",
+              [](Config& c, const std::string& key, const std::string& v) { c.output.compress = ParseBool(key, v); },
+              [](const Config& c) { return std::string(c.output.compress ? "true" : "false"); }},
+      KeySpec{"output.verify", "", "run the Lyapunov checks of atc analyze on every run as it is written (true|false)",
+              [](Config& c, const std::string& key, const std::string& v) { c.output.verify = ParseBool(key, v); },
+              [](const Config& c) { return std::string(c.output.verify ? "true" : "false"); }},
+      KeySpec{"sweep.runs", "", "number of runs of `atc sweep` (0: not a sweep)",
+              [](Config& c, const std::string& key, const std::string& v) { c.sweep.runs = ParseInteger(key, v); },
+              [](const Config& c) { return std::to_string(c.sweep.runs); }},
+      KeySpec{"sweep.seed", "", "seed of the sweep: run K draws from the Philox stream (seed, K) alone",
+              [](Config& c, const std::string& key, const std::string& v) {
+                const double d = ParseScalar(key, v);
+                if (d < 0 || d != std::floor(d) || d > 9.0e15) Fail(key, v, "expected an integer in [0, 9e15]");
+                c.sweep.seed = static_cast<unsigned long long>(d);
+              },
+              [](const Config& c) { return std::to_string(c.sweep.seed); }},
+  };
+  for (KeySpec& key : k) {
+    if (key.name == "initial.theta_d_hat")
+      key.reference = [](const Config& c) { const auto t = TrueThetaD(c); return std::vector<double>(t.data(), t.data() + 5); };
+    if (key.name == "initial.theta_k_hat")
+      key.reference = [](const Config& c) { const auto t = TrueThetaK(c); return std::vector<double>(t.data(), t.data() + 4); };
+  }
+  return k;
+}
+
+#undef ATC_SCALAR
+#undef ATC_INTEGER
+#undef ATC_BOUNDED_INT
+#undef ATC_FIXED
+#undef ATC_DIAG
+
+const KeySpec* FindKey(const std::string& name) {
+  for (const KeySpec& k : ConfigKeys())
+    if (k.name == name) return &k;
+  return nullptr;
+}
+
+std::string Section(const std::string& name) { return name.substr(0, name.find('.')); }
+
+bool ApplySweptKey(Config& cfg, const std::string& name, const std::string& value) {
+  if (name.rfind("sweep.", 0) != 0 || FindKey(name) != nullptr) return false;
+  const std::string key = name.substr(6);
+  const KeySpec* k = FindKey(key);
+  if (k == nullptr || Section(key) == "sweep") return false;
+  // Every run of a sweep is stored on one output grid: a swept grid used to be accepted and to
+  // fail at the first batch ("the log is not of this file's model and grid ... pass --resume").
+  if (key == "solver.t_final" || key == "output.rate_hz")
+    throw ConfigError(name + ": " + key + " cannot be swept: every run of a sweep is stored on one output grid "
+                      "(solver.t_final x output.rate_hz); run one sweep per value");
+  SweptKey swept = ParseSweptKey(key, value);
+  // Keep the table's order, one entry per key (a later line replaces an earlier one).
+  std::vector<SweptKey>& keys = cfg.sweep.keys;
+  keys.erase(std::remove_if(keys.begin(), keys.end(), [&](const SweptKey& s) { return s.key == key; }), keys.end());
+  keys.push_back(swept);
+  const auto& table = ConfigKeys();
+  auto rank = [&](const std::string& n) {
+    for (size_t i = 0; i < table.size(); ++i)
+      if (table[i].name == n) return i;
+    return table.size();
+  };
+  std::stable_sort(keys.begin(), keys.end(), [&](const SweptKey& x, const SweptKey& y) { return rank(x.key) < rank(y.key); });
+  return true;
+}
+
+[[noreturn]] void UnknownKey(const std::string& name, const std::string& origin) {
+  const std::string section = Section(name);
+  std::string allowed;
+  std::set<std::string> sections;
+  for (const KeySpec& k : ConfigKeys()) {
+    sections.insert(Section(k.name));
+    if (Section(k.name) == section) allowed += (allowed.empty() ? "" : ", ") + k.name.substr(section.size() + 1);
+  }
+  if (allowed.empty()) {
+    std::string all;
+    for (const std::string& s : sections) all += (all.empty() ? "" : ", ") + s;
+    throw ConfigError(origin + ": unknown section or key '" + ShowValue(name) + "' (sections: " + all + ")");
+  }
+  throw ConfigError(origin + ": unknown key '" + ShowValue(name) + "' (keys of [" + section + "]: " + allowed + ")");
+}
+
+}  // namespace detail
+
+const std::vector<KeySpec>& ConfigKeys() {
+  static const std::vector<KeySpec> keys = BuildKeys();
+  return keys;
+}
+
+
+std::string ToIni(const Config& cfg) {
+  std::string out, section;
+  const ControllerType& type = FindControllerType(cfg.controller.type);
+  auto unused_gain = [&](const std::string& name) {
+    if (Section(name) != "controller" || cfg.explicit_keys.count(name)) return false;
+    const std::string gain = name.substr(11);
+    if (gain == "type" || gain == "allow_unstable_gains" || gain == "mutation") return false;
+    // Without a projection its keys are left out (not given: what was written before them stays byte for byte).
+    if (cfg.controller.projection == "none" && IsProjectionKey(name)) return true;
+    for (const std::string& k : type.keys)
+      if (k == gain) return false;
+    return true;
+  };
+  for (const KeySpec& k : ConfigKeys()) {
+    if (unused_gain(k.name)) continue;  // another type's gain, not given: replaying must not set it
+    const std::string sec = Section(k.name);
+    if (sec != section) {
+      out += (section.empty() ? "[" : "\n[") + sec + "]\n";
+      section = sec;
+    }
+    const std::string value = k.get(cfg);
+    if (value.empty()) continue;  // empty lists (unused sines) are left out
+    out += k.name.substr(sec.size() + 1) + " = " + value + "\n";
+  }
+  for (const SweptKey& s : cfg.sweep.keys) out += s.key + " = " + s.spec + "\n";  // in [sweep], last
+  return out;
+}
+
+SweptKey ParseSweptKey(const std::string& key, const std::string& spec) {
+  const std::string name = "sweep." + key;
+  std::istringstream in(spec);
+  std::vector<std::string> words;
+  for (std::string w; in >> w;) words.push_back(w);
+  SweptKey s;
+  s.key = key;
+  size_t i = 0;
+  if (i < words.size() && words[i] == "factor") {
+    s.factor = true;
+    ++i;
+  }
+  const char* grammar = "expected [factor] uniform LO HI | loguniform LO HI | normal MEAN SD [LO HI]";
+  if (i >= words.size()) Fail(name, spec, grammar);
+  const std::string dist = words[i++];
+  std::vector<double> args;
+  for (; i < words.size(); ++i) args.push_back(ParseNumber(name, spec, words[i]));
+  if (dist == "uniform" || dist == "loguniform") {
+    if (args.size() != 2) Fail(name, spec, grammar);
+    s.distribution = dist == "uniform" ? SweptKey::Distribution::kUniform : SweptKey::Distribution::kLogUniform;
+    s.a = args[0];
+    s.b = args[1];
+    if (!(s.a < s.b)) Fail(name, spec, "needs LO < HI");
+    if (dist == "loguniform" && !(s.a > 0)) Fail(name, spec, "loguniform needs 0 < LO < HI");
+  } else if (dist == "normal") {
+    if (args.size() != 2 && args.size() != 4) Fail(name, spec, grammar);
+    s.distribution = SweptKey::Distribution::kNormal;
+    s.a = args[0];
+    s.b = args[1];
+    if (!(s.b > 0)) Fail(name, spec, "normal needs SD > 0");
+    if (args.size() == 4) {
+      s.lo = args[2];
+      s.hi = args[3];
+      if (!(s.lo < s.hi)) Fail(name, spec, "needs LO < HI");
+    }
+  } else {
+    Fail(name, spec, grammar);
+  }
+  // Only numeric keys can be swept.
+  const KeySpec* k = FindKey(key);
+  Config probe;
+  try {
+    ParseList(name, k->get(probe));
+  } catch (const ConfigError&) {
+    Fail(name, spec, "only numeric keys can be swept");
+  }
+  if (k->get(probe) == "true" || k->get(probe) == "false") Fail(name, spec, "only numeric keys can be swept");
+  // Normalised, so that the resolved INI (and the sweep's identity) does not depend on spacing.
+  s.spec.clear();
+  for (const std::string& w : words) s.spec += (s.spec.empty() ? "" : " ") + w;
+  return s;
+}
+
+}  // namespace atc::experiment

@@ -1,0 +1,137 @@
+// Validate: the physics and settings a configuration must satisfy, each refusal naming its key.
+#include "atc/experiment/config.h"
+
+#include <cmath>
+#include <cfloat>
+#include <set>
+
+#include "atc/experiment/registry.h"
+
+#include "config_internal.h"
+
+namespace atc::experiment {
+using namespace detail;
+namespace {
+
+std::string Get(const Config& c, const std::string& key) { return FindKey(key)->get(c); }
+
+}  // namespace
+
+void Validate(const Config& c) {
+  auto positive = [&](const char* key, double v) { Require(v > 0.0, key, Get(c, key), "must be > 0"); };
+  auto positive_all = [&](const char* key, const auto& v) {
+    for (int i = 0; i < static_cast<int>(v.size()); ++i)
+      Require(v[i] > 0.0, key, Get(c, key), "every entry must be > 0");
+  };
+  for (const char* key : {"robot.m1", "robot.m2", "robot.l1", "robot.l2", "robot.lc1", "robot.lc2",
+                          "robot.I1", "robot.I2"})
+    positive(key, ParseScalar(key, Get(c, key)));
+  Require(c.robot.g >= 0.0, "robot.g", Get(c, "robot.g"), "must be >= 0");
+  positive("camera.v1", c.camera.v1);
+  positive("camera.v2", c.camera.v2);
+  positive_all("initial.theta_d_hat", c.initial.theta_d_hat);
+  positive_all("initial.theta_k_hat", c.initial.theta_k_hat);
+
+  const SolverConfig& s = c.solver;
+  Require(s.rtol > 0.0 && s.rtol < 1.0, "solver.rtol", Get(c, "solver.rtol"), "must be in (0, 1)");
+  positive_all("solver.atol", s.atol);
+  Require(s.t_final > 0.0 && s.t_final <= 1e6, "solver.t_final", Get(c, "solver.t_final"), "must be in (0, 1e6] s");
+  Require(s.max_step >= 0.0, "solver.max_step", Get(c, "solver.max_step"), "must be >= 0 (0: no limit)");
+  Require(s.initial_step >= 0.0, "solver.initial_step", Get(c, "solver.initial_step"), "must be >= 0 (0: CVODE's estimate)");
+  const int order_max = s.method == solver::Method::kBdf ? 5 : 12;
+  Require(s.max_order >= 0 && s.max_order <= order_max, "solver.max_order", Get(c, "solver.max_order"),
+          "must be in [0, " + std::to_string(order_max) + "] for this method");
+  Require(s.max_steps > 0, "solver.max_steps", Get(c, "solver.max_steps"), "must be > 0");
+  Require(s.jac_eval_frequency >= 0, "solver.jac_eval_frequency", Get(c, "solver.jac_eval_frequency"),
+          "must be >= 0 (0: CVODE's default)");
+  Require(s.lsetup_frequency >= 0, "solver.lsetup_frequency", Get(c, "solver.lsetup_frequency"),
+          "must be >= 0 (0: CVODE's default)");
+  Require(s.nonlin_conv_coef >= 0.0 && s.nonlin_conv_coef < 1.0, "solver.nonlin_conv_coef",
+          Get(c, "solver.nonlin_conv_coef"), "must be in [0, 1) (0: CVODE's default)");
+  Require(!s.stab_lim_det || s.method == solver::Method::kBdf, "solver.stab_lim_det", Get(c, "solver.stab_lim_det"),
+          "applies to solver.method = bdf only");
+  // The stop rules compare squares (|det J^|^2 with (det_threshold |det J(q(0))|)^2, |q'|^2 with
+  // qdot_max^2): a threshold whose square underflows to 0 or overflows to inf silently stops
+  // nothing (solver.qdot_max = 1e-300 used to be accepted and never stopped a run).
+  Require(s.det_threshold == 0.0 || (s.det_threshold >= 1e-12 && s.det_threshold < 1.0), "solver.det_threshold",
+          Get(c, "solver.det_threshold"), "must be 0 (no singularity stop) or in [1e-12, 1)");
+  Require(s.qdot_max >= 1e-6 && s.qdot_max <= 1e12, "solver.qdot_max", Get(c, "solver.qdot_max"),
+          "must be in [1e-6, 1e12] rad/s (its square must stay a normal number)");
+  positive("output.rate_hz", c.output.rate_hz);
+  positive("output.converged_px", c.output.converged_px);
+  const double samples = std::floor(s.t_final * c.output.rate_hz + 1e-9) + 1.0;
+  Require(samples >= 2.0, "output.rate_hz", Get(c, "output.rate_hz"), "must give at least 2 samples over solver.t_final");
+  Require(samples <= 1e7, "output.rate_hz", Get(c, "output.rate_hz"),
+          "solver.t_final * output.rate_hz must be at most 1e7 samples");
+
+  const TrajectoryConfig& t = c.trajectory;
+  for (const char* key : {"trajectory.u_sines", "trajectory.v_sines"}) {
+    const std::vector<double>& v = key[11] == 'u' ? t.u_sines : t.v_sines;
+    Require(v.size() % 3 == 0, key, Get(c, key), "expected triples 'amplitude omega phase'");
+    Require(v.size() / 3 <= static_cast<size_t>(control::DesiredTrajectory::kMaxTerms), key, Get(c, key),
+            "at most 8 terms");
+  }
+
+  Require(c.sweep.runs >= 0 && c.sweep.runs <= 1000000000L, "sweep.runs", Get(c, "sweep.runs"), "must be in [0, 1e9]");
+
+  const ControllerType& type = FindControllerType(c.controller.type);
+  auto uses = [&](const std::string& key) {
+    const std::string gain = key.substr(key.find('.') + 1);
+    for (const std::string& k : type.keys)
+      if (k == gain) return true;
+    return gain == "type" || gain == "allow_unstable_gains" || gain == "mutation";
+  };
+  std::string its_keys;
+  for (const std::string& k : type.keys) its_keys += (its_keys.empty() ? "" : ", ") + k;
+  auto refuse_unused = [&](const std::string& key, const std::string& how) {
+    throw ConfigError(how + key + " is not a key of controller.type = " + type.name + " (its keys: " + its_keys + ")");
+  };
+  for (const std::string& key : c.explicit_keys)
+    if (!uses(key)) refuse_unused(key, "");
+  for (const SweptKey& sk : c.sweep.keys)
+    if (Section(sk.key) == "controller" && !uses(sk.key)) refuse_unused(sk.key, "sweep.");
+  if (c.controller.mutation != "none") {
+    std::string allowed = "none";
+    bool known = false;
+    const bool projected = c.controller.projection != "none";
+    for (const std::string& m : type.mutations) {
+      allowed += ", " + m + (type.projection_mutations.empty() ? "" : " (without a projection)");
+      known = known || (m == c.controller.mutation && !projected);
+    }
+    for (const std::string& m : type.projection_mutations) {
+      allowed += ", " + m + " (with a projection)";
+      known = known || (m == c.controller.mutation && c.controller.projection != "none");
+    }
+    if (!known) RefuseKey(c, "controller.mutation", "allowed for " + type.name + ": " + allowed);
+  }
+
+  if (!(c.initial.qdot.norm() < s.qdot_max))
+    Fail("initial.qdot", Get(c, "initial.qdot"), "|q'(0)| must be below solver.qdot_max (" + Get(c, "solver.qdot_max") + " rad/s)");
+
+  // The true J at q(0).
+  if (TrueDetJ0(c) < 1e-9 * c.camera.v1 * c.camera.v2 * c.robot.l1 * c.robot.l2)
+    Fail("initial.q", Get(c, "initial.q"), "the arm is at a kinematic singularity (det J = 0)");
+
+  // What only the law can check: its gains, its gain condition, its state at t = 0.
+  type.validate(c);
+  const std::unique_ptr<closed_loop::Model> model = type.make(c);
+  const size_t blocks = model->blocks().size();
+  if (s.linear_solver == solver::LinearSolver::kFixed && model->size() > solver::kMaxFixedSize)
+    Fail("solver.linear_solver", Get(c, "solver.linear_solver"),
+         "fixed serves at most " + std::to_string(solver::kMaxFixedSize) + " states; " + type.name + " has " +
+             std::to_string(model->size()) + " (use dense)");
+  if (s.atol.size() != 1 && s.atol.size() != blocks)
+    Fail("solver.atol", Get(c, "solver.atol"),
+         "expected 1 number or " + std::to_string(blocks) + " (one per state block of " + type.name + ")");
+}
+
+std::string KeyValue(const Config& cfg, const std::string& key) { return Get(cfg, key); }
+
+void RefuseKey(const Config& cfg, const std::string& key, const std::string& why) { Fail(key, Get(cfg, key), why); }
+
+void RequirePositive(const Config& cfg, const std::string& key, const double* v, int n) {
+  for (int i = 0; i < n; ++i)
+    if (!(v[i] > 0.0)) Fail(key, Get(cfg, key), n == 1 ? "must be > 0" : "every entry must be > 0");
+}
+
+}  // namespace atc::experiment
