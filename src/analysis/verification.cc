@@ -8,6 +8,8 @@
 
 #include "atc/closed_loop/closed_loop.h"
 #include "atc/experiment/registry.h"
+#include "atc/experiment/simulation.h"
+#include "atc/solver/cvode_integrator.h"
 
 namespace atc::analysis {
 namespace {
@@ -17,6 +19,8 @@ constexpr double kNoiseFactor = 100.0;    // C of the header
 constexpr double kBalanceSafety = 20.0;   // K_b of the header
 constexpr double kDerivativeSafety = 100.0;  // K_d of the header
 constexpr double kUnresolved = 0.5;          // the resolution guard of the header
+constexpr double kReintegrationSafety = 10.0;  // K_r of the header
+constexpr int kReintegrationPoints = 16;       // M of the header: sub-intervals of a re-integrated window
 
 /// Updates a check with one sample's outcome; `value` is what is reported as the worst.
 void Record(CheckResult& c, bool ok, double value, double t) {
@@ -29,6 +33,48 @@ void Record(CheckResult& c, bool ok, double value, double t) {
     c.t_worst = t;
   }
 }
+
+/// The re-integration of a window (see the header): f integrated from the stored z_k-1 over
+/// [t_k-1, t_k+1] at 100x tighter tolerances, sampled at M + 1 points. Made on first use only.
+class Reintegration {
+ public:
+  Reintegration(const closed_loop::Model& model, const solver::SolverOptions& so) : model_(model), options_(so) {
+    options_.rtol /= 100.0;
+    for (double& a : options_.atol) a /= 100.0;
+  }
+  /// Integrates from (t0, z0) to t1; false if the solver stops before t1 (a failure or a stop
+  /// condition of the law). Then z(j), V(j), Vd(j) are the state, V and V' at t0 + j (t1 - t0) / M.
+  bool Run(double t0, const Eigen::VectorXd& z0, double t1) {
+    if (!cvode_) {
+      system_.Set(model_);
+      cvode_ = std::make_unique<solver::CvodeIntegrator>(system_, options_);
+      const int N = model_.size();
+      z.assign(kReintegrationPoints + 1, Eigen::VectorXd(N));
+      f_.resize(N);
+    }
+    cvode_->Reset(t0, z0.data(), options_);
+    z[0] = z0;
+    for (int j = 0; j <= kReintegrationPoints; ++j) {
+      const double t = j == kReintegrationPoints ? t1 : t0 + (t1 - t0) * j / kReintegrationPoints;
+      if (j > 0 && cvode_->AdvanceTo(t, z[j].data()).kind != solver::AdvanceResult::Kind::kReached) return false;
+      const closed_loop::CertificateSample c = model_.Certify(t, z[j].data(), f_.data());
+      V[j] = c.V;
+      Vd[j] = c.rate;
+      if (!std::isfinite(c.V) || !std::isfinite(c.rate)) return false;
+    }
+    return true;
+  }
+  std::vector<Eigen::VectorXd> z;
+  double V[kReintegrationPoints + 1] = {};
+  double Vd[kReintegrationPoints + 1] = {};
+
+ private:
+  const closed_loop::Model& model_;
+  solver::SolverOptions options_;
+  experiment::ModelSystem system_;
+  std::unique_ptr<solver::CvodeIntegrator> cvode_;
+  Eigen::VectorXd f_;
+};
 
 double Max(double a, double b) { return std::max(a, b); }
 Vec Max(const Vec& a, const Vec& b) { return a.cwiseMax(b); }
@@ -204,6 +250,30 @@ RunVerification VerifyRun(const experiment::Config& cfg, const closed_loop::Mode
     return smooth[k] && (k - 1 < 1 || smooth[k - 1]) && (k + 2 > n - 1 || smooth[k + 1]);
   };
 
+  // A window that fails balance or derivative is re-integrated (see the header): it is a
+  // quadrature error, not a violation, if the solution from the stored z_k-1 reaches the stored
+  // z_k+1 within K_r 2 nu and, for balance, V's change over it equals the composite Simpson rule
+  // of V' on its M sub-intervals within K_b times that rule's own error estimate.
+  Reintegration again(model, so);
+  int shot = -1;  // the window `again` holds
+  auto reaches = [&](int k) {
+    if (shot != k && !again.Run(time[k - 1], z[k - 1], time[k + 1])) return false;
+    shot = k;
+    return ((again.z[kReintegrationPoints] - z[k + 1]).cwiseAbs().array() <= kReintegrationSafety * 2.0 * nu.array()).all();
+  };
+  auto balances = [&](int k) {
+    if (!reaches(k)) return false;
+    const int M = kReintegrationPoints;
+    const double h = (time[k + 1] - time[k - 1]) / M;
+    double S = 0.0, T = 0.0;  // composite Simpson on M sub-intervals, trapezoid on M/2 of twice the width
+    for (int j = 0; j + 2 <= M; j += 2) {
+      S += h / 3.0 * (again.Vd[j] + 4.0 * again.Vd[j + 1] + again.Vd[j + 2]);
+      T += h * (again.Vd[j] + again.Vd[j + 2]);
+    }
+    const double err = std::fabs(again.V[M] - again.V[0] - S);
+    return err <= kBalanceSafety * std::fabs(S - T) + 1e-12 * (std::fabs(again.V[0]) + std::fabs(again.V[M]));
+  };
+
   for (int k = 1; k + 1 < n; ++k) {  // the window [t_k-1, t_k+1]
     if (!resolved(k)) {
       ++balance.unresolved;
@@ -214,6 +284,10 @@ RunVerification VerifyRun(const experiment::Config& cfg, const closed_loop::Mode
     const double err = std::fabs(V[k + 1] - V[k - 1] - S);
     double tol = kBalanceSafety * local_max(k, [&](int j) { return vdiff[j]; });
     if (err > tol) tol += noise(k - 1) + noise(k + 1);
+    if (err > tol && balances(k)) {
+      ++balance.reintegrated;
+      continue;
+    }
     Record(balance, err <= tol, err / (tol + 1e-300), time[k]);
   }
 
@@ -233,6 +307,10 @@ RunVerification VerifyRun(const experiment::Config& cfg, const closed_loop::Mode
       const double tol = kDerivativeSafety * est(i) + 2.0 * nu(i) + 1e-12 * std::fabs(S);
       ok = ok && e <= tol;
       worst = std::max(worst, e / (tol + 1e-300));
+    }
+    if (!ok && reaches(k)) {
+      ++derivative.reintegrated;
+      continue;
     }
     Record(derivative, ok, worst, time[k]);
   }

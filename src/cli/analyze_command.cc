@@ -256,7 +256,8 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
       os << "    " << c.name << std::string(11 - std::min<size_t>(10, c.name.size()), ' ') << (c.pass ? "pass" : "FAIL")
          << "  worst " << Fmt("%.3g", c.worst) << " at t = " << Fmt("%.4g", c.t_worst) << "  (" << c.worst_what << ")"
          << (c.violations ? ", " + std::to_string(c.violations) + " violations" : "")
-         << (c.unresolved ? ", " + std::to_string(c.unresolved) + " unresolved windows skipped" : "") << "\n";
+         << (c.unresolved ? ", " + std::to_string(c.unresolved) + " unresolved windows skipped" : "")
+         << (c.reintegrated ? ", " + std::to_string(c.reintegrated) + " confirmed by re-integration" : "") << "\n";
     }
     if (!r.audit.empty()) {
       os << "    audit: " << r.audit << "\n";

@@ -68,6 +68,7 @@ Json RunJson(const AnalysedRun& a, const std::vector<std::string>& figure_names)
     check["pass"] = c.pass;
     check["violations"] = c.violations;
     check["unresolved"] = c.unresolved;
+    check["reintegrated"] = c.reintegrated;
     check["worst"] = Number(c.worst);
     check["t_worst"] = Number(c.t_worst);
     PutText(check, "measures", c.worst_what);

@@ -165,5 +165,53 @@ TEST(VerificationTest, GainsFarOutsideTheConditionGiveARealRateViolation) {
   EXPECT_TRUE(v.check("derivative").pass);
 }
 
+/// Run 951 of experiments/compare/tracking_cheah_liu_slotine_2006.ini (its drawn estimates),
+/// 0.5 s at 100 Hz: in its first 60 ms theta_k^ moves faster than 100 Hz samples resolve while
+/// the stored q' stays smooth, so the resolution guard judges those windows and the quadrature
+/// test of derivative failed (up to 2.8x its tolerance), though the stored states are right.
+experiment::Config AliasedCheahRun() {
+  experiment::Config c;
+  experiment::ApplyIniFile(c, std::string(ATC_SOURCE_DIR) + "/experiments/compare/tracking_cheah_liu_slotine_2006.ini");
+  c.sweep = {};
+  c.initial.theta_d_hat = model::ThetaD{1.0918057961929535, 1.5581464700973235, 1.2159002740199394,
+                                        3.4526757805328154, 2.081796926753753};
+  c.initial.theta_k_hat = camera::ThetaK{116.52696692760954, 398.4375341066856, 160.74189245224323, 863.0278427274452};
+  c.solver.t_final = 0.5;
+  c.output.save_trajectories = true;
+  experiment::Validate(c);
+  return c;
+}
+
+TEST(VerificationTest, AnAliasedTransientIsConfirmedByReintegration) {
+  const experiment::Config c = AliasedCheahRun();
+  const experiment::RunResult r = Simulate(c);
+  ASSERT_TRUE(r.summary.ok()) << r.summary.status;
+  const RunVerification v = VerifyRun(c, r.time, r.log);
+  Print("aliased cheah", v);
+  std::printf("[ measured ] re-integrated windows: derivative %ld, balance %ld\n", v.check("derivative").reintegrated,
+              v.check("balance").reintegrated);
+  EXPECT_TRUE(v.pass());
+  // The quadrature test failed in at least one window (what made the run fail before), and the
+  // re-integration confirmed it.
+  EXPECT_GE(v.check("derivative").reintegrated, 1);
+}
+
+TEST(VerificationTest, ReintegrationDoesNotExcuseADoctoredSampleInAnAliasedWindow) {
+  const experiment::Config c = AliasedCheahRun();
+  const std::unique_ptr<closed_loop::Model> m = experiment::MakeModel(c);
+  const closed_loop::Slice& theta_k = m->blocks().back();
+  ASSERT_EQ(theta_k.name, "theta_k_hat");
+  // theta_k^_2 at t = 0.04 s, inside the aliased transient: by 5 px/rad, and by 0.05 px/rad (3x
+  // the re-integration's allowance K_r 2 nu there).
+  for (double by : {5.0, 0.05}) {
+    experiment::RunResult r = Simulate(c);
+    r.log.state(4)[theta_k.offset + 1] += by;
+    const RunVerification v = VerifyRun(c, r.time, r.log);
+    Print("doctored aliased cheah +" + std::to_string(by), v);
+    EXPECT_FALSE(v.check("derivative").pass) << by;
+    EXPECT_NEAR(v.check("derivative").t_worst, 0.04, 0.0101) << by;
+  }
+}
+
 }  // namespace
 }  // namespace atc::analysis

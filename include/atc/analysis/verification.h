@@ -56,6 +56,21 @@
 ///              window of a run that stopped early. Measured: with the guard, the 1000 runs of
 ///              experiments/mc_initial_estimates.ini and 100,000 shorter ones (t_final = 1 s) pass
 ///              every check; without it, 21 of the 1000 failed in such windows (ratios up to 15).
+///   Re-integration (balance and derivative): the guard reads q' only, and the samples can alias a
+///              fast motion of another state that q' does not show: cheah_liu_slotine_2006's
+///              theta_k^ at 100 Hz in its first 30-60 ms (7 of the 1000 tracking runs of
+///              experiments/compare/ failed derivative there, up to 8.9x the tolerance, while the
+///              stored states were right). A window that fails either test is therefore
+///              integrated again, from the stored z_k-1 over [t_k-1, t_k+1] at 100x tighter
+///              tolerances, sampled at M = 16 sub-intervals. It counts as `reintegrated`, not as a
+///              violation, when the solution reaches the stored z_k+1 within K_r 2 nu_i for every
+///              state (K_r = 10) and, for balance, V's change along it equals the composite Simpson
+///              rule of V' on the sub-intervals within K_b times that rule's error estimate. Measured
+///              on those 7 windows: 0.34 to 1.03 of 2 nu; a doctored sample (theta_k^ + 5 px/rad)
+///              is about 3000 of it, and the window ending at a doctored sample never reaches it.
+///              So a re-integrated window is one whose stored end state is a solution of the
+///              stored loop from its stored start state: the check is the derivative check's own
+///              statement at a finer resolution, not a looser one.
 ///   logged     the logged V and claimed rate equal the recomputed V_k and D_k to 1e-9 relative
 ///              (of |V_k|, and of |D_k| + rho).
 /// A run made by another controller (a flipped sign, say) breaks balance and derivative even
@@ -74,6 +89,7 @@ struct CheckResult {
   bool pass = true;
   long violations = 0;     ///< samples (or windows) that fail
   long unresolved = 0;     ///< windows skipped by the resolution guard (balance and derivative)
+  long reintegrated = 0;   ///< windows that failed the quadrature test and passed re-integration
   double worst = 0.0;      ///< the check's worst value (see worst_what)
   double t_worst = 0.0;    ///< time of the worst sample
   std::string worst_what;  ///< what `worst` measures
