@@ -258,7 +258,7 @@ void CheckStoredAttributeStrings(hid_t object, const char* name, size_t n, size_
   } closer{file};
   const FileLayout l = LayoutOf(file, what);
   H5O_info_t info;
-  if (H5Oget_info2(object, &info, H5O_INFO_BASIC) < 0) throw FileError("HDF5: reading the header of " + what + " failed");
+  if (H5Oget_info2(object, &info, H5O_INFO_BASIC) < 0) throw FileError("HDF5: reading the object header that holds " + what + " failed (a damaged file?)");
   const std::vector<HeaderMessage> messages = ReadHeaderMessages(l, info.addr, what);
   const size_t ref_bytes = 4 + l.sizeof_addr + 4;
   const size_t name_len = std::strlen(name);

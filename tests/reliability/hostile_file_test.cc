@@ -290,6 +290,23 @@ TEST_F(ReliabilityHostileFile, FileOnWhichLibhdf5LoopsIsRefusedInTime) {
   EXPECT_EQ(refused, tried_);
 }
 
+/// Found by fuzz/hdf5_fuzzer: run files with damaged global heaps on which libhdf5 1.10.8 read
+/// out of bounds in H5HG_read (SIGSEGV; counted as "known libhdf5 bugs" by fuzz.sh until the
+/// readers checked the heap themselves, src/io/global_heap.h): an object declaring more bytes than
+/// its collection holds, an object index given twice, a damaged object header. Every reader now
+/// refuses them before libhdf5 reads a string.
+TEST_F(ReliabilityHostileFile, FilesOnWhichLibhdf5ReadOutOfBoundsAreRefused) {
+  int refused = 0;
+  for (const char* name : {"heap_object_beyond_collection.h5", "heap_object_beyond_collection_2.h5",
+                           "heap_object_twice.h5", "heap_damaged_header.h5"}) {
+    const std::string f = dir_ / name;
+    ASSERT_EQ(Shell("cp " + Q(kHere + "/data/" + name) + " " + Q(f), dir_.path()).exit_code, 0);
+    refused += RefusedByEveryReader(f, name);
+  }
+  Summary("files on which libhdf5 read out of bounds", refused);
+  EXPECT_EQ(refused, tried_);
+}
+
 /// A file another process (h5py) holds open for writing: HDF5's file lock refuses it; with
 /// locking disabled the reader sees the half-written file and must refuse it as incomplete.
 TEST_F(ReliabilityHostileFile, FileHeldOpenForWritingIsRefused) {
