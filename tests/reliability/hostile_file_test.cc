@@ -281,7 +281,10 @@ TEST_F(ReliabilityHostileFile, HugeDeclaredShapesAreRefusedBeforeAllocating) {
 /// Found by fuzz/hdf5_fuzzer: a run file with one damaged byte in its global heap (where
 /// variable-length strings live) makes libhdf5 1.10.8 loop forever inside H5Aread, so every
 /// reader hung (killed by the test's 60 s timeout). No HDF5 call can be interrupted: the readers
-/// now read a file's metadata under a 10 s deadline and then exit 2 with one line naming the file.
+/// read a file's metadata under a 10 s deadline and then exit 2 with one line naming the file.
+/// Since the readers check the global heap themselves (src/io/global_heap.h) this file is refused
+/// by that check, before H5Aread, in milliseconds; the deadline stays for damage elsewhere, and no
+/// file known now reaches it.
 TEST_F(ReliabilityHostileFile, FileOnWhichLibhdf5LoopsIsRefusedInTime) {
   const std::string f = dir_ / "heap_loop.h5";
   ASSERT_EQ(Shell("cp " + Q(kHere + "/data/heap_loop.h5") + " " + Q(f), dir_.path()).exit_code, 0);
