@@ -91,23 +91,32 @@ Collection ReadCollection(const FileLayout& l, uint64_t address, const std::stri
   if (size < head_bytes || size > l.size - address)
     throw FileError(where + " declares " + std::to_string(size) + " bytes, beyond the end of the file");
   // Objects: index (2), reference count (2), reserved (4), size (sizeof_size), then the data
-  // padded to a multiple of 8. Index 0 is the free space, which ends the list.
+  // padded to a multiple of 8. The walk is libhdf5's own (H5HG__cache_heap_deserialize), so that
+  // every object it will use is one checked here: index 0 is free space whose size counts its
+  // header, and the walk goes on after it; a remainder too small for a header is free space.
+  // libhdf5 loops forever on free space of size 0, and reads past the collection for an object
+  // that does not fit: both are refused.
   Collection objects;
   const size_t object_head = 8 + l.sizeof_size;
   uint64_t at = head_bytes;
-  while (size - at >= object_head) {
+  while (at < size && size - at >= object_head) {
     unsigned char oh[16];
     if (!ReadAt(l.fd, address + at, oh, object_head)) throw FileError(where + " cannot be read");
     const uint64_t index = Decode(oh, 2);
     const uint64_t bytes = Decode(oh + 8, l.sizeof_size);
-    if (index == 0) break;
-    const uint64_t padded = bytes > UINT64_MAX - 7 ? UINT64_MAX : (bytes + 7) / 8 * 8;
-    if (padded > size - at - object_head)
+    uint64_t need = bytes;  // free space
+    if (index == 0) {
+      if (bytes < object_head)
+        throw FileError(where + " holds free space of " + std::to_string(bytes) + " bytes, less than its own header");
+    } else {
+      need = bytes > UINT64_MAX - 7 - object_head ? UINT64_MAX : object_head + (bytes + 7) / 8 * 8;
+      if (!objects.emplace(index, bytes).second)
+        throw FileError(where + " holds object " + std::to_string(index) + " twice");
+    }
+    if (need > size - at)
       throw FileError(where + ": object " + std::to_string(index) + " declares " + std::to_string(bytes) +
                       " bytes, beyond the collection's end");
-    if (!objects.emplace(index, bytes).second)
-      throw FileError(where + " holds object " + std::to_string(index) + " twice");
-    at += object_head + padded;
+    at += need;
   }
   return objects;
 }
@@ -141,6 +150,7 @@ void CheckReferences(const FileLayout& l, const unsigned char* refs, size_t n, s
 
 // ---- object headers (format specification IV.A), to find an attribute message's data
 
+constexpr unsigned kDatatypeMessage = 0x03;
 constexpr unsigned kContinuationMessage = 0x10;
 constexpr unsigned kAttributeMessage = 0x0C;
 constexpr unsigned kAttributeInfoMessage = 0x15;
@@ -216,7 +226,7 @@ std::vector<HeaderMessage> ReadHeaderMessages(const FileLayout& l, uint64_t addr
         const uint64_t a = Decode(m.data.data(), l.sizeof_addr);
         if (a > l.size - l.base) throw FileError(where + " continues outside the file");
         chunks.emplace_back(l.base + a, Decode(m.data.data() + l.sizeof_addr, l.sizeof_size));
-      } else if (m.type == kAttributeMessage || m.type == kAttributeInfoMessage) {
+      } else if (m.type == kAttributeMessage || m.type == kAttributeInfoMessage || m.type == kDatatypeMessage) {
         out.push_back(std::move(m));
       }
     }
@@ -225,6 +235,17 @@ std::vector<HeaderMessage> ReadHeaderMessages(const FileLayout& l, uint64_t addr
 }
 
 size_t Pad8(size_t n) { return (n + 7) / 8 * 8; }
+
+/// A variable-length string's datatype (format specification IV.A.2.d: class and version, 3
+/// bytes of class bits, 4 bytes of size, then for class 9 the base type) must have a base of one
+/// byte per character: libhdf5 allocates the declared length times the base's size, so a crafted
+/// base size of 1e8 made a 16-character string allocate 1.6 GB (hdf5_fuzzer).
+void CheckStringDatatype(const unsigned char* t, size_t n, const std::string& what) {
+  if (n < 8 + 8 || (t[0] & 0x0f) != 9 || (t[1] & 0x0f) != 1)
+    throw FileError(what + " is not stored as a variable-length string");
+  const uint64_t base = Decode(t + 8 + 4, 4);
+  if (base != 1) throw FileError(what + ": its characters are declared " + std::to_string(base) + " bytes wide, expected 1");
+}
 
 }  // namespace
 
@@ -240,6 +261,19 @@ void CheckStoredStrings(hid_t file, hid_t dataset, size_t n, size_t max_bytes, c
   const haddr_t offset = H5Dget_offset(dataset);
   if (offset == HADDR_UNDEF) return;  // never written: every string is empty (no reference to follow)
   const FileLayout l = LayoutOf(file, what);
+  {
+    H5O_info_t info;
+    if (H5Oget_info2(dataset, &info, H5O_INFO_BASIC) < 0)
+      throw FileError("HDF5: reading the object header of " + what + " failed (a damaged file?)");
+    bool typed = false;
+    for (const HeaderMessage& m : ReadHeaderMessages(l, info.addr, what)) {
+      if (m.type != kDatatypeMessage) continue;
+      if (typed || (m.flags & 0x02) != 0) throw FileError(what + " has a shared or repeated datatype, which atc does not read");
+      CheckStringDatatype(m.data.data(), m.data.size(), what);
+      typed = true;
+    }
+    if (!typed) throw FileError(what + " has no datatype in its object header");
+  }
   const size_t ref_bytes = 4 + l.sizeof_addr + 4;
   if (n > (l.size / ref_bytes) || offset > l.size || l.size - offset < n * ref_bytes)
     throw FileError(what + " declares " + std::to_string(n) + " strings, more than the file stores");
@@ -290,6 +324,10 @@ void CheckStoredAttributeStrings(hid_t object, const char* name, size_t n, size_
       continue;
     if ((m.flags & 0x02) != 0)
       throw FileError(what + " is stored as a shared message, which atc does not read");
+    const size_t type_at = version == 1 ? name_at + Pad8(name_size) : name_at + name_size;
+    if (d.size() < type_at || d.size() - type_at < type_size) throw FileError(what + " has a damaged datatype");
+    if (version >= 2 && (d[1] & 0x01) != 0) throw FileError(what + " has a shared datatype, which atc does not read");
+    CheckStringDatatype(&d[type_at], type_size, what);
     const size_t data_at = version == 1 ? name_at + Pad8(name_size) + Pad8(type_size) + Pad8(space_size)
                                         : name_at + name_size + type_size + space_size;
     if (data_at > d.size() || (d.size() - data_at) / ref_bytes < n)

@@ -164,6 +164,20 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
         H5free_memory(name);
       }
       if (d.version == 1) wanted.insert(wanted.end(), V1Figures().begin(), V1Figures().end());
+      // The stored layout must be one: every member inside the row (libhdf5's conversion trusts
+      // the offsets; one beyond the row's size made it write out of bounds, hdf5_fuzzer).
+      const size_t row = H5Tget_size(stored.get());
+      const int members = H5Tget_nmembers(stored.get());
+      if (row == 0 || row > 65536 || members < 0 || members > 256)
+        throw FileError("dataset 'runs' has a row of " + std::to_string(row) + " bytes and " + std::to_string(members) +
+                        " fields (damaged or crafted file?)");
+      for (int j = 0; j < members; ++j) {
+        Handle mt(H5Tget_member_type(stored.get(), static_cast<unsigned>(j)), H5Tclose, "reading a field of runs");
+        const size_t off = H5Tget_member_offset(stored.get(), static_cast<unsigned>(j)), size = H5Tget_size(mt.get());
+        if (size == 0 || size > row || off > row - size)
+          throw FileError("dataset 'runs': field " + std::to_string(j) + " (" + std::to_string(size) + " bytes at offset " +
+                          std::to_string(off) + ") lies outside its " + std::to_string(row) + "-byte row (damaged or crafted file?)");
+      }
       for (const std::string& member : wanted) {
         const int j = H5Tget_member_index(stored.get(), member.c_str());
         if (j < 0) throw FileError("dataset 'runs' has no field '" + member + "' (another layout or version?)");

@@ -293,21 +293,30 @@ TEST_F(ReliabilityHostileFile, FileOnWhichLibhdf5LoopsIsRefusedInTime) {
   EXPECT_EQ(refused, tried_);
 }
 
-/// Found by fuzz/hdf5_fuzzer: run files with damaged global heaps on which libhdf5 1.10.8 read
-/// out of bounds in H5HG_read (SIGSEGV; counted as "known libhdf5 bugs" by fuzz.sh until the
-/// readers checked the heap themselves, src/io/global_heap.h): an object declaring more bytes than
-/// its collection holds, an object index given twice, a damaged object header. Every reader now
-/// refuses them before libhdf5 reads a string.
+/// Found by fuzz/hdf5_fuzzer: run files on which libhdf5 1.10.8 reads or writes out of bounds,
+/// loops forever or allocates gigabytes (counted as "known libhdf5 bugs" by fuzz.sh until the
+/// readers checked what libhdf5 trusts, src/io/global_heap.h): in the global heap an object
+/// declaring more bytes than its collection holds, an object index given twice, free space of 0
+/// bytes (libhdf5's walk of the collection never ends), a heap object libhdf5 finds where atc's
+/// first walk did not look (H5HG_read out of bounds under /config); a damaged object header; a
+/// string whose characters are declared 117 MB wide (16 of them: 1.8 GB); a field of /runs at an
+/// offset beyond its row (H5T__conv_struct_opt, SIGSEGV). Every reader now refuses them before
+/// libhdf5 reads the value.
 TEST_F(ReliabilityHostileFile, FilesOnWhichLibhdf5ReadOutOfBoundsAreRefused) {
   int refused = 0;
   for (const char* name : {"heap_object_beyond_collection.h5", "heap_object_beyond_collection_2.h5",
-                           "heap_object_twice.h5", "heap_damaged_header.h5"}) {
+                           "heap_object_twice.h5", "heap_damaged_header.h5", "heap_free_space_of_zero_bytes.h5",
+                           "heap_config_read_out_of_bounds.h5", "string_characters_declared_wide.h5",
+                           "runs_field_outside_its_row.h5"}) {
     const std::string f = dir_ / name;
     ASSERT_EQ(Shell("cp " + Q(kHere + "/data/" + name) + " " + Q(f), dir_.path()).exit_code, 0);
     refused += RefusedByEveryReader(f, name);
   }
   Summary("files on which libhdf5 read out of bounds", refused);
   EXPECT_EQ(refused, tried_);
+  struct rusage ru {};
+  ASSERT_EQ(getrusage(RUSAGE_CHILDREN, &ru), 0);
+  EXPECT_LT(ru.ru_maxrss, 100L * 1024) << "a reader peaked at " << ru.ru_maxrss / 1024 << " MB";
 }
 
 /// A file another process (h5py) holds open for writing: HDF5's file lock refuses it; with
