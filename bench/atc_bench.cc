@@ -342,6 +342,30 @@ void BM_VerifyRun(benchmark::State& st) {
 }
 BENCHMARK(BM_VerifyRun)->Unit(benchmark::kMillisecond);
 
+// The cost of the verification against the bare solve (issue 14): the paper's 10 s tracking run
+// at rtol = atol = 1e-8 with 1 kHz output, verified as `atc run` does (analysis::VerifyInto on
+// the finished run, the verdict only: 0) and as `atc analyze` does (analysis::VerifyRun, with
+// the figures of merit: 1). Run it with BM_SolveBare of the same run and compare in one run:
+//   atc_bench --benchmark_filter='BM_VerifyCost|BM_SolveBare/rtol_exp:8/ad_jac:1/dense_ls:0$'
+//             --benchmark_repetitions=5 --benchmark_enable_random_interleaving=true
+void BM_VerifyCost(benchmark::State& st) {
+  const atc::experiment::Config cfg = RunConfig(1e-8, true);
+  atc::experiment::Simulator sim;
+  atc::experiment::RunResult r;
+  sim.Run(cfg, r);
+  if (r.time.size() != 10001) st.SkipWithError("not the 1 kHz run");
+  for (auto _ : st) {
+    if (st.range(0) == 0) {
+      atc::analysis::VerifyInto(cfg, &r);
+      if (r.summary.verified != 1) st.SkipWithError("the paper run failed its verification");
+    } else {
+      benchmark::DoNotOptimize(atc::analysis::VerifyRun(cfg, r.time, r.log));
+    }
+  }
+  st.SetItemsProcessed(st.iterations() * static_cast<int64_t>(r.time.size()));
+}
+BENCHMARK(BM_VerifyCost)->Arg(0)->Arg(1)->ArgName("analyze")->Unit(benchmark::kMillisecond);
+
 }  // namespace
 
 BENCHMARK_MAIN();

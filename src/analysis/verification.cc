@@ -17,6 +17,7 @@ constexpr double kNoiseFactor = 100.0;    // C of the header
 constexpr double kBalanceSafety = 20.0;   // K_b of the header
 constexpr double kDerivativeSafety = 100.0;  // K_d of the header
 constexpr double kUnresolved = 0.5;          // the resolution guard of the header
+constexpr double kLowerRounding = 1e-6;      // the lower bound's rounding allowance (header)
 
 /// Updates a check with one sample's outcome; `value` is what is reported as the worst.
 void Record(CheckResult& c, bool ok, double value, double t) {
@@ -31,7 +32,6 @@ void Record(CheckResult& c, bool ok, double value, double t) {
 }
 
 double Max(double a, double b) { return std::max(a, b); }
-Vec Max(const Vec& a, const Vec& b) { return a.cwiseMax(b); }
 
 }  // namespace
 
@@ -67,8 +67,10 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
   return VerifyRun(cfg, *model, time, log);
 }
 
-RunVerification VerifyRun(const experiment::Config& cfg, const closed_loop::Model& model,
-                          const std::vector<double>& time, const experiment::SampleLog& log) {
+namespace {
+
+RunVerification Verify(const experiment::Config& cfg, const closed_loop::Model& model, const std::vector<double>& time,
+                       const experiment::SampleLog& log, bool figures) {
   namespace ch = closed_loop::channel;
   const int N = model.size();
   if (log.state_size != N) throw std::invalid_argument("VerifyRun: the log's states are not those of the model");
@@ -96,14 +98,18 @@ RunVerification VerifyRun(const experiment::Config& cfg, const closed_loop::Mode
   rate.worst = margin.worst = -std::numeric_limits<double>::infinity();
   if (n == 0) return out;
 
-  std::vector<Vec> z(n, Vec(N)), f(n, Vec(N));
+  // The stored states are read in place (column k is z_k); f_k goes into one N x n matrix, in a
+  // per-thread buffer kept from run to run (a fresh one per run was mostly page faults).
+  const Eigen::Map<const Eigen::MatrixXd> z(log.states.data(), N, n);
+  thread_local std::vector<double> f_buffer;
+  if (f_buffer.size() < static_cast<size_t>(N) * n) f_buffer.resize(static_cast<size_t>(N) * n);
+  Eigen::Map<Eigen::MatrixXd> f(f_buffer.data(), N, n);
   std::vector<double> V(n), Vd(n), D(n);
   std::vector<double> Y2(n);
   for (int k = 0; k < n; ++k) {
-    z[k] = Eigen::Map<const Vec>(log.state(k), N);
-    const closed_loop::CertificateSample c = model.Certify(time[k], z[k].data(), f[k].data());
+    const closed_loop::CertificateSample c = model.Certify(time[k], z.col(k).data(), f.col(k).data());
     V[k] = c.V;
-    if (!std::isfinite(V[k]) || !f[k].allFinite()) {  // the state is finite, but not usable
+    if (!std::isfinite(V[k]) || !f.col(k).allFinite()) {  // the state is finite, but not usable
       n = k;
       break;
     }
@@ -131,52 +137,73 @@ RunVerification VerifyRun(const experiment::Config& cfg, const closed_loop::Mode
     Record(logged, lv <= 1e-9 && ld <= 1e-9, std::max(lv, ld), time[k]);
   }
   out.samples = n;
-  z.resize(n);
-  f.resize(n);
   if (n == 0) return out;
   out.worst_identity_rel = identity.worst;
   out.max_V_rate = rate.worst;
 
   // nu_i, the bound on the integration noise of state i (see the header): relative to the
   // largest magnitude of its block over the run, as the global error was measured.
-  Vec nu(N);
+  Vec zmax = Vec::Zero(N), nu(N);  // max_k |z_i(k)|, in one pass over the states
+  for (int k = 0; k < n; ++k)
+    for (int i = 0; i < N; ++i) zmax(i) = std::max(zmax(i), std::fabs(z(i, k)));
   for (const closed_loop::Slice& b : model.blocks()) {
     double m = 0.0;
-    for (int k = 0; k < n; ++k)
-      for (int i = 0; i < b.size; ++i) m = std::max(m, std::fabs(z[k](b.offset + i)));
+    for (int i = 0; i < b.size; ++i) m = std::max(m, zmax(b.offset + i));
     for (int i = 0; i < b.size; ++i) nu(b.offset + i) = kNoiseFactor * (cfg.solver.rtol * m + atol(b.offset + i));
   }
 
-  // eps_k, the effect of the integration noise on V; the gradient is computed only where needed.
-  std::vector<double> eps(n, -1.0);
-  Vec grad(N + 1);
+  // eps_k, the effect of the integration noise on V, from the full gradient: computed only where
+  // a check needs it. Before that, a check tries the lower bound of the header,
+  // |∂V/∂z · (s ∘ nu)| <= eps_k, with s the signs of the last gradient computed (one
+  // directional derivative); what passes with it passes with eps_k.
+  std::vector<double> eps(n, -1.0), lower(n, -1.0);
+  Vec grad(N + 1), dir(N);
+  bool have_dir = false;
   auto noise = [&](int k) {
     if (eps[k] < 0.0) {
-      model.CalcLyapunovGradient(time[k], z[k].data(), grad.data());
+      model.CalcLyapunovGradient(time[k], z.col(k).data(), grad.data());
       double e = 0.0;
       for (int i = 0; i < N; ++i) e += std::fabs(grad(i)) * nu(i);
       eps[k] = e;
+      for (int i = 0; i < N; ++i) dir(i) = grad(i) < 0.0 ? -nu(i) : nu(i);
+      have_dir = true;
     }
     return eps[k];
+  };
+  auto noise_lower = [&](int k) {  // (1 - kLowerRounding) |∂V/∂z · (s ∘ nu)|, or eps_k if known
+    if (eps[k] >= 0.0) return eps[k];
+    if (!have_dir) return noise(k);
+    if (lower[k] < 0.0)
+      lower[k] = (1.0 - kLowerRounding) * std::fabs(model.CalcLyapunovDirectional(time[k], z.col(k).data(), dir.data()));
+    return lower[k];
   };
 
   monotone.worst = 0.0;
   for (int k = 0; k + 1 < n; ++k) {
     const double rise = V[k + 1] - V[k];
     out.max_V_increase_rel = std::max(out.max_V_increase_rel, rise / V[0]);
-    const bool ok = rise <= 0.0 || rise <= noise(k) + noise(k + 1);
+    const bool ok = rise <= 0.0 || rise <= noise_lower(k) + noise_lower(k + 1) || rise <= noise(k) + noise(k + 1);
     Record(monotone, ok, rise / V[0], time[k]);
   }
 
   // Quadrature-error estimates |S - T| vanish where the integrand has an inflection point; the
   // largest estimate over the window and its two neighbours is used instead.
-  std::vector<double> vdiff(n, 0.0);  // |S - T| of V' on [t_k-1, t_k+1], at k
-  std::vector<Vec> fdiff(n, Vec::Zero(N));
+  std::vector<double> vdiff(n, 0.0), h6(n, 0.0);  // |S - T| of V' on [t_k-1, t_k+1], at k; h / 6
   for (int k = 1; k + 1 < n; ++k) {
     const double h = 0.5 * (time[k + 1] - time[k - 1]);
-    vdiff[k] = h / 6.0 * std::fabs(Vd[k - 1] - 2.0 * Vd[k] + Vd[k + 1]);  // |S - T|
-    fdiff[k] = (h / 6.0) * (f[k - 1] - 2.0 * f[k] + f[k + 1]).cwiseAbs();
+    h6[k] = h / 6.0;
+    vdiff[k] = h6[k] * std::fabs(Vd[k - 1] - 2.0 * Vd[k] + Vd[k + 1]);  // |S - T|
   }
+  // The same of f, column k (1 <= k < n - 1), for the windows k - 1, k, k + 1 at hand.
+  Eigen::Matrix<double, Eigen::Dynamic, 3> fdiff_cache(N, 3);
+  int fdiff_at[3] = {-1, -1, -1};
+  auto fdiff = [&](int k) {
+    if (fdiff_at[k % 3] != k) {
+      for (int i = 0; i < N; ++i) fdiff_cache(i, k % 3) = h6[k] * std::fabs(f(i, k - 1) - 2.0 * f(i, k) + f(i, k + 1));
+      fdiff_at[k % 3] = k;
+    }
+    return fdiff_cache.col(k % 3).data();
+  };
   auto local_max = [&](int k, auto get) {
     auto m = get(k);
     if (k - 1 >= 1) m = Max(m, get(k - 1));
@@ -192,8 +219,8 @@ RunVerification VerifyRun(const experiment::Config& cfg, const closed_loop::Mode
   std::vector<char> smooth(n, 1);
   for (int k = 1; k + 1 < n; ++k)
     for (int i = closed_loop::kQdot; i < closed_loop::kQdot + 2; ++i) {
-      const double bend = std::fabs(z[k + 1](i) - 2.0 * z[k](i) + z[k - 1](i));
-      const double move = std::fabs(z[k + 1](i) - z[k](i)) + std::fabs(z[k](i) - z[k - 1](i));
+      const double bend = std::fabs(z(i, k + 1) - 2.0 * z(i, k) + z(i, k - 1));
+      const double move = std::fabs(z(i, k + 1) - z(i, k)) + std::fabs(z(i, k) - z(i, k - 1));
       if (bend > kUnresolved * move && bend > 2.0 * nu(i)) smooth[k] = 0;
     }
   // In a run that stopped early (a blow-up), the last window has no forward neighbour to
@@ -213,32 +240,56 @@ RunVerification VerifyRun(const experiment::Config& cfg, const closed_loop::Mode
     const double S = h / 3.0 * (Vd[k - 1] + 4.0 * Vd[k] + Vd[k + 1]);
     const double err = std::fabs(V[k + 1] - V[k - 1] - S);
     double tol = kBalanceSafety * local_max(k, [&](int j) { return vdiff[j]; });
-    if (err > tol) tol += noise(k - 1) + noise(k + 1);
+    if (err > tol) {
+      // With the lower bounds the tolerance is no larger and the reported ratio no smaller than
+      // with eps: when the window passes with them and that ratio is not above the worst so far,
+      // eps changes neither the verdict nor the worst.
+      const double low = tol + (noise_lower(k - 1) + noise_lower(k + 1));
+      if (err <= low && err / (low + 1e-300) <= balance.worst) {
+        Record(balance, true, 0.0, time[k]);
+        continue;
+      }
+      tol += noise(k - 1) + noise(k + 1);
+    }
     Record(balance, err <= tol, err / (tol + 1e-300), time[k]);
   }
 
   for (int k = 1; k + 1 < n; ++k) {
-    const double h = 0.5 * (time[k + 1] - time[k - 1]);
-    const Vec est = local_max(k, [&](int j) { return Vec(fdiff[j]); });
-    double worst = 0.0;
-    bool ok = true;
     if (!resolved(k)) {
       ++derivative.unresolved;
       continue;
     }
+    const double h = 0.5 * (time[k + 1] - time[k - 1]);
+    // A state whose e / tol is surely below the worst so far cannot change the reported worst:
+    // its division is skipped (e < w tol (1 - 1e-12) implies e / tol <= w after rounding).
+    const double w = derivative.worst * (1.0 - 1e-12);
+    const double* d0 = fdiff(k);
+    const double* dm = k - 1 >= 1 ? fdiff(k - 1) : d0;  // d0 again: max(a, a) = a
+    const double* dp = k + 2 < n ? fdiff(k + 1) : d0;
+    double worst = 0.0;
+    bool ok = true;
     for (int i = 0; i < N; ++i) {
+      const double est = std::max(std::max(d0[i], dm[i]), dp[i]);
       // (z_k+1 - z_k-1) / 2h against the Simpson mean of f over [t_k-1, t_k+1].
-      const double S = h / 3.0 * (f[k - 1](i) + 4.0 * f[k](i) + f[k + 1](i));
-      const double e = std::fabs(z[k + 1](i) - z[k - 1](i) - S);
-      const double tol = kDerivativeSafety * est(i) + 2.0 * nu(i) + 1e-12 * std::fabs(S);
+      const double S = h / 3.0 * (f(i, k - 1) + 4.0 * f(i, k) + f(i, k + 1));
+      const double e = std::fabs(z(i, k + 1) - z(i, k - 1) - S);
+      const double tol = kDerivativeSafety * est + 2.0 * nu(i) + 1e-12 * std::fabs(S);
       ok = ok && e <= tol;
-      worst = std::max(worst, e / (tol + 1e-300));
+      const double t = tol + 1e-300;
+      if (!(e < w * t)) worst = std::max(worst, e / t);
     }
     Record(derivative, ok, worst, time[k]);
   }
 
-  experiment::CalcFiguresOfMerit(cfg, model, time, log, n, &out.stats);
+  if (figures) experiment::CalcFiguresOfMerit(cfg, model, time, log, n, &out.stats);
   return out;
+}
+
+}  // namespace
+
+RunVerification VerifyRun(const experiment::Config& cfg, const closed_loop::Model& model,
+                          const std::vector<double>& time, const experiment::SampleLog& log) {
+  return Verify(cfg, model, time, log, true);
 }
 
 int ImpliedSamples(const std::vector<double>& time, bool ok, double t_end) {
@@ -262,7 +313,9 @@ void JudgeCompleteness(int implied, RunVerification* v) {
 }
 
 void VerifyInto(const experiment::Config& cfg, experiment::RunResult* r) {
-  const RunVerification v = VerifyRun(cfg, r->time, r->log);
+  // The verdict only: the figures of merit (RunVerification::stats) are the run's own here.
+  const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(cfg);
+  const RunVerification v = Verify(cfg, *model, r->time, r->log, false);
   if (v.samples == 0) {  // nothing to verify (e.g. the run stopped at t = 0)
     r->summary.verified = -1;
     return;

@@ -92,6 +92,9 @@ class Model {
   virtual CertificateSample Certify(double t, const double* z, double* f) const = 0;
   /// [∂V/∂z, ∂V/∂t] (size + 1 numbers) by automatic differentiation.
   virtual void CalcLyapunovGradient(double t, const double* z, double* g) const = 0;
+  /// ∂V/∂z · dz (t held fixed, dz of size() numbers) by one forward directional derivative:
+  /// about a sixth of the cost of the gradient.
+  virtual double CalcLyapunovDirectional(double t, const double* z, const double* dz) const = 0;
 
  protected:
   std::string type_;

@@ -125,6 +125,9 @@ template <class Law> class LoopModel final : public closed_loop::Model {
     Eigen::Map<Eigen::Matrix<double, kSize + 1, 1>> out(g);
     out = LyapunovGradient(loop_, t, State(Eigen::Map<const State>(z)));
   }
+  double CalcLyapunovDirectional(double t, const double* z, const double* dz) const override {
+    return LyapunovDirectional(loop_, t, State(Eigen::Map<const State>(z)), State(Eigen::Map<const State>(dz)));
+  }
 
  private:
   Loop loop_;

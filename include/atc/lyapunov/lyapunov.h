@@ -45,4 +45,14 @@ double LyapunovRateAlong(const Loop& loop, double t, const typename Loop::templa
   return loop.LyapunovValue(AD1(t, Eigen::Matrix<double, 1, 1>(1.0)), za).derivatives()(0);
 }
 
+/// ∂V/∂z · dz at fixed t, by one directional derivative of V along (dz, 0).
+template <class Loop>
+double LyapunovDirectional(const Loop& loop, double t, const typename Loop::template State<double>& z,
+                           const typename Loop::template State<double>& dz) {
+  using AD1 = Eigen::AutoDiffScalar<Eigen::Matrix<double, 1, 1>>;
+  typename Loop::template State<AD1> za;
+  for (int i = 0; i < Loop::kSize; ++i) za(i) = AD1(z(i), Eigen::Matrix<double, 1, 1>(dz(i)));
+  return loop.LyapunovValue(AD1(t, Eigen::Matrix<double, 1, 1>(0.0)), za).derivatives()(0);
+}
+
 }  // namespace atc::lyapunov
