@@ -218,7 +218,8 @@ BENCHMARK(BM_SolveBareType)
 
 // The same run with output at 1 kHz (each of 10,001 samples interpolated, its channels recorded).
 void BM_SimulateOutput(benchmark::State& st) {
-  const atc::experiment::Config cfg = RunConfig(std::pow(10.0, -st.range(0)), true);
+  atc::experiment::Config cfg = RunConfig(std::pow(10.0, -st.range(0)), true);
+  cfg.output.verify = false;  // the channels only (with it the recorder also keeps f for the verifier)
   atc::experiment::Simulator sim;
   atc::experiment::RunResult r;
   for (auto _ : st) sim.Run(cfg, r);
@@ -241,8 +242,9 @@ BENCHMARK(BM_SimulateOutputRate)->Arg(1)->Arg(100)->Arg(1000)->ArgName("rate_hz"
 // into a new file each time as a user would; with and without the Lyapunov verification atc run
 // does by default (output.verify).
 void BM_AtcRun(benchmark::State& st) {
-  const atc::experiment::Config cfg = RunConfig(std::pow(10.0, -st.range(0)), true);
+  atc::experiment::Config cfg = RunConfig(std::pow(10.0, -st.range(0)), true);
   const bool verify = st.range(1) != 0;
+  cfg.output.verify = verify;  // what atc run does with it (the recorder keeps f for the verifier)
   atc::experiment::Simulator sim;
   atc::experiment::RunResult r;
   const std::string path = "/tmp/atc_bench_" + std::to_string(getpid()) + ".h5";
@@ -349,7 +351,8 @@ BENCHMARK(BM_VerifyRun)->Unit(benchmark::kMillisecond);
 //   atc_bench --benchmark_filter='BM_VerifyCost|BM_SolveBare/rtol_exp:8/ad_jac:1/dense_ls:0$'
 //             --benchmark_repetitions=5 --benchmark_enable_random_interleaving=true
 void BM_VerifyCost(benchmark::State& st) {
-  const atc::experiment::Config cfg = RunConfig(1e-8, true);
+  atc::experiment::Config cfg = RunConfig(1e-8, true);
+  cfg.output.verify = true;  // as shipped: the recorder keeps f and the certificate for VerifyInto
   atc::experiment::Simulator sim;
   atc::experiment::RunResult r;
   sim.Run(cfg, r);

@@ -69,8 +69,9 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
 
 namespace {
 
+/// pre: what the recorder computed with the channels (VerifyInto), or nullptr.
 RunVerification Verify(const experiment::Config& cfg, const closed_loop::Model& model, const std::vector<double>& time,
-                       const experiment::SampleLog& log, bool figures) {
+                       const experiment::SampleLog& log, bool figures, const experiment::CertifiedSamples* pre) {
   namespace ch = closed_loop::channel;
   const int N = model.size();
   if (log.state_size != N) throw std::invalid_argument("VerifyRun: the log's states are not those of the model");
@@ -98,16 +99,32 @@ RunVerification Verify(const experiment::Config& cfg, const closed_loop::Model& 
   rate.worst = margin.worst = -std::numeric_limits<double>::infinity();
   if (n == 0) return out;
 
-  // The stored states are read in place (column k is z_k); f_k goes into one N x n matrix, in a
-  // per-thread buffer kept from run to run (a fresh one per run was mostly page faults).
+  // The stored states are read in place (column k is z_k); f_k goes into one N x n matrix
+  // (std::vector<Vec> per sample was 2 allocations per sample), unless the recorder computed it
+  // (and V, D, |y|^2) with the channels: the same evaluations of the law at the same states, bit
+  // for bit (closed_loop::Model::CalcChannelsCertified).
   const Eigen::Map<const Eigen::MatrixXd> z(log.states.data(), N, n);
-  thread_local std::vector<double> f_buffer;
-  if (f_buffer.size() < static_cast<size_t>(N) * n) f_buffer.resize(static_cast<size_t>(N) * n);
-  Eigen::Map<Eigen::MatrixXd> f(f_buffer.data(), N, n);
+  const bool recorded = pre != nullptr && pre->samples >= n && pre->f.size() == log.states.size() &&
+                        pre->V.size() >= static_cast<size_t>(n) && pre->claimed.size() >= static_cast<size_t>(n) &&
+                        pre->margin_norm2.size() >= static_cast<size_t>(n);
+  std::vector<double> f_buffer(recorded ? 0 : static_cast<size_t>(N) * n);
+  const Eigen::Map<const Eigen::MatrixXd> f(recorded ? pre->f.data() : f_buffer.data(), N, n);
   std::vector<double> V(n), Vd(n), D(n);
   std::vector<double> Y2(n);
   for (int k = 0; k < n; ++k) {
-    const closed_loop::CertificateSample c = model.Certify(time[k], z.col(k).data(), f.col(k).data());
+    if (recorded) {
+      V[k] = pre->V[k];
+      if (!std::isfinite(V[k]) || !f.col(k).allFinite()) {
+        n = k;
+        break;
+      }
+      Vd[k] = model.CalcLyapunovRate(time[k], z.col(k).data(), f.col(k).data());  // Certify's rate
+      D[k] = pre->claimed[k];
+      Y2[k] = pre->margin_norm2[k];
+      continue;
+    }
+    const closed_loop::CertificateSample c =
+        model.Certify(time[k], z.col(k).data(), f_buffer.data() + static_cast<size_t>(k) * N);
     V[k] = c.V;
     if (!std::isfinite(V[k]) || !f.col(k).allFinite()) {  // the state is finite, but not usable
       n = k;
@@ -289,7 +306,7 @@ RunVerification Verify(const experiment::Config& cfg, const closed_loop::Model& 
 
 RunVerification VerifyRun(const experiment::Config& cfg, const closed_loop::Model& model,
                           const std::vector<double>& time, const experiment::SampleLog& log) {
-  return Verify(cfg, model, time, log, true);
+  return Verify(cfg, model, time, log, true, nullptr);
 }
 
 int ImpliedSamples(const std::vector<double>& time, bool ok, double t_end) {
@@ -315,7 +332,7 @@ void JudgeCompleteness(int implied, RunVerification* v) {
 void VerifyInto(const experiment::Config& cfg, experiment::RunResult* r) {
   // The verdict only: the figures of merit (RunVerification::stats) are the run's own here.
   const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(cfg);
-  const RunVerification v = Verify(cfg, *model, r->time, r->log, false);
+  const RunVerification v = Verify(cfg, *model, r->time, r->log, false, &r->certified);
   if (v.samples == 0) {  // nothing to verify (e.g. the run stopped at t = 0)
     r->summary.verified = -1;
     return;

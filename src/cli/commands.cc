@@ -836,6 +836,7 @@ void Audit(const experiment::Config& cfg, const std::vector<double>& time, Analy
   experiment::Config tight = cfg;
   tight.solver.rtol /= 100.0;
   for (double& x : tight.solver.atol) x /= 100.0;
+  tight.output.verify = false;  // VerifyRun below recomputes: the recorder need not keep f for it
   experiment::Simulator sim;
   experiment::RunResult r;
   sim.Run(tight, r);

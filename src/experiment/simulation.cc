@@ -154,6 +154,15 @@ void Simulator::Run(const Config& cfg, RunResult& out, const RecordOptions& reco
   log.Resize(N, n, model.channel_size());
   RunSummary& sum = out.summary;
   sum = RunSummary{};
+  CertifiedSamples& cert = out.certified;
+  cert.samples = 0;
+  const bool certify = cfg.output.verify;
+  if (certify) {  // sized once; a reused RunResult keeps its capacity
+    cert.f.resize(static_cast<size_t>(N) * n);
+    cert.V.resize(N);
+    cert.claimed.resize(N);
+    cert.margin_norm2.resize(N);
+  }
 
   // Samples [0, done) have their channels; [done, k) only their states.
   const int block = std::max(1, record.block_samples);
@@ -162,7 +171,18 @@ void Simulator::Run(const Config& cfg, RunResult& out, const RecordOptions& reco
   auto flush = [&](int upto) {
     while (done < upto) {
       const int k1 = std::min(upto, done + block);
-      for (int k = done; k < k1; ++k) model.CalcChannels(out.time[k], log.state(k), log.channel(k));
+      for (int k = done; k < k1; ++k) {
+        if (certify) {
+          const closed_loop::CertificateSample c = model.CalcChannelsCertified(
+              out.time[k], log.state(k), log.channel(k), cert.f.data() + static_cast<size_t>(k) * n);
+          cert.V[k] = c.V;
+          cert.claimed[k] = c.claimed();
+          cert.margin_norm2[k] = c.margin_norm2;
+          cert.samples = k + 1;
+        } else {
+          model.CalcChannels(out.time[k], log.state(k), log.channel(k));
+        }
+      }
       if (record.block && !sink_error) {
         try {
           record.block(done, k1);

@@ -3,6 +3,7 @@
 #include <atomic>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <new>
 #include <vector>
 
@@ -84,12 +85,68 @@ TEST_P(ModelTest, EvaluationsDoNotAllocate) {
   m->CalcChannels(0.3, z.data(), ch.data());
   m->Certify(0.3, z.data(), f.data());
   m->CalcLyapunovGradient(0.3, z.data(), grad.data());
+  m->CalcChannelsCertified(0.3, z.data(), ch.data(), f.data());
+  m->CalcLyapunovRate(0.3, z.data(), f.data());
+  m->CalcLyapunovDirectional(0.3, z.data(), f.data());
   EXPECT_EQ(g_allocations.load() - b2, 0) << "Jacobian, stops, channels, certificate";
   for (double v : f) EXPECT_TRUE(std::isfinite(v));
   // The counter works: a std::vector does allocate.
   const long probe = g_allocations.load();
   std::vector<double> heap(10);
   EXPECT_GT(g_allocations.load(), probe);
+}
+
+/// What the recorder computes for the verifier (CalcChannelsCertified, then CalcLyapunovRate) is
+/// bit for bit what CalcChannels and Certify give: analysis::VerifyInto uses it in their place.
+TEST_P(ModelTest, ChannelsCertifiedAreChannelsAndCertifyBitForBit) {
+  const std::unique_ptr<Model> m = experiment::MakeModel(GetParam().config);
+  atc::testing::StateSampler sampler(GetParam().config);
+  const int n = m->size(), nc = m->channel_size();
+  std::vector<double> f1(n), f2(n), c1(nc), c2(nc);
+  for (int k = 0; k < 200; ++k) {
+    const Eigen::VectorXd z = sampler.Draw();
+    const double t = sampler.DrawTime();
+    m->CalcChannels(t, z.data(), c1.data());
+    const CertificateSample a = m->Certify(t, z.data(), f1.data());
+    const CertificateSample b = m->CalcChannelsCertified(t, z.data(), c2.data(), f2.data());
+    const double rate = m->CalcLyapunovRate(t, z.data(), f2.data());
+    ASSERT_EQ(0, std::memcmp(c1.data(), c2.data(), sizeof(double) * nc)) << "channels at state " << k;
+    ASSERT_EQ(0, std::memcmp(f1.data(), f2.data(), sizeof(double) * n)) << "f at state " << k;
+    ASSERT_EQ(0, std::memcmp(&a.V, &b.V, sizeof(double)));
+    const double da = a.claimed(), db = b.claimed();
+    ASSERT_EQ(0, std::memcmp(&da, &db, sizeof(double)));
+    ASSERT_EQ(0, std::memcmp(&a.margin_norm2, &b.margin_norm2, sizeof(double)));
+    ASSERT_EQ(0, std::memcmp(&a.rate, &rate, sizeof(double)));
+    EXPECT_TRUE(std::isnan(b.rate));
+  }
+}
+
+/// The verifier's lower bound on its noise term (analysis/verification.h): along s o nu, with s
+/// the signs of the gradient, the directional derivative is sum_i |∂V/∂z_i| nu_i up to rounding,
+/// far inside the 1e-6 the verifier takes off; with other signs it is below.
+TEST_P(ModelTest, DirectionalDerivativeAlongTheGradientSignsIsTheNoiseBound) {
+  const std::unique_ptr<Model> m = experiment::MakeModel(GetParam().config);
+  atc::testing::StateSampler sampler(GetParam().config);
+  const int n = m->size();
+  Eigen::VectorXd g(n + 1), nu(n), dir(n), flipped(n);
+  double worst = 0.0;
+  for (int k = 0; k < 200; ++k) {
+    const Eigen::VectorXd z = sampler.Draw();
+    const double t = sampler.DrawTime();
+    for (int i = 0; i < n; ++i) nu(i) = 1e-6 * (1.0 + std::fabs(z(i)));
+    m->CalcLyapunovGradient(t, z.data(), g.data());
+    double eps = 0.0;
+    for (int i = 0; i < n; ++i) eps += std::fabs(g(i)) * nu(i);
+    for (int i = 0; i < n; ++i) dir(i) = g(i) < 0.0 ? -nu(i) : nu(i);
+    const double lower = std::fabs(m->CalcLyapunovDirectional(t, z.data(), dir.data()));
+    worst = std::max(worst, std::fabs(lower - eps) / (eps + 1e-300));
+    EXPECT_LE(lower, eps * (1.0 + 1e-9)) << "state " << k;  // what the verifier needs (it takes off 1e-6)
+    EXPECT_GE(lower, eps * (1.0 - 1e-9)) << "state " << k;
+    flipped = dir;
+    flipped(k % n) = -flipped(k % n);
+    EXPECT_LE(std::fabs(m->CalcLyapunovDirectional(t, z.data(), flipped.data())), eps * (1.0 + 1e-9));
+  }
+  atc::testing::Report("max |directional - sum |dV/dz_i| nu_i| / sum, " + GetParam().name, worst);
 }
 
 /// ∂f/∂z by automatic differentiation equals central differences of f.

@@ -15,7 +15,28 @@
 /// paper's runs the global error was measured at up to 57 rtol relative to each block's largest
 /// magnitude (tests/experiment/simulation_test.cc; 47 rtol with CVODE's default Newton
 /// settings); C = 100 is 1.75 times that. Its effect on V at sample k
-/// is eps_k = sum_i |∂V/∂z_i(t_k, z_k)| nu_i.
+/// is eps_k = sum_i |∂V/∂z_i(t_k, z_k)| nu_i, from the full gradient of V by forward AD.
+///
+/// Cost (the checks are unchanged by what follows). eps_k is needed only where V rises
+/// (monotone) or a balance window is outside its quadrature tolerance, about 1500 of the 10,001
+/// samples of the 1 kHz paper run. There a check first tries the lower bound
+///   L_k = (1 - 1e-6) |∂V/∂z(t_k, z_k) · (s ∘ nu)| <= eps_k,
+/// one directional derivative (closed_loop::Model::CalcLyapunovDirectional) with s the signs of
+/// the last full gradient computed. It is a lower bound by the triangle inequality (equal to
+/// eps_k when the signs are right, as they are from one sample to the next); the 1e-6 covers the
+/// rounding of the two ways of computing it, at most 2.4e-14 relative at random states of every
+/// registered type (tests/closed_loop/closed_loop_test.cc, which requires 1e-9). A monotone window that passes with L passes with
+/// eps; a balance window is settled by L only when it passes and its reported ratio, computed
+/// with L (an upper bound of the one with eps), is not above the worst so far: the verdicts,
+/// the violation counts and the worst values are those of eps everywhere. The full gradient is
+/// computed only where L does not settle the window (1 gradient on the 1 kHz paper run).
+/// VerifyInto (atc run, atc sweep) reads f, V, the claimed rate and |y|^2 at the samples from
+/// what the recorder computed with the channels (experiment::CertifiedSamples, made when
+/// output.verify is on by closed_loop::Model::CalcChannelsCertified: the same evaluations of the
+/// law at the same stored states, bit for bit, tests/closed_loop/closed_loop_test.cc); V' is
+/// computed by the verifier as always. So for a freshly simulated run `logged` compares the
+/// recorder's V and claimed rate with themselves; VerifyRun (atc analyze, stored files)
+/// recomputes everything from the states.
 ///
 /// Checks, each pass/fail with its worst sample:
 ///   identity   |V'_k - D_k| <= 1e-8 (|D_k| + rho): the certificate's identity holds at every
@@ -109,8 +130,10 @@ int ImpliedSamples(const std::vector<double>& time, bool ok, double t_end);
 /// into a run, or a trajectory of NaN, made the samples after it (or all) unjudged: a pass.
 void JudgeCompleteness(int implied, RunVerification* v);
 
-/// Verifies a finished simulation and records the verdict in its summary (verified,
-/// failed_checks, identity_residual).
+/// Verifies a finished simulation, as the simulator left it (its config cfg, its
+/// CertifiedSamples if output.verify was on: see the header), and records the verdict in its
+/// summary (verified, failed_checks, identity_residual, max_V_rate). The figures of merit are
+/// not recomputed.
 void VerifyInto(const experiment::Config& cfg, experiment::RunResult* result);
 
 /// Names of the checks, in report order.

@@ -90,6 +90,14 @@ class Model {
   virtual void CalcFigures(const control::SampleLogView& log, double* out) const = 0;
   /// The certificate at (t, z), and f(t, z) into f.
   virtual CertificateSample Certify(double t, const double* z, double* f) const = 0;
+  /// CalcChannels and Certify from one evaluation of the law (what the recorder does for a run
+  /// that will be verified): the channels into out, f(t, z) into f, and the certificate with
+  /// its rate left NaN (CalcLyapunovRate gives it). Bit for bit what CalcChannels and Certify
+  /// give: the same evaluations in the same order.
+  virtual CertificateSample CalcChannelsCertified(double t, const double* z, double* out, double* f) const = 0;
+  /// Certify's rate at (t, z) with f = f(t, z) given: V' by forward AD along (f, 1), NaN if f is
+  /// not finite.
+  virtual double CalcLyapunovRate(double t, const double* z, const double* f) const = 0;
   /// [∂V/∂z, ∂V/∂t] (size + 1 numbers) by automatic differentiation.
   virtual void CalcLyapunovGradient(double t, const double* z, double* g) const = 0;
   /// ∂V/∂z · dz (t held fixed, dz of size() numbers) by one forward directional derivative:

@@ -79,11 +79,21 @@ struct RunSummary {
   bool ok() const { return status == status::kOk; }
 };
 
+/// What the recorder of a run that will be verified (output.verify) computes with each sample's
+/// channels, from the same evaluation of the law (closed_loop::Model::CalcChannelsCertified), so
+/// that analysis::VerifyInto need not evaluate the law at the samples again.
+struct CertifiedSamples {
+  int samples = 0;               ///< samples [0, samples) are filled
+  std::vector<double> f;         ///< f(t_k, z_k), samples x state size
+  std::vector<double> V, claimed, margin_norm2;  ///< the certificate's V, claimed rate and |y|^2
+};
+
 struct RunResult {
   std::vector<double> time;  ///< the full grid, even if the run stopped early
   SampleLog log;
   RunSummary summary;
   int samples_reached = 0;   ///< samples before the stop
+  CertifiedSamples certified;  ///< filled when cfg.output.verify (else samples = 0)
 };
 
 /// The figures of merit of a stored log (its first `reached` samples) of model's loop for

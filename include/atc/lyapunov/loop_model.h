@@ -88,7 +88,43 @@ template <class Law> class LoopModel final : public closed_loop::Model {
   }
   void CalcChannels(double t, const double* z, double* out) const override {
     Eigen::Map<const State> zm(z);
-    const typename Loop::template Terms<double> c = loop_.CalcControl(t, zm);
+    WriteChannels(loop_.CalcControl(t, zm), zm, out);
+  }
+  void CalcFigures(const control::SampleLogView& log, double* out) const override {
+    namespace ch = closed_loop::channel;
+    const control::FigureContext ctx{loop_.arm().theta_d(), loop_.camera().theta_k(), det0_, closed_loop::kPlantStates,
+                                     ch::kLoopSize, ch::kXd, ch::kXdDot, ch::kX};
+    loop_.law().Figures(log, ctx, out);
+  }
+  closed_loop::CertificateSample Certify(double t, const double* z, double* f) const override {
+    Eigen::Map<const State> zm(z);
+    Eigen::Map<State> fm(f);
+    closed_loop::CertificateSample s = CertifyTerms(loop_.CalcDerivatives(t, zm, fm), zm);
+    s.rate = Rate(t, zm, fm);
+    return s;
+  }
+  closed_loop::CertificateSample CalcChannelsCertified(double t, const double* z, double* out, double* f) const override {
+    Eigen::Map<const State> zm(z);
+    Eigen::Map<State> fm(f);
+    const typename Loop::template Terms<double> c = loop_.CalcDerivatives(t, zm, fm);  // CalcControl's terms
+    WriteChannels(c, zm, out);
+    closed_loop::CertificateSample s = CertifyTerms(c, zm);
+    s.rate = std::numeric_limits<double>::quiet_NaN();
+    return s;
+  }
+  double CalcLyapunovRate(double t, const double* z, const double* f) const override {
+    return Rate(t, Eigen::Map<const State>(z), Eigen::Map<const State>(f));
+  }
+  void CalcLyapunovGradient(double t, const double* z, double* g) const override {
+    Eigen::Map<Eigen::Matrix<double, kSize + 1, 1>> out(g);
+    out = LyapunovGradient(loop_, t, State(Eigen::Map<const State>(z)));
+  }
+  double CalcLyapunovDirectional(double t, const double* z, const double* dz) const override {
+    return LyapunovDirectional(loop_, t, State(Eigen::Map<const State>(z)), State(Eigen::Map<const State>(dz)));
+  }
+
+ private:
+  template <class Z> void WriteChannels(const typename Loop::template Terms<double>& c, const Z& zm, double* out) const {
     namespace ch = closed_loop::channel;
     const Eigen::Vector2d qd = zm.template segment<2>(closed_loop::kQdot);
     const Eigen::Vector2d xdot = camera::ImageJacobian(c.trig, loop_.camera().theta_k()) * qd;
@@ -103,33 +139,18 @@ template <class Law> class LoopModel final : public closed_loop::Model {
     out[ch::kVRateClaimed] = loop_.ClaimedRate(c, zm);
     loop_.law().Channels(c, out + ch::kLoopSize);
   }
-  void CalcFigures(const control::SampleLogView& log, double* out) const override {
-    namespace ch = closed_loop::channel;
-    const control::FigureContext ctx{loop_.arm().theta_d(), loop_.camera().theta_k(), det0_, closed_loop::kPlantStates,
-                                     ch::kLoopSize, ch::kXd, ch::kXdDot, ch::kX};
-    loop_.law().Figures(log, ctx, out);
-  }
-  closed_loop::CertificateSample Certify(double t, const double* z, double* f) const override {
-    Eigen::Map<const State> zm(z);
-    Eigen::Map<State> fm(f);
-    const typename Loop::template Terms<double> c = loop_.CalcDerivatives(t, zm, fm);
+  template <class Z> closed_loop::CertificateSample CertifyTerms(const typename Loop::template Terms<double>& c, const Z& zm) const {
     closed_loop::CertificateSample s;
     s.V = loop_.LyapunovValue(c, zm);
     s.dissipation = loop_.law().Dissipation(c);
     s.defect = loop_.Defect(c, zm);
     s.margin_norm2 = loop_.law().MarginNorm2(c);
-    s.rate = fm.allFinite() ? LyapunovRateAlong(loop_, t, State(zm), State(fm)) : std::numeric_limits<double>::quiet_NaN();
     return s;
   }
-  void CalcLyapunovGradient(double t, const double* z, double* g) const override {
-    Eigen::Map<Eigen::Matrix<double, kSize + 1, 1>> out(g);
-    out = LyapunovGradient(loop_, t, State(Eigen::Map<const State>(z)));
-  }
-  double CalcLyapunovDirectional(double t, const double* z, const double* dz) const override {
-    return LyapunovDirectional(loop_, t, State(Eigen::Map<const State>(z)), State(Eigen::Map<const State>(dz)));
+  template <class Z, class F> double Rate(double t, const Z& zm, const F& fm) const {
+    return fm.allFinite() ? LyapunovRateAlong(loop_, t, State(zm), State(fm)) : std::numeric_limits<double>::quiet_NaN();
   }
 
- private:
   Loop loop_;
   LoopSetup setup_;
   double det0_ = 0.0, det_floor_sq_ = 0.0, qdot_max_sq_ = 0.0;
