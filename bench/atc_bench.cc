@@ -216,16 +216,18 @@ BENCHMARK(BM_SolveBareType)
     ->ArgNames({"type", "circle"})
     ->Unit(benchmark::kMillisecond);
 
-// The same run with output at 1 kHz (each of 10,001 samples interpolated, its channels recorded).
+// The same run with output at 1 kHz (each of 10,001 samples interpolated, its channels recorded);
+// with output.verify (verify:1, as shipped) the recorder also keeps f and the certificate there
+// for the verifier (experiment::CertifiedSamples).
 void BM_SimulateOutput(benchmark::State& st) {
   atc::experiment::Config cfg = RunConfig(std::pow(10.0, -st.range(0)), true);
-  cfg.output.verify = false;  // the channels only (with it the recorder also keeps f for the verifier)
+  cfg.output.verify = st.range(1) != 0;
   atc::experiment::Simulator sim;
   atc::experiment::RunResult r;
   for (auto _ : st) sim.Run(cfg, r);
   Counters(st, r.summary.stats);
 }
-BENCHMARK(BM_SimulateOutput)->ArgsProduct({{6, 8, 10}})->ArgNames({"rtol_exp"})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_SimulateOutput)->ArgsProduct({{6, 8, 10}, {0, 1}})->ArgNames({"rtol_exp", "verify"})->Unit(benchmark::kMillisecond);
 
 // The cost of the output grid: rtol 1e-8, output at 1, 100 and 1000 Hz.
 void BM_SimulateOutputRate(benchmark::State& st) {
@@ -345,13 +347,13 @@ void BM_VerifyRun(benchmark::State& st) {
 BENCHMARK(BM_VerifyRun)->Unit(benchmark::kMillisecond);
 
 // The cost of the verification against the bare solve (issue 14): the paper's 10 s tracking run
-// at rtol = atol = 1e-8 with 1 kHz output, verified as `atc run` does (analysis::VerifyInto on
+// at rtol = atol = 1e-6, 1e-8, 1e-10 (rtol_exp) with 1 kHz output, verified as `atc run` does (analysis::VerifyInto on
 // the finished run, the verdict only: 0) and as `atc analyze` does (analysis::VerifyRun, with
 // the figures of merit: 1). Run it with BM_SolveBare of the same run and compare in one run:
-//   atc_bench --benchmark_filter='BM_VerifyCost|BM_SolveBare/rtol_exp:8/ad_jac:1/dense_ls:0$'
+//   atc_bench --benchmark_filter='BM_VerifyCost/analyze:0/rtol_exp:8|BM_SolveBare/rtol_exp:8/ad_jac:1/dense_ls:0$'
 //             --benchmark_repetitions=5 --benchmark_enable_random_interleaving=true
 void BM_VerifyCost(benchmark::State& st) {
-  atc::experiment::Config cfg = RunConfig(1e-8, true);
+  atc::experiment::Config cfg = RunConfig(std::pow(10.0, -st.range(1)), true);
   cfg.output.verify = true;  // as shipped: the recorder keeps f and the certificate for VerifyInto
   atc::experiment::Simulator sim;
   atc::experiment::RunResult r;
@@ -367,7 +369,7 @@ void BM_VerifyCost(benchmark::State& st) {
   }
   st.SetItemsProcessed(st.iterations() * static_cast<int64_t>(r.time.size()));
 }
-BENCHMARK(BM_VerifyCost)->Arg(0)->Arg(1)->ArgName("analyze")->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_VerifyCost)->ArgsProduct({{0, 1}, {6, 8, 10}})->ArgNames({"analyze", "rtol_exp"})->Unit(benchmark::kMillisecond);
 
 }  // namespace
 
