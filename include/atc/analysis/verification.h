@@ -4,7 +4,9 @@
 /// certificate (closed_loop::Model::Certify), and that it really is a solution of the stored
 /// closed loop. Everything is recomputed from the stored states z_k and the stored
 /// configuration, for whichever controller.type it names; the V and claimed V' the simulator
-/// logged are only compared with, never used. Below, "(24)" and "-y^T A y" are yih_wu_2020's
+/// logged are only compared with, never used. (VerifyInto, on a run just simulated, takes f, V,
+/// D and |y|^2 at the samples from the recorder, which computed them from the same states with
+/// the same code: see "Cost" below.) Below, "(24)" and "-y^T A y" are yih_wu_2020's
 /// instance of the certificate's claimed rate D = dissipation + defect.
 ///
 /// Notation: z_k the state at t_k, h = t_k+1 - t_k, V_k = V(t_k, z_k) of (18) with the true
