@@ -8,6 +8,7 @@ AuditResult AuditRun(const experiment::Config& cfg, const RunVerification& v) {
   experiment::Config tight = cfg;
   tight.solver.rtol /= 100.0;
   for (double& x : tight.solver.atol) x /= 100.0;
+  tight.output.verify = false;  // VerifyRun below recomputes: the recorder need not keep f for it
   experiment::Simulator sim;
   experiment::RunResult r;
   sim.Run(tight, r);
