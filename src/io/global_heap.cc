@@ -131,17 +131,19 @@ void CheckReferences(const FileLayout& l, const unsigned char* refs, size_t n, s
     const uint64_t address = Decode(r + 4, l.sizeof_addr);
     const uint64_t index = Decode(r + 4 + l.sizeof_addr, 4);
     const std::string item = n == 1 ? what : what + " (string " + std::to_string(i) + ")";
-    if (length == 0) continue;  // an empty string: libhdf5 reads nothing
+    // libhdf5 reads the heap object whenever the address is not 0, whatever the length (a length
+    // of 0 pointing at the free space, object 0, made it copy the free space into a 4 KB buffer).
+    if (address == 0) continue;  // no heap object: an empty or null string, nothing is read
     if (length > max_bytes)
       throw FileError(item + " declares a string of " + std::to_string(length) + " bytes, at most " +
                       std::to_string(max_bytes));
     if (address > l.size - l.base) throw FileError(item + " refers to a heap outside the file");
     auto c = collections.find(address);
     if (c == collections.end()) c = collections.emplace(address, ReadCollection(l, l.base + address, item)).first;
-    const auto o = c->second.find(index);
+    const auto o = index == 0 ? c->second.end() : c->second.find(index);  // 0 is the free space
     if (o == c->second.end())
       throw FileError(item + " refers to object " + std::to_string(index) +
-                      ", which its global heap collection does not hold");
+                      (index == 0 ? " (the free space)" : ", which its global heap collection does not hold"));
     if (o->second != length)
       throw FileError(item + " declares " + std::to_string(length) + " bytes but its heap object holds " +
                       std::to_string(o->second));
