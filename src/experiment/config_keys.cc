@@ -262,6 +262,14 @@ bool ApplySweptKey(Config& cfg, const std::string& name, const std::string& valu
   if (key == "solver.t_final" || key == "output.rate_hz")
     throw ConfigError(name + ": " + key + " cannot be swept: every run of a sweep is stored on one output grid "
                       "(solver.t_final x output.rate_hz); run one sweep per value");
+  // What is one for the whole file cannot vary between its runs (random sweeps refuse these
+  // keys already as words; a grid could take their words).
+  if (key == "controller.type")
+    throw ConfigError(name + ": controller.type cannot be swept: a sweep's file stores one law's states and "
+                      "figures (and each law has its own gains); run one sweep per type");
+  if (key == "output.save" || key == "output.compress" || key == "output.verify")
+    throw ConfigError(name + ": " + key + " cannot be swept: it says how the sweep's file is written and checked, "
+                      "the same for every run; run one sweep per value");
   SweptKey swept = ParseSweptKey(key, value);
   // Keep the table's order, one entry per key (a later line replaces an earlier one).
   std::vector<SweptKey>& keys = cfg.sweep.keys;
@@ -329,6 +337,70 @@ std::string ToIni(const Config& cfg) {
   return out;
 }
 
+namespace {
+
+/// Whether the values of `key` are numbers (a random draw or a numeric grid), not words.
+bool NumericKey(const KeySpec& k) {
+  Config probe;
+  const std::string v = k.get(probe);
+  if (v == "true" || v == "false") return false;
+  try {
+    ParseList(k.name, v);
+  } catch (const ConfigError&) {
+    return false;
+  }
+  return true;
+}
+
+/// The part of a key's own error message after "KEY = 'VALUE': ".
+std::string Why(const ConfigError& e) {
+  const std::string w = e.what();
+  const size_t at = w.find("': ");
+  return at == std::string::npos ? w : w.substr(at + 3);
+}
+
+/// `[factor] grid V1 V2 ...` of `key` (words[i] is "grid").
+void ParseGrid(SweptKey& s, const KeySpec& k, const std::string& spec, const std::vector<std::string>& words, size_t i) {
+  const std::string name = "sweep." + s.key;
+  s.distribution = SweptKey::Distribution::kGrid;
+  ++i;
+  if (i >= words.size()) Fail(name, spec, "a grid needs at least one value: [factor] grid V1 V2 ...");
+  const bool numeric = NumericKey(k);
+  if (!numeric && s.factor) Fail(name, spec, "factor needs a numeric key; " + s.key + " takes words");
+  Config probe;
+  const bool scalar = numeric && ParseList(k.name, k.get(probe)).size() == 1;
+  for (; i < words.size(); ++i) {
+    const std::string& w = words[i];
+    if (numeric) {
+      const double x = ParseNumber(name, spec, w);
+      // A scalar's own limits (an integer, a range) hold for each value; a factor's product
+      // and a vector's elements are checked per run, as random draws are.
+      if (scalar && !s.factor) {
+        try {
+          k.set(probe, k.name, w);
+        } catch (const ConfigError& e) {
+          Fail(name, spec, "value '" + ShowValue(w) + "' is refused: " + Why(e));
+        }
+      }
+      if (std::find(s.grid.begin(), s.grid.end(), x) != s.grid.end())
+        Fail(name, spec, "value '" + ShowValue(w) + "' is given twice");
+      s.grid.push_back(x);
+    } else {
+      try {
+        k.set(probe, k.name, w);
+      } catch (const ConfigError& e) {
+        Fail(name, spec, "unknown word '" + ShowValue(w) + "' (" + Why(e) + ")");
+      }
+      if (std::find(s.words.begin(), s.words.end(), w) != s.words.end())
+        Fail(name, spec, "value '" + ShowValue(w) + "' is given twice");
+      s.grid.push_back(static_cast<double>(s.words.size()));
+      s.words.push_back(w);
+    }
+  }
+}
+
+}  // namespace
+
 SweptKey ParseSweptKey(const std::string& key, const std::string& spec) {
   const std::string name = "sweep." + key;
   std::istringstream in(spec);
@@ -341,41 +413,39 @@ SweptKey ParseSweptKey(const std::string& key, const std::string& spec) {
     s.factor = true;
     ++i;
   }
-  const char* grammar = "expected [factor] uniform LO HI | loguniform LO HI | normal MEAN SD [LO HI]";
+  const char* grammar = "expected [factor] uniform LO HI | loguniform LO HI | normal MEAN SD [LO HI] | [factor] grid V1 V2 ...";
   if (i >= words.size()) Fail(name, spec, grammar);
-  const std::string dist = words[i++];
-  std::vector<double> args;
-  for (; i < words.size(); ++i) args.push_back(ParseNumber(name, spec, words[i]));
-  if (dist == "uniform" || dist == "loguniform") {
-    if (args.size() != 2) Fail(name, spec, grammar);
-    s.distribution = dist == "uniform" ? SweptKey::Distribution::kUniform : SweptKey::Distribution::kLogUniform;
-    s.a = args[0];
-    s.b = args[1];
-    if (!(s.a < s.b)) Fail(name, spec, "needs LO < HI");
-    if (dist == "loguniform" && !(s.a > 0)) Fail(name, spec, "loguniform needs 0 < LO < HI");
-  } else if (dist == "normal") {
-    if (args.size() != 2 && args.size() != 4) Fail(name, spec, grammar);
-    s.distribution = SweptKey::Distribution::kNormal;
-    s.a = args[0];
-    s.b = args[1];
-    if (!(s.b > 0)) Fail(name, spec, "normal needs SD > 0");
-    if (args.size() == 4) {
-      s.lo = args[2];
-      s.hi = args[3];
-      if (!(s.lo < s.hi)) Fail(name, spec, "needs LO < HI");
-    }
-  } else {
-    Fail(name, spec, grammar);
-  }
-  // Only numeric keys can be swept.
   const KeySpec* k = FindKey(key);
-  Config probe;
-  try {
-    ParseList(name, k->get(probe));
-  } catch (const ConfigError&) {
-    Fail(name, spec, "only numeric keys can be swept");
+  if (words[i] == "grid") {
+    ParseGrid(s, *k, spec, words, i);
+  } else {
+    const std::string dist = words[i++];
+    std::vector<double> args;
+    for (; i < words.size(); ++i) args.push_back(ParseNumber(name, spec, words[i]));
+    if (dist == "uniform" || dist == "loguniform") {
+      if (args.size() != 2) Fail(name, spec, grammar);
+      s.distribution = dist == "uniform" ? SweptKey::Distribution::kUniform : SweptKey::Distribution::kLogUniform;
+      s.a = args[0];
+      s.b = args[1];
+      if (!(s.a < s.b)) Fail(name, spec, "needs LO < HI");
+      if (dist == "loguniform" && !(s.a > 0)) Fail(name, spec, "loguniform needs 0 < LO < HI");
+    } else if (dist == "normal") {
+      if (args.size() != 2 && args.size() != 4) Fail(name, spec, grammar);
+      s.distribution = SweptKey::Distribution::kNormal;
+      s.a = args[0];
+      s.b = args[1];
+      if (!(s.b > 0)) Fail(name, spec, "normal needs SD > 0");
+      if (args.size() == 4) {
+        s.lo = args[2];
+        s.hi = args[3];
+        if (!(s.lo < s.hi)) Fail(name, spec, "needs LO < HI");
+      }
+    } else {
+      Fail(name, spec, grammar);
+    }
+    // Only numbers can be drawn at random.
+    if (!NumericKey(*k)) Fail(name, spec, "only numeric keys can be swept at random; a word key takes a grid: grid W1 W2 ...");
   }
-  if (k->get(probe) == "true" || k->get(probe) == "false") Fail(name, spec, "only numeric keys can be swept");
   // Normalised, so that the resolved INI (and the sweep's identity) does not depend on spacing.
   s.spec.clear();
   for (const std::string& w : words) s.spec += (s.spec.empty() ? "" : " ") + w;

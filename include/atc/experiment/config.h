@@ -117,19 +117,28 @@ struct OutputConfig {
 ///   [factor] uniform LO HI | loguniform LO HI | normal MEAN SD [LO HI]  (normal: clipped)
 /// With `factor` the draw multiplies the key's reference value: the TRUE parameters for
 /// initial.theta_d_hat and initial.theta_k_hat, the configured value for any other key.
+///
+/// Or a grid, `[factor] grid V1 V2 ...` (numbers) or `grid W1 W2 ...` (the words a word key
+/// takes, e.g. controller.projection): every element of the key is its own axis over the values
+/// (a 4-vector with 3 values is 81 grid points), and the sweep runs the Cartesian product of
+/// every grid axis, times sweep.runs random draws (sweep.h says how runs are numbered).
 struct SweptKey {
-  enum class Distribution { kUniform, kLogUniform, kNormal };
+  enum class Distribution { kUniform, kLogUniform, kNormal, kGrid };
   std::string key;   ///< e.g. "initial.theta_k_hat"
   bool factor = false;
   Distribution distribution = Distribution::kUniform;
   double a = 0.0, b = 0.0;           ///< lo hi, or mean sd
   double lo = -HUGE_VAL, hi = HUGE_VAL;  ///< clipping of the normal
+  /// kGrid: the values (numbers), or for a word key 0 .. n-1, the indices into `words`; a word
+  /// is stored in /sweep/draws as its index.
+  std::vector<double> grid;
+  std::vector<std::string> words;  ///< kGrid of a word key: the words, in the order given
   std::string spec;  ///< the text it was read from
 };
 
 /// The [sweep] section: how many runs, the seed, and what is drawn for each run.
 struct SweepConfig {
-  long runs = 0;          ///< 0: no sweep section
+  long runs = 0;          ///< 0: no sweep section; with grids, the draws per grid point
   unsigned long long seed = 0;
   std::vector<SweptKey> keys;  ///< in the order of ConfigKeys()
 };
