@@ -155,7 +155,9 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
       throw UsageError("sweep.runs must be > 0 for atc sweep (set [sweep] runs = N or pass --runs N)");
     experiment::Validate(base);
     meta = io::MakeMeta(base, *experiment::MakeModel(base), shards > 1 ? "shard" : "sweep", command_line);
-    meta.sweep_runs = base.sweep.runs;
+    // With grids, sweep.runs is the draws per grid point; the file holds every run.
+    const long total = experiment::SweepRuns(base);
+    meta.sweep_runs = total;
     meta.sweep_seed = base.sweep.seed;
     meta.config_hash = experiment::ConfigHash(base);
     meta.draw_names = experiment::DrawNames(base);
@@ -163,7 +165,7 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
     {
       // Running: `threads` runs in memory and the index of runs; at the end, the merge reads
       // every run's /runs row (and one run's samples at a time).
-      const double runs = static_cast<double>(base.sweep.runs) / shards;
+      const double runs = static_cast<double>(total) / shards;
       const double running = std::min<double>(threads, runs) * experiment::RunBytes(base, base.output.verify) +
                              runs * experiment::kBytesPerIndexedRun;
       const double merging = runs * experiment::kBytesPerSweepMergeRun + experiment::RunBytes(base, false);
@@ -171,7 +173,7 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
           std::max(running, merging), "this sweep",
           Fmt("%.0f", runs) + " runs of " + SamplesText(base) + ", " + std::to_string(threads) + " thread(s)");
     }
-    expected = io::ShardRuns(base.sweep.runs, shard, shards);
+    expected = io::ShardRuns(total, shard, shards);
     if (a.has("config")) io::RefuseInputAsOutput(a.str("output"), {a.str("config")});
   } catch (const UsageError& e) {
     return bad(e.what());

@@ -41,6 +41,7 @@ double Draw(const SweptKey& s, unsigned long long seed, long run, long d) {
       const double n = std::sqrt(-2.0 * std::log(u0)) * std::cos(2.0 * M_PI * u1);
       return std::min(s.hi, std::max(s.lo, s.a + s.b * n));
     }
+    case SweptKey::Distribution::kGrid: break;  // not drawn (DrawRun)
   }
   return 0.0;
 }
@@ -75,29 +76,78 @@ std::vector<double> Reference(const Config& base, const std::string& key) {
   return k.reference ? k.reference(base) : Numbers(k.get(base));
 }
 
+bool IsGrid(const SweptKey& s) { return s.distribution == SweptKey::Distribution::kGrid; }
+bool IsWordGrid(const SweptKey& s) { return IsGrid(s) && !s.words.empty(); }
+
+/// The elements of a swept key: one for a word key.
+size_t Elements(const Config& base, const SweptKey& s) { return IsWordGrid(s) ? 1 : Reference(base, s.key).size(); }
+
+/// The index into its values of every grid axis (grid keys in order, element by element) at grid
+/// point g: mixed radix, the last axis fastest.
+std::vector<size_t> GridIndices(const Config& base, long g) {
+  std::vector<size_t> sizes;
+  for (const SweptKey& s : base.sweep.keys)
+    if (IsGrid(s)) sizes.insert(sizes.end(), Elements(base, s), s.grid.size());
+  std::vector<size_t> index(sizes.size());
+  for (size_t a = sizes.size(); a-- > 0;) {
+    index[a] = static_cast<size_t>(g % static_cast<long>(sizes[a]));
+    g /= static_cast<long>(sizes[a]);
+  }
+  return index;
+}
+
+std::string ElementName(const std::string& key, size_t n, size_t i) {
+  return n == 1 ? key : key + "[" + std::to_string(i) + "]";
+}
+
 }  // namespace
+
+double GridPoints(const Config& base) {
+  double points = 1.0;
+  for (const SweptKey& s : base.sweep.keys)
+    if (IsGrid(s)) points *= std::pow(static_cast<double>(s.grid.size()), static_cast<double>(Elements(base, s)));
+  return points;
+}
+
+long SweepRuns(const Config& base) { return static_cast<long>(GridPoints(base)) * base.sweep.runs; }
 
 std::vector<std::string> DrawNames(const Config& base) {
   std::vector<std::string> names;
   for (const SweptKey& s : base.sweep.keys) {
-    const size_t n = Reference(base, s.key).size();
-    for (size_t i = 0; i < n; ++i) names.push_back(n == 1 ? s.key : s.key + "[" + std::to_string(i) + "]");
+    const size_t n = Elements(base, s);
+    for (size_t i = 0; i < n; ++i) names.push_back(ElementName(s.key, n, i));
   }
   return names;
 }
 
 Config DrawRun(const Config& base, long run, Draws* draws) {
   Config c = base;
+  // Run K is draw K / G at grid point K % G: the random values depend on the draw alone, and
+  // only random elements count in the Philox counter, so every grid point gets the same ones
+  // (and a sweep without grids is numbered as it always was).
+  const long points = static_cast<long>(GridPoints(base));
+  const long draw = run / points;
+  const std::vector<size_t> index = GridIndices(base, run % points);
+  size_t a = 0;
   long d = 0;
   if (draws) *draws = Draws{};
   for (const SweptKey& s : base.sweep.keys) {
+    if (IsWordGrid(s)) {
+      const size_t w = index[a++];
+      if (draws) {
+        draws->names.push_back(s.key);
+        draws->values.push_back(s.grid[w]);
+      }
+      Key(s.key).set(c, s.key, s.words[w]);
+      continue;
+    }
     std::vector<double> v = Reference(base, s.key);
-    for (size_t i = 0; i < v.size(); ++i, ++d) {
-      const double x = Draw(s, base.sweep.seed, run, d);
+    for (size_t i = 0; i < v.size(); ++i) {
+      const double x = IsGrid(s) ? s.grid[index[a++]] : Draw(s, base.sweep.seed, draw, d++);
       v[i] = s.factor ? v[i] * x : x;
       if (Key(s.key).integer) v[i] = std::nearbyint(v[i]);
       if (draws) {
-        draws->names.push_back(v.size() == 1 ? s.key : s.key + "[" + std::to_string(i) + "]");
+        draws->names.push_back(ElementName(s.key, v.size(), i));
         draws->values.push_back(v[i]);
       }
     }
@@ -112,6 +162,14 @@ Config ApplyDraws(const Config& base, const std::vector<std::string>& names, con
   Config c = base;
   size_t d = 0;
   for (const SweptKey& s : base.sweep.keys) {
+    if (IsWordGrid(s)) {
+      // A word is stored as its index into the grid's words of the stored [sweep] section.
+      const double w = values[d++];
+      if (!(w >= 0 && w < static_cast<double>(s.words.size()) && w == std::floor(w)))
+        throw ConfigError("the stored draw " + Join({w}) + " of " + s.key + " is not an index into its grid (" + s.spec + ")");
+      Key(s.key).set(c, s.key, s.words[static_cast<size_t>(w)]);
+      continue;
+    }
     std::vector<double> v = Reference(base, s.key);
     for (size_t i = 0; i < v.size(); ++i) v[i] = values[d++];
     Key(s.key).set(c, s.key, Join(v));
@@ -149,7 +207,7 @@ long RunSweep(const Config& base, const std::vector<long>& runs, const SweepOpti
   int active = std::max(1, options.threads);
   auto stopped = [&] { return options.stop && options.stop->load(); };
   // The loop's declarations (sizes, figures), for the records of refused draws: controller.type
-  // cannot be swept, so every run has these.
+  // cannot be swept and Validate refuses a grid value that changes them, so every run has these.
   const std::unique_ptr<closed_loop::Model> shape = MakeModel(base);
   // An exception in a worker (std::bad_alloc...) must not leave its thread (std::terminate): the
   // first is kept, no new runs start, and it is rethrown once every worker has finished.

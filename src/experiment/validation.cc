@@ -6,6 +6,7 @@
 #include <set>
 
 #include "atc/experiment/registry.h"
+#include "atc/experiment/sweep.h"
 
 #include "config_internal.h"
 
@@ -14,6 +15,58 @@ using namespace detail;
 namespace {
 
 std::string Get(const Config& c, const std::string& key) { return FindKey(key)->get(c); }
+
+/// What a sweep's file holds once for all its runs: the state's blocks, the channels, the stops
+/// and the figures.
+std::string Shape(const closed_loop::Model& m) {
+  std::string out;
+  for (const auto* slices : {&m.blocks(), &m.channels()})
+    for (const closed_loop::Slice& s : *slices) out += s.name + ":" + std::to_string(s.size) + " ";
+  for (const closed_loop::Stop& s : m.stops()) out += s.status + " ";
+  for (const std::string& f : m.figures()) out += f + " ";
+  return out;
+}
+
+/// The grids of [sweep]: the total of runs within sweep.runs' limit, and no grid value that
+/// changes what the file stores once (a projection adds channels and figures, for instance).
+void ValidateGrids(const Config& c) {
+  const double points = GridPoints(c);
+  if (points == 1.0) return;
+  std::string grids;
+  for (const SweptKey& s : c.sweep.keys)
+    if (s.distribution == SweptKey::Distribution::kGrid) grids += (grids.empty() ? "" : ", ") + s.key;
+  if (points * static_cast<double>(c.sweep.runs) > 1e9)
+    Fail("sweep.runs", Get(c, "sweep.runs"),
+         "the grids (" + grids + ") have " + FormatDouble(points) + " points, times sweep.runs draws is more than "
+         "1e9 runs; use fewer grid values or draws");
+  const std::string shape = Shape(*FindControllerType(c.controller.type).make(c));
+  for (const SweptKey& s : c.sweep.keys) {
+    if (s.distribution != SweptKey::Distribution::kGrid) continue;
+    const KeySpec* k = FindKey(s.key);
+    for (size_t i = 0; i < s.grid.size(); ++i) {
+      Config v = c;
+      std::string value = s.words.empty() ? FormatDouble(s.grid[i]) : s.words[i];
+      try {
+        if (s.words.empty() && !s.factor) {
+          // Every element at this value: the shape cannot depend on which element has it.
+          const size_t n = ParseList(s.key, k->get(c)).size();
+          std::string all;
+          for (size_t e = 0; e < n; ++e) all += (e ? " " : "") + value;
+          if (n > 0) k->set(v, s.key, all);
+        } else if (!s.words.empty()) {
+          k->set(v, s.key, value);
+        }
+        if (Shape(*FindControllerType(v.controller.type).make(v)) != shape)
+          Fail("sweep." + s.key, s.spec,
+               "'" + value + "' gives runs with other states, channels or figures than " + k->get(c) +
+                   " does, and a sweep's file stores the base configuration's (set " + s.key + " to a value of the grid, or run one sweep per value)");
+      } catch (const ConfigError& e) {
+        if (std::string(e.what()).rfind("sweep." + s.key + " = ", 0) == 0) throw;
+        // A value the run's own validation refuses: recorded per run, as a refused draw is.
+      }
+    }
+  }
+}
 
 }  // namespace
 
@@ -123,6 +176,7 @@ void Validate(const Config& c) {
   if (s.atol.size() != 1 && s.atol.size() != blocks)
     Fail("solver.atol", Get(c, "solver.atol"),
          "expected 1 number or " + std::to_string(blocks) + " (one per state block of " + type.name + ")");
+  ValidateGrids(c);
 }
 
 std::string KeyValue(const Config& cfg, const std::string& key) { return Get(cfg, key); }

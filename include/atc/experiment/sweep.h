@@ -6,7 +6,15 @@
 ///
 /// Draw d of run K is philox4x64(counter = {K, d, 0, 0}, key = {seed, "atc-swep"}): its first
 /// word gives a uniform in (0, 1) (53 bits), the first two give a normal by Box-Muller. Draws are
-/// numbered over the swept keys in ConfigKeys() order, element by element.
+/// numbered over the random swept keys in ConfigKeys() order, element by element.
+///
+/// With grids (config.h, SweptKey) a sweep has G = the product of the grid axes' sizes points
+/// and G x sweep.runs runs: run K is draw K / G at grid point K % G (mixed radix over the grid
+/// axes in key order, element by element, the last fastest), and the Philox counter above takes
+/// the draw K / G in place of K. So every grid point sees the same random values (paired), a run
+/// does not depend on sweep.runs, and a sweep without grids (G = 1) is what it always was.
+/// Each run's grid values are stored with its draws, in key order: numbers as themselves, a word
+/// as its index into the grid's words (the [sweep] section stored in /config lists them).
 
 #include <atomic>
 #include <functional>
@@ -18,14 +26,21 @@
 
 namespace atc::experiment {
 
-/// One value drawn for run K.
+/// The values drawn for run K, and its grid values.
 struct Draws {
   std::vector<std::string> names;  ///< "initial.theta_k_hat[2]"
-  std::vector<double> values;      ///< the value the key element was set to
+  std::vector<double> values;      ///< the value the key element was set to (a word: its index in the grid)
 };
 
-/// Names of every drawn value of the sweep of `base`, in draw order.
+/// Names of every drawn or grid value of the sweep of `base`, in key order, element by element
+/// ("initial.theta_k_hat[2]"; a scalar or a word key is its name alone).
 std::vector<std::string> DrawNames(const Config& base);
+
+/// G, the number of grid points of the sweep of `base` (1 without grids; a double, so that a
+/// product too large for a long can be refused).
+double GridPoints(const Config& base);
+/// The runs of the whole sweep: G x sweep.runs (Validate keeps it within 1e9).
+long SweepRuns(const Config& base);
 
 /// The configuration of run `run` of the sweep of `base`, and the values drawn for it.
 /// Throws ConfigError if a draw gives a value its key refuses.
@@ -39,7 +54,8 @@ Config DrawRun(const Config& base, long run, Draws* draws);
 Config StoredRunConfig(const Config& base, const std::vector<std::string>& names, const std::vector<double>& values);
 Config ApplyDraws(const Config& base, const std::vector<std::string>& names, const std::vector<double>& values);
 
-/// 64-bit FNV-1a of ToIni(base) less its [sweep] runs/seed lines: identifies "the same sweep".
+/// 64-bit FNV-1a of ToIni(base) with sweep.runs = 0: identifies "the same sweep" (its seed, its
+/// distributions and grids, which ToIni writes in [sweep]).
 std::string ConfigHash(const Config& base);
 
 /// A finished run of a sweep, handed to the sink.
