@@ -1,7 +1,10 @@
 #include "atc/experiment/sweep.h"
 
+#include "atc/experiment/registry.h"
+
 #include <atomic>
 #include <cmath>
+#include <cstdio>
 #include <map>
 
 #include <gtest/gtest.h>
@@ -168,6 +171,189 @@ TEST(SweepTest, StopFlagEndsTheSweepEarly) {
   });
   EXPECT_LT(done, 50);
   EXPECT_GE(done, 5);
+}
+
+// ---- grids
+
+/// 2 x 2 grid points (controller.kp, controller.projection) times 3 draws of theta_k^(0).
+const char* kGridIni =
+    "[output]\nrate_hz = 10\n[solver]\nt_final = 1\n[controller]\nprojection = box\n[initial]\ntheta_k_hat = 400 480 500 600\n"
+    "[sweep]\nruns = 3\nseed = 11\ninitial.theta_k_hat = factor uniform 0.95 1.05\n";
+const char* kGrids = "controller.kp = grid 0.5 1\ncontroller.projection = grid box ratio_wedge\n";
+
+Config GridConfig() {
+  Config c;
+  ApplyIni(c, std::string(kGridIni) + kGrids, "test");
+  return c;
+}
+
+TEST(SweepGridTest, RunKIsDrawKOverGAtGridPointKModG) {
+  const Config c = GridConfig();
+  EXPECT_EQ(GridPoints(c), 4.0);
+  EXPECT_EQ(SweepRuns(c), 12);
+  EXPECT_EQ(DrawNames(c), (std::vector<std::string>{"controller.kp", "controller.projection", "initial.theta_k_hat[0]",
+                                                    "initial.theta_k_hat[1]", "initial.theta_k_hat[2]",
+                                                    "initial.theta_k_hat[3]"}));
+  Config random;  // the same sweep without its grids
+  ApplyIni(random, kGridIni, "test");
+  for (long k = 0; k < SweepRuns(c); ++k) {
+    Draws d;
+    const Config r = DrawRun(c, k, &d);
+    const long g = k % 4;
+    EXPECT_EQ(r.controller.kp, g / 2 == 0 ? 0.5 : 1.0) << k;  // the last axis is the fastest
+    EXPECT_EQ(r.controller.projection, g % 2 == 0 ? "box" : "ratio_wedge") << k;
+    EXPECT_EQ(d.values[0], r.controller.kp);
+    EXPECT_EQ(d.values[1], static_cast<double>(g % 2));  // a word is stored as its index
+    // Paired: the random values are those of draw k / 4, at every grid point, and are the ones
+    // the sweep without grids draws for its run k / 4.
+    Draws plain;
+    DrawRun(random, k / 4, &plain);
+    EXPECT_EQ(std::vector<double>(d.values.begin() + 2, d.values.end()), plain.values) << k;
+    // Replay from the stored values gives the same configuration.
+    EXPECT_EQ(ToIni(ApplyDraws(c, d.names, d.values)), ToIni(r)) << k;
+  }
+  Draws d0, d4;
+  DrawRun(c, 0, &d0);
+  DrawRun(c, 4, &d4);
+  EXPECT_NE(d0.values[2], d4.values[2]);  // another draw
+  Config more = c;
+  more.sweep.runs = 50;  // a run does not depend on the number of draws
+  Draws m;
+  DrawRun(more, 7, &m);
+  Draws d7;
+  DrawRun(c, 7, &d7);
+  EXPECT_EQ(m.values, d7.values);
+  EXPECT_EQ(ConfigHash(more), ConfigHash(c));
+}
+
+TEST(SweepGridTest, GridsRoundTripAndAreTheSweepsIdentity) {
+  const Config c = GridConfig();
+  Config back;
+  ApplyIni(back, ToIni(c), "resolved");
+  EXPECT_EQ(ToIni(back), ToIni(c));
+  EXPECT_EQ(ConfigHash(back), ConfigHash(c));
+  EXPECT_NE(ToIni(c).find("controller.kp = grid 0.5 1\n"), std::string::npos) << ToIni(c);
+  Config other;
+  ApplyIni(other, std::string(kGridIni) + "controller.kp = grid 0.5 2\ncontroller.projection = grid box ratio_wedge\n", "test");
+  EXPECT_NE(ConfigHash(other), ConfigHash(c));
+  Config plain;
+  ApplyIni(plain, kGridIni, "test");
+  EXPECT_NE(ConfigHash(plain), ConfigHash(c));
+  EXPECT_THROW(ApplyDraws(c, DrawNames(c), {0.5, 2.0, 1, 1, 1, 1}), ConfigError);  // index 2 of 2 words
+}
+
+TEST(SweepGridTest, VectorsAreGriddedElementByElement) {
+  Config c;
+  ApplyIni(c, "[sweep]\nruns = 1\ninitial.theta_k_hat = factor grid 0.5 1\ncontroller.gamma_k = grid 10 100 1000\n", "test");
+  EXPECT_EQ(GridPoints(c), 81.0 * 16.0);
+  const Config r = DrawRun(c, 1, nullptr);  // the last axis (theta_k^[3]) is the fastest
+  const camera::ThetaK truth = TrueThetaK(c);
+  EXPECT_EQ(r.initial.theta_k_hat(0), 0.5 * truth(0));
+  EXPECT_EQ(r.initial.theta_k_hat(3), 1.0 * truth(3));
+  EXPECT_EQ(r.controller.gamma_k(0), 10.0);
+  const Config last = DrawRun(c, SweepRuns(c) - 1, nullptr);
+  EXPECT_EQ(last.controller.gamma_k(0), 1000.0);
+  EXPECT_EQ(last.initial.theta_k_hat(2), truth(2));
+  EXPECT_EQ(DrawNames(c).size(), 8u);
+  // A grid of whole values may also be the only thing swept (no random keys).
+  Config words;
+  ApplyIni(words, "[sweep]\nruns = 1\nsolver.method = grid bdf adams\ntrajectory.type = grid circle setpoint sines\n", "test");
+  EXPECT_EQ(SweepRuns(words), 6);
+  EXPECT_EQ(DrawRun(words, 5, nullptr).trajectory.type, "sines");
+  EXPECT_EQ(DrawRun(words, 5, nullptr).solver.method, solver::Method::kAdams);
+}
+
+TEST(SweepGridTest, BadGridsAreRefusedNamingTheKey) {
+  const struct {
+    const char* line;
+    const char* must;
+  } cases[] = {
+      {"controller.kp = grid", "a grid needs at least one value"},
+      {"controller.kp = factor grid", "a grid needs at least one value"},
+      {"controller.kp = grid 1 x", "sweep.controller.kp"},
+      {"controller.kp = grid 1 1", "given twice"},
+      {"controller.projection = grid box wedge", "unknown word 'wedge' (allowed: none, box, ratio_wedge)"},
+      {"controller.projection = factor grid box", "factor needs a numeric key"},
+      {"solver.method = grid bdf 2", "unknown word '2'"},
+      {"solver.max_order = grid 1 2.5", "sweep.solver.max_order"},
+      {"solver.max_order = grid 1 13", "sweep.solver.max_order"},
+      {"controller.type = grid yih_wu_2020 cheah_liu_slotine_2006", "controller.type cannot be swept"},
+      {"output.save = grid full summary", "output.save cannot be swept"},
+      {"output.verify = grid true false", "output.verify cannot be swept"},
+      {"solver.t_final = grid 1 2", "solver.t_final cannot be swept"},
+      {"output.rate_hz = grid 10 20", "output.rate_hz cannot be swept"},
+      {"trajectory.type = uniform 0 1", "a word key takes a grid"},
+  };
+  for (const auto& t : cases) {
+    Config c;
+    try {
+      ApplyIni(c, std::string("[sweep]\n") + t.line + "\n", "test");
+      ADD_FAILURE() << "accepted: " << t.line;
+    } catch (const ConfigError& e) {
+      const std::string key = std::string(t.line).substr(0, std::string(t.line).find(' '));
+      EXPECT_NE(std::string(e.what()).find("sweep." + key), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(t.must), std::string::npos) << e.what();
+    }
+  }
+}
+
+TEST(SweepGridTest, ValidateRefusesTooManyRunsAndGridsThatChangeTheStoredShape) {
+  Config big;
+  ApplyIni(big, "[sweep]\nruns = 100000\ninitial.theta_d_hat = factor grid 0.5 0.75 1 1.25 1.5 1.75 2 2.25 2.5 3\n", "test");
+  EXPECT_EQ(GridPoints(big), 1e5);
+  try {
+    Validate(big);
+    ADD_FAILURE() << "1e10 runs accepted";
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("sweep.runs"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("initial.theta_d_hat"), std::string::npos) << e.what();
+  }
+  big.sweep.runs = 10000;
+  EXPECT_NO_THROW(Validate(big));  // exactly 1e9
+  // The projection adds channels and figures: none and box cannot share one file.
+  Config shape;
+  ApplyIni(shape, "[sweep]\nruns = 2\ncontroller.projection = grid none box\n", "test");
+  try {
+    Validate(shape);
+    ADD_FAILURE() << "none and box accepted";
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("sweep.controller.projection"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("'box'"), std::string::npos) << e.what();
+  }
+  EXPECT_NO_THROW(Validate(GridConfig()));
+}
+
+TEST(SweepGridTest, AGridSweepEqualsItsRunsOneByOne) {
+  const Config c = GridConfig();
+  std::vector<long> runs;
+  for (long r = 0; r < SweepRuns(c); ++r) runs.push_back(r);
+  std::map<long, std::vector<double>> swept;
+  std::map<long, Draws> draws;
+  SweepOptions o;
+  o.threads = 2;
+  RunSweep(c, runs, o, [&](SweepRecord& rec) {
+    EXPECT_TRUE(rec.result.summary.ok()) << rec.run << ": " << rec.result.summary.message;
+    swept[rec.run] = rec.result.log.states;
+    draws[rec.run] = rec.draws;
+  });
+  ASSERT_EQ(swept.size(), 12u);
+  Simulator sim;
+  for (long k = 0; k < 12; ++k) {
+    // The run as a plain configuration: the grid values as keys, theta_k^(0) as drawn.
+    const std::vector<double>& v = draws[k].values;
+    char theta[200];
+    std::snprintf(theta, sizeof(theta), "%.17g %.17g %.17g %.17g", v[2], v[3], v[4], v[5]);
+    Config one;
+    ApplyIni(one,
+             std::string("[output]\nrate_hz = 10\n[solver]\nt_final = 1\n[controller]\nkp = ") +
+                 (k % 4 < 2 ? "0.5" : "1") + "\nprojection = " + (k % 2 ? "ratio_wedge" : "box") +
+                 "\n[initial]\ntheta_k_hat = " + theta + "\n",
+             "one");
+    Validate(one);
+    RunResult r;
+    sim.Run(one, r);
+    EXPECT_EQ(r.log.states, swept[k]) << "run " << k;
+  }
 }
 
 }  // namespace
