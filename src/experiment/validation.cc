@@ -58,8 +58,9 @@ void ValidateGrids(const Config& c) {
         }
         if (Shape(*FindControllerType(v.controller.type).make(v)) != shape)
           Fail("sweep." + s.key, s.spec,
-               "'" + value + "' gives runs with other states, channels or figures than " + k->get(c) +
-                   " does, and a sweep's file stores the base configuration's (set " + s.key + " to a value of the grid, or run one sweep per value)");
+               "'" + value + "' gives runs other states, channels or figures than the base " + s.key + " = " +
+                   k->get(c) + ", and a sweep's file stores one set (set " + s.key +
+                   " to a grid value of the same shape, or run one sweep per value)");
       } catch (const ConfigError& e) {
         if (std::string(e.what()).rfind("sweep." + s.key + " = ", 0) == 0) throw;
         // A value the run's own validation refuses: recorded per run, as a refused draw is.
