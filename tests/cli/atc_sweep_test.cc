@@ -360,3 +360,109 @@ TEST_F(AtcSweepTest, BadSweepArgumentsExitTwoAndWriteNothing) {
 }
 
 }  // namespace
+
+// ---- grid sweeps
+
+// 2 x 2 grid points (controller.kp; controller.projection, a word key) times 3 draws of
+// theta_k^(0), within both projection sets: 12 runs of 2 s at 50 Hz.
+const std::string kGridSweep =
+    " --runs 3 --solver.t_final=2 --output.rate_hz=50 --sweep.seed=2021 --controller.projection=box"
+    " '--initial.theta_k_hat=400 480 500 600' '--sweep.initial.theta_k_hat=factor uniform 0.95 1.05'"
+    " '--sweep.controller.kp=grid 0.5 1' '--sweep.controller.projection=grid box ratio_wedge'";
+
+std::string Num(double v) {
+  char buf[40];
+  std::snprintf(buf, sizeof(buf), "%.17g", v);
+  return buf;
+}
+
+/// Run k of the file at `path` (one row of every trajectory).
+std::vector<double> Row(const atc::testing::Dataset& d, size_t runs, size_t k) {
+  const size_t per_run = d.data.size() / runs;
+  return std::vector<double>(d.data.begin() + k * per_run, d.data.begin() + (k + 1) * per_run);
+}
+
+TEST_F(AtcSweepTest, GridSweepEqualsItsRunsOneByOneAndIsPaired) {
+  const std::string ref = Path("grid.h5");
+  ASSERT_EQ(Atc("sweep -q --threads 2 -o " + ref + kGridSweep), 0) << Log();
+  const atc::testing::RunFile f = atc::testing::ReadRunFile(ref);
+  ASSERT_EQ(f.runs.size(), 12u);
+  EXPECT_EQ(f.meta.sweep_runs, 12);
+  EXPECT_EQ(f.meta.draw_names, (std::vector<std::string>{"controller.kp", "controller.projection", "initial.theta_k_hat[0]",
+                                                         "initial.theta_k_hat[1]", "initial.theta_k_hat[2]",
+                                                         "initial.theta_k_hat[3]"}));
+  EXPECT_NE(f.meta.config.find("controller.projection = grid box ratio_wedge"), std::string::npos);
+  for (size_t k = 0; k < 12; ++k) {
+    const std::vector<double>& d = f.draws[k];
+    ASSERT_EQ(d.size(), 6u);
+    EXPECT_EQ(d[0], k % 4 < 2 ? 0.5 : 1.0) << k;
+    EXPECT_EQ(d[1], static_cast<double>(k % 2)) << k;  // the index of the word in the grid
+    // Paired: every grid point of draw k / 4 has the same theta_k^(0).
+    EXPECT_EQ(std::vector<double>(d.begin() + 2, d.end()), std::vector<double>(f.draws[k / 4 * 4].begin() + 2, f.draws[k / 4 * 4].end())) << k;
+    if (k >= 4) {
+      EXPECT_NE(d[2], f.draws[k - 4][2]) << k;
+    }
+    // The same run as a plain `atc run`, its values given as keys: bit for bit.
+    const std::string one = Path("one" + std::to_string(k) + ".h5");
+    ASSERT_EQ(Atc("run -q -o " + one + " --solver.t_final=2 --output.rate_hz=50 --controller.kp=" + Num(d[0]) +
+                  " --controller.projection=" + (d[1] == 0 ? "box" : "ratio_wedge") + " '--initial.theta_k_hat=" +
+                  Num(d[2]) + " " + Num(d[3]) + " " + Num(d[4]) + " " + Num(d[5]) + "'"),
+              0)
+        << Log();
+    const atc::testing::RunFile g = atc::testing::ReadRunFile(one);
+    for (const auto& [name, data] : f.trajectories)
+      EXPECT_TRUE(SameValues(Row(data, 12, k), g.trajectories.at(name).data)) << name << " of run " << k;
+    EXPECT_EQ(g.runs[0].steps, f.runs[k].steps);
+    // And replayed from the file.
+    if (k % 5 == 0) {
+      const std::string replay = Path("replay" + std::to_string(k) + ".h5");
+      ASSERT_EQ(Atc("run -q --from " + ref + " --run " + std::to_string(k) + " -o " + replay), 0) << Log();
+      const atc::testing::RunFile h = atc::testing::ReadRunFile(replay);
+      for (const auto& [name, data] : f.trajectories)
+        EXPECT_TRUE(SameValues(Row(data, 12, k), h.trajectories.at(name).data)) << name << " of replayed run " << k;
+    }
+  }
+  EXPECT_EQ(Atc("analyze -q " + ref), 0) << Log();
+}
+
+TEST_F(AtcSweepTest, GridSweepShardsMergeAndMpiEqualOneProcess) {
+  const std::string ref = Path("grid_ref.h5");
+  ASSERT_EQ(Atc("sweep -q --threads 1 -o " + ref + kGridSweep), 0) << Log();
+  std::string shards;
+  for (int i = 0; i < 3; ++i) {
+    const std::string s = Path("grid_shard" + std::to_string(i) + ".h5");
+    ASSERT_EQ(Atc("sweep -q --shard " + std::to_string(i) + "/3 -o " + s + kGridSweep), 0) << Log();
+    shards += " " + s;
+  }
+  ASSERT_EQ(Atc("merge -q " + Path("grid_merged.h5") + shards), 0) << Log();
+  ExpectSameData(ref, Path("grid_merged.h5"));
+  // Another grid is another sweep: its shard does not merge with these.
+  Atc("sweep -q --shard 2/3 -o " + Path("grid_foreign.h5") + kGridSweep + " '--sweep.controller.kp=grid 0.5 2'");
+  EXPECT_EQ(Atc("merge -q " + Path("grid_bad.h5") + " " + Path("grid_shard0.h5") + " " + Path("grid_shard1.h5") + " " +
+                Path("grid_foreign.h5")),
+            2);
+  EXPECT_FALSE(Exists(Path("grid_bad.h5")));
+  if (!kAtcMpi.empty() && Shell("command -v mpirun >/dev/null") == 0) {
+    const std::string out = Path("grid_mpi.h5");
+    Shell(kMpirun + "-n 2 " + kAtcMpi + " sweep -q -o " + out + kGridSweep + " >>'" + dir_ + "/log' 2>&1 </dev/null");
+    ASSERT_TRUE(Exists(out)) << Log();
+    ExpectSameData(ref, out);
+  }
+}
+
+TEST_F(AtcSweepTest, InterruptedGridSweepResumesToTheSameData) {
+  // 2 x 2 grid points x 60 draws (about 0.8 s on one thread), interrupted mid-sweep.
+  const std::string sweep = " --runs 60 --solver.t_final=2 --output.rate_hz=50 --sweep.seed=2020"
+                            " '--sweep.initial.theta_d_hat=factor uniform 0.2 1.8' '--sweep.controller.kp=grid 1 2'"
+                            " '--sweep.solver.method=grid bdf adams'";
+  const std::string ref = Path("grid_int_ref.h5");
+  const int ref_code = Atc("sweep -q --threads 1 -o " + ref + sweep);
+  ASSERT_TRUE(ref_code == 0 || ref_code == 3) << Log();
+  EXPECT_EQ(atc::testing::ReadRunFile(ref).runs.size(), 240u);
+  const std::string out = Path("grid_int.h5");
+  const std::string cmd = kAtc + " sweep -q --threads 1 -o " + out + sweep + " >>'" + dir_ + "/log' 2>&1 </dev/null";
+  ASSERT_EQ(Interrupt(cmd, SIGINT, std::chrono::milliseconds(150)), 1) << Log();
+  EXPECT_FALSE(Exists(out));
+  EXPECT_EQ(Atc("sweep -q --resume -o " + out + sweep), ref_code) << Log();
+  ExpectSameData(ref, out);
+}
