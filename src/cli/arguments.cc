@@ -284,7 +284,10 @@ std::string KeysHelp() {
   }
   os << "\n  sweep.SECTION.KEY = [factor] uniform LO HI | loguniform LO HI | normal MEAN SD [LO HI]\n"
         "      in [sweep]: draw each element of a numeric key for every run; with `factor` the draw\n"
-        "      multiplies the true value (initial.theta_d_hat, initial.theta_k_hat) or the configured one\n";
+        "      multiplies the true value (initial.theta_d_hat, initial.theta_k_hat) or the configured one\n"
+        "  sweep.SECTION.KEY = [factor] grid V1 V2 ... | grid WORD1 WORD2 ...\n"
+        "      in [sweep]: every value of the grid (each element of a vector is an axis); the sweep runs\n"
+        "      every grid point times sweep.runs draws, the same draws at every point\n";
   os << "\ncontroller types (controller.type; a [controller] key the type does not read is refused):\n";
   for (const experiment::ControllerType& t : experiment::Registry()) {
     std::string keys, mutations = "none";
