@@ -437,10 +437,13 @@ TEST_F(AtcSweepTest, GridSweepShardsMergeAndMpiEqualOneProcess) {
   ASSERT_EQ(Atc("merge -q " + Path("grid_merged.h5") + shards), 0) << Log();
   ExpectSameData(ref, Path("grid_merged.h5"));
   // Another grid is another sweep: its shard does not merge with these.
-  Atc("sweep -q --shard 2/3 -o " + Path("grid_foreign.h5") + kGridSweep + " '--sweep.controller.kp=grid 0.5 2'");
+  std::string foreign = kGridSweep;
+  foreign.replace(foreign.find("grid 0.5 1'"), 11, "grid 0.5 2'");
+  ASSERT_EQ(Atc("sweep -q --shard 2/3 -o " + Path("grid_foreign.h5") + foreign), 0) << Log();
   EXPECT_EQ(Atc("merge -q " + Path("grid_bad.h5") + " " + Path("grid_shard0.h5") + " " + Path("grid_shard1.h5") + " " +
                 Path("grid_foreign.h5")),
             2);
+  EXPECT_NE(Log().find("grid_foreign.h5"), std::string::npos) << Log();
   EXPECT_FALSE(Exists(Path("grid_bad.h5")));
   if (!kAtcMpi.empty() && Shell("command -v mpirun >/dev/null") == 0) {
     const std::string out = Path("grid_mpi.h5");
