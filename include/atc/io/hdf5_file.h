@@ -25,7 +25,9 @@
 ///   /runs              (R) compound   one row per run (RunRow: what every controller has),
 ///                                     `run` = index in the sweep
 ///   /figures/names (F) strings, /figures/values (R, F): the law's own per-run figures
-///   /sweep/draw_names  (D) strings, /sweep/draws (R, D): the values drawn for each run
+///   /sweep/draw_names  (D) strings, /sweep/draws (R, D): the values drawn for each run, and
+///                      its grid values (a word as its index into the grid's words, which the
+///                      [sweep] section of /config lists; experiment/sweep.h)
 /// Files of schema "atc.run/1" (atc before controller.type; always yih_wu_2020) are read too:
 /// their /trajectories holds the blocks and channels together, `Vdot` is the claimed rate, and
 /// the law's figures are columns of /runs.
@@ -81,7 +83,7 @@ struct FileMeta {
   std::string config;            ///< resolved base configuration (INI)
   bool allow_unstable_gains = false;
   bool save_trajectories = true;
-  int64_t sweep_runs = 0;        ///< runs in the whole sweep (0 for a single run)
+  int64_t sweep_runs = 0;        ///< runs in the whole sweep, grid points x draws (0 for a single run)
   uint64_t sweep_seed = 0;
   std::string config_hash;
   std::string shard;             ///< "I/K" for a shard
