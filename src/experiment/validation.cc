@@ -30,11 +30,16 @@ std::string Shape(const closed_loop::Model& m) {
 /// The grids of [sweep]: the total of runs within sweep.runs' limit, and no grid value that
 /// changes what the file stores once (a projection adds channels and figures, for instance).
 void ValidateGrids(const Config& c) {
-  const double points = GridPoints(c);
-  if (points == 1.0) return;
   std::string grids;
-  for (const SweptKey& s : c.sweep.keys)
-    if (s.distribution == SweptKey::Distribution::kGrid) grids += (grids.empty() ? "" : ", ") + s.key;
+  for (const SweptKey& s : c.sweep.keys) {
+    if (s.distribution != SweptKey::Distribution::kGrid) continue;
+    grids += (grids.empty() ? "" : ", ") + s.key;
+    // An empty list (trajectory.u_sines unset) has no element to take the values.
+    if (s.words.empty() && ParseList(s.key, FindKey(s.key)->get(c)).empty())
+      Fail("sweep." + s.key, s.spec, s.key + " is empty here, so the grid has no element to set; give " + s.key + " first");
+  }
+  if (grids.empty()) return;
+  const double points = GridPoints(c);
   if (points * static_cast<double>(c.sweep.runs) > 1e9)
     Fail("sweep.runs", Get(c, "sweep.runs"),
          "the grids (" + grids + ") have " + FormatDouble(points) + " points, times sweep.runs draws is more than "

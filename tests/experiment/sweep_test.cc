@@ -320,6 +320,18 @@ TEST(SweepGridTest, ValidateRefusesTooManyRunsAndGridsThatChangeTheStoredShape) 
     EXPECT_NE(std::string(e.what()).find("sweep.controller.projection"), std::string::npos) << e.what();
     EXPECT_NE(std::string(e.what()).find("'box'"), std::string::npos) << e.what();
   }
+  // Also a grid of one value, and a grid on an empty list (no element to set).
+  for (const char* line : {"controller.projection = grid box", "trajectory.u_sines = grid 1 2"}) {
+    Config one;
+    ApplyIni(one, std::string("[sweep]\nruns = 2\n") + line + "\n", "test");
+    const std::string key = std::string("sweep.") + std::string(line).substr(0, std::string(line).find(' '));
+    try {
+      Validate(one);
+      ADD_FAILURE() << "accepted: " << line;
+    } catch (const ConfigError& e) {
+      EXPECT_EQ(std::string(e.what()).rfind(key + " = ", 0), 0u) << e.what();
+    }
+  }
   EXPECT_NO_THROW(Validate(GridConfig()));
 }
 
