@@ -188,6 +188,51 @@ void BM_SolveBare(benchmark::State& st) {
 }
 BENCHMARK(BM_SolveBare)->ArgsProduct({{6, 8, 10}, {1, 0}, {0, 1}})->ArgNames({"rtol_exp", "ad_jac", "dense_ls"})->Unit(benchmark::kMillisecond);
 
+// The same bare solve with the yih_wu_2020 loop called directly, not through the type-erased
+// closed_loop::Model (ModelSystem): what the erasure costs a solve.
+class DirectSystem final : public atc::solver::OdeSystem {
+ public:
+  DirectSystem(const Loop& loop, const atc::closed_loop::Model& model) : loop_(loop), model_(model) {}
+  int size() const override { return Loop::kSize; }
+  int CalcRhs(double t, const double* z, double* zdot) noexcept override {
+    Eigen::Map<const State<double>> zm(z);
+    Eigen::Map<State<double>> fm(zdot);
+    loop_.CalcDerivatives(t, zm, fm);
+    return fm.allFinite() ? 0 : 1;
+  }
+  bool has_jacobian() const override { return true; }
+  int CalcJacobian(double t, const double* z, const double*, double* J) noexcept override {
+    Eigen::Map<Eigen::Matrix<double, Loop::kSize, Loop::kSize>> Jm(J);
+    Jm = loop_.Jacobian(t, Eigen::Map<const State<double>>(z));
+    return Jm.allFinite() ? 0 : 1;
+  }
+  int root_count() const override { return static_cast<int>(model_.stops().size()); }
+  int root_direction(int) const override { return -1; }
+  int CalcRoots(double t, const double* z, double* g) noexcept override {
+    model_.CalcStops(t, z, g);
+    return 0;
+  }
+
+ private:
+  const Loop& loop_;
+  const atc::closed_loop::Model& model_;
+};
+
+void BM_SolveBareDirect(benchmark::State& st) {
+  const atc::experiment::Config cfg = RunConfig(1e-8, true);
+  Solve s(cfg);
+  const Loop loop = atc::experiment::MakeLoop<atc::control::YihWu2020>(cfg);
+  DirectSystem sys(loop, *s.model);
+  atc::solver::CvodeIntegrator cv(sys, s.options);
+  for (auto _ : st) {
+    cv.Reset(0.0, s.z0.data(), s.options);
+    const auto r = cv.AdvanceTo(cfg.solver.t_final, s.z.data());
+    if (r.kind != atc::solver::AdvanceResult::Kind::kReached) st.SkipWithError("solve failed");
+  }
+  Counters(st, cv.stats());
+}
+BENCHMARK(BM_SolveBareDirect)->Unit(benchmark::kMillisecond);
+
 // (a) for every registered controller type (Registry() order): the paper's 10 s run, rtol 1e-8,
 // tracking (circle 1) or set point (0), each type with its own state size and fixed-size LU.
 void BM_SolveBareType(benchmark::State& st) {
