@@ -284,6 +284,35 @@ void CheckStoredStrings(hid_t file, hid_t dataset, size_t n, size_t max_bytes, c
   CheckReferences(l, refs.data(), n, max_bytes, what);
 }
 
+void CheckAttributeMessages(hid_t object, const std::string& what) {
+  const hid_t file = H5Iget_file_id(object);
+  if (file < 0) throw FileError("HDF5: finding the file of " + what + " failed");
+  struct Closer {
+    hid_t id;
+    ~Closer() { H5Fclose(id); }
+  } closer{file};
+  const FileLayout l = LayoutOf(file, what);
+  H5O_info_t info;
+  if (H5Oget_info2(object, &info, H5O_INFO_BASIC) < 0)
+    throw FileError("HDF5: reading the object header of " + what + " failed (a damaged file?)");
+  for (const HeaderMessage& m : ReadHeaderMessages(l, info.addr, what)) {
+    if (m.type != kAttributeMessage) continue;
+    if ((m.flags & 0x02) != 0) throw FileError(what + " has an attribute stored as a shared message, which atc does not read");
+    const std::vector<unsigned char>& d = m.data;
+    const std::string bad = what + " has a damaged attribute message";
+    if (d.size() < 8 || d[0] < 1 || d[0] > 3) throw FileError(bad + " (unknown version)");
+    const unsigned version = d[0];
+    const size_t name_size = static_cast<size_t>(Decode(&d[2], 2));
+    const size_t type_size = static_cast<size_t>(Decode(&d[4], 2));
+    const size_t space_size = static_cast<size_t>(Decode(&d[6], 2));
+    const size_t name_at = version == 3 ? 9 : 8;
+    auto span = [&](size_t n) { return version == 1 ? Pad8(n) : n; };
+    const size_t end = name_at + span(name_size) + span(type_size) + span(space_size);
+    if (name_size == 0 || end > d.size()) throw FileError(bad + " (its parts exceed its " + std::to_string(d.size()) + " bytes)");
+    if (d[name_at + name_size - 1] != 0) throw FileError(bad + " (its name has no terminating NUL)");
+  }
+}
+
 void CheckStoredAttributeStrings(hid_t object, const char* name, size_t n, size_t max_bytes, const std::string& what) {
   if (n == 0) return;
   const hid_t file = H5Iget_file_id(object);

@@ -32,4 +32,10 @@ void CheckStoredStrings(hid_t file, hid_t dataset, size_t n, size_t max_bytes, c
 /// attribute in dense storage or stored as a shared message is refused (atc and h5py write neither).
 void CheckStoredAttributeStrings(hid_t object, const char* name, size_t n, size_t max_bytes, const std::string& what);
 
+/// The attribute messages of `object`'s header, checked before libhdf5 decodes them (H5Aexists
+/// iterates and decodes every one): each names itself with a NUL-terminated name, and its name,
+/// datatype and dataspace lie inside the message. A damaged message made libhdf5 read past it
+/// (heap-buffer-overflow in H5O__msg_iterate_real and H5MM_strdup, found by hdf5_fuzzer).
+void CheckAttributeMessages(hid_t object, const std::string& what);
+
 }  // namespace atc::io

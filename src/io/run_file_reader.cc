@@ -9,6 +9,7 @@
 #include <hdf5.h>
 
 #include "atc/experiment/registry.h"
+#include "global_heap.h"
 #include "hdf5_support.h"
 
 namespace atc::io {
@@ -92,6 +93,7 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
   try {
     d.file = Handle(H5Fopen(path.c_str(), H5F_ACC_RDONLY, SmallMetadataCache().get()), H5Fclose, "opening the file");
     const hid_t f = d.file.get();
+    CheckAttributeMessages(f, "the root group");
     const std::string schema = ReadStringAttribute(f, "schema", "");
     if (schema.empty()) throw FileError("not an atc file (no 'schema' attribute)");
     if (schema == kSchemaV1) d.version = 1;

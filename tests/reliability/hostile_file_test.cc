@@ -300,14 +300,17 @@ TEST_F(ReliabilityHostileFile, FileOnWhichLibhdf5LoopsIsRefusedInTime) {
 /// bytes (libhdf5's walk of the collection never ends), a heap object libhdf5 finds where atc's
 /// first walk did not look (H5HG_read out of bounds under /config); a damaged object header; a
 /// string whose characters are declared 117 MB wide (16 of them: 1.8 GB); a field of /runs at an
-/// offset beyond its row (H5T__conv_struct_opt, SIGSEGV). Every reader now refuses them before
-/// libhdf5 reads the value.
+/// offset beyond its row (H5T__conv_struct_opt, SIGSEGV); attribute messages of the root group
+/// whose parts exceed the message or whose name has no NUL (libhdf5's H5Aexists decodes them:
+/// heap-buffer-overflow, use after free, H5MM_strdup past the end). Every reader now refuses them
+/// before libhdf5 reads the value.
 TEST_F(ReliabilityHostileFile, FilesOnWhichLibhdf5ReadOutOfBoundsAreRefused) {
   int refused = 0;
   for (const char* name : {"heap_object_beyond_collection.h5", "heap_object_beyond_collection_2.h5",
                            "heap_object_twice.h5", "heap_damaged_header.h5", "heap_free_space_of_zero_bytes.h5",
                            "heap_config_read_out_of_bounds.h5", "string_characters_declared_wide.h5",
-                           "runs_field_outside_its_row.h5"}) {
+                           "runs_field_outside_its_row.h5", "attribute_message_parts_beyond_it.h5",
+                           "attribute_name_without_nul.h5", "attribute_message_use_after_free.h5"}) {
     const std::string f = dir_ / name;
     ASSERT_EQ(Shell("cp " + Q(kHere + "/data/" + name) + " " + Q(f), dir_.path()).exit_code, 0);
     refused += RefusedByEveryReader(f, name);
