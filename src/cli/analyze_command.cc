@@ -141,7 +141,7 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
 
   const auto start = std::chrono::steady_clock::now();
   auto run_config = [&](size_t slot) {
-    return experiment::StoredRunConfig(base, in->meta().draw_names, in->draws(slot));
+    return experiment::StoredRunConfig(base, in->meta().draw_names, in->draws(slot), static_cast<long>(in->runs()[slot].run));
   };
   std::vector<AnalysedRun> results(slots.size());
   std::mutex read_lock;  // HDF5 is not thread safe: one reader at a time

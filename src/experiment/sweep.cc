@@ -128,6 +128,7 @@ Config DrawRun(const Config& base, long run, Draws* draws) {
   const long points = static_cast<long>(GridPoints(base));
   const long draw = run / points;
   const std::vector<size_t> index = GridIndices(base, run % points);
+  c.noise_stream = NoiseStream{base.sweep.seed, draw};
   size_t a = 0;
   long d = 0;
   if (draws) *draws = Draws{};
@@ -177,8 +178,10 @@ Config ApplyDraws(const Config& base, const std::vector<std::string>& names, con
   return c;
 }
 
-Config StoredRunConfig(const Config& base, const std::vector<std::string>& names, const std::vector<double>& values) {
+Config StoredRunConfig(const Config& base, const std::vector<std::string>& names, const std::vector<double>& values,
+                       long run) {
   Config c = names.empty() && values.empty() ? base : ApplyDraws(base, names, values);
+  if (base.sweep.runs > 0) c.noise_stream = NoiseStream{base.sweep.seed, run / static_cast<long>(GridPoints(base))};
   c.sweep = SweepConfig{};
   return c;
 }

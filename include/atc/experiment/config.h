@@ -113,6 +113,53 @@ struct OutputConfig {
   bool verify = true;             ///< verify each run's Lyapunov checks as it is written
 };
 
+/// The effects the paper leaves out (shared/docs/beyond-the-paper.md section 3, and
+/// include/atc/closed_loop/effects.h for the models): all off by default, and with all of them
+/// off every controller's results are bit for bit those of the ideal loop.
+struct EffectsConfig {
+  // [camera]: frame k is captured at k / fps, delivered at k / fps + latency, held until the next.
+  double fps = 0.0;          ///< camera.fps, Hz; 0: continuous and exact (the paper's camera)
+  double latency = 0.0;      ///< camera.latency, s (needs fps > 0)
+  double pixel_noise = 0.0;  ///< camera.pixel_noise, px: sigma per axis per frame (needs fps > 0)
+  bool quantize = false;     ///< camera.quantize: round each frame to whole pixels (needs fps > 0)
+  /// camera.innovation (yih_wu_2020): naive x~ = x_meas(t_k) - x^(t), or delay_matched
+  /// x~ = x_meas(t_k) - x^(t_k) with x^ at the capture time.
+  enum class Innovation { kNaive, kDelayMatched };
+  Innovation innovation = Innovation::kNaive;
+  /// camera.velocity, for laws that need x': exact J(q, theta_k) q', or difference: the backward
+  /// difference of the last two delivered frames (needs fps > 0).
+  enum class Velocity { kExact, kDifference };
+  Velocity velocity = Velocity::kExact;
+  unsigned long long noise_seed = 0;  ///< camera.noise_seed: keys the pixel noise with the run
+  // [actuator]
+  Eigen::Vector2d tau_max{0.0, 0.0};  ///< actuator.tau_max, N m per joint; 0: no limit
+  double rate_hz = 0.0;               ///< actuator.rate_hz; 0: continuous torque, else a zero-order hold
+  // [robot]: unmodelled dynamics
+  Eigen::Vector2d friction_viscous{0.0, 0.0};  ///< robot.friction_viscous, N m s/rad per joint
+  Eigen::Vector2d friction_coulomb{0.0, 0.0};  ///< robot.friction_coulomb, N m per joint
+  double friction_smoothing = 0.01;  ///< robot.friction_smoothing, rad/s: Coulomb c tanh(q' / this)
+  double payload_mass = 0.0;         ///< robot.payload_mass, kg: a point mass at the tip
+  double payload_time = 0.0;         ///< robot.payload_time, s: from this time on
+
+  bool camera_sampled() const { return fps > 0.0; }
+  bool torque_limited() const { return tau_max(0) > 0.0 || tau_max(1) > 0.0; }
+  bool torque_held() const { return rate_hz > 0.0; }
+  bool friction() const { return (friction_viscous.array() != 0.0).any() || (friction_coulomb.array() != 0.0).any(); }
+  bool payload() const { return payload_mass > 0.0; }
+  /// Any effect on: the run uses the loop with effects (closed_loop/effects.h).
+  bool any() const { return camera_sampled() || torque_limited() || torque_held() || friction() || payload(); }
+  /// Sampling, latency, noise or a held torque: the loop itself changes, the theorem claims
+  /// nothing, and the run is marked outside the theory.
+  bool outside_theory() const { return camera_sampled() || torque_held(); }
+};
+
+/// Which draw of which sweep a run is (set by DrawRun and StoredRunConfig, never a key): with
+/// camera.noise_seed it keys the pixel noise, so that replay, threads and ranks give the same bits.
+struct NoiseStream {
+  unsigned long long sweep_seed = 0;  ///< sweep.seed (0 for a single run)
+  long draw = 0;                      ///< the run's draw, run / grid points (0 for a single run)
+};
+
 /// How one swept key is drawn, per element, independently:
 ///   [factor] uniform LO HI | loguniform LO HI | normal MEAN SD [LO HI]  (normal: clipped)
 /// With `factor` the draw multiplies the key's reference value: the TRUE parameters for
@@ -152,6 +199,8 @@ struct Config {
   TrajectoryConfig trajectory;
   SolverConfig solver;
   OutputConfig output;
+  EffectsConfig effects;
+  NoiseStream noise_stream;
   SweepConfig sweep;
   /// Keys of [controller] given explicitly (INI or command line): a key the type does not use
   /// is refused by Validate, naming the type.

@@ -50,8 +50,10 @@ Config DrawRun(const Config& base, long run, Draws* draws);
 /// run does not depend on the generator code staying the same.
 /// The configuration of one stored run: a file's base configuration with the run's stored draws
 /// applied (none for a single run) and the [sweep] section cleared; what `atc run --from` replays
-/// and `atc analyze` verifies against. Throws ConfigError.
-Config StoredRunConfig(const Config& base, const std::vector<std::string>& names, const std::vector<double>& values);
+/// and `atc analyze` verifies against; `run` is its index in the sweep (it keys the camera noise,
+/// Config::noise_stream). Throws ConfigError.
+Config StoredRunConfig(const Config& base, const std::vector<std::string>& names, const std::vector<double>& values,
+                       long run = 0);
 Config ApplyDraws(const Config& base, const std::vector<std::string>& names, const std::vector<double>& values);
 
 /// 64-bit FNV-1a of ToIni(base) with sweep.runs = 0: identifies "the same sweep" (its seed, its
