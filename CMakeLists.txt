@@ -126,7 +126,7 @@ target_link_libraries(atc_solver PRIVATE Eigen3::Eigen SUNDIALS::cvode SUNDIALS:
                       SUNDIALS::sunmatrixdense SUNDIALS::sunlinsoldense)
 
 find_path(RANDOM123_INCLUDE_DIR Random123/philox.h REQUIRED)
-add_library(atc_experiment STATIC src/experiment/config_values.cc src/experiment/config_keys.cc src/experiment/ini.cc src/experiment/validation.cc src/experiment/factories.cc src/experiment/memory.cc src/experiment/simulation.cc src/experiment/sweep.cc
+add_library(atc_experiment STATIC src/experiment/config_values.cc src/experiment/config_keys.cc src/experiment/ini.cc src/experiment/validation.cc src/experiment/factories.cc src/experiment/memory.cc src/experiment/simulation.cc src/experiment/events.cc src/experiment/sweep.cc
             src/experiment/registry.cc src/experiment/registry_yih_wu_2020.cc src/experiment/registry_slotine_li.cc
             src/experiment/registry_cheah_liu_slotine.cc src/experiment/registry_transpose_jacobian.cc)
 target_include_directories(atc_experiment PRIVATE ${RANDOM123_INCLUDE_DIR})

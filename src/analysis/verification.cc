@@ -53,11 +53,14 @@ class Reintegration {
       z.assign(kReintegrationPoints + 1, Eigen::VectorXd(N));
       f_.resize(N);
     }
+    system_.SetHeld(z0);  // the held inputs of the window (it lies between two events)
     cvode_->Reset(t0, z0, options_);
     z[0] = Eigen::Map<const Eigen::VectorXd>(z0, model_.size());
+    const int nc = model_.integrated_size();
     for (int j = 0; j <= kReintegrationPoints; ++j) {
       const double t = j == kReintegrationPoints ? t1 : t0 + (t1 - t0) * j / kReintegrationPoints;
       if (j > 0 && cvode_->AdvanceTo(t, z[j].data()).kind != solver::AdvanceResult::Kind::kReached) return false;
+      if (j > 0) z[j].tail(model_.size() - nc) = z[0].tail(model_.size() - nc);
       const closed_loop::CertificateSample c = model_.Certify(t, z[j].data(), f_.data());
       V[j] = c.V;
       Vd[j] = c.rate;
@@ -89,7 +92,7 @@ const std::vector<std::string>& CheckNames() {
 
 bool RunVerification::pass() const {
   for (const CheckResult& c : checks)
-    if (!c.pass) return false;
+    if (!c.pass && !(outside_theory && c.theorem)) return false;
   return true;
 }
 
@@ -124,7 +127,8 @@ RunVerification Verify(const experiment::Config& cfg, const closed_loop::Model& 
   const double margin_coefficient = model.certificate().margin_coefficient;
   const solver::SolverOptions so = experiment::MakeSolverOptions(cfg, model);
   Vec atol(N);
-  for (int i = 0; i < N; ++i) atol(i) = so.atol.size() == 1 ? so.atol[0] : so.atol[i];
+  for (int i = 0; i < N; ++i)  // the held inputs (after the integrated states) are not integrated: no atol
+    atol(i) = so.atol.size() == 1 ? so.atol[0] : i < static_cast<int>(so.atol.size()) ? so.atol[i] : 0.0;
 
   RunVerification out;
   int n = FiniteSamples(log, time.size());
@@ -136,6 +140,10 @@ RunVerification Verify(const experiment::Config& cfg, const closed_loop::Model& 
   CheckResult &identity = out.checks[0], &rate = out.checks[1], &margin = out.checks[2], &monotone = out.checks[3],
               &balance = out.checks[4], &derivative = out.checks[5], &logged = out.checks[6];
   identity.worst_what = "|V' - (dissipation + defect)| / |dissipation + defect|";
+  // The checks the theorem makes (the others hold for any loop: V is the integral of V', the
+  // stored states solve the stored loop, the log is what the model gives).
+  identity.theorem = rate.theorem = margin.theorem = monotone.theorem = true;
+  out.outside_theory = model.outside_theory();
   rate.worst_what = "max V' (1/s units of V)";
   margin.worst_what = "max V' + margin_coefficient |y|^2";
   monotone.worst_what = "max (V_k+1 - V_k) / V_0";
@@ -241,8 +249,18 @@ RunVerification Verify(const experiment::Config& cfg, const closed_loop::Model& 
     return lower[k];
   };
 
+  // Events (experiment/events.h): samples in different segments have an event between them,
+  // where f (and, with a payload, V) jumps: no window that straddles one is judged.
+  const closed_loop::Slice* segment_block = model.block("segment");
+  const int seg = segment_block != nullptr && segment_block->discrete ? segment_block->offset : -1;
+  auto straddles = [&](int a, int b) { return seg >= 0 && z(seg, a) != z(seg, b); };
+
   monotone.worst = 0.0;
   for (int k = 0; k + 1 < n; ++k) {
+    if (straddles(k, k + 1)) {
+      ++monotone.across_events;
+      continue;
+    }
     const double rise = V[k + 1] - V[k];
     out.max_V_increase_rel = std::max(out.max_V_increase_rel, rise / V[0]);
     const bool ok = rise <= 0.0 || rise <= noise_lower(k) + noise_lower(k + 1) || rise <= noise(k) + noise(k + 1);
@@ -286,6 +304,11 @@ RunVerification Verify(const experiment::Config& cfg, const closed_loop::Model& 
       const double move = std::fabs(z(i, k + 1) - z(i, k)) + std::fabs(z(i, k) - z(i, k - 1));
       if (bend > kUnresolved * move && bend > 2.0 * nu(i)) smooth[k] = 0;
     }
+  // A window across an event is not judged, nor are its neighbours (their error estimates
+  // would borrow its jump).
+  std::vector<char> across(n, 0);
+  for (int k = 1; k + 1 < n; ++k)
+    if (straddles(k - 1, k + 1)) across[k] = 1, smooth[k] = 0;
   // In a run that stopped early (a blow-up), the last window has no forward neighbour to
   // show that it is resolved: it is skipped.
   const bool stopped_early = n < static_cast<int>(time.size());
@@ -320,7 +343,7 @@ RunVerification Verify(const experiment::Config& cfg, const closed_loop::Model& 
 
   for (int k = 1; k + 1 < n; ++k) {  // the window [t_k-1, t_k+1]
     if (!resolved(k)) {
-      ++balance.unresolved;
+      ++(across[k] ? balance.across_events : balance.unresolved);
       continue;
     }
     const double h = 0.5 * (time[k + 1] - time[k - 1]);
@@ -347,7 +370,7 @@ RunVerification Verify(const experiment::Config& cfg, const closed_loop::Model& 
 
   for (int k = 1; k + 1 < n; ++k) {
     if (!resolved(k)) {
-      ++derivative.unresolved;
+      ++(across[k] ? derivative.across_events : derivative.unresolved);
       continue;
     }
     const double h = 0.5 * (time[k + 1] - time[k - 1]);
@@ -417,8 +440,9 @@ void VerifyInto(const experiment::Config& cfg, experiment::RunResult* r) {
   }
   r->summary.verified = v.pass() ? 1 : 0;
   r->summary.failed_checks.clear();
-  for (const CheckResult& c : v.checks)
-    if (!c.pass) r->summary.failed_checks += (r->summary.failed_checks.empty() ? "" : ",") + c.name;
+  for (const CheckResult& c : v.checks)  // outside the theory, the theorem's checks are reported, not failed
+    if (!c.pass && !(v.outside_theory && c.theorem))
+      r->summary.failed_checks += (r->summary.failed_checks.empty() ? "" : ",") + c.name;
   r->summary.identity_residual = v.worst_identity_rel;
   r->summary.max_V_rate = v.max_V_rate;
 }

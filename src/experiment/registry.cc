@@ -1,5 +1,7 @@
 #include "atc/experiment/registry.h"
 
+#include <limits>
+
 #include <cmath>
 #include <cstdio>
 
@@ -21,7 +23,29 @@ const ControllerType& FindControllerType(const std::string& name) {
 }
 
 std::unique_ptr<closed_loop::Model> MakeModel(const Config& cfg) {
+  if (UsesEffectsLoop(cfg) && cfg.controller.mutation != "none")
+    RefuseKey(cfg, "controller.mutation",
+              "the loop with effects (camera.fps, actuator, friction, payload) is built for the production laws only (none)");
   return FindControllerType(cfg.controller.type).make(cfg);
+}
+
+bool UsesEffectsLoop(const Config& cfg) { return cfg.effects.any(); }  // TEMPORARY: replaced by the config layer's
+
+closed_loop::EffectSettings MakeEffectSettings(const Config& cfg) {
+  const EffectsConfig& e = cfg.effects;
+  closed_loop::EffectSettings s;
+  s.camera_sampled = e.camera_sampled();
+  s.delay_matched = e.camera_sampled() && e.innovation == EffectsConfig::Innovation::kDelayMatched;
+  s.velocity_difference = e.camera_sampled() && e.velocity == EffectsConfig::Velocity::kDifference;
+  s.torque_held = e.torque_held();
+  for (int i = 0; i < 2; ++i)
+    s.tau_max(i) = e.tau_max(i) > 0.0 ? e.tau_max(i) : std::numeric_limits<double>::infinity();
+  s.friction = e.friction();
+  s.viscous = e.friction_viscous;
+  s.coulomb = e.friction_coulomb;
+  s.smoothing = e.friction_smoothing;
+  s.theta_d_payload = model::PayloadThetaD(cfg.robot, e.payload_mass);
+  return s;
 }
 
 model::ThetaD TrueThetaD(const Config& cfg) { return model::DynamicParameters(cfg.robot); }

@@ -24,7 +24,7 @@ closed_loop::ClosedLoop<control::CheahLiuSlotineLaw<M, P>> Loop(const Config& cf
 }
 
 template <CheahLiuSlotineMutation M, bool P = false> std::unique_ptr<closed_loop::Model> Make(const Config& cfg) {
-  return std::make_unique<lyapunov::LoopModel<control::CheahLiuSlotineLaw<M, P>>>(Loop<M, P>(cfg), MakeLoopSetup(cfg));
+  return MakeLoopModel<control::CheahLiuSlotineLaw<M, P>, M == CheahLiuSlotineMutation::kNone>(cfg, Loop<M, P>(cfg));
 }
 
 std::unique_ptr<closed_loop::Model> MakeAny(const Config& cfg) {

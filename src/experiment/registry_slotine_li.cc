@@ -19,7 +19,7 @@ template <SlotineLiMutation M> closed_loop::ClosedLoop<control::SlotineLiLaw<M>>
 }
 
 template <SlotineLiMutation M> std::unique_ptr<closed_loop::Model> Make(const Config& cfg) {
-  return std::make_unique<lyapunov::LoopModel<control::SlotineLiLaw<M>>>(Loop<M>(cfg), MakeLoopSetup(cfg));
+  return MakeLoopModel<control::SlotineLiLaw<M>, M == SlotineLiMutation::kNone>(cfg, Loop<M>(cfg));
 }
 
 std::unique_ptr<closed_loop::Model> MakeAny(const Config& cfg) {

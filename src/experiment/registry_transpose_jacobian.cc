@@ -20,7 +20,7 @@ closed_loop::ClosedLoop<control::TransposeJacobianLaw<M>> Loop(const Config& cfg
 }
 
 template <TransposeJacobianMutation M> std::unique_ptr<closed_loop::Model> Make(const Config& cfg) {
-  return std::make_unique<lyapunov::LoopModel<control::TransposeJacobianLaw<M>>>(Loop<M>(cfg), MakeLoopSetup(cfg));
+  return MakeLoopModel<control::TransposeJacobianLaw<M>, M == TransposeJacobianMutation::kNone>(cfg, Loop<M>(cfg));
 }
 
 std::unique_ptr<closed_loop::Model> MakeAny(const Config& cfg) {

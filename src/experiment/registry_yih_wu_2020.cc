@@ -31,7 +31,7 @@ closed_loop::ClosedLoop<control::YihWu2020Law<M, P>> Loop(const Config& cfg) {
 }
 
 template <YihWu2020Mutation M, bool P = false> std::unique_ptr<closed_loop::Model> Make(const Config& cfg) {
-  return std::make_unique<lyapunov::LoopModel<control::YihWu2020Law<M, P>>>(Loop<M, P>(cfg), MakeLoopSetup(cfg));
+  return MakeLoopModel<control::YihWu2020Law<M, P>, M == YihWu2020Mutation::kNone>(cfg, Loop<M, P>(cfg));
 }
 
 std::unique_ptr<closed_loop::Model> MakeAny(const Config& cfg) {

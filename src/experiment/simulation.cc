@@ -9,6 +9,7 @@
 #include <Eigen/Core>
 
 #include "atc/closed_loop/closed_loop.h"
+#include "atc/experiment/events.h"
 #include "atc/experiment/registry.h"
 
 namespace atc::experiment {
@@ -78,18 +79,38 @@ std::vector<double> SampleTimes(const Config& cfg) {
 
 solver::SolverOptions MakeSolverOptions(const Config& cfg, const closed_loop::Model& model) {
   std::vector<int> sizes;
-  for (const closed_loop::Slice& b : model.blocks()) sizes.push_back(b.size);
+  for (const closed_loop::Slice& b : model.blocks())
+    if (!b.discrete) sizes.push_back(b.size);  // the held inputs are not integrated
   return MakeSolverOptions(cfg.solver, sizes);
 }
 
 void ModelSystem::Set(const closed_loop::Model& model) {
   model_ = &model;
   saw_non_finite_ = false;
+  held_ = model.integrated_size() != model.size();
+  z_.assign(held_ ? model.size() : 0, 0.0);
+  f_.assign(held_ ? model.size() : 0, 0.0);
+}
+
+void ModelSystem::SetHeld(const double* z) {
+  if (held_) std::copy(z, z + model_->size(), z_.begin());
+}
+
+const double* ModelSystem::Full(const double* z) {
+  if (!held_) return z;
+  std::copy(z, z + model_->integrated_size(), z_.begin());
+  return z_.data();
 }
 
 int ModelSystem::CalcRhs(double t, const double* z, double* zdot) noexcept {
-  model_->CalcRhs(t, z, zdot);
-  if (!AllFinite(zdot, model_->size())) {
+  const int n = model_->integrated_size();
+  if (held_) {
+    model_->CalcRhs(t, Full(z), f_.data());
+    std::copy(f_.begin(), f_.begin() + n, zdot);
+  } else {
+    model_->CalcRhs(t, z, zdot);
+  }
+  if (!AllFinite(zdot, n)) {
     saw_non_finite_ = true;
     return 1;
   }
@@ -97,12 +118,15 @@ int ModelSystem::CalcRhs(double t, const double* z, double* zdot) noexcept {
 }
 
 int ModelSystem::CalcJacobian(double t, const double* z, const double* /*fz*/, double* J) noexcept {
-  model_->CalcJacobian(t, z, J);  // column-major
-  return AllFinite(J, model_->size() * model_->size()) ? 0 : 1;
+  model_->CalcJacobian(t, Full(z), J);  // column-major
+  const int n = model_->integrated_size();
+  return AllFinite(J, n * n) ? 0 : 1;
 }
 
 int ModelSystem::CalcRoots(double t, const double* z, double* g) noexcept {
-  model_->CalcStops(t, z, g);
+  const double* full = Full(z);
+  model_->CalcStops(t, full, g);
+  if (model_->kink_count() > 0) model_->CalcKinks(t, full, g + model_->stops().size());
   return 0;
 }
 
@@ -195,19 +219,54 @@ void Simulator::Run(const Config& cfg, RunResult& out, const RecordOptions& reco
   };
 
   model.InitialState(log.state(0));
+  // A loop with held inputs has events (experiment/events.h): the integrator stops on each
+  // update and restarts after it, so that f is smooth within every step.
+  const int nc = model.integrated_size();
+  std::unique_ptr<Events> events;
+  std::vector<double> capture;
+  if (nc != n) {
+    events = std::make_unique<Events>(cfg, model);
+    events->Start(log.state(0));
+    capture.resize(n);
+  }
+  system_.SetHeld(log.state(0));
+  double* held = system_.full();  // the current full state; its held part is what f reads
   integrator_->Reset(0.0, log.state(0), options);
-  int k = 1;  // the next sample to fill
   const double t_final = cfg.solver.t_final;
+  auto stop_at_next_update = [&] {
+    if (events && events->next_update() < t_final) integrator_->SetStopTime(events->next_update());
+  };
+  stop_at_next_update();
+  const int n_stops = static_cast<int>(model.stops().size());
+  int k = 1;  // the next sample to fill
   while (k < N) {
     const solver::AdvanceResult r = integrator_->Step(t_final);
+    const bool root = r.kind == solver::AdvanceResult::Kind::kRoot;
+    bool stop_root = false;
+    if (root)
+      for (int i = 0; i < n_stops; ++i) stop_root = stop_root || r.roots[i] != 0;
     if (r.kind != solver::AdvanceResult::Kind::kFailure) {
-      // Every sample the step covers (a root ends the step: samples at or after it are not
-      // reached); the interpolant is that of the step just taken.
-      const bool root = r.kind == solver::AdvanceResult::Kind::kRoot;
-      auto covered = [&](int i) { return root ? out.time[i] < r.t : out.time[i] <= r.t; };
+      // The frames captured within the step, from its interpolant (a capture does not change f).
+      bool captured = true;
+      while (events && events->next_capture() <= r.t && captured) {
+        captured = integrator_->Interpolate(events->next_capture(), capture.data());
+        std::copy(held + nc, held + n, capture.begin() + nc);
+        if (captured) events->Capture(capture.data());
+      }
+      if (!captured) {
+        sum.status = status::kNonFiniteState;
+        sum.message = "a camera frame could not be captured from the solver's interpolant";
+        sum.t_end = r.t;
+        break;
+      }
+      // Every sample the step covers (a root or an event ends the step: samples at or after it
+      // are not reached, or belong to after the event); the interpolant is that of the step just taken.
+      const bool ends_before = root || r.tstop;
+      auto covered = [&](int i) { return ends_before ? out.time[i] < r.t : out.time[i] <= r.t; };
       while (k < N && covered(k)) {
         double* zk = log.state(k);
         if (!integrator_->Interpolate(out.time[k], zk)) break;
+        if (nc != n) std::copy(held + nc, held + n, zk + nc);
         if (!AllFinite(zk, n)) break;
         ++k;
       }
@@ -222,9 +281,16 @@ void Simulator::Run(const Config& cfg, RunResult& out, const RecordOptions& reco
       sum.t_end = r.t;  // after the last sample, replaced by t_final below
     }
     if (k >= N) break;  // a root or failure after the last sample does not count
-    if (r.kind == solver::AdvanceResult::Kind::kRoot) {
+    if (root && !stop_root) {  // a kink: the torque reached a limit; restart on it
+      integrator_->Interpolate(r.t, held);
+      events->Kink(held);
+      integrator_->Restart(r.t, held);
+      stop_at_next_update();
+      continue;
+    }
+    if (root) {
       sum.t_end = r.t;
-      for (size_t i = 0; i < r.roots.size(); ++i)
+      for (int i = 0; i < n_stops; ++i)
         if (r.roots[i] != 0) {
           sum.status = model.stops()[i].status;
           sum.message = model.stops()[i].message;
@@ -239,10 +305,17 @@ void Simulator::Run(const Config& cfg, RunResult& out, const RecordOptions& reco
       sum.message = r.flag_name + (r.message.empty() ? "" : ": " + r.message);
       break;
     }
+    if (r.tstop && events) {  // an update of the held inputs: f jumps, so restart
+      integrator_->Interpolate(r.t, held);
+      events->Update(r.t, held);
+      integrator_->Restart(r.t, held);
+      stop_at_next_update();
+    }
   }
   const int reached = k;
   flush(reached);
   if (sum.ok()) sum.t_end = out.time[N - 1];
+  sum.outside_theory = model.outside_theory();
   out.samples_reached = reached;
   sum.stats = integrator_->stats();
 

@@ -163,6 +163,7 @@ Handle RunRowType(int version) {
   ATC_FIELD(verified, H5T_NATIVE_INT32);
   ATC_FIELD(failed_checks, failed.get());
   ATC_FIELD(identity_residual, H5T_NATIVE_DOUBLE);
+  if (version >= 3) ATC_FIELD(outside_theory, H5T_NATIVE_INT32);
 #undef ATC_FIELD
   return t;
 }

@@ -152,6 +152,10 @@ struct CvodeIntegrator::Impl {
   int n = 0;
   std::string last_error;
   std::string ls_name;  // the linear solver actually made
+  int nroots = 0;
+  std::vector<int> root_dir;
+  bool stop_set = false;    // a stop time was set (SUNDIALS 6.4 has no CVodeClearStopTime)
+  SolverStats accumulated;  // the counters of the run's segments before the last Restart
 
   // C callbacks: no exception may cross them (OdeSystem's methods are noexcept).
   static int Rhs(sunrealtype t, N_Vector y, N_Vector ydot, void* user) {
@@ -227,16 +231,25 @@ void CvodeIntegrator::Reset(double t0, const double* z0, const SolverOptions& op
       d.ls_name = "SUNDIALS dense LU";
     }
     Check(CVodeSetLinearSolver(d.mem, d.LS, d.A), "CVodeSetLinearSolver");
-    const int nr = d.sys->root_count();
-    if (nr > 0) {
-      Check(CVodeRootInit(d.mem, nr, &Impl::Roots), "CVodeRootInit");
-      std::vector<int> dir(nr);
-      for (int i = 0; i < nr; ++i) dir[i] = d.sys->root_direction(i);
-      Check(CVodeSetRootDirection(d.mem, dir.data()), "CVodeSetRootDirection");
-    }
     d.initialized = true;
   } else {
     Check(CVodeReInit(d.mem, t0, d.y), "CVodeReInit");
+  }
+  // The root functions, again whenever their number changed (a run with torque limits has
+  // switching functions besides its stops) or their directions may have.
+  const int nr = d.sys->root_count();
+  std::vector<int> dir(nr);
+  for (int i = 0; i < nr; ++i) dir[i] = d.sys->root_direction(i);
+  if (nr != d.nroots || dir != d.root_dir) {
+    Check(CVodeRootInit(d.mem, nr, nr > 0 ? &Impl::Roots : nullptr), "CVodeRootInit");
+    if (nr > 0) Check(CVodeSetRootDirection(d.mem, dir.data()), "CVodeSetRootDirection");
+    d.nroots = nr;
+    d.root_dir = dir;
+  }
+  d.accumulated = SolverStats{};
+  if (d.stop_set) {  // a stop time of an earlier run must not stop this one
+    Check(CVodeSetStopTime(d.mem, t0 + 1e300), "CVodeSetStopTime");
+    d.stop_set = false;
   }
   if (options.atol.size() == 1) {
     Check(CVodeSStolerances(d.mem, options.rtol, options.atol[0]), "CVodeSStolerances");
@@ -274,7 +287,7 @@ AdvanceResult CvodeIntegrator::AdvanceTo(double tout, double* z) {
   // The step budget is for the whole run: give this call what is left of it.
   long steps = 0;
   CVodeGetNumSteps(d.mem, &steps);
-  const long left = options_.max_total_steps - steps;
+  const long left = options_.max_total_steps - steps - d.accumulated.steps;
   if (left <= 0) return BudgetExhausted();
   CVodeSetMaxNumSteps(d.mem, left);
   double t = 0.0;
@@ -290,7 +303,7 @@ AdvanceResult CvodeIntegrator::Step(double tout) {
   AdvanceResult r;
   long steps = 0;
   CVodeGetNumSteps(d.mem, &steps);
-  if (steps >= options_.max_total_steps) return BudgetExhausted();
+  if (steps + d.accumulated.steps >= options_.max_total_steps) return BudgetExhausted();
   double t = 0.0;
   const int flag = CVode(d.mem, tout, d.y, &t, CV_ONE_STEP);
   Classify(flag, t, &r);
@@ -321,6 +334,7 @@ void CvodeIntegrator::Classify(int flag, double t, AdvanceResult* out) const {
   r.flag = flag;
   if (flag == CV_SUCCESS || flag == CV_TSTOP_RETURN) {
     r.kind = AdvanceResult::Kind::kReached;
+    r.tstop = flag == CV_TSTOP_RETURN;
   } else if (flag == CV_ROOT_RETURN) {
     r.kind = AdvanceResult::Kind::kRoot;
     r.roots.assign(d.sys->root_count(), 0);
@@ -346,7 +360,37 @@ SolverStats CvodeIntegrator::stats() const {
   CVodeGetNumNonlinSolvIters(d.mem, &s.nonlin_iters);
   CVodeGetNumNonlinSolvConvFails(d.mem, &s.nonlin_conv_fails);
   CVodeGetLastStep(d.mem, &s.last_step);
+  if (s.last_step == 0.0) s.last_step = d.accumulated.last_step;  // just restarted
+  const SolverStats& a = d.accumulated;
+  s.steps += a.steps;
+  s.rhs_evals += a.rhs_evals;
+  s.lin_rhs_evals += a.lin_rhs_evals;
+  s.jac_evals += a.jac_evals;
+  s.err_test_fails += a.err_test_fails;
+  s.nonlin_iters += a.nonlin_iters;
+  s.nonlin_conv_fails += a.nonlin_conv_fails;
   return s;
+}
+
+void CvodeIntegrator::SetStopTime(double t_stop) {
+  Check(CVodeSetStopTime(impl_->mem, t_stop), "CVodeSetStopTime");
+  impl_->stop_set = true;
+}
+
+void CvodeIntegrator::Restart(double t0, const double* z0) {
+  Impl& d = *impl_;
+  // CVODE's counters restart with CVodeReInit: keep the run's totals (stats(), the step budget).
+  const SolverStats so_far = stats();
+  double* y = N_VGetArrayPointer(d.y);
+  for (int i = 0; i < d.n; ++i) y[i] = z0[i];
+  // The last step size as the first: CVODE need not estimate one, and the step does not start
+  // from scratch after every event (the order does: the history is gone with the jump in f).
+  double h = so_far.last_step;
+  if (options_.max_step > 0.0) h = std::min(h, options_.max_step);
+  Check(CVodeReInit(d.mem, t0, d.y), "CVodeReInit");
+  Check(CVodeSetInitStep(d.mem, h > 0.0 ? h : options_.initial_step), "CVodeSetInitStep");
+  d.accumulated = so_far;
+  d.accumulated.last_step = so_far.last_step;
 }
 
 std::string CvodeIntegrator::SundialsVersion() {

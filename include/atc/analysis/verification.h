@@ -113,6 +113,10 @@ struct CheckResult {
   long violations = 0;     ///< samples (or windows) that fail
   long unresolved = 0;     ///< windows skipped by the resolution guard (balance and derivative)
   long reintegrated = 0;   ///< windows that failed the quadrature test and passed re-integration
+  long across_events = 0;  ///< windows (monotone: sample pairs) with an event inside, not judged
+  /// A check of the theorem (identity, rate, margin, monotone): outside the theory it is reported,
+  /// not failed (RunVerification::pass).
+  bool theorem = false;
   double worst = 0.0;      ///< the check's worst value (see worst_what)
   double t_worst = 0.0;    ///< time of the worst sample
   std::string worst_what;  ///< what `worst` measures
@@ -125,6 +129,10 @@ struct RunVerification {
   double max_V_increase_rel = 0.0;   ///< max_k (V_k+1 - V_k) / V_0
   double worst_identity_rel = 0.0;
   double max_V_rate = 0.0;           ///< max_k V'_k by AD (what can reveal a violation)
+  /// The model is outside the theory (sampling, latency, noise, a held torque): the theorem's
+  /// checks do not count in pass().
+  bool outside_theory = false;
+  /// Every check passes; outside the theory, every check that does not rest on the theorem.
   bool pass() const;
   const CheckResult& check(const std::string& name) const;
 };

@@ -24,6 +24,9 @@ struct Slice {
   int size = 0;
   std::string unit;
   double scale = 1.0;  ///< blocks only: the magnitude that scales atol and the noise bound
+  /// blocks only: a held input (closed_loop/effects.h), constant between events and changed only
+  /// by them; not integrated (it follows the integrated blocks in the state).
+  bool discrete = false;
 };
 
 /// A stop condition: status, message; its root function (Model::CalcStops) decreases through 0.
@@ -62,7 +65,16 @@ class Model {
 
   /// `controller.type`, e.g. "yih_wu_2020".
   const std::string& type() const { return type_; }
+  /// The state's width: every block, the discrete (held) ones included.
   int size() const { return size_; }
+  /// The integrated states, the first ones of the state (size() without the discrete blocks).
+  int integrated_size() const { return integrated_size_; }
+  /// Root functions after the stops (CalcKinks): switching surfaces of f (a torque reaching its
+  /// limit) on which the integrator restarts, the run going on.
+  int kink_count() const { return kink_count_; }
+  /// Whether the loop is outside the theory (sampling, latency, noise, a held torque): its
+  /// certificate's checks are reported, not failed.
+  bool outside_theory() const { return outside_theory_; }
   /// The state's blocks, in order (the plant's q, qdot first).
   const std::vector<Slice>& blocks() const { return blocks_; }
   /// The logged channels per sample, in order (closed_loop.h kLoopChannels first).
@@ -80,10 +92,18 @@ class Model {
   virtual void InitialState(double* z0) const = 0;
   /// z' = f(t, z).
   virtual void CalcRhs(double t, const double* z, double* zdot) const = 0;
-  /// ∂f/∂z, size x size, column-major, by automatic differentiation.
+  /// ∂f/∂z of the integrated states, integrated_size() squared, column-major, by automatic
+  /// differentiation (the discrete blocks held).
   virtual void CalcJacobian(double t, const double* z, double* J) const = 0;
   /// One root function per stop(); each decreases through zero when its condition is met.
   virtual void CalcStops(double t, const double* z, double* g) const = 0;
+  /// The kink_count() switching functions at (t, z); none by default.
+  virtual void CalcKinks(double /*t*/, const double* /*z*/, double* /*g*/) const {}
+  /// Events (closed_loop/events.h): the true image position x(q) (2) and the law's x^ (2, zero
+  /// for a law without an observer) at (t, z), what a camera frame captures.
+  virtual void CalcCapture(double /*t*/, const double* /*z*/, double* /*out*/) const {}
+  /// Events: the law's commanded torque at (t, z) (2), what a zero-order hold takes.
+  virtual void CalcCommandedTorque(double /*t*/, const double* /*z*/, double* /*tau*/) const {}
   /// The channels at (t, z).
   virtual void CalcChannels(double t, const double* z, double* out) const = 0;
   /// The figures of merit of a stored run.
@@ -107,6 +127,9 @@ class Model {
  protected:
   std::string type_;
   int size_ = 0;
+  int integrated_size_ = 0;
+  int kink_count_ = 0;
+  bool outside_theory_ = false;
   std::vector<Slice> blocks_, channels_;
   int channel_size_ = 0;
   std::vector<Stop> stops_;

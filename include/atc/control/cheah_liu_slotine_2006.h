@@ -184,6 +184,9 @@ class CheahLiuSlotineLaw {
     else
       return T(0.0);
   }
+  /// The velocity of 1/2 s^T M s in V: an applied torque other than tau, and friction, add
+  /// exactly s^T (tau_applied - tau - tau_f) to V' (declarations.h).
+  template <typename T> const Vec2<T>& PowerVelocity(const Terms<T>& c) const { return c.s; }
   /// |y|^2 with y = [Δx; Δx'] (and s when k_s > 0).
   template <typename T> T MarginNorm2(const Terms<T>& c) const {
     return c.dx.squaredNorm() + c.dxdot.squaredNorm() + (gains_.k_s > 0 ? c.s.squaredNorm() : T(0.0));

@@ -18,7 +18,10 @@
 ///   Calc(Measurement<T>, own state, DesiredSample<T>) -> Terms<T>
 /// and the Lyapunov certificate (see lyapunov/certificate.h):
 ///   V(Terms, own state, Truth) ; Dissipation(Terms) ; Defect(Terms) ; MarginNorm2(Terms) ;
-///   MarginCoefficient() ; SatisfiesGainCondition() ; kGainCondition (its text)
+///   MarginCoefficient() ; SatisfiesGainCondition() ; kGainCondition (its text) ;
+///   PowerVelocity(Terms): the velocity v with 1/2 v^T M v in V (s, or q'), so that a torque
+///       tau_applied != tau and a friction torque tau_f add exactly v^T (tau_applied - tau - tau_f)
+///       to V' (closed_loop/effects.h)
 /// such that, at every state,  ∂V/∂t + ∂V/∂z · f(t, z) = Dissipation + Defect.
 
 #include <algorithm>
@@ -64,6 +67,10 @@ template <typename T> struct Measurement {
   model::Vec2<T> qd;         ///< q'
   model::Vec2<T> x;          ///< image position (px)
   model::Vec2<T> xdot;       ///< image velocity (px/s), for laws that need it
+  /// camera.innovation = delay_matched (closed_loop/effects.h): x^ at the capture time of the
+  /// held frame, which an observer's innovation uses in place of x^(t). Unset in the ideal loop.
+  bool has_x_hat_at_capture = false;
+  model::Vec2<T> x_hat_at_capture;
 };
 
 /// The true parameters, for the analyst's Lyapunov function (never for the law): M(q) with the

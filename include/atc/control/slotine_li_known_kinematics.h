@@ -75,6 +75,9 @@ template <SlotineLiMutation kMutation = SlotineLiMutation::kNone> class SlotineL
   template <typename T> using Terms = SlotineLiTerms<T>;
   using Gains = SlotineLiGains;
 
+  /// The velocity of 1/2 s^T M s in V: an applied torque other than tau, and friction, add
+  /// exactly s^T (tau_applied - tau - tau_f) to V' (declarations.h).
+  template <typename T> const Vec2<T>& PowerVelocity(const Terms<T>& c) const { return c.s; }
   /// theta_k: the TRUE kinematic parameters, which this law knows.
   SlotineLiLaw(const Gains& gains, double g, const camera::ThetaK& theta_k) : gains_(gains), g_(g), theta_k_(theta_k) {}
   const Gains& gains() const { return gains_; }

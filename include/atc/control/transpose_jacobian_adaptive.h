@@ -105,6 +105,9 @@ template <TransposeJacobianMutation kMutation = TransposeJacobianMutation::kNone
     return c;
   }
 
+  /// The velocity of 1/2 qd^T M qd in V: an applied torque other than tau, and friction, add
+  /// exactly qd^T (tau_applied - tau - tau_f) to V' (declarations.h).
+  template <typename T> const Vec2<T>& PowerVelocity(const Terms<T>& c) const { return c.qd; }
   /// theta_k^(0) and theta_g^(0) = entries 4 and 5 of initial.theta_d_hat.
   Eigen::Matrix<double, kStates, 1> InitialState(const model::Vec2<double>&, const InitialEstimates& e) const {
     Eigen::Matrix<double, kStates, 1> own;

@@ -164,7 +164,8 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone, bool kProjecte
     c.trig = tr;
     c.x = m.x;
     c.desired = desired;
-    c.x_tilde = m.x - x_hat;                                                 // (4)
+    // (4); camera.innovation = delay_matched: x^ at the held frame's capture (an option, not the paper's law)
+    c.x_tilde = m.x - (m.has_x_hat_at_capture ? m.x_hat_at_capture : x_hat);
     c.e_x = x_hat - desired.x;                                               // (5)
     c.J_hat = camera::ImageJacobian(tr, theta_k_hat);
     c.det_J_hat = camera::Determinant(c.J_hat);
@@ -253,6 +254,9 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone, bool kProjecte
     else
       return T(0.0);
   }
+  /// The velocity of 1/2 s^T M s in V: an applied torque other than tau, and friction, add
+  /// exactly s^T (tau_applied - tau - tau_f) to V' (declarations.h).
+  template <typename T> const Vec2<T>& PowerVelocity(const Terms<T>& c) const { return c.s; }
   /// |y|^2 of the margin  V' <= -lambda_min(A) |y|^2.
   template <typename T> T MarginNorm2(const Terms<T>& c) const {
     return c.e_x.squaredNorm() + c.e_v.squaredNorm() + c.x_tilde.squaredNorm();

@@ -120,6 +120,9 @@ struct EffectsConfig {
   // [camera]: frame k is captured at k / fps, delivered at k / fps + latency, held until the next.
   double fps = 0.0;          ///< camera.fps, Hz; 0: continuous and exact (the paper's camera)
   double latency = 0.0;      ///< camera.latency, s (needs fps > 0)
+  double latency_frames = 0.0;  ///< camera.latency_frames: more latency, in frames of 1 / fps (needs fps > 0)
+  /// The whole latency, s.
+  double total_latency() const { return fps > 0.0 ? latency + latency_frames / fps : latency; }
   double pixel_noise = 0.0;  ///< camera.pixel_noise, px: sigma per axis per frame (needs fps > 0)
   bool quantize = false;     ///< camera.quantize: round each frame to whole pixels (needs fps > 0)
   /// camera.innovation (yih_wu_2020): naive x~ = x_meas(t_k) - x^(t), or delay_matched
@@ -206,6 +209,9 @@ struct Config {
   /// is refused by Validate, naming the type.
   std::set<std::string> explicit_keys;
 };
+
+/// Whether the runs of cfg use the loop with effects (closed_loop/effects.h): any effect on.
+bool UsesEffectsLoop(const Config& cfg);
 
 /// One configuration key: its name, unit and help, and how to read and write it.
 struct KeySpec {

@@ -20,6 +20,8 @@
 #include "atc/control/transpose_jacobian_adaptive.h"
 #include "atc/control/yih_wu_2020.h"
 #include "atc/experiment/config.h"
+#include "atc/closed_loop/effects.h"
+#include "atc/lyapunov/effects_model.h"
 #include "atc/lyapunov/loop_model.h"
 
 namespace atc::experiment {
@@ -49,6 +51,20 @@ std::unique_ptr<closed_loop::Model> MakeModel(const Config& cfg);
 
 /// The parts every law's loop shares, from a configuration.
 lyapunov::LoopSetup MakeLoopSetup(const Config& cfg);
+/// The effects of a configuration in the loop's terms (closed_loop/effects.h).
+closed_loop::EffectSettings MakeEffectSettings(const Config& cfg);
+/// The run's model of the compile-time loop of Law: the loop with effects when the configuration
+/// uses it (UsesEffectsLoop), else the ideal loop. Only the production laws (kEffects) have the
+/// loop with effects; MakeModel refuses a testing mutation with effects.
+template <class Law, bool kEffects>
+std::unique_ptr<closed_loop::Model> MakeLoopModel(const Config& cfg, const closed_loop::ClosedLoop<Law>& loop) {
+  if constexpr (kEffects) {
+    if (UsesEffectsLoop(cfg))
+      return std::make_unique<lyapunov::EffectsLoopModel<Law>>(closed_loop::EffectsLoop<Law>(loop, MakeEffectSettings(cfg)),
+                                                                MakeLoopSetup(cfg));
+  }
+  return std::make_unique<lyapunov::LoopModel<Law>>(loop, MakeLoopSetup(cfg));
+}
 /// True theta_d and theta_k of a configuration (the one place they are computed from it).
 model::ThetaD TrueThetaD(const Config& cfg);
 camera::ThetaK TrueThetaK(const Config& cfg);

@@ -76,6 +76,8 @@ struct RunSummary {
   int verified = -1;            ///< 1 every Lyapunov check passed, 0 some failed, -1 not verified
   std::string failed_checks;    ///< comma-separated names of the failed checks
   double identity_residual = 0.0;  ///< worst relative residual of the certificate's identity over the samples
+  /// The run's loop is outside the theory (closed_loop::Model::outside_theory): stored in /runs.
+  bool outside_theory = false;
   bool ok() const { return status == status::kOk; }
 };
 
@@ -113,23 +115,35 @@ solver::SolverOptions MakeSolverOptions(const Config& cfg, const closed_loop::Mo
 /// stop conditions as root functions (each decreasing through zero). A non-finite f is reported
 /// as a recoverable failure, so CVODE first retries with a smaller step; if it gives up, the run
 /// is classified non_finite_state.
+///
+/// The solver integrates the model's integrated states only; a model with held inputs (discrete
+/// blocks, closed_loop/effects.h) is evaluated on a full state whose held part is the one
+/// SetHeld gave (what the events made it), so that f never reads a stale input. Its kinks
+/// (Model::CalcKinks) are root functions after the stops, crossing in either direction.
 class ModelSystem final : public solver::OdeSystem {
  public:
   void Set(const closed_loop::Model& model);
   const closed_loop::Model& model() const { return *model_; }
   bool saw_non_finite() const { return saw_non_finite_; }
+  /// The held inputs from a full state z (model().size() numbers; only its held part is read).
+  void SetHeld(const double* z);
+  /// The full state buffer the model is evaluated on: its held part is the current one.
+  double* full() { return z_.data(); }
 
-  int size() const override { return model_->size(); }
+  int size() const override { return model_->integrated_size(); }
   int CalcRhs(double t, const double* z, double* zdot) noexcept override;
   bool has_jacobian() const override { return true; }
   int CalcJacobian(double t, const double* z, const double* fz, double* J) noexcept override;
-  int root_count() const override { return static_cast<int>(model_->stops().size()); }
-  int root_direction(int) const override { return -1; }
+  int root_count() const override { return static_cast<int>(model_->stops().size()) + model_->kink_count(); }
+  int root_direction(int i) const override { return i < static_cast<int>(model_->stops().size()) ? -1 : 0; }
   int CalcRoots(double t, const double* z, double* g) noexcept override;
 
  private:
+  const double* Full(const double* z);  // z itself, or the full buffer with z's integrated part
   const closed_loop::Model* model_ = nullptr;
   bool saw_non_finite_ = false;
+  bool held_ = false;
+  std::vector<double> z_, f_;
 };
 
 /// TESTING ONLY (solver.fault): a decorator that makes a system's right-hand side fail from the

@@ -2,7 +2,7 @@
 /// @file
 /// Layer 8 (io): the HDF5 run file. The only layer whose implementation includes HDF5.
 ///
-/// One layout (schema "atc.run/2") serves a single run, a sweep, a shard of a sweep and the
+/// One layout (schema "atc.run/3") serves a single run, a sweep, a shard of a sweep and the
 /// batch files of a sweep in progress; the README shows how to read it with h5py. Everything
 /// that depends on the controller is named in the file, from the model's declarations
 /// (closed_loop::Model):
@@ -47,8 +47,9 @@
 
 namespace atc::io {
 
-inline constexpr const char* kSchema = "atc.run/2";
-inline constexpr int kSchemaVersion = 2;
+inline constexpr const char* kSchema = "atc.run/3";
+inline constexpr int kSchemaVersion = 3;
+inline constexpr const char* kSchemaV2 = "atc.run/2";  ///< still read: /runs without `outside_theory`
 inline constexpr const char* kSchemaV1 = "atc.run/1";  ///< still read
 
 /// A problem with a file the user named (unreadable, foreign, truncated, exists already...).
@@ -72,6 +73,9 @@ struct RunRow {
   int32_t verified = -1;          ///< Lyapunov checks: 1 all passed, 0 some failed, -1 not run
   char failed_checks[64] = {0};   ///< their names, comma-separated
   double identity_residual = 0.0;
+  /// atc.run/3: 1 if the run's loop is outside the theory (camera sampling, latency, noise, a
+  /// held torque: closed_loop/effects.h), its theorem checks reported, not failed; 0 in older files.
+  int32_t outside_theory = 0;
 };
 
 RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::RunSummary& s);

@@ -33,6 +33,7 @@ template <class Law> class LoopModel final : public closed_loop::Model {
   LoopModel(const Loop& loop, const LoopSetup& setup) : loop_(loop), setup_(setup) {
     type_ = Law::kType;
     size_ = kSize;
+    integrated_size_ = kSize;
     int offset = 0;
     auto add = [](std::vector<closed_loop::Slice>& out, const auto& specs, int& at, bool block) {
       for (const auto& s : specs) {

@@ -48,6 +48,15 @@ inline Vec5<double> DynamicParameters(const ArmParameters& a) {
   return t;
 }
 
+/// theta_d of the arm carrying a point mass m_p at the tip (l2 from joint 2):
+///   theta_d + m_p [l1^2 + l2^2, l2^2, l1 l2, l1, l2]
+/// (a point mass has no inertia about its own centre, so it adds m_p |r|^2 terms only).
+inline Vec5<double> PayloadThetaD(const ArmParameters& a, double m_p) {
+  Vec5<double> d;
+  d << a.l1 * a.l1 + a.l2 * a.l2, a.l2 * a.l2, a.l1 * a.l2, a.l1, a.l2;
+  return DynamicParameters(a) + m_p * d;
+}
+
 /// The sines and cosines of the joint angles that the model, the camera and the controller all
 /// need: computed once per evaluation of the closed loop (3 sincos instead of 11 trig calls).
 template <typename T> struct JointTrig {
@@ -159,6 +168,8 @@ Regressor<T> DynamicRegressor(const Vec2<T>& q, const Vec2<T>& qd, const Vec2<T>
 class TwoLinkArm {
  public:
   explicit TwoLinkArm(const ArmParameters& p = {}) : params_(p), theta_d_(DynamicParameters(p)) {}
+  /// The arm with these constants but another true theta_d (e.g. PayloadThetaD).
+  TwoLinkArm(const ArmParameters& p, const Vec5<double>& theta_d) : params_(p), theta_d_(theta_d) {}
 
   const ArmParameters& params() const { return params_; }
   const Vec5<double>& theta_d() const { return theta_d_; }

@@ -51,7 +51,7 @@ struct SolverOptions {
   bool stab_lim_det = false;     ///< BDF stability limit detection, CVodeSetStabLimDet [off]
 };
 
-/// Counters of the last run (CVODE resets them at each Reset).
+/// Counters of the last run (since Reset, over every Restart).
 struct SolverStats {
   long steps = 0;
   long rhs_evals = 0;          ///< by the integrator itself
@@ -72,6 +72,7 @@ struct AdvanceResult {
   std::string flag_name;       ///< e.g. "CV_TOO_MUCH_WORK" (failures only)
   std::string message;         ///< CVODE's last error message (failures only)
   std::vector<int> roots;      ///< per root function: 0, or the crossing direction
+  bool tstop = false;          ///< kReached at the stop time (SetStopTime)
 };
 
 class CvodeIntegrator {
@@ -94,6 +95,14 @@ class CvodeIntegrator {
   /// The solution at t, from the interpolant of the last step: t must lie in that step,
   /// [t_n - h, t_n] (CVodeGetDky, order 0). Returns false if it does not.
   bool Interpolate(double t, double* z);
+  /// Ends the step that would pass t_stop exactly at t_stop (the next Step returns there, as
+  /// kReached with `tstop` set); one stop at a time, cleared when reached.
+  void SetStopTime(double t_stop);
+  /// Starts again at (t0, z0) after a discontinuity of f (an event), with the same options and
+  /// root functions: CVodeReInit (no allocation), the last step size as the first step.
+  /// stats() and the step budget go on counting over the whole run.
+  void Restart(double t0, const double* z0);
+  /// The run's counters since Reset, over every Restart.
   SolverStats stats() const;
   const SolverOptions& options() const { return options_; }
   int size() const;

@@ -1,0 +1,255 @@
+#pragma once
+/// @file
+/// Layer 5 (Lyapunov): closed_loop::Model for the loop of a law with effects
+/// (closed_loop/effects.h): the held inputs as discrete blocks after the integrated ones, the
+/// effect channels after the law's, the torque limits' switching functions as kinks, and the
+/// robustness figures after the law's figures. What LoopModel (loop_model.h) is for the ideal
+/// loop; the registry makes this one when any effect is on (experiment::UsesEffectsLoop).
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include <Eigen/Core>
+
+#include "atc/closed_loop/effects.h"
+#include "atc/closed_loop/model.h"
+#include "atc/lyapunov/loop_model.h"
+#include "atc/lyapunov/lyapunov.h"
+
+namespace atc::lyapunov {
+
+/// The robustness figures every loop with effects adds after its law's (see CalcFigures).
+inline constexpr std::array<const char*, 5> kRobustnessFigures{{
+    "V_rate_positive_fraction",  ///< fraction of the samples with V' > 0 (beyond the rounding of the rate check)
+    "V_rise_max_rel",            ///< max_k (V_k - min_j<=k V_j) / V_0: the largest rise of V
+    "ultimate_bound_px",         ///< max |x - x_d| over the last second of the run (px)
+    "peak_tau_applied",          ///< max_k |tau_applied|_inf (N m)
+    "saturation_fraction",       ///< fraction of the samples with a joint at its torque limit
+}};
+
+template <class Law> class EffectsLoopModel final : public closed_loop::Model {
+ public:
+  using Loop = closed_loop::EffectsLoop<Law>;
+  using State = typename Loop::template State<double>;
+  using Terms = typename Loop::template Terms<double>;
+  static constexpr int kSize = Loop::kSize;
+  static constexpr int kIntegrated = Loop::kIntegrated;
+  static constexpr int kLawChannels = control::TotalSize(Law::kChannels);
+  static constexpr int kEffectChannelsAt = closed_loop::channel::kLoopSize + kLawChannels;
+
+  EffectsLoopModel(const Loop& loop, const LoopSetup& setup) : loop_(loop), setup_(setup) {
+    type_ = Law::kType;
+    size_ = kSize;
+    integrated_size_ = kIntegrated;
+    auto add = [](std::vector<closed_loop::Slice>& out, const auto& specs, int& at, bool discrete) {
+      for (const auto& s : specs) {
+        closed_loop::Slice sl{s.name, at, s.size, s.unit, 1.0, discrete};
+        if constexpr (std::is_same_v<std::decay_t<decltype(s)>, control::BlockSpec>) sl.scale = s.scale;
+        out.push_back(sl);
+        at += s.size;
+      }
+    };
+    int offset = 0;
+    add(blocks_, closed_loop::kPlantBlocks, offset, false);
+    add(blocks_, Law::kBlocks, offset, false);
+    add(blocks_, closed_loop::kHeldBlocks, offset, true);
+    int coffset = 0;
+    add(channels_, closed_loop::kLoopChannels, coffset, false);
+    add(channels_, Law::kChannels, coffset, false);
+    add(channels_, closed_loop::kEffectChannels, coffset, false);
+    channel_size_ = coffset;
+    for (const control::StopSpec& s : Law::kStops) stops_.push_back({s.status, s.message});
+    stops_.push_back({"diverged", "|q'| exceeded solver.qdot_max"});
+    for (const char* f : Law::kFigures) figures_.push_back(f);
+    for (const char* f : kRobustnessFigures) figures_.push_back(f);
+    const auto& td = loop_.arm().theta_d();
+    const auto& tk = loop_.camera().theta_k();
+    parameters_.push_back({"theta_d", std::vector<double>(td.data(), td.data() + td.size())});
+    parameters_.push_back({"theta_k", std::vector<double>(tk.data(), tk.data() + tk.size())});
+    const closed_loop::EffectSettings& s = loop_.settings();
+    certificate_.dissipation = std::string(Law::kDissipation) + " + v^T (tau_applied - tau - tau_f)";
+    certificate_.gain_condition = Law::kGainCondition;
+    certificate_.gain_condition_holds = loop_.law().SatisfiesGainCondition();
+    certificate_.margin_coefficient = loop_.law().MarginCoefficient();
+    kink_count_ = s.torque_limited() && !s.torque_held ? 4 : 0;
+    outside_theory_ = s.outside_theory();
+    det0_ = std::fabs(camera::JacobianDeterminant<double>(setup.q0, tk));
+    det_floor_sq_ = std::pow(setup.det_threshold * det0_, 2);
+    qdot_max_sq_ = setup.qdot_max * setup.qdot_max;
+    const closed_loop::Slice* xh = block("x_hat");
+    x_hat_at_ = xh != nullptr && xh->size == 2 ? xh->offset : -1;
+  }
+
+  const Loop& loop() const { return loop_; }
+
+  void InitialState(double* z0) const override {
+    Eigen::Map<State> z(z0);
+    z = loop_.InitialState(setup_.q0, setup_.qd0, setup_.estimates);
+    // The held inputs at t = 0 without noise (experiment::Events::Start adds it): frame 0 as if
+    // delivered at t = 0, the torque the law commands then.
+    const int h = Loop::kHeldAt;
+    double cap[4];
+    CalcCapture(0.0, z0, cap);
+    z.template segment<2>(h + closed_loop::held::kX) << cap[0], cap[1];
+    z.template segment<2>(h + closed_loop::held::kXHat) << cap[2], cap[3];
+    CalcCommandedTorque(0.0, z0, z0 + h + closed_loop::held::kTau);
+  }
+  void CalcRhs(double t, const double* z, double* zdot) const override {
+    Eigen::Map<const State> zm(z);
+    Eigen::Map<State> fm(zdot);
+    loop_.CalcDerivatives(t, zm, fm);
+  }
+  void CalcJacobian(double t, const double* z, double* J) const override {
+    Eigen::Map<Eigen::Matrix<double, kIntegrated, kIntegrated>> out(J);
+    out = loop_.Jacobian(t, Eigen::Map<const State>(z));
+  }
+  void CalcStops(double, const double* z, double* g) const override {
+    Eigen::Map<const State> zm(z);
+    const model::JointTrig<double> tr = model::JointTrig<double>::From(zm.template segment<2>(closed_loop::kQ));
+    loop_.law().Stops(tr, zm.template segment<Law::kStates>(closed_loop::kPlantStates), det_floor_sq_, g);
+    g[Law::kStops.size()] = qdot_max_sq_ - zm.template segment<2>(closed_loop::kQdot).squaredNorm();
+  }
+  /// tau_max_i - tau_i and tau_max_i + tau_i of the law's tau (1 for a joint without a limit).
+  void CalcKinks(double t, const double* z, double* g) const override {
+    if (kink_count_ == 0) return;
+    const Terms c = loop_.CalcControl(t, Eigen::Map<const State>(z));
+    const Eigen::Vector2d& m = loop_.settings().tau_max;
+    for (int i = 0; i < 2; ++i) {
+      g[2 * i] = std::isfinite(m(i)) ? m(i) - c.tau(i) : 1.0;
+      g[2 * i + 1] = std::isfinite(m(i)) ? m(i) + c.tau(i) : 1.0;
+    }
+  }
+  void CalcCapture(double, const double* z, double* out) const override {
+    Eigen::Map<const State> zm(z);
+    const Eigen::Vector2d x = loop_.camera().template Position<double>(Eigen::Vector2d(zm.template segment<2>(closed_loop::kQ)));
+    out[0] = x(0);
+    out[1] = x(1);
+    out[2] = x_hat_at_ >= 0 ? z[x_hat_at_] : 0.0;
+    out[3] = x_hat_at_ >= 0 ? z[x_hat_at_ + 1] : 0.0;
+  }
+  void CalcCommandedTorque(double t, const double* z, double* tau) const override {
+    const Terms c = loop_.CalcControl(t, Eigen::Map<const State>(z));
+    tau[0] = c.tau(0);
+    tau[1] = c.tau(1);
+  }
+  void CalcChannels(double t, const double* z, double* out) const override {
+    Eigen::Map<const State> zm(z);
+    const Terms c = loop_.CalcControl(t, zm);
+    WriteChannels(t, c, zm, out);
+  }
+  void CalcFigures(const control::SampleLogView& log, double* out) const override {
+    namespace ch = closed_loop::channel;
+    const int last = log.last();
+    const model::ThetaD& td = loop_.TrueThetaD(log.template state<kSize>(last, 0));
+    const control::FigureContext ctx{td, loop_.camera().theta_k(), det0_, closed_loop::kPlantStates,
+                                     ch::kLoopSize, ch::kXd, ch::kXdDot, ch::kX};
+    loop_.law().Figures(log, ctx, out);
+    double* r = out + Law::kFigures.size();
+    // V' at every sample by forward AD along f, against the rate check's rounding allowance.
+    double max_abs_claimed = 0.0;
+    for (int k = 0; k <= last; ++k) max_abs_claimed = std::max(max_abs_claimed, std::fabs(log.channels[k * log.channel_size + ch::kVRateClaimed]));
+    const double floor = 1e-12 * max_abs_claimed;
+    int positive = 0, saturated = 0;
+    double rise = 0.0, vmin = std::numeric_limits<double>::infinity(), bound = 0.0, peak = 0.0;
+    const double V0 = log.channels[ch::kV];
+    const double t_last = log.time[last];
+    State f;
+    for (int k = 0; k <= last; ++k) {
+      const double* zk = log.states + static_cast<size_t>(k) * log.state_size;
+      const double* ck = log.channels + static_cast<size_t>(k) * log.channel_size;
+      Eigen::Map<const State> zm(zk);
+      loop_.CalcDerivatives(log.time[k], zm, f);
+      const double rate = f.allFinite() ? LyapunovRateAlong(loop_, log.time[k], State(zm), f) : 0.0;
+      if (rate > 1e-9 * (std::fabs(ck[ch::kVRateClaimed]) + floor)) ++positive;
+      vmin = std::min(vmin, ck[ch::kV]);
+      rise = std::max(rise, ck[ch::kV] - vmin);
+      if (log.time[k] >= t_last - 1.0)
+        bound = std::max(bound, std::hypot(ck[ch::kX] - ck[ch::kXd], ck[ch::kX + 1] - ck[ch::kXd + 1]));
+      peak = std::max({peak, std::fabs(ck[ch::kTau]), std::fabs(ck[ch::kTau + 1])});
+      if (ck[kEffectChannelsAt + 6] > 0.0) ++saturated;
+    }
+    const double samples = static_cast<double>(last + 1);
+    r[0] = positive / samples;
+    r[1] = V0 > 0.0 ? rise / V0 : 0.0;
+    r[2] = bound;
+    r[3] = peak;
+    r[4] = saturated / samples;
+  }
+  closed_loop::CertificateSample Certify(double t, const double* z, double* f) const override {
+    Eigen::Map<const State> zm(z);
+    Eigen::Map<State> fm(f);
+    const Terms c = loop_.CalcDerivatives(t, zm, fm);
+    closed_loop::CertificateSample s = CertifyTerms(t, c, zm);
+    s.rate = Rate(t, zm, fm);
+    return s;
+  }
+  closed_loop::CertificateSample CalcChannelsCertified(double t, const double* z, double* out, double* f) const override {
+    Eigen::Map<const State> zm(z);
+    Eigen::Map<State> fm(f);
+    const Terms c = loop_.CalcDerivatives(t, zm, fm);
+    WriteChannels(t, c, zm, out);
+    closed_loop::CertificateSample s = CertifyTerms(t, c, zm);
+    s.rate = std::numeric_limits<double>::quiet_NaN();
+    return s;
+  }
+  double CalcLyapunovRate(double t, const double* z, const double* f) const override {
+    return Rate(t, Eigen::Map<const State>(z), Eigen::Map<const State>(f));
+  }
+  void CalcLyapunovGradient(double t, const double* z, double* g) const override {
+    Eigen::Map<Eigen::Matrix<double, kSize + 1, 1>> out(g);
+    out = LyapunovGradient(loop_, t, State(Eigen::Map<const State>(z)));
+  }
+  double CalcLyapunovDirectional(double t, const double* z, const double* dz) const override {
+    return LyapunovDirectional(loop_, t, State(Eigen::Map<const State>(z)), State(Eigen::Map<const State>(dz)));
+  }
+
+ private:
+  /// The ideal terms at (t, z): the law's own when the sensors are ideal (no second evaluation).
+  template <class Z> Terms IdealTerms(double t, const Terms& c, const Z& zm) const {
+    return loop_.settings().sensor_ideal() ? c : loop_.CalcIdealControl(t, zm);
+  }
+  template <class Z> void WriteChannels(double t, const Terms& c, const Z& zm, double* out) const {
+    namespace ch = closed_loop::channel;
+    const Terms ci = IdealTerms(t, c, zm);
+    const closed_loop::Drive<double> d = loop_.Actuate(c.tau, zm);
+    const Eigen::Vector2d qd = zm.template segment<2>(closed_loop::kQdot);
+    const Eigen::Vector2d xdot = camera::ImageJacobian(ci.trig, loop_.camera().theta_k()) * qd;
+    for (int i = 0; i < 2; ++i) {
+      out[ch::kX + i] = ci.x(i);
+      out[ch::kXd + i] = c.desired.x(i);
+      out[ch::kXdot + i] = xdot(i);
+      out[ch::kXdDot + i] = c.desired.xdot(i);
+      out[ch::kTau + i] = d.tau_applied(i);
+    }
+    out[ch::kV] = loop_.LyapunovValue(ci, zm);
+    out[ch::kVRateClaimed] = loop_.law().Dissipation(ci) + loop_.Defect(ci, d, zm);
+    loop_.law().Channels(c, out + ch::kLoopSize);
+    double* e = out + kEffectChannelsAt;
+    for (int i = 0; i < 2; ++i) {
+      e[i] = c.x(i);
+      e[2 + i] = c.tau(i);
+      e[4 + i] = d.tau_f(i);
+    }
+    e[6] = d.saturated;
+  }
+  template <class Z> closed_loop::CertificateSample CertifyTerms(double t, const Terms& c, const Z& zm) const {
+    const Terms ci = IdealTerms(t, c, zm);
+    closed_loop::CertificateSample s;
+    s.V = loop_.LyapunovValue(ci, zm);
+    s.dissipation = loop_.law().Dissipation(ci);
+    s.defect = loop_.Defect(ci, loop_.Actuate(c.tau, zm), zm);  // the torque that really reaches the joints
+    s.margin_norm2 = loop_.law().MarginNorm2(ci);
+    return s;
+  }
+  template <class Z, class F> double Rate(double t, const Z& zm, const F& fm) const {
+    return fm.allFinite() ? LyapunovRateAlong(loop_, t, State(zm), State(fm)) : std::numeric_limits<double>::quiet_NaN();
+  }
+
+  Loop loop_;
+  LoopSetup setup_;
+  double det0_ = 0.0, det_floor_sq_ = 0.0, qdot_max_sq_ = 0.0;
+  int x_hat_at_ = -1;
+};
+
+}  // namespace atc::lyapunov
