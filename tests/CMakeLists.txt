@@ -51,6 +51,11 @@ set_tests_properties(CompareStudy.PairedSweepsFiguresTableAndRefusals PROPERTIES
 add_test(NAME SingularityStudy.SmallPairedStudyAnalyzeAndRefusals
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/singularity_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
 set_tests_properties(SingularityStudy.SmallPairedStudyAnalyzeAndRefusals PROPERTIES TIMEOUT 300)
+# analysis/robustness.py on a tiny grid sweep (existing keys): its per-cell numbers against /runs
+# read with h5py, an atc.run/3 file with the effects' figures, and its refusals (about 5 s).
+add_test(NAME RobustnessMaps.GridSweepCellsAgainstRunsAndRefusals
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/robustness_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
+set_tests_properties(RobustnessMaps.GridSweepCellsAgainstRunsAndRefusals PROPERTIES TIMEOUT 120)
 atc_test(sweep_test experiment/sweep_test.cc atc_experiment)
 atc_test(atc_sweep_test cli/atc_sweep_test.cc atc_io)
 add_dependencies(atc_sweep_test atc)
