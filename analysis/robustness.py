@@ -439,8 +439,12 @@ def analyse(files, args):
 
 def markdown(res, args):
     L = []
-    title = args.title or f"Robustness: {res['x']} x {res['y']}" + (
+    title = f"Robustness: {res['x']} x {res['y']}" + (
         f" by {res['facet']}" if res["facet"] else "")
+    if res["where"]:
+        title += ", " + ", ".join(f"{k} = {label(v)}" for k, v in res["where"])
+    if args.title:
+        title = f"{args.title}: {title}"
     L.append(f"# {title}")
     L.append("")
     L.append(f"Files: {', '.join(res['files'])}; {res['runs']} of {res['runs_in_files']} runs"
@@ -557,8 +561,9 @@ def heatmaps(res, args, outdir):
                         va="center", fontsize=7, color="black",
                         bbox=dict(boxstyle="round,pad=0.15", fc="white", alpha=0.6, lw=0))
         fig.colorbar(im, ax=list(axes[0]), label=unit)
-        sup = title or (f"success: status ok and ultimate bound <= {res['success_px']:g} px"
-                        if what == "success" else unit)
+        desc = (f"success: status ok and ultimate bound <= {res['success_px']:g} px"
+                if what == "success" else unit)
+        sup = f"{title}: {desc}" if title else desc
         if res["where"]:
             sup += " (" + ", ".join(f"{k} = {label(v)}" for k, v in res["where"]) + ")"
         fig.suptitle(sup, fontsize=10)
@@ -590,7 +595,7 @@ def main(argv=None):
     ap.add_argument("--threshold-table", action="store_true",
                     help="per (facet, x): the smallest y with success < --threshold")
     ap.add_argument("--out", help="output folder (default: the first file's folder)")
-    ap.add_argument("--title", help="title of the figures and of robustness.md")
+    ap.add_argument("--title", help="title of robustness.md, and the start of the figures' titles")
     args = ap.parse_args(argv)
     try:
         if len(set(os.path.realpath(p) for p in args.files)) != len(args.files):

@@ -135,11 +135,10 @@ for s in "${camera_files[@]}"; do
   for v in "${values[@]}"; do
     where=()
     dir="$out/$s"
-    title="$s: success (ok, ultimate bound <= $SUCCESS_PX px)"
+    title="$s"
     if [[ -n "$v" ]]; then
       where=(--where "$CAMERA_SPLIT=$v")
       dir="$out/$s/${CAMERA_SPLIT##*.}_$v"
-      title="$title, $CAMERA_SPLIT = $v"
     fi
     echo
     echo "== $s${v:+, $CAMERA_SPLIT = $v} =="

@@ -52,7 +52,7 @@ add_test(NAME SingularityStudy.SmallPairedStudyAnalyzeAndRefusals
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/singularity_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
 set_tests_properties(SingularityStudy.SmallPairedStudyAnalyzeAndRefusals PROPERTIES TIMEOUT 300)
 # analysis/robustness.py on a tiny grid sweep (existing keys): its per-cell numbers against /runs
-# read with h5py, an atc.run/3 file with the effects' figures, and its refusals (about 5 s).
+# read with h5py, an atc.run/3 file with the effects' figures, and its refusals (about 10 s on an idle machine).
 add_test(NAME RobustnessMaps.GridSweepCellsAgainstRunsAndRefusals
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/robustness_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
 set_tests_properties(RobustnessMaps.GridSweepCellsAgainstRunsAndRefusals PROPERTIES TIMEOUT 120)

@@ -12,7 +12,7 @@
 # - the same file made atc.run/3 with a figure ultimate_bound_px: that figure is the bound;
 # - refusals, exit 2 with one line on stderr and nothing written: a missing key, a file without
 #   grids, a non-atc HDF5 file, a file that is not HDF5, a missing file, a --where value no run has.
-# Under 5 s. The temporary folder is removed on exit.
+# About 10 s on an idle machine. The temporary folder is removed on exit.
 set -euo pipefail
 if [[ $# -ne 3 ]]; then
   echo "usage: $0 ATC PYTHON SOURCE_DIR" >&2
