@@ -68,7 +68,7 @@ static std::vector<std::string> Keys() {
 }
 
 ControllerType CheahLiuSlotine2006Entry() {
-  return {control::CheahLiuSlotine2006::kType,
+  ControllerType t{control::CheahLiuSlotine2006::kType,
           "Cheah, Liu & Slotine (2006): adaptive J^ and dynamics with the measured x' (theta_d^, theta_k^; 13 states)",
           Keys(),
           {"dynamic_update_sign", "kinematic_update_sign", "feedback_sign"},
@@ -76,6 +76,8 @@ ControllerType CheahLiuSlotine2006Entry() {
           &ValidateLaw,
           &MakeAny,
           {"projection_correction_sign", "projection_unprojected_rate"}};
+  t.needs_image_velocity = control::CheahLiuSlotine2006::kNeedsImageVelocity;
+  return t;
 }
 
 }  // namespace atc::experiment

@@ -45,13 +45,15 @@ closed_loop::ClosedLoop<control::SlotineLiKnownKinematics> MakeLoop<control::Slo
 }
 
 ControllerType SlotineLiKnownKinematicsEntry() {
-  return {control::SlotineLiKnownKinematics::kType,
+  ControllerType t{control::SlotineLiKnownKinematics::kType,
           "Slotine & Li (1987) in task space with the exact J: knows the camera (theta_d^; 9 states)",
           {"kp", "kv", "alpha", "gamma_d"},
           {"dynamic_update_sign", "feedback_sign", "velocity_error_sign"},
           "initial.theta_k_hat and initial.x_tilde (it knows theta_k and has no observer)",
           &ValidateLaw,
           &MakeAny};
+  t.needs_image_velocity = control::SlotineLiKnownKinematics::kNeedsImageVelocity;
+  return t;
 }
 
 }  // namespace atc::experiment

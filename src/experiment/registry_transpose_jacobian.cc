@@ -51,7 +51,7 @@ closed_loop::ClosedLoop<control::TransposeJacobianAdaptive> MakeLoop<control::Tr
 }
 
 ControllerType TransposeJacobianAdaptiveEntry() {
-  return {control::TransposeJacobianAdaptive::kType,
+  ControllerType t{control::TransposeJacobianAdaptive::kType,
           "set-point control with J^^T and adaptive gravity, no J^ inverse (theta_k^, theta_g^; 10 states); set-point only",
           {"kp", "kd", "gamma_k", "gamma_d"},
           {"kinematic_update_sign", "gravity_update_sign", "feedback_sign"},
@@ -59,6 +59,8 @@ ControllerType TransposeJacobianAdaptiveEntry() {
           "are Gamma_g)",
           &ValidateLaw,
           &MakeAny};
+  t.needs_image_velocity = control::TransposeJacobianAdaptive::kNeedsImageVelocity;
+  return t;
 }
 
 }  // namespace atc::experiment

@@ -81,7 +81,7 @@ template <> closed_loop::ClosedLoop<control::YihWu2020Projected> MakeLoop<contro
 ControllerType YihWu2020Entry() {
   std::vector<std::string> keys = {"kp", "kv", "alpha", "lambda", "gamma_d", "gamma_k"};
   keys.insert(keys.end(), ProjectionKeys().begin(), ProjectionKeys().end());
-  return {control::YihWu2020::kType,
+  ControllerType t{control::YihWu2020::kType,
           "Yih & Wu (2020): adaptive J^ and dynamics with a task-space observer (x^, theta_d^, theta_k^; 15 states)",
           keys,
           {"observer_sign", "dynamic_update_sign", "kinematic_update_sign", "feedback_sign"},
@@ -89,6 +89,9 @@ ControllerType YihWu2020Entry() {
           &ValidateLaw,
           &MakeAny,
           {"projection_correction_sign", "projection_unprojected_rate"}};
+  t.needs_image_velocity = control::YihWu2020::kNeedsImageVelocity;
+  t.observer = true;  // x^ of (14)
+  return t;
 }
 
 }  // namespace atc::experiment

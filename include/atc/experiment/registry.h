@@ -37,6 +37,10 @@ struct ControllerType {
   std::unique_ptr<closed_loop::Model> (*make)(const Config&);
   /// TESTING ONLY: its mutations of the projected update (allowed with a projection only).
   std::vector<std::string> projection_mutations = {};
+  /// The law's kNeedsImageVelocity: the sensor supplies x' (camera.velocity = difference applies).
+  bool needs_image_velocity = false;
+  /// The law has a task-space observer x^ (camera.innovation = delay_matched applies).
+  bool observer = false;
 };
 
 /// Every registered law, the default (yih_wu_2020) first.
