@@ -76,9 +76,63 @@ std::vector<KeySpec> BuildKeys() {
       ATC_SCALAR("robot.I1", robot.I1, "kg m^2", "inertia of link 1 about its centre of mass"),
       ATC_SCALAR("robot.I2", robot.I2, "kg m^2", "inertia of link 2 about its centre of mass"),
       ATC_SCALAR("robot.g", robot.g, "m/s^2", "gravity"),
+      ATC_FIXED("robot.friction_viscous", effects.friction_viscous, 2, "N m s/rad",
+                "viscous joint friction b per joint, -b q' (no law models it; 0: none)"),
+      ATC_FIXED("robot.friction_coulomb", effects.friction_coulomb, 2, "N m",
+                "Coulomb joint friction c per joint, -c tanh(q' / robot.friction_smoothing) (no law models it; 0: none)"),
+      ATC_SCALAR("robot.friction_smoothing", effects.friction_smoothing, "rad/s",
+                 "joint speed s of the smoothed Coulomb term c tanh(q' / s), > 0"),
+      ATC_SCALAR("robot.payload_mass", effects.payload_mass, "kg",
+                 "point mass added at the tip from robot.payload_time on (no law models it; 0: none)"),
+      ATC_SCALAR("robot.payload_time", effects.payload_time, "s",
+                 "when robot.payload_mass is added, < solver.t_final"),
       ATC_SCALAR("camera.v1", camera.v1, "px/m", "horizontal scale factor"),
       ATC_SCALAR("camera.v2", camera.v2, "px/m", "vertical scale factor"),
       ATC_FIXED("camera.x0", camera.x0, 2, "px", "image offset (measured; never used by the controller)"),
+      ATC_SCALAR("camera.fps", effects.fps, "Hz",
+                 "frame rate: frame k is captured at k/fps, delivered at k/fps + camera.latency and held until the "
+                 "next (0: continuous and exact, the paper's camera)"),
+      ATC_SCALAR("camera.latency", effects.latency, "s", "capture to delivery of every frame (needs camera.fps > 0; 0: none)"),
+      ATC_SCALAR("camera.pixel_noise", effects.pixel_noise, "px",
+                 "sigma of the Gaussian noise of a frame, per axis (needs camera.fps > 0; 0: none)"),
+      KeySpec{"camera.quantize", "", "true | false: round every frame to whole pixels (needs camera.fps > 0)",
+              [](Config& c, const std::string& key, const std::string& v) { c.effects.quantize = ParseBool(key, v); },
+              [](const Config& c) { return std::string(c.effects.quantize ? "true" : "false"); }},
+      KeySpec{"camera.innovation", "",
+              "naive (x~ = x(t_k) - x^(t)) | delay_matched (x~ = x(t_k) - x^(t_k), x^ at the frame's capture time; "
+              "yih_wu_2020, needs camera.fps > 0)",
+              [](Config& c, const std::string& key, const std::string& v) {
+                using I = EffectsConfig::Innovation;
+                if (v == "naive") c.effects.innovation = I::kNaive;
+                else if (v == "delay_matched") c.effects.innovation = I::kDelayMatched;
+                else Fail(key, v, "allowed: naive, delay_matched");
+              },
+              [](const Config& c) {
+                return std::string(c.effects.innovation == EffectsConfig::Innovation::kNaive ? "naive" : "delay_matched");
+              }},
+      KeySpec{"camera.velocity", "",
+              "exact (x' = J(q, theta_k) q') | difference (the backward difference of the last two delivered frames; "
+              "laws that use x', needs camera.fps > 0)",
+              [](Config& c, const std::string& key, const std::string& v) {
+                using V = EffectsConfig::Velocity;
+                if (v == "exact") c.effects.velocity = V::kExact;
+                else if (v == "difference") c.effects.velocity = V::kDifference;
+                else Fail(key, v, "allowed: exact, difference");
+              },
+              [](const Config& c) {
+                return std::string(c.effects.velocity == EffectsConfig::Velocity::kExact ? "exact" : "difference");
+              }},
+      KeySpec{"camera.noise_seed", "", "seed of camera.pixel_noise, an integer in [0, 9e15]: with sweep.seed and the run's draw it keys the noise",
+              [](Config& c, const std::string& key, const std::string& v) {
+                const double d = ParseScalar(key, v);
+                if (d < 0 || d != std::floor(d) || d > 9.0e15) Fail(key, v, "expected an integer in [0, 9e15]");
+                c.effects.noise_seed = static_cast<unsigned long long>(d);
+              },
+              [](const Config& c) { return std::to_string(c.effects.noise_seed); }, true},
+      ATC_FIXED("actuator.tau_max", effects.tau_max, 2, "N m",
+                "torque limit per joint, tau clipped to [-tau_max, tau_max] (0: no limit on that joint)"),
+      ATC_SCALAR("actuator.rate_hz", effects.rate_hz, "Hz",
+                 "torque update rate: tau computed at k/rate_hz and held until the next (0: continuous)"),
       KeySpec{"controller.type", "", "the control law (see the list of types below)",
               [](Config& c, const std::string&, const std::string& v) { c.controller.type = FindControllerType(v).name; },
               [](const Config& c) { return c.controller.type; }},
@@ -244,6 +298,16 @@ std::vector<KeySpec> BuildKeys() {
 #undef ATC_FIXED
 #undef ATC_DIAG
 
+namespace {
+/// Effect keys at their off value are left out of ToIni (like the projection's keys without a
+/// projection), so that the resolved INI of a configuration without effects, and the ConfigHash
+/// of its sweep, stay byte for byte what they were before the effects.
+bool AtDefault(const KeySpec& k, const Config& cfg) {
+  static const Config defaults;
+  return k.get(cfg) == k.get(defaults);
+}
+}  // namespace
+
 const KeySpec* FindKey(const std::string& name) {
   for (const KeySpec& k : ConfigKeys())
     if (k.name == name) return &k;
@@ -308,6 +372,22 @@ const std::vector<KeySpec>& ConfigKeys() {
   return keys;
 }
 
+bool IsEffectKey(const std::string& key) {
+  if (Section(key) == "actuator") return true;
+  if (key.rfind("robot.friction_", 0) == 0 || key.rfind("robot.payload_", 0) == 0) return true;
+  for (const char* k : {"camera.fps", "camera.latency", "camera.pixel_noise", "camera.quantize", "camera.innovation",
+                        "camera.velocity", "camera.noise_seed"})
+    if (key == k) return true;
+  return false;
+}
+
+bool UsesEffectsLoop(const Config& cfg) {
+  if (cfg.effects.any() || cfg.effects_loop) return true;
+  for (const SweptKey& s : cfg.sweep.keys)
+    if (IsEffectKey(s.key)) return true;
+  return false;
+}
+
 
 std::string ToIni(const Config& cfg) {
   std::string out, section;
@@ -324,6 +404,7 @@ std::string ToIni(const Config& cfg) {
   };
   for (const KeySpec& k : ConfigKeys()) {
     if (unused_gain(k.name)) continue;  // another type's gain, not given: replaying must not set it
+    if (IsEffectKey(k.name) && AtDefault(k, cfg)) continue;  // an effect that is off
     const std::string sec = Section(k.name);
     if (sec != section) {
       out += (section.empty() ? "[" : "\n[") + sec + "]\n";

@@ -129,6 +129,8 @@ Config DrawRun(const Config& base, long run, Draws* draws) {
   const long draw = run / points;
   const std::vector<size_t> index = GridIndices(base, run % points);
   c.noise_stream = NoiseStream{base.sweep.seed, draw};
+  // One layout for every run: the effects' loop if the base sweeps an effect, also at its off value.
+  c.effects_loop = UsesEffectsLoop(base);
   size_t a = 0;
   long d = 0;
   if (draws) *draws = Draws{};
@@ -182,6 +184,7 @@ Config StoredRunConfig(const Config& base, const std::vector<std::string>& names
                        long run) {
   Config c = names.empty() && values.empty() ? base : ApplyDraws(base, names, values);
   if (base.sweep.runs > 0) c.noise_stream = NoiseStream{base.sweep.seed, run / static_cast<long>(GridPoints(base))};
+  c.effects_loop = UsesEffectsLoop(base);  // decided by the base's [sweep], cleared below
   c.sweep = SweepConfig{};
   return c;
 }

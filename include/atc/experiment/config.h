@@ -3,8 +3,8 @@
 /// Layer 7 (experiment): the configuration of one simulation, as a plain struct with the paper's
 /// defaults (Section 5.2, trajectory tracking), read from INI text.
 ///
-/// Keys are `section.key`; sections are robot, camera, controller, initial, trajectory, solver,
-/// output. Vectors are space- or comma-separated numbers. Every key has a default, a unit and a
+/// Keys are `section.key`; sections are robot, camera, actuator, controller, initial, trajectory,
+/// solver, output (and sweep). Vectors are space- or comma-separated numbers. Every key has a default, a unit and a
 /// help line in ConfigKeys(), which drives parsing, `atc run --help` and ToIni() alike. The INI
 /// text is read by atc's own reader (ApplyIni), not by Boost.
 
@@ -201,6 +201,9 @@ struct Config {
   OutputConfig output;
   EffectsConfig effects;
   NoiseStream noise_stream;
+  /// Not a key: set by DrawRun and StoredRunConfig when the base sweeps an effect, so that every
+  /// run of the sweep uses the loop with effects, those whose values are off included.
+  bool effects_loop = false;
   SweepConfig sweep;
   /// Keys of [controller] given explicitly (INI or command line): a key the type does not use
   /// is refused by Validate, naming the type.
@@ -251,6 +254,15 @@ std::string KeyValue(const Config& cfg, const std::string& key);
 [[noreturn]] void RefuseKey(const Config& cfg, const std::string& key, const std::string& why);
 /// Refuses (RefuseKey) a `key` whose value v is not > 0, or has an entry that is not.
 void RequirePositive(const Config& cfg, const std::string& key, const double* v, int n = 1);
+
+/// Whether a run of cfg uses the loop with effects (closed_loop/effects.h), and so its state
+/// layout: an effect is on (cfg.effects.any()), or cfg's [sweep] section sweeps or grids an
+/// effect key (any key of [actuator]; camera.fps, latency, pixel_noise, quantize, innovation,
+/// velocity, noise_seed; robot.friction_*, robot.payload_*), or cfg.effects_loop is set. Of a
+/// sweep's base it is the same for every run, the runs whose effects are off included.
+bool UsesEffectsLoop(const Config& cfg);
+/// Whether `key` ("section.key") is one of the effect keys UsesEffectsLoop names.
+bool IsEffectKey(const std::string& key);
 
 /// Parses a distribution spec of [sweep] for `key` (throws ConfigError naming sweep.KEY).
 SweptKey ParseSweptKey(const std::string& key, const std::string& spec);

@@ -43,7 +43,8 @@ double GridPoints(const Config& base);
 long SweepRuns(const Config& base);
 
 /// The configuration of run `run` of the sweep of `base`, and the values drawn for it.
-/// Throws ConfigError if a draw gives a value its key refuses.
+/// Throws ConfigError if a draw gives a value its key refuses. Sets Config::effects_loop to
+/// UsesEffectsLoop(base).
 Config DrawRun(const Config& base, long run, Draws* draws);
 
 /// Applies stored draws (as written in a sweep file) to the base configuration: the replay of a
@@ -51,7 +52,8 @@ Config DrawRun(const Config& base, long run, Draws* draws);
 /// The configuration of one stored run: a file's base configuration with the run's stored draws
 /// applied (none for a single run) and the [sweep] section cleared; what `atc run --from` replays
 /// and `atc analyze` verifies against; `run` is its index in the sweep (it keys the camera noise,
-/// Config::noise_stream). Throws ConfigError.
+/// Config::noise_stream); Config::effects_loop is UsesEffectsLoop(base), of the base's [sweep]
+/// before it is cleared. Throws ConfigError.
 Config StoredRunConfig(const Config& base, const std::vector<std::string>& names, const std::vector<double>& values,
                        long run = 0);
 Config ApplyDraws(const Config& base, const std::vector<std::string>& names, const std::vector<double>& values);
