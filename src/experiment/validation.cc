@@ -74,6 +74,61 @@ void ValidateGrids(const Config& c) {
   }
 }
 
+/// The effects (EffectsConfig): signs and finiteness, what needs a sampled camera, the times
+/// within the run, and what applies to some laws only (the registry's declarations).
+void ValidateEffects(const Config& c, const ControllerType& type) {
+  const EffectsConfig& e = c.effects;
+  auto nonnegative = [&](const char* key, const double* v, int n, const std::string& off) {
+    for (int i = 0; i < n; ++i)
+      if (!(v[i] >= 0.0 && std::isfinite(v[i])))
+        Fail(key, Get(c, key), std::string(n == 1 ? "must be" : "every entry must be") + " >= 0 and finite (0: " + off + ")");
+  };
+  nonnegative("camera.fps", &e.fps, 1, "continuous");
+  nonnegative("camera.latency", &e.latency, 1, "none");
+  nonnegative("camera.pixel_noise", &e.pixel_noise, 1, "none");
+  nonnegative("actuator.tau_max", e.tau_max.data(), 2, "no limit on that joint");
+  nonnegative("actuator.rate_hz", &e.rate_hz, 1, "continuous");
+  nonnegative("robot.friction_viscous", e.friction_viscous.data(), 2, "none");
+  nonnegative("robot.friction_coulomb", e.friction_coulomb.data(), 2, "none");
+  Require(e.friction_smoothing > 0.0 && std::isfinite(e.friction_smoothing), "robot.friction_smoothing",
+          Get(c, "robot.friction_smoothing"), "must be > 0 and finite");
+  nonnegative("robot.payload_mass", &e.payload_mass, 1, "none");
+  nonnegative("robot.payload_time", &e.payload_time, 1, "from the start");
+
+  // What acts on frames needs frames: with camera.fps = 0 the camera is continuous and exact.
+  auto sampled = [&](const char* key, bool on, const char* what) {
+    if (on && !e.camera_sampled())
+      RefuseKey(c, key, std::string(what) + " needs camera.fps > 0 (camera.fps = 0 is the continuous, exact camera)");
+  };
+  sampled("camera.latency", e.latency > 0.0, "a latency");
+  sampled("camera.pixel_noise", e.pixel_noise > 0.0, "pixel noise");
+  sampled("camera.quantize", e.quantize, "quantization");
+  sampled("camera.velocity", e.velocity == EffectsConfig::Velocity::kDifference, "a difference of frames");
+  sampled("camera.innovation", e.innovation == EffectsConfig::Innovation::kDelayMatched, "a delay-matched innovation");
+
+  Require(e.latency < c.solver.t_final, "camera.latency", Get(c, "camera.latency"),
+          "must be smaller than solver.t_final (" + Get(c, "solver.t_final") + " s)");
+  if (e.payload())
+    Require(e.payload_time < c.solver.t_final, "robot.payload_time", Get(c, "robot.payload_time"),
+            "must be smaller than solver.t_final (" + Get(c, "solver.t_final") + " s) when robot.payload_mass > 0");
+
+  // What applies to some laws only, by what the registry declares of them.
+  auto laws = [](bool ControllerType::*flag) {
+    std::string out;
+    for (const ControllerType& t : Registry())
+      if (t.*flag) out += (out.empty() ? "" : ", ") + t.name;
+    return out;
+  };
+  if (e.innovation == EffectsConfig::Innovation::kDelayMatched && !type.observer)
+    RefuseKey(c, "camera.innovation",
+              "applies to a law with an observer (controller.type = " + laws(&ControllerType::observer) + "), not " +
+                  type.name + "; allowed: naive");
+  if (e.velocity == EffectsConfig::Velocity::kDifference && !type.needs_image_velocity)
+    RefuseKey(c, "camera.velocity",
+              "applies to a law that uses the image velocity x' (controller.type = " +
+                  laws(&ControllerType::needs_image_velocity) + "), not " + type.name + "; allowed: exact");
+}
+
 }  // namespace
 
 void Validate(const Config& c) {
@@ -134,6 +189,7 @@ void Validate(const Config& c) {
   Require(c.sweep.runs >= 0 && c.sweep.runs <= 1000000000L, "sweep.runs", Get(c, "sweep.runs"), "must be in [0, 1e9]");
 
   const ControllerType& type = FindControllerType(c.controller.type);
+  ValidateEffects(c, type);
   auto uses = [&](const std::string& key) {
     const std::string gain = key.substr(key.find('.') + 1);
     for (const std::string& k : type.keys)
