@@ -17,7 +17,7 @@ TEST(ReliabilityBadInput, CatalogueCoversEverySectionAndCommand) {
   std::string all;
   for (const BadInputCase& c : cases) all += c.ini + " " + c.command + " " + c.must + "\n";
   for (const char* s :
-       {"[robot]",    "[camera]",     "[controller]",  "[initial]", "[trajectory]", "[solver]",
+       {"[robot]",    "[camera]",     "[actuator]",    "[controller]", "[initial]", "[trajectory]", "[solver]",
         "[output]",   "[sweep]",      "run -o",        "sweep -q",  "merge ",       "analyze ",
         "run --from", "nan",          "inf",           "1e12",      "--threads 0",  "--shard 3/2",
         "--runs 0",   "{unreadable}", "{file}/out.h5", "/proc/"})
