@@ -93,6 +93,8 @@ std::vector<KeySpec> BuildKeys() {
                  "frame rate: frame k is captured at k/fps, delivered at k/fps + camera.latency and held until the "
                  "next (0: continuous and exact, the paper's camera)"),
       ATC_SCALAR("camera.latency", effects.latency, "s", "capture to delivery of every frame (needs camera.fps > 0; 0: none)"),
+      ATC_SCALAR("camera.latency_frames", effects.latency_frames, "frames",
+                 "more latency, in frames of 1/camera.fps, added to camera.latency (needs camera.fps > 0; 0: none)"),
       ATC_SCALAR("camera.pixel_noise", effects.pixel_noise, "px",
                  "sigma of the Gaussian noise of a frame, per axis (needs camera.fps > 0; 0: none)"),
       KeySpec{"camera.quantize", "", "true | false: round every frame to whole pixels (needs camera.fps > 0)",
@@ -375,7 +377,7 @@ const std::vector<KeySpec>& ConfigKeys() {
 bool IsEffectKey(const std::string& key) {
   if (Section(key) == "actuator") return true;
   if (key.rfind("robot.friction_", 0) == 0 || key.rfind("robot.payload_", 0) == 0) return true;
-  for (const char* k : {"camera.fps", "camera.latency", "camera.pixel_noise", "camera.quantize", "camera.innovation",
+  for (const char* k : {"camera.fps", "camera.latency", "camera.latency_frames", "camera.pixel_noise", "camera.quantize", "camera.innovation",
                         "camera.velocity", "camera.noise_seed"})
     if (key == k) return true;
   return false;

@@ -29,7 +29,6 @@ std::unique_ptr<closed_loop::Model> MakeModel(const Config& cfg) {
   return FindControllerType(cfg.controller.type).make(cfg);
 }
 
-bool UsesEffectsLoop(const Config& cfg) { return cfg.effects.any(); }  // TEMPORARY: replaced by the config layer's
 
 closed_loop::EffectSettings MakeEffectSettings(const Config& cfg) {
   const EffectsConfig& e = cfg.effects;

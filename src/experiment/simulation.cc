@@ -261,8 +261,11 @@ void Simulator::Run(const Config& cfg, RunResult& out, const RecordOptions& reco
       }
       // Every sample the step covers (a root or an event ends the step: samples at or after it
       // are not reached, or belong to after the event); the interpolant is that of the step just taken.
-      const bool ends_before = root || r.tstop;
-      auto covered = [&](int i) { return ends_before ? out.time[i] < r.t : out.time[i] <= r.t; };
+      // A sample within rounding of an event (experiment/events.h: 1e-12 (1 + t)) is at the
+      // event, and shows the state after it.
+      const bool at_event = r.tstop || (root && !stop_root);
+      const double before = at_event ? r.t - 1e-12 * (1.0 + std::fabs(r.t)) : r.t;
+      auto covered = [&](int i) { return root || at_event ? out.time[i] < before : out.time[i] <= r.t; };
       while (k < N && covered(k)) {
         double* zk = log.state(k);
         if (!integrator_->Interpolate(out.time[k], zk)) break;

@@ -85,6 +85,7 @@ void ValidateEffects(const Config& c, const ControllerType& type) {
   };
   nonnegative("camera.fps", &e.fps, 1, "continuous");
   nonnegative("camera.latency", &e.latency, 1, "none");
+  nonnegative("camera.latency_frames", &e.latency_frames, 1, "none");
   nonnegative("camera.pixel_noise", &e.pixel_noise, 1, "none");
   nonnegative("actuator.tau_max", e.tau_max.data(), 2, "no limit on that joint");
   nonnegative("actuator.rate_hz", &e.rate_hz, 1, "continuous");
@@ -101,6 +102,7 @@ void ValidateEffects(const Config& c, const ControllerType& type) {
       RefuseKey(c, key, std::string(what) + " needs camera.fps > 0 (camera.fps = 0 is the continuous, exact camera)");
   };
   sampled("camera.latency", e.latency > 0.0, "a latency");
+  sampled("camera.latency_frames", e.latency_frames > 0.0, "a latency");
   sampled("camera.pixel_noise", e.pixel_noise > 0.0, "pixel noise");
   sampled("camera.quantize", e.quantize, "quantization");
   sampled("camera.velocity", e.velocity == EffectsConfig::Velocity::kDifference, "a difference of frames");
@@ -108,6 +110,9 @@ void ValidateEffects(const Config& c, const ControllerType& type) {
 
   Require(e.latency < c.solver.t_final, "camera.latency", Get(c, "camera.latency"),
           "must be smaller than solver.t_final (" + Get(c, "solver.t_final") + " s)");
+  Require(e.total_latency() < c.solver.t_final, "camera.latency_frames", Get(c, "camera.latency_frames"),
+          "with camera.latency, the latency (" + std::to_string(e.total_latency()) + " s) must be smaller than solver.t_final (" +
+              Get(c, "solver.t_final") + " s)");
   if (e.payload())
     Require(e.payload_time < c.solver.t_final, "robot.payload_time", Get(c, "robot.payload_time"),
             "must be smaller than solver.t_final (" + Get(c, "solver.t_final") + " s) when robot.payload_mass > 0");
@@ -229,12 +234,13 @@ void Validate(const Config& c) {
 
   // What only the law can check: its gains, its gain condition, its state at t = 0.
   type.validate(c);
-  const std::unique_ptr<closed_loop::Model> model = type.make(c);
-  const size_t blocks = model->blocks().size();
-  if (s.linear_solver == solver::LinearSolver::kFixed && model->size() > solver::kMaxFixedSize)
+  const std::unique_ptr<closed_loop::Model> model = MakeModel(c);  // refuses a testing mutation with effects
+  size_t blocks = 0;  // the integrated ones: the held inputs of the loop with effects have no atol
+  for (const closed_loop::Slice& b : model->blocks()) blocks += b.discrete ? 0 : 1;
+  if (s.linear_solver == solver::LinearSolver::kFixed && model->integrated_size() > solver::kMaxFixedSize)
     Fail("solver.linear_solver", Get(c, "solver.linear_solver"),
          "fixed serves at most " + std::to_string(solver::kMaxFixedSize) + " states; " + type.name + " has " +
-             std::to_string(model->size()) + " (use dense)");
+             std::to_string(model->integrated_size()) + " (use dense)");
   if (s.atol.size() != 1 && s.atol.size() != blocks)
     Fail("solver.atol", Get(c, "solver.atol"),
          "expected 1 number or " + std::to_string(blocks) + " (one per state block of " + type.name + ")");

@@ -28,6 +28,14 @@ Config Paper(double t_final = 2.0) {
   return c;
 }
 
+/// The torque-limited gain set (experiments/robustness/torque.ini): the paper's gains do not
+/// survive a camera below about 250 Hz or a held torque (shared/docs/beyond-the-paper.md 3a).
+Config Gentle(double t_final) {
+  Config c = Paper(t_final);
+  c.controller.kp = 0.03, c.controller.kv = 0.01, c.controller.alpha = 1, c.controller.gamma_d.setConstant(0.1);
+  return c;
+}
+
 /// A tracking run of each registered type, with the gains of experiments/compare/.
 std::vector<Config> EveryType(double t_final) {
   std::vector<Config> v;
@@ -128,18 +136,19 @@ TEST(Effects, EachEffectAloneChangesTheResults) {
 }
 
 TEST(Effects, FramesFallAtKOverFpsAndTheShiftEqualsTheLatency) {
-  for (const double latency : {0.0, 0.02, 0.04}) {
-    Config c = Paper(0.5);
-    c.effects.fps = 50;  // frames every 20 ms, on the 1 kHz sample grid
+  for (const double latency : {0.0, 0.01, 0.02}) {
+    Config c = Gentle(0.5);
+    c.effects.tau_max << 60, 30;
+    c.effects.fps = 100;  // frames every 10 ms, on the 1 kHz sample grid
     c.effects.latency = latency;
     const RunResult r = Simulate(c);
     ASSERT_EQ(r.summary.status, "ok");
     const std::unique_ptr<closed_loop::Model> m = MakeModel(c);
     const int xh = Offset(*m, "x_held");
-    const int per_frame = 20, shift = static_cast<int>(std::lround(latency * 1000));
+    const int per_frame = 10, shift = static_cast<int>(std::lround(latency * 1000));
     // The held value changes exactly at the deliveries t_k + L (the sample at an event shows
     // the state after it) and equals x(q(t_k)), the true position stored at the capture time.
-    for (int j = 1; j < r.samples_reached; ++j) {
+    for (int j = 1; j + 1 < r.samples_reached; ++j) {  // (no event is applied at t_final)
       const bool changed = r.log.state(j)[xh] != r.log.state(j - 1)[xh];
       const bool delivery = j >= shift && (j - shift) % per_frame == 0 && (j - shift) / per_frame >= 1;
       EXPECT_EQ(changed, delivery) << "L " << latency << " sample " << j;
@@ -218,14 +227,14 @@ TEST(Effects, DefectIdentityHoldsAtRandomStatesWithSaturationFrictionAndPayload)
 }
 
 TEST(Effects, RestartsKeepStatisticsAndTheStepBudgetCumulative) {
-  Config c = Paper(1.0);
-  c.controller.kp = 0.03, c.controller.kv = 0.01, c.controller.alpha = 1, c.controller.gamma_d.setConstant(0.1);
-  c.effects.rate_hz = 500;  // 499 restarts
+  Config c = Gentle(1.0);
+  c.effects.tau_max << 60, 30;  // no kinks with a held torque: the limit acts on the held value
+  c.effects.rate_hz = 1000;     // 999 restarts
   const RunResult r = Simulate(c);
   ASSERT_EQ(r.summary.status, "ok");
   const std::unique_ptr<closed_loop::Model> m = MakeModel(c);
-  EXPECT_EQ(r.log.state(r.samples_reached - 1)[Offset(*m, "segment")], 499.0);
-  EXPECT_GE(r.summary.stats.steps, 500);  // every segment takes at least one step
+  EXPECT_EQ(r.log.state(r.samples_reached - 1)[Offset(*m, "segment")], 999.0);
+  EXPECT_GE(r.summary.stats.steps, 1000);  // every segment takes at least one step
   EXPECT_GE(r.summary.stats.rhs_evals, r.summary.stats.steps);
   // A budget smaller than the run's steps stops it, although no segment alone reaches it.
   Config tight = c;

@@ -213,9 +213,6 @@ struct Config {
   std::set<std::string> explicit_keys;
 };
 
-/// Whether the runs of cfg use the loop with effects (closed_loop/effects.h): any effect on.
-bool UsesEffectsLoop(const Config& cfg);
-
 /// One configuration key: its name, unit and help, and how to read and write it.
 struct KeySpec {
   std::string name;  ///< "section.key"
