@@ -274,6 +274,38 @@ void BM_SimulateOutput(benchmark::State& st) {
 }
 BENCHMARK(BM_SimulateOutput)->ArgsProduct({{6, 8, 10}, {0, 1}})->ArgNames({"rtol_exp", "verify"})->Unit(benchmark::kMillisecond);
 
+// Events (issue 12, experiment/events.h): a run whose held inputs make the integrator stop and
+// restart, against the continuous run of the same configuration, in one run (compare ratios):
+//   case 0  continuous (no effect: the ideal loop)
+//   case 1  a 60 Hz camera with one frame of latency (600 deliveries in 10 s)
+//   case 2  a 1 kHz zero-order hold of the torque, with the limits 60 / 30 N m (10,000 ticks)
+//   case 3  torque limits 60 / 30 N m, continuous torque (the kinks are roots)
+// With the torque-limited gains (experiments/robustness/torque.ini; the paper's diverge under a
+// sampled camera or a held torque), output at 1 Hz and no verification: the solve and its
+// restarts are what is timed. Counters: steps, RHS evaluations, and events.
+void BM_SimulateEvents(benchmark::State& st) {
+  atc::experiment::Config cfg;
+  cfg.controller.kp = 0.03, cfg.controller.kv = 0.01, cfg.controller.alpha = 1.0;
+  cfg.controller.gamma_d.setConstant(0.1);
+  cfg.output.rate_hz = 1.0;
+  cfg.output.verify = false;
+  switch (st.range(0)) {
+    case 1: cfg.effects.fps = 60.0, cfg.effects.latency_frames = 1.0; break;
+    case 2: cfg.effects.rate_hz = 1000.0, cfg.effects.tau_max << 60.0, 30.0; break;
+    case 3: cfg.effects.tau_max << 60.0, 30.0; break;
+    default: break;
+  }
+  atc::experiment::Validate(cfg);
+  atc::experiment::Simulator sim;
+  atc::experiment::RunResult r;
+  for (auto _ : st) sim.Run(cfg, r);
+  if (!r.summary.ok()) st.SkipWithError(("run ended " + r.summary.status).c_str());
+  Counters(st, r.summary.stats);
+  const atc::closed_loop::Slice* seg = sim.model().block("segment");
+  st.counters["events"] = seg ? r.log.state(r.samples_reached - 1)[seg->offset] : 0.0;
+}
+BENCHMARK(BM_SimulateEvents)->DenseRange(0, 3)->ArgName("case")->Unit(benchmark::kMillisecond);
+
 // The cost of the output grid: rtol 1e-8, output at 1, 100 and 1000 Hz.
 void BM_SimulateOutputRate(benchmark::State& st) {
   atc::experiment::Config cfg = RunConfig(1e-8, true);

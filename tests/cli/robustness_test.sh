@@ -108,7 +108,8 @@ shutil.copy(sys.argv[1], sys.argv[2])
 with h5py.File(sys.argv[2], "r+") as f:
     f.attrs["schema"] = "atc.run/3"
     runs = f["/runs"][()]
-    dt = np.dtype([(n, runs.dtype[n]) for n in runs.dtype.names] + [("outside_theory", "<i4")])
+    extra = [] if "outside_theory" in runs.dtype.names else [("outside_theory", "<i4")]  # atc writes it since atc.run/3
+    dt = np.dtype([(n, runs.dtype[n]) for n in runs.dtype.names] + extra)
     new = np.zeros(runs.shape, dt)
     for n in runs.dtype.names:
         new[n] = runs[n]
