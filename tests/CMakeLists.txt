@@ -78,3 +78,8 @@ add_test(NAME Slurm.JobArrayAndMergeEqualTheSingleProcessSweep
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/slurm/slurm_array_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
 set_tests_properties(Slurm.JobArrayAndMergeEqualTheSingleProcessSweep PROPERTIES
                      TIMEOUT 300 SKIP_RETURN_CODE 77 LABELS "slurm")
+# Files of schema atc.run/2 (tests/data/schema2): the release's verdicts in atc analyze, and
+# atc run --from replaying them bit for bit.
+add_test(NAME Schema2Compat.AnalyzeVerdictsAndBitForBitReplay
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/io/schema2_compat_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
+set_tests_properties(Schema2Compat.AnalyzeVerdictsAndBitForBitReplay PROPERTIES TIMEOUT 300)
