@@ -250,14 +250,19 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
     if (!list_all && r.v.pass() && r.audit.empty()) continue;
     if (a.has("quiet") && r.v.pass()) continue;
     os << "  run " << r.row.run << " [" << OneLine(r.row.status) << (std::string(r.row.status) == "ok" ? "" : ", t_end " + Fmt("%.4g", r.row.t_end))
-       << "]: " << (r.v.pass() ? "pass" : "FAIL") << "\n";
+       << "]: " << (r.v.pass() ? "pass" : "FAIL")
+       << (r.v.outside_theory ? "  (outside the theory: sampling or a held torque; the theorem's checks are reported, not failed)" : "")
+       << "\n";
     for (const analysis::CheckResult& c : r.v.checks) {
       if (c.pass && !list_all) continue;
-      os << "    " << c.name << std::string(11 - std::min<size_t>(10, c.name.size()), ' ') << (c.pass ? "pass" : "FAIL")
+      const bool reported = r.v.outside_theory && c.theorem;
+      os << "    " << c.name << std::string(11 - std::min<size_t>(10, c.name.size()), ' ')
+         << (c.pass ? "pass" : reported ? "exceeded (reported)" : "FAIL")
          << "  worst " << Fmt("%.3g", c.worst) << " at t = " << Fmt("%.4g", c.t_worst) << "  (" << c.worst_what << ")"
          << (c.violations ? ", " + std::to_string(c.violations) + " violations" : "")
          << (c.unresolved ? ", " + std::to_string(c.unresolved) + " unresolved windows skipped" : "")
-         << (c.reintegrated ? ", " + std::to_string(c.reintegrated) + " confirmed by re-integration" : "") << "\n";
+         << (c.reintegrated ? ", " + std::to_string(c.reintegrated) + " confirmed by re-integration" : "")
+         << (c.across_events ? ", " + std::to_string(c.across_events) + " across events skipped" : "") << "\n";
     }
     if (!r.audit.empty()) {
       os << "    audit: " << r.audit << "\n";

@@ -1,5 +1,7 @@
 #include "analyze_report.h"
 
+#include "atc/lyapunov/effects_model.h"
+
 #include <cmath>
 #include <cstring>
 #include <map>
@@ -69,6 +71,8 @@ Json RunJson(const AnalysedRun& a, const std::vector<std::string>& figure_names)
     check["violations"] = c.violations;
     check["unresolved"] = c.unresolved;
     check["reintegrated"] = c.reintegrated;
+    if (c.across_events > 0) check["across_events"] = c.across_events;
+    if (a.v.outside_theory && c.theorem) check["reported_only"] = true;  // outside the theory: not failed
     check["worst"] = Number(c.worst);
     check["t_worst"] = Number(c.t_worst);
     PutText(check, "measures", c.worst_what);
@@ -87,6 +91,14 @@ Json RunJson(const AnalysedRun& a, const std::vector<std::string>& figure_names)
   Json figures = Json::object();
   for (size_t i = 0; i < figure_names.size() && i < s.figures.size(); ++i) figures[Key(figure_names[i])] = Number(s.figures[i]);
   run["figures"] = figures;
+  // The loop with effects (closed_loop/effects.h): whether the theorem applies, and the
+  // robustness figures (lyapunov/effects_model.h kRobustnessFigures) by name.
+  run["theory"] = a.v.outside_theory ? "outside" : "within";
+  Json robustness = Json::object();
+  for (const char* name : lyapunov::kRobustnessFigures)
+    for (size_t i = 0; i < figure_names.size() && i < s.figures.size(); ++i)
+      if (figure_names[i] == name) robustness[name] = Number(s.figures[i]);
+  if (!robustness.empty()) run["robustness"] = robustness;
   if (!a.audit.empty()) {
     Json audit;
     audit["verdict"] = a.audit;

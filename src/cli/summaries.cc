@@ -83,7 +83,9 @@ void PrintSummary(std::ostream& os, const experiment::Config& cfg, const closed_
   if (s.verified < 0)
     os << "  Lyapunov checks  not run (output.verify = false; atc analyze " << output << " runs them)\n";
   else
-    os << "  Lyapunov checks  " << (s.verified == 1 ? "all pass" : "FAILED: " + s.failed_checks)
+    os << "  Lyapunov checks  "
+       << (s.verified == 1 ? (s.outside_theory ? "pass (outside the theory: the theorem's checks are reported, not failed)" : "all pass")
+                           : "FAILED: " + s.failed_checks)
        << " (identity residual " << Fmt("%.2g", s.identity_residual) << "; details: atc analyze " << output << ")\n";
 }
 

@@ -96,6 +96,15 @@
 ///              statement at a finer resolution, not a looser one.
 ///   logged     the logged V and claimed rate equal the recomputed V_k and D_k to 1e-9 relative
 ///              (of |V_k|, and of |D_k| + rho).
+/// Loops with effects (closed_loop/effects.h, experiment/events.h): f jumps at an event (and V
+///   too, at a payload event), so no window of balance, derivative or monotone straddles one:
+///   samples whose `segment` block differs have an event between them. Such windows are counted
+///   (CheckResult::across_events) and skipped, with their two neighbours for balance and
+///   derivative (their error estimates would borrow the jump). Re-integration starts from the
+///   stored held inputs of its window. A loop outside the theory (a sampled camera, a held torque:
+///   Model::outside_theory) is verified all the same, but its theorem's checks (identity, rate,
+///   margin, monotone: CheckResult::theorem) are reported, not failed (RunVerification::pass);
+///   balance, derivative, logged and complete hold for any loop and still fail.
 /// A run made by another controller (a flipped sign, say) breaks balance and derivative even
 /// where V happens to decrease; a doctored sample breaks balance and derivative around it.
 

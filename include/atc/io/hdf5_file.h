@@ -28,7 +28,11 @@
 ///   /sweep/draw_names  (D) strings, /sweep/draws (R, D): the values drawn for each run, and
 ///                      its grid values (a word as its index into the grid's words, which the
 ///                      [sweep] section of /config lists; experiment/sweep.h)
-/// Files of schema "atc.run/1" (atc before controller.type; always yih_wu_2020) are read too:
+/// A loop with effects (closed_loop/effects.h) has its held inputs as blocks after the integrated
+/// ones, its effect channels after the law's, and the robustness figures after the law's figures;
+/// /runs has `outside_theory` (atc.run/3). Files of schema "atc.run/2" (before the effects; no
+/// `outside_theory`, read as 0) are read too, and so are
+/// files of schema "atc.run/1" (atc before controller.type; always yih_wu_2020):
 /// their /trajectories holds the blocks and channels together, `Vdot` is the claimed rate, and
 /// the law's figures are columns of /runs.
 /// Files are written under a temporary name in the same folder and renamed when complete, so a
