@@ -453,6 +453,46 @@ TEST_F(AtcSweepTest, GridSweepShardsMergeAndMpiEqualOneProcess) {
   }
 }
 
+// Pixel noise (experiment/events.h) is keyed by (sweep seed, camera.noise_seed) and the run's
+// draw: a noisy sweep gives the same bits on 1 and 2 threads, on 2 MPI ranks, and in a replay of
+// any of its runs; runs of one draw at different grid points see the same noise (paired).
+const std::string kNoisySweep =
+    " --runs 3 --solver.t_final=0.3 --output.rate_hz=100 --sweep.seed=11 --camera.fps=1000 --camera.pixel_noise=0.3"
+    " --controller.kp=0.03 --controller.kv=0.01 --controller.alpha=1 --controller.gamma_d=0.1 --controller.gamma_k=30"
+    " '--sweep.initial.theta_k_hat=factor uniform 0.8 1.2' '--sweep.camera.innovation=grid naive delay_matched'";
+
+TEST_F(AtcSweepTest, PixelNoiseIsTheSameOnThreadsRanksAndReplay) {
+  const std::string ref = Path("noise_ref.h5");
+  ASSERT_EQ(Atc("sweep -q --threads 1 -o " + ref + kNoisySweep), 0) << Log();
+  ASSERT_EQ(Atc("sweep -q --threads 2 -o " + Path("noise_t2.h5") + kNoisySweep), 0) << Log();
+  ExpectSameData(ref, Path("noise_t2.h5"));
+  if (!kAtcMpi.empty() && Shell("command -v mpirun >/dev/null") == 0) {
+    const std::string out = Path("noise_mpi.h5");
+    Shell(kMpirun + "-n 2 " + kAtcMpi + " sweep -q -o " + out + kNoisySweep + " >>'" + dir_ + "/log' 2>&1 </dev/null");
+    ASSERT_TRUE(Exists(out)) << Log();
+    ExpectSameData(ref, out);
+  }
+  const atc::testing::RunFile f = atc::testing::ReadRunFile(ref);
+  ASSERT_EQ(f.runs.size(), 6u);
+  const auto& held = f.trajectories.at("x_held");
+  const size_t per_run = held.data.size() / 6;
+  for (int k : {0, 3, 5}) {
+    const std::string one = Path("noise_one" + std::to_string(k) + ".h5");
+    ASSERT_EQ(Atc("run -q --from " + ref + " --run " + std::to_string(k) + " -o " + one), 0) << Log();
+    const atc::testing::RunFile g = atc::testing::ReadRunFile(one);
+    for (const auto& [name, d] : f.trajectories) {
+      const size_t n = d.data.size() / 6;
+      const std::vector<double> row(d.data.begin() + k * n, d.data.begin() + (k + 1) * n);
+      EXPECT_TRUE(SameValues(row, g.trajectories.at(name).data)) << name << " of run " << k;
+    }
+  }
+  // Runs 0 and 1 (draw 0, naive and delay-matched) hold the same noisy frame 0; draws differ.
+  EXPECT_EQ(held.data[0], held.data[per_run]);
+  EXPECT_NE(held.data[0], held.data[2 * per_run]);
+  // And the noise is there: frame 0 differs from the true x(q(0)) of the channel.
+  EXPECT_NE(held.data[0], f.trajectories.at("x").data[0]);
+}
+
 TEST_F(AtcSweepTest, InterruptedGridSweepResumesToTheSameData) {
   // 2 x 2 grid points x 60 draws (about 0.8 s on one thread), interrupted mid-sweep.
   const std::string sweep = " --runs 60 --solver.t_final=2 --output.rate_hz=50 --sweep.seed=2020"
