@@ -28,7 +28,13 @@ inline constexpr std::array<const char*, 5> kRobustnessFigures{{
     "saturation_fraction",       ///< fraction of the samples with a joint at its torque limit
 }};
 
-template <class Law> class EffectsLoopModel final : public closed_loop::Model {
+template <class Law> class EffectsLoopModel final : public LawModel<Law, closed_loop::EffectsLoop<Law>> {
+  using Base = LawModel<Law, closed_loop::EffectsLoop<Law>>;
+  using Base::loop_;
+  using Base::setup_;
+  using Base::det0_;
+  using Base::Rate;
+
  public:
   using Loop = closed_loop::EffectsLoop<Law>;
   using State = typename Loop::template State<double>;
@@ -38,50 +44,16 @@ template <class Law> class EffectsLoopModel final : public closed_loop::Model {
   static constexpr int kLawChannels = control::TotalSize(Law::kChannels);
   static constexpr int kEffectChannelsAt = closed_loop::channel::kLoopSize + kLawChannels;
 
-  EffectsLoopModel(const Loop& loop, const LoopSetup& setup) : loop_(loop), setup_(setup) {
-    type_ = Law::kType;
-    size_ = kSize;
-    integrated_size_ = kIntegrated;
-    auto add = [](std::vector<closed_loop::Slice>& out, const auto& specs, int& at, bool discrete) {
-      for (const auto& s : specs) {
-        closed_loop::Slice sl{s.name, at, s.size, s.unit, 1.0, discrete};
-        if constexpr (std::is_same_v<std::decay_t<decltype(s)>, control::BlockSpec>) sl.scale = s.scale;
-        out.push_back(sl);
-        at += s.size;
-      }
-    };
-    int offset = 0;
-    add(blocks_, closed_loop::kPlantBlocks, offset, false);
-    add(blocks_, Law::kBlocks, offset, false);
-    add(blocks_, closed_loop::kHeldBlocks, offset, true);
-    int coffset = 0;
-    add(channels_, closed_loop::kLoopChannels, coffset, false);
-    add(channels_, Law::kChannels, coffset, false);
-    add(channels_, closed_loop::kEffectChannels, coffset, false);
-    channel_size_ = coffset;
-    for (const control::StopSpec& s : Law::kStops) stops_.push_back({s.status, s.message});
-    stops_.push_back({"diverged", "|q'| exceeded solver.qdot_max"});
-    for (const char* f : Law::kFigures) figures_.push_back(f);
-    for (const char* f : kRobustnessFigures) figures_.push_back(f);
-    const auto& td = loop_.arm().theta_d();
-    const auto& tk = loop_.camera().theta_k();
-    parameters_.push_back({"theta_d", std::vector<double>(td.data(), td.data() + td.size())});
-    parameters_.push_back({"theta_k", std::vector<double>(tk.data(), tk.data() + tk.size())});
+  EffectsLoopModel(const Loop& loop, const LoopSetup& setup)
+      : Base(loop, setup, closed_loop::kHeldBlocks, closed_loop::kEffectChannels, kRobustnessFigures) {
     const closed_loop::EffectSettings& s = loop_.settings();
-    certificate_.dissipation = std::string(Law::kDissipation) + " + v^T (tau_applied - tau - tau_f)";
-    certificate_.gain_condition = Law::kGainCondition;
-    certificate_.gain_condition_holds = loop_.law().SatisfiesGainCondition();
-    certificate_.margin_coefficient = loop_.law().MarginCoefficient();
-    kink_count_ = s.torque_limited() && !s.torque_held ? 4 : 0;
-    outside_theory_ = s.outside_theory();
-    det0_ = std::fabs(camera::JacobianDeterminant<double>(setup.q0, tk));
-    det_floor_sq_ = std::pow(setup.det_threshold * det0_, 2);
-    qdot_max_sq_ = setup.qdot_max * setup.qdot_max;
-    const closed_loop::Slice* xh = block("x_hat");
+    this->certificate_.dissipation = std::string(Law::kDissipation) + " + v^T (tau_applied - tau - tau_f)";
+    this->kink_count_ = s.torque_limited() && !s.torque_held ? 4 : 0;
+    this->outside_theory_ = s.outside_theory();
+    const closed_loop::Slice* xh = this->block("x_hat");
     x_hat_at_ = xh != nullptr && xh->size == 2 ? xh->offset : -1;
   }
 
-  const Loop& loop() const { return loop_; }
 
   void InitialState(double* z0) const override {
     Eigen::Map<State> z(z0);
@@ -104,15 +76,9 @@ template <class Law> class EffectsLoopModel final : public closed_loop::Model {
     Eigen::Map<Eigen::Matrix<double, kIntegrated, kIntegrated>> out(J);
     out = loop_.Jacobian(t, Eigen::Map<const State>(z));
   }
-  void CalcStops(double, const double* z, double* g) const override {
-    Eigen::Map<const State> zm(z);
-    const model::JointTrig<double> tr = model::JointTrig<double>::From(zm.template segment<2>(closed_loop::kQ));
-    loop_.law().Stops(tr, zm.template segment<Law::kStates>(closed_loop::kPlantStates), det_floor_sq_, g);
-    g[Law::kStops.size()] = qdot_max_sq_ - zm.template segment<2>(closed_loop::kQdot).squaredNorm();
-  }
   /// tau_max_i - tau_i and tau_max_i + tau_i of the law's tau (1 for a joint without a limit).
   void CalcKinks(double t, const double* z, double* g) const override {
-    if (kink_count_ == 0) return;
+    if (this->kink_count_ == 0) return;
     const Terms c = loop_.CalcControl(t, Eigen::Map<const State>(z));
     const Eigen::Vector2d& m = loop_.settings().tau_max;
     for (int i = 0; i < 2; ++i) {
@@ -193,16 +159,6 @@ template <class Law> class EffectsLoopModel final : public closed_loop::Model {
     s.rate = std::numeric_limits<double>::quiet_NaN();
     return s;
   }
-  double CalcLyapunovRate(double t, const double* z, const double* f) const override {
-    return Rate(t, Eigen::Map<const State>(z), Eigen::Map<const State>(f));
-  }
-  void CalcLyapunovGradient(double t, const double* z, double* g) const override {
-    Eigen::Map<Eigen::Matrix<double, kSize + 1, 1>> out(g);
-    out = LyapunovGradient(loop_, t, State(Eigen::Map<const State>(z)));
-  }
-  double CalcLyapunovDirectional(double t, const double* z, const double* dz) const override {
-    return LyapunovDirectional(loop_, t, State(Eigen::Map<const State>(z)), State(Eigen::Map<const State>(dz)));
-  }
 
  private:
   /// The ideal terms at (t, z): the law's own when the sensors are ideal (no second evaluation).
@@ -242,13 +198,7 @@ template <class Law> class EffectsLoopModel final : public closed_loop::Model {
     s.margin_norm2 = loop_.law().MarginNorm2(ci);
     return s;
   }
-  template <class Z, class F> double Rate(double t, const Z& zm, const F& fm) const {
-    return fm.allFinite() ? LyapunovRateAlong(loop_, t, State(zm), State(fm)) : std::numeric_limits<double>::quiet_NaN();
-  }
 
-  Loop loop_;
-  LoopSetup setup_;
-  double det0_ = 0.0, det_floor_sq_ = 0.0, qdot_max_sq_ = 0.0;
   int x_hat_at_ = -1;
 };
 

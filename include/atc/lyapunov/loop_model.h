@@ -24,35 +24,63 @@ struct LoopSetup {
   double qdot_max = 1e3;        ///< stop as diverged when |q'| > qdot_max
 };
 
-template <class Law> class LoopModel final : public closed_loop::Model {
+/// What the models of Law's loops share (LoopModel here, EffectsLoopModel in effects_model.h):
+/// the declarations made from Law's and the plant's, the stops, and the evaluations of V' that
+/// only forward to the compile-time loop `Loop` (ClosedLoop<Law> or EffectsLoop<Law>).
+template <class Law, class Loop> class LawModel : public closed_loop::Model {
  public:
-  using Loop = closed_loop::ClosedLoop<Law>;
   using State = typename Loop::template State<double>;
   static constexpr int kSize = Loop::kSize;
 
-  LoopModel(const Loop& loop, const LoopSetup& setup) : loop_(loop), setup_(setup) {
+  const Loop& loop() const { return loop_; }
+
+  void CalcStops(double, const double* z, double* g) const override {
+    Eigen::Map<const State> zm(z);
+    const model::JointTrig<double> tr = model::JointTrig<double>::From(zm.template segment<2>(closed_loop::kQ));
+    loop_.law().Stops(tr, zm.template segment<Law::kStates>(closed_loop::kPlantStates), det_floor_sq_, g);
+    g[Law::kStops.size()] = qdot_max_sq_ - zm.template segment<2>(closed_loop::kQdot).squaredNorm();
+  }
+  double CalcLyapunovRate(double t, const double* z, const double* f) const override {
+    return Rate(t, Eigen::Map<const State>(z), Eigen::Map<const State>(f));
+  }
+  void CalcLyapunovGradient(double t, const double* z, double* g) const override {
+    Eigen::Map<Eigen::Matrix<double, kSize + 1, 1>> out(g);
+    out = LyapunovGradient(loop_, t, State(Eigen::Map<const State>(z)));
+  }
+  double CalcLyapunovDirectional(double t, const double* z, const double* dz) const override {
+    return LyapunovDirectional(loop_, t, State(Eigen::Map<const State>(z)), State(Eigen::Map<const State>(dz)));
+  }
+
+ protected:
+  /// The declarations: the plant's blocks, Law's, then `held` (discrete blocks); the loop's
+  /// channels, Law's, then `channels`; Law's stops and "diverged"; Law's figures, then `figures`.
+  template <class Held, class Channels, class Figures>
+  LawModel(const Loop& loop, const LoopSetup& setup, const Held& held, const Channels& channels, const Figures& figures)
+      : loop_(loop), setup_(setup) {
     type_ = Law::kType;
     size_ = kSize;
-    integrated_size_ = kSize;
-    int offset = 0;
-    auto add = [](std::vector<closed_loop::Slice>& out, const auto& specs, int& at, bool block) {
+    auto add = [](std::vector<closed_loop::Slice>& out, const auto& specs, int& at, bool discrete) {
       for (const auto& s : specs) {
-        closed_loop::Slice sl{s.name, at, s.size, s.unit, 1.0};
+        closed_loop::Slice sl{s.name, at, s.size, s.unit, 1.0, discrete};
         if constexpr (std::is_same_v<std::decay_t<decltype(s)>, control::BlockSpec>) sl.scale = s.scale;
-        (void)block;
         out.push_back(sl);
         at += s.size;
       }
     };
-    add(blocks_, closed_loop::kPlantBlocks, offset, true);
-    add(blocks_, Law::kBlocks, offset, true);
+    int offset = 0;
+    add(blocks_, closed_loop::kPlantBlocks, offset, false);
+    add(blocks_, Law::kBlocks, offset, false);
+    integrated_size_ = offset;
+    add(blocks_, held, offset, true);
     int coffset = 0;
     add(channels_, closed_loop::kLoopChannels, coffset, false);
     add(channels_, Law::kChannels, coffset, false);
+    add(channels_, channels, coffset, false);
     channel_size_ = coffset;
     for (const control::StopSpec& s : Law::kStops) stops_.push_back({s.status, s.message});
     stops_.push_back({"diverged", "|q'| exceeded solver.qdot_max"});
     for (const char* f : Law::kFigures) figures_.push_back(f);
+    for (const char* f : figures) figures_.push_back(f);
     const auto& td = loop_.arm().theta_d();
     const auto& tk = loop_.camera().theta_k();
     parameters_.push_back({"theta_d", std::vector<double>(td.data(), td.data() + td.size())});
@@ -65,8 +93,32 @@ template <class Law> class LoopModel final : public closed_loop::Model {
     det_floor_sq_ = std::pow(setup.det_threshold * det0_, 2);
     qdot_max_sq_ = setup.qdot_max * setup.qdot_max;
   }
+  template <class Z, class F> double Rate(double t, const Z& zm, const F& fm) const {
+    return fm.allFinite() ? LyapunovRateAlong(loop_, t, State(zm), State(fm)) : std::numeric_limits<double>::quiet_NaN();
+  }
 
-  const Loop& loop() const { return loop_; }
+  Loop loop_;
+  LoopSetup setup_;
+  double det0_ = 0.0, det_floor_sq_ = 0.0, qdot_max_sq_ = 0.0;
+};
+
+inline constexpr std::array<control::BlockSpec, 0> kNoBlocks{};
+inline constexpr std::array<control::ChannelSpec, 0> kNoChannels{};
+inline constexpr std::array<const char*, 0> kNoFigures{};
+
+template <class Law> class LoopModel final : public LawModel<Law, closed_loop::ClosedLoop<Law>> {
+  using Base = LawModel<Law, closed_loop::ClosedLoop<Law>>;
+  using Base::loop_;
+  using Base::setup_;
+  using Base::det0_;
+  using Base::Rate;
+
+ public:
+  using Loop = closed_loop::ClosedLoop<Law>;
+  using State = typename Base::State;
+  static constexpr int kSize = Loop::kSize;
+
+  LoopModel(const Loop& loop, const LoopSetup& setup) : Base(loop, setup, kNoBlocks, kNoChannels, kNoFigures) {}
 
   void InitialState(double* z0) const override {
     Eigen::Map<State> out(z0);
@@ -80,12 +132,6 @@ template <class Law> class LoopModel final : public closed_loop::Model {
   void CalcJacobian(double t, const double* z, double* J) const override {
     Eigen::Map<Eigen::Matrix<double, kSize, kSize>> out(J);
     out = loop_.Jacobian(t, Eigen::Map<const State>(z));
-  }
-  void CalcStops(double, const double* z, double* g) const override {
-    Eigen::Map<const State> zm(z);
-    const model::JointTrig<double> tr = model::JointTrig<double>::From(zm.template segment<2>(closed_loop::kQ));
-    loop_.law().Stops(tr, zm.template segment<Law::kStates>(closed_loop::kPlantStates), det_floor_sq_, g);
-    g[Law::kStops.size()] = qdot_max_sq_ - zm.template segment<2>(closed_loop::kQdot).squaredNorm();
   }
   void CalcChannels(double t, const double* z, double* out) const override {
     Eigen::Map<const State> zm(z);
@@ -113,16 +159,6 @@ template <class Law> class LoopModel final : public closed_loop::Model {
     s.rate = std::numeric_limits<double>::quiet_NaN();
     return s;
   }
-  double CalcLyapunovRate(double t, const double* z, const double* f) const override {
-    return Rate(t, Eigen::Map<const State>(z), Eigen::Map<const State>(f));
-  }
-  void CalcLyapunovGradient(double t, const double* z, double* g) const override {
-    Eigen::Map<Eigen::Matrix<double, kSize + 1, 1>> out(g);
-    out = LyapunovGradient(loop_, t, State(Eigen::Map<const State>(z)));
-  }
-  double CalcLyapunovDirectional(double t, const double* z, const double* dz) const override {
-    return LyapunovDirectional(loop_, t, State(Eigen::Map<const State>(z)), State(Eigen::Map<const State>(dz)));
-  }
 
  private:
   template <class Z> void WriteChannels(const typename Loop::template Terms<double>& c, const Z& zm, double* out) const {
@@ -148,13 +184,6 @@ template <class Law> class LoopModel final : public closed_loop::Model {
     s.margin_norm2 = loop_.law().MarginNorm2(c);
     return s;
   }
-  template <class Z, class F> double Rate(double t, const Z& zm, const F& fm) const {
-    return fm.allFinite() ? LyapunovRateAlong(loop_, t, State(zm), State(fm)) : std::numeric_limits<double>::quiet_NaN();
-  }
-
-  Loop loop_;
-  LoopSetup setup_;
-  double det0_ = 0.0, det_floor_sq_ = 0.0, qdot_max_sq_ = 0.0;
 };
 
 }  // namespace atc::lyapunov
