@@ -280,6 +280,7 @@ BENCHMARK(BM_SimulateOutput)->ArgsProduct({{6, 8, 10}, {0, 1}})->ArgNames({"rtol
 //   case 1  a 60 Hz camera with one frame of latency (600 deliveries in 10 s)
 //   case 2  a 1 kHz zero-order hold of the torque, with the limits 60 / 30 N m (10,000 ticks)
 //   case 3  torque limits 60 / 30 N m, continuous torque (the kinks are roots)
+//   case 4  continuous, with case 1's Gamma_k = 30 (case 1's reference)
 // With the torque-limited gains (experiments/robustness/torque.ini; the paper's diverge under a
 // sampled camera or a held torque), output at 1 Hz and no verification: the solve and its
 // restarts are what is timed. Counters: steps, RHS evaluations, and events.
@@ -290,7 +291,13 @@ void BM_SimulateEvents(benchmark::State& st) {
   cfg.output.rate_hz = 1.0;
   cfg.output.verify = false;
   switch (st.range(0)) {
-    case 1: cfg.effects.fps = 60.0, cfg.effects.latency_frames = 1.0; break;
+    case 1:  // with the camera study's Gamma_k (experiments/robustness/camera.ini): with 100 it diverges
+      cfg.effects.fps = 60.0, cfg.effects.latency_frames = 1.0, cfg.effects.innovation = atc::experiment::EffectsConfig::Innovation::kDelayMatched;
+      cfg.controller.gamma_k.setConstant(30.0);
+      break;
+    case 4:  // the continuous run of case 1's gains
+      cfg.controller.gamma_k.setConstant(30.0);
+      break;
     case 2: cfg.effects.rate_hz = 1000.0, cfg.effects.tau_max << 60.0, 30.0; break;
     case 3: cfg.effects.tau_max << 60.0, 30.0; break;
     default: break;
@@ -304,7 +311,7 @@ void BM_SimulateEvents(benchmark::State& st) {
   const atc::closed_loop::Slice* seg = sim.model().block("segment");
   st.counters["events"] = seg ? r.log.state(r.samples_reached - 1)[seg->offset] : 0.0;
 }
-BENCHMARK(BM_SimulateEvents)->DenseRange(0, 3)->ArgName("case")->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_SimulateEvents)->DenseRange(0, 4)->ArgName("case")->Unit(benchmark::kMillisecond);
 
 // The cost of the output grid: rtol 1e-8, output at 1, 100 and 1000 Hz.
 void BM_SimulateOutputRate(benchmark::State& st) {
