@@ -78,6 +78,10 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
     } else {
       if (a.has("run")) throw UsageError("--run goes with --from");
       cfg = LoadConfig(a);
+      // A single run is not a sweep: a [sweep] section of the configuration (experiments/compare/
+      // has them) is not run and not stored, or the file's /config would announce draws it
+      // does not hold (atc analyze refused such a file).
+      cfg.sweep = experiment::SweepConfig{};
     }
     experiment::Validate(cfg);
     experiment::RequireWithinBudget(experiment::RunBytes(cfg, cfg.output.verify), "this run",

@@ -139,6 +139,18 @@ TEST_F(AtcCliTest, ExistingOutputIsKeptWithoutForce) {
   EXPECT_NO_THROW(atc::testing::ReadRunFile(Path("mine.h5")));
 }
 
+// A configuration with a [sweep] section (as in experiments/compare/) run by atc run is one run:
+// its file stores no [sweep] and atc analyze and atc run --from take it (they refused it before).
+TEST_F(AtcCliTest, ASingleRunOfASweepConfigurationIsAnalysable) {
+  { std::ofstream(Path("s.ini")) << "[solver]\nt_final = 0.2\n[sweep]\nruns = 5\ninitial.theta_k_hat = factor uniform 0.9 1.1\n"; }
+  ASSERT_EQ(Atc("run -q --config " + Path("s.ini") + " -o " + Path("one.h5")).exit_code, 0);
+  const atc::testing::RunFile f = atc::testing::ReadRunFile(Path("one.h5"));
+  EXPECT_EQ(f.config.find("factor uniform"), std::string::npos) << f.config;  // no swept key (runs = 0)
+  const Outcome r = Atc("analyze " + Path("one.h5"));
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(Atc("run -q --from " + Path("one.h5") + " --run 0 -o " + Path("again.h5")).exit_code, 0);
+}
+
 TEST_F(AtcCliTest, FailedRunExitsThreeWithACompleteFile) {
   const Outcome r = Atc("run -o " + Path("fail.h5") + " --solver.qdot_max=1");
   EXPECT_EQ(r.exit_code, 3) << r.err;
