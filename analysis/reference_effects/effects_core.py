@@ -20,7 +20,13 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+import os
+import sys
+
 import numpy as np
+
+# analysis/reference_closed_loop.py, the independent implementation of the ideal loops.
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 import reference_closed_loop as R
 from reference_closed_loop import (IQ, IQD, IXH, ITD, ITK, NSTATE, Params, camera,
