@@ -78,12 +78,12 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
     } else {
       if (a.has("run")) throw UsageError("--run goes with --from");
       cfg = LoadConfig(a);
-      // A single run is not a sweep: a [sweep] section of the configuration (experiments/compare/
-      // has them) is not run and not stored, or the file's /config would announce draws it
-      // does not hold (atc analyze refused such a file).
-      cfg.sweep = experiment::SweepConfig{};
     }
-    experiment::Validate(cfg);
+    experiment::Validate(cfg);  // a [sweep] section too: a bad one is refused, as in atc sweep
+    // A single run is not a sweep: a [sweep] section of the configuration (experiments/compare/
+    // has them) is not run and not stored, or the file's /config would announce draws it does
+    // not hold (atc analyze refused such a file).
+    cfg.sweep = experiment::SweepConfig{};
     experiment::RequireWithinBudget(experiment::RunBytes(cfg, cfg.output.verify), "this run",
                                     SamplesText(cfg) + (cfg.output.verify ? ", verified" : ""));
     io::CheckOutputPath(a.str("output"), a.has("force"));
