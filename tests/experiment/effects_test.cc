@@ -177,7 +177,9 @@ TEST(Effects, AppliedTorqueNeverExceedsTheLimitAndKinksAreRoots) {
     EXPECT_LE(std::fabs(r.log.channel(k)[ch::kTau]), 60.0);
     EXPECT_LE(std::fabs(r.log.channel(k)[ch::kTau + 1]), 30.0);
     if (r.log.channel(k)[sat] > 0) ++saturated;
-    if (std::fabs(r.log.channel(k)[cmd]) <= 60.0) EXPECT_EQ(r.log.channel(k)[ch::kTau], r.log.channel(k)[cmd]);
+    if (std::fabs(r.log.channel(k)[cmd]) <= 60.0) {
+      EXPECT_EQ(r.log.channel(k)[ch::kTau], r.log.channel(k)[cmd]);
+    }
   }
   EXPECT_GT(saturated, 0);
   // Each kink is an event: the segment counter advanced at least twice (in and out).
