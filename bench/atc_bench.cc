@@ -111,6 +111,37 @@ void BM_RhsProjection(benchmark::State& st) {
 }
 BENCHMARK(BM_RhsProjection)->DenseRange(0, 2)->ArgName("case");
 
+// f and its Jacobian as the solver calls them (solver::OdeSystem -> ModelSystem -> Model), at
+// the fixture's state. The build of 77a47b2 (before the registry) has benchmarks of the same
+// names over its ClosedLoopSystem, so bench/compare_builds.sh compares the two paths:
+//   bash bench/compare_builds.sh OLD/atc_bench build/bin/atc_bench 11 'BM_(Rhs|Jacobian)System'
+void BM_RhsSystem(benchmark::State& st) {
+  Fixture fx;
+  atc::experiment::ModelSystem sys;
+  sys.Set(*fx.model);
+  State<double> f;
+  double t = 0.1;
+  for (auto _ : st) {
+    benchmark::DoNotOptimize(sys.CalcRhs(t, fx.z.data(), f.data()));
+    benchmark::DoNotOptimize(f.data());
+    t += 1e-9;
+  }
+}
+BENCHMARK(BM_RhsSystem);
+
+void BM_JacobianSystem(benchmark::State& st) {
+  Fixture fx;
+  atc::experiment::ModelSystem sys;
+  sys.Set(*fx.model);
+  State<double> f;
+  Eigen::Matrix<double, Loop::kSize, Loop::kSize> J;
+  for (auto _ : st) {
+    benchmark::DoNotOptimize(sys.CalcJacobian(0.1, fx.z.data(), f.data(), J.data()));
+    benchmark::DoNotOptimize(J.data());
+  }
+}
+BENCHMARK(BM_JacobianSystem);
+
 void BM_JacobianAD(benchmark::State& st) {
   Fixture fx;
   for (auto _ : st) benchmark::DoNotOptimize(fx.loop.Jacobian(0.1, fx.z));
@@ -189,19 +220,21 @@ void BM_SolveBare(benchmark::State& st) {
 BENCHMARK(BM_SolveBare)->ArgsProduct({{6, 8, 10}, {1, 0}, {0, 1}})->ArgNames({"rtol_exp", "ad_jac", "dense_ls"})->Unit(benchmark::kMillisecond);
 
 // The same bare solve with the yih_wu_2020 loop called directly, not through the type-erased
-// closed_loop::Model (ModelSystem): what the erasure costs a solve.
+// closed_loop::Model (ModelSystem): what the erasure costs a solve. Its f and Jacobian are
+// flattened as the model's are (ATC_FLATTEN, closed_loop/model.h), so that the two differ only
+// in the path, not in what the compiler inlined.
 class DirectSystem final : public atc::solver::OdeSystem {
  public:
   DirectSystem(const Loop& loop, const atc::closed_loop::Model& model) : loop_(loop), model_(model) {}
   int size() const override { return Loop::kSize; }
-  int CalcRhs(double t, const double* z, double* zdot) noexcept override {
+  ATC_FLATTEN int CalcRhs(double t, const double* z, double* zdot) noexcept override {
     Eigen::Map<const State<double>> zm(z);
     Eigen::Map<State<double>> fm(zdot);
     loop_.CalcDerivatives(t, zm, fm);
     return fm.allFinite() ? 0 : 1;
   }
   bool has_jacobian() const override { return true; }
-  int CalcJacobian(double t, const double* z, const double*, double* J) noexcept override {
+  ATC_FLATTEN int CalcJacobian(double t, const double* z, const double*, double* J) noexcept override {
     Eigen::Map<Eigen::Matrix<double, Loop::kSize, Loop::kSize>> Jm(J);
     Jm = loop_.Jacobian(t, Eigen::Map<const State<double>>(z));
     return Jm.allFinite() ? 0 : 1;

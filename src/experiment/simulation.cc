@@ -103,14 +103,14 @@ const double* ModelSystem::Full(const double* z) {
 }
 
 int ModelSystem::CalcRhs(double t, const double* z, double* zdot) noexcept {
-  const int n = model_->integrated_size();
+  bool finite;  // checked by the model at its compile-time size
   if (held_) {
-    model_->CalcRhs(t, Full(z), f_.data());
-    std::copy(f_.begin(), f_.begin() + n, zdot);
+    finite = model_->CalcRhs(t, Full(z), f_.data());
+    std::copy(f_.begin(), f_.begin() + model_->integrated_size(), zdot);
   } else {
-    model_->CalcRhs(t, z, zdot);
+    finite = model_->CalcRhs(t, z, zdot);
   }
-  if (!AllFinite(zdot, n)) {
+  if (!finite) {
     saw_non_finite_ = true;
     return 1;
   }
@@ -118,9 +118,7 @@ int ModelSystem::CalcRhs(double t, const double* z, double* zdot) noexcept {
 }
 
 int ModelSystem::CalcJacobian(double t, const double* z, const double* /*fz*/, double* J) noexcept {
-  model_->CalcJacobian(t, Full(z), J);  // column-major
-  const int n = model_->integrated_size();
-  return AllFinite(J, n * n) ? 0 : 1;
+  return model_->CalcJacobian(t, Full(z), J) ? 0 : 1;  // column-major
 }
 
 int ModelSystem::CalcRoots(double t, const double* z, double* g) noexcept {

@@ -2,6 +2,7 @@
 
 #include <atomic>
 #include <cmath>
+#include <limits>
 #include <cstdlib>
 #include <cstring>
 #include <new>
@@ -94,6 +95,37 @@ TEST_P(ModelTest, EvaluationsDoNotAllocate) {
   const long probe = g_allocations.load();
   std::vector<double> heap(10);
   EXPECT_GT(g_allocations.load(), probe);
+}
+
+/// CalcRhs and CalcJacobian say whether what they wrote is finite (the solver's caller relies on
+/// it to report a non-finite f as a recoverable failure): true at a drawn state, false with a NaN
+/// or an infinity in any integrated state (a finite answer there would be the check not done).
+TEST_P(ModelTest, RhsAndJacobianReportNonFiniteResults) {
+  const std::unique_ptr<Model> m = experiment::MakeModel(GetParam().config);
+  atc::testing::StateSampler sampler(GetParam().config);
+  const Eigen::VectorXd z = sampler.Draw();
+  const int n = m->integrated_size();
+  std::vector<double> f(m->size()), J(n * n);
+  ASSERT_TRUE(m->CalcRhs(0.3, z.data(), f.data()));
+  ASSERT_TRUE(m->CalcJacobian(0.3, z.data(), J.data()));
+  for (int i = 0; i < n; ++i)
+    for (double bad : {std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::infinity()}) {
+      Eigen::VectorXd w = z;
+      w(i) = bad;
+      const bool f_finite = m->CalcRhs(0.3, w.data(), f.data());
+      bool all = true;
+      for (int k = 0; k < n; ++k) all = all && std::isfinite(f[k]);
+      EXPECT_EQ(f_finite, all) << "state " << i << " = " << bad;
+      const bool j_finite = m->CalcJacobian(0.3, w.data(), J.data());
+      bool jall = true;
+      for (double v : J) jall = jall && std::isfinite(v);
+      EXPECT_EQ(j_finite, jall) << "state " << i << " = " << bad;
+    }
+  // A NaN in q makes every component of f that depends on it NaN: reported, not hidden.
+  Eigen::VectorXd w = z;
+  w(0) = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_FALSE(m->CalcRhs(0.3, w.data(), f.data()));
+  EXPECT_FALSE(m->CalcJacobian(0.3, w.data(), J.data()));
 }
 
 /// What the recorder computes for the verifier (CalcChannelsCertified, then CalcLyapunovRate) is

@@ -57,6 +57,8 @@ template <class Law, class Plant = model::TwoLinkArm, class Sensor = camera::Fix
  public:
   static constexpr int kOwn = Law::kStates;
   static constexpr int kSize = kPlantStates + kOwn;
+  /// Every state is integrated (EffectsLoop adds held inputs after them).
+  static constexpr int kIntegrated = kSize;
   static constexpr int kChannels = channel::kLoopSize + control::TotalSize(Law::kChannels);
   static_assert(control::TotalSize(Law::kBlocks) == Law::kStates, "a law's blocks must cover its states");
   template <typename T> using State = Eigen::Matrix<T, kSize, 1>;

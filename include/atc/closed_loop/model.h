@@ -15,6 +15,19 @@
 
 #include "atc/control/declarations.h"
 
+/// On a model's hot evaluations (f, its Jacobian, the root functions): every call inside them is
+/// inlined. A law's translation unit instantiates several loops (its testing mutations, the
+/// projected law, the loop with effects), so the compiler's own heuristics kept the plant's,
+/// camera's and trajectory's functions out of line there (each has many callers), which they are
+/// not in a loop instantiated alone. Measured (bench/compare_builds.sh against 77a47b2, README,
+/// "The closed loop describes itself"): the bare solve went from 1.05x to 0.93x of the code
+/// before the registry, the AD Jacobian as the solver calls it to 0.53x. No arithmetic changes.
+#if defined(__GNUC__)
+#define ATC_FLATTEN __attribute__((flatten))
+#else
+#define ATC_FLATTEN
+#endif
+
 namespace atc::closed_loop {
 
 /// A named slice of the state or of a sample's channels.
@@ -90,11 +103,12 @@ class Model {
   const Slice* block(const std::string& name) const;
 
   virtual void InitialState(double* z0) const = 0;
-  /// z' = f(t, z).
-  virtual void CalcRhs(double t, const double* z, double* zdot) const = 0;
+  /// z' = f(t, z). Returns whether the integrated states' f is finite (checked at the loop's
+  /// compile-time size, so that the solver's caller need not loop over it again).
+  virtual bool CalcRhs(double t, const double* z, double* zdot) const = 0;
   /// ∂f/∂z of the integrated states, integrated_size() squared, column-major, by automatic
-  /// differentiation (the discrete blocks held).
-  virtual void CalcJacobian(double t, const double* z, double* J) const = 0;
+  /// differentiation (the discrete blocks held). Returns whether it is finite.
+  virtual bool CalcJacobian(double t, const double* z, double* J) const = 0;
   /// One root function per stop(); each decreases through zero when its condition is met.
   virtual void CalcStops(double t, const double* z, double* g) const = 0;
   /// The kink_count() switching functions at (t, z); none by default.

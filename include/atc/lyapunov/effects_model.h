@@ -67,17 +67,8 @@ template <class Law> class EffectsLoopModel final : public LawModel<Law, closed_
     z.template segment<2>(h + closed_loop::held::kXHat) << cap[2], cap[3];
     CalcCommandedTorque(0.0, z0, z0 + h + closed_loop::held::kTau);
   }
-  void CalcRhs(double t, const double* z, double* zdot) const override {
-    Eigen::Map<const State> zm(z);
-    Eigen::Map<State> fm(zdot);
-    loop_.CalcDerivatives(t, zm, fm);
-  }
-  void CalcJacobian(double t, const double* z, double* J) const override {
-    Eigen::Map<Eigen::Matrix<double, kIntegrated, kIntegrated>> out(J);
-    out = loop_.Jacobian(t, Eigen::Map<const State>(z));
-  }
   /// tau_max_i - tau_i and tau_max_i + tau_i of the law's tau (1 for a joint without a limit).
-  void CalcKinks(double t, const double* z, double* g) const override {
+  ATC_FLATTEN void CalcKinks(double t, const double* z, double* g) const override {
     if (this->kink_count_ == 0) return;
     const Terms c = loop_.CalcControl(t, Eigen::Map<const State>(z));
     const Eigen::Vector2d& m = loop_.settings().tau_max;

@@ -31,10 +31,22 @@ template <class Law, class Loop> class LawModel : public closed_loop::Model {
  public:
   using State = typename Loop::template State<double>;
   static constexpr int kSize = Loop::kSize;
+  static constexpr int kIntegrated = Loop::kIntegrated;
 
   const Loop& loop() const { return loop_; }
 
-  void CalcStops(double, const double* z, double* g) const override {
+  ATC_FLATTEN bool CalcRhs(double t, const double* z, double* zdot) const override {
+    Eigen::Map<State> fm(zdot);
+    loop_.CalcDerivatives(t, Eigen::Map<const State>(z), fm);
+    return fm.template head<kIntegrated>().allFinite();
+  }
+  ATC_FLATTEN bool CalcJacobian(double t, const double* z, double* J) const override {
+    Eigen::Map<Eigen::Matrix<double, kIntegrated, kIntegrated>> out(J);
+    out = loop_.Jacobian(t, Eigen::Map<const State>(z));
+    return out.allFinite();
+  }
+
+  ATC_FLATTEN void CalcStops(double, const double* z, double* g) const override {
     Eigen::Map<const State> zm(z);
     const model::JointTrig<double> tr = model::JointTrig<double>::From(zm.template segment<2>(closed_loop::kQ));
     loop_.law().Stops(tr, zm.template segment<Law::kStates>(closed_loop::kPlantStates), det_floor_sq_, g);
@@ -123,15 +135,6 @@ template <class Law> class LoopModel final : public LawModel<Law, closed_loop::C
   void InitialState(double* z0) const override {
     Eigen::Map<State> out(z0);
     out = loop_.InitialState(setup_.q0, setup_.qd0, setup_.estimates);
-  }
-  void CalcRhs(double t, const double* z, double* zdot) const override {
-    Eigen::Map<const State> zm(z);
-    Eigen::Map<State> fm(zdot);
-    loop_.CalcDerivatives(t, zm, fm);
-  }
-  void CalcJacobian(double t, const double* z, double* J) const override {
-    Eigen::Map<Eigen::Matrix<double, kSize, kSize>> out(J);
-    out = loop_.Jacobian(t, Eigen::Map<const State>(z));
   }
   void CalcChannels(double t, const double* z, double* out) const override {
     Eigen::Map<const State> zm(z);
