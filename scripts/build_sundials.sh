@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Builds SUNDIALS CVODE optimized (-O3) from Debian's own source package and installs
+# Builds SUNDIALS CVODE, CVODES and ARKODE optimized (-O3) from Debian's own source package and installs
 # it into a project-local prefix, with its CMake package config.
 #
 #   bash scripts/build_sundials.sh [PREFIX]      (default PREFIX: <repo>/.deps/sundials-opt)
@@ -8,7 +8,7 @@
 # passes -DCMAKE_C_FLAGS=-fcommon, which replaces CMake's -O2), so every CVODE and
 # N_Vector call in atc runs -O0 code.
 #
-# What is built: CVODE + the serial N_Vector + dense SUNMatrix + dense SUNLinearSolver
+# What is built: CVODE, CVODES (forward sensitivities) and ARKODE (one-step methods) + the serial N_Vector + dense SUNMatrix + dense SUNLinearSolver
 # (CVODE also always builds the other generic SUNMatrix/SUNLinearSolver/SUNNonlinearSolver
 # modules it bundles), double precision, 64-bit index (as Debian's sundials_config.h),
 # STATIC libraries with -fPIC: nothing to find at run time, no rpath, and no way for
@@ -38,7 +38,7 @@ cmake_args=(
   -DCMAKE_POSITION_INDEPENDENT_CODE=ON
   -DBUILD_SHARED_LIBS=OFF -DBUILD_STATIC_LIBS=ON
   -DSUNDIALS_PRECISION=double -DSUNDIALS_INDEX_SIZE=64
-  -DBUILD_CVODE=ON -DBUILD_ARKODE=OFF -DBUILD_CVODES=OFF -DBUILD_IDA=OFF
+  -DBUILD_CVODE=ON -DBUILD_ARKODE=ON -DBUILD_CVODES=ON -DBUILD_IDA=OFF
   -DBUILD_IDAS=OFF -DBUILD_KINSOL=OFF
   -DBUILD_FORTRAN_MODULE_INTERFACE=OFF
   -DEXAMPLES_ENABLE_C=OFF -DEXAMPLES_ENABLE_CXX=OFF -DEXAMPLES_INSTALL=OFF
@@ -56,7 +56,8 @@ flags_line="flags=${cmake_args[*]}"
 complete() {
   [ -f "$stamp" ] && grep -qxF -- "$flags_line" "$stamp" \
     && [ -f "$prefix/lib/cmake/sundials/SUNDIALSConfig.cmake" ] \
-    && [ -f "$prefix/lib/libsundials_cvode.a" ]
+    && [ -f "$prefix/lib/libsundials_cvode.a" ] && [ -f "$prefix/lib/libsundials_cvodes.a" ] \
+    && [ -f "$prefix/lib/libsundials_arkode.a" ]
 }
 complete && exit 0
 
@@ -165,4 +166,4 @@ mkdir -p "$(dirname "$stamp")"
 } >"$stamp.tmp"
 mv "$stamp.tmp" "$stamp"
 
-echo "build_sundials.sh: SUNDIALS $version (CVODE, -O3, static+PIC) installed in $prefix in $(( $(date +%s) - t0 )) s"
+echo "build_sundials.sh: SUNDIALS $version (CVODE, CVODES, ARKODE, -O3, static+PIC) installed in $prefix in $(( $(date +%s) - t0 )) s"

@@ -8,7 +8,8 @@ packages=(
   build-essential cmake pkg-config
   libsundials-dev libeigen3-dev libboost-program-options-dev
   libhdf5-dev hdf5-tools nlohmann-json3-dev libgtest-dev librandom123-dev libopenmpi-dev openmpi-bin libbenchmark-dev
-  python3-h5py python3-numpy python3-matplotlib python3-jsonschema
+  python3-h5py python3-numpy python3-scipy python3-matplotlib python3-jsonschema python3-pytest
+  libnlopt-cxx-dev pybind11-dev python3-dev   # atc tune (NLopt), the Python module (pybind11)
   slurm-wlm munge   # tests/slurm: a single-node Slurm runs scripts/slurm/ (the test starts its own daemons)
 )
 
