@@ -125,10 +125,34 @@ target_include_directories(atc_solver PUBLIC ${CMAKE_SOURCE_DIR}/include)
 target_link_libraries(atc_solver PRIVATE Eigen3::Eigen SUNDIALS::cvode SUNDIALS::nvecserial
                       SUNDIALS::sunmatrixdense SUNDIALS::sunlinsoldense)
 
+# ---- The control laws (docs/adding-a-law.md): one atc_law line each, the default (yih_wu_2020)
+# first; the order is Registry()'s. A law's registry file is compiled twice: its production models
+# (flattened) into atc_experiment, its testing mutations (-DATC_LAW_MUTATIONS, not flattened) into
+# atc_law_mutations. The list generates atc/experiment/law_list.h, the one place every law is named
+# (Registry(), experiment::RegisteredLaws).
+set(ATC_LAW_SOURCES "")
+set(ATC_LAW_INCLUDES "")
+set(ATC_LAW_DECLARATIONS "")
+set(ATC_LAW_TYPES "")
+macro(atc_law type header source)
+  list(APPEND ATC_LAW_SOURCES ${source})
+  string(APPEND ATC_LAW_INCLUDES "#include \"${header}\"\n")
+  string(APPEND ATC_LAW_DECLARATIONS "ATC_DECLARE_LAW(${type});\n")
+  list(APPEND ATC_LAW_TYPES ${type})
+endmacro()
+atc_law(control::YihWu2020 atc/control/yih_wu_2020.h src/experiment/registry_yih_wu_2020.cc)
+atc_law(control::SlotineLiKnownKinematics atc/control/slotine_li_known_kinematics.h src/experiment/registry_slotine_li.cc)
+atc_law(control::CheahLiuSlotine2006 atc/control/cheah_liu_slotine_2006.h src/experiment/registry_cheah_liu_slotine.cc)
+atc_law(control::TransposeJacobianAdaptive atc/control/transpose_jacobian_adaptive.h src/experiment/registry_transpose_jacobian.cc)
+string(REPLACE ";" ", " ATC_LAW_TYPE_LIST "${ATC_LAW_TYPES}")
+configure_file(include/atc/experiment/law_list.h.in ${CMAKE_BINARY_DIR}/generated/atc/experiment/law_list.h @ONLY)
+add_library(atc_law_mutations OBJECT ${ATC_LAW_SOURCES})
+target_compile_definitions(atc_law_mutations PRIVATE ATC_LAW_MUTATIONS)
+target_link_libraries(atc_law_mutations PRIVATE atc_lyapunov)
+
 find_path(RANDOM123_INCLUDE_DIR Random123/philox.h REQUIRED)
 add_library(atc_experiment STATIC src/experiment/config_values.cc src/experiment/config_keys.cc src/experiment/ini.cc src/experiment/validation.cc src/experiment/factories.cc src/experiment/memory.cc src/experiment/simulation.cc src/experiment/events.cc src/experiment/sweep.cc
-            src/experiment/registry.cc src/experiment/registry_yih_wu_2020.cc src/experiment/registry_slotine_li.cc
-            src/experiment/registry_cheah_liu_slotine.cc src/experiment/registry_transpose_jacobian.cc)
+            src/experiment/registry.cc ${ATC_LAW_SOURCES} $<TARGET_OBJECTS:atc_law_mutations>)
 target_include_directories(atc_experiment PRIVATE ${RANDOM123_INCLUDE_DIR})
 target_link_libraries(atc_experiment PUBLIC atc_lyapunov atc_solver Threads::Threads)
 

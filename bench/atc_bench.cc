@@ -6,6 +6,7 @@
 #include <benchmark/benchmark.h>
 
 #include "atc/analysis/verification.h"
+#include "atc/experiment/law_list.h"
 #include "atc/experiment/registry.h"
 #include "atc/experiment/simulation.h"
 #include "atc/io/hdf5_file.h"
@@ -341,8 +342,8 @@ void BM_SimulateEvents(benchmark::State& st) {
   for (auto _ : st) sim.Run(cfg, r);
   if (!r.summary.ok()) st.SkipWithError(("run ended " + r.summary.status).c_str());
   Counters(st, r.summary.stats);
-  const atc::closed_loop::Slice* seg = sim.model().block("segment");
-  st.counters["events"] = seg ? r.log.state(r.samples_reached - 1)[seg->offset] : 0.0;
+  const int seg = sim.model().segment_offset();
+  st.counters["events"] = seg >= 0 ? r.log.state(r.samples_reached - 1)[seg] : 0.0;
 }
 BENCHMARK(BM_SimulateEvents)->DenseRange(0, 4)->ArgName("case")->Unit(benchmark::kMillisecond);
 

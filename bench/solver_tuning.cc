@@ -14,6 +14,7 @@
 #include <string>
 #include <vector>
 
+#include "atc/experiment/law_list.h"
 #include "atc/experiment/registry.h"
 #include "atc/experiment/simulation.h"
 

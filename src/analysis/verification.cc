@@ -251,8 +251,7 @@ RunVerification Verify(const experiment::Config& cfg, const closed_loop::Model& 
 
   // Events (experiment/events.h): samples in different segments have an event between them,
   // where f (and, with a payload, V) jumps: no window that straddles one is judged.
-  const closed_loop::Slice* segment_block = model.block("segment");
-  const int seg = segment_block != nullptr && segment_block->discrete ? segment_block->offset : -1;
+  const int seg = model.segment_offset();
   auto straddles = [&](int a, int b) { return seg >= 0 && z(seg, a) != z(seg, b); };
 
   monotone.worst = 0.0;

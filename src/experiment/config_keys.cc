@@ -144,8 +144,11 @@ std::vector<KeySpec> BuildKeys() {
       ATC_SCALAR("controller.lambda", controller.lambda, "1/s", "observer gain (yih_wu_2020 (14))"),
       ATC_SCALAR("controller.k_s", controller.k_s, "N m s/rad", "damping on the sliding variable s, >= 0 (cheah_liu_slotine_2006)"),
       ATC_SCALAR("controller.kd", controller.kd, "N m s/rad", "joint damping (transpose_jacobian_adaptive)"),
-      ATC_DIAG("controller.gamma_d", controller.gamma_d, 5, "", "Gamma_d of the dynamic update ((12)): 1 value (times I5) or the 5 diagonal entries; transpose_jacobian_adaptive adapts theta_g = [t4, t5] with its entries 4 and 5"),
+      ATC_DIAG("controller.gamma_d", controller.gamma_d, 5, "", "Gamma_d of the dynamic update ((12)): 1 value (times I5) or the 5 diagonal entries; for transpose_jacobian_adaptive the legacy spelling of controller.gamma_g (its entries 4 and 5)"),
       ATC_DIAG("controller.gamma_k", controller.gamma_k, 4, "", "Gamma_k of the kinematic update ((13)): 1 value (times I4) or the 4 diagonal entries"),
+      KeySpec{"controller.gamma_g", "", "Gamma_g of transpose_jacobian_adaptive's gravity update theta_g^' = -Gamma_g Y_g^T q': 1 value (times I2) or the 2 diagonal entries; not given: entries 4 and 5 of controller.gamma_d (its legacy spelling; giving both is refused)",
+              [](Config& c, const std::string& k, const std::string& v) { c.controller.gamma_g = ParseScalarOrN(k, v, 2); },
+              [](const Config& c) { return FormatVector(c.controller.gamma_g); }},
       KeySpec{"controller.allow_unstable_gains", "", "run even if the gains violate the type's gain condition ((26) for yih_wu_2020; also --allow-unstable-gains)",
               [](Config& c, const std::string& key, const std::string& v) { c.allow_unstable_gains = ParseBool(key, v); },
               [](const Config& c) { return std::string(c.allow_unstable_gains ? "true" : "false"); }},
@@ -400,6 +403,9 @@ std::string ToIni(const Config& cfg) {
     if (gain == "type" || gain == "allow_unstable_gains" || gain == "mutation") return false;
     // Without a projection its keys are left out (not given: what was written before them stays byte for byte).
     if (cfg.controller.projection == "none" && IsProjectionKey(name)) return true;
+    // A legacy spelling, not given, is left out once the key it spells is given.
+    for (const auto& [legacy, key] : type.legacy_keys)
+      if (legacy == gain && !FindKey("controller." + key)->get(cfg).empty()) return true;
     for (const std::string& k : type.keys)
       if (k == gain) return false;
     return true;

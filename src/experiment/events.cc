@@ -15,12 +15,6 @@ constexpr uint64_t kNoiseKey = 0x6e6f6973652d6174ULL;  // "nois" "e-at": separat
 /// Whether a (<= t) is due at t: times closer than 1e-12 (1 + |t|) are one instant.
 bool Due(double a, double t) { return a <= t + 1e-12 * (1.0 + std::fabs(t)); }
 
-int Offset(const closed_loop::Model& model, const char* name) {
-  const closed_loop::Slice* b = model.block(name);
-  if (b == nullptr || !b->discrete) throw std::logic_error(std::string("Events: the model has no held block ") + name);
-  return b->offset;
-}
-
 }  // namespace
 
 Events::Events(const Config& cfg, const closed_loop::Model& model) : model_(model), t_final_(cfg.solver.t_final) {
@@ -35,12 +29,14 @@ Events::Events(const Config& cfg, const closed_loop::Model& model) : model_(mode
   key0_ = cfg.noise_stream.sweep_seed;
   key1_ = e.noise_seed ^ kNoiseKey;
   draw_ = cfg.noise_stream.draw;
-  at_x_ = Offset(model, "x_held");
-  at_x_hat_ = Offset(model, "x_hat_at_capture");
-  at_xdot_ = Offset(model, "xdot_held");
-  at_tau_ = Offset(model, "tau_held");
-  at_payload_ = Offset(model, "payload_mass");
-  at_segment_ = Offset(model, "segment");
+  const closed_loop::HeldLayout& held = model.held_layout();
+  if (!held.present()) throw std::logic_error("Events: the model has no held inputs");
+  at_x_ = held.x;
+  at_x_hat_ = held.x_hat;
+  at_xdot_ = held.xdot;
+  at_tau_ = held.tau;
+  at_payload_ = held.payload;
+  at_segment_ = held.segment;
   // Frames in flight: those captured in (t - L, t], at most floor(L fps) + 2.
   if (fps_ > 0.0) ring_.resize(static_cast<size_t>(std::floor(latency_ * fps_)) + 3);
 }

@@ -1,16 +1,102 @@
+// The registry (experiment/registry.h): its list, from CMake's list of laws (law_list.h), and
+// what every law's loop is made from (experiment/registered_laws.h).
 #include "atc/experiment/registry.h"
 
 #include <limits>
+#include <stdexcept>
 
 #include <cmath>
 #include <cstdio>
 
+#include "atc/experiment/law_list.h"
+#include "atc/experiment/registered_laws.h"
+
+#include "config_internal.h"
+
 namespace atc::experiment {
+namespace {
+
+template <class... Law> std::vector<ControllerType> Entries(LawList<Law...>) { return {Entry<Law>()...}; }
+
+/// Every law's declared keys are numeric [controller] keys, and a legacy key's spelling is one of
+/// the law's keys: a law that declares otherwise is a programming error, found at start-up.
+void CheckEntry(const ControllerType& t) {
+  for (const std::string& k : t.keys) {
+    if (detail::FindKey("controller." + k) == nullptr)
+      throw std::logic_error("controller.type = " + t.name + " declares the key controller." + k + ", which config_keys.cc lacks");
+    bool projection = false;
+    for (const std::string& p : ProjectionKeys()) projection = projection || p == k;
+    if (!projection) ControllerKeyValues(ControllerConfig{}, k);  // throws for a key without numbers
+  }
+}
+
+}  // namespace
 
 const std::vector<ControllerType>& Registry() {
-  static const std::vector<ControllerType> types = {YihWu2020Entry(), SlotineLiKnownKinematicsEntry(),
-                                                    CheahLiuSlotine2006Entry(), TransposeJacobianAdaptiveEntry()};
+  static const std::vector<ControllerType> types = [] {
+    std::vector<ControllerType> v = Entries(RegisteredLawList{});
+    for (const ControllerType& t : v) CheckEntry(t);
+    return v;
+  }();
   return types;
+}
+
+ControllerValues ControllerKeyValues(const ControllerConfig& c, const std::string& key) {
+  if (key == "kp") return {&c.kp, 1};
+  if (key == "kv") return {&c.kv, 1};
+  if (key == "alpha") return {&c.alpha, 1};
+  if (key == "lambda") return {&c.lambda, 1};
+  if (key == "k_s") return {&c.k_s, 1};
+  if (key == "kd") return {&c.kd, 1};
+  if (key == "gamma_d") return {c.gamma_d.data(), static_cast<int>(c.gamma_d.size())};
+  if (key == "gamma_k") return {c.gamma_k.data(), static_cast<int>(c.gamma_k.size())};
+  if (key == "gamma_g") return {c.gamma_g.data(), static_cast<int>(c.gamma_g.size())};
+  throw std::logic_error("controller." + key + " is no numeric [controller] key (ControllerKeyValues)");
+}
+
+bool ControllerKeyGiven(const Config& cfg, const std::string& key) {
+  const std::string name = "controller." + key;
+  if (cfg.explicit_keys.count(name)) return true;
+  for (const SweptKey& s : cfg.sweep.keys)
+    if (s.key == name) return true;
+  return false;
+}
+
+namespace detail {
+
+void CheckGainBound(const Config& cfg, const char* key, control::GainBound bound) {
+  const ControllerValues v = ControllerKeyValues(cfg.controller, key);
+  const std::string name = std::string("controller.") + key;
+  if (bound == control::GainBound::kPositive) {
+    RequirePositive(cfg, name, v.data, v.size);
+    return;
+  }
+  for (int i = 0; i < v.size; ++i)
+    if (!(v.data[i] >= 0.0)) RefuseKey(cfg, name, v.size == 1 ? "must be >= 0" : "every entry must be >= 0");
+}
+
+void RefuseSweepOfUnset(const Config& cfg, const char* key) {
+  const std::string name = std::string("controller.") + key;
+  for (const SweptKey& s : cfg.sweep.keys)
+    if (s.key == name)
+      Fail("sweep." + name, s.spec, name + " is not given, so a sweep has no entries to set; give " + name + " first");
+}
+
+void RefuseBothSpellings(const Config& cfg, const char* legacy, const char* key) {
+  const std::string k = std::string("controller.") + key, l = std::string("controller.") + legacy;
+  RefuseKey(cfg, k,
+            l + " is given too, and for controller.type = " + cfg.controller.type + " it is the legacy spelling of " + k +
+                " (read only when " + k + " is not given); give one of them");
+}
+
+}  // namespace detail
+
+control::LawContext MakeLawContext(const Config& cfg) {
+  control::LawContext c;
+  c.g = cfg.robot.g;
+  c.projection = MakeProjection(cfg);
+  c.theta_k = TrueThetaK(cfg);
+  return c;
 }
 
 const ControllerType& FindControllerType(const std::string& name) {

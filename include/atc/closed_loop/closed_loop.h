@@ -30,9 +30,11 @@ inline constexpr std::array<control::BlockSpec, 2> kPlantBlocks{{
     {"q", 2, "rad", 1.0},
     {"qdot", 2, "rad/s", 10.0},
 }};
-inline constexpr int kPlantStates = 4;
-inline constexpr int kQ = 0;     ///< offset of q in every loop's state
-inline constexpr int kQdot = 2;  ///< offset of q' in every loop's state
+inline constexpr int kPlantStates = control::TotalSize(kPlantBlocks);
+inline constexpr int kQ = control::OffsetOf(kPlantBlocks, "q");        ///< offset of q in every loop's state
+inline constexpr int kQdot = control::OffsetOf(kPlantBlocks, "qdot");  ///< offset of q' in every loop's state
+static_assert(kPlantStates == 4 && control::SizeOf(kPlantBlocks, "q") == 2 && control::SizeOf(kPlantBlocks, "qdot") == 2,
+              "the plant's state is q (2), q' (2)");
 
 /// The channels every loop logs, first and in this order; a law's own channels follow.
 inline constexpr std::array<control::ChannelSpec, 7> kLoopChannels{{
@@ -44,10 +46,18 @@ inline constexpr std::array<control::ChannelSpec, 7> kLoopChannels{{
     {"V", 1, ""},              ///< the law's Lyapunov function, with the true parameters
     {"V_rate_claimed", 1, ""}, ///< the certificate's claimed V' = dissipation + defect (not V' itself)
 }};
-/// Offsets of the loop's channels in a sample's channel vector.
+/// Offsets of the loop's channels in a sample's channel vector, from kLoopChannels.
 namespace channel {
-inline constexpr int kX = 0, kXd = 2, kXdot = 4, kXdDot = 6, kTau = 8, kV = 10, kVRateClaimed = 11;
-inline constexpr int kLoopSize = 12;
+inline constexpr int kX = control::OffsetOf(kLoopChannels, "x"), kXd = control::OffsetOf(kLoopChannels, "x_d"),
+                     kXdot = control::OffsetOf(kLoopChannels, "xdot"), kXdDot = control::OffsetOf(kLoopChannels, "x_d_dot"),
+                     kTau = control::OffsetOf(kLoopChannels, "tau"), kV = control::OffsetOf(kLoopChannels, "V"),
+                     kVRateClaimed = control::OffsetOf(kLoopChannels, "V_rate_claimed");
+inline constexpr int kLoopSize = control::TotalSize(kLoopChannels);
+static_assert(control::SizeOf(kLoopChannels, "x") == 2 && control::SizeOf(kLoopChannels, "x_d") == 2 &&
+                  control::SizeOf(kLoopChannels, "xdot") == 2 && control::SizeOf(kLoopChannels, "x_d_dot") == 2 &&
+                  control::SizeOf(kLoopChannels, "tau") == 2 && control::SizeOf(kLoopChannels, "V") == 1 &&
+                  control::SizeOf(kLoopChannels, "V_rate_claimed") == 1,
+              "the loop's channels have the sizes their writers assume");
 }  // namespace channel
 
 /// The whole closed loop of `Law` (control/declarations.h) with the two-link arm and the ideal

@@ -41,6 +41,7 @@
 #include <unsupported/Eigen/AutoDiff>
 
 #include "atc/closed_loop/closed_loop.h"
+#include "atc/closed_loop/model.h"
 
 namespace atc::closed_loop {
 
@@ -70,9 +71,21 @@ inline constexpr std::array<control::BlockSpec, 6> kHeldBlocks{{
     {"payload_mass", 1, "kg", 1.0},        ///< 0 before robot.payload_time, then robot.payload_mass
     {"segment", 1, "", 1.0},               ///< events so far: samples with equal values lie between the same events
 }};
-inline constexpr int kHeldStates = 10;
+inline constexpr int kHeldStates = control::TotalSize(kHeldBlocks);
+/// Offsets of the held inputs among them, from kHeldBlocks.
 namespace held {
-inline constexpr int kX = 0, kXHat = 2, kXdot = 4, kTau = 6, kPayload = 8, kSegment = 9;
+inline constexpr int kX = control::OffsetOf(kHeldBlocks, "x_held"), kXHat = control::OffsetOf(kHeldBlocks, "x_hat_at_capture"),
+                     kXdot = control::OffsetOf(kHeldBlocks, "xdot_held"), kTau = control::OffsetOf(kHeldBlocks, "tau_held"),
+                     kPayload = control::OffsetOf(kHeldBlocks, "payload_mass"),
+                     kSegment = control::OffsetOf(kHeldBlocks, "segment");
+static_assert(control::SizeOf(kHeldBlocks, "x_held") == 2 && control::SizeOf(kHeldBlocks, "x_hat_at_capture") == 2 &&
+                  control::SizeOf(kHeldBlocks, "xdot_held") == 2 && control::SizeOf(kHeldBlocks, "tau_held") == 2 &&
+                  control::SizeOf(kHeldBlocks, "payload_mass") == 1 && control::SizeOf(kHeldBlocks, "segment") == 1,
+              "the held inputs have the sizes their readers assume");
+}  // namespace held
+/// The layout (Model::held_layout) of held inputs that start at `at` in the state.
+constexpr HeldLayout HeldLayoutAt(int at) {
+  return {at + held::kX, at + held::kXHat, at + held::kXdot, at + held::kTau, at + held::kPayload, at + held::kSegment};
 }
 /// The channels the loop with effects logs after the law's own.
 inline constexpr std::array<control::ChannelSpec, 4> kEffectChannels{{
@@ -81,7 +94,16 @@ inline constexpr std::array<control::ChannelSpec, 4> kEffectChannels{{
     {"tau_friction", 2, "N m"},   ///< tau_f
     {"saturated", 1, ""},         ///< joints at their torque limit
 }};
-inline constexpr int kEffectChannelSize = 7;
+/// Offsets of the effect channels among them, from kEffectChannels.
+namespace effect_channel {
+inline constexpr int kXMeasured = control::OffsetOf(kEffectChannels, "x_measured"),
+                     kTauCommanded = control::OffsetOf(kEffectChannels, "tau_commanded"),
+                     kTauFriction = control::OffsetOf(kEffectChannels, "tau_friction"),
+                     kSaturated = control::OffsetOf(kEffectChannels, "saturated");
+static_assert(control::SizeOf(kEffectChannels, "x_measured") == 2 && control::SizeOf(kEffectChannels, "tau_commanded") == 2 &&
+                  control::SizeOf(kEffectChannels, "tau_friction") == 2 && control::SizeOf(kEffectChannels, "saturated") == 1,
+              "the effect channels have the sizes their writers assume");
+}  // namespace effect_channel
 
 inline double ValueOf(double x) { return x; }
 template <class D> double ValueOf(const Eigen::AutoDiffScalar<D>& x) { return x.value(); }

@@ -42,6 +42,18 @@ struct Slice {
   bool discrete = false;
 };
 
+/// Where a loop with effects (closed_loop/effects.h kHeldBlocks) keeps its held inputs in the
+/// state; every offset is -1 in a loop without them.
+struct HeldLayout {
+  int x = -1;        ///< x_held (2): the frame the law holds
+  int x_hat = -1;    ///< x_hat_at_capture (2)
+  int xdot = -1;     ///< xdot_held (2)
+  int tau = -1;      ///< tau_held (2)
+  int payload = -1;  ///< payload_mass (1)
+  int segment = -1;  ///< segment (1): events so far
+  constexpr bool present() const { return segment >= 0; }
+};
+
 /// A stop condition: status, message; its root function (Model::CalcStops) decreases through 0.
 struct Stop {
   std::string status;
@@ -99,7 +111,15 @@ class Model {
   const std::vector<std::string>& figures() const { return figures_; }
   const std::vector<Parameter>& true_parameters() const { return parameters_; }
   const CertificateInfo& certificate() const { return certificate_; }
-  /// The block of that name, or nullptr.
+  /// The held inputs' offsets in the state (all -1 without them: the ideal loop).
+  const HeldLayout& held_layout() const { return held_; }
+  /// The offset of the `segment` block (events so far; closed_loop/effects.h), -1 without events.
+  int segment_offset() const { return held_.segment; }
+  /// The offset in the state of the law's task-space observer x^ (2 components; the law's
+  /// declared kObserverBlock), -1 for a law without one.
+  int observer_offset() const { return observer_; }
+  /// The block of that name, or nullptr (for tools and tests; the layers above use the typed
+  /// offsets above).
   const Slice* block(const std::string& name) const;
 
   virtual void InitialState(double* z0) const = 0;
@@ -113,7 +133,7 @@ class Model {
   virtual void CalcStops(double t, const double* z, double* g) const = 0;
   /// The kink_count() switching functions at (t, z); none by default.
   virtual void CalcKinks(double /*t*/, const double* /*z*/, double* /*g*/) const {}
-  /// Events (closed_loop/events.h): the true image position x(q) (2) and the law's x^ (2, zero
+  /// Events (experiment/events.h): the true image position x(q) (2) and the law's x^ (2, zero
   /// for a law without an observer) at (t, z), what a camera frame captures.
   virtual void CalcCapture(double /*t*/, const double* /*z*/, double* /*out*/) const {}
   /// Events: the law's commanded torque at (t, z) (2), what a zero-order hold takes.
@@ -150,6 +170,8 @@ class Model {
   std::vector<std::string> figures_;
   std::vector<Parameter> parameters_;
   CertificateInfo certificate_;
+  HeldLayout held_;
+  int observer_ = -1;
 };
 
 inline const Slice* Model::block(const std::string& name) const {

@@ -34,6 +34,7 @@
 #include "atc/camera/fixed_camera.h"
 #include "atc/control/declarations.h"
 #include "atc/control/projection.h"
+#include "atc/control/registration.h"
 #include "atc/control/trajectory.h"
 #include "atc/model/two_link_arm.h"
 
@@ -81,14 +82,15 @@ class CheahLiuSlotineLaw {
  public:
   static constexpr const char* kType = "cheah_liu_slotine_2006";
   static constexpr bool kProjected = kProjectedLaw;
-  static constexpr int kThetaDAt = 0, kThetaKAt = model::kDynamicParameters;
   static constexpr int kStates = model::kDynamicParameters + camera::kKinematicParameters;
   static constexpr std::array<BlockSpec, 2> kBlocks{{
       {"theta_d_hat", model::kDynamicParameters, "kg m^2 | kg m", 1.0},
       {"theta_k_hat", camera::kKinematicParameters, "px/rad", 1000.0},
   }};
+  static constexpr int kThetaDAt = OffsetOf(kBlocks, "theta_d_hat"), kThetaKAt = OffsetOf(kBlocks, "theta_k_hat");
   static constexpr std::array<ChannelSpec, 1> kBaseChannels{{{"det_J_hat", 1, "px^2"}}};
   static constexpr auto kChannels = AppendIf<kProjected>(kBaseChannels, kProjectionChannels);
+  static constexpr int kDetJHatChannel = OffsetOf(kChannels, "det_J_hat"), kSetFChannel = OffsetOf(kChannels, "set_f");
   static constexpr std::array<StopSpec, 1> kStops{{
       {"singular_jacobian_estimate", "|det J^| fell below solver.det_threshold * |det J(q(0))|"},
   }};
@@ -104,8 +106,31 @@ class CheahLiuSlotineLaw {
   template <typename T> using Terms = CheahLiuSlotineTerms<T>;
   using Gains = CheahLiuSlotineGains;
 
+  // ---- Registration (control/registration.h) -------------------------------------------------
+  static constexpr const char* kSummary =
+      "Cheah, Liu & Slotine (2006): adaptive J^ and dynamics with the measured x' (theta_d^, theta_k^; 13 states)";
+  static constexpr const char* kIgnores = "initial.x_tilde (it has no observer)";
+  static constexpr const char* kObserverBlock = nullptr;
+  using Mutation = CheahLiuSlotineMutation;
+  static constexpr bool kTesting = kMutation != Mutation::kNone;
+  template <Mutation M> using WithMutation = CheahLiuSlotineLaw<M, kProjectedLaw>;
+  using Projected = CheahLiuSlotineLaw<Mutation::kNone, true>;
+  static constexpr std::array<MutationSpec<Mutation>, 3> kMutations{{
+      {"dynamic_update_sign", Mutation::kDynamicUpdateSign},
+      {"kinematic_update_sign", Mutation::kKinematicUpdateSign},
+      {"feedback_sign", Mutation::kFeedbackSign},
+  }};
+  static constexpr std::array<MutationSpec<Mutation>, 2> kProjectionMutations{{
+      {"projection_correction_sign", Mutation::kProjectionCorrectionSign},
+      {"projection_unprojected_rate", Mutation::kProjectionUnprojectedRate},
+  }};
+  static constexpr auto kGainKeys = std::make_tuple(
+      GainKey{"kp", &Gains::kp}, GainKey{"kv", &Gains::kv}, GainKey{"alpha", &Gains::alpha},
+      GainKey{"k_s", &Gains::k_s, GainBound::kNonNegative}, GainKey{"gamma_d", &Gains::gamma_d}, GainKey{"gamma_k", &Gains::gamma_k});
+
   CheahLiuSlotineLaw(const Gains& gains, double g, const ProjectionSetup& projection = {})
       : gains_(gains), g_(g), projection_(projection) {}
+  CheahLiuSlotineLaw(const Gains& gains, const LawContext& context) : CheahLiuSlotineLaw(gains, context.g, context.projection) {}
   const Gains& gains() const { return gains_; }
   const ProjectionSetup& projection() const { return projection_; }
 
@@ -203,20 +228,20 @@ class CheahLiuSlotineLaw {
 
   // ---- Declared outputs ---------------------------------------------------------------------
   void Channels(const Terms<double>& c, double* out) const {
-    out[0] = c.det_J_hat;
+    out[kDetJHatChannel] = c.det_J_hat;
     if constexpr (kProjected) {
-      out[1] = projection_.set.F<double>(c.theta_k_hat);
-      out[2] = c.projection_active ? 1.0 : 0.0;
+      out[kSetFChannel] = projection_.set.F<double>(c.theta_k_hat);
+      out[kSetFChannel + 1] = c.projection_active ? 1.0 : 0.0;
     }
   }
   void Figures(const SampleLogView& log, const FigureContext& ctx, double* out) const {
     const int last = log.last(), o = ctx.own_state_offset;
     out[0] = RelativeError(log.state<camera::kKinematicParameters>(last, o + kThetaKAt), ctx.theta_k);
     out[1] = RelativeError(log.state<model::kDynamicParameters>(last, o + kThetaDAt), ctx.theta_d);
-    out[2] = log.MinAbsRatio(ctx.own_channel_offset, ctx.det0);
+    out[2] = log.MinAbsRatio(ctx.own_channel_offset + kDetJHatChannel, ctx.det0);
     if constexpr (kProjected)
-      ProjectionFigures(log, projection_, o + kThetaKAt, ctx.own_channel_offset, ctx.own_channel_offset + 1,
-                        out + kBaseFigures.size());
+      ProjectionFigures(log, projection_, o + kThetaKAt, ctx.own_channel_offset + kDetJHatChannel,
+                        ctx.own_channel_offset + kSetFChannel, out + kBaseFigures.size());
   }
   template <typename Derived>
   void Stops(const model::JointTrig<double>& tr, const Eigen::MatrixBase<Derived>& own, double det_floor_sq,

@@ -16,13 +16,16 @@
 ///   template <T> using Terms = ...;  everything the law computes at one instant, with at least
 ///       trig, x, desired, tau (2) and rates (kStates): the law's state derivative
 ///   Calc(Measurement<T>, own state, DesiredSample<T>) -> Terms<T>
-/// and the Lyapunov certificate (see lyapunov/certificate.h):
+/// and the Lyapunov certificate (checked by lyapunov/lyapunov.h and the verifier):
 ///   V(Terms, own state, Truth) ; Dissipation(Terms) ; Defect(Terms) ; MarginNorm2(Terms) ;
 ///   MarginCoefficient() ; SatisfiesGainCondition() ; kGainCondition (its text) ;
 ///   PowerVelocity(Terms): the velocity v with 1/2 v^T M v in V (s, or q'), so that a torque
 ///       tau_applied != tau and a friction torque tau_f add exactly v^T (tau_applied - tau - tau_f)
 ///       to V' (closed_loop/effects.h)
 /// such that, at every state,  ∂V/∂t + ∂V/∂z · f(t, z) = Dissipation + Defect.
+/// What it declares to be registered (its mutations, gain keys, observer, summary) is in
+/// control/registration.h. Offsets into its blocks and channels are computed from the declared
+/// arrays (OffsetOf below), never written by hand.
 
 #include <algorithm>
 #include <array>
@@ -104,6 +107,30 @@ template <typename Spec, size_t N> constexpr int TotalSize(const std::array<Spec
   int n = 0;
   for (const Spec& s : specs) n += s.size;
   return n;
+}
+
+/// Whether two names are equal (constexpr, for the layouts computed at compile time).
+constexpr bool SameName(const char* a, const char* b) {
+  if (a == nullptr || b == nullptr) return a == b;
+  for (; *a != '\0' && *a == *b; ++a, ++b) {
+  }
+  return *a == *b;
+}
+/// The offset of the spec named `name` in an array of specs (the sum of the sizes before it), -1
+/// if there is none: a layout derived from its declaration (static_assert what is used).
+template <typename Spec, size_t N> constexpr int OffsetOf(const std::array<Spec, N>& specs, const char* name) {
+  int at = 0;
+  for (const Spec& s : specs) {
+    if (SameName(s.name, name)) return at;
+    at += s.size;
+  }
+  return -1;
+}
+/// The size of the spec named `name`, -1 if there is none.
+template <typename Spec, size_t N> constexpr int SizeOf(const std::array<Spec, N>& specs, const char* name) {
+  for (const Spec& s : specs)
+    if (SameName(s.name, name)) return s.size;
+  return -1;
 }
 
 }  // namespace atc::control

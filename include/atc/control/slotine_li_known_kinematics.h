@@ -26,6 +26,7 @@
 
 #include "atc/camera/fixed_camera.h"
 #include "atc/control/declarations.h"
+#include "atc/control/registration.h"
 #include "atc/control/trajectory.h"
 #include "atc/model/two_link_arm.h"
 
@@ -75,11 +76,30 @@ template <SlotineLiMutation kMutation = SlotineLiMutation::kNone> class SlotineL
   template <typename T> using Terms = SlotineLiTerms<T>;
   using Gains = SlotineLiGains;
 
+  // ---- Registration (control/registration.h) -------------------------------------------------
+  static constexpr const char* kSummary =
+      "Slotine & Li (1987) in task space with the exact J: knows the camera (theta_d^; 9 states)";
+  static constexpr const char* kIgnores =
+      "initial.theta_k_hat and initial.x_tilde (it knows theta_k and has no observer)";
+  static constexpr const char* kObserverBlock = nullptr;
+  using Mutation = SlotineLiMutation;
+  static constexpr bool kTesting = kMutation != Mutation::kNone;
+  template <Mutation M> using WithMutation = SlotineLiLaw<M>;
+  static constexpr std::array<MutationSpec<Mutation>, 3> kMutations{{
+      {"dynamic_update_sign", Mutation::kDynamicUpdateSign},
+      {"feedback_sign", Mutation::kFeedbackSign},
+      {"velocity_error_sign", Mutation::kVelocityErrorSign},
+  }};
+  static constexpr auto kGainKeys = std::make_tuple(GainKey{"kp", &Gains::kp}, GainKey{"kv", &Gains::kv},
+                                                    GainKey{"alpha", &Gains::alpha}, GainKey{"gamma_d", &Gains::gamma_d});
+
   /// The velocity of 1/2 s^T M s in V: an applied torque other than tau, and friction, add
   /// exactly s^T (tau_applied - tau - tau_f) to V' (declarations.h).
   template <typename T> const Vec2<T>& PowerVelocity(const Terms<T>& c) const { return c.s; }
   /// theta_k: the TRUE kinematic parameters, which this law knows.
   SlotineLiLaw(const Gains& gains, double g, const camera::ThetaK& theta_k) : gains_(gains), g_(g), theta_k_(theta_k) {}
+  /// The law that knows the camera takes the true theta_k of the context.
+  SlotineLiLaw(const Gains& gains, const LawContext& context) : SlotineLiLaw(gains, context.g, context.theta_k) {}
   const Gains& gains() const { return gains_; }
 
   template <typename T, typename Derived>

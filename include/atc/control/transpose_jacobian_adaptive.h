@@ -15,7 +15,8 @@
 ///   V' = -kd |q'|^2   (no defect)
 /// kd is a JOINT damping (N m s/rad). No J^^-1 and no x': the torque stays bounded where J^ is
 /// singular, so a singular J^ is no stop for this law (det J^ is still logged and its minimum
-/// recorded). Gamma_g is entries 4 and 5 of controller.gamma_d.
+/// recorded). Gamma_g is controller.gamma_g; a configuration without it takes entries 4 and 5 of
+/// controller.gamma_d (the legacy spelling, which configurations written before gamma_g use).
 
 #include <algorithm>
 #include <array>
@@ -26,6 +27,7 @@
 
 #include "atc/camera/fixed_camera.h"
 #include "atc/control/declarations.h"
+#include "atc/control/registration.h"
 #include "atc/control/trajectory.h"
 #include "atc/model/two_link_arm.h"
 
@@ -57,12 +59,12 @@ enum class TransposeJacobianMutation { kNone, kKinematicUpdateSign, kGravityUpda
 template <TransposeJacobianMutation kMutation = TransposeJacobianMutation::kNone> class TransposeJacobianLaw {
  public:
   static constexpr const char* kType = "transpose_jacobian_adaptive";
-  static constexpr int kThetaKAt = 0, kThetaGAt = camera::kKinematicParameters;
   static constexpr int kStates = camera::kKinematicParameters + model::kGravityParameters;
   static constexpr std::array<BlockSpec, 2> kBlocks{{
       {"theta_k_hat", camera::kKinematicParameters, "px/rad", 1000.0},
       {"theta_g_hat", model::kGravityParameters, "kg m", 1.0},
   }};
+  static constexpr int kThetaKAt = OffsetOf(kBlocks, "theta_k_hat"), kThetaGAt = OffsetOf(kBlocks, "theta_g_hat");
   static constexpr std::array<ChannelSpec, 1> kChannels{{{"det_J_hat", 1, "px^2"}}};
   static constexpr std::array<StopSpec, 0> kStops{};  // no J^^-1: a singular J^ stops nothing
   static constexpr std::array<const char*, 3> kFigures{{
@@ -76,7 +78,29 @@ template <TransposeJacobianMutation kMutation = TransposeJacobianMutation::kNone
   template <typename T> using Terms = TransposeJacobianTerms<T>;
   using Gains = TransposeJacobianGains;
 
+  // ---- Registration (control/registration.h) -------------------------------------------------
+  static constexpr const char* kSummary =
+      "set-point control with J^^T and adaptive gravity, no J^ inverse (theta_k^, theta_g^; 10 states); set-point only";
+  static constexpr const char* kIgnores =
+      "initial.x_tilde and entries 1-3 of initial.theta_d_hat (entries 4, 5 start theta_g^)";
+  static constexpr const char* kObserverBlock = nullptr;
+  using Mutation = TransposeJacobianMutation;
+  static constexpr bool kTesting = kMutation != Mutation::kNone;
+  template <Mutation M> using WithMutation = TransposeJacobianLaw<M>;
+  static constexpr std::array<MutationSpec<Mutation>, 3> kMutations{{
+      {"kinematic_update_sign", Mutation::kKinematicUpdateSign},
+      {"gravity_update_sign", Mutation::kGravityUpdateSign},
+      {"feedback_sign", Mutation::kFeedbackSign},
+  }};
+  /// Gamma_g is controller.gamma_g, or (legacy, when gamma_g is not given) entries 4 and 5 of
+  /// controller.gamma_d, every entry of which must then be > 0 as before.
+  static constexpr auto kGainKeys =
+      std::make_tuple(GainKey{"kp", &Gains::kp}, GainKey{"kd", &Gains::kd}, GainKey{"gamma_k", &Gains::gamma_k},
+                      GainKey{"gamma_g", &Gains::gamma_g},
+                      GainKey{"gamma_d", &Gains::gamma_g, GainBound::kPositive, model::kGravityAt, "gamma_g"});
+
   TransposeJacobianLaw(const Gains& gains, double g) : gains_(gains), g_(g) {}
+  TransposeJacobianLaw(const Gains& gains, const LawContext& context) : TransposeJacobianLaw(gains, context.g) {}
   const Gains& gains() const { return gains_; }
 
   template <typename T, typename Derived>

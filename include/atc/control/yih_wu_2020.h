@@ -43,6 +43,7 @@
 #include "atc/camera/fixed_camera.h"
 #include "atc/control/declarations.h"
 #include "atc/control/projection.h"
+#include "atc/control/registration.h"
 #include "atc/control/trajectory.h"
 #include "atc/model/two_link_arm.h"
 
@@ -108,18 +109,22 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone, bool kProjecte
   /// Whether theta_k^' is projected (13P); `controller.projection` other than none.
   static constexpr bool kProjected = kProjectedLaw;
   static constexpr int kStates = 11;
-  /// Offsets of the blocks in the law's own states [x^ (2); theta_d^ (5); theta_k^ (4)].
-  static constexpr int kXHatAt = 0, kThetaDAt = 2, kThetaKAt = 2 + model::kDynamicParameters;
   static constexpr std::array<BlockSpec, 3> kBlocks{{
       {"x_hat", 2, "px", 1000.0},
-      {"theta_d_hat", 5, "kg m^2 | kg m", 1.0},
-      {"theta_k_hat", 4, "px/rad", 1000.0},
+      {"theta_d_hat", model::kDynamicParameters, "kg m^2 | kg m", 1.0},
+      {"theta_k_hat", camera::kKinematicParameters, "px/rad", 1000.0},
   }};
+  /// Offsets of the blocks in the law's own states [x^ (2); theta_d^ (5); theta_k^ (4)].
+  static constexpr int kXHatAt = OffsetOf(kBlocks, "x_hat"), kThetaDAt = OffsetOf(kBlocks, "theta_d_hat"),
+                       kThetaKAt = OffsetOf(kBlocks, "theta_k_hat");
   static constexpr std::array<ChannelSpec, 2> kBaseChannels{{
       {"x_hat_dot", 2, "px/s"},
       {"det_J_hat", 1, "px^2"},
   }};
   static constexpr auto kChannels = AppendIf<kProjected>(kBaseChannels, kProjectionChannels);
+  /// Offsets in the law's own channels.
+  static constexpr int kXHatDotChannel = OffsetOf(kChannels, "x_hat_dot"), kDetJHatChannel = OffsetOf(kChannels, "det_J_hat"),
+                       kSetFChannel = OffsetOf(kChannels, "set_f");
   static constexpr std::array<StopSpec, 1> kStops{{
       {"singular_jacobian_estimate", "|det J^| fell below solver.det_threshold * |det J(q(0))|"},
   }};
@@ -141,8 +146,32 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone, bool kProjecte
   template <typename T> using Terms = YihWu2020Terms<T>;
   using Gains = YihWu2020Gains;
 
+  // ---- Registration (control/registration.h) -------------------------------------------------
+  static constexpr const char* kSummary =
+      "Yih & Wu (2020): adaptive J^ and dynamics with a task-space observer (x^, theta_d^, theta_k^; 15 states)";
+  static constexpr const char* kIgnores = "";
+  static constexpr const char* kObserverBlock = "x_hat";  ///< x^ of (14)
+  using Mutation = YihWu2020Mutation;
+  static constexpr bool kTesting = kMutation != Mutation::kNone;
+  template <Mutation M> using WithMutation = YihWu2020Law<M, kProjectedLaw>;
+  using Projected = YihWu2020Law<Mutation::kNone, true>;
+  static constexpr std::array<MutationSpec<Mutation>, 4> kMutations{{
+      {"observer_sign", Mutation::kObserverSign},
+      {"dynamic_update_sign", Mutation::kDynamicUpdateSign},
+      {"kinematic_update_sign", Mutation::kKinematicUpdateSign},
+      {"feedback_sign", Mutation::kFeedbackSign},
+  }};
+  static constexpr std::array<MutationSpec<Mutation>, 2> kProjectionMutations{{
+      {"projection_correction_sign", Mutation::kProjectionCorrectionSign},
+      {"projection_unprojected_rate", Mutation::kProjectionUnprojectedRate},
+  }};
+  static constexpr auto kGainKeys =
+      std::make_tuple(GainKey{"kp", &Gains::kp}, GainKey{"kv", &Gains::kv}, GainKey{"alpha", &Gains::alpha},
+                      GainKey{"lambda", &Gains::lambda}, GainKey{"gamma_d", &Gains::gamma_d}, GainKey{"gamma_k", &Gains::gamma_k});
+
   YihWu2020Law(const Gains& gains, double g, const ProjectionSetup& projection = {})
       : gains_(gains), g_(g), projection_(projection) {}
+  YihWu2020Law(const Gains& gains, const LawContext& context) : YihWu2020Law(gains, context.g, context.projection) {}
   const Gains& gains() const { return gains_; }
   const ProjectionSetup& projection() const { return projection_; }
 
@@ -276,20 +305,20 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone, bool kProjecte
 
   /// kChannels at one instant.
   void Channels(const Terms<double>& c, double* out) const {
-    out[0] = c.x_hat_dot(0);
-    out[1] = c.x_hat_dot(1);
-    out[2] = c.det_J_hat;
+    out[kXHatDotChannel] = c.x_hat_dot(0);
+    out[kXHatDotChannel + 1] = c.x_hat_dot(1);
+    out[kDetJHatChannel] = c.det_J_hat;
     if constexpr (kProjected) {
-      out[3] = projection_.set.F<double>(c.theta_k_hat);
-      out[4] = c.projection_active ? 1.0 : 0.0;
+      out[kSetFChannel] = projection_.set.F<double>(c.theta_k_hat);
+      out[kSetFChannel + 1] = c.projection_active ? 1.0 : 0.0;
     }
   }
   /// kFigures from the stored samples.
   void Figures(const SampleLogView& log, const FigureContext& ctx, double* out) const {
     const int last = log.last(), o = ctx.own_state_offset, oc = ctx.own_channel_offset;
-    const Eigen::Vector2d x_hat = log.state<2>(last, o), x_d = log.channel<2>(last, ctx.x_d_channel);
+    const Eigen::Vector2d x_hat = log.state<2>(last, o + kXHatAt), x_d = log.channel<2>(last, ctx.x_d_channel);
     out[0] = (x_hat - x_d).norm();
-    out[1] = (log.channel<2>(last, oc) - log.channel<2>(last, ctx.x_d_dot_channel)).norm();
+    out[1] = (log.channel<2>(last, oc + kXHatDotChannel) - log.channel<2>(last, ctx.x_d_dot_channel)).norm();
     out[2] = (log.channel<2>(last, ctx.x_channel) - x_hat).norm();
     out[3] = RelativeError(log.state<camera::kKinematicParameters>(last, o + kThetaKAt), ctx.theta_k);
     out[4] = RelativeError(log.state<model::kDynamicParameters>(last, o + kThetaDAt), ctx.theta_d);
@@ -301,14 +330,14 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone, bool kProjecte
       const Eigen::Matrix4d YtY = Yk.transpose() * Yk;
       if (k > 0) gram += 0.5 * (log.time[k] - log.time[k - 1]) * (YtY + prev);  // trapezoid
       prev = YtY;
-      min_det = std::min(min_det, std::fabs(log.channel<1>(k, oc + 2)(0)) / ctx.det0);
+      min_det = std::min(min_det, std::fabs(log.channel<1>(k, oc + kDetJHatChannel)(0)) / ctx.det0);
     }
     out[5] = min_det;
     const double T = log.time[last] - log.time[0];
     out[6] = T > 0 ? Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d>(gram, Eigen::EigenvaluesOnly).eigenvalues()(0) / T
                    : 0.0;
     if constexpr (kProjected)
-      ProjectionFigures(log, projection_, o + kThetaKAt, oc + 2, oc + 3, out + kBaseFigures.size());
+      ProjectionFigures(log, projection_, o + kThetaKAt, oc + kDetJHatChannel, oc + kSetFChannel, out + kBaseFigures.size());
   }
   /// kStops' root functions: det(J^)^2 - (det_threshold det J(q(0)))^2, decreasing.
   template <typename Derived>

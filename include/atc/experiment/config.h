@@ -42,6 +42,9 @@ struct ControllerConfig {
   double kd = 1000.0;   ///< transpose_jacobian_adaptive: joint damping, N m s/rad
   model::ThetaD gamma_d = model::ThetaD::Constant(0.5);
   Eigen::Matrix<double, 4, 1> gamma_k = Eigen::Matrix<double, 4, 1>::Constant(100.0);
+  /// transpose_jacobian_adaptive: Gamma_g (2 entries), or empty when not given: the law then reads
+  /// entries 4 and 5 of gamma_d, the legacy spelling (registry.h ControllerType::legacy_keys).
+  std::vector<double> gamma_g;
   /// TESTING ONLY: a deliberate sign error of the law ("none" or one the type declares).
   std::string mutation = "none";
   /// The projection of the kinematic update (control/projection.h; yih_wu_2020 and

@@ -43,6 +43,7 @@ template <class Law> class EffectsLoopModel final : public LawModel<Law, closed_
   static constexpr int kIntegrated = Loop::kIntegrated;
   static constexpr int kLawChannels = control::TotalSize(Law::kChannels);
   static constexpr int kEffectChannelsAt = closed_loop::channel::kLoopSize + kLawChannels;
+  static_assert(!Law::kTesting, "the loop with effects is built for the production laws only");
 
   EffectsLoopModel(const Loop& loop, const LoopSetup& setup)
       : Base(loop, setup, closed_loop::kHeldBlocks, closed_loop::kEffectChannels, kRobustnessFigures) {
@@ -50,10 +51,8 @@ template <class Law> class EffectsLoopModel final : public LawModel<Law, closed_
     this->certificate_.dissipation = std::string(Law::kDissipation) + " + v^T (tau_applied - tau - tau_f)";
     this->kink_count_ = s.torque_limited() && !s.torque_held ? 4 : 0;
     this->outside_theory_ = s.outside_theory();
-    const closed_loop::Slice* xh = this->block("x_hat");
-    x_hat_at_ = xh != nullptr && xh->size == 2 ? xh->offset : -1;
+    this->held_ = closed_loop::HeldLayoutAt(Loop::kHeldAt);
   }
-
 
   void InitialState(double* z0) const override {
     Eigen::Map<State> z(z0);
@@ -82,8 +81,12 @@ template <class Law> class EffectsLoopModel final : public LawModel<Law, closed_
     const Eigen::Vector2d x = loop_.camera().template Position<double>(Eigen::Vector2d(zm.template segment<2>(closed_loop::kQ)));
     out[0] = x(0);
     out[1] = x(1);
-    out[2] = x_hat_at_ >= 0 ? z[x_hat_at_] : 0.0;
-    out[3] = x_hat_at_ >= 0 ? z[x_hat_at_ + 1] : 0.0;
+    if constexpr (Base::kObserverAt >= 0) {
+      out[2] = z[Base::kObserverAt];
+      out[3] = z[Base::kObserverAt + 1];
+    } else {
+      out[2] = out[3] = 0.0;
+    }
   }
   void CalcCommandedTorque(double t, const double* z, double* tau) const override {
     const Terms c = loop_.CalcControl(t, Eigen::Map<const State>(z));
@@ -124,7 +127,7 @@ template <class Law> class EffectsLoopModel final : public LawModel<Law, closed_
       if (log.time[k] >= t_last - 1.0)
         bound = std::max(bound, std::hypot(ck[ch::kX] - ck[ch::kXd], ck[ch::kX + 1] - ck[ch::kXd + 1]));
       peak = std::max({peak, std::fabs(ck[ch::kTau]), std::fabs(ck[ch::kTau + 1])});
-      if (ck[kEffectChannelsAt + 6] > 0.0) ++saturated;
+      if (ck[kEffectChannelsAt + closed_loop::effect_channel::kSaturated] > 0.0) ++saturated;
     }
     const double samples = static_cast<double>(last + 1);
     r[0] = positive / samples;
@@ -172,13 +175,14 @@ template <class Law> class EffectsLoopModel final : public LawModel<Law, closed_
     out[ch::kV] = loop_.LyapunovValue(ci, zm);
     out[ch::kVRateClaimed] = loop_.law().Dissipation(ci) + loop_.Defect(ci, d, zm);
     loop_.law().Channels(c, out + ch::kLoopSize);
+    namespace ec = closed_loop::effect_channel;
     double* e = out + kEffectChannelsAt;
     for (int i = 0; i < 2; ++i) {
-      e[i] = c.x(i);
-      e[2 + i] = c.tau(i);
-      e[4 + i] = d.tau_f(i);
+      e[ec::kXMeasured + i] = c.x(i);
+      e[ec::kTauCommanded + i] = c.tau(i);
+      e[ec::kTauFriction + i] = d.tau_f(i);
     }
-    e[6] = d.saturated;
+    e[ec::kSaturated] = d.saturated;
   }
   template <class Z> closed_loop::CertificateSample CertifyTerms(double t, const Terms& c, const Z& zm) const {
     const Terms ci = IdealTerms(t, c, zm);
@@ -189,8 +193,6 @@ template <class Law> class EffectsLoopModel final : public LawModel<Law, closed_
     s.margin_norm2 = loop_.law().MarginNorm2(ci);
     return s;
   }
-
-  int x_hat_at_ = -1;
 };
 
 }  // namespace atc::lyapunov

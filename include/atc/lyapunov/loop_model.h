@@ -2,7 +2,8 @@
 /// @file
 /// Layer 5 (Lyapunov): closed_loop::Model for the closed loop of any law (control/declarations.h):
 /// the declarations turned into the run-time description, and the evaluations forwarded to the
-/// compile-time loop. Instantiated once per registered law (src/experiment/registry_*.cc).
+/// compile-time loop. Instantiated once per registered law and variant, in the law's registry
+/// file (experiment/registered_laws.h).
 
 #include <cmath>
 #include <limits>
@@ -12,6 +13,7 @@
 
 #include "atc/closed_loop/closed_loop.h"
 #include "atc/closed_loop/model.h"
+#include "atc/control/registration.h"
 #include "atc/lyapunov/lyapunov.h"
 
 namespace atc::lyapunov {
@@ -24,10 +26,9 @@ struct LoopSetup {
   double qdot_max = 1e3;        ///< stop as diverged when |q'| > qdot_max
 };
 
-/// What the models of Law's loops share (LoopModel here, EffectsLoopModel in effects_model.h):
-/// the declarations made from Law's and the plant's, the stops, and the evaluations of V' that
-/// only forward to the compile-time loop `Loop` (ClosedLoop<Law> or EffectsLoop<Law>).
-template <class Law, class Loop> class LawModel : public closed_loop::Model {
+/// The state every model of a loop `Loop` of Law holds, and the bodies of its hot evaluations
+/// (f, its Jacobian, the root functions), which HotEvaluations turns into the overrides.
+template <class Law, class Loop> class LoopHolder : public closed_loop::Model {
  public:
   using State = typename Loop::template State<double>;
   static constexpr int kSize = Loop::kSize;
@@ -35,23 +36,66 @@ template <class Law, class Loop> class LawModel : public closed_loop::Model {
 
   const Loop& loop() const { return loop_; }
 
-  ATC_FLATTEN bool CalcRhs(double t, const double* z, double* zdot) const override {
+ protected:
+  LoopHolder(const Loop& loop, const LoopSetup& setup) : loop_(loop), setup_(setup) {}
+
+  bool Rhs(double t, const double* z, double* zdot) const {
     Eigen::Map<State> fm(zdot);
     loop_.CalcDerivatives(t, Eigen::Map<const State>(z), fm);
     return fm.template head<kIntegrated>().allFinite();
   }
-  ATC_FLATTEN bool CalcJacobian(double t, const double* z, double* J) const override {
+  bool Jacobian(double t, const double* z, double* J) const {
     Eigen::Map<Eigen::Matrix<double, kIntegrated, kIntegrated>> out(J);
     out = loop_.Jacobian(t, Eigen::Map<const State>(z));
     return out.allFinite();
   }
-
-  ATC_FLATTEN void CalcStops(double, const double* z, double* g) const override {
+  void Stops(const double* z, double* g) const {
     Eigen::Map<const State> zm(z);
     const model::JointTrig<double> tr = model::JointTrig<double>::From(zm.template segment<2>(closed_loop::kQ));
     loop_.law().Stops(tr, zm.template segment<Law::kStates>(closed_loop::kPlantStates), det_floor_sq_, g);
     g[Law::kStops.size()] = qdot_max_sq_ - zm.template segment<2>(closed_loop::kQdot).squaredNorm();
   }
+
+  Loop loop_;
+  LoopSetup setup_;
+  double det0_ = 0.0, det_floor_sq_ = 0.0, qdot_max_sq_ = 0.0;
+};
+
+/// The hot evaluations as overrides: flattened (ATC_FLATTEN, every call inlined) for a
+/// production law, with the compiler's own inlining for a testing mutation (Law::kTesting),
+/// whose loops compile in translation units of their own (experiment/registered_laws.h): the
+/// flattening is what makes a law's unit slow to compile, and a mutant's speed does not matter.
+template <class Law, class Loop, bool kFlatten = !Law::kTesting> class HotEvaluations;
+template <class Law, class Loop> class HotEvaluations<Law, Loop, true> : public LoopHolder<Law, Loop> {
+ public:
+  ATC_FLATTEN bool CalcRhs(double t, const double* z, double* zdot) const override { return this->Rhs(t, z, zdot); }
+  ATC_FLATTEN bool CalcJacobian(double t, const double* z, double* J) const override { return this->Jacobian(t, z, J); }
+  ATC_FLATTEN void CalcStops(double, const double* z, double* g) const override { this->Stops(z, g); }
+
+ protected:
+  using LoopHolder<Law, Loop>::LoopHolder;
+};
+template <class Law, class Loop> class HotEvaluations<Law, Loop, false> : public LoopHolder<Law, Loop> {
+ public:
+  bool CalcRhs(double t, const double* z, double* zdot) const override { return this->Rhs(t, z, zdot); }
+  bool CalcJacobian(double t, const double* z, double* J) const override { return this->Jacobian(t, z, J); }
+  void CalcStops(double, const double* z, double* g) const override { this->Stops(z, g); }
+
+ protected:
+  using LoopHolder<Law, Loop>::LoopHolder;
+};
+
+/// What the models of Law's loops share (LoopModel here, EffectsLoopModel in effects_model.h):
+/// the declarations made from Law's and the plant's, the stops, and the evaluations of V' that
+/// only forward to the compile-time loop `Loop` (ClosedLoop<Law> or EffectsLoop<Law>).
+template <class Law, class Loop> class LawModel : public HotEvaluations<Law, Loop> {
+  using Base = HotEvaluations<Law, Loop>;
+
+ public:
+  using State = typename Loop::template State<double>;
+  static constexpr int kSize = Loop::kSize;
+  static constexpr int kIntegrated = Loop::kIntegrated;
+
   double CalcLyapunovRate(double t, const double* z, const double* f) const override {
     return Rate(t, Eigen::Map<const State>(z), Eigen::Map<const State>(f));
   }
@@ -64,13 +108,19 @@ template <class Law, class Loop> class LawModel : public closed_loop::Model {
   }
 
  protected:
+  using Base::loop_;
+  using Base::setup_;
+  using Base::det0_;
+  using Base::det_floor_sq_;
+  using Base::qdot_max_sq_;
+
   /// The declarations: the plant's blocks, Law's, then `held` (discrete blocks); the loop's
   /// channels, Law's, then `channels`; Law's stops and "diverged"; Law's figures, then `figures`.
   template <class Held, class Channels, class Figures>
   LawModel(const Loop& loop, const LoopSetup& setup, const Held& held, const Channels& channels, const Figures& figures)
-      : loop_(loop), setup_(setup) {
-    type_ = Law::kType;
-    size_ = kSize;
+      : Base(loop, setup) {
+    this->type_ = Law::kType;
+    this->size_ = kSize;
     auto add = [](std::vector<closed_loop::Slice>& out, const auto& specs, int& at, bool discrete) {
       for (const auto& s : specs) {
         closed_loop::Slice sl{s.name, at, s.size, s.unit, 1.0, discrete};
@@ -80,27 +130,28 @@ template <class Law, class Loop> class LawModel : public closed_loop::Model {
       }
     };
     int offset = 0;
-    add(blocks_, closed_loop::kPlantBlocks, offset, false);
-    add(blocks_, Law::kBlocks, offset, false);
-    integrated_size_ = offset;
-    add(blocks_, held, offset, true);
+    add(this->blocks_, closed_loop::kPlantBlocks, offset, false);
+    add(this->blocks_, Law::kBlocks, offset, false);
+    this->integrated_size_ = offset;
+    add(this->blocks_, held, offset, true);
     int coffset = 0;
-    add(channels_, closed_loop::kLoopChannels, coffset, false);
-    add(channels_, Law::kChannels, coffset, false);
-    add(channels_, channels, coffset, false);
-    channel_size_ = coffset;
-    for (const control::StopSpec& s : Law::kStops) stops_.push_back({s.status, s.message});
-    stops_.push_back({"diverged", "|q'| exceeded solver.qdot_max"});
-    for (const char* f : Law::kFigures) figures_.push_back(f);
-    for (const char* f : figures) figures_.push_back(f);
+    add(this->channels_, closed_loop::kLoopChannels, coffset, false);
+    add(this->channels_, Law::kChannels, coffset, false);
+    add(this->channels_, channels, coffset, false);
+    this->channel_size_ = coffset;
+    for (const control::StopSpec& s : Law::kStops) this->stops_.push_back({s.status, s.message});
+    this->stops_.push_back({"diverged", "|q'| exceeded solver.qdot_max"});
+    for (const char* f : Law::kFigures) this->figures_.push_back(f);
+    for (const char* f : figures) this->figures_.push_back(f);
     const auto& td = loop_.arm().theta_d();
     const auto& tk = loop_.camera().theta_k();
-    parameters_.push_back({"theta_d", std::vector<double>(td.data(), td.data() + td.size())});
-    parameters_.push_back({"theta_k", std::vector<double>(tk.data(), tk.data() + tk.size())});
-    certificate_.dissipation = Law::kDissipation;
-    certificate_.gain_condition = Law::kGainCondition;
-    certificate_.gain_condition_holds = loop_.law().SatisfiesGainCondition();
-    certificate_.margin_coefficient = loop_.law().MarginCoefficient();
+    this->parameters_.push_back({"theta_d", std::vector<double>(td.data(), td.data() + td.size())});
+    this->parameters_.push_back({"theta_k", std::vector<double>(tk.data(), tk.data() + tk.size())});
+    this->certificate_.dissipation = Law::kDissipation;
+    this->certificate_.gain_condition = Law::kGainCondition;
+    this->certificate_.gain_condition_holds = loop_.law().SatisfiesGainCondition();
+    this->certificate_.margin_coefficient = loop_.law().MarginCoefficient();
+    this->observer_ = kObserverAt;
     det0_ = std::fabs(camera::JacobianDeterminant<double>(setup.q0, tk));
     det_floor_sq_ = std::pow(setup.det_threshold * det0_, 2);
     qdot_max_sq_ = setup.qdot_max * setup.qdot_max;
@@ -109,9 +160,9 @@ template <class Law, class Loop> class LawModel : public closed_loop::Model {
     return fm.allFinite() ? LyapunovRateAlong(loop_, t, State(zm), State(fm)) : std::numeric_limits<double>::quiet_NaN();
   }
 
-  Loop loop_;
-  LoopSetup setup_;
-  double det0_ = 0.0, det_floor_sq_ = 0.0, qdot_max_sq_ = 0.0;
+  /// The offset of Law's observer x^ in the state (its declared kObserverBlock), -1 if none.
+  static constexpr int kObserverAt =
+      control::ObserverOffset<Law>() < 0 ? -1 : closed_loop::kPlantStates + control::ObserverOffset<Law>();
 };
 
 inline constexpr std::array<control::BlockSpec, 0> kNoBlocks{};
