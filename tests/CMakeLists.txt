@@ -27,6 +27,7 @@ atc_test(lyapunov_test lyapunov/lyapunov_test.cc atc_experiment)
 atc_test(closed_loop_test closed_loop/closed_loop_test.cc atc_experiment)
 atc_test(cvode_integrator_test solver/cvode_integrator_test.cc atc_solver)
 atc_test(config_test experiment/config_test.cc atc_experiment)
+atc_test(registry_test experiment/registry_test.cc atc_experiment)
 atc_test(simulation_test experiment/simulation_test.cc atc_experiment)
 atc_test(effects_test experiment/effects_test.cc atc_analysis)
 atc_test(hdf5_file_test io/hdf5_file_test.cc atc_io)
@@ -83,3 +84,8 @@ set_tests_properties(Slurm.JobArrayAndMergeEqualTheSingleProcessSweep PROPERTIES
 add_test(NAME Schema2Compat.AnalyzeVerdictsAndBitForBitReplay
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/io/schema2_compat_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
 set_tests_properties(Schema2Compat.AnalyzeVerdictsAndBitForBitReplay PROPERTIES TIMEOUT 300)
+# A sweep written before controller.gamma_g (tests/data/legacy_gamma): the same config_hash from
+# today's atc (the shards merge) and its run replayed bit for bit.
+add_test(NAME LegacyGammaD.ShardOf071486cMergesAndReplaysBitForBit
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/experiment/legacy_gamma_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
+set_tests_properties(LegacyGammaD.ShardOf071486cMergesAndReplaysBitForBit PROPERTIES TIMEOUT 120)

@@ -18,6 +18,7 @@
 
 #include "atc/closed_loop/model.h"
 #include "atc/experiment/config.h"
+#include "atc/experiment/law_list.h"
 #include "atc/experiment/registry.h"
 #include "atc/experiment/simulation.h"
 

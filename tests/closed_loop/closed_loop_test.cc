@@ -11,6 +11,7 @@
 #include <gtest/gtest.h>
 
 #include "../test_support.h"
+#include "atc/experiment/law_list.h"
 #include "atc/experiment/registry.h"
 
 // Every heap allocation of this test program is counted, whoever makes it.

@@ -9,6 +9,7 @@
 #include <gtest/gtest.h>
 
 #include "../test_support.h"
+#include "atc/experiment/law_list.h"
 #include "atc/experiment/registry.h"
 #include "atc/analysis/verification.h"
 #include "atc/experiment/simulation.h"

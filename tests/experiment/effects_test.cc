@@ -3,6 +3,7 @@
 // limit holds at every sample, the defect identity holds at random states, restarts keep the
 // statistics and the step budget cumulative, noise is reproducible, and the runs agree with an
 // independent implementation (analysis/reference_effects/).
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <random>
@@ -11,11 +12,13 @@
 
 #include <gtest/gtest.h>
 
+#include "../test_support.h"
 #include "atc/analysis/verification.h"
 #include "atc/closed_loop/effects.h"
 #include "atc/experiment/events.h"
 #include "atc/experiment/registry.h"
 #include "atc/experiment/simulation.h"
+#include "atc/solver/cvode_integrator.h"
 
 namespace atc::experiment {
 namespace {
@@ -99,33 +102,165 @@ TEST(Effects, ZeroSettingsGiveTheIdealLoopBitForBit) {
   }
 }
 
+/// What one run of a loop with effects stored, sample by sample, by the names the model declares.
+struct Stored {
+  const closed_loop::Model& m;
+  const RunResult& r;
+  double channel(int k, const std::string& name, int i = 0) const { return r.log.channel(k)[ChannelOffset(m, name) + i]; }
+  double state(int k, int at) const { return r.log.state(k)[at]; }
+  Eigen::Vector2d x_true(int k) const { return {r.log.channel(k)[ch::kX], r.log.channel(k)[ch::kX + 1]}; }
+  Eigen::Vector2d x_measured(int k) const { return {channel(k, "x_measured"), channel(k, "x_measured", 1)}; }
+  Eigen::Vector2d tau(int k) const { return {r.log.channel(k)[ch::kTau], r.log.channel(k)[ch::kTau + 1]}; }
+  Eigen::Vector2d tau_commanded(int k) const { return {channel(k, "tau_commanded"), channel(k, "tau_commanded", 1)}; }
+  Eigen::Vector2d tau_friction(int k) const { return {channel(k, "tau_friction"), channel(k, "tau_friction", 1)}; }
+  Eigen::Vector2d qd(int k) const { return {state(k, closed_loop::kQdot), state(k, closed_loop::kQdot + 1)}; }
+};
+
+/// Each effect alone changes the results, and changes them the way its physics says: a sampled
+/// camera holds x_measured between frames (and the frame is x(q) at its capture), a latency
+/// shifts the frames by it, noise has the configured deviation, quantized frames are whole
+/// pixels, the delay-matched innovation holds x^ at the capture; a limit caps |tau| and reaches
+/// it; friction opposes q' (it takes energy out: q'^T tau_f >= 0) with its configured law; a
+/// payload makes the plant's true theta_d the payload's from its time on; a hold holds tau
+/// between ticks at the law's torque of the tick.
 TEST(Effects, EachEffectAloneChangesTheResults) {
-  const Config base = Paper(0.5);
+  Config base = Paper(0.5);
+  base.output.rate_hz = 10000;  // 5 samples per frame of the 2 kHz camera below
   const RunResult ideal = Simulate(base);
-  std::vector<std::pair<std::string, Config>> cases;
-  auto add = [&](const std::string& name, auto set) {
-    Config c = base;
-    set(c.effects);
-    cases.emplace_back(name, c);
+  using Check = void (*)(const Stored&, const EffectsConfig&);
+  struct Case {
+    std::string name;
+    void (*set)(EffectsConfig&);
+    Check check;
   };
-  add("fps", [](EffectsConfig& e) { e.fps = 2000; });
-  add("latency", [](EffectsConfig& e) { e.fps = 2000, e.latency = 5e-4; });
-  add("noise", [](EffectsConfig& e) { e.fps = 2000, e.pixel_noise = 0.3; });
-  add("quantize", [](EffectsConfig& e) { e.fps = 2000, e.quantize = true; });
-  add("delay_matched", [](EffectsConfig& e) { e.fps = 2000, e.latency = 5e-4, e.innovation = EffectsConfig::Innovation::kDelayMatched; });
-  add("tau_max", [](EffectsConfig& e) { e.tau_max << 600, 300; });
-  add("viscous", [](EffectsConfig& e) { e.friction_viscous << 2, 1; });
-  add("coulomb", [](EffectsConfig& e) { e.friction_coulomb << 1, 0.5; });
-  add("payload", [](EffectsConfig& e) { e.payload_mass = 0.5, e.payload_time = 0.25; });
-  for (const auto& [name, c] : cases) {
+  constexpr int per_frame = 5;
+  const std::vector<Case> cases = {
+      {"fps", [](EffectsConfig& e) { e.fps = 2000; },
+       [](const Stored& s, const EffectsConfig&) {  // frame k at t = k / fps, held until the next
+         int held = 0;
+         for (int j = 0; j + 1 < s.r.samples_reached; ++j) {  // (no event is applied at t_final)
+           const int capture = j / per_frame * per_frame;
+           EXPECT_LT((s.x_measured(j) - s.x_true(capture)).norm(), 1e-6) << "sample " << j;
+           held += j != capture && s.x_measured(j) != s.x_true(j);
+         }
+         EXPECT_GT(held, s.r.samples_reached / 2) << "x_measured is not held between frames";
+       }},
+      {"latency", [](EffectsConfig& e) { e.fps = 2000, e.latency = 5e-4; },
+       [](const Stored& s, const EffectsConfig&) {  // frame k delivered at k / fps + L (L = 5 samples)
+         for (int j = 0; j + 1 < s.r.samples_reached; ++j) {  // (no event is applied at t_final)
+           const int capture = std::max(0, (j - per_frame) / per_frame * per_frame);
+           EXPECT_LT((s.x_measured(j) - s.x_true(capture)).norm(), 1e-5) << "sample " << j;
+         }
+       }},
+      {"noise", [](EffectsConfig& e) { e.fps = 2000, e.pixel_noise = 0.3; },
+       [](const Stored& s, const EffectsConfig& e) {  // x_measured - x(q(t_k)) ~ N(0, sigma^2) per axis
+         double sum = 0.0, sum2 = 0.0;
+         int n = 0;
+         for (int j = 0; j + 1 < s.r.samples_reached; j += per_frame)
+           for (int a = 0; a < 2; ++a, ++n) {
+             const double d = s.x_measured(j)(a) - s.x_true(j)(a);
+             sum += d, sum2 += d * d;
+           }
+         const double mean = sum / n, sd = std::sqrt(sum2 / n - mean * mean);
+         EXPECT_LT(std::fabs(mean), 0.05) << n << " draws";
+         EXPECT_NEAR(sd, e.pixel_noise, 0.05) << n << " draws";
+       }},
+      {"quantize", [](EffectsConfig& e) { e.fps = 2000, e.quantize = true; },
+       [](const Stored& s, const EffectsConfig&) {  // whole pixels, the nearest to x(q(t_k))
+         for (int j = 0; j + 1 < s.r.samples_reached; j += per_frame)
+           for (int a = 0; a < 2; ++a) {
+             EXPECT_EQ(s.x_measured(j)(a), std::round(s.x_measured(j)(a))) << "sample " << j;
+             EXPECT_LE(std::fabs(s.x_measured(j)(a) - s.x_true(j)(a)), 0.5 + 1e-6) << "sample " << j;
+           }
+       }},
+      {"delay_matched",
+       [](EffectsConfig& e) { e.fps = 2000, e.latency = 5e-4, e.innovation = EffectsConfig::Innovation::kDelayMatched; },
+       [](const Stored& s, const EffectsConfig&) {  // x_hat_at_capture is x^ at the held frame's capture
+         const int held = s.m.held_layout().x_hat, observer = s.m.observer_offset();
+         ASSERT_GE(held, 0);
+         ASSERT_GE(observer, 0);
+         for (int j = 0; j + 1 < s.r.samples_reached; ++j) {  // (no event is applied at t_final)
+           const int capture = std::max(0, (j - per_frame) / per_frame * per_frame);
+           for (int a = 0; a < 2; ++a)
+             EXPECT_NEAR(s.state(j, held + a), s.state(capture, observer + a), 1e-5) << "sample " << j;
+         }
+       }},
+      {"tau_max", [](EffectsConfig& e) { e.tau_max << 600, 300; },
+       [](const Stored& s, const EffectsConfig& e) {  // tau = clamp(tau_commanded), and the limit is reached
+         int saturated = 0;
+         for (int j = 0; j < s.r.samples_reached; ++j)
+           for (int i = 0; i < 2; ++i) {
+             const double cmd = s.tau_commanded(j)(i), lim = e.tau_max(i);
+             EXPECT_EQ(s.tau(j)(i), std::clamp(cmd, -lim, lim)) << "sample " << j;
+             saturated += std::fabs(cmd) > lim;
+           }
+         EXPECT_GT(saturated, 0) << "the limit was never reached";
+       }},
+      {"viscous", [](EffectsConfig& e) { e.friction_viscous << 2, 1; },
+       [](const Stored& s, const EffectsConfig& e) {  // tau_f = b q', and q'^T tau_f >= 0
+         double power = 0.0;
+         for (int j = 0; j < s.r.samples_reached; ++j) {
+           const Eigen::Vector2d qd = s.qd(j), tf = s.tau_friction(j);
+           EXPECT_LT((tf - e.friction_viscous.cwiseProduct(qd)).norm(), 1e-12 * (1.0 + tf.norm())) << "sample " << j;
+           EXPECT_GE(qd.dot(tf), 0.0) << "sample " << j;
+           power += qd.dot(tf);
+         }
+         EXPECT_GT(power, 0.0);
+       }},
+      {"coulomb", [](EffectsConfig& e) { e.friction_coulomb << 1, 0.5; },
+       [](const Stored& s, const EffectsConfig& e) {  // tau_f = c tanh(q' / w), and q'^T tau_f >= 0
+         double power = 0.0;
+         for (int j = 0; j < s.r.samples_reached; ++j) {
+           const Eigen::Vector2d qd = s.qd(j), tf = s.tau_friction(j);
+           for (int i = 0; i < 2; ++i)
+             EXPECT_NEAR(tf(i), e.friction_coulomb(i) * std::tanh(qd(i) / e.friction_smoothing), 1e-12) << "sample " << j;
+           EXPECT_GE(qd.dot(tf), 0.0) << "sample " << j;
+           power += qd.dot(tf);
+         }
+         EXPECT_GT(power, 0.0);
+       }},
+      {"payload", [](EffectsConfig& e) { e.payload_mass = 0.5, e.payload_time = 0.25; },
+       [](const Stored& s, const EffectsConfig& e) {  // M q'' + C q' + G = tau - tau_f with the payload's theta_d from t_p
+         const model::ArmParameters arm;
+         const model::ThetaD nominal = model::DynamicParameters(arm), heavy = model::PayloadThetaD(arm, e.payload_mass);
+         const int payload = s.m.held_layout().payload;
+         std::vector<double> f(s.m.size());
+         int after = 0;
+         for (int j = 0; j < s.r.samples_reached; j += 10) {
+           const bool on = s.r.time[j] >= e.payload_time;
+           after += on;
+           EXPECT_EQ(s.state(j, payload), on ? e.payload_mass : 0.0) << "sample " << j;
+           s.m.CalcRhs(s.r.time[j], s.r.log.state(j), f.data());
+           const Eigen::Vector2d q(s.state(j, closed_loop::kQ), s.state(j, closed_loop::kQ + 1)), qd = s.qd(j);
+           const Eigen::Vector2d qdd(f[closed_loop::kQdot], f[closed_loop::kQdot + 1]);
+           const Eigen::Vector2d lhs =
+               model::DynamicRegressor(model::JointTrig<double>::From(q), qd, qd, qdd, arm.g) * (on ? heavy : nominal);
+           const Eigen::Vector2d rhs = s.tau(j) - s.tau_friction(j);
+           EXPECT_LT((lhs - rhs).norm(), 1e-9 * (1.0 + rhs.norm())) << "sample " << j << (on ? " (payload on)" : "");
+         }
+         EXPECT_GT(after, 0);
+         // The law's figure of merit is measured against the payload's truth.
+         const int last = s.r.samples_reached - 1;
+         const closed_loop::Slice* td = s.m.block("theta_d_hat");
+         const model::ThetaD est = Eigen::Map<const model::ThetaD>(s.r.log.state(last) + td->offset);
+         EXPECT_NEAR(atc::testing::Figure(s.m, s.r.summary, "final_theta_d_rel_error"), control::RelativeError(est, heavy), 1e-12);
+       }},
+  };
+  for (const Case& k : cases) {
+    Config c = base;
+    k.set(c.effects);
     const RunResult r = Simulate(c);
-    ASSERT_GT(r.samples_reached, 10) << name;
-    const int k = std::min(r.samples_reached, ideal.samples_reached) - 1;
+    ASSERT_GT(r.samples_reached, 10) << k.name;
+    const int n = std::min(r.samples_reached, ideal.samples_reached) - 1;
     double diff = 0.0;
-    for (int i = 0; i < ideal.log.state_size; ++i) diff = std::max(diff, std::fabs(r.log.state(k)[i] - ideal.log.state(k)[i]));
-    EXPECT_GT(diff, 1e-6) << name << " changed nothing";
+    for (int i = 0; i < ideal.log.state_size; ++i) diff = std::max(diff, std::fabs(r.log.state(n)[i] - ideal.log.state(n)[i]));
+    EXPECT_GT(diff, 1e-6) << k.name << " changed nothing";
+    const std::unique_ptr<closed_loop::Model> m = MakeModel(c);
+    SCOPED_TRACE(k.name);
+    k.check(Stored{*m, r}, c.effects);
   }
-  // The torque hold (paper's gains diverge under a 1 kHz hold: shown with the gentler set).
+  // The torque hold (paper's gains diverge under a 1 kHz hold: shown with the gentler set): tau
+  // changes only at the ticks j / rate_hz (every 10 samples), to the law's torque there.
   Config gentle = base;
   gentle.controller.kp = 0.03, gentle.controller.kv = 0.01, gentle.controller.alpha = 1, gentle.controller.gamma_d.setConstant(0.1);
   const RunResult g0 = Simulate(gentle);
@@ -133,6 +268,18 @@ TEST(Effects, EachEffectAloneChangesTheResults) {
   const RunResult g1 = Simulate(gentle);
   ASSERT_EQ(g1.summary.status, "ok");
   EXPECT_GT(std::fabs(g1.log.state(g1.samples_reached - 1)[0] - g0.log.state(g0.samples_reached - 1)[0]), 1e-9);
+  const std::unique_ptr<closed_loop::Model> m = MakeModel(gentle);
+  const Stored s{*m, g1};
+  int held = 0;
+  for (int j = 1; j + 1 < g1.samples_reached; ++j) {  // (no event is applied at t_final)
+    if (j % 10 == 0) {
+      EXPECT_LT((s.tau(j) - s.tau_commanded(j)).norm(), 1e-9 * (1.0 + s.tau(j).norm())) << "tick at sample " << j;
+    } else {
+      EXPECT_EQ(s.tau(j), s.tau(j - 1)) << "sample " << j << " is between ticks";
+      held += s.tau(j) != s.tau_commanded(j);
+    }
+  }
+  EXPECT_GT(held, g1.samples_reached / 2) << "the applied torque is not held";
 }
 
 TEST(Effects, FramesFallAtKOverFpsAndTheShiftEqualsTheLatency) {
@@ -183,8 +330,53 @@ TEST(Effects, AppliedTorqueNeverExceedsTheLimitAndKinksAreRoots) {
   }
   EXPECT_GT(saturated, 0);
   // Each kink is an event: the segment counter advanced at least twice (in and out).
-  const int seg = Offset(*m, "segment");
-  EXPECT_GE(r.log.state(r.samples_reached - 1)[seg], 2.0);
+  const int seg = m->segment_offset();
+  const double segments = r.log.state(r.samples_reached - 1)[seg];
+  EXPECT_GE(segments, 2.0);
+
+  // The kinks are the roots of |tau_cmd_j| = tau_max_j: integrated as the simulator does, every
+  // root the solver stops at has the joint whose switching function crossed at its limit.
+  ModelSystem sys;
+  sys.Set(*m);
+  std::vector<double> z(m->size());
+  m->InitialState(z.data());
+  Events events(c, *m);
+  events.Start(z.data());
+  sys.SetHeld(z.data());
+  const solver::SolverOptions options = MakeSolverOptions(c, *m);
+  solver::CvodeIntegrator integrator(sys, options);
+  integrator.Reset(0.0, z.data(), options);
+  const int n_stops = static_cast<int>(m->stops().size());
+  int kinks = 0;
+  double worst = 0.0;
+  for (;;) {
+    const solver::AdvanceResult a = integrator.Step(c.solver.t_final);
+    ASSERT_NE(a.kind, solver::AdvanceResult::Kind::kFailure) << a.flag_name;
+    if (a.kind != solver::AdvanceResult::Kind::kRoot) {
+      if (a.t >= c.solver.t_final) break;
+      continue;
+    }
+    for (int i = 0; i < n_stops; ++i) ASSERT_EQ(a.roots[i], 0) << "a stop at t = " << a.t;
+    if (a.t >= c.solver.t_final) break;
+    ASSERT_TRUE(integrator.Interpolate(a.t, z.data()));
+    double tau[2];
+    m->CalcCommandedTorque(a.t, z.data(), tau);
+    for (int i = 0; i < m->kink_count(); ++i) {
+      if (a.roots[n_stops + i] == 0) continue;
+      const int joint = i / 2;
+      const double limit = c.effects.tau_max(joint);
+      worst = std::max(worst, std::fabs(std::fabs(tau[joint]) - limit) / limit);
+      EXPECT_LT(std::fabs(std::fabs(tau[joint]) - limit), 1e-8 * limit)
+          << "kink at t = " << a.t << ": tau_cmd_" << joint << " = " << tau[joint] << ", tau_max = " << limit;
+    }
+    ++kinks;
+    events.Kink(z.data());
+    sys.SetHeld(z.data());
+    integrator.Restart(a.t, z.data());
+  }
+  atc::testing::Report("kinks the solver stopped at", kinks);
+  atc::testing::Report("worst | |tau_cmd| - tau_max | / tau_max at the kinks", worst);
+  EXPECT_EQ(kinks, segments) << "the simulator's run restarted at other roots";
 }
 
 /// Random states of a loop with effects, held inputs included.
