@@ -89,3 +89,25 @@ set_tests_properties(Schema2Compat.AnalyzeVerdictsAndBitForBitReplay PROPERTIES 
 add_test(NAME LegacyGammaD.ShardOf071486cMergesAndReplaysBitForBit
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/experiment/legacy_gamma_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
 set_tests_properties(LegacyGammaD.ShardOf071486cMergesAndReplaysBitForBit PROPERTIES TIMEOUT 120)
+# Law modules (docs/writing-a-law.md): a module copied from slotine_li_known_kinematics gives the
+# built-in law's runs bit for bit (run, sweep on 1 and 2 threads and 2 MPI ranks, analyze, run
+# --from, compare.py); the refusals at load and by provenance, each exit 2 with one line. Builds
+# three modules (about a minute each at -O3 on an idle machine): LABELS law_module.
+if(ATC_WITH_MPI)
+  set(ATC_LAW_TEST_MPI $<TARGET_FILE:atc-mpi>)
+else()
+  set(ATC_LAW_TEST_MPI "")
+endif()
+add_test(NAME LawModule.CopyIsBitForBitAndRefusalsExit2
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/law/law_module_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR} ${ATC_LAW_TEST_MPI})
+set_tests_properties(LawModule.CopyIsBitForBitAndRefusalsExit2 PROPERTIES TIMEOUT 900 LABELS law_module)
+# atc law check on every built-in law passes (the suite of the project's own tests, through the
+# registry), and on a mutant of one fails with exit 4 (what shows the suite can fail).
+add_test(NAME LawCheck.BuiltInLawsPassAndAMutantFails
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/law/law_check_test.sh $<TARGET_FILE:atc>)
+set_tests_properties(LawCheck.BuiltInLawsPassAndAMutantFails PROPERTIES TIMEOUT 300)
+# The worked example of docs/writing-a-law.md (examples/laws/desired_compensation): built, checked,
+# run and analyzed as a user would.
+add_test(NAME LawExample.DesiredCompensationBuildsAndPassesTheCheck
+         COMMAND bash ${CMAKE_SOURCE_DIR}/examples/laws/check_example.sh $<TARGET_FILE:atc> ${CMAKE_SOURCE_DIR}/examples/laws/desired_compensation)
+set_tests_properties(LawExample.DesiredCompensationBuildsAndPassesTheCheck PROPERTIES TIMEOUT 600 LABELS law_module)

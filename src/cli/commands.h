@@ -25,6 +25,8 @@ int SweepCommand(const std::vector<std::string>& args, const std::string& comman
 int MergeCommand(const std::vector<std::string>& args, const std::string& command_line);
 /// `atc analyze FILE.h5`: verifies the Lyapunov argument run by run from the stored states.
 int AnalyzeCommand(const std::vector<std::string>& args, const std::string& command_line);
+/// `atc law new | build | check`: a control law of one's own as a module (docs/writing-a-law.md).
+int LawCommand(const std::vector<std::string>& args, const std::string& command_line);
 /// The list of every configuration key with default and unit.
 std::string KeysHelp();
 /// What a command's words parse to, without running the command (fuzz/args_fuzzer).

@@ -28,6 +28,8 @@ constexpr const char* kUsage =
     "  merge   join the shards of a sweep: atc merge OUT.h5 SHARD.h5...\n"
     "  analyze verify the Lyapunov argument run by run from a file's stored states\n"
     "          atc analyze FILE.h5 [--json OUT.json] [--runs LIST] [--audit K] [--threads T]\n"
+    "  law     a control law of one's own, built as a module (docs/writing-a-law.md)\n"
+    "          atc law new NAME --dir DIR [--from LAW] | atc law build DIR | atc law check NAME\n"
     "\n"
     "  atc <command> --help   the command's options and every configuration key\n"
     "  atc --version          version and git commit\n"
@@ -52,7 +54,7 @@ int Main(int argc, char** argv) {
   for (const std::string& a : args) command_line += " " + Quote(a);
   try {
     if (args.empty()) {
-      std::cerr << "atc: error: a command is required (run, sweep, merge, analyze; see atc --help)\n";
+      std::cerr << "atc: error: a command is required (run, sweep, merge, analyze, law; see atc --help)\n";
       return atc::cli::kExitBadInput;
     }
     const std::string cmd = args.front();
@@ -67,7 +69,7 @@ int Main(int argc, char** argv) {
     }
     // Only a sweep shares its work among MPI ranks; run, merge and analyze under
     // `mpirun -n K` (K > 1) had every rank do the whole job and write the same output.
-    if ((cmd == "run" || cmd == "merge" || cmd == "analyze") && atc::cli::mpi::size() > 1) {
+    if ((cmd == "run" || cmd == "merge" || cmd == "analyze" || cmd == "law") && atc::cli::mpi::size() > 1) {
       if (atc::cli::mpi::rank() == 0)
         std::cerr << "atc: error: atc " << cmd << " is one process; under mpirun it needs -n 1 (" << atc::cli::mpi::size()
                   << " ranks were started); only atc sweep shares its runs among ranks\n";
@@ -81,7 +83,8 @@ int Main(int argc, char** argv) {
     if (cmd == "sweep") return atc::cli::SweepCommand(rest, command_line);
     if (cmd == "merge") return atc::cli::MergeCommand(rest, command_line);
     if (cmd == "analyze") return atc::cli::AnalyzeCommand(rest, command_line);
-    std::cerr << "atc: error: unknown command '" << atc::cli::OneLine(cmd) << "' (allowed: run, sweep, merge, analyze; see atc --help)\n";
+    if (cmd == "law") return atc::cli::LawCommand(rest, command_line);
+    std::cerr << "atc: error: unknown command '" << atc::cli::OneLine(cmd) << "' (allowed: run, sweep, merge, analyze, law; see atc --help)\n";
     return atc::cli::kExitBadInput;
   } catch (const std::exception& e) {
     std::cerr << "atc: error: " << atc::cli::OneLine(e.what()) << "\n";

@@ -5,6 +5,7 @@
 #include <set>
 #include <sstream>
 
+#include "atc/experiment/law_modules.h"
 #include "atc/experiment/registry.h"
 
 #include "config_internal.h"
@@ -135,9 +136,15 @@ std::vector<KeySpec> BuildKeys() {
                 "torque limit per joint, tau clipped to [-tau_max, tau_max] (0: no limit on that joint)"),
       ATC_SCALAR("actuator.rate_hz", effects.rate_hz, "Hz",
                  "torque update rate: tau computed at k/rate_hz and held until the next (0: continuous)"),
-      KeySpec{"controller.type", "", "the control law (see the list of types below)",
-              [](Config& c, const std::string&, const std::string& v) { c.controller.type = FindControllerType(v).name; },
+      KeySpec{"controller.type", "", "the control law (see the list of types below), or the name of a law module NAME.so (atc law build) on controller.law_path or ATC_LAW_PATH",
+              [](Config& c, const std::string&, const std::string& v) {
+                // A module is loaded by Validate, once controller.law_path is known too.
+                c.controller.type = IsLawModuleName(v) && !IsBuiltInLaw(v) ? v : FindControllerType(v).name;
+              },
               [](const Config& c) { return c.controller.type; }},
+      KeySpec{"controller.law_path", "", "directories (':'-separated) searched for the law module controller.type.so before ATC_LAW_PATH; not written to a file's /config (its provenance records the module's path and hash)",
+              [](Config& c, const std::string&, const std::string& v) { c.controller.law_path = v; },
+              [](const Config& c) { return c.controller.law_path; }},
       ATC_SCALAR("controller.kp", controller.kp, "", "position gain (yih_wu_2020 (11))"),
       ATC_SCALAR("controller.kv", controller.kv, "", "velocity gain (yih_wu_2020 (11))"),
       ATC_SCALAR("controller.alpha", controller.alpha, "1/s", "reference gain (yih_wu_2020 (7))"),
@@ -163,6 +170,8 @@ std::vector<KeySpec> BuildKeys() {
                       if (allowed.find(m) == std::string::npos) allowed += ", " + m;
                       known = known || m == v;
                     }
+                // A law module's own mutations: Validate checks them against its entry.
+                known = known || (IsLawModuleName(v) && !IsBuiltInLaw(c.controller.type));
                 if (!known) Fail(key, v, "allowed: " + allowed);
                 c.controller.mutation = v;
               },
@@ -411,6 +420,7 @@ std::string ToIni(const Config& cfg) {
     return true;
   };
   for (const KeySpec& k : ConfigKeys()) {
+    if (k.name == "controller.law_path") continue;  // where the module is, not what was run
     if (unused_gain(k.name)) continue;  // another type's gain, not given: replaying must not set it
     if (IsEffectKey(k.name) && AtDefault(k, cfg)) continue;  // an effect that is off
     const std::string sec = Section(k.name);

@@ -9,6 +9,7 @@
 #include <cstdio>
 
 #include "atc/experiment/law_list.h"
+#include "atc/experiment/law_modules.h"
 #include "atc/experiment/registered_laws.h"
 
 #include "config_internal.h"
@@ -18,9 +19,12 @@ namespace {
 
 template <class... Law> std::vector<ControllerType> Entries(LawList<Law...>) { return {Entry<Law>()...}; }
 
+}  // namespace
+
 /// Every law's declared keys are numeric [controller] keys, and a legacy key's spelling is one of
-/// the law's keys: a law that declares otherwise is a programming error, found at start-up.
-void CheckEntry(const ControllerType& t) {
+/// the law's keys: a law that declares otherwise is a programming error, found at start-up (a
+/// module's: when it is loaded).
+void CheckControllerType(const ControllerType& t) {
   for (const std::string& k : t.keys) {
     if (detail::FindKey("controller." + k) == nullptr)
       throw std::logic_error("controller.type = " + t.name + " declares the key controller." + k + ", which config_keys.cc lacks");
@@ -30,12 +34,10 @@ void CheckEntry(const ControllerType& t) {
   }
 }
 
-}  // namespace
-
 const std::vector<ControllerType>& Registry() {
   static const std::vector<ControllerType> types = [] {
     std::vector<ControllerType> v = Entries(RegisteredLawList{});
-    for (const ControllerType& t : v) CheckEntry(t);
+    for (const ControllerType& t : v) CheckControllerType(t);
     return v;
   }();
   return types;
@@ -99,12 +101,20 @@ control::LawContext MakeLawContext(const Config& cfg) {
   return c;
 }
 
+bool IsBuiltInLaw(const std::string& name) {
+  for (const ControllerType& t : Registry())
+    if (t.name == name) return true;
+  return false;
+}
+
 const ControllerType& FindControllerType(const std::string& name) {
   std::string allowed;
   for (const ControllerType& t : Registry()) {
     if (t.name == name) return t;
     allowed += (allowed.empty() ? "" : ", ") + t.name;
   }
+  if (const ControllerType* t = FindLoadedLaw(name)) return *t;
+  if (IsLawModuleName(name)) return LoadLaw(name, "");
   throw ConfigError("controller.type = '" + name + "': unknown controller type (allowed: " + allowed + ")");
 }
 

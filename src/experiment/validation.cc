@@ -5,6 +5,7 @@
 #include <cfloat>
 #include <set>
 
+#include "atc/experiment/law_modules.h"
 #include "atc/experiment/registry.h"
 #include "atc/experiment/sweep.h"
 
@@ -193,13 +194,14 @@ void Validate(const Config& c) {
 
   Require(c.sweep.runs >= 0 && c.sweep.runs <= 1000000000L, "sweep.runs", Get(c, "sweep.runs"), "must be in [0, 1e9]");
 
-  const ControllerType& type = FindControllerType(c.controller.type);
+  const ControllerType& type =
+      IsBuiltInLaw(c.controller.type) ? FindControllerType(c.controller.type) : LoadLaw(c.controller.type, c.controller.law_path);
   ValidateEffects(c, type);
   auto uses = [&](const std::string& key) {
     const std::string gain = key.substr(key.find('.') + 1);
     for (const std::string& k : type.keys)
       if (k == gain) return true;
-    return gain == "type" || gain == "allow_unstable_gains" || gain == "mutation";
+    return gain == "type" || gain == "allow_unstable_gains" || gain == "mutation" || gain == "law_path";
   };
   std::string its_keys;
   for (const std::string& k : type.keys) its_keys += (its_keys.empty() ? "" : ", ") + k;

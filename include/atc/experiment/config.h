@@ -34,6 +34,10 @@ class ConfigError : public std::runtime_error {
 /// the gains of every law; a law reads the ones it declares and refuses the others.
 struct ControllerConfig {
   std::string type = "yih_wu_2020";
+  /// Directories (':'-separated) searched for a law module NAME.so when type is no built-in law,
+  /// before the environment's ATC_LAW_PATH (experiment/law_modules.h). Not part of the result:
+  /// ToIni leaves it out (a run's file records the module's path and hash in its provenance).
+  std::string law_path;
   double kp = 1.0;
   double kv = 0.1;
   double alpha = 10.0;

@@ -173,6 +173,40 @@ template <class Law> std::unique_ptr<closed_loop::Model> MakeAnyModel(const Conf
   return MakeTestingModel<Law>(cfg);
 }
 
+// ---- What `atc law check` asks of a law beyond its model (registry.h reference_residual) -------
+
+namespace detail {
+/// Whether a law's terms have a reference velocity q_r' and acceleration q_r''.
+template <class T, class = void> struct HasReference : std::false_type {};
+template <class T>
+struct HasReference<T, std::void_t<decltype(std::declval<T>().qr_dot), decltype(std::declval<T>().qr_ddot)>> : std::true_type {};
+
+template <class Law> double ReferenceResidualOf(const Config& cfg, double t, const double* zp) {
+  if constexpr (!HasReference<typename Law::template Terms<double>>::value) {
+    return std::numeric_limits<double>::quiet_NaN();
+  } else {
+    using Loop = closed_loop::ClosedLoop<Law>;
+    using AD1 = Eigen::AutoDiffScalar<Eigen::Matrix<double, 1, 1>>;
+    const Loop loop = MakeLoop<Law>(cfg);
+    const typename Loop::template State<double> z = Eigen::Map<const typename Loop::template State<double>>(zp);
+    typename Loop::template State<double> f;
+    const auto c = loop.CalcDerivatives(t, z, f);
+    typename Loop::template State<AD1> za;
+    for (int i = 0; i < z.size(); ++i) za(i) = AD1(z(i), Eigen::Matrix<double, 1, 1>(f(i)));
+    const auto ca = loop.CalcControl(AD1(t, Eigen::Matrix<double, 1, 1>(1.0)), za);
+    const Eigen::Vector2d dqr(ca.qr_dot(0).derivatives()(0), ca.qr_dot(1).derivatives()(0));
+    return (dqr - c.qr_ddot).norm() / (1.0 + c.qr_ddot.norm());
+  }
+}
+}  // namespace detail
+
+/// q_r'' against d/dt q_r' for Law's production loop (its projected variant with a projection).
+template <class Law> double ReferenceResidual(const Config& cfg, double t, const double* z) {
+  if constexpr (control::HasProjected<Law>::value)
+    if (cfg.controller.projection != "none") return detail::ReferenceResidualOf<typename Law::Projected>(cfg, t, z);
+  return detail::ReferenceResidualOf<Law>(cfg, t, z);
+}
+
 // ---- The registry entry ------------------------------------------------------------------------
 
 /// Validation of a law's configuration: its gains as declared (ValidateGains), then what only the
@@ -203,6 +237,7 @@ template <class Law, void (*kValidate)(const Config&)> ControllerType RegisterLa
   }
   t.needs_image_velocity = Law::kNeedsImageVelocity;
   t.observer = control::ObserverOffset<Law>() >= 0;
+  t.reference_residual = &ReferenceResidual<Law>;
   return t;
 }
 

@@ -41,13 +41,24 @@ struct ControllerType {
   /// key is read, and written by ToIni, only while the key is not given (has no values); both
   /// given is refused, naming both.
   std::vector<std::pair<std::string, std::string>> legacy_keys = {};
+  /// For `atc law check`: at (t, z) of the ideal loop of cfg (cfg validated, the law's type),
+  /// |d/dt q_r' - q_r''| / (1 + |q_r''|), with d/dt q_r' along z' = f(t, z) by forward automatic
+  /// differentiation in the direction (f, 1); NaN for a law without a reference velocity.
+  double (*reference_residual)(const Config& cfg, double t, const double* z) = nullptr;
 };
 
-/// Every registered law, the default (yih_wu_2020) first, in the order of CMake's list of laws.
+/// Every built-in law, the default (yih_wu_2020) first, in the order of CMake's list of laws.
 const std::vector<ControllerType>& Registry();
-/// The entry of cfg.controller.type; ConfigError naming controller.type and the allowed values
-/// if there is none.
+/// The entry of the law `name`: a built-in law, else a loaded law module, else the module
+/// NAME.so found on ATC_LAW_PATH (experiment/law_modules.h; Validate loads it from
+/// controller.law_path first). ConfigError naming controller.type and the allowed values if there
+/// is none, or naming the module if it is refused.
 const ControllerType& FindControllerType(const std::string& name);
+/// Whether `name` is a built-in law.
+bool IsBuiltInLaw(const std::string& name);
+/// Checks that an entry's declared keys are numeric [controller] keys of config_keys.cc (a law
+/// declaring otherwise is a programming error: std::logic_error).
+void CheckControllerType(const ControllerType& t);
 /// The closed loop a configuration describes (cfg validated).
 std::unique_ptr<closed_loop::Model> MakeModel(const Config& cfg);
 

@@ -1,0 +1,366 @@
+// atc law new | build: a control law of one's own, out of tree (docs/writing-a-law.md). `atc law
+// check` is in law_check.cc.
+#include <dirent.h>
+#include <spawn.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <iostream>
+#include <map>
+#include <sstream>
+
+#include "atc/experiment/law_modules.h"
+#include "atc/experiment/registry.h"
+#include "cli_support.h"
+#include "law_support.h"
+
+extern char** environ;
+
+namespace atc::cli {
+namespace {
+
+std::string ReadText(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw UsageError("cannot read " + path);
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+bool Exists(const std::string& p) {
+  struct stat st;
+  return ::stat(p.c_str(), &st) == 0;
+}
+
+std::string ReplaceAll(std::string s, const std::string& from, const std::string& to) {
+  for (size_t at = s.find(from); at != std::string::npos; at = s.find(from, at + to.size())) s.replace(at, from.size(), to);
+  return s;
+}
+
+/// Writes path, refusing to replace a file that is there.
+void WriteNew(const std::string& path, const std::string& text) {
+  if (Exists(path)) throw UsageError(path + " exists; atc law new does not replace files (remove it or choose another --dir)");
+  const std::string tmp = path + ".tmp-" + std::to_string(::getpid());
+  {
+    std::ofstream out(tmp, std::ios::binary);
+    out << text;
+    if (!out) throw UsageError("cannot write " + tmp);
+  }
+  if (std::rename(tmp.c_str(), path.c_str()) != 0) throw UsageError("cannot write " + path);
+}
+
+std::string AbsoluteDir(const std::string& dir) {
+  char buf[4096];
+  if (::realpath(dir.c_str(), buf) == nullptr) throw UsageError("--dir " + dir + ": cannot be resolved");
+  return buf;
+}
+
+/// The law header that `--from` copies, made the user's: its namespace atc::control becomes
+/// atc::control::law_NAME (so that its types are not the built-in law's), its kType NAME, and
+/// after it the registration block that atc law build compiles (the registry file's checks, with
+/// the built-in law's C++ name replaced by Law).
+std::string MakeHeader(const LawBuildInfo& info, const LawBuildInfo::Law& from, const std::string& from_name,
+                       const std::string& name) {
+  const std::string header = ReadText(info.source_dir + "/include/" + from.header);
+  const std::string registry = ReadText(info.source_dir + "/" + from.source);
+  std::string law = ReplaceAll(header, "namespace atc::control {", "namespace atc::control::law_" + name + " {");
+  const std::string ktype = "kType = \"" + from_name + "\"";
+  if (law.find(ktype) == std::string::npos)
+    throw UsageError("--from " + from_name + ": its header " + from.header + " has no " + ktype + " to rename");
+  law = ReplaceAll(law, ktype, "kType = \"" + name + "\"");
+  const std::string cpp = from.type.substr(from.type.rfind("::") + 2);  // SlotineLiKnownKinematics
+  // The registry file's includes (besides the law's own and registered_laws.h) and its checks.
+  std::string includes, checks;
+  std::istringstream lines(registry);
+  for (std::string l; std::getline(lines, l);)
+    if (l.rfind("#include <", 0) == 0) includes += l + "\n";
+  const size_t open = registry.find("namespace {\n"), close = registry.find("}  // namespace\n", open);
+  if (open != std::string::npos && close != std::string::npos)
+    checks = registry.substr(open, close + 16 - open);
+  else
+    checks = "namespace {\nvoid ValidateLaw(const Config&) {}\n}  // namespace\n";
+  checks = ReplaceAll(checks, from.type, "Law");
+  std::string out;
+  out += "// " + name + ": a control law for atc, made by `atc law new " + name + " --from " + from_name +
+         "` (docs/writing-a-law.md).\n"
+         "// This file is yours: edit the law below, then\n"
+         "//   atc law build DIR              compiles it into DIR/" + name + ".so (about a minute)\n"
+         "//   atc law check " + name + " --law-path DIR   the property suite (certificate, Jacobian, q_r'', mutations)\n"
+         "//   atc run --config DIR/" + name + ".ini --output " + name + ".h5\n"
+         "// What to fill in (control/declarations.h and control/registration.h list every declaration):\n"
+         "//   Calc()        the law: its torque tau and the rates of its own states;\n"
+         "//   V(), Dissipation(), Defect(), MarginNorm2(), MarginCoefficient(), SatisfiesGainCondition():\n"
+         "//                 its Lyapunov certificate, with dV/dt + grad V . f = Dissipation + Defect at every state;\n"
+         "//   kMutations    deliberate sign errors that `atc law check` must catch;\n"
+         "//   kGainKeys     the [controller] keys it reads into its Gains; kSummary, kBlocks, kChannels, kFigures;\n"
+         "//   ValidateLaw() (at the end) what only this law checks in a configuration.\n"
+         "// Its C++ types live in namespace atc::control::law_" + name + ", so that they are not the built-in law's.\n\n";
+  out += law;
+  out += "\n// ---- Registration: what atc law build compiles (experiment/law_module.h) ----------------------\n";
+  out += includes;
+  out += "\n#include \"atc/experiment/config.h\"\n#include \"atc/experiment/registered_laws.h\"\n\n";
+  out += "namespace atc_law_" + name + " {\nusing namespace ::atc;\nusing namespace ::atc::experiment;\n\n";
+  out += "/// The production law, registered as controller.type = " + name + ".\n";
+  out += "using Law = ::atc::control::law_" + name + "::" + cpp + ";\n\n";
+  out += "// What only this law checks in a configuration (ConfigError naming the key); its gains are checked as\n"
+         "// its kGainKeys declare. Copied from atc's " + from.source + ".\n";
+  out += checks;
+  out += "\n}  // namespace atc_law_" + name + "\n";
+  return out;
+}
+
+std::string MakeIni(const std::string& name, const std::string& dir) {
+  return "# A short run of the law module " + name + " (docs/writing-a-law.md):\n"
+         "#   atc run --config " + dir + "/" + name + ".ini --output " + name + ".h5\n"
+         "[controller]\n"
+         "type = " + name + "\n"
+         "law_path = " + dir + "\n"
+         "\n[solver]\n"
+         "t_final = 5\n";
+}
+
+std::string MakeCMake(const std::string& name, const std::string& build_txt) {
+  return "# The law module " + name + " with CMake, for those who want it (atc law build does the same in one command):\n"
+         "#   cmake -S . -B build -DCMAKE_CXX_COMPILER=<atc-law-build.txt's cxx> && cmake --build build\n"
+         "# It compiles the one translation unit atc law build generates, with atc's own flags, into " + name + ".so here.\n"
+         "cmake_minimum_required(VERSION 3.16)\n"
+         "project(" + name + "_law CXX)\n"
+         "set(ATC_LAW_BUILD \"" + build_txt + "\" CACHE FILEPATH \"atc's atc-law-build.txt (its build tree)\")\n"
+         "set(CMAKE_BUILD_TYPE \"\" CACHE STRING \"empty: the flags are atc's own\" FORCE)\n"
+         "file(STRINGS ${ATC_LAW_BUILD} lines)\n"
+         "set(includes \"\")\n"
+         "foreach(l IN LISTS lines)\n"
+         "  if(l MATCHES \"^cxx_flags = (.*)$\")\n"
+         "    set(flags \"${CMAKE_MATCH_1}\")\n"
+         "  elseif(l MATCHES \"^include = (.*)$\")\n"
+         "    list(APPEND includes \"${CMAKE_MATCH_1}\")\n"
+         "  endif()\n"
+         "endforeach()\n"
+         "file(WRITE ${CMAKE_BINARY_DIR}/" + name + "_module.cc\n"
+         "     \"#include \\\"" + name + ".h\\\"\\n#include \\\"atc/experiment/law_module.h\\\"\\n\"\n"
+         "     \"ATC_LAW_MODULE(atc_law_" + name + "::Law, &atc_law_" + name + "::ValidateLaw, \\\"${flags}\\\");\\n\")\n"
+         "add_library(" + name + " MODULE ${CMAKE_BINARY_DIR}/" + name + "_module.cc)\n"
+         "separate_arguments(flag_list UNIX_COMMAND \"${flags}\")\n"
+         "target_compile_options(" + name + " PRIVATE ${flag_list})\n"
+         "target_include_directories(" + name + " PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${includes})\n"
+         "target_link_options(" + name + " PRIVATE -nodefaultlibs -lc -lm)\n"
+         "set_target_properties(" + name + " PROPERTIES PREFIX \"\" SUFFIX \".so\" CXX_VISIBILITY_PRESET hidden\n"
+         "                      POSITION_INDEPENDENT_CODE ON LIBRARY_OUTPUT_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR})\n";
+}
+
+int LawNew(const std::vector<std::string>& words) {
+  po::options_description opts("atc law new options");
+  opts.add_options()("help,h", "this help")("dir", po::value<std::string>(), "the directory to write (made if missing; required)")(
+      "from", po::value<std::string>(), "the built-in law to start from (default slotine_li_known_kinematics)");
+  const Args a = Parse(words, opts, true, false, "law new");
+  if (a.has("help")) {
+    std::cout << "usage: atc law new NAME --dir DIR [--from LAW]\n"
+                 "writes DIR/NAME.h (the law, copied from LAW), DIR/NAME.ini (a short run) and DIR/CMakeLists.txt\n\n"
+              << opts;
+    return kExitOk;
+  }
+  if (a.positional.size() != 1) throw UsageError("atc law new: one NAME is required (atc law new NAME --dir DIR)");
+  const std::string name = a.positional[0];
+  if (!experiment::IsLawModuleName(name))
+    throw UsageError("atc law new: NAME = '" + name + "': expected lower case letters, digits and '_', a letter first, at most 64");
+  if (experiment::IsBuiltInLaw(name)) throw UsageError("atc law new: NAME = " + name + " is a built-in law; choose another name");
+  if (!a.has("dir")) throw UsageError("atc law new: --dir DIR is required");
+  const std::string from = a.has("from") ? a.str("from") : "slotine_li_known_kinematics";
+  const LawBuildInfo info = ReadLawBuildInfo();
+  const LawBuildInfo::Law* law = nullptr;
+  std::string allowed;
+  const auto& reg = experiment::Registry();
+  for (size_t i = 0; i < reg.size() && i < info.laws.size(); ++i) {
+    if (reg[i].name == from) law = &info.laws[i];
+    allowed += (allowed.empty() ? "" : ", ") + reg[i].name;
+  }
+  if (law == nullptr) throw UsageError("atc law new: --from = '" + from + "': allowed: " + allowed);
+  const std::string dir_arg = a.str("dir");
+  if (!Exists(dir_arg) && ::mkdir(dir_arg.c_str(), 0777) != 0) throw UsageError("atc law new: --dir " + dir_arg + ": cannot be made");
+  const std::string dir = AbsoluteDir(dir_arg);
+  for (const char* f : {".h", ".ini"})
+    if (Exists(dir + "/" + name + f)) throw UsageError(dir + "/" + name + f + " exists; atc law new does not replace files");
+  WriteNew(dir + "/" + name + ".h", MakeHeader(info, *law, from, name));
+  WriteNew(dir + "/" + name + ".ini", MakeIni(name, dir));
+  if (!Exists(dir + "/CMakeLists.txt")) WriteNew(dir + "/CMakeLists.txt", MakeCMake(name, info.path));
+  std::cout << "wrote " << dir << "/" << name << ".h (from " << from << "), " << name << ".ini, CMakeLists.txt\n"
+            << "next: atc law build " << dir << "\n";
+  return kExitOk;
+}
+
+/// The NAME of DIR's law: its one NAME.h with a registration block.
+std::string FindLawName(const std::string& dir) {
+  std::vector<std::string> names;
+  for (const std::string& f : ListDirectory(dir)) {
+    if (f.size() < 3 || f.compare(f.size() - 2, 2, ".h") != 0) continue;
+    const std::string n = f.substr(0, f.size() - 2);
+    if (ReadText(dir + "/" + f).find("namespace atc_law_" + n + " {") != std::string::npos) names.push_back(n);
+  }
+  if (names.size() != 1)
+    throw UsageError("atc law build " + dir + ": expected one law header NAME.h with a 'namespace atc_law_NAME' block, found " +
+                     std::to_string(names.size()) + " (use --name)");
+  return names[0];
+}
+
+int LawBuild(const std::vector<std::string>& words) {
+  po::options_description opts("atc law build options");
+  opts.add_options()("help,h", "this help")("name", po::value<std::string>(), "the law's NAME (default: DIR's one NAME.h)")(
+      "quiet,q", "no timing line");
+  const Args a = Parse(words, opts, true, false, "law build");
+  if (a.has("help")) {
+    std::cout << "usage: atc law build DIR [--name NAME]\ncompiles DIR/NAME.h into the law module DIR/NAME.so with atc's own "
+                 "compiler and flags (atc-law-build.txt)\n\n"
+              << opts;
+    return kExitOk;
+  }
+  if (a.positional.size() != 1) throw UsageError("atc law build: one DIR is required");
+  const std::string dir = AbsoluteDir(a.positional[0]);
+  const std::string name = a.has("name") ? a.str("name") : FindLawName(dir);
+  if (!experiment::IsLawModuleName(name) || experiment::IsBuiltInLaw(name))
+    throw UsageError("atc law build: NAME = '" + name + "' is no law module name (or is a built-in law's)");
+  if (!Exists(dir + "/" + name + ".h")) throw UsageError("atc law build: " + dir + "/" + name + ".h does not exist");
+  const LawBuildInfo info = ReadLawBuildInfo();
+  const std::string build = dir + "/build";
+  if (!Exists(build) && ::mkdir(build.c_str(), 0777) != 0) throw UsageError("atc law build: cannot make " + build);
+  const std::string unit = build + "/" + name + "_module.cc";
+  {
+    std::ofstream out(unit);
+    out << ModuleUnit(name, info.cxx_flags);
+    if (!out) throw UsageError("atc law build: cannot write " + unit);
+  }
+  const std::string so = dir + "/" + name + ".so", tmp = so + ".tmp-" + std::to_string(::getpid());
+  std::vector<std::string> argv{info.cxx};
+  for (const std::string& f : SplitWords(info.cxx_flags)) argv.push_back(f);
+  argv.push_back("-fPIC");
+  argv.push_back("-fvisibility=hidden");
+  for (const std::string& i : info.includes) argv.push_back("-I" + i);
+  argv.push_back("-I" + dir);
+  argv.push_back(unit);
+  argv.push_back("-o");
+  argv.push_back(tmp);
+  for (const std::string& f : SplitWords(info.module_link_flags)) argv.push_back(f);
+  const auto t0 = std::chrono::steady_clock::now();
+  const int rc = RunProgram(argv);
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  if (rc != 0) {
+    std::remove(tmp.c_str());
+    throw UsageError("atc law build: the compiler failed on " + dir + "/" + name + ".h (exit " + std::to_string(rc) +
+                     "; its messages are above); " + so + " is unchanged");
+  }
+  if (std::rename(tmp.c_str(), so.c_str()) != 0) throw UsageError("atc law build: cannot write " + so);
+  if (!a.has("quiet"))
+    std::cout << "built " << so << " in " << Fmt("%.1f", seconds) << " s (" << info.cxx << " " << info.cxx_flags
+              << "); module hash " << experiment::LawModuleFileHash(so) << "\n";
+  return kExitOk;
+}
+
+}  // namespace
+
+int LawCommand(const std::vector<std::string>& args, const std::string& command_line) {
+  return GuardBadInput([&]() -> int {
+    const std::string sub = args.empty() ? "" : args.front();
+    const std::vector<std::string> rest(args.begin() + (args.empty() ? 0 : 1), args.end());
+    if (sub == "new") return LawNew(rest);
+    if (sub == "build") return LawBuild(rest);
+    if (sub == "check") return LawCheck(rest, command_line);
+    if (sub == "--help" || sub == "-h" || sub == "help") {
+      std::cout << "usage: atc law new NAME --dir DIR [--from LAW]   write a law of one's own (DIR/NAME.h)\n"
+                   "       atc law build DIR                         compile it into DIR/NAME.so\n"
+                   "       atc law check NAME [--law-path DIR]        the property suite on a built-in or module law\n"
+                   "controller.type = NAME then finds DIR/NAME.so through controller.law_path or ATC_LAW_PATH.\n"
+                   "docs/writing-a-law.md has the whole story.\n";
+      return kExitOk;
+    }
+    throw UsageError("atc law: a subcommand is required: new, build or check (atc law --help)");
+  });
+}
+
+// ---- law_support.h -----------------------------------------------------------------------------
+
+std::string ModuleUnit(const std::string& name, const std::string& flags) {
+  std::string quoted;
+  for (char c : flags) quoted += c == '"' || c == '\\' ? std::string("\\") + c : std::string(1, c);
+  return "// Generated by atc law build from " + name +
+         ".h: the law module's one translation unit (experiment/law_module.h). Do not edit.\n"
+         "#include \"" + name + ".h\"\n"
+         "#include \"atc/experiment/law_module.h\"\n"
+         "ATC_LAW_MODULE(atc_law_" + name + "::Law, &atc_law_" + name + "::ValidateLaw, \"" + quoted + "\");\n";
+}
+
+std::vector<std::string> SplitWords(const std::string& s) {
+  std::vector<std::string> out;
+  std::istringstream in(s);
+  for (std::string w; in >> w;) out.push_back(w);
+  return out;
+}
+
+std::vector<std::string> ListDirectory(const std::string& dir) {
+  DIR* d = ::opendir(dir.c_str());
+  if (d == nullptr) throw UsageError(dir + ": cannot be read");
+  std::vector<std::string> out;
+  while (const dirent* e = ::readdir(d)) out.push_back(e->d_name);
+  ::closedir(d);
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+int RunProgram(const std::vector<std::string>& argv) {
+  std::vector<char*> c;
+  for (const std::string& s : argv) c.push_back(const_cast<char*>(s.c_str()));
+  c.push_back(nullptr);
+  pid_t pid = 0;
+  if (::posix_spawnp(&pid, c[0], nullptr, nullptr, c.data(), environ) != 0)
+    throw UsageError("cannot run " + argv[0] + " (atc-law-build.txt's cxx)");
+  int status = 0;
+  if (::waitpid(pid, &status, 0) < 0) return 127;
+  return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + (WIFSIGNALED(status) ? WTERMSIG(status) : 0);
+}
+
+LawBuildInfo ReadLawBuildInfo() {
+  std::string path;
+  if (const char* env = std::getenv("ATC_LAW_BUILD_INFO")) {
+    path = env;
+  } else {
+    char exe[4096];
+    const ssize_t n = ::readlink("/proc/self/exe", exe, sizeof(exe) - 1);
+    if (n <= 0) throw UsageError("atc law: cannot find the atc executable's directory (/proc/self/exe)");
+    std::string bin(exe, static_cast<size_t>(n));
+    bin = bin.substr(0, bin.rfind('/'));
+    path = bin.substr(0, bin.rfind('/')) + "/atc-law-build.txt";
+    if (!Exists(path)) path = bin.substr(0, bin.rfind('/')) + "/share/atc/atc-law-build.txt";
+  }
+  std::ifstream in(path);
+  if (!in)
+    throw UsageError("atc law: no " + path + " (CMake writes atc-law-build.txt into atc's build tree, beside bin/; "
+                     "ATC_LAW_BUILD_INFO names another)");
+  LawBuildInfo info;
+  info.path = path;
+  for (std::string l; std::getline(in, l);) {
+    if (l.empty() || l[0] == '#') continue;
+    const size_t eq = l.find(" = ");
+    if (eq == std::string::npos) continue;
+    const std::string key = l.substr(0, eq), value = l.substr(eq + 3);
+    if (key == "cxx") info.cxx = value;
+    else if (key == "cxx_flags") info.cxx_flags = value;
+    else if (key == "module_flags") {
+      // -fPIC -fvisibility=hidden go on the compile; the rest are the link's.
+      for (const std::string& w : SplitWords(value))
+        if (w != "-fPIC" && w != "-fvisibility=hidden") info.module_link_flags += (info.module_link_flags.empty() ? "" : " ") + w;
+    } else if (key == "include") info.includes.push_back(value);
+    else if (key == "source_dir") info.source_dir = value;
+    else if (key == "law") {
+      const std::vector<std::string> w = SplitWords(value);
+      if (w.size() == 3) info.laws.push_back({w[0], w[1], w[2]});
+    }
+  }
+  if (info.cxx.empty() || info.includes.empty()) throw UsageError("atc law: " + path + " lacks cxx or include lines");
+  return info;
+}
+
+}  // namespace atc::cli

@@ -1,0 +1,40 @@
+#pragma once
+/// @file
+/// Internal to layer 9 (cli): what `atc law new | build | check` share (law_command.cc,
+/// law_check.cc; docs/writing-a-law.md).
+
+#include <string>
+#include <vector>
+
+namespace atc::cli {
+
+/// atc-law-build.txt, written by CMake into atc's build tree: how a law module is compiled.
+struct LawBuildInfo {
+  std::string path;               ///< where it was read
+  std::string cxx;                ///< the compiler atc was built with
+  std::string cxx_flags;          ///< atc's flags (what the module records and atc compares)
+  std::string module_link_flags;  ///< -shared and the libraries (libstdc++ comes from atc)
+  std::vector<std::string> includes;
+  std::string source_dir;         ///< atc's sources (the built-in laws' headers, for --from)
+  struct Law {
+    std::string type, header, source;  ///< C++ type, header under include/, registry file under source_dir
+  };
+  std::vector<Law> laws;  ///< in Registry() order
+};
+/// Reads ATC_LAW_BUILD_INFO, else atc-law-build.txt beside the executable's bin/ (build tree),
+/// else ../share/atc/atc-law-build.txt. UsageError when there is none.
+LawBuildInfo ReadLawBuildInfo();
+
+/// The module's one translation unit for DIR/NAME.h.
+std::string ModuleUnit(const std::string& name, const std::string& flags);
+/// Whitespace-separated words.
+std::vector<std::string> SplitWords(const std::string& s);
+/// The file names in a directory (UsageError if it cannot be read).
+std::vector<std::string> ListDirectory(const std::string& dir);
+/// Runs a program (argv[0] on PATH), its output on ours; its exit status.
+int RunProgram(const std::vector<std::string>& argv);
+
+/// atc law check (law_check.cc).
+int LawCheck(const std::vector<std::string>& args, const std::string& command_line);
+
+}  // namespace atc::cli
