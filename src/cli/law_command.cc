@@ -10,6 +10,7 @@
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <map>
@@ -149,7 +150,7 @@ std::string MakeCMake(const std::string& name, const std::string& build_txt) {
          "separate_arguments(flag_list UNIX_COMMAND \"${flags}\")\n"
          "target_compile_options(" + name + " PRIVATE ${flag_list})\n"
          "target_include_directories(" + name + " PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${includes})\n"
-         "target_link_options(" + name + " PRIVATE -nodefaultlibs -lc -lm)\n"
+         "target_link_options(" + name + " PRIVATE -nodefaultlibs -lgcc_eh -lgcc -lc -lm)\n"
          "set_target_properties(" + name + " PROPERTIES PREFIX \"\" SUFFIX \".so\" CXX_VISIBILITY_PRESET hidden\n"
          "                      POSITION_INDEPENDENT_CODE ON LIBRARY_OUTPUT_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR})\n";
 }
@@ -182,7 +183,9 @@ int LawNew(const std::vector<std::string>& words) {
   }
   if (law == nullptr) throw UsageError("atc law new: --from = '" + from + "': allowed: " + allowed);
   const std::string dir_arg = a.str("dir");
-  if (!Exists(dir_arg) && ::mkdir(dir_arg.c_str(), 0777) != 0) throw UsageError("atc law new: --dir " + dir_arg + ": cannot be made");
+  std::error_code ec;
+  if (!Exists(dir_arg) && !std::filesystem::create_directories(dir_arg, ec))
+    throw UsageError("atc law new: --dir " + dir_arg + ": cannot be made (" + ec.message() + ")");
   const std::string dir = AbsoluteDir(dir_arg);
   for (const char* f : {".h", ".ini"})
     if (Exists(dir + "/" + name + f)) throw UsageError(dir + "/" + name + f + " exists; atc law new does not replace files");

@@ -20,6 +20,10 @@
 #include "atc/experiment/law_abi.h"
 #include "atc/experiment/registered_laws.h"
 
+/// What the module's vtables of abstract classes (closed_loop::Model) name: atc's own libstdc++
+/// need not have it (a static libstdc++ holds only what atc uses), so the module has its own.
+extern "C" __attribute__((visibility("hidden"), noreturn)) inline void __cxa_pure_virtual() noexcept { std::terminate(); }
+
 #define ATC_LAW_MODULE(LAW, VALIDATE, FLAGS)                                                                 \
   namespace atc::experiment {                                                                                \
   template <> ControllerType Entry<LAW>() { return RegisterLaw<LAW, VALIDATE>(); }                           \
