@@ -70,6 +70,7 @@ atc_test(analyze_report_test cli/analyze_report_test.cc atc_report nlohmann_json
 atc_test(atc_analyze_report_test cli/atc_analyze_report_test.cc GTest::gtest)
 add_dependencies(atc_analyze_report_test atc)
 add_subdirectory(reliability)
+add_subdirectory(docs)
 
 # scripts/slurm/ on a real single-node Slurm (slurm-wlm + munge, daemons private to the test):
 # a 4-task job array plus the merge equal the single-process sweep bit for bit. Exit 77 = skipped
