@@ -27,6 +27,8 @@ int MergeCommand(const std::vector<std::string>& args, const std::string& comman
 int AnalyzeCommand(const std::vector<std::string>& args, const std::string& command_line);
 /// The list of every configuration key with default and unit.
 std::string KeysHelp();
+/// The same as Markdown: docs/configuration.md (`atc run --help-markdown`).
+std::string KeysMarkdown();
 /// What a command's words parse to, without running the command (fuzz/args_fuzzer).
 struct ParsedArguments {
   std::string error;  ///< the one-line refusal, or "" if the words are accepted

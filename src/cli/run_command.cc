@@ -53,6 +53,10 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
                 << opts << "\n" << KeysHelp();
       return kExitOk;
     }
+    if (a.has("help-markdown")) {
+      std::cout << KeysMarkdown();
+      return kExitOk;
+    }
     if (!a.has("output")) throw UsageError("--output is required (the HDF5 file to write)");
     if (a.has("from")) {
       if (a.has("config") || !a.overrides.empty())
