@@ -126,13 +126,14 @@ TEST_F(AtcAnalyzeReportTest, ASweepWithFailuresAndAnAuditValidates) {
       << "no null in the report: the null rule is not exercised";
   EXPECT_EQ(Check("reject", j), 0) << Out();
 
-  // The README's example lists the failing runs of this report, one line each.
-  const std::string readme = Slurp(std::string(ATC_SOURCE_DIR) + "/README.md");
-  const size_t begin = readme.find("```python\nimport json, sys\n");
-  ASSERT_NE(begin, std::string::npos) << "the README's JSON example is gone";
-  const size_t code = readme.find('\n', begin) + 1, end = readme.find("```", code);
+  // The manual's example (docs/analysis.md, "The JSON report") lists the failing runs of this
+  // report, one line each.
+  const std::string doc = Slurp(std::string(ATC_SOURCE_DIR) + "/docs/analysis.md");
+  const size_t begin = doc.find("```python\nimport json, sys\n");
+  ASSERT_NE(begin, std::string::npos) << "the JSON example of docs/analysis.md is gone";
+  const size_t code = doc.find('\n', begin) + 1, end = doc.find("```", code);
   ASSERT_NE(end, std::string::npos);
-  std::ofstream(Path("failing.py")) << readme.substr(code, end - code);
+  std::ofstream(Path("failing.py")) << doc.substr(code, end - code);
   ASSERT_EQ(Exec({kPython, Path("failing.py"), j}), 0) << Err();
   const std::string listed = Out();
   EXPECT_EQ(Json(j, "len(j['failing_runs'])"), std::to_string(std::count(listed.begin(), listed.end(), '\n')))
