@@ -35,7 +35,7 @@ find_package(SUNDIALS 6 REQUIRED CONFIG COMPONENTS cvode nvecserial sunmatrixden
 message(STATUS "SUNDIALS: ${ATC_SUNDIALS_BUILD} (${SUNDIALS_DIR})")
 find_package(Eigen3 3.4 REQUIRED CONFIG)
 find_package(Threads REQUIRED)
-# Start-up time (README, Performance): Debian's shared libhdf5_serial.so pulls in libcurl, GnuTLS,
+# Start-up time (docs/performance.md): Debian's shared libhdf5_serial.so pulls in libcurl, GnuTLS,
 # LDAP and Kerberos for a remote-file driver atc never uses, and resolving them took ~17 ms of a
 # 29 ms `atc --version`. Linked from Debian's own static archives (libhdf5.a and its szip/zlib;
 # HDF5's ROS3 driver, the only user of curl and libcrypto, is not referenced and stays out) with

@@ -2,26 +2,11 @@
 """Reader for atc run files (HDF5, root attribute schema = "atc.run/3", "atc.run/2" or
 "atc.run/1"; atc.run/3 has the layout of atc.run/2).
 
-Layout written by the C++ code (include/atc/io/hdf5_file.h); everything that
-depends on the controller is named in the file itself:
-
-    /               attrs: schema, schema_version, controller, atc_version, ...
-    /config         scalar string: the resolved INI configuration
-    /time           float64 (N,)
-    /parameters/P   true parameters (theta_d (5,), theta_k (4,))
-    /trajectories/B one dataset per state block, (R, N, k) or (R, N) for k = 1;
-                    group attribute `names` lists them in state order;
-                    dataset attributes `unit`, `scale`
-    /channels/C     derived per-sample channels, same shapes; attribute `names`
-                    (x x_d xdot x_d_dot tau V V_rate_claimed, then the law's own)
-    /runs           compound (R,): the generic columns (run, status, t_end, ...)
-    /figures/names (F,) strings, /figures/values (R, F): the law's per-run figures
-    /sweep/draw_names (D,), /sweep/draws (R, D): values drawn for each run
-
-Files of schema atc.run/1 (before controller.type; always yih_wu_2020) are
-mapped to the same view: their /trajectories held the blocks and the channels
-together, `Vdot` is the channel V_rate_claimed, the law's figures were columns
-of /runs (and `max_Vdot` is /runs max_V_rate_claimed; max_V_rate is NaN).
+The layout written by the C++ code (include/atc/io/hdf5_file.h), field by field,
+and the older schemas are described once, in docs/hdf5-schema.md.  Everything
+that depends on the controller is named in the file itself; files of schema
+atc.run/1 (before controller.type; always yih_wu_2020) are mapped to the same
+view as atc.run/2 and /3.
 
 Usage:
 

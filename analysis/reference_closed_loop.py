@@ -2,10 +2,10 @@
 """Independent numpy reference of the atc closed loop (Yih & Wu 2020) and of three
 comparison laws.
 
-Written only from /work/shared/docs/equations.md (signs restored there) and, for the
-comparison laws, section 1 of /work/shared/docs/beyond-the-paper.md; it does not
+Written only from the model's equations with their signs restored (docs/model.md)
+and, for the comparison laws, from their stated forms (docs/controllers.md); it does not
 share code or derivations with the C++ sources.  Equation numbers (1)-(28) are the
-paper's, as used in equations.md.
+paper's, as used in docs/model.md and docs/controllers.md.
 
 State of yih_wu_2020 (15 numbers):
     z = [q (2), q' (2), x_hat (2), theta_d_hat (5), theta_k_hat (4)]
@@ -51,7 +51,7 @@ class Params:
     """Physical, camera, controller and initial-condition parameters.
 
     Defaults: Section 5.1 (plant, camera) and Section 5.2 (experiments) of
-    equations.md.
+    the paper (docs/model.md).
     """
     # robot (Section 5.1)
     m1: float = 1.0
@@ -74,7 +74,7 @@ class Params:
     lam: float = 4.0
     gamma_d: np.ndarray = field(default_factory=lambda: 0.5 * np.ones(5))   # diag of Gamma_d
     gamma_k: np.ndarray = field(default_factory=lambda: 100.0 * np.ones(4))  # diag of Gamma_k
-    # comparison laws (beyond-the-paper.md section 1); unused by yih_wu_2020
+    # comparison laws (docs/controllers.md); unused by yih_wu_2020
     k_s: float = 0.0      # 1a: -k_s s in tau (controller.k_s, default 0)
     kd: float = 1.0       # 1c: joint damping, N m s/rad (controller.kd)
     # initial conditions (Section 5.2)
@@ -388,9 +388,9 @@ def selfcheck(n=200, seed=1, verbose=True):
 
 
 # ---------------------------------------------------------------------------
-# Comparison laws: beyond-the-paper.md section 1 (1a, 1b, 1c)
+# Comparison laws (docs/controllers.md, sections 2-4)
 # ---------------------------------------------------------------------------
-# Written from beyond-the-paper.md section 1 and equations.md only.  Notation there:
+# Written from the laws' stated forms (docs/controllers.md, docs/model.md) only.  Notation:
 # Dx = x - x_d (measured image error; x = camera(q) includes x0), Dx' = x' - x_d' with
 # the ideal camera's x' = J(q, theta_k) q' (TRUE theta_k), theta~ = theta^ - theta.
 # Every signals function takes an optional collection `flip` of term names whose sign is

@@ -54,7 +54,7 @@ for name in config overrides args hdf5; do
   # The first corpus folder receives new entries; the seed corpus is only read.
   options=(-dict="$root/fuzz/config.dict" -max_len=8192)
   # hdf5_fuzzer: libhdf5 1.10.8 itself loops forever or reads out of bounds on some damaged
-  # global heaps (README, Reliability): atc bounds the loop with a deadline, which the fuzzer
+  # global heaps (docs/reliability.md): atc bounds the loop with a deadline, which the fuzzer
   # cannot use (libFuzzer's -timeout owns SIGALRM), and cannot mend the library. Fork mode keeps
   # fuzzing past them; each reproducer is replayed afterwards and a hang, or a sanitizer report
   # whose faulting frame is inside libhdf5, is counted apart ("known libhdf5 bugs") and does not

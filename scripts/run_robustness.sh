@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The robustness studies of issue 12 (experiments/robustness/, shared/docs/beyond-the-paper.md
-# section 3): the camera sweeps (camera.ini with gentle gains, camera_paper_gains.ini with the
+# The robustness studies of issue 12 (experiments/robustness/, docs/robustness.md and
+# docs/effects.md): the camera sweeps (camera.ini with gentle gains, camera_paper_gains.ini with the
 # paper's; fps x latency frames x pixel noise x innovation, 100 draws per grid point) with
 # `atc sweep`, the single runs torque.ini, torque_paper_gains.ini and friction_payload.ini with
 # `atc run`, then analysis/robustness.py on each camera sweep: one map per pixel noise value

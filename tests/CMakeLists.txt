@@ -38,7 +38,7 @@ add_test(NAME ReferenceCrossCheck.AgreesWithIndependentScipyImplementation
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cross_check_reference.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
 set_tests_properties(ReferenceCrossCheck.AgreesWithIndependentScipyImplementation PROPERTIES TIMEOUT 300)
 # The comparison laws against their independent NumPy/SciPy implementations (2 s each), written
-# from beyond-the-paper.md alone; each first checks its own V' against the stated one.
+# from docs/controllers.md alone; each first checks its own V' against the stated one.
 foreach(type slotine_li_known_kinematics cheah_liu_slotine_2006 transpose_jacobian_adaptive)
   add_test(NAME ReferenceCrossCheck.${type}
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cross_check_reference.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR} ${type})

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Cross-check against an independent implementation: analysis/reference_closed_loop.py was written
-# from shared/docs/equations.md and beyond-the-paper.md section 1 alone (numpy + SciPy's Radau at
+# from the equations of docs/model.md and docs/controllers.md alone (numpy + SciPy's Radau at
 # rtol 1e-10) and shares no code with the C++. Each run, 2 s, must agree block by block to 1e-5
 # relative.
 #

@@ -1,9 +1,9 @@
 #!/usr/bin/python3
 """Closed loop of Yih & Wu (2020) with non-ideal effects, built on the independent
-reference reference_closed_loop.py (copied from /work/main/analysis; its plant, camera,
+reference analysis/reference_closed_loop.py (imported from there; its plant, camera,
 regressors and Lyapunov function are reused unchanged).
 
-Effects (all off by default), see /work/shared/docs/beyond-the-paper.md section 3:
+Effects (all off by default), see docs/effects.md:
     tau_max      (2,)  actuator clamp: tau_applied = clip(tau_cmd, -tau_max, tau_max);
                        the adaptation laws (12)-(14) are unchanged (they never see the clamp)
     visc, coul   (2,)  friction tau_f = visc*q' + coul*tanh(q'/coul_eps); plant

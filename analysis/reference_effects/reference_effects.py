@@ -1,5 +1,5 @@
 #!/usr/bin/python3
-"""Independent reference numbers for the C++ effects (beyond-the-paper.md section 3).
+"""Independent reference numbers for the C++ effects (docs/effects.md).
 
 Runs the paper's tracking run (paper's gains, estimates, q(0) = [pi/4, -pi/4], x~(0) = 0) for
 t_final = 2 s (0.2 s for (g)) under one effect at a time and writes reference_effects.json:

@@ -32,5 +32,5 @@ code=0
 case $code in
   0) ;;
   3 | 4) echo "atc-sweep: atc exited $code (some runs failed; the shard is complete and records why)" ;;
-  *) echo "atc-sweep: atc exited $code; resubmit to resume (see README, Slurm)" >&2; exit "$code" ;;
+  *) echo "atc-sweep: atc exited $code; resubmit to resume (see docs/slurm.md)" >&2; exit "$code" ;;
 esac

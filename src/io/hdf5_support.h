@@ -2,7 +2,7 @@
 /// @file
 /// Layer 8 (io), internal: the HDF5 helpers the run-file writer and reader share. Every value
 /// read from a file is checked for rank, shape, class and size before a byte is read, so that no
-/// file can make a read overrun its buffer or allocate without bound (README "Reliability").
+/// file can make a read overrun its buffer or allocate without bound (docs/reliability.md).
 /// Only src/io includes it; nothing here is part of atc's interface.
 
 #include <signal.h>
@@ -97,7 +97,7 @@ Handle NoChunkCache();
 Handle SmallMetadataCache();
 // ---- checked reading: every value read from a file is checked for rank, shape, class and size
 // before a byte is read, so that no file can make a read overrun its buffer or allocate without
-// bound. The limits are those of README "Reliability" (the budget of a file).
+// bound. The limits are those of docs/reliability.md (the budget of a file).
 constexpr size_t kMaxStringBytes = 1 << 20;  ///< an attribute or /config: at most 1 MiB of text
 
 /// "attribute 'kind'" or "dataset '/config'", for messages.
@@ -118,7 +118,7 @@ std::vector<hsize_t> Dims(hid_t ds);
 /// The values of dataset `name` must be floating-point numbers (an integer-typed or string
 /// dataset is refused, not converted).
 void RequireFloat(hid_t ds, const std::string& name);
-/// The budget of a file (README "Reliability"): /time holds at most kMaxSamples values (the
+/// The budget of a file (docs/reliability.md): /time holds at most kMaxSamples values (the
 /// configuration's own limit, output.rate_hz * solver.t_final <= 1e7, plus one), and no dataset
 /// declares more data than its stored bytes can hold. Both are checked before anything is
 /// allocated: a 124 KB file declaring a chunked /time of 2e8 values, never written, made analyze

@@ -59,7 +59,7 @@ sys.exit(1 if bad else 0)
 # atc analyze: passes the wedge sweep; on the box sweep the certificate's checks (identity, rate,
 # margin, monotone, logged, complete) pass in every run. Its balance/derivative checks may flag a
 # run whose theta_k^ rides a corner of the box's Omega1 (it turns within 0.2 px/rad, which 100 Hz
-# samples do not resolve; README "Keeping J^ invertible"): reported, not failed.
+# samples do not resolve; docs/projection.md, section 5): reported, not failed.
 rc=0; "$ATC" analyze "$out/ratio_wedge.h5" --threads 2 >"$tmp/analyze_wedge.log" 2>&1 || rc=$?
 [[ $rc -eq 0 ]] && pass "atc analyze ratio_wedge.h5 exit 0" || { fail "atc analyze ratio_wedge.h5 exit $rc"; tail -n 20 "$tmp/analyze_wedge.log" >&2; }
 rc=0; "$ATC" analyze "$out/box.h5" --threads 2 --json "$tmp/box.json" >"$tmp/analyze_box.log" 2>&1 || rc=$?

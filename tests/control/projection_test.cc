@@ -144,7 +144,7 @@ TEST(ProjectionTest, GuaranteedBoundHoldsOverOmega1AndTheBand) {
     atc::testing::Report("observed min |det J^| over Omega1 x band / bound, " + ns.name, observed / bound);
     EXPECT_GE(observed, bound) << ns.name;
   }
-  // The number of beyond-the-paper.md 2b: rho in [0.9, 1.6], m = 80, 100, without a boundary
+  // The number of docs/projection.md, section 3: rho in [0.9, 1.6], m = 80, 100, without a boundary
   // layer: 1290 px^2.
   EXPECT_NEAR(ProjectionSet::RatioWedge(0.9, 1.6, 80.0, 100.0, 1e-9).GuaranteedDetBound(0.409), 1290.0, 1.0);
   // and the box's half-width limit tan(phi/2) = 0.214: +-21 % is guaranteed, +-22 % is not.

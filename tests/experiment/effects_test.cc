@@ -29,7 +29,7 @@ Config Paper(double t_final = 2.0) {
 }
 
 /// The torque-limited gain set (experiments/robustness/torque.ini): the paper's gains do not
-/// survive a camera below about 250 Hz or a held torque (shared/docs/beyond-the-paper.md 3a).
+/// survive a camera below about 250 Hz or a held torque (docs/robustness.md).
 Config Gentle(double t_final) {
   Config c = Paper(t_final);
   c.controller.kp = 0.03, c.controller.kv = 0.01, c.controller.alpha = 1, c.controller.gamma_d.setConstant(0.1);

@@ -1,5 +1,6 @@
 // Files of schema atc.run/1, written by atc before controller.type (tests/data/schema1, made by
-// commit 77a47b2; README there): they keep opening, and the yih_wu_2020 loop reproduces them.
+// commit 77a47b2; how: tests/data/schema1/README.md): they keep opening, and the yih_wu_2020
+// loop reproduces them.
 #include <cmath>
 #include <cstring>
 

@@ -9,7 +9,7 @@
 # by its PID on exit, whatever happens (trap). Exits 77 (ctest: skipped) with a line saying why
 # when slurm-wlm or munge is missing, not root, or the daemons cannot be brought up; any failure
 # after the node is up is a test failure (exit 1). Facts behind the settings:
-# ../shared/docs/slurm-single-node.md (no systemd, no cgroups on these machines).
+# no systemd and no cgroups on these machines (docs/slurm.md: proctrack/linuxproc, task/none).
 set -euo pipefail
 atc=$1 python=$2 src=$3
 submit="$src/scripts/slurm/submit.sh"

@@ -1,7 +1,7 @@
 #pragma once
 /// @file
 /// Layer 4 (closed loop): the loop of a law with the effects the paper leaves out
-/// (shared/docs/beyond-the-paper.md section 3): a sampled camera with latency and noise, torque
+/// (docs/effects.md): a sampled camera with latency and noise, torque
 /// limits, a zero-order hold of the torque, joint friction and a payload. It wraps the ideal
 /// loop (closed_loop.h) and has the same interface, so that one model class (effects_model.h)
 /// and the Lyapunov tools (lyapunov.h) serve it.

@@ -19,8 +19,8 @@
 /// inlined. A law's translation unit instantiates several loops (its testing mutations, the
 /// projected law, the loop with effects), so the compiler's own heuristics kept the plant's,
 /// camera's and trajectory's functions out of line there (each has many callers), which they are
-/// not in a loop instantiated alone. Measured (bench/compare_builds.sh against 77a47b2, README,
-/// "The closed loop describes itself"): the bare solve went from 1.05x to 0.93x of the code
+/// not in a loop instantiated alone. Measured (bench/compare_builds.sh against 77a47b2,
+/// docs/performance.md): the bare solve went from 1.05x to 0.93x of the code
 /// before the registry, the AD Jacobian as the solver calls it to 0.53x. No arithmetic changes.
 #if defined(__GNUC__)
 #define ATC_FLATTEN __attribute__((flatten))

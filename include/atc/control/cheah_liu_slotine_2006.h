@@ -2,8 +2,8 @@
 /// @file
 /// Layer 3 (control): adaptive Jacobian tracking with the measured image velocity, after C. C.
 /// Cheah, C. Liu, J.-J. E. Slotine, "Adaptive Tracking Control for Robots with Unknown Kinematic
-/// and Dynamic Properties", IJRR 25(3):283-296, 2006 (the paper's [7]); shared/docs/
-/// beyond-the-paper.md 1a; `controller.type = cheah_liu_slotine_2006`. Notation: Δx = x - x_d,
+/// and Dynamic Properties", IJRR 25(3):283-296, 2006 (the paper's [7]); docs/controllers.md
+/// section 3; `controller.type = cheah_liu_slotine_2006`. Notation: Δx = x - x_d,
 /// Δx' = x' - x_d' with the camera's x' = J(q, theta_k) q'; J^ = J(q, theta_k^).
 ///
 ///   q_r'  = J^^-1 (x_d' - alpha Δx)

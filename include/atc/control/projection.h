@@ -1,7 +1,7 @@
 #pragma once
 /// @file
 /// Layer 3 (control): a smooth, Gamma-weighted projection of the kinematic update onto a convex
-/// set of theta_k^ that keeps J^ = J(q, theta_k^) invertible (shared/docs/beyond-the-paper.md 2;
+/// set of theta_k^ that keeps J^ = J(q, theta_k^) invertible (docs/projection.md;
 /// after Lavretsky, Gibson & Annaswamy, arXiv:1112.4232, and Pomet & Praly, IEEE TAC 37(6), 1992);
 /// `controller.projection = box | ratio_wedge`.
 ///

@@ -2,7 +2,7 @@
 /// @file
 /// Layer 3 (control): the baseline that knows the camera, after J.-J. E. Slotine, W. Li, "On the
 /// Adaptive Control of Robot Manipulators", IJRR 6(3):49-59, 1987, mapped to task space with the
-/// exact J = J(q, theta_k) (shared/docs/beyond-the-paper.md 1b); `controller.type =
+/// exact J = J(q, theta_k) (docs/controllers.md section 2); `controller.type =
 /// slotine_li_known_kinematics`. Notation: Δx = x - x_d, Δx' = x' - x_d', x' = J q' (the ideal
 /// camera's image velocity).
 ///

@@ -2,7 +2,7 @@
 /// @file
 /// Layer 3 (control): set-point control with the transpose of the estimated Jacobian and
 /// adaptive gravity, after Cheah, Hirano, Kawamura, Arimoto (IEEE T-RA 19(4), 2003) and Cheah,
-/// Liu, Slotine (ICRA 2004); shared/docs/beyond-the-paper.md 1c; `controller.type =
+/// Liu, Slotine (ICRA 2004); docs/controllers.md section 4; `controller.type =
 /// transpose_jacobian_adaptive`. Constant x_d only (tracking is outside its theory: refused).
 /// Δx = x - x_d; J^ = J(q, theta_k^); theta_g = [t4, t5], the gravity entries of theta_d.
 ///

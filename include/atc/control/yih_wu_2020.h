@@ -1,7 +1,7 @@
 #pragma once
 /// @file
 /// Layer 3 (control): the adaptive task-space controller of Yih & Wu (2020), Section 3,
-/// with the signs restored in shared/docs/equations.md; `controller.type = yih_wu_2020`.
+/// with the signs restored in docs/model.md and docs/controllers.md; `controller.type = yih_wu_2020`.
 ///
 ///   x~ = x - x^                                                          (4)
 ///   e_x = x^ - x_d,  e_v = x^' - x_d'                                    (5)-(6)

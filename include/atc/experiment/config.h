@@ -91,7 +91,7 @@ struct SolverConfig {
   solver::LinearSolver linear_solver = solver::LinearSolver::kFixed;  ///< `fixed` | `dense`
   // CVODE's tuning knobs (0 / false: CVODE's own default); see solver::SolverOptions. The
   // defaults are the measured fastest at equal accuracy on the paper's runs (bench/atc_tune,
-  // README "Performance"): a tighter Newton test (0.01, CVODE's is 0.1) and a fresher Jacobian
+  // docs/performance.md): a tighter Newton test (0.01, CVODE's is 0.1) and a fresher Jacobian
   // (every 10 steps, CVODE's is 51) halve the steps of the tracking run, because the looser
   // Newton error spoiled CVODE's local error estimates (7x the error-test failures).
   long jac_eval_frequency = 10;
@@ -113,7 +113,7 @@ struct OutputConfig {
   bool verify = true;             ///< verify each run's Lyapunov checks as it is written
 };
 
-/// The effects the paper leaves out (shared/docs/beyond-the-paper.md section 3, and
+/// The effects the paper leaves out (docs/effects.md, and
 /// include/atc/closed_loop/effects.h for the models): all off by default, and with all of them
 /// off every controller's results are bit for bit those of the ideal loop.
 struct EffectsConfig {

@@ -6,7 +6,7 @@
 // sweep. A command whose estimate exceeds the budget is refused up front (ConfigError, exit 2)
 // with the estimate, what it is made of and the budget, instead of failing with bad_alloc after
 // minutes, or driving the machine into swap. The constants are measured peaks (/usr/bin/time
-// -f %M, README "Memory budget"), rounded up.
+// -f %M, docs/sweeps.md "Memory budget"), rounded up.
 #include <string>
 
 #include "atc/experiment/config.h"

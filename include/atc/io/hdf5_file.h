@@ -3,38 +3,12 @@
 /// Layer 8 (io): the HDF5 run file. The only layer whose implementation includes HDF5.
 ///
 /// One layout (schema "atc.run/3") serves a single run, a sweep, a shard of a sweep and the
-/// batch files of a sweep in progress; the README shows how to read it with h5py. Everything
-/// that depends on the controller is named in the file, from the model's declarations
-/// (closed_loop::Model):
-///   /                  attributes: schema, schema_version, atc_version, git_commit,
-///                      sundials_version, sundials_build, hdf5_version, eigen_version,
-///                      created_utc, command_line, allow_unstable_gains, kind (run | sweep |
-///                      shard | batch), save (full | summary), sweep_runs, sweep_seed,
-///                      config_hash, shard, controller (the controller.type)
-///   /config            string: the fully resolved base configuration as INI text
-///   /time              (N)            s
-///   /parameters/NAME   the true parameters (theta_d (5), theta_k (4))
-///   /trajectories/B    (R, N, k)      one dataset per state block B of the model, in state order
-///                                     (yih_wu_2020: q qdot x_hat theta_d_hat theta_k_hat);
-///                                     group attribute `names` lists them in that order, and each
-///                                     dataset has attributes `unit` and `scale`.
-///   /channels/C        (R, N, k)      one per logged channel (k = 1 is stored as (R, N)), in order:
-///                                     x x_d xdot x_d_dot tau V V_rate_claimed, then the law's own
-///                                     (yih_wu_2020: x_hat_dot det_J_hat); attribute `names`.
-///                      NaN after a run stopped; both groups absent with save = summary.
-///   /runs              (R) compound   one row per run (RunRow: what every controller has),
-///                                     `run` = index in the sweep
-///   /figures/names (F) strings, /figures/values (R, F): the law's own per-run figures
-///   /sweep/draw_names  (D) strings, /sweep/draws (R, D): the values drawn for each run, and
-///                      its grid values (a word as its index into the grid's words, which the
-///                      [sweep] section of /config lists; experiment/sweep.h)
-/// A loop with effects (closed_loop/effects.h) has its held inputs as blocks after the integrated
-/// ones, its effect channels after the law's, and the robustness figures after the law's figures;
-/// /runs has `outside_theory` (atc.run/3). Files of schema "atc.run/2" (before the effects; no
-/// `outside_theory`, read as 0) are read too, and so are
-/// files of schema "atc.run/1" (atc before controller.type; always yih_wu_2020):
-/// their /trajectories holds the blocks and channels together, `Vdot` is the claimed rate, and
-/// the law's figures are columns of /runs.
+/// batch files of a sweep in progress. Everything that depends on the controller is named in
+/// the file, from the model's declarations (closed_loop::Model): the state blocks in
+/// /trajectories, the channels in /channels, the law's figures in /figures, one /runs row
+/// (RunRow) per run, the draws in /sweep. Files of schemas "atc.run/2" and "atc.run/1" are read
+/// too. The layout, field by field, and the older schemas: docs/hdf5-schema.md (its one
+/// description, shared with analysis/atc_h5.py).
 /// Files are written under a temporary name in the same folder and renamed when complete, so a
 /// file with its final name is always whole.
 
