@@ -23,6 +23,52 @@ constexpr double kLowerRounding = 1e-6;      // the lower bound's rounding allow
 constexpr double kReintegrationSafety = 10.0;  // K_r of the header
 constexpr int kReintegrationPoints = 16;       // M of the header: sub-intervals of a re-integrated window
 
+/// The checks of the stored samples, in report order ("complete" is added by JudgeCompleteness).
+constexpr Check kSampleChecks[] = {Check::kIdentity, Check::kRate,       Check::kMargin, Check::kMonotone,
+                                   Check::kBalance,  Check::kDerivative, Check::kLogged};
+
+/// A check before it has judged anything: its name, what its worst value measures, whether it is
+/// one of the theorem's (identity, rate, margin, monotone: the others hold for any loop, since V is
+/// the integral of V', the stored states solve the stored loop and the log is what the model gives).
+CheckResult MakeCheck(Check id) {
+  CheckResult c;
+  c.id = id;
+  c.name = CheckName(id);
+  switch (id) {
+    case Check::kIdentity:
+      c.worst_what = "|V' - (dissipation + defect)| / |dissipation + defect|";
+      c.theorem = true;
+      break;
+    case Check::kRate:
+      c.worst_what = "max V' (1/s units of V)";
+      c.theorem = true;
+      c.worst = -std::numeric_limits<double>::infinity();
+      break;
+    case Check::kMargin:
+      c.worst_what = "max V' + margin_coefficient |y|^2";
+      c.theorem = true;
+      c.worst = -std::numeric_limits<double>::infinity();
+      break;
+    case Check::kMonotone:
+      c.worst_what = "max (V_k+1 - V_k) / V_0";
+      c.theorem = true;
+      break;
+    case Check::kBalance:
+      c.worst_what = "max |dV - Simpson| / tolerance";
+      break;
+    case Check::kDerivative:
+      c.worst_what = "max |finite difference - f| / tolerance";
+      break;
+    case Check::kLogged:
+      c.worst_what = "max relative difference of logged V, claimed V'";
+      break;
+    case Check::kComplete:
+      c.worst_what = "samples missing or not usable, of those the run's status and t_end imply";
+      break;
+  }
+  return c;
+}
+
 /// Updates a check with one sample's outcome; `value` is what is reported as the worst.
 void Record(CheckResult& c, bool ok, double value, double t) {
   if (!ok) {
@@ -82,11 +128,420 @@ class Reintegration {
 
 double Max(double a, double b) { return std::max(a, b); }
 
+/// The samples a run's checks share, built once: the stored states z_k read in place, f_k, V_k,
+/// V'_k, D_k and |y_k|^2 (recomputed, or the recorder's for VerifyInto), the rounding floor rho,
+/// the noise bounds nu_i, and the guards that decide which windows are judged (events and the
+/// resolution guard). Everything here is what the header's notation names.
+class RunSamples {
+ public:
+  /// pre: what the recorder computed with the channels (VerifyInto), or nullptr.
+  RunSamples(const experiment::Config& cfg, const closed_loop::Model& model, const std::vector<double>& time,
+             const experiment::SampleLog& log, const experiment::CertifiedSamples* pre)
+      : model(model), time(time), log(log), N(model.size()), n(FiniteSamples(log, time.size())),
+        so(experiment::MakeSolverOptions(cfg, model)), recorded_(Recorded(pre, log, n)),
+        f_buffer_(recorded_ ? 0 : static_cast<size_t>(N) * n),
+        z(log.states.data(), N, n),
+        f(recorded_ ? pre->f.data() : f_buffer_.data(), N, n) {
+    if (n == 0) return;
+    Evaluate(pre);
+    if (n == 0) return;
+    // Rounding: V' is a sum of terms that cancel down to D (for a law with V' = -kd |q'|^2, D is
+    // exactly 0 at rest while the terms are not), so its rounding error scales with the run's
+    // rates, not with |D_k| alone: the floor is 1e-12 of the largest |D| of the run.
+    double D_max = 0.0;
+    for (int k = 0; k < n; ++k) D_max = std::max(D_max, std::fabs(D[k]));
+    floor = 1e-12 * D_max + 1e-300;
+    NoiseBounds(cfg);
+    Guards();
+  }
+  RunSamples(const RunSamples&) = delete;
+  RunSamples& operator=(const RunSamples&) = delete;
+
+  /// |D_k| + rho: the scale of the rounding tolerances at sample k.
+  double scale(int k) const { return std::fabs(D[k]) + floor; }
+  /// Samples in different segments have an event between them (experiment/events.h), where f
+  /// (and, with a payload, V) jumps.
+  bool straddles(int a, int b) const { return seg >= 0 && z(seg, a) != z(seg, b); }
+  /// Whether the window [t_k-1, t_k+1] is judged by balance and derivative: it and its two
+  /// neighbours are resolved and free of events (the quadrature-error estimates borrow from the
+  /// neighbours), and it is not the last window of a run that stopped early (a blow-up), which has
+  /// no forward neighbour to show that it is resolved.
+  bool resolved(int k) const {
+    if (k + 2 > n - 1 && stopped_early) return false;
+    return smooth[k] && (k - 1 < 1 || smooth[k - 1]) && (k + 2 > n - 1 || smooth[k + 1]);
+  }
+  /// The largest of get(j) over the window k and its two neighbours: quadrature-error estimates
+  /// |S - T| vanish where the integrand has an inflection point.
+  template <typename Get>
+  auto local_max(int k, Get get) const {
+    auto m = get(k);
+    if (k - 1 >= 1) m = Max(m, get(k - 1));
+    if (k + 2 < n) m = Max(m, get(k + 1));
+    return m;
+  }
+
+  /// eps_k, the effect of the integration noise on V, from the full gradient: computed only where
+  /// a check needs it.
+  double noise(int k) {
+    if (eps_[k] < 0.0) {
+      model.CalcLyapunovGradient(time[k], z.col(k).data(), grad_.data());
+      double e = 0.0;
+      for (int i = 0; i < N; ++i) e += std::fabs(grad_(i)) * nu(i);
+      eps_[k] = e;
+      for (int i = 0; i < N; ++i) dir_(i) = grad_(i) < 0.0 ? -nu(i) : nu(i);
+      have_dir_ = true;
+    }
+    return eps_[k];
+  }
+  /// The lower bound of the header, (1 - kLowerRounding) |∂V/∂z · (s ∘ nu)| <= eps_k, with s the
+  /// signs of the last gradient computed (one directional derivative), or eps_k if known: what
+  /// passes with it passes with eps_k.
+  double noise_lower(int k) {
+    if (eps_[k] >= 0.0) return eps_[k];
+    if (!have_dir_) return noise(k);
+    if (lower_[k] < 0.0)
+      lower_[k] = (1.0 - kLowerRounding) * std::fabs(model.CalcLyapunovDirectional(time[k], z.col(k).data(), dir_.data()));
+    return lower_[k];
+  }
+
+  const closed_loop::Model& model;
+  const std::vector<double>& time;
+  const experiment::SampleLog& log;
+  const int N;                  ///< the state's width
+  int n = 0;                    ///< samples judged: finite, with a finite V and f
+  const solver::SolverOptions so;
+
+ private:
+  const bool recorded_;            // f, V, D, |y|^2 are the recorder's (VerifyInto)
+  std::vector<double> f_buffer_;   // f_k, unless recorded
+
+ public:
+  // The stored states are read in place (column k is z_k); f_k goes into one N x n matrix
+  // (std::vector<Vec> per sample was 2 allocations per sample), unless the recorder computed it
+  // (and V, D, |y|^2) with the channels: the same evaluations of the law at the same states, bit
+  // for bit (closed_loop::Model::CalcChannelsCertified).
+  const Eigen::Map<const Eigen::MatrixXd> z;  ///< column k is z_k
+  const Eigen::Map<const Eigen::MatrixXd> f;  ///< column k is f(t_k, z_k)
+  bool stopped_early = false;   ///< fewer usable samples than the grid (the run stopped, or a bad sample)
+  std::vector<double> V, Vd, D, Y2;     ///< V_k, V'_k by AD, D_k (claimed), |y_k|^2
+  double floor = 0.0;                   ///< rho
+  Vec nu;                               ///< the noise bound of each state
+  int seg = -1;                         ///< the offset of the `segment` block, or -1
+  std::vector<char> smooth;             ///< window k is resolved (and not across an event)
+  std::vector<char> across;             ///< window k straddles an event
+  std::vector<double> vdiff, h6;        ///< |S - T| of V' on [t_k-1, t_k+1], at k; h / 6
+
+ private:
+  /// f, V, V', D and |y|^2 at the samples; n shrinks to the first sample whose V or f is not finite.
+  static bool Recorded(const experiment::CertifiedSamples* pre, const experiment::SampleLog& log, int n) {
+    return pre != nullptr && pre->samples >= n && pre->f.size() == log.states.size() &&
+           pre->V.size() >= static_cast<size_t>(n) && pre->claimed.size() >= static_cast<size_t>(n) &&
+           pre->margin_norm2.size() >= static_cast<size_t>(n);
+  }
+  void Evaluate(const experiment::CertifiedSamples* pre) {
+    V.assign(n, 0.0), Vd.assign(n, 0.0), D.assign(n, 0.0), Y2.assign(n, 0.0);
+    for (int k = 0; k < n; ++k) {
+      if (recorded_) {
+        V[k] = pre->V[k];
+        if (!std::isfinite(V[k]) || !f.col(k).allFinite()) {
+          n = k;
+          break;
+        }
+        Vd[k] = model.CalcLyapunovRate(time[k], z.col(k).data(), f.col(k).data());  // Certify's rate
+        D[k] = pre->claimed[k];
+        Y2[k] = pre->margin_norm2[k];
+        continue;
+      }
+      const closed_loop::CertificateSample c =
+          model.Certify(time[k], z.col(k).data(), f_buffer_.data() + static_cast<size_t>(k) * N);
+      V[k] = c.V;
+      if (!std::isfinite(V[k]) || !f.col(k).allFinite()) {  // the state is finite, but not usable
+        n = k;
+        break;
+      }
+      Vd[k] = c.rate;
+      D[k] = c.claimed();
+      Y2[k] = c.margin_norm2;
+    }
+  }
+
+  /// nu_i, the bound on the integration noise of state i (see the header): relative to the
+  /// largest magnitude of its block over the run, as the global error was measured.
+  void NoiseBounds(const experiment::Config& cfg) {
+    Vec atol(N);
+    for (int i = 0; i < N; ++i)  // the held inputs (after the integrated states) are not integrated: no atol
+      atol(i) = so.atol.size() == 1 ? so.atol[0] : i < static_cast<int>(so.atol.size()) ? so.atol[i] : 0.0;
+    Vec zmax = Vec::Zero(N);  // max_k |z_i(k)|, in one pass over the states
+    nu.resize(N);
+    for (int k = 0; k < n; ++k)
+      for (int i = 0; i < N; ++i) zmax(i) = std::max(zmax(i), std::fabs(z(i, k)));
+    for (const closed_loop::Slice& b : model.blocks()) {
+      double m = 0.0;
+      for (int i = 0; i < b.size; ++i) m = std::max(m, zmax(b.offset + i));
+      for (int i = 0; i < b.size; ++i) nu(b.offset + i) = kNoiseFactor * (cfg.solver.rtol * m + atol(b.offset + i));
+    }
+    eps_.assign(n, -1.0);
+    lower_.assign(n, -1.0);
+    grad_.resize(N + 1);
+    dir_.resize(N);
+  }
+
+  /// The events and the resolution guard of the header, and the quadrature-error estimates of V'.
+  void Guards() {
+    const closed_loop::Slice* segment_block = model.block("segment");
+    seg = segment_block != nullptr && segment_block->discrete ? segment_block->offset : -1;
+    vdiff.assign(n, 0.0), h6.assign(n, 0.0);
+    for (int k = 1; k + 1 < n; ++k) {
+      const double h = 0.5 * (time[k + 1] - time[k - 1]);
+      h6[k] = h / 6.0;
+      vdiff[k] = h6[k] * std::fabs(Vd[k - 1] - 2.0 * Vd[k] + Vd[k + 1]);  // |S - T|
+    }
+    // Resolution guard: the stored q' bends by as much as it moves across [t_k-1, t_k+1]. It looks
+    // at the stored states, not at f, so that a single inconsistent sample (whose f jumps while the
+    // stored q' stays smooth) is still judged.
+    smooth.assign(n, 1);
+    for (int k = 1; k + 1 < n; ++k)
+      for (int i = closed_loop::kQdot; i < closed_loop::kQdot + 2; ++i) {
+        const double bend = std::fabs(z(i, k + 1) - 2.0 * z(i, k) + z(i, k - 1));
+        const double move = std::fabs(z(i, k + 1) - z(i, k)) + std::fabs(z(i, k) - z(i, k - 1));
+        if (bend > kUnresolved * move && bend > 2.0 * nu(i)) smooth[k] = 0;
+      }
+    // A window across an event is not judged, nor are its neighbours (their error estimates
+    // would borrow its jump).
+    across.assign(n, 0);
+    for (int k = 1; k + 1 < n; ++k)
+      if (straddles(k - 1, k + 1)) across[k] = 1, smooth[k] = 0;
+    stopped_early = n < static_cast<int>(time.size());
+  }
+
+  std::vector<double> eps_, lower_;  // eps_k and its lower bound, -1 until computed
+  Vec grad_, dir_;
+  bool have_dir_ = false;
+};
+
+/// The re-integration of the windows that fail balance or derivative (see the header), shared by
+/// the two checks: the last window integrated is kept, so a window both checks ask about is
+/// integrated once.
+class WindowReintegration {
+ public:
+  explicit WindowReintegration(const RunSamples& s) : s_(s), again_(s.model, s.so) {}
+  /// The solution from the stored z_k-1 reaches the stored z_k+1 within K_r 2 nu.
+  bool Reaches(int k) {
+    if (shot_ != k && !again_.Run(s_.time[k - 1], s_.z.col(k - 1).data(), s_.time[k + 1])) return false;
+    shot_ = k;
+    return ((again_.z[kReintegrationPoints] - s_.z.col(k + 1)).cwiseAbs().array() <=
+            kReintegrationSafety * 2.0 * s_.nu.array())
+        .all();
+  }
+  /// Reaches(k), and V's change along the solution equals the composite Simpson rule of V' on its
+  /// M sub-intervals within K_b times that rule's own error estimate.
+  bool Balances(int k) {
+    if (!Reaches(k)) return false;
+    const int M = kReintegrationPoints;
+    const double h = (s_.time[k + 1] - s_.time[k - 1]) / M;
+    double S = 0.0, T = 0.0;  // composite Simpson on M sub-intervals, trapezoid on M/2 of twice the width
+    for (int j = 0; j + 2 <= M; j += 2) {
+      S += h / 3.0 * (again_.Vd[j] + 4.0 * again_.Vd[j + 1] + again_.Vd[j + 2]);
+      T += h * (again_.Vd[j] + again_.Vd[j + 2]);
+    }
+    const double err = std::fabs(again_.V[M] - again_.V[0] - S);
+    return err <= kBalanceSafety * std::fabs(S - T) + 1e-12 * (std::fabs(again_.V[0]) + std::fabs(again_.V[M]));
+  }
+
+ private:
+  const RunSamples& s_;
+  Reintegration again_;
+  int shot_ = -1;  // the window again_ holds
+};
+
+// ---- The checks, one function each (the header states what each judges and its tolerance).
+
+/// identity: |V'_k - D_k| <= 1e-8 (|D_k| + rho).
+CheckResult CheckIdentity(const RunSamples& s) {
+  CheckResult c = MakeCheck(Check::kIdentity);
+  for (int k = 0; k < s.n; ++k) {
+    const double res = std::fabs(s.Vd[k] - s.D[k]) / s.scale(k);
+    Record(c, res <= 1e-8, res, s.time[k]);
+  }
+  return c;
+}
+
+/// rate: V'_k <= 1e-9 (|D_k| + rho).
+CheckResult CheckRate(const RunSamples& s) {
+  CheckResult c = MakeCheck(Check::kRate);
+  for (int k = 0; k < s.n; ++k) Record(c, s.Vd[k] <= 1e-9 * s.scale(k), s.Vd[k], s.time[k]);
+  return c;
+}
+
+/// margin: V'_k <= -lambda_min(A) |y_k|^2 + 1e-8 (|D_k| + rho). The margin can be the identity
+/// itself (transpose_jacobian_adaptive: D = -kd |q'|^2 exactly): the identity's rounding tolerance.
+CheckResult CheckMargin(const RunSamples& s) {
+  CheckResult c = MakeCheck(Check::kMargin);
+  const double mc = s.model.certificate().margin_coefficient;
+  for (int k = 0; k < s.n; ++k)
+    Record(c, s.Vd[k] <= -mc * s.Y2[k] + 1e-8 * s.scale(k), s.Vd[k] + mc * s.Y2[k], s.time[k]);
+  return c;
+}
+
+/// logged: the logged V and claimed rate equal V_k and D_k to 1e-9 relative.
+CheckResult CheckLogged(const RunSamples& s) {
+  namespace ch = closed_loop::channel;
+  CheckResult c = MakeCheck(Check::kLogged);
+  for (int k = 0; k < s.n; ++k) {
+    const double lv = std::fabs(s.log.channel(k)[ch::kV] - s.V[k]) / (std::fabs(s.V[k]) + 1e-300);
+    const double ld = std::fabs(s.log.channel(k)[ch::kVRateClaimed] - s.D[k]) / s.scale(k);
+    Record(c, lv <= 1e-9 && ld <= 1e-9, std::max(lv, ld), s.time[k]);
+  }
+  return c;
+}
+
+/// monotone: V_k+1 - V_k <= eps_k + eps_k+1, on the sample pairs that no event separates. Also
+/// returns max_k (V_k+1 - V_k) / V_0 over those pairs.
+CheckResult CheckMonotone(RunSamples& s, double* max_increase_rel) {
+  CheckResult c = MakeCheck(Check::kMonotone);
+  for (int k = 0; k + 1 < s.n; ++k) {
+    if (s.straddles(k, k + 1)) {
+      ++c.across_events;
+      continue;
+    }
+    const double rise = s.V[k + 1] - s.V[k];
+    *max_increase_rel = std::max(*max_increase_rel, rise / s.V[0]);
+    const bool ok = rise <= 0.0 || rise <= s.noise_lower(k) + s.noise_lower(k + 1) || rise <= s.noise(k) + s.noise(k + 1);
+    Record(c, ok, rise / s.V[0], s.time[k]);
+  }
+  return c;
+}
+
+/// balance over [t_k-1, t_k+1]: |V_k+1 - V_k-1 - S| <= K_b |S - T| + eps_k-1 + eps_k+1, or the
+/// window re-integrated.
+CheckResult CheckBalance(RunSamples& s, WindowReintegration& again) {
+  CheckResult c = MakeCheck(Check::kBalance);
+  for (int k = 1; k + 1 < s.n; ++k) {  // the window [t_k-1, t_k+1]
+    if (!s.resolved(k)) {
+      ++(s.across[k] ? c.across_events : c.unresolved);
+      continue;
+    }
+    const double h = 0.5 * (s.time[k + 1] - s.time[k - 1]);
+    const double S = h / 3.0 * (s.Vd[k - 1] + 4.0 * s.Vd[k] + s.Vd[k + 1]);
+    const double err = std::fabs(s.V[k + 1] - s.V[k - 1] - S);
+    double tol = kBalanceSafety * s.local_max(k, [&](int j) { return s.vdiff[j]; });
+    if (err > tol) {
+      // With the lower bounds the tolerance is no larger and the reported ratio no smaller than
+      // with eps: when the window passes with them and that ratio is not above the worst so far,
+      // eps changes neither the verdict nor the worst.
+      const double low = tol + (s.noise_lower(k - 1) + s.noise_lower(k + 1));
+      if (err <= low && err / (low + 1e-300) <= c.worst) {
+        Record(c, true, 0.0, s.time[k]);
+        continue;
+      }
+      tol += s.noise(k - 1) + s.noise(k + 1);
+    }
+    if (err > tol && again.Balances(k)) {
+      ++c.reintegrated;
+      continue;
+    }
+    Record(c, err <= tol, err / (tol + 1e-300), s.time[k]);
+  }
+  return c;
+}
+
+/// derivative per state i over [t_k-1, t_k+1]: |z_k+1 - z_k-1 - S_i| <= K_d |S_i - T_i| + 2 nu_i,
+/// or the window re-integrated.
+CheckResult CheckDerivative(const RunSamples& s, WindowReintegration& again) {
+  CheckResult c = MakeCheck(Check::kDerivative);
+  const int N = s.N, n = s.n;
+  // |S - T| of f, column k (1 <= k < n - 1), for the windows k - 1, k, k + 1 at hand.
+  Eigen::Matrix<double, Eigen::Dynamic, 3> fdiff_cache(N, 3);
+  int fdiff_at[3] = {-1, -1, -1};
+  auto fdiff = [&](int k) {
+    if (fdiff_at[k % 3] != k) {
+      for (int i = 0; i < N; ++i)
+        fdiff_cache(i, k % 3) = s.h6[k] * std::fabs(s.f(i, k - 1) - 2.0 * s.f(i, k) + s.f(i, k + 1));
+      fdiff_at[k % 3] = k;
+    }
+    return fdiff_cache.col(k % 3).data();
+  };
+  for (int k = 1; k + 1 < n; ++k) {
+    if (!s.resolved(k)) {
+      ++(s.across[k] ? c.across_events : c.unresolved);
+      continue;
+    }
+    const double h = 0.5 * (s.time[k + 1] - s.time[k - 1]);
+    // A state whose e / tol is surely below the worst so far cannot change the reported worst:
+    // its division is skipped (e < w tol (1 - 1e-12) implies e / tol <= w after rounding).
+    const double w = c.worst * (1.0 - 1e-12);
+    const double* d0 = fdiff(k);
+    const double* dm = k - 1 >= 1 ? fdiff(k - 1) : d0;  // d0 again: max(a, a) = a
+    const double* dp = k + 2 < n ? fdiff(k + 1) : d0;
+    double worst = 0.0;
+    bool ok = true;
+    for (int i = 0; i < N; ++i) {
+      const double est = std::max(std::max(d0[i], dm[i]), dp[i]);
+      // (z_k+1 - z_k-1) / 2h against the Simpson mean of f over [t_k-1, t_k+1].
+      const double S = h / 3.0 * (s.f(i, k - 1) + 4.0 * s.f(i, k) + s.f(i, k + 1));
+      const double e = std::fabs(s.z(i, k + 1) - s.z(i, k - 1) - S);
+      const double tol = kDerivativeSafety * est + 2.0 * s.nu(i) + 1e-12 * std::fabs(S);
+      ok = ok && e <= tol;
+      const double t = tol + 1e-300;
+      if (!(e < w * t)) worst = std::max(worst, e / t);
+    }
+    if (!ok && again.Reaches(k)) {
+      ++c.reintegrated;
+      continue;
+    }
+    Record(c, ok, worst, s.time[k]);
+  }
+  return c;
+}
+
+/// pre: what the recorder computed with the channels (VerifyInto), or nullptr.
+RunVerification Verify(const experiment::Config& cfg, const closed_loop::Model& model, const std::vector<double>& time,
+                       const experiment::SampleLog& log, bool figures, const experiment::CertifiedSamples* pre) {
+  if (log.state_size != model.size()) throw std::invalid_argument("VerifyRun: the log's states are not those of the model");
+  RunVerification out;
+  out.outside_theory = model.outside_theory();
+  for (Check id : kSampleChecks) out.checks.push_back(MakeCheck(id));
+  RunSamples s(cfg, model, time, log, pre);
+  if (s.n == 0) return out;
+  out.check(Check::kIdentity) = CheckIdentity(s);
+  out.check(Check::kRate) = CheckRate(s);
+  out.check(Check::kMargin) = CheckMargin(s);
+  out.check(Check::kLogged) = CheckLogged(s);
+  out.samples = s.n;
+  out.worst_identity_rel = out.check(Check::kIdentity).worst;
+  out.max_V_rate = out.check(Check::kRate).worst;
+  // In this order: which lower bounds the noise bound's directional derivative gives depends on
+  // the gradients computed before (never the verdicts or the worst values: see the header).
+  out.check(Check::kMonotone) = CheckMonotone(s, &out.max_V_increase_rel);
+  WindowReintegration again(s);
+  out.check(Check::kBalance) = CheckBalance(s, again);
+  out.check(Check::kDerivative) = CheckDerivative(s, again);
+  if (figures) experiment::CalcFiguresOfMerit(cfg, model, time, log, s.n, &out.stats);
+  return out;
+}
+
 }  // namespace
 
+const char* CheckName(Check id) {
+  switch (id) {
+    case Check::kIdentity: return "identity";
+    case Check::kRate: return "rate";
+    case Check::kMargin: return "margin";
+    case Check::kMonotone: return "monotone";
+    case Check::kBalance: return "balance";
+    case Check::kDerivative: return "derivative";
+    case Check::kLogged: return "logged";
+    case Check::kComplete: return "complete";
+  }
+  return "?";
+}
+
 const std::vector<std::string>& CheckNames() {
-  static const std::vector<std::string> names = {"identity", "rate", "margin", "monotone", "balance", "derivative",
-                                                 "logged"};
+  static const std::vector<std::string> names = [] {
+    std::vector<std::string> v;
+    for (Check id : kSampleChecks) v.push_back(CheckName(id));
+    return v;
+  }();
   return names;
 }
 
@@ -100,6 +555,16 @@ const CheckResult& RunVerification::check(const std::string& name) const {
   for (const CheckResult& c : checks)
     if (c.name == name) return c;
   throw std::out_of_range("no check named " + name);
+}
+
+const CheckResult& RunVerification::check(Check id) const {
+  for (const CheckResult& c : checks)
+    if (c.id == id) return c;
+  throw std::out_of_range(std::string("no check ") + CheckName(id));
+}
+
+CheckResult& RunVerification::check(Check id) {
+  return const_cast<CheckResult&>(static_cast<const RunVerification&>(*this).check(id));
 }
 
 int FiniteSamples(const experiment::SampleLog& log, size_t n) {
@@ -116,295 +581,6 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
   return VerifyRun(cfg, *model, time, log);
 }
 
-namespace {
-
-/// pre: what the recorder computed with the channels (VerifyInto), or nullptr.
-RunVerification Verify(const experiment::Config& cfg, const closed_loop::Model& model, const std::vector<double>& time,
-                       const experiment::SampleLog& log, bool figures, const experiment::CertifiedSamples* pre) {
-  namespace ch = closed_loop::channel;
-  const int N = model.size();
-  if (log.state_size != N) throw std::invalid_argument("VerifyRun: the log's states are not those of the model");
-  const double margin_coefficient = model.certificate().margin_coefficient;
-  const solver::SolverOptions so = experiment::MakeSolverOptions(cfg, model);
-  Vec atol(N);
-  for (int i = 0; i < N; ++i)  // the held inputs (after the integrated states) are not integrated: no atol
-    atol(i) = so.atol.size() == 1 ? so.atol[0] : i < static_cast<int>(so.atol.size()) ? so.atol[i] : 0.0;
-
-  RunVerification out;
-  int n = FiniteSamples(log, time.size());
-  for (const std::string& name : CheckNames()) {
-    CheckResult c;
-    c.name = name;
-    out.checks.push_back(c);
-  }
-  CheckResult &identity = out.checks[0], &rate = out.checks[1], &margin = out.checks[2], &monotone = out.checks[3],
-              &balance = out.checks[4], &derivative = out.checks[5], &logged = out.checks[6];
-  identity.worst_what = "|V' - (dissipation + defect)| / |dissipation + defect|";
-  // The checks the theorem makes (the others hold for any loop: V is the integral of V', the
-  // stored states solve the stored loop, the log is what the model gives).
-  identity.theorem = rate.theorem = margin.theorem = monotone.theorem = true;
-  out.outside_theory = model.outside_theory();
-  rate.worst_what = "max V' (1/s units of V)";
-  margin.worst_what = "max V' + margin_coefficient |y|^2";
-  monotone.worst_what = "max (V_k+1 - V_k) / V_0";
-  balance.worst_what = "max |dV - Simpson| / tolerance";
-  derivative.worst_what = "max |finite difference - f| / tolerance";
-  logged.worst_what = "max relative difference of logged V, claimed V'";
-  rate.worst = margin.worst = -std::numeric_limits<double>::infinity();
-  if (n == 0) return out;
-
-  // The stored states are read in place (column k is z_k); f_k goes into one N x n matrix
-  // (std::vector<Vec> per sample was 2 allocations per sample), unless the recorder computed it
-  // (and V, D, |y|^2) with the channels: the same evaluations of the law at the same states, bit
-  // for bit (closed_loop::Model::CalcChannelsCertified).
-  const Eigen::Map<const Eigen::MatrixXd> z(log.states.data(), N, n);
-  const bool recorded = pre != nullptr && pre->samples >= n && pre->f.size() == log.states.size() &&
-                        pre->V.size() >= static_cast<size_t>(n) && pre->claimed.size() >= static_cast<size_t>(n) &&
-                        pre->margin_norm2.size() >= static_cast<size_t>(n);
-  std::vector<double> f_buffer(recorded ? 0 : static_cast<size_t>(N) * n);
-  const Eigen::Map<const Eigen::MatrixXd> f(recorded ? pre->f.data() : f_buffer.data(), N, n);
-  std::vector<double> V(n), Vd(n), D(n);
-  std::vector<double> Y2(n);
-  for (int k = 0; k < n; ++k) {
-    if (recorded) {
-      V[k] = pre->V[k];
-      if (!std::isfinite(V[k]) || !f.col(k).allFinite()) {
-        n = k;
-        break;
-      }
-      Vd[k] = model.CalcLyapunovRate(time[k], z.col(k).data(), f.col(k).data());  // Certify's rate
-      D[k] = pre->claimed[k];
-      Y2[k] = pre->margin_norm2[k];
-      continue;
-    }
-    const closed_loop::CertificateSample c =
-        model.Certify(time[k], z.col(k).data(), f_buffer.data() + static_cast<size_t>(k) * N);
-    V[k] = c.V;
-    if (!std::isfinite(V[k]) || !f.col(k).allFinite()) {  // the state is finite, but not usable
-      n = k;
-      break;
-    }
-    Vd[k] = c.rate;
-    D[k] = c.claimed();
-    Y2[k] = c.margin_norm2;
-  }
-  // Rounding: V' is a sum of terms that cancel down to D (for a law with V' = -kd |q'|^2, D is
-  // exactly 0 at rest while the terms are not), so its rounding error scales with the run's
-  // rates, not with |D_k| alone: the floor is 1e-12 of the largest |D| of the run.
-  double D_max = 0.0;
-  for (int k = 0; k < n; ++k) D_max = std::max(D_max, std::fabs(D[k]));
-  const double floor = 1e-12 * D_max + 1e-300;
-  for (int k = 0; k < n; ++k) {
-    const double scale = std::fabs(D[k]) + floor;
-    const double res = std::fabs(Vd[k] - D[k]) / scale;
-    Record(identity, res <= 1e-8, res, time[k]);
-    const double round = 1e-9 * scale;
-    Record(rate, Vd[k] <= round, Vd[k], time[k]);
-    // The margin can be the identity itself (transpose_jacobian_adaptive: D = -kd |q'|^2 exactly):
-    // the identity's rounding tolerance.
-    Record(margin, Vd[k] <= -margin_coefficient * Y2[k] + 1e-8 * scale, Vd[k] + margin_coefficient * Y2[k], time[k]);
-    const double lv = std::fabs(log.channel(k)[ch::kV] - V[k]) / (std::fabs(V[k]) + 1e-300);
-    const double ld = std::fabs(log.channel(k)[ch::kVRateClaimed] - D[k]) / scale;
-    Record(logged, lv <= 1e-9 && ld <= 1e-9, std::max(lv, ld), time[k]);
-  }
-  out.samples = n;
-  if (n == 0) return out;
-  out.worst_identity_rel = identity.worst;
-  out.max_V_rate = rate.worst;
-
-  // nu_i, the bound on the integration noise of state i (see the header): relative to the
-  // largest magnitude of its block over the run, as the global error was measured.
-  Vec zmax = Vec::Zero(N), nu(N);  // max_k |z_i(k)|, in one pass over the states
-  for (int k = 0; k < n; ++k)
-    for (int i = 0; i < N; ++i) zmax(i) = std::max(zmax(i), std::fabs(z(i, k)));
-  for (const closed_loop::Slice& b : model.blocks()) {
-    double m = 0.0;
-    for (int i = 0; i < b.size; ++i) m = std::max(m, zmax(b.offset + i));
-    for (int i = 0; i < b.size; ++i) nu(b.offset + i) = kNoiseFactor * (cfg.solver.rtol * m + atol(b.offset + i));
-  }
-
-  // eps_k, the effect of the integration noise on V, from the full gradient: computed only where
-  // a check needs it. Before that, a check tries the lower bound of the header,
-  // |∂V/∂z · (s ∘ nu)| <= eps_k, with s the signs of the last gradient computed (one
-  // directional derivative); what passes with it passes with eps_k.
-  std::vector<double> eps(n, -1.0), lower(n, -1.0);
-  Vec grad(N + 1), dir(N);
-  bool have_dir = false;
-  auto noise = [&](int k) {
-    if (eps[k] < 0.0) {
-      model.CalcLyapunovGradient(time[k], z.col(k).data(), grad.data());
-      double e = 0.0;
-      for (int i = 0; i < N; ++i) e += std::fabs(grad(i)) * nu(i);
-      eps[k] = e;
-      for (int i = 0; i < N; ++i) dir(i) = grad(i) < 0.0 ? -nu(i) : nu(i);
-      have_dir = true;
-    }
-    return eps[k];
-  };
-  auto noise_lower = [&](int k) {  // (1 - kLowerRounding) |∂V/∂z · (s ∘ nu)|, or eps_k if known
-    if (eps[k] >= 0.0) return eps[k];
-    if (!have_dir) return noise(k);
-    if (lower[k] < 0.0)
-      lower[k] = (1.0 - kLowerRounding) * std::fabs(model.CalcLyapunovDirectional(time[k], z.col(k).data(), dir.data()));
-    return lower[k];
-  };
-
-  // Events (experiment/events.h): samples in different segments have an event between them,
-  // where f (and, with a payload, V) jumps: no window that straddles one is judged.
-  const closed_loop::Slice* segment_block = model.block("segment");
-  const int seg = segment_block != nullptr && segment_block->discrete ? segment_block->offset : -1;
-  auto straddles = [&](int a, int b) { return seg >= 0 && z(seg, a) != z(seg, b); };
-
-  monotone.worst = 0.0;
-  for (int k = 0; k + 1 < n; ++k) {
-    if (straddles(k, k + 1)) {
-      ++monotone.across_events;
-      continue;
-    }
-    const double rise = V[k + 1] - V[k];
-    out.max_V_increase_rel = std::max(out.max_V_increase_rel, rise / V[0]);
-    const bool ok = rise <= 0.0 || rise <= noise_lower(k) + noise_lower(k + 1) || rise <= noise(k) + noise(k + 1);
-    Record(monotone, ok, rise / V[0], time[k]);
-  }
-
-  // Quadrature-error estimates |S - T| vanish where the integrand has an inflection point; the
-  // largest estimate over the window and its two neighbours is used instead.
-  std::vector<double> vdiff(n, 0.0), h6(n, 0.0);  // |S - T| of V' on [t_k-1, t_k+1], at k; h / 6
-  for (int k = 1; k + 1 < n; ++k) {
-    const double h = 0.5 * (time[k + 1] - time[k - 1]);
-    h6[k] = h / 6.0;
-    vdiff[k] = h6[k] * std::fabs(Vd[k - 1] - 2.0 * Vd[k] + Vd[k + 1]);  // |S - T|
-  }
-  // The same of f, column k (1 <= k < n - 1), for the windows k - 1, k, k + 1 at hand.
-  Eigen::Matrix<double, Eigen::Dynamic, 3> fdiff_cache(N, 3);
-  int fdiff_at[3] = {-1, -1, -1};
-  auto fdiff = [&](int k) {
-    if (fdiff_at[k % 3] != k) {
-      for (int i = 0; i < N; ++i) fdiff_cache(i, k % 3) = h6[k] * std::fabs(f(i, k - 1) - 2.0 * f(i, k) + f(i, k + 1));
-      fdiff_at[k % 3] = k;
-    }
-    return fdiff_cache.col(k % 3).data();
-  };
-  auto local_max = [&](int k, auto get) {
-    auto m = get(k);
-    if (k - 1 >= 1) m = Max(m, get(k - 1));
-    if (k + 2 < n) m = Max(m, get(k + 1));
-    return m;
-  };
-
-  // Resolution guard (see the header): the stored q' bends by as much as it moves across
-  // [t_k-1, t_k+1]. It looks at the stored states, not at f, so that a single inconsistent
-  // sample (whose f jumps while the stored q' stays smooth) is still judged.
-  // A window is judged only if it and its two neighbours are resolved: the quadrature-error
-  // estimate borrows from the neighbours (local_max above).
-  std::vector<char> smooth(n, 1);
-  for (int k = 1; k + 1 < n; ++k)
-    for (int i = closed_loop::kQdot; i < closed_loop::kQdot + 2; ++i) {
-      const double bend = std::fabs(z(i, k + 1) - 2.0 * z(i, k) + z(i, k - 1));
-      const double move = std::fabs(z(i, k + 1) - z(i, k)) + std::fabs(z(i, k) - z(i, k - 1));
-      if (bend > kUnresolved * move && bend > 2.0 * nu(i)) smooth[k] = 0;
-    }
-  // A window across an event is not judged, nor are its neighbours (their error estimates
-  // would borrow its jump).
-  std::vector<char> across(n, 0);
-  for (int k = 1; k + 1 < n; ++k)
-    if (straddles(k - 1, k + 1)) across[k] = 1, smooth[k] = 0;
-  // In a run that stopped early (a blow-up), the last window has no forward neighbour to
-  // show that it is resolved: it is skipped.
-  const bool stopped_early = n < static_cast<int>(time.size());
-  auto resolved = [&](int k) {
-    if (k + 2 > n - 1 && stopped_early) return false;
-    return smooth[k] && (k - 1 < 1 || smooth[k - 1]) && (k + 2 > n - 1 || smooth[k + 1]);
-  };
-
-  // A window that fails balance or derivative is re-integrated (see the header): it is a
-  // quadrature error, not a violation, if the solution from the stored z_k-1 reaches the stored
-  // z_k+1 within K_r 2 nu and, for balance, V's change over it equals the composite Simpson rule
-  // of V' on its M sub-intervals within K_b times that rule's own error estimate.
-  Reintegration again(model, so);
-  int shot = -1;  // the window `again` holds
-  auto reaches = [&](int k) {
-    if (shot != k && !again.Run(time[k - 1], z.col(k - 1).data(), time[k + 1])) return false;
-    shot = k;
-    return ((again.z[kReintegrationPoints] - z.col(k + 1)).cwiseAbs().array() <= kReintegrationSafety * 2.0 * nu.array()).all();
-  };
-  auto balances = [&](int k) {
-    if (!reaches(k)) return false;
-    const int M = kReintegrationPoints;
-    const double h = (time[k + 1] - time[k - 1]) / M;
-    double S = 0.0, T = 0.0;  // composite Simpson on M sub-intervals, trapezoid on M/2 of twice the width
-    for (int j = 0; j + 2 <= M; j += 2) {
-      S += h / 3.0 * (again.Vd[j] + 4.0 * again.Vd[j + 1] + again.Vd[j + 2]);
-      T += h * (again.Vd[j] + again.Vd[j + 2]);
-    }
-    const double err = std::fabs(again.V[M] - again.V[0] - S);
-    return err <= kBalanceSafety * std::fabs(S - T) + 1e-12 * (std::fabs(again.V[0]) + std::fabs(again.V[M]));
-  };
-
-  for (int k = 1; k + 1 < n; ++k) {  // the window [t_k-1, t_k+1]
-    if (!resolved(k)) {
-      ++(across[k] ? balance.across_events : balance.unresolved);
-      continue;
-    }
-    const double h = 0.5 * (time[k + 1] - time[k - 1]);
-    const double S = h / 3.0 * (Vd[k - 1] + 4.0 * Vd[k] + Vd[k + 1]);
-    const double err = std::fabs(V[k + 1] - V[k - 1] - S);
-    double tol = kBalanceSafety * local_max(k, [&](int j) { return vdiff[j]; });
-    if (err > tol) {
-      // With the lower bounds the tolerance is no larger and the reported ratio no smaller than
-      // with eps: when the window passes with them and that ratio is not above the worst so far,
-      // eps changes neither the verdict nor the worst.
-      const double low = tol + (noise_lower(k - 1) + noise_lower(k + 1));
-      if (err <= low && err / (low + 1e-300) <= balance.worst) {
-        Record(balance, true, 0.0, time[k]);
-        continue;
-      }
-      tol += noise(k - 1) + noise(k + 1);
-    }
-    if (err > tol && balances(k)) {
-      ++balance.reintegrated;
-      continue;
-    }
-    Record(balance, err <= tol, err / (tol + 1e-300), time[k]);
-  }
-
-  for (int k = 1; k + 1 < n; ++k) {
-    if (!resolved(k)) {
-      ++(across[k] ? derivative.across_events : derivative.unresolved);
-      continue;
-    }
-    const double h = 0.5 * (time[k + 1] - time[k - 1]);
-    // A state whose e / tol is surely below the worst so far cannot change the reported worst:
-    // its division is skipped (e < w tol (1 - 1e-12) implies e / tol <= w after rounding).
-    const double w = derivative.worst * (1.0 - 1e-12);
-    const double* d0 = fdiff(k);
-    const double* dm = k - 1 >= 1 ? fdiff(k - 1) : d0;  // d0 again: max(a, a) = a
-    const double* dp = k + 2 < n ? fdiff(k + 1) : d0;
-    double worst = 0.0;
-    bool ok = true;
-    for (int i = 0; i < N; ++i) {
-      const double est = std::max(std::max(d0[i], dm[i]), dp[i]);
-      // (z_k+1 - z_k-1) / 2h against the Simpson mean of f over [t_k-1, t_k+1].
-      const double S = h / 3.0 * (f(i, k - 1) + 4.0 * f(i, k) + f(i, k + 1));
-      const double e = std::fabs(z(i, k + 1) - z(i, k - 1) - S);
-      const double tol = kDerivativeSafety * est + 2.0 * nu(i) + 1e-12 * std::fabs(S);
-      ok = ok && e <= tol;
-      const double t = tol + 1e-300;
-      if (!(e < w * t)) worst = std::max(worst, e / t);
-    }
-    if (!ok && reaches(k)) {
-      ++derivative.reintegrated;
-      continue;
-    }
-    Record(derivative, ok, worst, time[k]);
-  }
-
-  if (figures) experiment::CalcFiguresOfMerit(cfg, model, time, log, n, &out.stats);
-  return out;
-}
-
-}  // namespace
-
 RunVerification VerifyRun(const experiment::Config& cfg, const closed_loop::Model& model,
                           const std::vector<double>& time, const experiment::SampleLog& log) {
   return Verify(cfg, model, time, log, true, nullptr);
@@ -418,9 +594,7 @@ int ImpliedSamples(const std::vector<double>& time, bool ok, double t_end) {
 }
 
 void JudgeCompleteness(int implied, RunVerification* v) {
-  CheckResult c;
-  c.name = "complete";
-  c.worst_what = "samples missing or not usable, of those the run's status and t_end imply";
+  CheckResult c = MakeCheck(Check::kComplete);
   c.worst = std::max(0, implied - v->samples);
   if (v->samples == 0 || v->samples < implied) {  // nothing analysable is no pass either
     c.pass = false;

@@ -116,7 +116,14 @@
 
 namespace atc::analysis {
 
+/// The checks, in report order (CheckNames()). A check is addressed by this enum or by its name,
+/// never by its position in RunVerification::checks.
+enum class Check { kIdentity, kRate, kMargin, kMonotone, kBalance, kDerivative, kLogged, kComplete };
+/// "identity", "rate", ...: the name in the reports.
+const char* CheckName(Check id);
+
 struct CheckResult {
+  Check id = Check::kIdentity;
   std::string name;
   bool pass = true;
   long violations = 0;     ///< samples (or windows) that fail
@@ -144,6 +151,8 @@ struct RunVerification {
   /// Every check passes; outside the theory, every check that does not rest on the theorem.
   bool pass() const;
   const CheckResult& check(const std::string& name) const;
+  const CheckResult& check(Check id) const;
+  CheckResult& check(Check id);
 };
 
 /// Number of leading samples (of the first n) of log with a finite state (the rest is NaN padding).
