@@ -131,8 +131,10 @@ add_library(atc_experiment STATIC src/experiment/config_values.cc src/experiment
             src/experiment/registry_cheah_liu_slotine.cc src/experiment/registry_transpose_jacobian.cc)
 target_include_directories(atc_experiment PRIVATE ${RANDOM123_INCLUDE_DIR})
 target_link_libraries(atc_experiment PUBLIC atc_lyapunov atc_solver Threads::Threads)
+# The event schedule as a pure function of the configuration (events.h), which analysis judges held inputs by.
+target_sources(atc_experiment PRIVATE src/experiment/event_schedule.cc)
 
-add_library(atc_analysis STATIC src/analysis/verification.cc src/analysis/audit.cc)
+add_library(atc_analysis STATIC src/analysis/verification.cc src/analysis/held_inputs.cc src/analysis/audit.cc)
 target_link_libraries(atc_analysis PUBLIC atc_experiment)
 
 add_library(atc_io STATIC src/io/hdf5_support.cc src/io/run_file_writer.cc src/io/run_file_reader.cc src/io/simulate_to_file.cc src/io/global_heap.cc src/io/output_file.cc src/io/sweep_store.cc)

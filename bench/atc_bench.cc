@@ -370,7 +370,7 @@ void BM_AtcRun(benchmark::State& st) {
   const atc::io::WriteOptions wo;
   for (auto _ : st) {
     atc::io::SimulateToFile(sim, cfg, path, wo, &r, [&](atc::experiment::RunResult& res) {
-      if (verify) atc::analysis::VerifyInto(cfg, &res);
+      if (verify) res.summary.verified = atc::analysis::VerifyResult(cfg, res).stored();
     });
     st.PauseTiming();
     ::unlink(path.c_str());
@@ -464,22 +464,22 @@ void BM_VerifyRun(benchmark::State& st) {
 BENCHMARK(BM_VerifyRun)->Unit(benchmark::kMillisecond);
 
 // The cost of the verification against the bare solve (issue 14): the paper's 10 s tracking run
-// at rtol = atol = 1e-6, 1e-8, 1e-10 (rtol_exp) with 1 kHz output, verified as `atc run` does (analysis::VerifyInto on
+// at rtol = atol = 1e-6, 1e-8, 1e-10 (rtol_exp) with 1 kHz output, verified as `atc run` does (analysis::VerifyResult on
 // the finished run, the verdict only: 0) and as `atc analyze` does (analysis::VerifyRun, with
 // the figures of merit: 1). Run it with BM_SolveBare of the same run and compare in one run:
 //   atc_bench --benchmark_filter='BM_VerifyCost/analyze:0/rtol_exp:8|BM_SolveBare/rtol_exp:8/ad_jac:1/dense_ls:0$'
 //             --benchmark_repetitions=5 --benchmark_enable_random_interleaving=true
 void BM_VerifyCost(benchmark::State& st) {
   atc::experiment::Config cfg = RunConfig(std::pow(10.0, -st.range(1)), true);
-  cfg.output.verify = true;  // as shipped: the recorder keeps f and the certificate for VerifyInto
+  cfg.output.verify = true;  // as shipped: the recorder keeps f and the certificate for VerifyResult
   atc::experiment::Simulator sim;
   atc::experiment::RunResult r;
   sim.Run(cfg, r);
   if (r.time.size() != 10001) st.SkipWithError("not the 1 kHz run");
   for (auto _ : st) {
     if (st.range(0) == 0) {
-      atc::analysis::VerifyInto(cfg, &r);
-      if (r.summary.verified != 1) st.SkipWithError("the paper run failed its verification");
+      if (atc::analysis::VerifyResult(cfg, r).state != atc::analysis::Verdict::State::kPass)
+        st.SkipWithError("the paper run failed its verification");
     } else {
       benchmark::DoNotOptimize(atc::analysis::VerifyRun(cfg, r.time, r.log));
     }

@@ -17,7 +17,7 @@
 # the interpreter with numpy/scipy/h5py/matplotlib (default /usr/bin/python3).
 # The first file of each case (yih_wu_2020, the paper's law) is the reference of the paired
 # differences. Controller types the binary does not know (`atc run --help`) are skipped with a
-# note. Exit 3 or 4 of atc sweep (some runs failed / a run failed a Lyapunov check) is a result
+# note. Exit 3, 4 or 5 of atc sweep (some runs failed / a run failed a Lyapunov check / some were not judged) is a result
 # recorded in the file, not an error. Exit status: 0, or 1 if a sweep or compare.py failed
 # otherwise (the others still run).
 set -euo pipefail
@@ -75,11 +75,12 @@ for kind in tracking setpoint; do
       0) note="all runs ok" ;;
       3) note="some runs failed (a result, see the table)" ;;
       4) note="a run failed a Lyapunov check (a result, see the log)" ;;
+      5) note="no run failed a check, some were not judged (outside the theory: a result, see the log)" ;;
       *) note="FAILED (exit $rc): $(grep -m1 -i 'error' "$out/$kind/$type.log" || tail -n1 "$out/$kind/$type.log")"
          status=1 ;;
     esac
     echo "  $kind/$type: exit $rc, $note"
-    if [[ $rc -eq 0 || $rc -eq 3 || $rc -eq 4 ]]; then files+=("$h5"); fi
+    if [[ $rc -eq 0 || $rc -eq 3 || $rc -eq 4 || $rc -eq 5 ]]; then files+=("$h5"); fi
   done
   if [[ ${#files[@]} -eq 0 ]]; then
     echo "  $kind: no sweep to compare"

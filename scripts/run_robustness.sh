@@ -26,7 +26,7 @@
 # CAMERA_X / CAMERA_Y / CAMERA_FACET / CAMERA_SPLIT (default camera.fps, camera.latency_frames,
 # camera.innovation, camera.pixel_noise: the map's axes, its panels, and the key with one map
 # per value; a CAMERA_SPLIT that is not a grid key of the sweep gives one map).
-# A study whose INI is missing is skipped. Exit 3 or 4 of atc (some runs failed / a run failed a
+# A study whose INI is missing is skipped. Exit 3, 4 or 5 of atc (some runs failed / a run failed a
 # Lyapunov check) is a result recorded in the file, not an error. Exit status: 0, or 1 if an atc
 # command or robustness.py failed otherwise (the others still run).
 set -euo pipefail
@@ -86,11 +86,12 @@ run_atc() {
     0) note="all runs ok" ;;
     3) note="some runs failed (a result, see the table)" ;;
     4) note="a run failed a Lyapunov check (a result, see the log)" ;;
+    5) note="no run failed a check, some were not judged (outside the theory: a result, see the log)" ;;
     *) note="FAILED (exit $rc): $(grep -m1 -i 'error' "$out/$name.log" || tail -n1 "$out/$name.log")"
        status=1 ;;
   esac
   echo "  $name ($cmd): exit $rc, $note ($(($(date +%s) - start)) s)"
-  [[ $rc -eq 0 || $rc -eq 3 || $rc -eq 4 ]]
+  [[ $rc -eq 0 || $rc -eq 3 || $rc -eq 4 || $rc -eq 5 ]]
 }
 
 # grid_values FILE KEY: the values of the grid key KEY in the [sweep] section of FILE's /config

@@ -53,10 +53,11 @@ for c in "${CASES[@]}"; do
     0) note="all runs ok" ;;
     3) note="some runs failed (a result, see the table)" ;;
     4) note="a run failed a Lyapunov check (a result, see the log)" ;;
+    5) note="no run failed a check, some were not judged (outside the theory: a result, see the log)" ;;
     *) note="FAILED (exit $rc): $(grep -m1 -i 'error' "$out/$c.log" || tail -n1 "$out/$c.log")"; status=1 ;;
   esac
   echo "  $c: exit $rc, $note ($(($(date +%s) - start)) s)"
-  if [[ $rc -eq 0 || $rc -eq 3 || $rc -eq 4 ]]; then files+=("$out/$c.h5"); fi
+  if [[ $rc -eq 0 || $rc -eq 3 || $rc -eq 4 || $rc -eq 5 ]]; then files+=("$out/$c.h5"); fi
 done
 if [[ ${#files[@]} -ge 2 ]]; then
   "$PYTHON" analysis/singularity.py "${files[@]}" --outdir "$out" 2>"$out/singularity.log" ||

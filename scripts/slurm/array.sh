@@ -7,7 +7,7 @@
 # that one shard can be resubmitted alone (sbatch --array=2 array.sh ...) and still be shard 2/K.
 # A shard file that exists is complete (atc renames it into place when done): the task skips it.
 # An interrupted shard (time limit, node failure, scancel) resumes from its checkpoints.
-# Exit 3 (some runs failed) and 4 (a run failed a Lyapunov check) are results recorded in the
+# Exit 3 (some runs failed), 4 (a run failed a Lyapunov check) and 5 (some runs not judged) are results recorded in the
 # file, not job failures: the task exits 0 so that the merge's afterok dependency holds.
 #SBATCH --job-name=atc-sweep
 set -euo pipefail
@@ -31,6 +31,6 @@ code=0
   --output "$out" --resume "$@" || code=$?
 case $code in
   0) ;;
-  3 | 4) echo "atc-sweep: atc exited $code (some runs failed; the shard is complete and records why)" ;;
+  3 | 4 | 5) echo "atc-sweep: atc exited $code (some runs failed or were not judged; the shard is complete and records why)" ;;
   *) echo "atc-sweep: atc exited $code; resubmit to resume (see README, Slurm)" >&2; exit "$code" ;;
 esac

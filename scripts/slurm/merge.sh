@@ -4,7 +4,7 @@
 #   sbatch merge.sh ATC OUT.h5 SHARD_DIR K
 # Joins SHARD_DIR/shard-{0..K-1}-of-K.h5 into OUT.h5. atc merge checks that the shards share the
 # configuration hash and seed and hold every run exactly once, and writes nothing otherwise.
-# Exit 3/4 (some runs failed / failed a check) are results: the job exits 0 and says so.
+# Exit 3/4/5 (some runs failed / failed a check / were not judged) are results: the job exits 0 and says so.
 #SBATCH --job-name=atc-merge
 set -euo pipefail
 if [ $# -ne 4 ]; then
@@ -23,6 +23,6 @@ code=0
 "$atc" merge "$out" "${shards[@]}" || code=$?
 case $code in
   0) ;;
-  3 | 4) echo "atc-merge: atc exited $code (some runs failed; $out is complete and records why)" ;;
+  3 | 4 | 5) echo "atc-merge: atc exited $code (some runs failed or were not judged; $out is complete and records why)" ;;
   *) echo "atc-merge: atc exited $code" >&2; exit "$code" ;;
 esac

@@ -24,12 +24,17 @@ AuditResult AuditRun(const experiment::Config& cfg, const RunVerification& v) {
   for (const CheckResult& c : v.checks) {
     if (c.pass) continue;
     any_failed = true;
-    if (c.name == "complete") {  // the stored data, not the solver: a re-simulation cannot tell
+    if (c.id == Check::kComplete) {  // the stored data, not the solver: a re-simulation cannot tell
       out.checks.emplace_back(c.name, "real (the stored trajectory lacks samples its row implies)");
       any_real = true;
       continue;
     }
-    const CheckResult& ct = t.check(c.name);
+    if (c.id == Check::kSegments || c.id == Check::kHeld) {  // exact statements about the file, not noise
+      out.checks.emplace_back(c.name, "real (the stored held inputs are not what the /config's events give)");
+      any_real = true;
+      continue;
+    }
+    const CheckResult& ct = t.check(c.id);
     if (c.name == "rate" || c.name == "margin") verdict(c.name, c.worst, ct.worst, ct.pass);
     else verdict(c.name, static_cast<double>(c.violations), static_cast<double>(ct.violations), ct.pass);
   }

@@ -6,6 +6,7 @@
 #include <memory>
 #include <stdexcept>
 
+#include "held_inputs.h"
 #include "atc/closed_loop/closed_loop.h"
 #include "atc/experiment/registry.h"
 #include "atc/experiment/simulation.h"
@@ -36,31 +37,37 @@ CheckResult MakeCheck(Check id) {
   c.name = CheckName(id);
   switch (id) {
     case Check::kIdentity:
-      c.worst_what = "|V' - (dissipation + defect)| / |dissipation + defect|";
+      c.worst_what = "|V' - (dissipation + defect)| / |dissipation + defect| (tolerance 1e-8)";
       c.theorem = true;
       break;
     case Check::kRate:
-      c.worst_what = "max V' (1/s units of V)";
+      c.worst_what = "max V' (1/s units of V; must be <= 1e-9 (|D| + rho), rounding)";
       c.theorem = true;
       c.worst = -std::numeric_limits<double>::infinity();
       break;
     case Check::kMargin:
-      c.worst_what = "max V' + margin_coefficient |y|^2";
+      c.worst_what = "max V' + margin_coefficient |y|^2 (must be <= 1e-8 (|D| + rho), rounding)";
       c.theorem = true;
       c.worst = -std::numeric_limits<double>::infinity();
       break;
     case Check::kMonotone:
-      c.worst_what = "max (V_k+1 - V_k) / V_0";
+      c.worst_what = "max (V_k+1 - V_k) / V_0 (must be <= the noise bound (eps_k + eps_k+1) / V_0)";
       c.theorem = true;
       break;
     case Check::kBalance:
-      c.worst_what = "max |dV - Simpson| / tolerance";
+      c.worst_what = "max |dV - Simpson| / tolerance (1 = at the tolerance)";
       break;
     case Check::kDerivative:
-      c.worst_what = "max |finite difference - f| / tolerance";
+      c.worst_what = "max |finite difference - f| / tolerance (1 = at the tolerance)";
       break;
     case Check::kLogged:
-      c.worst_what = "max relative difference of logged V, claimed V'";
+      c.worst_what = "max relative difference of logged V, claimed V' (tolerance 1e-9)";
+      break;
+    case Check::kSegments:
+      c.worst_what = "max |segment change - the updates the /config schedules| over the intervals that disagree";
+      break;
+    case Check::kHeld:
+      c.worst_what = "max |held value - what the law gives at its event| / tolerance";
       break;
     case Check::kComplete:
       c.worst_what = "samples missing or not usable, of those the run's status and t_end imply";
@@ -129,12 +136,12 @@ class Reintegration {
 double Max(double a, double b) { return std::max(a, b); }
 
 /// The samples a run's checks share, built once: the stored states z_k read in place, f_k, V_k,
-/// V'_k, D_k and |y_k|^2 (recomputed, or the recorder's for VerifyInto), the rounding floor rho,
+/// V'_k, D_k and |y_k|^2 (recomputed, or the recorder's for VerifyResult), the rounding floor rho,
 /// the noise bounds nu_i, and the guards that decide which windows are judged (events and the
 /// resolution guard). Everything here is what the header's notation names.
 class RunSamples {
  public:
-  /// pre: what the recorder computed with the channels (VerifyInto), or nullptr.
+  /// pre: what the recorder computed with the channels (VerifyResult), or nullptr.
   RunSamples(const experiment::Config& cfg, const closed_loop::Model& model, const std::vector<double>& time,
              const experiment::SampleLog& log, const experiment::CertifiedSamples* pre)
       : model(model), time(time), log(log), N(model.size()), n(FiniteSamples(log, time.size())),
@@ -212,7 +219,7 @@ class RunSamples {
   const solver::SolverOptions so;
 
  private:
-  const bool recorded_;            // f, V, D, |y|^2 are the recorder's (VerifyInto)
+  const bool recorded_;            // f, V, D, |y|^2 are the recorder's (VerifyResult)
   std::vector<double> f_buffer_;   // f_k, unless recorded
 
  public:
@@ -363,6 +370,8 @@ CheckResult CheckIdentity(const RunSamples& s) {
     const double res = std::fabs(s.Vd[k] - s.D[k]) / s.scale(k);
     Record(c, res <= 1e-8, res, s.time[k]);
   }
+  c.judged = s.n;
+  c.ratio = c.worst / 1e-8;
   return c;
 }
 
@@ -370,6 +379,7 @@ CheckResult CheckIdentity(const RunSamples& s) {
 CheckResult CheckRate(const RunSamples& s) {
   CheckResult c = MakeCheck(Check::kRate);
   for (int k = 0; k < s.n; ++k) Record(c, s.Vd[k] <= 1e-9 * s.scale(k), s.Vd[k], s.time[k]);
+  c.judged = s.n;
   return c;
 }
 
@@ -380,6 +390,7 @@ CheckResult CheckMargin(const RunSamples& s) {
   const double mc = s.model.certificate().margin_coefficient;
   for (int k = 0; k < s.n; ++k)
     Record(c, s.Vd[k] <= -mc * s.Y2[k] + 1e-8 * s.scale(k), s.Vd[k] + mc * s.Y2[k], s.time[k]);
+  c.judged = s.n;
   return c;
 }
 
@@ -392,6 +403,8 @@ CheckResult CheckLogged(const RunSamples& s) {
     const double ld = std::fabs(s.log.channel(k)[ch::kVRateClaimed] - s.D[k]) / s.scale(k);
     Record(c, lv <= 1e-9 && ld <= 1e-9, std::max(lv, ld), s.time[k]);
   }
+  c.judged = s.n;
+  c.ratio = c.worst / 1e-9;
   return c;
 }
 
@@ -404,6 +417,7 @@ CheckResult CheckMonotone(RunSamples& s, double* max_increase_rel) {
       ++c.across_events;
       continue;
     }
+    ++c.judged;
     const double rise = s.V[k + 1] - s.V[k];
     *max_increase_rel = std::max(*max_increase_rel, rise / s.V[0]);
     const bool ok = rise <= 0.0 || rise <= s.noise_lower(k) + s.noise_lower(k + 1) || rise <= s.noise(k) + s.noise(k + 1);
@@ -413,7 +427,10 @@ CheckResult CheckMonotone(RunSamples& s, double* max_increase_rel) {
 }
 
 /// balance over [t_k-1, t_k+1]: |V_k+1 - V_k-1 - S| <= K_b |S - T| + eps_k-1 + eps_k+1, or the
-/// window re-integrated.
+/// window re-integrated. The reported ratio is err over that whole tolerance in every window (it
+/// was over K_b |S - T| alone where that sufficed, so that the worst of some 10^4 windows of a
+/// clean 1 kHz run sat just below 1: 0.999 for the paper run); eps is computed only for a window
+/// whose ratio could exceed the worst so far.
 CheckResult CheckBalance(RunSamples& s, WindowReintegration& again) {
   CheckResult c = MakeCheck(Check::kBalance);
   for (int k = 1; k + 1 < s.n; ++k) {  // the window [t_k-1, t_k+1]
@@ -421,11 +438,18 @@ CheckResult CheckBalance(RunSamples& s, WindowReintegration& again) {
       ++(s.across[k] ? c.across_events : c.unresolved);
       continue;
     }
+    ++c.judged;
     const double h = 0.5 * (s.time[k + 1] - s.time[k - 1]);
     const double S = h / 3.0 * (s.Vd[k - 1] + 4.0 * s.Vd[k] + s.Vd[k + 1]);
     const double err = std::fabs(s.V[k + 1] - s.V[k - 1] - S);
     double tol = kBalanceSafety * s.local_max(k, [&](int j) { return s.vdiff[j]; });
-    if (err > tol) {
+    if (err <= tol) {  // passes; err / tol bounds its ratio, err / (tol + lower bounds) more tightly
+      if (err / (tol + 1e-300) > c.worst &&
+          err / (tol + s.noise_lower(k - 1) + s.noise_lower(k + 1) + 1e-300) > c.worst)
+        Record(c, true, err / (tol + s.noise(k - 1) + s.noise(k + 1) + 1e-300), s.time[k]);
+      continue;
+    }
+    {
       // With the lower bounds the tolerance is no larger and the reported ratio no smaller than
       // with eps: when the window passes with them and that ratio is not above the worst so far,
       // eps changes neither the verdict nor the worst.
@@ -442,6 +466,7 @@ CheckResult CheckBalance(RunSamples& s, WindowReintegration& again) {
     }
     Record(c, err <= tol, err / (tol + 1e-300), s.time[k]);
   }
+  c.ratio = c.worst;
   return c;
 }
 
@@ -466,6 +491,7 @@ CheckResult CheckDerivative(const RunSamples& s, WindowReintegration& again) {
       ++(s.across[k] ? c.across_events : c.unresolved);
       continue;
     }
+    ++c.judged;
     const double h = 0.5 * (s.time[k + 1] - s.time[k - 1]);
     // A state whose e / tol is surely below the worst so far cannot change the reported worst:
     // its division is skipped (e < w tol (1 - 1e-12) implies e / tol <= w after rounding).
@@ -491,10 +517,11 @@ CheckResult CheckDerivative(const RunSamples& s, WindowReintegration& again) {
     }
     Record(c, ok, worst, s.time[k]);
   }
+  c.ratio = c.worst;
   return c;
 }
 
-/// pre: what the recorder computed with the channels (VerifyInto), or nullptr.
+/// pre: what the recorder computed with the channels (VerifyResult), or nullptr.
 RunVerification Verify(const experiment::Config& cfg, const closed_loop::Model& model, const std::vector<double>& time,
                        const experiment::SampleLog& log, bool figures, const experiment::CertifiedSamples* pre) {
   if (log.state_size != model.size()) throw std::invalid_argument("VerifyRun: the log's states are not those of the model");
@@ -516,6 +543,13 @@ RunVerification Verify(const experiment::Config& cfg, const closed_loop::Model& 
   WindowReintegration again(s);
   out.check(Check::kBalance) = CheckBalance(s, again);
   out.check(Check::kDerivative) = CheckDerivative(s, again);
+  if (detail::HasHeldInputs(model)) {  // the held inputs against the event schedule of the /config
+    CheckResult segments = MakeCheck(Check::kSegments), held = MakeCheck(Check::kHeld);
+    detail::CheckHeldInputs({cfg, model, time, log.states.data(), s.n, s.nu, s.so}, &segments, &held);
+    held.ratio = held.worst;
+    out.checks.push_back(segments);
+    out.checks.push_back(held);
+  }
   if (figures) experiment::CalcFiguresOfMerit(cfg, model, time, log, s.n, &out.stats);
   return out;
 }
@@ -531,7 +565,18 @@ const char* CheckName(Check id) {
     case Check::kBalance: return "balance";
     case Check::kDerivative: return "derivative";
     case Check::kLogged: return "logged";
+    case Check::kSegments: return "segments";
+    case Check::kHeld: return "held";
     case Check::kComplete: return "complete";
+  }
+  return "?";
+}
+
+const char* OutcomeName(Outcome o) {
+  switch (o) {
+    case Outcome::kPass: return "pass";
+    case Outcome::kFail: return "fail";
+    case Outcome::kNotJudged: return "not_judged";
   }
   return "?";
 }
@@ -545,10 +590,34 @@ const std::vector<std::string>& CheckNames() {
   return names;
 }
 
-bool RunVerification::pass() const {
+bool RunVerification::failed() const {
   for (const CheckResult& c : checks)
-    if (!c.pass && !(outside_theory && c.theorem)) return false;
-  return true;
+    if (!c.pass && counts(c)) return true;
+  return false;
+}
+
+Outcome RunVerification::outcome() const {
+  if (failed()) return Outcome::kFail;
+  if (outside_theory || checks.empty()) return Outcome::kNotJudged;
+  for (const CheckResult& c : checks)
+    if (c.judged_nothing()) return Outcome::kNotJudged;
+  return Outcome::kPass;
+}
+
+std::string RunVerification::not_judged_reason() const {
+  if (outcome() != Outcome::kNotJudged) return "";
+  std::string none;
+  for (const CheckResult& c : checks)
+    if (c.judged_nothing()) none += (none.empty() ? "" : ", ") + c.name;
+  std::string why = outside_theory ? "outside the theory (a sampled camera or a held torque): the theorem's checks are reported, not judged" : "";
+  if (!none.empty()) why += (why.empty() ? "" : "; ") + none + " judged nothing";
+  return why.empty() ? "no checks" : why;
+}
+
+const CheckResult* RunVerification::find(Check id) const {
+  for (const CheckResult& c : checks)
+    if (c.id == id) return &c;
+  return nullptr;
 }
 
 const CheckResult& RunVerification::check(const std::string& name) const {
@@ -558,8 +627,7 @@ const CheckResult& RunVerification::check(const std::string& name) const {
 }
 
 const CheckResult& RunVerification::check(Check id) const {
-  for (const CheckResult& c : checks)
-    if (c.id == id) return c;
+  if (const CheckResult* c = find(id)) return *c;
   throw std::out_of_range(std::string("no check ") + CheckName(id));
 }
 
@@ -595,6 +663,7 @@ int ImpliedSamples(const std::vector<double>& time, bool ok, double t_end) {
 
 void JudgeCompleteness(int implied, RunVerification* v) {
   CheckResult c = MakeCheck(Check::kComplete);
+  c.judged = 1;  // the run
   c.worst = std::max(0, implied - v->samples);
   if (v->samples == 0 || v->samples < implied) {  // nothing analysable is no pass either
     c.pass = false;
@@ -604,21 +673,71 @@ void JudgeCompleteness(int implied, RunVerification* v) {
   v->checks.push_back(c);
 }
 
-void VerifyInto(const experiment::Config& cfg, experiment::RunResult* r) {
+int Verdict::stored() const {
+  switch (state) {
+    case State::kPass: return 1;
+    case State::kFail: return 0;
+    case State::kNotJudged: return outside_theory ? 1 : -1;  // outside the theory: the encoding of atc.run/3
+    case State::kNotRun: return -1;
+  }
+  return -1;
+}
+
+const char* Verdict::name() const {
+  switch (state) {
+    case State::kPass: return "pass";
+    case State::kFail: return "fail";
+    case State::kNotJudged: return "not_judged";
+    case State::kNotRun: return "not_run";
+  }
+  return "?";
+}
+
+Verdict::State StoredState(int verified, bool outside_theory) {
+  if (verified == 0) return Verdict::State::kFail;
+  if (verified == 1) return outside_theory ? Verdict::State::kNotJudged : Verdict::State::kPass;
+  return Verdict::State::kNotJudged;  // not verified, or judged nothing
+}
+
+Verdict Judge(const RunVerification& v) {
+  Verdict out;
+  out.outside_theory = v.outside_theory;
+  const Outcome o = v.outcome();
+  out.state = o == Outcome::kPass ? Verdict::State::kPass : o == Outcome::kFail ? Verdict::State::kFail : Verdict::State::kNotJudged;
+  for (const CheckResult& c : v.checks)  // outside the theory, the theorem's checks are reported, not failed
+    if (!c.pass && v.counts(c)) out.failed_checks += (out.failed_checks.empty() ? "" : ",") + c.name;
+  out.reason = v.not_judged_reason();
+  out.identity_residual = v.worst_identity_rel;
+  out.max_V_rate = v.max_V_rate;
+  return out;
+}
+
+Verdict VerifyResult(const experiment::Config& cfg, const experiment::RunResult& r) {
   // The verdict only: the figures of merit (RunVerification::stats) are the run's own here.
   const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(cfg);
-  const RunVerification v = Verify(cfg, *model, r->time, r->log, false, &r->certified);
+  const RunVerification v = Verify(cfg, *model, r.time, r.log, false, &r.certified);
   if (v.samples == 0) {  // nothing to verify (e.g. the run stopped at t = 0)
-    r->summary.verified = -1;
-    return;
+    Verdict none;
+    none.state = Verdict::State::kNotJudged;
+    none.outside_theory = v.outside_theory;
+    none.reason = "no usable sample: nothing judged";
+    return none;
   }
-  r->summary.verified = v.pass() ? 1 : 0;
-  r->summary.failed_checks.clear();
-  for (const CheckResult& c : v.checks)  // outside the theory, the theorem's checks are reported, not failed
-    if (!c.pass && !(v.outside_theory && c.theorem))
-      r->summary.failed_checks += (r->summary.failed_checks.empty() ? "" : ",") + c.name;
-  r->summary.identity_residual = v.worst_identity_rel;
-  r->summary.max_V_rate = v.max_V_rate;
+  return Judge(v);
+}
+
+const std::vector<std::string>& RobustnessFigureNames() {
+  static const std::vector<std::string> names = {"V_rate_positive_fraction", "V_rise_max_rel", "ultimate_bound_px",
+                                                 "peak_tau_applied", "saturation_fraction"};
+  return names;
+}
+
+const std::vector<std::pair<std::string, std::string>>& VerdictRobustnessFigures() {
+  static const std::vector<std::pair<std::string, std::string>> figures = {
+      {"V_rate_positive_fraction", "fraction of the samples with V' > 0"},
+      {"V_rise_max_rel", "largest rise of V / V(0)"},
+      {"ultimate_bound_px", "ultimate bound (max |x - x_d| over the last second, px)"}};
+  return figures;
 }
 
 }  // namespace atc::analysis

@@ -1,7 +1,5 @@
 #include "analyze_report.h"
 
-#include "atc/lyapunov/effects_model.h"
-
 #include <cmath>
 #include <cstring>
 #include <map>
@@ -63,18 +61,25 @@ Json RunJson(const AnalysedRun& a, const std::vector<std::string>& figure_names)
   PutText(run, "message", Field(a.row.message));
   run["t_end"] = Number(a.row.t_end);
   run["samples"] = a.v.samples;
-  run["pass"] = a.v.pass();
+  const analysis::Outcome outcome = a.v.outcome();
+  run["verdict"] = analysis::OutcomeName(outcome);
+  if (outcome == analysis::Outcome::kNotJudged) PutText(run, "verdict_reason", a.v.not_judged_reason());
+  run["pass"] = outcome == analysis::Outcome::kPass;
   Json checks = Json::object();
   for (const analysis::CheckResult& c : a.v.checks) {
     Json check;
     check["pass"] = c.pass;
+    check["status"] = !c.pass ? (a.v.counts(c) ? "fail" : "exceeded") : c.judged_nothing() ? "not_judged" : "pass";
+    check["judged"] = c.judged;
     check["violations"] = c.violations;
     check["unresolved"] = c.unresolved;
     check["reintegrated"] = c.reintegrated;
     if (c.across_events > 0) check["across_events"] = c.across_events;
-    if (a.v.outside_theory && c.theorem) check["reported_only"] = true;  // outside the theory: not failed
+    if (c.between_samples > 0) check["between_samples"] = c.between_samples;
+    if (!a.v.counts(c)) check["reported_only"] = true;  // outside the theory: not failed
     check["worst"] = Number(c.worst);
     check["t_worst"] = Number(c.t_worst);
+    check["ratio"] = Number(c.ratio);
     PutText(check, "measures", c.worst_what);
     checks[Key(c.name)] = check;
   }
@@ -95,7 +100,7 @@ Json RunJson(const AnalysedRun& a, const std::vector<std::string>& figure_names)
   // robustness figures (lyapunov/effects_model.h kRobustnessFigures) by name.
   run["theory"] = a.v.outside_theory ? "outside" : "within";
   Json robustness = Json::object();
-  for (const char* name : lyapunov::kRobustnessFigures)
+  for (const std::string& name : analysis::RobustnessFigureNames())
     for (size_t i = 0; i < figure_names.size() && i < s.figures.size(); ++i)
       if (figure_names[i] == name) robustness[name] = Number(s.figures[i]);
   if (!robustness.empty()) run["robustness"] = robustness;
@@ -161,17 +166,27 @@ std::string AnalyzeReportJson(const ReportTotals& totals, const std::vector<Anal
   j["runs_analysed"] = runs.size();
   j["samples"] = totals.samples;
   j["seconds"] = Number(totals.seconds);
-  Json failing = Json::array();
-  for (const AnalysedRun& r : runs)
-    if (!r.v.pass()) failing.push_back(r.row.run);
-  j["runs_passed"] = runs.size() - failing.size();
+  Json failing = Json::array(), not_judged = Json::array();
+  for (const AnalysedRun& r : runs) {
+    const analysis::Outcome o = r.v.outcome();
+    if (o == analysis::Outcome::kFail) failing.push_back(r.row.run);
+    if (o == analysis::Outcome::kNotJudged) not_judged.push_back(r.row.run);
+  }
+  j["runs_passed"] = runs.size() - failing.size() - not_judged.size();
+  j["runs_not_judged"] = not_judged.size();
+  j["runs_failed"] = failing.size();
   j["failing_runs"] = failing;
-  std::map<std::string, long> check_failures;  // sorted by name
+  j["not_judged_runs"] = not_judged;
+  // check -> runs, sorted by name: the checks that count (a failure fails the run), and the
+  // theorem's checks of runs outside the theory, which are reported only.
+  std::map<std::string, long> check_failures, checks_exceeded;
   for (const AnalysedRun& r : runs)
     for (const analysis::CheckResult& c : r.v.checks)
-      if (!c.pass) ++check_failures[Key(c.name)];
+      if (!c.pass) ++(r.v.counts(c) ? check_failures : checks_exceeded)[Key(c.name)];
   j["check_failures"] = Json::object();
   for (const auto& [name, n] : check_failures) j["check_failures"][name] = n;
+  j["checks_exceeded"] = Json::object();
+  for (const auto& [name, n] : checks_exceeded) j["checks_exceeded"][name] = n;
   Json quantiles = Json::object();
   for (const QuantileRow& q : totals.quantiles)
     quantiles[Key(q.name)] = Json{{"median", Number(q.median)}, {"p95", Number(q.p95)}, {"max", Number(q.max)}};

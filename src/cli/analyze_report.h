@@ -1,7 +1,8 @@
 #pragma once
 /// @file
-/// Layer 9 (cli): the JSON report of `atc analyze --json`, schema `atc.analyze-report/1`
-/// (docs/analyze-report.schema.json). This file builds the report's text; the command writes it.
+/// Layer 9 (cli): the JSON report of `atc analyze --json`, schema `atc.analyze-report/2`
+/// (docs/analyze-report.schema.json, which documents version 1 too). This file builds the
+/// report's text and the totals both reports print (Tally); the command writes them.
 ///
 /// Two rules make it readable by any JSON parser:
 /// - Text. Every string is valid UTF-8. A string that is not (a file name, or a status or message
@@ -11,6 +12,7 @@
 /// - Numbers. A non-finite number (NaN, +-inf) is written as null. Integers (counts, run indices)
 ///   are always finite; any other number may be null.
 
+#include <map>
 #include <string>
 #include <utility>
 #include <vector>
@@ -20,8 +22,8 @@
 
 namespace atc::cli {
 
-inline constexpr const char* kReportSchema = "atc.analyze-report/1";
-inline constexpr int kReportSchemaVersion = 1;
+inline constexpr const char* kReportSchema = "atc.analyze-report/2";
+inline constexpr int kReportSchemaVersion = 2;
 
 /// One analysed run: its stored row, the verification, and the audit if it was audited.
 struct AnalysedRun {
@@ -33,7 +35,9 @@ struct AnalysedRun {
 
 /// median, p95 and max of one figure over the runs (NaN if there are none).
 struct QuantileRow {
-  std::string name;
+  std::string name;   ///< the report's key
+  std::string label;  ///< the text report's
+  std::string unit;   ///< the text report's, after the numbers
   double median, p95, max;
 };
 
@@ -45,6 +49,12 @@ struct ReportTotals {
   std::vector<std::string> figure_names;  ///< the law's per-run figures (RunSummary::figures)
   long samples = 0;
   double seconds = 0.0;
+  // Counted by atc analyze (analyze_command.cc Tally) for both reports:
+  long passed = 0, not_judged = 0, failed = 0;  ///< runs by verdict (RunVerification::outcome)
+  std::map<std::string, long> check_failures;   ///< check -> runs that failed it (checks that count only)
+  std::map<std::string, long> checks_exceeded;  ///< check -> runs outside the theory that exceeded it (reported)
+  double worst_rise = 0.0;                      ///< max_V_increase_rel over the runs
+  long worst_rise_run = -1;
   std::vector<QuantileRow> quantiles;
 };
 

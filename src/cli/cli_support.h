@@ -14,6 +14,7 @@
 
 #include <boost/program_options.hpp>
 
+#include "atc/analysis/verification.h"
 #include "atc/closed_loop/model.h"
 #include "atc/experiment/config.h"
 #include "atc/experiment/simulation.h"
@@ -80,19 +81,32 @@ experiment::Config LoadConfig(const Args& a);
 std::string SamplesText(const experiment::Config& cfg);
 /// snprintf of one number.
 std::string Fmt(const char* f, double v);
-/// The summary of `atc run` on stdout.
+/// The summary of `atc run` on stdout, with the run's verdict.
 void PrintSummary(std::ostream& os, const experiment::Config& cfg, const closed_loop::Model& model,
-                  const experiment::RunResult& r, const std::string& output);
+                  const experiment::RunResult& r, const analysis::Verdict& verdict, const std::string& output);
+/// Records a verdict in the run's summary, the fields the /runs row stores (verified,
+/// failed_checks, identity_residual, max_V_rate).
+void RecordVerdict(const analysis::Verdict& verdict, experiment::RunSummary* summary);
+/// The exit code of one run by its status and verdict (commands.h).
+int RunExitCode(const experiment::RunSummary& summary, const analysis::Verdict& verdict);
+/// " V' > 0 at 7.7 % of the samples, largest rise of V 1.1e-04 V(0), ultimate bound 24 px": the
+/// robustness figures that stand in a not-judged run's verdict, from a run's figures and their
+/// names ("" if the run has none of them).
+std::string RobustnessText(const std::vector<std::string>& names, const std::vector<double>& values);
 /// The p-quantile (linear interpolation; NaN for no values).
 double Quantile(std::vector<double> v, double p);
 /// One line "NAME median M  p95 P  max X UNIT".
 void PrintQuantiles(std::ostream& os, const char* name, const std::vector<double>& v, const char* unit);
 
-/// What a finished sweep file says: failed runs, and runs that failed a Lyapunov check.
+/// What a finished sweep file says: failed runs, runs that failed a Lyapunov check, runs whose
+/// verdict is not judged.
 struct SweepOutcome {
   long failures = 0;
   long check_failures = 0;
-  int exit_code() const { return check_failures > 0 ? kExitCheckFailed : failures > 0 ? kExitRunFailed : kExitOk; }
+  long not_judged = 0;
+  int exit_code() const {
+    return check_failures > 0 ? kExitCheckFailed : failures > 0 ? kExitRunFailed : not_judged > 0 ? kExitNotJudged : kExitOk;
+  }
 };
 
 /// Prints the sweep summary from a finished file's /runs table.

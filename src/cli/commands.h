@@ -3,7 +3,8 @@
 /// Layer 9 (cli): the `atc` commands. Each returns the process exit code, the same for all:
 ///   0 success, 1 any other error, 2 bad input (nothing written), 3 some run failed (the file is
 ///   complete and says why), 4 a run failed a Lyapunov check (analyze, and run/sweep, which verify
-///   every run; 4 wins over 3).
+///   every run; 4 wins over 3), 5 no run failed a check but some run was not judged (outside the
+///   theory, or a check judged nothing: analysis/verification.h; 4 and 3 win over 5).
 
 #include <string>
 #include <utility>
@@ -16,6 +17,7 @@ inline constexpr int kExitError = 1;
 inline constexpr int kExitBadInput = 2;
 inline constexpr int kExitRunFailed = 3;
 inline constexpr int kExitCheckFailed = 4;
+inline constexpr int kExitNotJudged = 5;
 
 /// `atc run`: args are the words after "run"; command_line is the whole invocation.
 int RunCommand(const std::vector<std::string>& args, const std::string& command_line);

@@ -49,7 +49,7 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
     a = Parse(words, opts, false, true, "run");
     if (a.has("help")) {
       std::cout << "usage: atc run --config FILE --output OUT.h5 [options] [--section.key=value ...]\n"
-                   "       atc run --from SWEEP.h5 --run K --output ONE.h5\n\n"
+                   "       atc run --from SWEEP.h5 --run K --output ONE.h5   (--run may be left out for a file of one run)\n\n"
                 << opts << "\n" << KeysHelp();
       return kExitOk;
     }
@@ -57,9 +57,12 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
     if (a.has("from")) {
       if (a.has("config") || !a.overrides.empty())
         throw UsageError("--from replays a stored run: --config and --section.key overrides are not allowed with it");
-      if (!a.has("run")) throw UsageError("--from needs --run K (the run index)");
-      const long k = ParseCount<long>("run", a.str("run"), 0, kMaxRuns - 1);
+      const long given = a.has("run") ? ParseCount<long>("run", a.str("run"), 0, kMaxRuns - 1) : -1;
       const io::RunFileReader in(a.str("from"));
+      if (given < 0 && in.runs().size() != 1)  // a file of one run needs no --run
+        throw UsageError("--from needs --run K (the run index): '" + a.str("from") + "' holds " +
+                         std::to_string(in.runs().size()) + " runs");
+      const long k = given >= 0 ? given : in.runs()[0].run;
       size_t slot = in.runs().size();
       for (size_t i = 0; i < in.runs().size(); ++i)
         if (in.runs()[i].run == k) slot = i;
@@ -94,20 +97,20 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
 
   experiment::Simulator sim;
   experiment::RunResult result;
+  analysis::Verdict verdict;
   io::WriteOptions wo;
   wo.command_line = command_line;
   wo.force = a.has("force");
   try {
     io::SimulateToFile(sim, cfg, a.str("output"), wo, &result, [&](experiment::RunResult& r) {
-      if (cfg.output.verify) analysis::VerifyInto(cfg, &r);
+      if (cfg.output.verify) RecordVerdict(verdict = analysis::VerifyResult(cfg, r), &r.summary);
     });
   } catch (const io::FileError& e) {
     std::cerr << "atc: error: " << OneLine(e.what()) << "\n";
     return kExitError;
   }
-  if (!a.has("quiet")) PrintSummary(std::cout, cfg, sim.model(), result, a.str("output"));
-  if (result.summary.verified == 0) return kExitCheckFailed;
-  return result.summary.ok() ? kExitOk : kExitRunFailed;
+  if (!a.has("quiet")) PrintSummary(std::cout, cfg, sim.model(), result, verdict, a.str("output"));
+  return RunExitCode(result.summary, verdict);
 }
 
 }  // namespace atc::cli

@@ -50,8 +50,37 @@ std::string Fmt(const char* f, double v) {
   return buf;
 }
 
+std::string RobustnessText(const std::vector<std::string>& names, const std::vector<double>& values) {
+  std::string out;
+  for (const auto& [name, label] : analysis::VerdictRobustnessFigures())
+    for (size_t i = 0; i < names.size() && i < values.size(); ++i) {
+      if (names[i] != name) continue;
+      const double v = values[i];
+      std::string text = name == "V_rate_positive_fraction" ? "V' > 0 at " + Fmt("%.3g", 100.0 * v) + " % of the samples"
+                         : name == "V_rise_max_rel"         ? "largest rise of V " + Fmt("%.3g", v) + " V(0)"
+                                                            : "ultimate bound " + Fmt("%.3g", v) + " px";
+      out += (out.empty() ? "" : ", ") + text;
+      (void)label;
+    }
+  return out;
+}
+
+void RecordVerdict(const analysis::Verdict& verdict, experiment::RunSummary* s) {
+  s->verified = verdict.stored();
+  s->failed_checks = verdict.failed_checks;
+  s->identity_residual = verdict.identity_residual;
+  s->max_V_rate = verdict.max_V_rate;
+}
+
+int RunExitCode(const experiment::RunSummary& s, const analysis::Verdict& verdict) {
+  using State = analysis::Verdict::State;
+  if (verdict.state == State::kFail) return kExitCheckFailed;
+  if (!s.ok()) return kExitRunFailed;
+  return verdict.state == State::kNotJudged ? kExitNotJudged : kExitOk;
+}
+
 void PrintSummary(std::ostream& os, const experiment::Config& cfg, const closed_loop::Model& model,
-                  const experiment::RunResult& r, const std::string& output) {
+                  const experiment::RunResult& r, const analysis::Verdict& verdict, const std::string& output) {
   const experiment::RunSummary& s = r.summary;
   char buf[512];
   os << "atc run: " << output << "\n";
@@ -80,13 +109,26 @@ void PrintSummary(std::ostream& os, const experiment::Config& cfg, const closed_
   os << buf;
   std::snprintf(buf, sizeof(buf), "  wall time        %.3f s\n", s.wall_time_s);
   os << buf;
-  if (s.verified < 0)
-    os << "  Lyapunov checks  not run (output.verify = false; atc analyze " << output << " runs them)\n";
-  else
-    os << "  Lyapunov checks  "
-       << (s.verified == 1 ? (s.outside_theory ? "pass (outside the theory: the theorem's checks are reported, not failed)" : "all pass")
-                           : "FAILED: " + s.failed_checks)
-       << " (identity residual " << Fmt("%.2g", s.identity_residual) << "; details: atc analyze " << output << ")\n";
+  using State = analysis::Verdict::State;
+  const std::string details = "details: atc analyze " + output;
+  switch (verdict.state) {
+    case State::kNotRun:
+      os << "  Lyapunov checks  not run (output.verify = false; atc analyze " << output << " runs them)\n";
+      break;
+    case State::kPass:
+      os << "  Lyapunov checks  pass (identity residual " << Fmt("%.2g", verdict.identity_residual) << "; " << details << ")\n";
+      break;
+    case State::kFail:
+      os << "  Lyapunov checks  FAILED: " << verdict.failed_checks << " (identity residual "
+         << Fmt("%.2g", verdict.identity_residual) << "; " << details << ")\n";
+      break;
+    case State::kNotJudged: {
+      os << "  Lyapunov checks  not judged: " << verdict.reason << " (" << details << ")\n";
+      const std::string robust = RobustnessText(model.figures(), s.figures);
+      if (!robust.empty()) os << "  in its place     " << robust << "\n";
+      break;
+    }
+  }
 }
 
 double Quantile(std::vector<double> v, double p) {
@@ -105,18 +147,35 @@ void PrintQuantiles(std::ostream& os, const char* name, const std::vector<double
      << "  max " << Fmt("%.3g", v.empty() ? NAN : *std::max_element(v.begin(), v.end())) << unit << "\n";
 }
 
+/// The hint after the sweep's list of failed runs, by what the file holds.
+std::string DetailsHint(const std::string& path, bool trajectories) {
+  if (trajectories) return "details: atc analyze " + path + " --runs LIST";
+  return "the file holds no trajectories (save = summary): replay one with atc run --from " + path +
+         " --run K -o RUN_K.h5, then atc analyze RUN_K.h5";
+}
+
 /// Prints the sweep summary from a finished file's /runs table.
 SweepOutcome PrintSweepSummary(std::ostream& os, const std::string& path) {
   std::map<std::string, long> reasons;
-  const std::vector<std::string> figure_names = io::RunFileReader(path, false).meta().figure_names;
+  const io::RunFileReader reader(path, false);
+  const std::vector<std::string> figure_names = reader.meta().figure_names;
+  experiment::Config stored;
+  try {
+    experiment::ApplyIni(stored, reader.meta().config, path + ":/config");
+  } catch (const experiment::ConfigError&) {  // an earlier release's keys: the runs were verified as by default
+  }
   std::vector<std::vector<double>> figures(figure_names.size());
   std::vector<double> position, wall, conv;
   std::vector<long> violators;
-  long total = 0;
+  long total = 0, passed = 0, outside = 0, nothing = 0;
   io::ScanRuns(path, [&](const io::RunRow& row, const std::vector<double>& figs) {
     ++total;
     reasons[OneLine(row.status)]++;  // a file's text: control bytes shown, not sent to the terminal
-    if (row.verified == 0) violators.push_back(row.run);
+    switch (analysis::StoredState(row.verified, row.outside_theory != 0)) {
+      case analysis::Verdict::State::kFail: violators.push_back(row.run); break;
+      case analysis::Verdict::State::kPass: ++passed; break;
+      default: ++(row.verified == 1 ? outside : nothing); break;
+    }
     wall.push_back(row.wall_time_s);
     if (std::string(row.status) != "ok") return;
     conv.push_back(row.convergence_time);
@@ -124,15 +183,31 @@ SweepOutcome PrintSweepSummary(std::ostream& os, const std::string& path) {
     for (size_t i = 0; i < figs.size() && i < figures.size(); ++i) figures[i].push_back(figs[i]);
   });
   const long ok = reasons.count("ok") ? reasons["ok"] : 0;
-  os << "atc sweep: " << path << "\n";
+  os << "atc sweep: " << OneLine(path) << "\n";
   os << "  runs             " << total << ", succeeded " << ok << " (" << Fmt("%.1f", 100.0 * ok / std::max(1L, total))
      << " %)\n";
   for (const auto& [reason, n] : reasons)
     if (reason != "ok") os << "  failed           " << n << " " << reason << "\n";
-  os << "  Lyapunov checks  " << (violators.empty() ? "every run passed" : std::to_string(violators.size()) + " runs failed:");
-  for (size_t i = 0; i < violators.size() && i < 20; ++i) os << " " << violators[i];
-  os << (violators.size() > 20 ? " ..." : "") << (violators.empty() ? "" : " (atc analyze FILE --runs LIST for details)")
-     << "\n";
+  SweepOutcome out;
+  out.failures = total - ok;
+  out.check_failures = static_cast<long>(violators.size());
+  if (!stored.output.verify) {
+    os << "  Lyapunov checks  not run (output.verify = false)\n";
+  } else {
+    out.not_judged = outside + nothing;
+    os << "  Lyapunov checks  " << passed << " runs passed, " << out.not_judged << " not judged, " << violators.size()
+       << " failed\n";
+    if (outside > 0)
+      os << "    not judged     " << outside
+         << " outside the theory (a sampled camera or a held torque): their robustness figures stand in the verdict's place\n";
+    if (nothing > 0) os << "    not judged     " << nothing << " with a check that judged nothing (or no usable sample)\n";
+    if (!violators.empty()) {
+      os << "    failed         ";
+      for (size_t i = 0; i < violators.size() && i < 20; ++i) os << (i ? " " : "") << violators[i];
+      os << (violators.size() > 20 ? " ..." : "") << "\n";
+      os << "                   " << OneLine(DetailsHint(path, reader.has_trajectories())) << "\n";
+    }
+  }
   os << "  over the successful runs:\n";
   PrintQuantiles(os, "convergence time ", conv, " s");
   PrintQuantiles(os, "final |x - x_d|  ", position, " px");
@@ -142,9 +217,6 @@ SweepOutcome PrintSweepSummary(std::ostream& os, const std::string& path) {
   }
   os << "  over all runs:\n";
   PrintQuantiles(os, "wall time / run  ", wall, " s");
-  SweepOutcome out;
-  out.failures = total - ok;
-  out.check_failures = static_cast<long>(violators.size());
   return out;
 }
 

@@ -242,7 +242,9 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
   opt.threads = threads;
   opt.stop = &g_stop;
   if (base.output.verify)
-    opt.process = [](experiment::SweepRecord& rec) { analysis::VerifyInto(rec.config, &rec.result); };
+    opt.process = [](experiment::SweepRecord& rec) {
+      RecordVerdict(analysis::VerifyResult(rec.config, rec.result), &rec.result.summary);
+    };
   long done = 0;
   bool store_failed = false;
   try {

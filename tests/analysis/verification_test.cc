@@ -8,6 +8,7 @@
 
 #include "../test_support.h"
 #include "atc/experiment/registry.h"
+#include "atc/lyapunov/effects_model.h"
 
 namespace atc::analysis {
 namespace {
@@ -21,8 +22,8 @@ experiment::RunResult Simulate(const experiment::Config& c) {
 
 void Print(const std::string& label, const RunVerification& v) {
   for (const CheckResult& c : v.checks)
-    std::printf("[ measured ] %s %-10s %s violations %ld worst %.3e at t = %.3f\n", label.c_str(), c.name.c_str(),
-                c.pass ? "pass" : "FAIL", c.violations, c.worst, c.t_worst);
+    std::printf("[ measured ] %s %-10s %s judged %ld violations %ld worst %.3e at t = %.3f\n", label.c_str(),
+                c.name.c_str(), c.pass ? "pass" : "FAIL", c.judged, c.violations, c.worst, c.t_worst);
 }
 
 /// A paper run (circle or setpoint) of every registered controller type.
@@ -58,16 +59,26 @@ TEST_P(PaperVerificationTest, PaperRunsPassEveryCheck) {
   std::printf("[ measured ] verified %d samples in %.3f s (%.0f samples/s)\n", v.samples, secs, v.samples / secs);
   Print(GetParam().type + " " + GetParam().trajectory, v);
   EXPECT_EQ(v.samples, 10001);
-  for (const CheckResult& ch : v.checks) EXPECT_TRUE(ch.pass) << ch.name << " worst " << ch.worst << " at " << ch.t_worst;
-  // VerifyInto, on what the recorder kept (f and the certificate), gives the same verdict and
+  for (const CheckResult& ch : v.checks) {
+    EXPECT_TRUE(ch.pass) << ch.name << " worst " << ch.worst << " at " << ch.t_worst;
+    EXPECT_GT(ch.judged, 9000) << ch.name;  // a pass is a judgement: the windows skipped are the first transient's
+  }
+  EXPECT_EQ(v.outcome(), Outcome::kPass);
+  // The balance ratio is over the whole tolerance (quadrature estimate + noise) in every window.
+  // Over the quadrature estimate alone where that sufficed, the worst of ~10^4 windows sat just
+  // below 1 on every clean 1 kHz run (0.999 for yih_wu_2020's circle): a ratio that said nothing.
+  std::printf("[ measured ] balance ratio %.3g, derivative ratio %.3g\n", v.check(Check::kBalance).ratio,
+              v.check(Check::kDerivative).ratio);
+  EXPECT_LT(v.check(Check::kBalance).ratio, 0.5);
+  // VerifyResult, on what the recorder kept (f and the certificate), gives the same verdict and
   // the same worst values, bit for bit, as the verification recomputed from the states.
   ASSERT_EQ(r.certified.samples, 10001);
-  experiment::RunResult in = r;
-  VerifyInto(c, &in);
-  EXPECT_EQ(in.summary.verified, 1);
-  EXPECT_EQ(in.summary.failed_checks, "");
-  EXPECT_EQ(0, std::memcmp(&in.summary.identity_residual, &v.worst_identity_rel, sizeof(double)));
-  EXPECT_EQ(0, std::memcmp(&in.summary.max_V_rate, &v.max_V_rate, sizeof(double)));
+  const Verdict verdict = VerifyResult(c, r);
+  EXPECT_EQ(verdict.state, Verdict::State::kPass);
+  EXPECT_EQ(verdict.stored(), 1);
+  EXPECT_EQ(verdict.failed_checks, "");
+  EXPECT_EQ(0, std::memcmp(&verdict.identity_residual, &v.worst_identity_rel, sizeof(double)));
+  EXPECT_EQ(0, std::memcmp(&verdict.max_V_rate, &v.max_V_rate, sizeof(double)));
   // The recomputed figures of merit equal the simulator's.
   EXPECT_EQ(v.stats.final_position_error, r.summary.final_position_error);
   EXPECT_EQ(v.stats.convergence_time, r.summary.convergence_time);
@@ -220,6 +231,112 @@ TEST(VerificationTest, ReintegrationDoesNotExcuseADoctoredSampleInAnAliasedWindo
     Print("doctored aliased cheah +" + std::to_string(by), v);
     EXPECT_FALSE(v.check("derivative").pass) << by;
     EXPECT_NEAR(v.check("derivative").t_worst, 0.04, 0.0101) << by;
+  }
+}
+
+/// A run whose checks judged nothing is never a pass: 2 samples (t_final = one sample interval)
+/// leave balance and derivative no window, and monotone one pair.
+TEST(VerdictTest, ARunWhoseChecksJudgedNothingIsNotJudged) {
+  experiment::Config c;
+  c.solver.t_final = 0.01;
+  c.output.rate_hz = 100;
+  const experiment::RunResult r = Simulate(c);
+  ASSERT_TRUE(r.summary.ok());
+  const RunVerification v = VerifyRun(c, r.time, r.log);
+  ASSERT_EQ(v.samples, 2);
+  EXPECT_TRUE(v.check(Check::kBalance).pass);  // its test never failed...
+  EXPECT_EQ(v.check(Check::kBalance).judged, 0);  // ...because it judged nothing
+  EXPECT_FALSE(v.failed());
+  EXPECT_EQ(v.outcome(), Outcome::kNotJudged);
+  EXPECT_NE(v.not_judged_reason().find("balance, derivative judged nothing"), std::string::npos) << v.not_judged_reason();
+  const Verdict verdict = VerifyResult(c, r);
+  EXPECT_EQ(verdict.state, Verdict::State::kNotJudged);
+  EXPECT_EQ(verdict.stored(), -1);  // /runs: not a pass
+  EXPECT_EQ(StoredState(verdict.stored(), false), Verdict::State::kNotJudged);
+}
+
+/// A negligible effect does not turn a real violation into a pass: gains violating (26) with a
+/// 100 kHz torque hold (outside the theory) are not judged, never passed, and the same gains with
+/// a within-theory effect still fail. The theorem's checks are reported (rate exceeded) and the
+/// robustness figures stand in the verdict's place.
+TEST(VerdictTest, OutsideTheTheoryIsNotJudgedNeverPass) {
+  experiment::Config c;
+  c.controller.lambda = 60.0;
+  c.allow_unstable_gains = true;
+  c.solver.t_final = 1.0;  // V rises from t = 0.77 s on (GainsFarOutsideTheConditionGiveARealRateViolation)
+  c.effects.rate_hz = 100000;
+  experiment::RunResult r = Simulate(c);
+  ASSERT_TRUE(r.summary.ok()) << r.summary.status;
+  const RunVerification v = VerifyRun(c, r.time, r.log);
+  Print("100 kHz hold, lambda 60", v);
+  EXPECT_TRUE(v.outside_theory);
+  EXPECT_FALSE(v.check(Check::kRate).pass) << "the violation is real and reported";
+  EXPECT_FALSE(v.counts(v.check(Check::kRate)));
+  EXPECT_FALSE(v.failed());
+  EXPECT_EQ(v.outcome(), Outcome::kNotJudged);
+  EXPECT_FALSE(v.pass());
+  const Verdict verdict = VerifyResult(c, r);
+  EXPECT_EQ(verdict.state, Verdict::State::kNotJudged);
+  EXPECT_EQ(verdict.failed_checks, "") << "reported checks are not failures";
+  EXPECT_EQ(verdict.stored(), 1);  // the encoding of atc.run/3: verified 1 with outside_theory 1
+  EXPECT_EQ(StoredState(verdict.stored(), true), Verdict::State::kNotJudged);
+  EXPECT_EQ(StoredState(1, false), Verdict::State::kPass);
+  // Within the theory (friction instead of the hold) the same gains fail.
+  c.effects.rate_hz = 0;
+  c.effects.friction_viscous << 0.001, 0.0;
+  r = Simulate(c);
+  const RunVerification w = VerifyRun(c, r.time, r.log);
+  EXPECT_FALSE(w.outside_theory);
+  EXPECT_EQ(w.outcome(), Outcome::kFail);
+  EXPECT_EQ(VerifyResult(c, r).state, Verdict::State::kFail);
+}
+
+TEST(VerdictTest, TheRobustnessFiguresAreTheEffectsModels) {
+  std::vector<std::string> names(lyapunov::kRobustnessFigures.begin(), lyapunov::kRobustnessFigures.end());
+  EXPECT_EQ(RobustnessFigureNames(), names);
+  for (size_t i = 0; i < VerdictRobustnessFigures().size(); ++i) EXPECT_EQ(VerdictRobustnessFigures()[i].first, names[i]);
+}
+
+/// The held inputs of genuine runs with events agree with the schedule their configuration
+/// implies: a camera with latency and noise (frames whose capture is a sample are recomputed),
+/// a torque hold (ticks at sample times), a payload, torque limits (kinks); and each forged
+/// change of the held blocks is caught by segments or held (more in tests/reliability/excuse_test.cc).
+TEST(HeldInputsTest, GenuineRunsAgreeWithTheScheduleAndForgeriesDoNot) {
+  // experiments/robustness/torque.ini (the torque-limited gains and estimates), 1 s.
+  experiment::Config base;
+  experiment::ApplyIniFile(base, std::string(ATC_SOURCE_DIR) + "/experiments/robustness/torque.ini");
+  base.solver.t_final = 1.0;
+  base.effects.tau_max << 0, 0;
+  std::vector<experiment::Config> cases(4, base);
+  cases[0] = experiment::Config{};  // experiments/robustness/camera.ini's gains, a 60 Hz camera
+  experiment::ApplyIniFile(cases[0], std::string(ATC_SOURCE_DIR) + "/experiments/robustness/camera.ini");
+  cases[0].sweep = {};
+  cases[0].solver.t_final = 1.0;
+  cases[0].effects.latency_frames = 1, cases[0].effects.pixel_noise = 0.3;
+  cases[0].effects.quantize = true, cases[0].output.rate_hz = 300;
+  cases[1].effects.rate_hz = 1000;
+  cases[2].effects.payload_mass = 0.5, cases[2].effects.payload_time = 0.4;
+  cases[3].effects.tau_max << 60, 30;
+  for (size_t i = 0; i < cases.size(); ++i) {
+    const experiment::Config& c = cases[i];
+    experiment::Validate(c);
+    experiment::RunResult r = Simulate(c);
+    const RunVerification v = VerifyRun(c, r.time, r.log);
+    Print("held case " + std::to_string(i), v);
+    EXPECT_TRUE(v.check(Check::kSegments).pass) << i;
+    EXPECT_TRUE(v.check(Check::kHeld).pass) << i << " worst " << v.check(Check::kHeld).worst;
+    EXPECT_EQ(v.check(Check::kHeld).judged, v.samples) << i;
+    const std::unique_ptr<closed_loop::Model> m = experiment::MakeModel(c);
+    const int seg = m->block("segment")->offset, tau = m->block("tau_held")->offset, x = m->block("x_held")->offset;
+    const int k = v.samples / 2;
+    // One more segment from sample k on: an event the schedule does not have.
+    experiment::RunResult forged = r;
+    for (int j = k; j < v.samples; ++j) forged.log.state(j)[seg] += 1.0;
+    EXPECT_FALSE(VerifyRun(c, forged.time, forged.log).check(Check::kSegments).pass) << i;
+    // The held torque or frame changed from sample k on, within its segment.
+    forged = r;
+    for (int j = k; j < v.samples; ++j) forged.log.state(j)[i == 0 ? x : tau] += 1e-3;
+    EXPECT_FALSE(VerifyRun(c, forged.time, forged.log).check(Check::kHeld).pass) << i;
   }
 }
 

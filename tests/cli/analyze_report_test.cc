@@ -52,6 +52,7 @@ atc::cli::AnalysedRun MakeRun(long run, const char* status, double convergence_t
   for (const std::string& name : atc::analysis::CheckNames()) {
     atc::analysis::CheckResult c;
     c.name = name;
+    c.judged = 11;
     c.worst = name == "rate" ? NAN : 1e-12;
     r.v.checks.push_back(c);
   }
@@ -62,10 +63,10 @@ atc::cli::AnalysedRun MakeRun(long run, const char* status, double convergence_t
 TEST(AnalyzeReport, NonFiniteNumbersAreNullAndRawTextIsKept) {
   atc::cli::ReportTotals totals;
   totals.file = "dir/\xff\xfe.h5";
-  totals.quantiles.push_back({"final_e_x", NAN, INFINITY, -INFINITY});
+  totals.quantiles.push_back({"final_e_x", "final_e_x", "", NAN, INFINITY, -INFINITY});
   const std::vector<atc::cli::AnalysedRun> runs = {MakeRun(0, "ok", INFINITY), MakeRun(3, "diverged\xc3", 0.5)};
   const nlohmann::json j = nlohmann::json::parse(atc::cli::AnalyzeReportJson(totals, runs));
-  EXPECT_EQ(j["report_schema"], "atc.analyze-report/1");
+  EXPECT_EQ(j["report_schema"], "atc.analyze-report/2");
   EXPECT_EQ(j["file"], "dir/\\xff\\xfe.h5");
   EXPECT_EQ(j["file_hex"], Hex(totals.file));
   EXPECT_TRUE(j["quantiles"]["final_e_x"]["median"].is_null());
@@ -82,6 +83,41 @@ TEST(AnalyzeReport, NonFiniteNumbersAreNullAndRawTextIsKept) {
   EXPECT_EQ(j["runs"][0]["samples"], 11);
   EXPECT_EQ(j["runs_passed"], 2);
   EXPECT_EQ(j["failing_runs"], nlohmann::json::array());
+  EXPECT_EQ(j["runs"][0]["verdict"], "pass");
+  EXPECT_EQ(j["runs"][0]["checks"]["rate"]["judged"], 11);
+  EXPECT_TRUE(j["runs"][0]["checks"]["rate"]["ratio"].is_null());
+}
+
+/// The verdicts in the report: a check that judged nothing makes a run not judged (never pass);
+/// outside the theory a failed theorem check is "exceeded" and counted in checks_exceeded, not
+/// in check_failures; a failed check that counts fails the run.
+TEST(AnalyzeReport, VerdictsSayWhatWasJudged) {
+  atc::cli::ReportTotals totals;
+  totals.file = "f.h5";
+  std::vector<atc::cli::AnalysedRun> runs = {MakeRun(0, "ok", 1.0), MakeRun(1, "ok", 1.0), MakeRun(2, "ok", 1.0),
+                                             MakeRun(3, "ok", 1.0)};
+  runs[1].v.checks[4].judged = 0;  // balance: every window across events
+  runs[2].v.outside_theory = true;
+  for (atc::analysis::CheckResult& c : runs[2].v.checks)
+    if (c.name == "rate") c.pass = false, c.theorem = true;
+  for (atc::analysis::CheckResult& c : runs[3].v.checks)
+    if (c.name == "derivative") c.pass = false;
+  const nlohmann::json j = nlohmann::json::parse(atc::cli::AnalyzeReportJson(totals, runs));
+  EXPECT_EQ(j["runs"][0]["verdict"], "pass");
+  EXPECT_EQ(j["runs"][1]["verdict"], "not_judged");
+  EXPECT_EQ(j["runs"][1]["checks"]["balance"]["status"], "not_judged");
+  EXPECT_FALSE(j["runs"][1]["pass"]);
+  EXPECT_NE(j["runs"][1]["verdict_reason"].get<std::string>().find("balance judged nothing"), std::string::npos);
+  EXPECT_EQ(j["runs"][2]["verdict"], "not_judged");
+  EXPECT_EQ(j["runs"][2]["checks"]["rate"]["status"], "exceeded");
+  EXPECT_EQ(j["runs"][3]["verdict"], "fail");
+  EXPECT_EQ(j["runs_passed"], 1);
+  EXPECT_EQ(j["runs_not_judged"], 2);
+  EXPECT_EQ(j["runs_failed"], 1);
+  EXPECT_EQ(j["failing_runs"], nlohmann::json::array({3}));
+  EXPECT_EQ(j["not_judged_runs"], nlohmann::json::array({1, 2}));
+  EXPECT_EQ(j["check_failures"], nlohmann::json({{"derivative", 1}}));  // not rate: reported only
+  EXPECT_EQ(j["checks_exceeded"], nlohmann::json({{"rate", 1}}));
 }
 
 }  // namespace

@@ -99,9 +99,34 @@ TEST_F(AtcAnalyzeReportTest, APaperRunsReportValidates) {
   ASSERT_EQ(Atc({"analyze", f, "--json", j}), 0) << Out() << Err();
   EXPECT_EQ(Check("validate", j, {"--raw", "file", Hex(f), "--raw", "runs.0.status", Hex("ok")}), 0) << Out();
   EXPECT_EQ(Json(j, "j['report_schema'], j['report_schema_version'], j['schema'], 'file_hex' in j"),
-            "atc.analyze-report/1 1 atc.run/3 False");
+            "atc.analyze-report/2 2 atc.run/3 False");
   EXPECT_EQ(Json(j, "j['runs_analysed'], j['runs_passed'], j['failing_runs'], j['check_failures']"), "1 1 [] {}");
   // The checks may not fail on it: the broken copies of a real report are each rejected.
+  EXPECT_EQ(Check("reject", j), 0) << Out();
+}
+
+/// A run outside the theory (a 60 Hz camera): its theorem checks are exceeded and reported, never
+/// counted as failures (check_failures used to count them, so the text printed "passed every
+/// check" beside "failed identity"), and its verdict is not_judged (exit 5), never pass.
+TEST_F(AtcAnalyzeReportTest, AnOutsideTheTheoryRunIsNotJudgedAndItsReportValidates) {
+  const std::string f = Path("camera.h5"), j = Path("camera.json");
+  ASSERT_EQ(Atc({"run", "-q", "-o", f, "--config", std::string(ATC_SOURCE_DIR) + "/experiments/robustness/camera.ini",
+                 "--solver.t_final=1", "--output.save=full"}),
+            5)
+      << Err();
+  ASSERT_EQ(Atc({"analyze", f, "--json", j}), 5) << Out() << Err();
+  const std::string text = Out();
+  EXPECT_EQ(Check("validate", j), 0) << Out();
+  EXPECT_EQ(Json(j, "j['runs'][0]['verdict'], j['runs'][0]['pass'], j['runs_passed'], j['runs_not_judged']"),
+            "not_judged False 0 1");
+  EXPECT_EQ(Json(j, "j['check_failures'], j['checks_exceeded'].get('identity')"), "{} 1");
+  EXPECT_EQ(Json(j, "j['runs'][0]['checks']['identity']['status'], j['runs'][0]['checks']['segments']['status']"),
+            "exceeded pass");
+  EXPECT_EQ(Json(j, "sorted(j['runs'][0]['robustness'])[:2]"), "['V_rate_positive_fraction', 'V_rise_max_rel']");
+  EXPECT_EQ(text.find("failed identity"), std::string::npos) << text;
+  EXPECT_NE(text.find("exceeded identity"), std::string::npos) << text;
+  EXPECT_NE(text.find("0 passed, 1 not judged, 0 failed"), std::string::npos) << text;
+  EXPECT_NE(text.find("in its place: V' > 0 at"), std::string::npos) << text;
   EXPECT_EQ(Check("reject", j), 0) << Out();
 }
 
@@ -126,10 +151,10 @@ TEST_F(AtcAnalyzeReportTest, ASweepWithFailuresAndAnAuditValidates) {
       << "no null in the report: the null rule is not exercised";
   EXPECT_EQ(Check("reject", j), 0) << Out();
 
-  // The README's example lists the failing runs of this report, one line each.
-  const std::string readme = Slurp(std::string(ATC_SOURCE_DIR) + "/README.md");
+  // The manual's example (docs/verification.md) lists the failing runs of this report, one line each.
+  const std::string readme = Slurp(std::string(ATC_SOURCE_DIR) + "/docs/verification.md");
   const size_t begin = readme.find("```python\nimport json, sys\n");
-  ASSERT_NE(begin, std::string::npos) << "the README's JSON example is gone";
+  ASSERT_NE(begin, std::string::npos) << "the manual's JSON example is gone";
   const size_t code = readme.find('\n', begin) + 1, end = readme.find("```", code);
   ASSERT_NE(end, std::string::npos);
   std::ofstream(Path("failing.py")) << readme.substr(code, end - code);

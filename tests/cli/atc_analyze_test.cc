@@ -95,6 +95,53 @@ TEST_F(AtcAnalyzeTest, GainsOutsideTheConditionGiveARealViolationThatTheAuditCon
   EXPECT_NE(Out().find("real (persists"), std::string::npos) << Out();
 }
 
+/// Issue 22: a negligible effect (a 100 kHz torque hold) put a real violation (lambda = 60, exit 4)
+/// outside the theory, and atc run said "Lyapunov checks pass" and exited 0, as did analyze. Now
+/// the run is not judged (exit 5), the rate violation is reported, and the robustness figures
+/// stand in the verdict's place.
+TEST_F(AtcAnalyzeTest, ANegligibleEffectDoesNotTurnAViolationIntoAPass) {
+  const std::string f = Path("hold.h5");
+  EXPECT_EQ(Atc("run -o " + f + " --controller.lambda=60 --allow-unstable-gains --solver.t_final=1 --output.rate_hz=200"
+                " --actuator.rate_hz=100000"),
+            5)
+      << Out() << Err();
+  EXPECT_NE(Out().find("Lyapunov checks  not judged: outside the theory"), std::string::npos) << Out();
+  EXPECT_NE(Out().find("in its place     V' > 0 at"), std::string::npos) << Out();
+  EXPECT_EQ(Out().find("pass"), std::string::npos) << Out();
+  EXPECT_EQ(Atc("analyze " + f), 5) << Out();
+  EXPECT_NE(Out().find("exceeded rate (outside the theory: reported, not failed): 1 runs"), std::string::npos) << Out();
+  EXPECT_NE(Out().find("0 passed, 1 not judged, 0 failed"), std::string::npos) << Out();
+  EXPECT_EQ(Out().find("failed rate"), std::string::npos) << Out();
+}
+
+/// The sweep's hint works for its save mode: with trajectories, `atc analyze FILE --runs LIST`;
+/// without (save = summary, the default), `atc run --from FILE --run K`, which replays the run
+/// into a file atc analyze judges; and `run --from` a one-run file needs no --run.
+TEST_F(AtcAnalyzeTest, TheSweepsHintWorksForEverySaveMode) {
+  const std::string sweep = " --runs 4 --sweep.seed=7 --solver.t_final=2 --output.rate_hz=100 --allow-unstable-gains"
+                            " '--sweep.controller.lambda=uniform 40 60'";
+  for (const std::string save : {"summary", "full"}) {
+    const std::string f = Path(save + ".h5");
+    ASSERT_EQ(Atc("sweep -o " + f + sweep + " --output.save=" + save), 4) << Out() << Err();
+    const std::string out = Out();
+    const size_t failed = out.find("    failed         ");
+    ASSERT_NE(failed, std::string::npos) << out;
+    const std::string first = out.substr(failed + 19, out.find_first_of(" \n", failed + 19) - failed - 19);
+    if (save == "full") {
+      ASSERT_NE(out.find("details: atc analyze " + f + " --runs LIST"), std::string::npos) << out;
+      EXPECT_EQ(Atc("analyze " + f + " --runs " + first), 4) << Out();
+    } else {
+      ASSERT_NE(out.find("replay one with atc run --from " + f + " --run K -o RUN_K.h5"), std::string::npos) << out;
+      const std::string one = Path("run_" + first + ".h5");
+      EXPECT_EQ(Atc("run --from " + f + " --run " + first + " -o " + one), 4) << Out() << Err();
+      EXPECT_EQ(Atc("analyze " + one), 4) << Out();
+      EXPECT_EQ(Atc("run -q --from " + one + " -o " + Path("again.h5")), 4) << "one run: --run may be left out; " << Err();
+      EXPECT_EQ(Atc("run -q --from " + f + " -o " + Path("nope.h5")), 2) << "4 runs: --run is needed";
+      EXPECT_NE(Err().find("--run"), std::string::npos) << Err();
+    }
+  }
+}
+
 TEST_F(AtcAnalyzeTest, AuditOfAPassingSweepSaysNoise) {
   const std::string f = Path("sweep.h5");
   ASSERT_EQ(Atc("sweep -q -o " + f + " --runs 6 --solver.t_final=2 --output.rate_hz=100"

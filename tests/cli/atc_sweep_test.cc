@@ -463,8 +463,9 @@ const std::string kNoisySweep =
 
 TEST_F(AtcSweepTest, PixelNoiseIsTheSameOnThreadsRanksAndReplay) {
   const std::string ref = Path("noise_ref.h5");
-  ASSERT_EQ(Atc("sweep -q --threads 1 -o " + ref + kNoisySweep), 0) << Log();
-  ASSERT_EQ(Atc("sweep -q --threads 2 -o " + Path("noise_t2.h5") + kNoisySweep), 0) << Log();
+  // Exit 5: a sampled camera is outside the theory, its runs not judged (analysis/verification.h).
+  ASSERT_EQ(Atc("sweep -q --threads 1 -o " + ref + kNoisySweep), 5) << Log();
+  ASSERT_EQ(Atc("sweep -q --threads 2 -o " + Path("noise_t2.h5") + kNoisySweep), 5) << Log();
   ExpectSameData(ref, Path("noise_t2.h5"));
   if (!kAtcMpi.empty() && Shell("command -v mpirun >/dev/null") == 0) {
     const std::string out = Path("noise_mpi.h5");
@@ -478,7 +479,7 @@ TEST_F(AtcSweepTest, PixelNoiseIsTheSameOnThreadsRanksAndReplay) {
   const size_t per_run = held.data.size() / 6;
   for (int k : {0, 3, 5}) {
     const std::string one = Path("noise_one" + std::to_string(k) + ".h5");
-    ASSERT_EQ(Atc("run -q --from " + ref + " --run " + std::to_string(k) + " -o " + one), 0) << Log();
+    ASSERT_EQ(Atc("run -q --from " + ref + " --run " + std::to_string(k) + " -o " + one), 5) << Log();
     const atc::testing::RunFile g = atc::testing::ReadRunFile(one);
     for (const auto& [name, d] : f.trajectories) {
       const size_t n = d.data.size() / 6;

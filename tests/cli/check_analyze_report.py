@@ -60,20 +60,42 @@ def validate(schema, report, raws):
     runs = report["runs"]
     if report["runs_analysed"] != len(runs):
         fail("runs_analysed != len(runs)")
-    failing = [r["run"] for r in runs if not r["pass"]]
+    failing = [r["run"] for r in runs if r["verdict"] == "fail"]
+    not_judged = [r["run"] for r in runs if r["verdict"] == "not_judged"]
     if report["failing_runs"] != failing:
-        fail(f"failing_runs {report['failing_runs']} != runs that did not pass {failing}")
-    if report["runs_passed"] != len(runs) - len(failing):
-        fail("runs_passed != runs analysed - failing runs")
-    counts = {}
+        fail(f"failing_runs {report['failing_runs']} != runs whose verdict is fail {failing}")
+    if report["not_judged_runs"] != not_judged:
+        fail(f"not_judged_runs {report['not_judged_runs']} != runs whose verdict is not_judged {not_judged}")
+    if (report["runs_passed"], report["runs_not_judged"], report["runs_failed"]) != \
+            (len(runs) - len(failing) - len(not_judged), len(not_judged), len(failing)):
+        fail("runs_passed, runs_not_judged, runs_failed disagree with the runs' verdicts")
+    counts, exceeded = {}, {}
     for r in runs:
-        if r["pass"] != all(c["pass"] for c in r["checks"].values()):
-            fail(f"run {r['run']}: pass disagrees with its checks")
+        # The verdict by the rule of verification.h, from the checks alone.
+        statuses = [c["status"] for c in r["checks"].values()]
+        rule = ("fail" if "fail" in statuses else
+                "not_judged" if r.get("theory") == "outside" or "not_judged" in statuses else "pass")
+        if r["verdict"] != rule:
+            fail(f"run {r['run']}: verdict {r['verdict']} but its checks say {rule}")
+        if r["pass"] != (r["verdict"] == "pass"):
+            fail(f"run {r['run']}: pass disagrees with its verdict")
+        if r["verdict"] == "pass" and any(c["judged"] == 0 for c in r["checks"].values()):
+            fail(f"run {r['run']}: a pass with a check that judged nothing")
+        if ("verdict_reason" in r) != (r["verdict"] == "not_judged"):
+            fail(f"run {r['run']}: verdict_reason present exactly when not judged")
         for name, c in r["checks"].items():
-            if not c["pass"]:
+            want = ("pass" if c["judged"] > 0 else "not_judged") if c["pass"] else \
+                   ("exceeded" if c.get("reported_only") else "fail")
+            if c["status"] != want:
+                fail(f"run {r['run']}: {name} status {c['status']}, expected {want}")
+            if c["status"] == "fail":
                 counts[name] = counts.get(name, 0) + 1
+            if c["status"] == "exceeded":
+                exceeded[name] = exceeded.get(name, 0) + 1
     if counts != report["check_failures"]:
         fail(f"check_failures {report['check_failures']} != failed checks of the runs {counts}")
+    if exceeded != report["checks_exceeded"]:
+        fail(f"checks_exceeded {report['checks_exceeded']} != exceeded checks of the runs {exceeded}")
     check_text_rule(report, "file", "")
     for k, r in enumerate(runs):
         for key in ("status", "message"):
@@ -110,7 +132,14 @@ def reject(schema, report):
     broken("a run without the identity check", lambda r: r["runs"][0]["checks"].pop("identity"))
     broken("an unknown field in a check", lambda r: r["runs"][0]["checks"]["rate"].__setitem__("wurst", 1.0))
     broken("an unknown top-level field", lambda r: r.__setitem__("extra", 1))
-    broken("another report schema", lambda r: r.__setitem__("report_schema", "atc.analyze-report/2"))
+    broken("another report schema", lambda r: r.__setitem__("report_schema", "atc.analyze-report/3"))
+    broken("version 1's name on a version 2 report", lambda r: r.__setitem__("report_schema", "atc.analyze-report/1"))
+    broken("no verdict", lambda r: r["runs"][0].pop("verdict"))
+    broken("verdict = 'ok'", lambda r: r["runs"][0].__setitem__("verdict", "ok"))
+    broken("a check without judged", lambda r: r["runs"][0]["checks"]["rate"].pop("judged"))
+    broken("a check status 'reported'", lambda r: r["runs"][0]["checks"]["rate"].__setitem__("status", "reported"))
+    broken("no runs_not_judged", lambda r: r.pop("runs_not_judged"))
+    broken("no checks_exceeded", lambda r: r.pop("checks_exceeded"))
     broken("file_hex that is not hex", lambda r: r.__setitem__("file_hex", "zz"))
     broken("theory = 'maybe'", lambda r: r["runs"][0].__setitem__("theory", "maybe"))
     broken("a robustness figure that is text", lambda r: r["runs"][0].__setitem__("robustness", {"margin": "big"}))

@@ -42,7 +42,7 @@ sweep() {
   local name="$1" ini="$2" rc=0
   shift 2
   "$ATC" sweep --config "$ini" --output "$tmp/$name.h5" "${SMALL[@]}" "$@" >"$tmp/$name.log" 2>&1 || rc=$?
-  if [[ $rc -ne 0 && $rc -ne 3 && $rc -ne 4 ]]; then
+  if [[ $rc -ne 0 && $rc -ne 3 && $rc -ne 4 && $rc -ne 5 ]]; then
     fail "atc sweep $name exited $rc: $(tail -n1 "$tmp/$name.log")"
     return 1
   fi

@@ -46,7 +46,7 @@ EOF
 G="$tmp/grid.h5"
 rc=0
 "$ATC" sweep --config "$tmp/grid.ini" --output "$G" --threads 2 -q || rc=$?
-if [[ $rc -ne 0 && $rc -ne 3 && $rc -ne 4 ]]; then
+if [[ $rc -ne 0 && $rc -ne 3 && $rc -ne 4 && $rc -ne 5 ]]; then
   echo "FAIL: atc sweep exited $rc" >&2
   exit 1
 fi
@@ -137,7 +137,7 @@ fi
 # --- refusals: exit 2, one line on stderr, nothing written
 rc=0
 "$ATC" sweep --output "$tmp/nogrid.h5" --runs 2 --solver.t_final=0.05 --output.save=summary -q || rc=$?
-[[ $rc -eq 0 || $rc -eq 3 || $rc -eq 4 ]] || fail "atc sweep without grids exited $rc"
+[[ $rc -eq 0 || $rc -eq 3 || $rc -eq 4 || $rc -eq 5 ]] || fail "atc sweep without grids exited $rc"
 "$PYTHON" -c 'import h5py,sys; h5py.File(sys.argv[1], "w").attrs["schema"] = "other/1"' "$tmp/foreign.h5"
 echo "not hdf5" >"$tmp/text.h5"
 refuse() {  # WHAT PATTERN ARGS...

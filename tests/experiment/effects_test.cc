@@ -285,6 +285,8 @@ TEST(Effects, WithinTheoryRunsVerifyAndOutsideTheoryRunsAreMarked) {
   EXPECT_FALSE(r.summary.outside_theory);
   const analysis::RunVerification v = analysis::VerifyRun(fr, r.time, r.log);
   EXPECT_TRUE(v.pass()) << "failed: " << [&] { std::string s; for (auto& c : v.checks) if (!c.pass) s += c.name + " "; return s; }();
+  EXPECT_TRUE(v.check(analysis::Check::kSegments).pass);  // the payload event where /config puts it
+  EXPECT_TRUE(v.check(analysis::Check::kHeld).pass);
   EXPECT_GE(v.check("balance").across_events, 1);  // the payload event
   EXPECT_GE(v.check("monotone").across_events, 1);
 
@@ -296,7 +298,10 @@ TEST(Effects, WithinTheoryRunsVerifyAndOutsideTheoryRunsAreMarked) {
   const analysis::RunVerification w = analysis::VerifyRun(cam, r.time, r.log);
   EXPECT_TRUE(w.outside_theory);
   EXPECT_FALSE(w.check("identity").pass) << "the sampled loop's V' is not the ideal claim";
-  EXPECT_TRUE(w.pass()) << "the theorem's checks are reported, not failed";
+  EXPECT_FALSE(w.failed()) << "the theorem's checks are reported, not failed";
+  EXPECT_EQ(w.outcome(), analysis::Outcome::kNotJudged) << "outside the theory: never a pass";
+  EXPECT_TRUE(w.check(analysis::Check::kSegments).pass) << "the frames where the /config puts them";
+  EXPECT_TRUE(w.check(analysis::Check::kHeld).pass);
   EXPECT_TRUE(w.check("derivative").pass) << "the stored states still solve the stored loop";
 }
 

@@ -112,9 +112,10 @@ TEST_F(ReliabilityFault, PersistentFaultsStopTheRunWithTheirStatusAndACompleteFi
     EXPECT_LT(file.runs[0].t_end, 0.0501);
     EXPECT_NE(std::string(file.runs[0].message), "");
     ExpectCompleteFile(file, 21);
-    // The failed run is still a valid input: analyze reads it (exit 0 or 4, never 2 or a crash).
+    // The failed run is still a valid input: analyze reads it (exit 0, 4, or 5 when its few
+    // samples left a check nothing to judge; never 2 or a crash).
     const Outcome a = Run("analyze -q " + Q(out));
-    EXPECT_TRUE(a.exit_code == 0 || a.exit_code == 4) << a.exit_code << " " << a.err;
+    EXPECT_TRUE(a.exit_code == 0 || a.exit_code == 4 || a.exit_code == 5) << a.exit_code << " " << a.err;
     Tally(before);
   }
 }

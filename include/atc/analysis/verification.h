@@ -4,10 +4,12 @@
 /// certificate (closed_loop::Model::Certify), and that it really is a solution of the stored
 /// closed loop. Everything is recomputed from the stored states z_k and the stored
 /// configuration, for whichever controller.type it names; the V and claimed V' the simulator
-/// logged are only compared with, never used. (VerifyInto, on a run just simulated, takes f, V,
+/// logged are only compared with, never used. (VerifyResult, on a run just simulated, takes f, V,
 /// D and |y|^2 at the samples from the recorder, which computed them from the same states with
 /// the same code: see "Cost" below.) Below, "(24)" and "-y^T A y" are yih_wu_2020's
-/// instance of the certificate's claimed rate D = dissipation + defect.
+/// instance of the certificate's claimed rate D = dissipation + defect. docs/verification.md is
+/// the manual's account of the same (each check, its tolerance and why, the verdict rule, the
+/// exit codes).
 ///
 /// Notation: z_k the state at t_k, h = t_k+1 - t_k, V_k = V(t_k, z_k) of (18) with the true
 /// parameters, V'_k = ∂V/∂t + ∂V/∂z · f(t_k, z_k) by forward automatic differentiation in the
@@ -31,8 +33,10 @@
 /// eps; a balance window is settled by L only when it passes and its reported ratio, computed
 /// with L (an upper bound of the one with eps), is not above the worst so far: the verdicts,
 /// the violation counts and the worst values are those of eps everywhere. The full gradient is
-/// computed only where L does not settle the window (1 gradient on the 1 kHz paper run).
-/// VerifyInto (atc run, atc sweep) reads f, V, the claimed rate and |y|^2 at the samples from
+/// computed only where L does not settle the window. A balance window that passes on its
+/// quadrature tolerance alone needs eps only when its ratio could exceed the worst so far (the
+/// reported ratio is over the whole tolerance: see balance).
+/// VerifyResult (atc run, atc sweep) reads f, V, the claimed rate and |y|^2 at the samples from
 /// what the recorder computed with the channels (experiment::CertifiedSamples, made when
 /// output.verify is on by closed_loop::Model::CalcChannelsCertified: the same evaluations of the
 /// law at the same stored states, bit for bit, tests/closed_loop/closed_loop_test.cc); V' is
@@ -96,6 +100,32 @@
 ///              statement at a finer resolution, not a looser one.
 ///   logged     the logged V and claimed rate equal the recomputed V_k and D_k to 1e-9 relative
 ///              (of |V_k|, and of |D_k| + rho).
+///   segments   (a loop with held inputs) the `segment` block against the events the /config
+///              schedules (experiment/event_schedule.h, the simulator's own rules): segment_0 = 0,
+///              every segment a whole number, and across each sample interval (t_k-1, t_k] the
+///              segment grows by exactly the number of scheduled updates (frame deliveries,
+///              torque ticks, the payload; coinciding ones are one) that the sample at t_k shows
+///              (a sample within 1e-12 (1 + t) of an event shows the state after it). Kinks (a
+///              torque reaching its limit without a hold) add to that only where the switching
+///              functions tau_max_i -+ tau_i allow: in an interval with a scheduled update (it
+///              straddles an event anyway), or as many as change sign (or lie within the effect
+///              of nu of zero) across it, or as many as a re-integration from z_k-1 at 100x
+///              tighter tolerances crosses (counted as reintegrated). Exact, no tolerance: the
+///              segment decides which windows are judged, and a file must not choose them.
+///   held       (a loop with held inputs) the held values against what their events give:
+///              unchanged across an interval without a delivery (x_held, x_hat_at_capture,
+///              xdot_held), without a tick (tau_held), bit for bit; payload_mass 0 before the
+///              payload's update and robot.payload_mass from it on, bit for bit; at sample 0
+///              frame 0 (x(q_0) plus its pixel noise, rounded with camera.quantize), x^(0), no
+///              difference, and the law's torque at z_0, bit for bit. After a delivery, the
+///              frame's x and x^ recomputed from the sample at its capture time k / fps when that
+///              is a sample time (x plus the frame's noise, Events' arithmetic), and xdot_held =
+///              (x_held - the previous frame) fps, bit for bit when the interval delivered one
+///              frame; after a tick at a sample time, the law's torque at that sample. Those
+///              recomputed values agree within 1e-6 (|value| + the block's scale: 1000 px,
+///              100 N m): the sample at an event and the state the event used are the ends of two
+///              interpolants (measured at most 1.2e-9 N m and 8.5e-11 px, 10^-5 of it). An event
+///              whose value lies between samples is counted (between_samples), not judged.
 /// Loops with effects (closed_loop/effects.h, experiment/events.h): f jumps at an event (and V
 ///   too, at a payload event), so no window of balance, derivative or monotone straddles one:
 ///   samples whose `segment` block differs have an event between them. Such windows are counted
@@ -103,12 +133,20 @@
 ///   derivative (their error estimates would borrow the jump). Re-integration starts from the
 ///   stored held inputs of its window. A loop outside the theory (a sampled camera, a held torque:
 ///   Model::outside_theory) is verified all the same, but its theorem's checks (identity, rate,
-///   margin, monotone: CheckResult::theorem) are reported, not failed (RunVerification::pass);
-///   balance, derivative, logged and complete hold for any loop and still fail.
+///   margin, monotone: CheckResult::theorem) are reported, not failed: the run is at best
+///   `not judged` (Outcome), never a pass, and its robustness figures stand in the verdict's
+///   place; balance, derivative, logged, segments, held and complete hold for any loop and still
+///   fail. Since the segments are checked against the schedule, a file cannot choose the windows
+///   that are skipped.
+/// Counts: every check says what it judged (CheckResult::judged). A run whose checks did not all
+/// judge something is not judged, never a pass (a run of two samples has no balance window; a
+/// 60 Hz camera sampled at 60 Hz has every window across an event).
 /// A run made by another controller (a flipped sign, say) breaks balance and derivative even
 /// where V happens to decrease; a doctored sample breaks balance and derivative around it.
 
+#include <limits>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "atc/experiment/config.h"
@@ -117,8 +155,9 @@
 namespace atc::analysis {
 
 /// The checks, in report order (CheckNames()). A check is addressed by this enum or by its name,
-/// never by its position in RunVerification::checks.
-enum class Check { kIdentity, kRate, kMargin, kMonotone, kBalance, kDerivative, kLogged, kComplete };
+/// never by its position in RunVerification::checks. segments and held exist only for a loop
+/// with held inputs; complete only for stored data (JudgeCompleteness).
+enum class Check { kIdentity, kRate, kMargin, kMonotone, kBalance, kDerivative, kLogged, kSegments, kHeld, kComplete };
 /// "identity", "rate", ...: the name in the reports.
 const char* CheckName(Check id);
 
@@ -126,17 +165,41 @@ struct CheckResult {
   Check id = Check::kIdentity;
   std::string name;
   bool pass = true;
-  long violations = 0;     ///< samples (or windows) that fail
+  long judged = 0;         ///< samples (identity, rate, margin, logged, held), sample pairs (monotone),
+                           ///< windows (balance, derivative), sample intervals and sample 0 (segments),
+                           ///< runs (complete) that the check judged
+  long violations = 0;     ///< of those, the ones that fail
   long unresolved = 0;     ///< windows skipped by the resolution guard (balance and derivative)
   long reintegrated = 0;   ///< windows that failed the quadrature test and passed re-integration
+                           ///< (segments: intervals whose kinks a re-integration counted)
   long across_events = 0;  ///< windows (monotone: sample pairs) with an event inside, not judged
+  long between_samples = 0;  ///< held: events whose value cannot be recomputed from a sample, not judged
   /// A check of the theorem (identity, rate, margin, monotone): outside the theory it is reported,
-  /// not failed (RunVerification::pass).
+  /// not failed.
   bool theorem = false;
   double worst = 0.0;      ///< the check's worst value (see worst_what)
   double t_worst = 0.0;    ///< time of the worst sample
   std::string worst_what;  ///< what `worst` measures
+  /// The worst value over the check's own tolerance, where the check has one (1 = at the
+  /// tolerance, above 1 fails): identity, balance, derivative, logged, held; NaN for the others
+  /// (rate, margin: a sign with a rounding allowance; monotone: a rise of V; segments and
+  /// complete: counts).
+  double ratio = std::numeric_limits<double>::quiet_NaN();
+  /// Nothing judged: no verdict rests on it.
+  bool judged_nothing() const { return judged == 0; }
 };
+
+/// A run's verdict (RunVerification::outcome):
+///   fail        a check failed that counts: any check within the theory; outside it, the checks
+///               that hold for any loop (balance, derivative, logged, segments, held, complete);
+///   not_judged  no check that counts failed, and the run is outside the theory (its theorem's
+///               checks are only reported: the robustness figures stand in their place), or some
+///               check judged nothing (e.g. every window of balance across events);
+///   pass        every check judged something and held, within the theory.
+/// "pass" is never given to a run whose checks did not all judge something.
+enum class Outcome { kPass, kFail, kNotJudged };
+/// "pass", "fail", "not_judged".
+const char* OutcomeName(Outcome o);
 
 struct RunVerification {
   int samples = 0;  ///< samples analysed (up to the stop of the run)
@@ -146,13 +209,21 @@ struct RunVerification {
   double worst_identity_rel = 0.0;
   double max_V_rate = 0.0;           ///< max_k V'_k by AD (what can reveal a violation)
   /// The model is outside the theory (sampling, latency, noise, a held torque): the theorem's
-  /// checks do not count in pass().
+  /// checks are reported, never failed, and the run is at best not judged.
   bool outside_theory = false;
-  /// Every check passes; outside the theory, every check that does not rest on the theorem.
-  bool pass() const;
+  /// Whether a failure of c fails the run: not a theorem check of a run outside the theory.
+  bool counts(const CheckResult& c) const { return !(outside_theory && c.theorem); }
+  /// Some check that counts failed.
+  bool failed() const;
+  Outcome outcome() const;
+  bool pass() const { return outcome() == Outcome::kPass; }
+  /// Why a run is not judged ("outside the theory", "balance, derivative judged nothing"); "" otherwise.
+  std::string not_judged_reason() const;
   const CheckResult& check(const std::string& name) const;
   const CheckResult& check(Check id) const;
   CheckResult& check(Check id);
+  /// The check, or nullptr if the run has none of that kind (segments, held, complete).
+  const CheckResult* find(Check id) const;
 };
 
 /// Number of leading samples (of the first n) of log with a finite state (the rest is NaN padding).
@@ -174,13 +245,42 @@ int ImpliedSamples(const std::vector<double>& time, bool ok, double t_end);
 /// into a run, or a trajectory of NaN, made the samples after it (or all) unjudged: a pass.
 void JudgeCompleteness(int implied, RunVerification* v);
 
-/// Verifies a finished simulation, as the simulator left it (its config cfg, its
-/// CertifiedSamples if output.verify was on: see the header), and records the verdict in its
-/// summary (verified, failed_checks, identity_residual, max_V_rate). The figures of merit are
-/// not recomputed.
-void VerifyInto(const experiment::Config& cfg, experiment::RunResult* result);
+/// The verdict of one run as the run's records carry it (beside experiment::RunSummary: /runs,
+/// the summaries of atc run and atc sweep). Made by analysis (Judge, VerifyResult); the callers
+/// store it.
+struct Verdict {
+  enum class State { kNotRun, kPass, kFail, kNotJudged };
+  State state = State::kNotRun;  ///< kNotRun: not verified (output.verify = false)
+  std::string failed_checks;     ///< comma-separated names of the checks that failed and count
+  std::string reason;            ///< not judged: why
+  double identity_residual = 0.0;
+  double max_V_rate = std::numeric_limits<double>::quiet_NaN();
+  bool outside_theory = false;
+  /// /runs `verified` (schema atc.run/1-3, unchanged): 1 no check that counts failed (within the
+  /// theory: pass; outside it, with outside_theory = 1 beside it: not judged, as atc.run/3 files
+  /// of earlier releases have it), 0 fail, -1 not verified, or within the theory nothing judged.
+  int stored() const;
+  /// "pass", "fail", "not_judged", "not_run".
+  const char* name() const;
+};
+/// The verdict a /runs row records (any schema): verified and outside_theory as stored.
+Verdict::State StoredState(int verified, bool outside_theory);
 
-/// Names of the checks, in report order.
+/// The verdict of a verification.
+Verdict Judge(const RunVerification& v);
+/// Verifies a finished simulation, as the simulator left it (its config cfg, its
+/// CertifiedSamples if output.verify was on: see the header), and returns its verdict; the
+/// figures of merit are not recomputed. A run with no usable sample (stopped at t = 0) is not
+/// judged.
+Verdict VerifyResult(const experiment::Config& cfg, const experiment::RunResult& result);
+
+/// The robustness figures of a loop with effects, by name (lyapunov/effects_model.h
+/// kRobustnessFigures, the same names in the same order: tests/analysis/verification_test.cc).
+const std::vector<std::string>& RobustnessFigureNames();
+/// Those that stand in a not-judged run's verdict (the first three): name, and what they measure.
+const std::vector<std::pair<std::string, std::string>>& VerdictRobustnessFigures();
+
+/// Names of the checks of the ideal loop's runs, in report order (without complete).
 const std::vector<std::string>& CheckNames();
 
 }  // namespace atc::analysis

@@ -66,14 +66,14 @@ struct RunSummary {
   double max_V_increase = 0.0;       ///< max_k V(t_k+1) - V(t_k), 0 if V never rises
   double max_V_rate_claimed = 0.0;   ///< max_k of the certificate's claimed V' (<= 0 by construction where its gain condition holds)
   /// max_k of V' measured by automatic differentiation along f (can reveal a violation); NaN
-  /// until the run is verified (analysis::VerifyInto).
+  /// until the run is verified (its analysis::Verdict recorded here by the caller).
   double max_V_rate = std::numeric_limits<double>::quiet_NaN();
   double peak_tau = 0.0;          ///< max_k |tau|_inf (N m)
   double convergence_time = 0.0;  ///< first t after which |x - x_d| < output.converged_px (inf: never)
   double control_effort = 0.0;    ///< int |tau|^2 dt (N^2 m^2 s)
   std::vector<double> figures;    ///< the law's figures of merit
-  // Filled by the analysis layer (analysis::VerifyInto) when the run is verified:
-  int verified = -1;            ///< 1 every Lyapunov check passed, 0 some failed, -1 not verified
+  // The /runs copy of the run's analysis::Verdict (analysis/verification.h), recorded by the caller:
+  int verified = -1;            ///< Verdict::stored(): 1 no check that counts failed, 0 some failed, -1 not verified or nothing judged
   std::string failed_checks;    ///< comma-separated names of the failed checks
   double identity_residual = 0.0;  ///< worst relative residual of the certificate's identity over the samples
   /// The run's loop is outside the theory (closed_loop::Model::outside_theory): stored in /runs.
@@ -83,7 +83,7 @@ struct RunSummary {
 
 /// What the recorder of a run that will be verified (output.verify) computes with each sample's
 /// channels, from the same evaluation of the law (closed_loop::Model::CalcChannelsCertified), so
-/// that analysis::VerifyInto need not evaluate the law at the samples again.
+/// that analysis::VerifyResult need not evaluate the law at the samples again.
 struct CertifiedSamples {
   int samples = 0;               ///< samples [0, samples) are filled
   std::vector<double> f;         ///< f(t_k, z_k), samples x state size
