@@ -1,6 +1,12 @@
 """Writes damaged and foreign HDF5 files for hostile_file_test.cc, from one good atc sweep file.
 
 usage: /usr/bin/python3 make_hostile_files.py GOOD.h5 OUTDIR
+       /usr/bin/python3 make_hostile_files.py --excuses UNSTABLE.h5 SETPOINT.h5 GOOD.h5 CAMERA.h5 OUTDIR
+           the section "files that excuse their own run" (excuse_*, excuse_test.cc) from four
+           runs of the loop with effects: UNSTABLE fails rate, margin and monotone (lambda = 60,
+           friction on, within the theory), SETPOINT and GOOD pass (a set point with friction;
+           the circle with friction and a payload), CAMERA is a sampled camera with latency and
+           noise (outside the theory)
 
 Every file is named after what is wrong with it. Deterministic: no randomness, no clock.
 """
@@ -453,5 +459,116 @@ def semantic(variant, replace):
     variant("content_sweep_runs_1e15", huge_sweep)
 
 
+# ---- Files that excuse their own run (the verifier's section: tests/reliability/excuse_test.cc).
+#
+# atc analyze took the held-input blocks (`segment`, which decides the windows skipped as "across
+# events", and the held values) and the /config (which decides "outside the theory") from the file
+# it judged, and never checked them against the physics. Each file here changes only what a
+# forger would: the labels, the declared configuration, the order of the samples; the analysis
+# must fail it (exit 4, naming the check) where it used to pass some or all of it.
+
+
+def excuses(unstable, setpoint, good, camera, out):
+    def path(name):
+        return os.path.join(out, name + ".h5")
+
+    def variant(name, source, change):
+        shutil.copyfile(source, path(name))
+        with h5py.File(path(name), "a") as f:
+            change(f)
+
+    def relabel(f):
+        """Every sample its own segment: every window of monotone, balance, derivative `across events`."""
+        seg = f["trajectories/segment"]
+        v = seg[...]
+        v[:, :] = np.arange(v.shape[1])[None, :]
+        seg[...] = v
+
+    def declare(extra):
+        """Adds keys to the stored /config (before its [sweep] section), e.g. a 100 kHz torque hold."""
+        def change(f):
+            text = f["config"][()].decode()
+            at = text.find("[sweep]")
+            text = text[:at] + extra + text[at:] if at >= 0 else text + extra
+            del f["config"]
+            f["config"] = text
+        return change
+
+    def reverse(f):
+        """The samples in reverse order (V rises), every trajectory and channel alike."""
+        for group in ("trajectories", "channels"):
+            for name in f[group]:
+                d = f[group + "/" + name]
+                d[...] = d[...][:, ::-1, ...]
+
+    hold = "[actuator]\nrate_hz = 100000\n"
+    both = lambda *changes: (lambda f: [c(f) for c in changes])
+    # UNSTABLE fails rate, margin and monotone; relabelled, monotone is skipped (rate and margin
+    # still fail). A declared 100 kHz hold puts it outside the theory (rate, margin, monotone only
+    # reported); the hold's torque changes the claimed rate, so `logged` still failed those.
+    variant("excuse_segments_relabelled", unstable, relabel)
+    variant("excuse_segments_relabelled_hold_declared", unstable, both(relabel, declare(hold)))
+    variant("excuse_hold_declared", unstable, declare(hold))
+    # A set point is time-invariant: reversed in time, every sample's V, claimed rate and V' are
+    # those of the run (identity, rate, margin, logged pass), and only the windows see that V rises
+    # and the states run backwards. Relabelled, those windows were all skipped: exit 0.
+    variant("excuse_time_reversed", setpoint, reverse)
+    variant("excuse_time_reversed_relabelled", setpoint, both(reverse, relabel))
+    variant("excuse_time_reversed_relabelled_hold_declared", setpoint, both(reverse, relabel, declare(hold)))
+
+    # Held values that are not what their events give (GOOD passes as written).
+    def tau_step(f):  # the held torque changed in mid-segment (no tick: it must stay the law's torque at t = 0)
+        d = f["trajectories/tau_held"]
+        v = d[...]
+        v[:, v.shape[1] // 2:, 0] += 1.0
+        d[...] = v
+    variant("excuse_tau_held_changed_mid_run", good, tau_step)
+
+    def payload_early(f):  # the payload on from the start, though payload_time says later
+        d = f["trajectories/payload_mass"]
+        v = d[...]
+        v[:, :] = v.max()
+        d[...] = v
+    variant("excuse_payload_on_before_its_time", good, payload_early)
+
+    def segment_fraction(f):
+        d = f["trajectories/segment"]
+        v = d[...]
+        v[:, 10] += 0.5
+        d[...] = v
+    variant("excuse_segment_not_a_whole_number", good, segment_fraction)
+
+    def segment_back(f):  # after the payload event, the segment falls back to 0: no event ever
+        d = f["trajectories/segment"]
+        v = d[...]
+        v[:, :] = 0.0
+        d[...] = v
+    variant("excuse_segments_hide_an_event", good, segment_back)
+
+    # The sampled camera (outside the theory, and passing what counts there): a frame's value off
+    # by a pixel at a delivery whose capture is a sample, and a /config declaring another frame rate.
+    def frame_off(f):
+        seg = f["trajectories/segment"][...][0]
+        x = f["trajectories/x_held"]
+        v = x[...]
+        k = int(np.nonzero(np.diff(seg))[0][0]) + 1  # the first sample after the first delivery
+        v[:, k:, 0] += 1.0
+        # to the end of its segment only: constant within it, so only `held` can tell
+        end = k + int(np.argmax(seg[k:] != seg[k])) if (seg[k:] != seg[k]).any() else v.shape[1]
+        v[:, end:, 0] -= 1.0
+        x[...] = v
+    variant("excuse_frame_value_off_by_a_pixel", camera, frame_off)
+
+    def fps(f):
+        text = f["config"][()].decode()
+        assert "\nfps = 60\n" in text
+        del f["config"]
+        f["config"] = text.replace("\nfps = 60\n", "\nfps = 30\n")
+    variant("excuse_config_declares_another_frame_rate", camera, fps)
+
+
 if __name__ == "__main__":
-    main()
+    if len(sys.argv) > 1 and sys.argv[1] == "--excuses":
+        excuses(*sys.argv[2:7])
+    else:
+        main()
