@@ -281,6 +281,18 @@ TEST(VerdictTest, OutsideTheTheoryIsNotJudgedNeverPass) {
   EXPECT_EQ(verdict.stored(), 1);  // the encoding of atc.run/3: verified 1 with outside_theory 1
   EXPECT_EQ(StoredState(verdict.stored(), true), Verdict::State::kNotJudged);
   EXPECT_EQ(StoredState(1, false), Verdict::State::kPass);
+  // Outside the theory with every check judging something (a 60 Hz hold sampled at 1 kHz, the
+  // torque-limited gains of experiments/robustness/torque.ini): still not judged, for that alone.
+  experiment::Config slow;
+  experiment::ApplyIniFile(slow, std::string(ATC_SOURCE_DIR) + "/experiments/robustness/torque.ini");
+  slow.solver.t_final = 1.0;
+  slow.effects.rate_hz = 60;
+  const experiment::RunResult rs = Simulate(slow);
+  const RunVerification vs = VerifyRun(slow, rs.time, rs.log);
+  for (const CheckResult& ch : vs.checks) EXPECT_GT(ch.judged, 0) << ch.name;
+  EXPECT_FALSE(vs.failed());
+  EXPECT_EQ(vs.outcome(), Outcome::kNotJudged);
+  EXPECT_EQ(vs.not_judged_reason().find("judged nothing"), std::string::npos) << vs.not_judged_reason();
   // Within the theory (friction instead of the hold) the same gains fail.
   c.effects.rate_hz = 0;
   c.effects.friction_viscous << 0.001, 0.0;
