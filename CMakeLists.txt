@@ -126,7 +126,7 @@ target_link_libraries(atc_solver PRIVATE Eigen3::Eigen SUNDIALS::cvode SUNDIALS:
                       SUNDIALS::sunmatrixdense SUNDIALS::sunlinsoldense)
 
 find_path(RANDOM123_INCLUDE_DIR Random123/philox.h REQUIRED)
-add_library(atc_experiment STATIC src/experiment/config_values.cc src/experiment/config_keys.cc src/experiment/ini.cc src/experiment/validation.cc src/experiment/factories.cc src/experiment/memory.cc src/experiment/simulation.cc src/experiment/events.cc src/experiment/sweep.cc
+add_library(atc_experiment STATIC src/experiment/config_values.cc src/experiment/config_keys.cc src/experiment/ini.cc src/experiment/validation.cc src/experiment/factories.cc src/experiment/memory.cc src/experiment/run_plan.cc src/experiment/simulation.cc src/experiment/events.cc src/experiment/sweep.cc src/experiment/parallel.cc
             src/experiment/registry.cc src/experiment/registry_yih_wu_2020.cc src/experiment/registry_slotine_li.cc
             src/experiment/registry_cheah_liu_slotine.cc src/experiment/registry_transpose_jacobian.cc)
 target_include_directories(atc_experiment PRIVATE ${RANDOM123_INCLUDE_DIR})
@@ -135,12 +135,17 @@ target_link_libraries(atc_experiment PUBLIC atc_lyapunov atc_solver Threads::Thr
 add_library(atc_analysis STATIC src/analysis/verification.cc src/analysis/audit.cc)
 target_link_libraries(atc_analysis PUBLIC atc_experiment)
 
-add_library(atc_io STATIC src/io/hdf5_support.cc src/io/run_file_writer.cc src/io/run_file_reader.cc src/io/simulate_to_file.cc src/io/global_heap.cc src/io/output_file.cc src/io/sweep_store.cc)
+add_library(atc_io STATIC src/io/hdf5_support.cc src/io/run_file_writer.cc src/io/run_file_reader.cc src/io/global_heap.cc src/io/output_file.cc src/io/sweep_store.cc)
 target_link_libraries(atc_io PUBLIC atc_experiment PRIVATE atc_hdf5)
 
 # The JSON report of atc analyze (schema docs/analyze-report.schema.json), a library of its own for its tests.
 add_library(atc_report STATIC src/cli/analyze_report.cc)
 target_link_libraries(atc_report PUBLIC atc_io atc_analysis PRIVATE nlohmann_json::nlohmann_json)
+
+# The one run path of atc run (src/cli/run_path.h: plan -> simulate -> verify -> write), a
+# library of its own so that its tests and the benchmarks' "atc run as shipped" call it too.
+add_library(atc_run_path STATIC src/cli/run_path.cc)
+target_link_libraries(atc_run_path PUBLIC atc_io atc_analysis atc_experiment)
 
 # Two executables from the same sources, as HPC codes ship them (GROMACS: gmx and gmx_mpi):
 # `atc` without MPI, which starts without loading OpenMPI (~4 ms of libraries), and `atc-mpi`,
@@ -148,7 +153,7 @@ target_link_libraries(atc_report PUBLIC atc_io atc_analysis PRIVATE nlohmann_jso
 # that started more than one process (src/cli/mpi_support.cc).
 add_library(atc_cli OBJECT src/cli/main.cc src/cli/arguments.cc src/cli/summaries.cc src/cli/run_command.cc
             src/cli/sweep_command.cc src/cli/merge_command.cc src/cli/analyze_command.cc)
-target_link_libraries(atc_cli PUBLIC atc_report atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
+target_link_libraries(atc_cli PUBLIC atc_run_path atc_report atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
 add_executable(atc src/cli/mpi_support.cc)
 target_link_libraries(atc PRIVATE atc_cli)
 if(ATC_STATIC_DEPS)

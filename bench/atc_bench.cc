@@ -5,8 +5,10 @@
 
 #include <benchmark/benchmark.h>
 
+#include "../src/cli/run_path.h"
 #include "atc/analysis/verification.h"
 #include "atc/experiment/registry.h"
+#include "atc/experiment/run_plan.h"
 #include "atc/experiment/simulation.h"
 #include "atc/io/hdf5_file.h"
 #include "atc/lyapunov/lyapunov.h"
@@ -195,7 +197,8 @@ atc::experiment::Config RunConfig(double rtol, bool ad) {
   return c;
 }
 
-void Counters(benchmark::State& st, const atc::solver::SolverStats& s) {
+template <class Stats>  // solver::SolverStats or experiment::RunStats
+void Counters(benchmark::State& st, const Stats& s) {
   st.counters["steps"] = static_cast<double>(s.steps);
   st.counters["rhs"] = static_cast<double>(s.rhs_evals + s.lin_rhs_evals);
   st.counters["jac"] = static_cast<double>(s.jac_evals);
@@ -357,21 +360,18 @@ void BM_SimulateOutputRate(benchmark::State& st) {
 }
 BENCHMARK(BM_SimulateOutputRate)->Arg(1)->Arg(100)->Arg(1000)->ArgName("rate_hz")->Unit(benchmark::kMillisecond);
 
-// (b) `atc run` as shipped, minus process start: io::SimulateToFile, the function atc run calls,
-// into a new file each time as a user would; with and without the Lyapunov verification atc run
-// does by default (output.verify).
+// (b) `atc run` as shipped, minus process start: the plan (validation and the model, made once)
+// and cli::RunToFile, the run path atc run calls, into a new file each time as a user would;
+// with and without the Lyapunov verification atc run does by default (output.verify).
 void BM_AtcRun(benchmark::State& st) {
   atc::experiment::Config cfg = RunConfig(std::pow(10.0, -st.range(0)), true);
-  const bool verify = st.range(1) != 0;
-  cfg.output.verify = verify;  // what atc run does with it (the recorder keeps f for the verifier)
+  cfg.output.verify = st.range(1) != 0;  // what atc run does with it (the recorder keeps f for the verifier)
   atc::experiment::Simulator sim;
-  atc::experiment::RunResult r;
+  atc::cli::FinishedRun r;
   const std::string path = "/tmp/atc_bench_" + std::to_string(getpid()) + ".h5";
-  const atc::io::WriteOptions wo;
+  const atc::cli::RunFileOptions wo;
   for (auto _ : st) {
-    atc::io::SimulateToFile(sim, cfg, path, wo, &r, [&](atc::experiment::RunResult& res) {
-      if (verify) atc::analysis::VerifyInto(cfg, &res);
-    });
+    atc::cli::RunToFile(atc::experiment::MakeRunPlan(cfg), sim, path, wo, &r);
     st.PauseTiming();
     ::unlink(path.c_str());
     st.ResumeTiming();
@@ -415,8 +415,9 @@ void BM_WriteRunFile(benchmark::State& st) {
   const std::string path = "/tmp/atc_bench_w" + std::to_string(getpid()) + ".h5";
   const std::unique_ptr<atc::closed_loop::Model> m = atc::experiment::MakeModel(cfg);
   for (auto _ : st) {
-    atc::io::RunFileWriter w(path, atc::io::MakeMeta(cfg, *m, "run", "bench"), *m, r.time, 1, false);
-    w.Append(atc::io::MakeRunRow(0, 0, r.summary), r.summary.figures, r.log, {});
+    atc::io::RunFileWriter w(path, atc::io::MakeMeta(cfg, *m, "run", "bench", atc::cli::BuildProvenance()), *m, r.time,
+                             1, false);
+    w.Append(atc::io::MakeRunRow(0, 0, r.summary, {}), r.summary.figures, r.log, {});
     w.Close();
     st.PauseTiming();
     ::unlink(path.c_str());
@@ -464,22 +465,22 @@ void BM_VerifyRun(benchmark::State& st) {
 BENCHMARK(BM_VerifyRun)->Unit(benchmark::kMillisecond);
 
 // The cost of the verification against the bare solve (issue 14): the paper's 10 s tracking run
-// at rtol = atol = 1e-6, 1e-8, 1e-10 (rtol_exp) with 1 kHz output, verified as `atc run` does (analysis::VerifyInto on
+// at rtol = atol = 1e-6, 1e-8, 1e-10 (rtol_exp) with 1 kHz output, verified as `atc run` does (analysis::VerifyResult on
 // the finished run, the verdict only: 0) and as `atc analyze` does (analysis::VerifyRun, with
 // the figures of merit: 1). Run it with BM_SolveBare of the same run and compare in one run:
 //   atc_bench --benchmark_filter='BM_VerifyCost/analyze:0/rtol_exp:8|BM_SolveBare/rtol_exp:8/ad_jac:1/dense_ls:0$'
 //             --benchmark_repetitions=5 --benchmark_enable_random_interleaving=true
 void BM_VerifyCost(benchmark::State& st) {
   atc::experiment::Config cfg = RunConfig(std::pow(10.0, -st.range(1)), true);
-  cfg.output.verify = true;  // as shipped: the recorder keeps f and the certificate for VerifyInto
+  cfg.output.verify = true;  // as shipped: the recorder keeps f and the certificate for VerifyResult
+  const atc::experiment::RunPlan plan = atc::experiment::MakeRunPlanOfValidated(cfg);
   atc::experiment::Simulator sim;
   atc::experiment::RunResult r;
-  sim.Run(cfg, r);
+  sim.Run(plan, r);
   if (r.time.size() != 10001) st.SkipWithError("not the 1 kHz run");
   for (auto _ : st) {
     if (st.range(0) == 0) {
-      atc::analysis::VerifyInto(cfg, &r);
-      if (r.summary.verified != 1) st.SkipWithError("the paper run failed its verification");
+      if (atc::analysis::VerifyResult(plan, r).verified != 1) st.SkipWithError("the paper run failed its verification");
     } else {
       benchmark::DoNotOptimize(atc::analysis::VerifyRun(cfg, r.time, r.log));
     }

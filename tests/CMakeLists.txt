@@ -32,6 +32,7 @@ atc_test(effects_test experiment/effects_test.cc atc_analysis)
 atc_test(hdf5_file_test io/hdf5_file_test.cc atc_io)
 atc_test(schema1_compat_test io/schema1_compat_test.cc atc_io)
 atc_test(atc_cli_test cli/atc_cli_test.cc atc_io)
+atc_test(run_path_test cli/run_path_test.cc atc_run_path)
 add_dependencies(atc_cli_test atc)
 
 add_test(NAME ReferenceCrossCheck.AgreesWithIndependentScipyImplementation

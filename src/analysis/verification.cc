@@ -118,7 +118,7 @@ RunVerification VerifyRun(const experiment::Config& cfg, const std::vector<doubl
 
 namespace {
 
-/// pre: what the recorder computed with the channels (VerifyInto), or nullptr.
+/// pre: what the recorder computed with the channels (VerifyResult), or nullptr.
 RunVerification Verify(const experiment::Config& cfg, const closed_loop::Model& model, const std::vector<double>& time,
                        const experiment::SampleLog& log, bool figures, const experiment::CertifiedSamples* pre) {
   namespace ch = closed_loop::channel;
@@ -430,21 +430,18 @@ void JudgeCompleteness(int implied, RunVerification* v) {
   v->checks.push_back(c);
 }
 
-void VerifyInto(const experiment::Config& cfg, experiment::RunResult* r) {
+experiment::RunVerdict VerifyResult(const experiment::RunPlan& plan, const experiment::RunResult& r) {
   // The verdict only: the figures of merit (RunVerification::stats) are the run's own here.
-  const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(cfg);
-  const RunVerification v = Verify(cfg, *model, r->time, r->log, false, &r->certified);
-  if (v.samples == 0) {  // nothing to verify (e.g. the run stopped at t = 0)
-    r->summary.verified = -1;
-    return;
-  }
-  r->summary.verified = v.pass() ? 1 : 0;
-  r->summary.failed_checks.clear();
+  const RunVerification v = Verify(plan.config, *plan.model, r.time, r.log, false, &r.certified);
+  experiment::RunVerdict out;
+  if (v.samples == 0) return out;  // nothing to verify (e.g. the run stopped at t = 0): not verified
+  out.verified = v.pass() ? 1 : 0;
   for (const CheckResult& c : v.checks)  // outside the theory, the theorem's checks are reported, not failed
     if (!c.pass && !(v.outside_theory && c.theorem))
-      r->summary.failed_checks += (r->summary.failed_checks.empty() ? "" : ",") + c.name;
-  r->summary.identity_residual = v.worst_identity_rel;
-  r->summary.max_V_rate = v.max_V_rate;
+      out.failed_checks += (out.failed_checks.empty() ? "" : ",") + c.name;
+  out.identity_residual = v.worst_identity_rel;
+  out.max_V_rate = v.max_V_rate;
+  return out;
 }
 
 }  // namespace atc::analysis

@@ -34,6 +34,7 @@
 #include "atc/io/hdf5_file.h"
 #include "atc/io/sweep_store.h"
 #include "atc/experiment/memory.h"
+#include "atc/experiment/parallel.h"
 #include "atc/experiment/registry.h"
 #include "analyze_report.h"
 #include "mpi_support.h"
@@ -145,52 +146,30 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
   };
   std::vector<AnalysedRun> results(slots.size());
   std::mutex read_lock;  // HDF5 is not thread safe: one reader at a time
-  std::atomic<size_t> next{0};
   std::atomic<long> samples{0};
-  std::exception_ptr error;
-  std::mutex error_lock;
-  auto worker = [&] {
-    experiment::SampleLog log;
-    for (size_t i; (i = next.fetch_add(1)) < slots.size();) {
-      try {
-        {
-          std::lock_guard<std::mutex> lock(read_lock);
-          in->ReadSamples(slots[i], &log);
-        }
-        results[i].row = in->runs()[slots[i]];
-        const experiment::Config c = run_config(slots[i]);
-        results[i].v = analysis::VerifyRun(c, *experiment::MakeModel(c), in->time(), log);
-        const io::RunRow& row = results[i].row;
-        analysis::JudgeCompleteness(
-            analysis::ImpliedSamples(in->time(), std::string(row.status) == "ok", row.t_end), &results[i].v);
-        samples += results[i].v.samples;
-      } catch (...) {
-        std::lock_guard<std::mutex> lock(error_lock);
-        if (!error) error = std::current_exception();
-      }
-    }
-  };
-  std::vector<std::thread> pool;
-  std::string start_error;
+  std::vector<experiment::SampleLog> logs(static_cast<size_t>(std::max(1, threads)));  // one per worker
   try {
-    for (int t = 0; t < threads; ++t) pool.emplace_back(worker);
-  } catch (const std::system_error& e) {  // a process limit: stop, and say so (no std::terminate)
-    next.store(slots.size());
-    start_error = "could not start worker thread " + std::to_string(pool.size() + 1) + " of " +
-                  std::to_string(threads) + " (" + e.what() + "); pass fewer --threads";
-  }
-  for (std::thread& t : pool) t.join();
-  if (!start_error.empty()) {
-    std::cerr << "atc: error: " << OneLine(start_error) << "\n";
+    experiment::ParallelFor(slots.size(), threads, [&](size_t i, int worker) {
+      experiment::SampleLog& log = logs[static_cast<size_t>(worker)];
+      {
+        std::lock_guard<std::mutex> lock(read_lock);
+        in->ReadSamples(slots[i], &log);
+      }
+      results[i].row = in->runs()[slots[i]];
+      const experiment::Config c = run_config(slots[i]);
+      results[i].v = analysis::VerifyRun(c, *experiment::MakeModel(c), in->time(), log);
+      const io::RunRow& row = results[i].row;
+      analysis::JudgeCompleteness(
+          analysis::ImpliedSamples(in->time(), std::string(row.status) == "ok", row.t_end), &results[i].v);
+      samples += results[i].v.samples;
+      return true;
+    });
+  } catch (const experiment::ThreadStartError& e) {  // a process limit: stop, and say so (no std::terminate)
+    std::cerr << "atc: error: " << OneLine(e.what()) << "\n";
     return kExitError;
-  }
-  if (error) {
-    try {
-      std::rethrow_exception(error);
-    } catch (const std::exception& e) {
-      std::cerr << "atc: error: " << OneLine(a.positional.front() + ": " + e.what()) << "\n";
-      return kExitBadInput;
-    }
+  } catch (const std::exception& e) {
+    std::cerr << "atc: error: " << OneLine(a.positional.front() + ": " + e.what()) << "\n";
+    return kExitBadInput;
   }
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 

@@ -16,7 +16,7 @@
 
 #include "atc/closed_loop/model.h"
 #include "atc/experiment/config.h"
-#include "atc/experiment/simulation.h"
+#include "atc/experiment/run_result.h"
 #include "commands.h"
 
 namespace atc::cli {
@@ -52,9 +52,9 @@ inline constexpr int kContinue = -1;  ///< GuardBadInput's body: the input is fi
 
 /// The ranges of the count options (one place; the messages quote them).
 inline constexpr long kMaxThreads = 1024;
-inline constexpr long kMaxRuns = 1000000000L;          ///< sweep.runs' own limit (config.cc)
+using experiment::kMaxRuns;                             ///< sweep.runs' own limit (experiment/config.h)
 inline constexpr long kMaxSeed = 9000000000000000L;    ///< sweep.seed's own limit (config.cc)
-inline constexpr long kMaxShards = 1000000000L;
+inline constexpr long kMaxShards = kMaxRuns;           ///< no more shards than a sweep can have runs
 
 /// Parses a count: decimal digits only (no sign, space, exponent or fraction), in [min, max],
 /// parsed once into the type the caller keeps it in, so that no value wraps through a
@@ -82,7 +82,7 @@ std::string SamplesText(const experiment::Config& cfg);
 std::string Fmt(const char* f, double v);
 /// The summary of `atc run` on stdout.
 void PrintSummary(std::ostream& os, const experiment::Config& cfg, const closed_loop::Model& model,
-                  const experiment::RunResult& r, const std::string& output);
+                  const experiment::RunResult& r, const experiment::RunVerdict& v, const std::string& output);
 /// The p-quantile (linear interpolation; NaN for no values).
 double Quantile(std::vector<double> v, double p);
 /// One line "NAME median M  p95 P  max X UNIT".

@@ -1,50 +1,66 @@
-// `atc run`: one simulation to one file, verified.
+// `atc run`: one simulation to one file, verified (the run path: run_path.h).
 #include "cli_support.h"
 
-
-#include <fcntl.h>
-#include <unistd.h>
-
-#include <algorithm>
-#include <atomic>
-#include <chrono>
-#include <cmath>
-#include <csignal>
-#include <cstdio>
 #include <iostream>
-#include <map>
-#include <fstream>
-#include <functional>
-#include <mutex>
-#include <set>
-#include <sstream>
-#include <system_error>
-#include <thread>
-#include <utility>
+#include <string>
 #include <vector>
 
 #include <boost/program_options.hpp>
 
-#include "atc/analysis/verification.h"
 #include "atc/experiment/config.h"
+#include "atc/experiment/memory.h"
+#include "atc/experiment/run_plan.h"
 #include "atc/experiment/simulation.h"
 #include "atc/experiment/sweep.h"
 #include "atc/io/hdf5_file.h"
-#include "atc/io/sweep_store.h"
-#include "atc/experiment/memory.h"
-#include "atc/experiment/registry.h"
-#include "analyze_report.h"
-#include "mpi_support.h"
-
+#include "run_path.h"
 
 namespace atc::cli {
+namespace {
+
+/// The plan of run k of the stored file `from` (atc run --from): the file's base configuration
+/// with the run's stored draws, validated, and the file checked against the plan's model.
+experiment::RunPlan StoredRunPlan(const std::string& from, long k) {
+  const io::RunFileReader in(from);
+  size_t slot = in.runs().size();
+  for (size_t i = 0; i < in.runs().size(); ++i)
+    if (in.runs()[i].run == k) slot = i;
+  if (slot == in.runs().size()) throw UsageError("--run " + std::to_string(k) + ": no such run in '" + from + "'");
+  experiment::RunPlan plan;
+  try {
+    experiment::Config base;
+    experiment::ApplyIni(base, in.meta().config, from + ":/config");
+    experiment::Config cfg =
+        experiment::StoredRunConfig(base, in.meta().draw_names, in.draws(slot), static_cast<long>(in.runs()[slot].run));
+    cfg.output.save_trajectories = true;
+    plan = experiment::MakeRunPlan(cfg);
+  } catch (const experiment::ConfigError& e) {
+    throw io::FileError("'" + from + "', run " + std::to_string(k) + ": the stored configuration is not valid: " + e.what());
+  }
+  // A run's model has the shape of its sweep's (experiment/sweep.h), which the file stores.
+  io::CheckFileMatchesModel(in, *plan.model);
+  return plan;
+}
+
+/// The plan of --config and the overrides. A [sweep] section is validated as atc sweep would
+/// (a bad one is refused), but a single run is not a sweep: the section is not run and not
+/// stored, or the file's /config would announce draws it does not hold (atc analyze refused such
+/// a file).
+experiment::RunPlan ConfiguredRunPlan(const Args& a) {
+  experiment::Config cfg = LoadConfig(a);
+  if (cfg.sweep.runs != 0 || !cfg.sweep.keys.empty()) experiment::Validate(cfg);
+  cfg.sweep = experiment::SweepConfig{};
+  return experiment::MakeRunPlan(cfg);
+}
+
+}  // namespace
 
 // ---- atc run
 
 int RunCommand(const std::vector<std::string>& words, const std::string& command_line) {
   const po::options_description opts = CommandOptions("run");
   Args a;
-  experiment::Config cfg;
+  experiment::RunPlan plan;
   const int input = GuardBadInput([&] {
     a = Parse(words, opts, false, true, "run");
     if (a.has("help")) {
@@ -58,33 +74,13 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
       if (a.has("config") || !a.overrides.empty())
         throw UsageError("--from replays a stored run: --config and --section.key overrides are not allowed with it");
       if (!a.has("run")) throw UsageError("--from needs --run K (the run index)");
-      const long k = ParseCount<long>("run", a.str("run"), 0, kMaxRuns - 1);
-      const io::RunFileReader in(a.str("from"));
-      size_t slot = in.runs().size();
-      for (size_t i = 0; i < in.runs().size(); ++i)
-        if (in.runs()[i].run == k) slot = i;
-      if (slot == in.runs().size())
-        throw UsageError("--run " + std::to_string(k) + ": no such run in '" + a.str("from") + "'");
-      try {
-        experiment::Config base;
-        experiment::ApplyIni(base, in.meta().config, a.str("from") + ":/config");
-        io::CheckFileMatchesModel(in, *experiment::MakeModel(base));
-        cfg = experiment::StoredRunConfig(base, in.meta().draw_names, in.draws(slot), static_cast<long>(in.runs()[slot].run));
-        cfg.output.save_trajectories = true;
-        experiment::Validate(cfg);
-      } catch (const experiment::ConfigError& e) {
-        throw io::FileError("'" + a.str("from") + "', run " + std::to_string(k) + ": the stored configuration is not valid: " + e.what());
-      }
+      plan = StoredRunPlan(a.str("from"), ParseCount<long>("run", a.str("run"), 0, kMaxRuns - 1));
     } else {
       if (a.has("run")) throw UsageError("--run goes with --from");
-      cfg = LoadConfig(a);
+      plan = ConfiguredRunPlan(a);
     }
-    experiment::Validate(cfg);  // a [sweep] section too: a bad one is refused, as in atc sweep
-    // A single run is not a sweep: a [sweep] section of the configuration (experiments/compare/
-    // has them) is not run and not stored, or the file's /config would announce draws it does
-    // not hold (atc analyze refused such a file).
-    cfg.sweep = experiment::SweepConfig{};
-    experiment::RequireWithinBudget(experiment::RunBytes(cfg, cfg.output.verify), "this run",
+    const experiment::Config& cfg = plan.config;
+    experiment::RequireWithinBudget(experiment::RunBytes(cfg, *plan.model, cfg.output.verify), "this run",
                                     SamplesText(cfg) + (cfg.output.verify ? ", verified" : ""));
     io::CheckOutputPath(a.str("output"), a.has("force"));
     io::RefuseInputAsOutput(a.str("output"), {a.has("from") ? a.str("from") : a.str("config")});
@@ -93,21 +89,19 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
   if (input != kContinue) return input;
 
   experiment::Simulator sim;
-  experiment::RunResult result;
-  io::WriteOptions wo;
+  FinishedRun run;
+  RunFileOptions wo;
   wo.command_line = command_line;
   wo.force = a.has("force");
   try {
-    io::SimulateToFile(sim, cfg, a.str("output"), wo, &result, [&](experiment::RunResult& r) {
-      if (cfg.output.verify) analysis::VerifyInto(cfg, &r);
-    });
+    RunToFile(plan, sim, a.str("output"), wo, &run);
   } catch (const io::FileError& e) {
     std::cerr << "atc: error: " << OneLine(e.what()) << "\n";
     return kExitError;
   }
-  if (!a.has("quiet")) PrintSummary(std::cout, cfg, sim.model(), result, a.str("output"));
-  if (result.summary.verified == 0) return kExitCheckFailed;
-  return result.summary.ok() ? kExitOk : kExitRunFailed;
+  if (!a.has("quiet")) PrintSummary(std::cout, plan.config, *plan.model, run.result, run.verdict, a.str("output"));
+  if (run.verdict.verified == 0) return kExitCheckFailed;
+  return run.result.summary.ok() ? kExitOk : kExitRunFailed;
 }
 
 }  // namespace atc::cli

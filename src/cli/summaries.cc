@@ -51,7 +51,7 @@ std::string Fmt(const char* f, double v) {
 }
 
 void PrintSummary(std::ostream& os, const experiment::Config& cfg, const closed_loop::Model& model,
-                  const experiment::RunResult& r, const std::string& output) {
+                  const experiment::RunResult& r, const experiment::RunVerdict& v, const std::string& output) {
   const experiment::RunSummary& s = r.summary;
   char buf[512];
   os << "atc run: " << output << "\n";
@@ -80,13 +80,13 @@ void PrintSummary(std::ostream& os, const experiment::Config& cfg, const closed_
   os << buf;
   std::snprintf(buf, sizeof(buf), "  wall time        %.3f s\n", s.wall_time_s);
   os << buf;
-  if (s.verified < 0)
+  if (v.verified < 0)
     os << "  Lyapunov checks  not run (output.verify = false; atc analyze " << output << " runs them)\n";
   else
     os << "  Lyapunov checks  "
-       << (s.verified == 1 ? (s.outside_theory ? "pass (outside the theory: the theorem's checks are reported, not failed)" : "all pass")
-                           : "FAILED: " + s.failed_checks)
-       << " (identity residual " << Fmt("%.2g", s.identity_residual) << "; details: atc analyze " << output << ")\n";
+       << (v.verified == 1 ? (s.outside_theory ? "pass (outside the theory: the theorem's checks are reported, not failed)" : "all pass")
+                           : "FAILED: " + v.failed_checks)
+       << " (identity residual " << Fmt("%.2g", v.identity_residual) << "; details: atc analyze " << output << ")\n";
 }
 
 double Quantile(std::vector<double> v, double p) {

@@ -5,12 +5,20 @@
 /// swept keys, ini.cc reads INI text and overrides, validation.cc checks a configuration's
 /// physics and settings, factories.cc makes the solver's and the trajectory's objects from it.
 
+#include <memory>
 #include <string>
 #include <vector>
 
 #include "atc/experiment/config.h"
 
+namespace atc::closed_loop {
+class Model;
+}
+
 namespace atc::experiment::detail {
+
+/// Validate(cfg), returning the model the validation made (MakeRunPlan's one MakeModel).
+std::unique_ptr<closed_loop::Model> ValidateAndMakeModel(const Config& cfg);
 
 /// The shortest of %.15g, %.16g, %.17g that reads back as the same double.
 std::string FormatDouble(double v);

@@ -245,18 +245,20 @@ std::vector<KeySpec> BuildKeys() {
               [](Config& c, const std::string& key, const std::string& v) { c.solver.stab_lim_det = ParseBool(key, v); },
               [](const Config& c) { return std::string(c.solver.stab_lim_det ? "true" : "false"); }},
       KeySpec{"solver.fault", "", "TESTING ONLY, fault injection from solver.fault_time on: none|recoverable_once|"
-              "recoverable_always|nan|unrecoverable",
+              "recoverable_always|nan|unrecoverable|throw (an internal error)|stall (a stuck run)",
               [](Config& c, const std::string& key, const std::string& v) {
                 using F = SolverConfig::Fault;
                 const std::pair<const char*, F> names[] = {{"none", F::kNone}, {"recoverable_once", F::kRecoverableOnce},
                                                            {"recoverable_always", F::kRecoverableAlways},
-                                                           {"nan", F::kNaN}, {"unrecoverable", F::kUnrecoverable}};
+                                                           {"nan", F::kNaN}, {"unrecoverable", F::kUnrecoverable},
+                                                           {"throw", F::kThrow}, {"stall", F::kStall}};
                 for (const auto& [name, f] : names)
                   if (v == name) { c.solver.fault = f; return; }
-                Fail(key, v, "allowed: none, recoverable_once, recoverable_always, nan, unrecoverable");
+                Fail(key, v, "allowed: none, recoverable_once, recoverable_always, nan, unrecoverable, throw, stall");
               },
               [](const Config& c) {
-                const char* names[] = {"none", "recoverable_once", "recoverable_always", "nan", "unrecoverable"};
+                const char* names[] = {"none", "recoverable_once", "recoverable_always", "nan", "unrecoverable",
+                                       "throw", "stall"};
                 return std::string(names[static_cast<int>(c.solver.fault)]);
               }},
       ATC_SCALAR("solver.fault_time", solver.fault_time, "s", "TESTING ONLY: when solver.fault starts"),

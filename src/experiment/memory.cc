@@ -25,11 +25,12 @@ std::string Gb(double bytes) {
 
 }  // namespace
 
-double RunBytes(const Config& cfg, bool verify, bool audit) {
-  const std::unique_ptr<closed_loop::Model> model = MakeModel(cfg);
+double RunBytes(const Config& cfg, bool verify, bool audit) { return RunBytes(cfg, *MakeModel(cfg), verify, audit); }
+
+double RunBytes(const Config& cfg, const closed_loop::Model& model, bool verify, bool audit) {
   int values = 1;  // time
-  for (const auto& b : model->blocks()) values += b.size;
-  for (const auto& c : model->channels()) values += c.size;
+  for (const auto& b : model.blocks()) values += b.size;
+  for (const auto& c : model.channels()) values += c.size;
   const double factor = (verify ? kVerifyFactor : kWriteFactor) + (audit ? kAuditFactor : 0.0);
   return static_cast<double>(SampleCount(cfg)) * values * 8.0 * factor;
 }

@@ -1,20 +1,20 @@
 #include "atc/experiment/sweep.h"
 
+#include "atc/experiment/parallel.h"
 #include "atc/experiment/registry.h"
+#include "atc/experiment/run_plan.h"
+#include "atc/experiment/simulation.h"
 
 #include <Random123/philox.h>
 
 #include <cmath>
-#include <limits>
-#include <condition_variable>
 #include <cstdio>
-#include <deque>
+#include <exception>
+#include <limits>
 #include <memory>
 #include <mutex>
 #include <sstream>
 #include <stdexcept>
-#include <system_error>
-#include <thread>
 
 namespace atc::experiment {
 namespace {
@@ -203,101 +203,73 @@ std::string ConfigHash(const Config& base) {
   return buf;
 }
 
+namespace {
+
+/// The record of a run that has no result (refused, or failed inside): its status and message,
+/// the model's figures as NaN, and no samples (an empty log of the model's sizes: the file's
+/// samples of it stay NaN). Nothing here grows with the run's samples, so a run that failed for
+/// want of memory (std::bad_alloc) is recorded too.
+void RecordFailure(const Config& base, const closed_loop::Model& shape, const char* status, const std::string& message,
+                   SweepRecord* rec) {
+  rec->result = RunResult{};
+  rec->result.log.Resize(0, shape.size(), shape.channel_size());
+  rec->result.summary.figures.assign(shape.figures().size(), std::numeric_limits<double>::quiet_NaN());
+  rec->result.summary.status = status;
+  rec->result.summary.message = message;
+  rec->verdict = RunVerdict{};
+  if (rec->draws.names.empty()) rec->draws.names = DrawNames(base);
+  if (rec->config.sweep.keys.empty()) rec->config = base;
+}
+
+/// Draws, plans, simulates and processes run rec->run. Whatever goes wrong inside is the run's
+/// result. Returns false if the run was cancelled (it is not a result).
+bool RunOne(const Config& base, const closed_loop::Model& shape, const SweepOptions& options, Simulator& sim,
+            SweepRecord* rec) {
+  try {
+    rec->config = DrawRun(base, rec->run, &rec->draws);
+    const RunPlan plan = MakeRunPlan(rec->config);  // validates: a refused draw is recorded below
+    sim.Run(plan, rec->result);
+    if (rec->result.summary.status == status::kCancelled) return false;
+    if (options.process) options.process(plan, *rec);
+  } catch (const ConfigError& e) {
+    // The drawn configuration is refused (e.g. J^ singular at t = 0): record it, go on.
+    RecordFailure(base, shape, status::kInvalidConfig, e.what(), rec);
+  } catch (const std::exception& e) {
+    RecordFailure(base, shape, status::kInternalError, e.what(), rec);
+  } catch (...) {
+    RecordFailure(base, shape, status::kInternalError, "an exception that is not a std::exception", rec);
+  }
+  return true;
+}
+
+}  // namespace
+
 long RunSweep(const Config& base, const std::vector<long>& runs, const SweepOptions& options,
               const std::function<void(SweepRecord&)>& sink) {
-  std::atomic<size_t> next{0};
-  std::mutex m;
-  std::condition_variable ready, space;
-  std::deque<std::unique_ptr<SweepRecord>> queue;
-  const size_t capacity = 2 * static_cast<size_t>(std::max(1, options.threads));
-  int active = std::max(1, options.threads);
   auto stopped = [&] { return options.stop && options.stop->load(); };
-  // The loop's declarations (sizes, figures), for the records of refused draws: controller.type
-  // cannot be swept and Validate refuses a grid value that changes them, so every run has these.
+  // The loop's declarations (sizes, figures), for the records of runs without a result:
+  // controller.type cannot be swept and Validate refuses a grid value that changes them, so
+  // every run has these.
   const std::unique_ptr<closed_loop::Model> shape = MakeModel(base);
-  // An exception in a worker (std::bad_alloc...) must not leave its thread (std::terminate): the
-  // first is kept, no new runs start, and it is rethrown once every worker has finished.
-  std::exception_ptr worker_error;
-
-  auto worker = [&] {
-    Simulator sim;
-    for (;;) {
-      if (stopped()) break;
-      const size_t i = next.fetch_add(1);
-      if (i >= runs.size()) break;
-      auto rec = std::make_unique<SweepRecord>();
-      rec->run = runs[i];
-      try {
-        rec->config = DrawRun(base, rec->run, &rec->draws);
-        Validate(rec->config);
-        sim.Run(rec->config, rec->result);
-        if (options.process) options.process(*rec);
-      } catch (const ConfigError& e) {
-        // The drawn configuration is refused (e.g. J^ singular at t = 0): record it, go on.
-        rec->result = RunResult{};
-        rec->result.time = SampleTimes(base);
-        rec->result.log.Resize(static_cast<int>(rec->result.time.size()), shape->size(), shape->channel_size());
-        rec->result.summary.figures.assign(shape->figures().size(), std::numeric_limits<double>::quiet_NaN());
-        rec->result.summary.status = status::kInvalidConfig;
-        rec->result.summary.message = e.what();
-        rec->result.samples_reached = 0;
-        if (rec->draws.names.empty()) rec->draws.names = DrawNames(base);
-        if (rec->config.sweep.keys.empty()) rec->config = base;
-      } catch (...) {
-        std::lock_guard<std::mutex> lock(m);
-        if (!worker_error) worker_error = std::current_exception();
-        next.store(runs.size());
-        break;
-      }
-      std::unique_lock<std::mutex> lock(m);
-      space.wait(lock, [&] { return queue.size() < capacity; });
-      queue.push_back(std::move(rec));
-      ready.notify_one();
-    }
-    std::lock_guard<std::mutex> lock(m);
-    --active;
-    ready.notify_one();
-  };
-
-  std::vector<std::thread> pool;
-  std::exception_ptr error;
-  try {
-    for (int t = 0; t < std::max(1, options.threads); ++t) pool.emplace_back(worker);
-  } catch (const std::system_error& e) {
-    // Fewer threads than asked for (a process limit): the ones running finish their run and
-    // stop; what they finished reaches the sink; then the failure is reported.
-    std::lock_guard<std::mutex> lock(m);
-    next.store(runs.size());
-    active -= std::max(1, options.threads) - static_cast<int>(pool.size());
-    error = std::make_exception_ptr(std::runtime_error(
-        "could not start worker thread " + std::to_string(pool.size() + 1) + " of " +
-        std::to_string(std::max(1, options.threads)) + " (" + e.what() + "); pass fewer --threads"));
-  }
+  const int threads = std::max(1, options.threads);
+  std::vector<std::unique_ptr<Simulator>> sims(static_cast<size_t>(threads));
+  std::mutex sink_lock;
   long done = 0;
-  bool sink_failed = false;
-  for (;;) {
-    std::unique_ptr<SweepRecord> rec;
-    {
-      std::unique_lock<std::mutex> lock(m);
-      ready.wait(lock, [&] { return !queue.empty() || active == 0; });
-      if (queue.empty()) break;
-      rec = std::move(queue.front());
-      queue.pop_front();
-      space.notify_one();
+  ParallelFor(runs.size(), threads, [&](size_t i, int worker) {
+    if (stopped()) return false;
+    std::unique_ptr<Simulator>& sim = sims[static_cast<size_t>(worker)];
+    if (!sim) {
+      sim = std::make_unique<Simulator>();
+      sim->SetCancelFlag(options.stop);
     }
-    if (sink_failed) continue;  // drain so that workers can finish
-    try {
-      sink(*rec);  // also after a failed thread start: the runs that finished are kept
-      ++done;
-    } catch (...) {
-      sink_failed = true;
-      if (!error) error = std::current_exception();
-      next.store(runs.size());  // no new runs
-    }
-  }
-  for (std::thread& t : pool) t.join();
-  if (error) std::rethrow_exception(error);
-  if (worker_error) std::rethrow_exception(worker_error);
+    SweepRecord rec;
+    rec.run = runs[i];
+    if (!RunOne(base, *shape, options, *sim, &rec)) return false;  // cancelled: redone on --resume
+    std::lock_guard<std::mutex> lock(sink_lock);
+    sink(rec);  // an exception stops the sweep (ParallelFor)
+    ++done;
+    return true;
+  });
   return done;
 }
 

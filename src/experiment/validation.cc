@@ -40,10 +40,10 @@ void ValidateGrids(const Config& c) {
   }
   if (grids.empty()) return;
   const double points = GridPoints(c);
-  if (points * static_cast<double>(c.sweep.runs) > 1e9)
+  if (points * static_cast<double>(c.sweep.runs) > static_cast<double>(kMaxRuns))
     Fail("sweep.runs", Get(c, "sweep.runs"),
-         "the grids (" + grids + ") have " + FormatDouble(points) + " points, times sweep.runs draws is more than "
-         "1e9 runs; use fewer grid values or draws");
+         "the grids (" + grids + ") have " + FormatDouble(points) + " points, times sweep.runs draws is more than " +
+             kMaxRunsText + " runs; use fewer grid values or draws");
   const std::string shape = Shape(*FindControllerType(c.controller.type).make(c));
   for (const SweptKey& s : c.sweep.keys) {
     if (s.distribution != SweptKey::Distribution::kGrid) continue;
@@ -136,7 +136,9 @@ void ValidateEffects(const Config& c, const ControllerType& type) {
 
 }  // namespace
 
-void Validate(const Config& c) {
+void Validate(const Config& c) { ValidateAndMakeModel(c); }
+
+std::unique_ptr<closed_loop::Model> detail::ValidateAndMakeModel(const Config& c) {
   auto positive = [&](const char* key, double v) { Require(v > 0.0, key, Get(c, key), "must be > 0"); };
   auto positive_all = [&](const char* key, const auto& v) {
     for (int i = 0; i < static_cast<int>(v.size()); ++i)
@@ -191,7 +193,8 @@ void Validate(const Config& c) {
             "at most 8 terms");
   }
 
-  Require(c.sweep.runs >= 0 && c.sweep.runs <= 1000000000L, "sweep.runs", Get(c, "sweep.runs"), "must be in [0, 1e9]");
+  Require(c.sweep.runs >= 0 && c.sweep.runs <= kMaxRuns, "sweep.runs", Get(c, "sweep.runs"),
+          std::string("must be in [0, ") + kMaxRunsText + "]");
 
   const ControllerType& type = FindControllerType(c.controller.type);
   ValidateEffects(c, type);
@@ -234,7 +237,7 @@ void Validate(const Config& c) {
 
   // What only the law can check: its gains, its gain condition, its state at t = 0.
   type.validate(c);
-  const std::unique_ptr<closed_loop::Model> model = MakeModel(c);  // refuses a testing mutation with effects
+  std::unique_ptr<closed_loop::Model> model = MakeModel(c);  // refuses a testing mutation with effects
   size_t blocks = 0;  // the integrated ones: the held inputs of the loop with effects have no atol
   for (const closed_loop::Slice& b : model->blocks()) blocks += b.discrete ? 0 : 1;
   if (s.linear_solver == solver::LinearSolver::kFixed && model->integrated_size() > solver::kMaxFixedSize)
@@ -245,6 +248,7 @@ void Validate(const Config& c) {
     Fail("solver.atol", Get(c, "solver.atol"),
          "expected 1 number or " + std::to_string(blocks) + " (one per state block of " + type.name + ")");
   ValidateGrids(c);
+  return model;
 }
 
 std::string KeyValue(const Config& cfg, const std::string& key) { return Get(cfg, key); }

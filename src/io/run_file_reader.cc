@@ -122,6 +122,8 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
       throw FileError("attribute 'allow_unstable_gains' must be 0 or 1");
     m.config_hash = ReadStringAttribute(f, "config_hash", "");
     m.shard = ReadStringAttribute(f, "shard", "");
+    m.provenance.sundials_version = ReadStringAttribute(f, "sundials_version", "");
+    m.provenance.sundials_build = ReadStringAttribute(f, "sundials_build", "");
     m.controller = d.version == 1 ? "yih_wu_2020" : ReadStringAttribute(f, "controller", "");
     if (m.controller.empty()) throw FileError("missing attribute 'controller'");
     if (!Exists(f, "config")) throw FileError("missing dataset 'config'");
@@ -225,7 +227,7 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
     }
     // The sweep a file says it belongs to must be able to hold its runs.
     const bool whole = m.kind == "sweep" || m.kind == "run";
-    if (m.sweep_runs < 0 || m.sweep_runs > 1000000000LL ||
+    if (m.sweep_runs < 0 || m.sweep_runs > experiment::kMaxRuns ||
         (m.kind == "sweep" && static_cast<size_t>(m.sweep_runs) != R) ||
         (!whole && static_cast<size_t>(m.sweep_runs) < R))
       throw FileError("attribute sweep_runs = " + std::to_string(m.sweep_runs) + " does not fit the " +

@@ -9,17 +9,18 @@
 
 #include <hdf5.h>
 
+#include <Eigen/Core>
+
 #include "atc/version.h"
-#include "atc/experiment/registry.h"
-#include "atc/solver/cvode_integrator.h"
 #include "hdf5_support.h"
 
 namespace atc::io {
 using namespace detail;
 
 FileMeta MakeMeta(const experiment::Config& cfg, const closed_loop::Model& model, const std::string& kind,
-                  const std::string& command_line) {
+                  const std::string& command_line, const Provenance& provenance) {
   FileMeta m;
+  m.provenance = provenance;
   m.kind = kind;
   m.command_line = command_line;
   m.config = experiment::ToIni(cfg);
@@ -94,6 +95,12 @@ struct RunFileWriter::Impl {
   /// Writes samples [k0, k1) of row `count` of the dataset of one slice (count, N[, size]) from
   /// a row-major N x width array (the slice's columns [offset, offset + size)).
   void WriteSlice(hid_t ds, const closed_loop::Slice& sl, const double* data, int width, hsize_t k0, hsize_t k1) {
+    WriteSliceFrom(ds, sl, data, width, N, k0, k0, k1);
+  }
+
+  /// The same from an array of `rows` rows whose first is sample `first`.
+  void WriteSliceFrom(hid_t ds, const closed_loop::Slice& sl, const double* data, int width, hsize_t rows,
+                      hsize_t first, hsize_t k0, hsize_t k1) {
     const std::vector<hsize_t> dims = EnsureRow(ds);
     Handle filespace(H5Dget_space(ds), H5Sclose, "H5Dget_space");
     std::vector<hsize_t> start(dims.size(), 0), n = dims;
@@ -103,13 +110,28 @@ struct RunFileWriter::Impl {
     n[1] = k1 - k0;
     CheckWrite(H5Sselect_hyperslab(filespace.get(), H5S_SELECT_SET, start.data(), nullptr, n.data(), nullptr),
           "H5Sselect_hyperslab");
-    const hsize_t mdims[2] = {N, static_cast<hsize_t>(width)};
-    const hsize_t mstart[2] = {k0, static_cast<hsize_t>(sl.offset)};
+    const hsize_t mdims[2] = {rows, static_cast<hsize_t>(width)};
+    const hsize_t mstart[2] = {k0 - first, static_cast<hsize_t>(sl.offset)};
     const hsize_t mcount[2] = {k1 - k0, static_cast<hsize_t>(sl.size)};
     Handle mem(H5Screate_simple(2, mdims, nullptr), H5Sclose, "H5Screate_simple");
     CheckWrite(H5Sselect_hyperslab(mem.get(), H5S_SELECT_SET, mstart, nullptr, mcount, nullptr), "H5Sselect_hyperslab");
     CheckWrite(H5Dwrite(ds, H5T_NATIVE_DOUBLE, mem.get(), filespace.get(), H5P_DEFAULT, data),
           "writing a run (disk full?)");
+  }
+
+  /// NaN as samples [k0, k1) of row `count` of every block and channel dataset, from a buffer of
+  /// at most kNaNRows samples (a run without samples costs no memory that grows with the run).
+  void WriteNaN(hsize_t k0, hsize_t k1) {
+    constexpr hsize_t kNaNRows = 4096;
+    const int width = std::max(state_size, channel_size);
+    const std::vector<double> nan(static_cast<size_t>(std::min(kNaNRows, k1 - k0)) * width,
+                                  std::numeric_limits<double>::quiet_NaN());
+    for (hsize_t a = k0; a < k1; a += kNaNRows) {
+      const hsize_t b = std::min(k1, a + kNaNRows);
+      for (size_t i = 0; i < blocks.size(); ++i) WriteSliceFrom(blocks[i].get(), block_specs[i], nan.data(), width, b - a, a, a, b);
+      for (size_t i = 0; i < channels.size(); ++i)
+        WriteSliceFrom(channels[i].get(), channel_specs[i], nan.data(), width, b - a, a, a, b);
+    }
   }
 
   /// A group of one dataset (R, N[, size]) per slice, with the attribute `names` (their order)
@@ -152,8 +174,8 @@ RunFileWriter::RunFileWriter(const std::string& path, const FileMeta& meta, cons
   WriteIntAttribute(f, "schema_version", kSchemaVersion);
   WriteStringAttribute(f, "atc_version", ATC_VERSION);
   WriteStringAttribute(f, "git_commit", ATC_GIT_COMMIT);
-  WriteStringAttribute(f, "sundials_version", solver::CvodeIntegrator::SundialsVersion());
-  WriteStringAttribute(f, "sundials_build", ATC_SUNDIALS_BUILD);
+  WriteStringAttribute(f, "sundials_version", meta.provenance.sundials_version);
+  WriteStringAttribute(f, "sundials_build", meta.provenance.sundials_build);
   WriteStringAttribute(f, "hdf5_version", Hdf5Version());
   WriteStringAttribute(f, "eigen_version", std::to_string(EIGEN_WORLD_VERSION) + "." +
                                                std::to_string(EIGEN_MAJOR_VERSION) + "." +
@@ -207,6 +229,10 @@ void RunFileWriter::WriteSamples(const experiment::SampleLog& log, size_t k0, si
   if (!d.extendible && d.count >= d.capacity) throw std::logic_error("RunFileWriter: more runs than expected");
   if (k0 > k1 || k1 > d.N) throw std::logic_error("RunFileWriter: sample range out of bounds");
   if (!d.trajectories || k0 == k1) return;
+  if (log.states.empty() && log.channels.empty()) {  // a run without samples: NaN, written a piece at a time
+    d.WriteNaN(k0, k1);
+    return;
+  }
   if (log.state_size != d.state_size || log.channel_size != d.channel_size ||
       log.states.size() != d.N * static_cast<size_t>(d.state_size) ||
       log.channels.size() != d.N * static_cast<size_t>(d.channel_size))
@@ -246,7 +272,7 @@ void RunFileWriter::Close() {
   if (flushed < 0) throw WriteError("HDF5: could not write the file (disk full?)");
 }
 
-RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::RunSummary& s) {
+RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::RunSummary& s, const experiment::RunVerdict& v) {
   RunRow r;
   r.run = run;
   CopyString(r.status, sizeof(r.status), s.status);
@@ -267,13 +293,13 @@ RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::RunSummary& s) {
   r.V_end = s.V_end;
   r.max_V_increase = s.max_V_increase;
   r.max_V_rate_claimed = s.max_V_rate_claimed;
-  r.max_V_rate = s.max_V_rate;
+  r.max_V_rate = v.max_V_rate;
   r.peak_tau = s.peak_tau;
   r.convergence_time = s.convergence_time;
   r.control_effort = s.control_effort;
-  r.verified = s.verified;
-  CopyString(r.failed_checks, sizeof(r.failed_checks), s.failed_checks);
-  r.identity_residual = s.identity_residual;
+  r.verified = v.verified;
+  CopyString(r.failed_checks, sizeof(r.failed_checks), v.failed_checks);
+  r.identity_residual = v.identity_residual;
   r.outside_theory = s.outside_theory ? 1 : 0;
   return r;
 }

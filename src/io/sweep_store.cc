@@ -295,7 +295,7 @@ std::set<long> SweepStore::CompletedRuns() const {
 void SweepStore::Add(const experiment::SweepRecord& rec) {
   Impl& d = *impl_;
   if (!d.batch) d.Open();
-  d.batch->Append(MakeRunRow(rec.run, d.meta.sweep_seed, rec.result.summary), rec.result.summary.figures,
+  d.batch->Append(MakeRunRow(rec.run, d.meta.sweep_seed, rec.result.summary, rec.verdict), rec.result.summary.figures,
                   rec.result.log, rec.draws.values);
   const double age = std::chrono::duration<double>(std::chrono::steady_clock::now() - d.opened).count();
   if (age >= d.options.checkpoint_seconds) Commit();

@@ -59,15 +59,14 @@ TEST_P(PaperVerificationTest, PaperRunsPassEveryCheck) {
   Print(GetParam().type + " " + GetParam().trajectory, v);
   EXPECT_EQ(v.samples, 10001);
   for (const CheckResult& ch : v.checks) EXPECT_TRUE(ch.pass) << ch.name << " worst " << ch.worst << " at " << ch.t_worst;
-  // VerifyInto, on what the recorder kept (f and the certificate), gives the same verdict and
+  // VerifyResult, on what the recorder kept (f and the certificate), gives the same verdict and
   // the same worst values, bit for bit, as the verification recomputed from the states.
   ASSERT_EQ(r.certified.samples, 10001);
-  experiment::RunResult in = r;
-  VerifyInto(c, &in);
-  EXPECT_EQ(in.summary.verified, 1);
-  EXPECT_EQ(in.summary.failed_checks, "");
-  EXPECT_EQ(0, std::memcmp(&in.summary.identity_residual, &v.worst_identity_rel, sizeof(double)));
-  EXPECT_EQ(0, std::memcmp(&in.summary.max_V_rate, &v.max_V_rate, sizeof(double)));
+  const experiment::RunVerdict in = VerifyResult(experiment::MakeRunPlanOfValidated(c), r);
+  EXPECT_EQ(in.verified, 1);
+  EXPECT_EQ(in.failed_checks, "");
+  EXPECT_EQ(0, std::memcmp(&in.identity_residual, &v.worst_identity_rel, sizeof(double)));
+  EXPECT_EQ(0, std::memcmp(&in.max_V_rate, &v.max_V_rate, sizeof(double)));
   // The recomputed figures of merit equal the simulator's.
   EXPECT_EQ(v.stats.final_position_error, r.summary.final_position_error);
   EXPECT_EQ(v.stats.convergence_time, r.summary.convergence_time);

@@ -181,13 +181,15 @@ bool CatchesIntAndTerm(pid_t pid) {
 /// Runs cmd, sends it `sig` `delay` after it started or, for SIGINT and SIGTERM, `delay` after
 /// it installed its handler (atc sweep does so before it touches the output): the delay alone
 /// raced atc's start on a loaded machine, and a signal before the handler kills any process.
-int Interrupt(const std::string& cmd, int sig, std::chrono::milliseconds delay) {
+/// SIGHUP waits for the same moment: atc sweep installs its three handlers together. If
+/// `seconds_to_exit` is given, it receives the time from the signal to the process's end.
+int Interrupt(const std::string& cmd, int sig, std::chrono::milliseconds delay, double* seconds_to_exit = nullptr) {
   const pid_t pid = fork();
   if (pid == 0) {
     execl("/bin/sh", "sh", "-c", ("exec " + cmd).c_str(), static_cast<char*>(nullptr));
     _exit(127);
   }
-  if (sig == SIGINT || sig == SIGTERM) {
+  if (sig == SIGINT || sig == SIGTERM || sig == SIGHUP) {
     const auto limit = std::chrono::steady_clock::now() + std::chrono::seconds(30);
     for (;;) {
       siginfo_t info{};  // still running? (WNOWAIT: leave the exit status to waitpid below)
@@ -198,8 +200,10 @@ int Interrupt(const std::string& cmd, int sig, std::chrono::milliseconds delay) 
   }
   std::this_thread::sleep_for(delay);
   kill(pid, sig);
+  const auto sent = std::chrono::steady_clock::now();
   int status = 0;
   waitpid(pid, &status, 0);
+  if (seconds_to_exit) *seconds_to_exit = std::chrono::duration<double>(std::chrono::steady_clock::now() - sent).count();
   return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
 }
 
@@ -257,7 +261,8 @@ TEST_F(AtcSweepTest, InterruptedSweepStopsCleanlyAndResumes) {
   const int ref_code = Atc("sweep -q --threads 1 -o " + ref + sweep);
   ASSERT_TRUE(ref_code == 0 || ref_code == 3) << Log();
   // Delay 0: the signal comes while the parts folder is being created, before the first run.
-  for (const auto& [sig, ms] : {std::pair{SIGINT, 150}, std::pair{SIGTERM, 150}, std::pair{SIGINT, 0}}) {
+  for (const auto& [sig, ms] :
+       {std::pair{SIGINT, 150}, std::pair{SIGTERM, 150}, std::pair{SIGHUP, 150}, std::pair{SIGINT, 0}}) {
     const std::string out = Path("int" + std::to_string(sig) + "_" + std::to_string(ms) + ".h5");
     const std::string cmd = kAtc + " sweep -q --threads 1 -o " + out + sweep + " >>'" + dir_ + "/log' 2>&1 </dev/null";
     ASSERT_EQ(Interrupt(cmd, sig, std::chrono::milliseconds(ms)), 1) << "signal " << sig << " after " << ms << " ms\n" << Log();
@@ -265,6 +270,43 @@ TEST_F(AtcSweepTest, InterruptedSweepStopsCleanlyAndResumes) {
     EXPECT_FALSE(Exists(out)) << "an interrupted sweep published its file";
     EXPECT_EQ(Atc("sweep -q --resume -o " + out + sweep), ref_code) << Log();
     ExpectSameData(ref, out);
+  }
+}
+
+/// issue 22 §3: SIGINT, SIGTERM and SIGHUP each stop a sweep whose runs are stuck in long
+/// integrations within a bounded time, and keep its finished runs; the runs in flight are
+/// cancelled and not stored (a resumed sweep runs them again). experiments/robustness/torque.ini
+/// (gains that the torque limits allow) with a grid over actuator.rate_hz: runs 0, 2, 4 are
+/// continuous (0.5 s each), runs 1, 3, 5 hold the torque at 1 kHz with rtol = atol = 1e-12 for
+/// 300 s (300,000 restarts: minutes each). Before, a sweep waited for its runs in flight to
+/// finish (SIGINT, SIGTERM: minutes), and SIGHUP killed it (exit 129, its open batch lost).
+TEST_F(AtcSweepTest, EachStopSignalStopsASweepOfStuckRunsInBoundedTime) {
+  const std::string sweep = " -q --threads 2 --runs 3 --checkpoint-seconds 0.05 --config '" + std::string(ATC_SOURCE_DIR) +
+                            "/experiments/robustness/torque.ini' --solver.t_final=300 --output.rate_hz=1"
+                            " --solver.rtol=1e-12 --solver.atol=1e-12 --solver.max_steps=100000000"
+                            " '--sweep.actuator.rate_hz=grid 0 1000'";
+  for (const int sig : {SIGINT, SIGTERM, SIGHUP}) {
+    const std::string out = Path("stuck" + std::to_string(sig) + ".h5");
+    const std::string cmd = kAtc + " sweep -o " + out + sweep + " >>'" + dir_ + "/log' 2>&1 </dev/null";
+    double seconds = -1;
+    // 3 s after the handlers are installed: the quick runs are done, both threads are in long runs.
+    ASSERT_EQ(Interrupt(cmd, sig, std::chrono::milliseconds(3000), &seconds), 1) << "signal " << sig << "\n" << Log();
+    std::printf("[ measured ] signal %d to exit: %.3f s (runs in flight: two of minutes each)\n", sig, seconds);
+    EXPECT_LT(seconds, 10.0) << "signal " << sig;
+    EXPECT_FALSE(Exists(out));
+    std::vector<long> stored;
+    const std::string list = Path("batches");
+    ASSERT_EQ(Shell("ls '" + out + ".parts' | grep '^batch-.*\\.h5$' > '" + list + "' || true"), 0);
+    std::ifstream in(list);
+    for (std::string name; std::getline(in, name);) {
+      const atc::io::RunFileReader batch(out + ".parts/" + name);
+      for (const atc::io::RunRow& row : batch.runs()) {
+        stored.push_back(row.run);
+        EXPECT_STREQ(row.status, "ok") << "run " << row.run;
+      }
+    }
+    for (long r : stored) EXPECT_EQ(r % 2, 0) << "run " << r << " (1 kHz hold) was stored: it was in flight";
+    EXPECT_FALSE(stored.empty()) << "the finished runs were not kept\n" << Log();
   }
 }
 
@@ -328,6 +370,8 @@ TEST_F(AtcSweepTest, ForcedFailuresGetTheirStatusesAndTheSweepCompletes) {
        " '--initial.theta_k_hat=682.1978801036171 250.52405815654228 890.5751209761698 847.9736275236658'",
        "singular_jacobian_estimate"},
       {"'--sweep.controller.kp=uniform 100 200'", "invalid_config"},
+      // issue 22 §3: an exception inside a run (TESTING ONLY solver.fault = throw) is its result.
+      {"--solver.fault=throw '--sweep.solver.fault_time=uniform 0 1'", "internal_error"},
   };
   int i = 0;
   for (const Case& c : cases) {
@@ -336,6 +380,11 @@ TEST_F(AtcSweepTest, ForcedFailuresGetTheirStatusesAndTheSweepCompletes) {
     const atc::testing::RunFile f = atc::testing::ReadRunFile(out);
     ASSERT_EQ(f.runs.size(), 3u);
     for (const auto& row : f.runs) EXPECT_EQ(std::string(row.status), c.status) << c.args;
+    if (c.status == "internal_error") {  // no samples: NaN in the file; the message says what happened
+      for (const auto& row : f.runs) EXPECT_NE(std::string(row.message).find("solver.fault = throw"), std::string::npos);
+      for (const auto& [name, d] : f.trajectories)
+        for (double v : d.data) ASSERT_TRUE(std::isnan(v)) << name;
+    }
   }
 }
 

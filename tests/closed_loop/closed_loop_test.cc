@@ -129,7 +129,7 @@ TEST_P(ModelTest, RhsAndJacobianReportNonFiniteResults) {
 }
 
 /// What the recorder computes for the verifier (CalcChannelsCertified, then CalcLyapunovRate) is
-/// bit for bit what CalcChannels and Certify give: analysis::VerifyInto uses it in their place.
+/// bit for bit what CalcChannels and Certify give: analysis::VerifyResult uses it in their place.
 TEST_P(ModelTest, ChannelsCertifiedAreChannelsAndCertifyBitForBit) {
   const std::unique_ptr<Model> m = experiment::MakeModel(GetParam().config);
   atc::testing::StateSampler sampler(GetParam().config);

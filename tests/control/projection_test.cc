@@ -282,8 +282,8 @@ TEST(ProjectionRunTest, EstimateStaysInOmega1AlongWholeRuns) {
       if (atc::testing::Figure(*m, r.summary, "time_outside_band") == 0.0) {
         EXPECT_GE(atc::testing::Figure(*m, r.summary, "min_det_over_bound"), 1.0) << name;
       }
-      analysis::VerifyInto(c, &r);
-      EXPECT_EQ(r.summary.verified, 1) << name << ": " << r.summary.failed_checks;
+      const experiment::RunVerdict verdict = analysis::VerifyResult(experiment::MakeRunPlanOfValidated(c), r);
+      EXPECT_EQ(verdict.verified, 1) << name << ": " << verdict.failed_checks;
       // A doctored sample of the same run is caught (theta_k^_1 + 5 px/rad at t = 1.5 s).
       const closed_loop::Slice& b = atc::testing::SliceNamed(m->blocks(), "theta_k_hat");
       r.log.state(750)[b.offset] += 5.0;

@@ -1,11 +1,16 @@
 #include "atc/experiment/sweep.h"
 
+#include "atc/experiment/parallel.h"
 #include "atc/experiment/registry.h"
+#include "atc/experiment/simulation.h"
 
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <map>
+#include <stdexcept>
+#include <thread>
 
 #include <gtest/gtest.h>
 
@@ -147,7 +152,8 @@ TEST(SweepTest, InvalidDrawsAreRecordedAndTheSweepGoesOn) {
       ++invalid;
       EXPECT_NE(rec.result.summary.message.find("(26)"), std::string::npos);
       EXPECT_EQ(rec.draws.values.size(), 1u);
-      EXPECT_EQ(rec.result.log.samples(), static_cast<int>(rec.result.time.size()));
+      EXPECT_EQ(rec.result.log.samples(), 0);  // no samples: NaN in the file
+      EXPECT_EQ(rec.verdict.verified, -1);
     } else {
       ok += rec.result.summary.ok();
     }
@@ -171,6 +177,133 @@ TEST(SweepTest, StopFlagEndsTheSweepEarly) {
   });
   EXPECT_LT(done, 50);
   EXPECT_GE(done, 5);
+}
+
+/// issue 22 §3: an exception inside one run that is not a ConfigError (here solver.fault = throw,
+/// drawn so that some runs fault before t_final) is that run's result, status internal_error with
+/// its message, and the sweep goes on. Before, it stopped every worker and RunSweep threw.
+TEST(SweepTest, AnInternalErrorInOneRunIsThatRunsResult) {
+  Config c;
+  ApplyIni(c,
+           "[output]\nrate_hz = 10\n[solver]\nt_final = 0.2\nfault = throw\n"
+           "[sweep]\nruns = 12\nsolver.fault_time = uniform 0 0.4\n",
+           "test");
+  Validate(c);
+  std::vector<long> runs;
+  for (long r = 0; r < 12; ++r) runs.push_back(r);
+  int internal = 0, ok = 0;
+  SweepOptions o;
+  o.threads = 2;
+  long done = 0;
+  ASSERT_NO_THROW(done = RunSweep(c, runs, o, [&](SweepRecord& rec) {
+    const double fault_time = rec.draws.values.at(0);
+    // A fault within [0, t_final] strikes (the last step may pass t_final a little).
+    if (fault_time < 0.19) {
+      EXPECT_EQ(rec.result.summary.status, status::kInternalError) << "run " << rec.run;
+    }
+    if (fault_time > 0.3) {
+      EXPECT_TRUE(rec.result.summary.ok()) << "run " << rec.run;
+    }
+    if (rec.result.summary.status == status::kInternalError) {
+      ++internal;
+      EXPECT_NE(rec.result.summary.message.find("solver.fault = throw"), std::string::npos) << rec.result.summary.message;
+      EXPECT_EQ(rec.result.log.samples(), 0);
+      EXPECT_EQ(rec.result.summary.figures.size(), MakeModel(c)->figures().size());
+    } else {
+      EXPECT_TRUE(rec.result.summary.ok()) << rec.result.summary.status;
+      ++ok;
+    }
+  }));
+  EXPECT_EQ(done, 12);
+  EXPECT_GT(internal, 0);
+  EXPECT_GT(ok, 0);
+  EXPECT_EQ(internal + ok, 12);
+}
+
+/// issue 22 §3: a sweep stops when told, also while a run is stuck. solver.fault = stall makes
+/// every evaluation of f take 20 ms from t = 0.05 s on (about 19 s a run); the stop flag set while
+/// it runs ends it within a bounded time, and the stuck runs are not handed to the sink (a
+/// resumed sweep runs them again). Before, the runs in flight had to finish (measured: 38.8 s).
+TEST(SweepTest, TheStopFlagCancelsAStuckRunWithinABoundedTime) {
+  Config c;
+  ApplyIni(c,
+           "[output]\nrate_hz = 10\n[solver]\nt_final = 5\nfault = stall\nfault_time = 0.05\n"
+           "[sweep]\nruns = 4\ncontroller.kp = uniform 0.9 1.1\n",
+           "test");
+  Validate(c);
+  std::atomic<bool> stop{false};
+  SweepOptions o;
+  o.threads = 2;
+  o.stop = &stop;
+  std::thread timer([&] {
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+    stop.store(true);
+  });
+  const auto start = std::chrono::steady_clock::now();
+  long handed = 0;
+  const long done = RunSweep(c, {0, 1, 2, 3}, o, [&](SweepRecord&) { ++handed; });
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  timer.join();
+  std::printf("[ measured ] a stuck sweep stopped %.3f s after its start (the flag was set at 0.3 s)\n", seconds);
+  EXPECT_EQ(done, 0);
+  EXPECT_EQ(handed, 0);
+  EXPECT_LT(seconds, 5.0);  // about 0.3 s plus one evaluation of f (20 ms); generous for a loaded machine
+}
+
+/// The simulator itself: a run given a flag that is already set stops at once, status cancelled,
+/// and one whose flag is never set is bit for bit the run without a flag.
+TEST(SweepTest, TheCancelFlagStopsARunAndOtherwiseChangesNothing) {
+  Config c;
+  c.solver.t_final = 0.5;
+  Simulator plain, flagged;
+  std::atomic<bool> flag{false};
+  flagged.SetCancelFlag(&flag);
+  RunResult a, b;
+  plain.Run(c, a);
+  flagged.Run(c, b);
+  EXPECT_EQ(a.log.states, b.log.states);
+  EXPECT_EQ(a.summary.stats.steps, b.summary.stats.steps);
+  flag.store(true);
+  flagged.Run(c, b);
+  EXPECT_EQ(b.summary.status, status::kCancelled);
+  EXPECT_EQ(b.samples_reached, 1);
+}
+
+// ---- ParallelFor
+
+TEST(ParallelForTest, EveryIndexOnceOnEveryThreadCount) {
+  for (int threads : {1, 2, 7}) {
+    std::vector<std::atomic<int>> seen(100);
+    std::atomic<int> bad_worker{0};
+    ParallelFor(seen.size(), threads, [&](size_t i, int worker) {
+      if (worker < 0 || worker >= threads) ++bad_worker;
+      ++seen[i];
+      return true;
+    });
+    for (size_t i = 0; i < seen.size(); ++i) EXPECT_EQ(seen[i].load(), 1) << i << " threads " << threads;
+    EXPECT_EQ(bad_worker.load(), 0);
+  }
+  ParallelFor(0, 4, [](size_t, int) -> bool { throw std::logic_error("no index, no call"); });
+}
+
+/// The first exception stops new indices and is rethrown on the caller's thread; a false return
+/// stops new indices and returns normally.
+TEST(ParallelForTest, AnExceptionOrAStopEndsItEarly) {
+  std::atomic<int> calls{0};
+  EXPECT_THROW(ParallelFor(1000, 2,
+                           [&](size_t i, int) {
+                             ++calls;
+                             if (i == 3) throw std::runtime_error("run 3");
+                             return true;
+                           }),
+               std::runtime_error);
+  EXPECT_LT(calls.load(), 1000);
+  calls = 0;
+  ParallelFor(1000, 2, [&](size_t i, int) {
+    ++calls;
+    return i < 5;
+  });
+  EXPECT_LT(calls.load(), 20);
 }
 
 // ---- grids

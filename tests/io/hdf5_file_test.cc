@@ -12,6 +12,8 @@
 
 #include "../scratch_dir.h"
 #include "atc/experiment/registry.h"
+#include "atc/experiment/simulation.h"
+#include "atc/solver/cvode_integrator.h"
 
 namespace atc::io {
 namespace {
@@ -30,10 +32,12 @@ class Hdf5FileTest : public atc::testing::ScratchDirTest {
     return r;
   }
   /// A one-run file of a finished result, written directly with RunFileWriter.
-  void WriteOne(const std::string& path, const experiment::Config& c, const experiment::RunResult& r) {
+  void WriteOne(const std::string& path, const experiment::Config& c, const experiment::RunResult& r,
+                const experiment::RunVerdict& verdict = {}) {
     const std::unique_ptr<closed_loop::Model> m = experiment::MakeModel(c);
-    RunFileWriter w(path, MakeMeta(c, *m, "run", "atc run --test"), *m, r.time, 1, false);
-    w.Append(MakeRunRow(0, 0, r.summary), r.summary.figures, r.log, {});
+    const Provenance provenance{solver::CvodeIntegrator::SundialsVersion(), "the test's"};
+    RunFileWriter w(path, MakeMeta(c, *m, "run", "atc run --test", provenance), *m, r.time, 1, false);
+    w.Append(MakeRunRow(0, 0, r.summary, verdict), r.summary.figures, r.log, {});
     w.Close();
   }
 };
@@ -57,7 +61,9 @@ TEST_F(Hdf5FileTest, WriteThenReadBack) {
     EXPECT_EQ(f.attributes().at("controller"), type.name);
     EXPECT_EQ(f.meta().controller, type.name);
     EXPECT_EQ(f.attributes().at("command_line"), "atc run --test");
-    EXPECT_EQ(f.attributes().at("sundials_version").substr(0, 2), "6.");
+    EXPECT_EQ(f.attributes().at("sundials_version").substr(0, 2), "6.");  // the caller's Provenance
+    EXPECT_EQ(f.attributes().at("sundials_build"), "the test's");
+    EXPECT_EQ(f.meta().provenance.sundials_build, "the test's");
     EXPECT_EQ(f.meta().config, experiment::ToIni(c));
     EXPECT_EQ(f.time(), r.time);
     // The file names the model's blocks, channels and figures, in order.
@@ -87,36 +93,47 @@ TEST_F(Hdf5FileTest, WriteThenReadBack) {
   }
 }
 
-/// `atc run`'s file (SimulateToFile) holds the same values as a file written from the finished
-/// result, for a complete run and for one that stopped early (its NaN padding included), and
-/// the row carries what before_row set.
-TEST_F(Hdf5FileTest, SimulatedFileEqualsTheFinishedResult) {
-  experiment::Config done;
-  done.solver.t_final = 1.0;
-  experiment::Config stopped = done;
-  stopped.solver.max_steps = 150;
-  for (const experiment::Config& c : {done, stopped}) {
-    const experiment::RunResult whole = Simulate(c);
-    EXPECT_EQ(whole.summary.ok(), c.solver.max_steps == done.solver.max_steps) << "the stopped case must stop";
-    WriteOne(Path("whole.h5"), c, whole);
-    experiment::Simulator sim;
-    experiment::RunResult streamed;
-    SimulateToFile(sim, c, Path("streamed.h5"), WriteOptions{}, &streamed,
-                   [](experiment::RunResult& r) { r.summary.identity_residual = 42.0; });
-    const RunFileReader a(Path("whole.h5")), b(Path("streamed.h5"));
-    SCOPED_TRACE(whole.summary.status);
-    experiment::SampleLog la, lb;
-    a.ReadSamples(0, &la);
-    b.ReadSamples(0, &lb);
-    EXPECT_TRUE(SameBits(la.states, lb.states));
-    EXPECT_TRUE(SameBits(la.channels, lb.channels));
-    EXPECT_EQ(a.time(), b.time());
-    ASSERT_EQ(b.runs().size(), 1u);
-    EXPECT_STREQ(a.runs()[0].status, b.runs()[0].status);
-    EXPECT_EQ(a.runs()[0].steps, b.runs()[0].steps);
-    EXPECT_EQ(b.runs()[0].identity_residual, 42.0);
-    std::remove(Path("whole.h5").c_str());
-    std::remove(Path("streamed.h5").c_str());
+/// The row stores the verdict it is given (not the summary's: the verdict is its own type), and
+/// a log without samples (a sweep's run that has no result) writes NaN, in an extendible batch
+/// file as in a fixed-size contiguous one, so that the reader's storage checks hold.
+TEST_F(Hdf5FileTest, RowsTakeTheVerdictAndALogWithoutSamplesIsNaN) {
+  experiment::Config c;
+  c.solver.t_final = 0.5;
+  const experiment::RunResult r = Simulate(c);
+  experiment::RunVerdict verdict;
+  verdict.verified = 0;
+  verdict.failed_checks = "rate,margin";
+  verdict.identity_residual = 42.0;
+  verdict.max_V_rate = 3.5;
+  const std::unique_ptr<closed_loop::Model> m = experiment::MakeModel(c);
+  experiment::RunResult none;
+  none.log.Resize(0, m->size(), m->channel_size());
+  none.summary.status = experiment::status::kInternalError;
+  none.summary.figures.assign(m->figures().size(), std::nan(""));
+  for (const size_t expected : {size_t{0}, size_t{2}}) {  // 0: extendible (a batch), 2: contiguous
+    SCOPED_TRACE(expected ? "contiguous" : "extendible");
+    const std::string path = Path("rows" + std::to_string(expected) + ".h5");
+    {
+      RunFileWriter w(path, MakeMeta(c, *m, "run", "test", Provenance{}), *m, r.time, expected, false);
+      w.Append(MakeRunRow(0, 0, r.summary, verdict), r.summary.figures, r.log, {});
+      w.Append(MakeRunRow(1, 0, none.summary, {}), none.summary.figures, none.log, {});
+      w.Close();
+    }
+    const RunFileReader f(path);
+    ASSERT_EQ(f.runs().size(), 2u);
+    EXPECT_EQ(f.runs()[0].verified, 0);
+    EXPECT_STREQ(f.runs()[0].failed_checks, "rate,margin");
+    EXPECT_EQ(f.runs()[0].identity_residual, 42.0);
+    EXPECT_EQ(f.runs()[0].max_V_rate, 3.5);
+    EXPECT_EQ(f.runs()[1].verified, -1);
+    EXPECT_TRUE(std::isnan(f.runs()[1].max_V_rate));
+    experiment::SampleLog log;
+    f.ReadSamples(0, &log);
+    EXPECT_TRUE(SameBits(log.states, r.log.states));
+    f.ReadSamples(1, &log);
+    ASSERT_EQ(log.states.size(), r.log.states.size());
+    for (double v : log.states) ASSERT_TRUE(std::isnan(v));
+    for (double v : log.channels) ASSERT_TRUE(std::isnan(v));
   }
 }
 
@@ -135,39 +152,6 @@ TEST_F(Hdf5FileTest, ScanRunsGivesRowsAndFigures) {
   EXPECT_EQ(rows, 1);
 }
 
-/// An error while the file is written (here: before_row throws) leaves nothing behind.
-TEST_F(Hdf5FileTest, SimulatedFileLeavesNothingOnError) {
-  experiment::Config c;
-  c.solver.t_final = 0.5;
-  experiment::Simulator sim;
-  experiment::RunResult r;
-  EXPECT_THROW(SimulateToFile(sim, c, Path("x.h5"), WriteOptions{}, &r,
-                              [](experiment::RunResult&) { throw FileError("no space"); }),
-               FileError);
-  struct stat st {};
-  EXPECT_NE(stat(Path("x.h5").c_str(), &st), 0);
-  EXPECT_EQ(std::system(("test -z \"$(ls -A '" + dir_ + "')\"").c_str()), 0) << "a temporary file was left";
-}
-
-TEST_F(Hdf5FileTest, NeverOverwritesWithoutForce) {
-  experiment::Config c;
-  c.solver.t_final = 0.05;
-  { std::ofstream(Path("keep.h5")) << "precious"; }
-  experiment::Simulator sim;
-  experiment::RunResult r;
-  EXPECT_THROW(SimulateToFile(sim, c, Path("keep.h5"), WriteOptions{}, &r), FileError);
-  std::ifstream in(Path("keep.h5"));
-  std::string content;
-  in >> content;
-  EXPECT_EQ(content, "precious");
-  WriteOptions force;
-  force.force = true;
-  SimulateToFile(sim, c, Path("keep.h5"), force, &r);
-  EXPECT_NO_THROW(RunFileReader(Path("keep.h5")));
-  // No temporary file is left behind.
-  EXPECT_NE(access(Path("keep.h5.tmp-" + std::to_string(getpid())).c_str(), F_OK), 0);
-}
-
 TEST_F(Hdf5FileTest, RefusesBadOutputPaths) {
   EXPECT_THROW(CheckOutputPath(Path("missing/x.h5"), false), FileError);
   EXPECT_THROW(CheckOutputPath(dir_, true), FileError);  // a folder
@@ -184,9 +168,7 @@ TEST_F(Hdf5FileTest, RefusesForeignAndDamagedFiles) {
   // A truncated copy of a good file.
   experiment::Config c;
   c.solver.t_final = 0.5;
-  experiment::Simulator sim;
-  experiment::RunResult r;
-  SimulateToFile(sim, c, Path("good.h5"), WriteOptions{}, &r);
+  WriteOne(Path("good.h5"), c, Simulate(c));
   struct stat st {};
   ASSERT_EQ(stat(Path("good.h5").c_str(), &st), 0);
   ASSERT_EQ(std::system(("head -c " + std::to_string(st.st_size / 2) + " '" + Path("good.h5") + "' > '" +

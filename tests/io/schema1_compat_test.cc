@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include "atc/experiment/registry.h"
+#include "atc/experiment/simulation.h"
 #include "atc/io/hdf5_file.h"
 
 namespace atc::io {

@@ -142,38 +142,47 @@ TEST_F(ReliabilityFoundBug, RunListRangesAreCheckedWithoutExpandingThem) {
 
 /// A thread that could not start (`--threads 1000` under a memory or process limit) and an
 /// exception inside a worker (std::bad_alloc for 1e7 samples under `ulimit -v`) ended in
-/// std::terminate (exit 134, no message, the open batch lost). Each is now an error: one line,
-/// exit 1, and a sweep keeps the runs that finished (resumable).
+/// std::terminate (exit 134, no message, the open batch lost). A thread that cannot start is now
+/// an error: one line, exit 1, and a sweep keeps the runs that finished, and completes with
+/// --resume and fewer threads. An exception inside one run is that run's result (issue 22 §3):
+/// status internal_error, and the sweep goes on to its file (exit 3, runs failed).
 TEST_F(ReliabilityFoundBug, ThreadFailuresAreReportedNotTerminate) {
 #if defined(ATC_UNDER_ASAN)
   GTEST_SKIP() << "ulimit -v cannot be combined with AddressSanitizer's shadow memory";
 #endif
   ASSERT_TRUE(SharedFixtures::Get().ok()) << SharedFixtures::Get().error();
   const std::string limited = "ulimit -v 3000000; ";
-  const struct {
-    std::string what, args;
-    bool parts;
-  } cases[] = {
-      {"sweep, 1000 threads", "sweep -q -o " + Q(dir_ / "a.h5") + " --runs 3000 --threads 1000 --solver.t_final=0.2 "
-                              "--output.rate_hz=100", true},
-      {"analyze, 1000 threads", "analyze -q " + Q(SharedFixtures::Get() / "sweep.h5") + " --threads 1000", false},
-      // The memory budget refuses this up front (WhatCannotFitInMemoryIsRefusedUpFront); lifted
-      // here, so that the worker's bad_alloc is what stops it.
-      {"sweep, bad_alloc in a worker", "sweep -q -o " + Q(dir_ / "b.h5") + " --runs 2 --threads 1 --solver.t_final=1 "
-                                       "--output.rate_hz=9999999", false},
+  auto limited_atc = [&](const std::string& args) {
+    return Shell("(" + limited + "ATC_MEMORY_BUDGET_MB=1000000 timeout -k 5 120 " + Q(kAtc) + " " + args + ")",
+                 scratch_.path());
   };
-  for (const auto& c : cases) {
-    const Outcome r = Shell("(" + limited + "ATC_MEMORY_BUDGET_MB=1000000 timeout -k 5 120 " + Q(kAtc) + " " + c.args + ")",
-                            scratch_.path());
-    EXPECT_EQ(r.exit_code, 1) << c.what << ": " << r.err;
-    EXPECT_EQ(Count(r.err, '\n'), 1) << c.what << ": " << r.err;
-    EXPECT_EQ(r.err.rfind("atc: error: ", 0), 0u) << c.what << ": " << r.err;
-    if (c.parts) {
-      bool batch = false;
-      for (const auto& [name, size] : Snapshot(dir_ / "a.h5.parts")) batch |= name.rfind("batch-", 0) == 0;
-      EXPECT_TRUE(batch) << c.what << ": the finished runs were not kept: " << Describe(Snapshot(dir_ / "a.h5.parts"));
-    }
-  }
+  auto expect_one_line_exit_1 = [&](const Outcome& r, const std::string& what) {
+    EXPECT_EQ(r.exit_code, 1) << what << ": " << r.err;
+    EXPECT_EQ(Count(r.err, '\n'), 1) << what << ": " << r.err;
+    EXPECT_EQ(r.err.rfind("atc: error: ", 0), 0u) << what << ": " << r.err;
+  };
+  const std::string sweep = "sweep -q -o " + Q(dir_ / "a.h5") + " --runs 3000 --solver.t_final=0.2 --output.rate_hz=100";
+  expect_one_line_exit_1(limited_atc(sweep + " --threads 1000"), "sweep, 1000 threads");
+  bool batch = false;
+  for (const auto& [name, size] : Snapshot(dir_ / "a.h5.parts")) batch |= name.rfind("batch-", 0) == 0;
+  EXPECT_TRUE(batch) << "the finished runs were not kept: " << Describe(Snapshot(dir_ / "a.h5.parts"));
+  // The advice "fix the cause and pass --resume" works: the cause (too many threads) is not
+  // part of the sweep's identity.
+  const Outcome resumed = limited_atc(sweep + " --threads 2 --resume");
+  EXPECT_TRUE(resumed.exit_code == 0 || resumed.exit_code == 3) << resumed.err;
+  EXPECT_FALSE(Exists(dir_ / "a.h5.parts")) << resumed.err;
+  // analyze starts no more threads than the file has runs: 1000 threads for its 3000.
+  expect_one_line_exit_1(limited_atc("analyze -q " + Q(dir_ / "a.h5") + " --threads 1000"), "analyze, 1000 threads");
+  // The memory budget refuses this up front (WhatCannotFitInMemoryIsRefusedUpFront); lifted
+  // here, so that the run's bad_alloc is what stops it. save = summary: the file stores no
+  // samples, so that writing it needs no memory the limit does not give.
+  const Outcome bad_alloc = Shell("(" + limited + "ATC_MEMORY_BUDGET_MB=1000000 timeout -k 5 120 " + Q(kAtc) +
+                                      " sweep -o " + Q(dir_ / "b.h5") + " --runs 2 --threads 1 --solver.t_final=1 "
+                                      "--output.rate_hz=9999999 --output.save=summary)",
+                                  scratch_.path());
+  EXPECT_EQ(bad_alloc.exit_code, 3) << bad_alloc.err;
+  EXPECT_NE(bad_alloc.out.find("failed           2 internal_error"), std::string::npos) << bad_alloc.out << bad_alloc.err;
+  EXPECT_TRUE(Exists(dir_ / "b.h5")) << bad_alloc.err;
 }
 
 /// With stdout or stderr a closed pipe (`| true`, `2>&1 | head -c1`), atc died of SIGPIPE (exit

@@ -4,7 +4,7 @@
 /// certificate (closed_loop::Model::Certify), and that it really is a solution of the stored
 /// closed loop. Everything is recomputed from the stored states z_k and the stored
 /// configuration, for whichever controller.type it names; the V and claimed V' the simulator
-/// logged are only compared with, never used. (VerifyInto, on a run just simulated, takes f, V,
+/// logged are only compared with, never used. (VerifyResult, on a run just simulated, takes f, V,
 /// D and |y|^2 at the samples from the recorder, which computed them from the same states with
 /// the same code: see "Cost" below.) Below, "(24)" and "-y^T A y" are yih_wu_2020's
 /// instance of the certificate's claimed rate D = dissipation + defect.
@@ -32,7 +32,7 @@
 /// with L (an upper bound of the one with eps), is not above the worst so far: the verdicts,
 /// the violation counts and the worst values are those of eps everywhere. The full gradient is
 /// computed only where L does not settle the window (1 gradient on the 1 kHz paper run).
-/// VerifyInto (atc run, atc sweep) reads f, V, the claimed rate and |y|^2 at the samples from
+/// VerifyResult (atc run, atc sweep) reads f, V, the claimed rate and |y|^2 at the samples from
 /// what the recorder computed with the channels (experiment::CertifiedSamples, made when
 /// output.verify is on by closed_loop::Model::CalcChannelsCertified: the same evaluations of the
 /// law at the same stored states, bit for bit, tests/closed_loop/closed_loop_test.cc); V' is
@@ -112,6 +112,7 @@
 #include <vector>
 
 #include "atc/experiment/config.h"
+#include "atc/experiment/run_plan.h"
 #include "atc/experiment/simulation.h"
 
 namespace atc::analysis {
@@ -165,11 +166,11 @@ int ImpliedSamples(const std::vector<double>& time, bool ok, double t_end);
 /// into a run, or a trajectory of NaN, made the samples after it (or all) unjudged: a pass.
 void JudgeCompleteness(int implied, RunVerification* v);
 
-/// Verifies a finished simulation, as the simulator left it (its config cfg, its
-/// CertifiedSamples if output.verify was on: see the header), and records the verdict in its
-/// summary (verified, failed_checks, identity_residual, max_V_rate). The figures of merit are
-/// not recomputed.
-void VerifyInto(const experiment::Config& cfg, experiment::RunResult* result);
+/// Verifies a finished simulation of `plan`, as the simulator left it (its CertifiedSamples if
+/// output.verify was on: see the header), with the plan's model (not made again), and returns
+/// the verdict (verified, failed_checks, identity_residual, max_V_rate). The figures of merit
+/// are not recomputed.
+experiment::RunVerdict VerifyResult(const experiment::RunPlan& plan, const experiment::RunResult& result);
 
 /// Names of the checks, in report order.
 const std::vector<std::string>& CheckNames();

@@ -99,8 +99,10 @@ struct SolverConfig {
   double nonlin_conv_coef = 0.01;
   int max_nonlin_iters = 0;
   bool stab_lim_det = false;
-  /// TESTING ONLY: makes the right-hand side fail from t >= fault_time on.
-  enum class Fault { kNone, kRecoverableOnce, kRecoverableAlways, kNaN, kUnrecoverable };
+  /// TESTING ONLY: makes the right-hand side fail from t >= fault_time on (kThrow: the run
+  /// throws, an internal error; kStall: every evaluation of f is slowed down, a stuck run;
+  /// experiment::FaultInjectingSystem).
+  enum class Fault { kNone, kRecoverableOnce, kRecoverableAlways, kNaN, kUnrecoverable, kThrow, kStall };
   Fault fault = Fault::kNone;
   double fault_time = 0.0;
 };
@@ -187,8 +189,13 @@ struct SweptKey {
 };
 
 /// The [sweep] section: how many runs, the seed, and what is drawn for each run.
+/// The most runs a sweep may have (sweep.runs, and grid points x sweep.runs): the one place the
+/// limit is written. Validate, the CLI's count options and the file reader all use it.
+inline constexpr long kMaxRuns = 1000000000L;
+inline constexpr const char* kMaxRunsText = "1e9";  ///< kMaxRuns as the messages write it
+
 struct SweepConfig {
-  long runs = 0;          ///< 0: no sweep section; with grids, the draws per grid point
+  long runs = 0;          ///< 0: no sweep section; with grids, the draws per grid point (at most kMaxRuns)
   unsigned long long seed = 0;
   std::vector<SweptKey> keys;  ///< in the order of ConfigKeys()
 };

@@ -11,6 +11,10 @@
 
 #include "atc/experiment/config.h"
 
+namespace atc::closed_loop {
+class Model;
+}
+
 namespace atc::experiment {
 
 /// Bytes per stored value of one sample (time, the loop's states and its channels): 8 B each.
@@ -31,6 +35,8 @@ constexpr double kBytesPerRunRow = 5000;
 
 /// Peak bytes of one run of `cfg` in one thread (samples x values x 8 B x factor).
 double RunBytes(const Config& cfg, bool verify, bool audit = false);
+/// The same for the loop `model` of cfg, already made (a RunPlan's: no MakeModel).
+double RunBytes(const Config& cfg, const closed_loop::Model& model, bool verify, bool audit = false);
 
 /// The budget in bytes: ATC_MEMORY_BUDGET_MB if set (a positive number of MiB; otherwise a
 /// ConfigError naming it), else 80 % of the smaller of the machine's physical memory and the

@@ -1,115 +1,38 @@
 #pragma once
 /// @file
-/// Layer 7 (experiment): one simulation of a closed loop, from a Config to a stored sample log.
+/// Layer 7 (experiment): one simulation of a closed loop, from a RunPlan (experiment/run_plan.h)
+/// to a stored sample log (experiment/run_result.h).
 ///
-/// The loop is the registry's model of `controller.type` (experiment/registry.h). The states are
-/// sampled on the fixed grid t_k = k / output.rate_hz, k = 0 .. floor(t_final rate_hz), each one
-/// the solver's interpolant over the step that covers t_k (CV_ONE_STEP, then CVodeGetDky): the
-/// grid never changes the steps, which are those of one CVode call to t_final. The channels the
-/// model declares (x, x_d, tau, V, the claimed V', the law's own) are computed from those states
-/// afterwards, never logged from inside the right-hand side.
+/// The loop is the plan's model. The states are sampled on the plan's grid t_k = k /
+/// output.rate_hz, each one the solver's interpolant over the step that covers t_k (CV_ONE_STEP,
+/// then CVodeGetDky): the grid never changes the steps, which are those of one CVode call to
+/// t_final. The channels the model declares (x, x_d, tau, V, the claimed V', the law's own) are
+/// computed from those states afterwards by the recorder (SampleRecorder, simulation.cc), never
+/// logged from inside the right-hand side.
+///
+/// Cancellation: a Simulator given a flag (SetCancelFlag) checks it between the integrator's
+/// steps, every kSamplesPerCancelCheck samples of a step's interpolation, and at every evaluation
+/// of the right-hand side (which then fails unrecoverably, so that CVODE returns at once). So a
+/// run stops within one evaluation of f (plus the bookkeeping of the step it was in) of the flag
+/// being set, with status "cancelled" (docs/architecture.md has the measured bound).
 
+#include <atomic>
 #include <functional>
-#include <limits>
 #include <memory>
 #include <string>
 #include <vector>
 
 #include "atc/closed_loop/model.h"
-#include "atc/control/declarations.h"
 #include "atc/experiment/config.h"
+#include "atc/experiment/run_plan.h"
+#include "atc/experiment/run_result.h"
 #include "atc/solver/cvode_integrator.h"
 #include "atc/solver/ode_system.h"
 
 namespace atc::experiment {
 
-/// Run outcomes: "ok", a stop condition the model declares (e.g. "diverged",
-/// "singular_jacobian_estimate"), these, or a CVODE flag name such as "CV_TOO_MUCH_WORK".
-namespace status {
-inline constexpr const char* kOk = "ok";
-inline constexpr const char* kNonFiniteState = "non_finite_state";
-/// A sweep's draw that Validate refused (e.g. J^ singular at t = 0): recorded, not simulated.
-inline constexpr const char* kInvalidConfig = "invalid_config";
-}  // namespace status
-
-/// The stored samples of one run: the states and the model's channels, row-major (sample,
-/// component). Samples after the run stopped are NaN. (A sample log, not a trajectory: the
-/// solution between samples is not in it.)
-struct SampleLog {
-  int state_size = 0;
-  int channel_size = 0;
-  std::vector<double> states;    ///< N x state_size
-  std::vector<double> channels;  ///< N x channel_size
-
-  /// To n samples of these sizes, all NaN (keeps capacity).
-  void Resize(int n, int state_size, int channel_size);
-  int samples() const { return state_size > 0 ? static_cast<int>(states.size() / state_size) : 0; }
-  const double* state(int k) const { return states.data() + static_cast<size_t>(k) * state_size; }
-  double* state(int k) { return states.data() + static_cast<size_t>(k) * state_size; }
-  const double* channel(int k) const { return channels.data() + static_cast<size_t>(k) * channel_size; }
-  double* channel(int k) { return channels.data() + static_cast<size_t>(k) * channel_size; }
-  control::SampleLogView View(const std::vector<double>& time, int reached) const {
-    return {time.data(), states.data(), state_size, channels.data(), channel_size, reached};
-  }
-};
-
-/// Outcome, statistics and figures of merit of one run. The figures every loop has are fields;
-/// the law's own are `figures`, named by the model (closed_loop::Model::figures()).
-struct RunSummary {
-  std::string status = status::kOk;
-  std::string message;     ///< human-readable reason when status != ok
-  double t_end = 0.0;      ///< the last time the solution reached (the root's time, if any)
-  solver::SolverStats stats;
-  double wall_time_s = 0.0;
-  double final_position_error = 0.0;  ///< |x - x_d| at the last stored sample (px)
-  double V0 = 0.0, V_end = 0.0;
-  double max_V_increase = 0.0;       ///< max_k V(t_k+1) - V(t_k), 0 if V never rises
-  double max_V_rate_claimed = 0.0;   ///< max_k of the certificate's claimed V' (<= 0 by construction where its gain condition holds)
-  /// max_k of V' measured by automatic differentiation along f (can reveal a violation); NaN
-  /// until the run is verified (analysis::VerifyInto).
-  double max_V_rate = std::numeric_limits<double>::quiet_NaN();
-  double peak_tau = 0.0;          ///< max_k |tau|_inf (N m)
-  double convergence_time = 0.0;  ///< first t after which |x - x_d| < output.converged_px (inf: never)
-  double control_effort = 0.0;    ///< int |tau|^2 dt (N^2 m^2 s)
-  std::vector<double> figures;    ///< the law's figures of merit
-  // Filled by the analysis layer (analysis::VerifyInto) when the run is verified:
-  int verified = -1;            ///< 1 every Lyapunov check passed, 0 some failed, -1 not verified
-  std::string failed_checks;    ///< comma-separated names of the failed checks
-  double identity_residual = 0.0;  ///< worst relative residual of the certificate's identity over the samples
-  /// The run's loop is outside the theory (closed_loop::Model::outside_theory): stored in /runs.
-  bool outside_theory = false;
-  bool ok() const { return status == status::kOk; }
-};
-
-/// What the recorder of a run that will be verified (output.verify) computes with each sample's
-/// channels, from the same evaluation of the law (closed_loop::Model::CalcChannelsCertified), so
-/// that analysis::VerifyInto need not evaluate the law at the samples again.
-struct CertifiedSamples {
-  int samples = 0;               ///< samples [0, samples) are filled
-  std::vector<double> f;         ///< f(t_k, z_k), samples x state size
-  std::vector<double> V, claimed, margin_norm2;  ///< the certificate's V, claimed rate and |y|^2
-};
-
-struct RunResult {
-  std::vector<double> time;  ///< the full grid, even if the run stopped early
-  SampleLog log;
-  RunSummary summary;
-  int samples_reached = 0;   ///< samples before the stop
-  CertifiedSamples certified;  ///< filled when cfg.output.verify (else samples = 0)
-};
-
-/// The figures of merit of a stored log (its first `reached` samples) of model's loop for
-/// configuration cfg: everything in RunSummary after `wall_time_s` up to `figures`. Used by the
-/// simulator and by analysis.
-void CalcFiguresOfMerit(const Config& cfg, const closed_loop::Model& model, const std::vector<double>& time,
-                        const SampleLog& log, int reached, RunSummary* summary);
-
-/// Number of stored samples, floor(t_final rate_hz) + 1.
-int SampleCount(const Config& cfg);
-/// The output grid t_k = k / rate_hz, k < SampleCount(cfg): the one place it is computed.
-std::vector<double> SampleTimes(const Config& cfg);
-/// The solver options of cfg for model's blocks.
-solver::SolverOptions MakeSolverOptions(const Config& cfg, const closed_loop::Model& model);
+/// Samples interpolated between two checks of the cancellation flag within one step.
+inline constexpr int kSamplesPerCancelCheck = 4096;
 
 /// A model as the solver sees it (solver::OdeSystem): f, its Jacobian by AD, and the model's
 /// stop conditions as root functions (each decreasing through zero). A non-finite f is reported
@@ -120,11 +43,18 @@ solver::SolverOptions MakeSolverOptions(const Config& cfg, const closed_loop::Mo
 /// blocks, closed_loop/effects.h) is evaluated on a full state whose held part is the one
 /// SetHeld gave (what the events made it), so that f never reads a stale input. Its kinks
 /// (Model::CalcKinks) are root functions after the stops, crossing in either direction.
+///
+/// With a cancellation flag (SetCancelFlag), f fails unrecoverably (-1) once the flag is set, so
+/// that CVODE returns from the step it is in after the current evaluation; cancelled() says so.
 class ModelSystem final : public solver::OdeSystem {
  public:
   void Set(const closed_loop::Model& model);
   const closed_loop::Model& model() const { return *model_; }
   bool saw_non_finite() const { return saw_non_finite_; }
+  /// The flag f checks (nullptr: none). It is read with relaxed ordering: it carries no data.
+  void SetCancelFlag(const std::atomic<bool>* flag) { cancel_ = flag; }
+  /// Whether f refused an evaluation because the flag was set (since Set).
+  bool cancelled() const { return cancelled_; }
   /// The held inputs from a full state z (model().size() numbers; only its held part is read).
   void SetHeld(const double* z);
   /// The full state buffer the model is evaluated on: its held part is the current one.
@@ -141,13 +71,20 @@ class ModelSystem final : public solver::OdeSystem {
  private:
   const double* Full(const double* z);  // z itself, or the full buffer with z's integrated part
   const closed_loop::Model* model_ = nullptr;
+  const std::atomic<bool>* cancel_ = nullptr;
   bool saw_non_finite_ = false;
+  bool cancelled_ = false;
   bool held_ = false;
   std::vector<double> z_, f_;
 };
 
 /// TESTING ONLY (solver.fault): a decorator that makes a system's right-hand side fail from the
-/// first call at t >= fault_time on, so that the production system has no test branch.
+/// first call at t >= fault_time on, so that the production system has no test branch. Two kinds
+/// stand for what is not a solver failure: `throw` fails f unrecoverably and then makes the
+/// simulator throw std::runtime_error (ThrowIfInjected: the caller of the integrator, in C++,
+/// since an exception cannot cross CVODE's C frames), an internal error inside one run; `stall`
+/// makes every evaluation of f take kStallSeconds longer while its values stay right, a run that
+/// is stuck (about 19 s for a 5 s run at 10 Hz, measured in tests/experiment/sweep_test.cc).
 class FaultInjectingSystem final : public solver::OdeSystem {
  public:
   FaultInjectingSystem(solver::OdeSystem& inner, SolverConfig::Fault fault, double fault_time)
@@ -163,6 +100,9 @@ class FaultInjectingSystem final : public solver::OdeSystem {
   int CalcRoots(double t, const double* z, double* g) noexcept override { return inner_.CalcRoots(t, z, g); }
   /// Whether it made f non-finite (solver.fault = nan).
   bool injected_non_finite() const { return injected_nan_; }
+  /// solver.fault = throw: throws std::runtime_error once the fault has fired (else nothing).
+  void ThrowIfInjected() const;
+  static constexpr double kStallSeconds = 0.02;
 
  private:
   solver::OdeSystem& inner_;
@@ -190,16 +130,26 @@ class Simulator {
   Simulator(const Simulator&) = delete;
   Simulator& operator=(const Simulator&) = delete;
 
-  /// Simulates cfg (already validated) into out. Never throws for a failing run: the failure is
-  /// in out.summary.status. Throws only for programming or resource errors.
+  /// Simulates the plan into out. Never throws for a failing run: the failure is in
+  /// out.summary.status ("cancelled" if the cancellation flag stopped it). Throws only for
+  /// programming or resource errors (and solver.fault = throw).
+  void Run(const RunPlan& plan, RunResult& out, const RecordOptions& record = {});
+  /// The same for a configuration already validated: MakeRunPlanOfValidated(cfg), then Run.
   void Run(const Config& cfg, RunResult& out, const RecordOptions& record = {});
-  /// The model of the last run (valid until the next Run).
+  /// The flag that cancels the runs (nullptr: none), checked as the file comment says.
+  void SetCancelFlag(const std::atomic<bool>* flag);
+  /// The model of the last run (kept alive until the next Run).
   const closed_loop::Model& model() const { return *model_; }
   /// The linear solver the last run's integrator actually used.
   std::string linear_solver_used() const;
 
  private:
-  std::unique_ptr<closed_loop::Model> model_;
+  /// The system the integrator integrates (the model's, or the fault decorator around it) and
+  /// an integrator for it and the plan's options, made anew only when they changed.
+  void Prepare(const RunPlan& plan);
+
+  std::shared_ptr<const closed_loop::Model> model_;
+  const std::atomic<bool>* cancel_ = nullptr;
   ModelSystem system_;
   std::unique_ptr<FaultInjectingSystem> faulty_;
   std::unique_ptr<solver::CvodeIntegrator> integrator_;

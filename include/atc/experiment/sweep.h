@@ -22,9 +22,11 @@
 #include <vector>
 
 #include "atc/experiment/config.h"
-#include "atc/experiment/simulation.h"
+#include "atc/experiment/run_result.h"
 
 namespace atc::experiment {
+
+struct RunPlan;  // experiment/run_plan.h (not included: io holds SweepRecords without the solver)
 
 /// The values drawn for run K, and its grid values.
 struct Draws {
@@ -67,22 +69,31 @@ struct SweepRecord {
   long run = 0;
   Draws draws;
   Config config;       ///< the run's own configuration
-  RunResult result;
+  RunResult result;    ///< a run refused or failed inside has no samples (an empty log: NaN in the file)
+  RunVerdict verdict;  ///< set by SweepOptions::process (the analysis layer); default: not verified
 };
 
 struct SweepOptions {
   int threads = 1;
-  /// Stop taking new runs when this becomes true (SIGINT/SIGTERM); runs in flight finish.
+  /// Stop when this becomes true (SIGINT, SIGTERM, SIGHUP): no new run starts, and the runs in
+  /// flight are cancelled (Simulator::SetCancelFlag) and not handed to the sink, so that a
+  /// resumed sweep runs them again.
   const std::atomic<bool>* stop = nullptr;
-  /// Called on the worker thread after each simulation (e.g. to verify it), before the sink.
-  std::function<void(SweepRecord&)> process;
+  /// Called on the worker thread after each simulation that finished (e.g. to verify it, filling
+  /// rec.verdict), with the run's plan, before the sink.
+  std::function<void(const RunPlan& plan, SweepRecord& rec)> process;
 };
 
-/// Runs the given run indices of the sweep of `base` on `threads` worker threads (dynamic
-/// scheduling, one Simulator and so one CVODE instance per thread, reused across its runs).
-/// Each finished run is passed to `sink` on the calling thread, in completion order; a run
-/// whose drawn configuration is invalid is recorded with status "invalid_config".
-/// Returns the number of runs completed.
+/// Runs the given run indices of the sweep of `base` (validated) on `threads` worker threads
+/// (ParallelFor: dynamic scheduling, one Simulator and so one CVODE instance per thread, reused
+/// across its runs; each run has its own RunPlan, made once). Each finished run is passed to
+/// `sink`, one at a time (under a lock, on the worker thread that ran it), in completion order.
+/// Whatever goes wrong inside one run is that run's result and the sweep goes on: a drawn
+/// configuration that is invalid is recorded with status "invalid_config", any other exception
+/// (in the simulation or in `process`) with status "internal_error", each with its message.
+/// An exception of the sink stops the sweep (no new runs) and is rethrown, as is a failure to
+/// start the threads (ThreadStartError, after the runs of the threads that started are handed
+/// on). Returns the number of runs handed to the sink.
 long RunSweep(const Config& base, const std::vector<long>& runs, const SweepOptions& options,
               const std::function<void(SweepRecord&)>& sink);
 

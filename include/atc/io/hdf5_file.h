@@ -1,6 +1,9 @@
 #pragma once
 /// @file
-/// Layer 8 (io): the HDF5 run file. The only layer whose implementation includes HDF5.
+/// Layer 8 (io): the HDF5 run file. The only layer whose implementation includes HDF5. io only
+/// reads and writes files: it does not run the simulator, call the verifier or include the solver
+/// (what it stores of them, a RunResult, a RunVerdict and the Provenance strings, comes in as
+/// data; the composition is the caller's: src/cli/run_path.h, docs/architecture.md).
 ///
 /// One layout (schema "atc.run/3") serves a single run, a sweep, a shard of a sweep and the
 /// batch files of a sweep in progress; the README shows how to read it with h5py. Everything
@@ -46,7 +49,7 @@
 #include <string>
 #include <vector>
 
-#include "atc/experiment/simulation.h"
+#include "atc/experiment/run_result.h"
 #include "atc/io/output_file.h"
 
 namespace atc::io {
@@ -82,7 +85,15 @@ struct RunRow {
   int32_t outside_theory = 0;
 };
 
-RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::RunSummary& s);
+/// The row of a run: its summary and its verdict (experiment::RunVerdict{} if not verified).
+RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::RunSummary& s, const experiment::RunVerdict& v);
+
+/// What made a file's data besides atc itself (whose version and commit io stamps), as the
+/// caller knows it: io does not include the solver. Stored as root attributes.
+struct Provenance {
+  std::string sundials_version;  ///< `sundials_version`, the library's own version string ("6.4.1")
+  std::string sundials_build;    ///< `sundials_build`, how that library was built
+};
 
 /// What a file says about itself, besides its runs.
 struct FileMeta {
@@ -98,11 +109,12 @@ struct FileMeta {
   std::vector<std::string> draw_names;
   std::string controller = "yih_wu_2020";  ///< controller.type
   std::vector<std::string> figure_names;   ///< the law's per-run figures
+  Provenance provenance;                   ///< read back from the attributes (a merge keeps its inputs')
 };
 
 /// Metadata of a single run or sweep of `cfg`, whose loop is `model`.
 FileMeta MakeMeta(const experiment::Config& cfg, const closed_loop::Model& model, const std::string& kind,
-                  const std::string& command_line);
+                  const std::string& command_line, const Provenance& provenance);
 
 /// Writes a run file one run at a time (memory does not grow with the number of runs). The file
 /// is only valid after Close(); write it under a PendingOutput's temporary name.
@@ -125,6 +137,8 @@ class RunFileWriter {
               const std::vector<double>& draws);
   /// Streams samples [k0, k1) of the log of the run that the next AppendRow completes
   /// (ignored with save = summary). Any order; unwritten samples stay NaN only in chunked files.
+  /// A log without samples (a sweep's run that has no result: experiment::SweepRecord) writes
+  /// NaN there, a piece at a time (no buffer of the run's size).
   void WriteSamples(const experiment::SampleLog& log, size_t k0, size_t k1);
   /// Appends the row, figures and draws of a run whose samples went through WriteSamples.
   void AppendRow(const RunRow& row, const std::vector<double>& figures, const std::vector<double>& draws);
@@ -136,21 +150,6 @@ class RunFileWriter {
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
-
-/// How `atc run` writes its file.
-struct WriteOptions {
-  std::string command_line;
-  bool force = false;
-};
-
-/// `atc run`: simulates cfg (validated) with sim and writes the run file at path atomically
-/// (a temporary name, published when complete; the file is created before the run starts).
-/// `before_row`, if given, is applied to the finished result before its row is written (the
-/// Lyapunov verification). Throws FileError if the file cannot be written; nothing is left
-/// under path or the temporary name then.
-void SimulateToFile(experiment::Simulator& sim, const experiment::Config& cfg, const std::string& path,
-                    const WriteOptions& opt, experiment::RunResult* result,
-                    const std::function<void(experiment::RunResult&)>& before_row = {});
 
 /// Reads a run file: metadata and /runs at once, trajectories one run at a time.
 class RunFileReader {

@@ -1,0 +1,34 @@
+// The one run path of atc run (src/cli/run_path.h): plan -> simulate -> verify -> write.
+#include "run_path.h"
+
+#include "atc/analysis/verification.h"
+#include "atc/solver/cvode_integrator.h"
+#include "atc/version.h"
+
+namespace atc::cli {
+
+io::Provenance BuildProvenance() {
+  io::Provenance p;
+  p.sundials_version = solver::CvodeIntegrator::SundialsVersion();
+  p.sundials_build = ATC_SUNDIALS_BUILD;
+  return p;
+}
+
+void RunToFile(const experiment::RunPlan& plan, experiment::Simulator& sim, const std::string& path,
+               const RunFileOptions& opt, FinishedRun* out) {
+  io::CheckOutputPath(path, opt.force);
+  io::PendingOutput file(path, opt.force);
+  const closed_loop::Model& model = *plan.model;
+  io::RunFileWriter w(file.tmp(), io::MakeMeta(plan.config, model, "run", opt.command_line, BuildProvenance()), model,
+                      plan.time, 1, plan.config.output.compress);
+  file.Created();
+  experiment::RunResult& r = out->result;
+  sim.Run(plan, r);                                                    // experiment
+  out->verdict = plan.config.output.verify ? analysis::VerifyResult(plan, r) : experiment::RunVerdict{};  // analysis
+  w.WriteSamples(r.log, 0, plan.time.size());                          // io: one write per dataset
+  w.AppendRow(io::MakeRunRow(0, 0, r.summary, out->verdict), r.summary.figures, {});
+  w.Close();
+  file.Commit();
+}
+
+}  // namespace atc::cli
