@@ -84,3 +84,11 @@ set_tests_properties(Slurm.JobArrayAndMergeEqualTheSingleProcessSweep PROPERTIES
 add_test(NAME Schema2Compat.AnalyzeVerdictsAndBitForBitReplay
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/io/schema2_compat_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
 set_tests_properties(Schema2Compat.AnalyzeVerdictsAndBitForBitReplay PROPERTIES TIMEOUT 300)
+
+# The whiteboard rules of the layers over the include graph (tests/house/include_rules.py): io
+# includes no solver, analysis or law header, analysis and cli no law or effects header, only
+# src/solver includes SUNDIALS and only src/io HDF5, and no layer includes a higher one. The
+# self-test shows each rule catching a tree that breaks it.
+add_test(NAME House.IncludeRules COMMAND ${ATC_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/house/include_rules.py ${CMAKE_SOURCE_DIR})
+add_test(NAME House.IncludeRulesCatchEachBreach COMMAND ${ATC_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/house/include_rules.py --self-test)
+set_tests_properties(House.IncludeRules House.IncludeRulesCatchEachBreach PROPERTIES LABELS "house" TIMEOUT 60)

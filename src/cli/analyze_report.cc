@@ -1,6 +1,6 @@
 #include "analyze_report.h"
 
-#include "atc/lyapunov/effects_model.h"
+#include "atc/experiment/run_result.h"
 
 #include <cmath>
 #include <cstring>
@@ -92,10 +92,10 @@ Json RunJson(const AnalysedRun& a, const std::vector<std::string>& figure_names)
   for (size_t i = 0; i < figure_names.size() && i < s.figures.size(); ++i) figures[Key(figure_names[i])] = Number(s.figures[i]);
   run["figures"] = figures;
   // The loop with effects (closed_loop/effects.h): whether the theorem applies, and the
-  // robustness figures (lyapunov/effects_model.h kRobustnessFigures) by name.
+  // robustness figures (experiment::RobustnessFigureNames) by name.
   run["theory"] = a.v.outside_theory ? "outside" : "within";
   Json robustness = Json::object();
-  for (const char* name : lyapunov::kRobustnessFigures)
+  for (const std::string& name : experiment::RobustnessFigureNames())
     for (size_t i = 0; i < figure_names.size() && i < s.figures.size(); ++i)
       if (figure_names[i] == name) robustness[name] = Number(s.figures[i]);
   if (!robustness.empty()) run["robustness"] = robustness;
