@@ -673,32 +673,6 @@ void JudgeCompleteness(int implied, RunVerification* v) {
   v->checks.push_back(c);
 }
 
-int Verdict::stored() const {
-  switch (state) {
-    case State::kPass: return 1;
-    case State::kFail: return 0;
-    case State::kNotJudged: return outside_theory ? 1 : -1;  // outside the theory: the encoding of atc.run/3
-    case State::kNotRun: return -1;
-  }
-  return -1;
-}
-
-const char* Verdict::name() const {
-  switch (state) {
-    case State::kPass: return "pass";
-    case State::kFail: return "fail";
-    case State::kNotJudged: return "not_judged";
-    case State::kNotRun: return "not_run";
-  }
-  return "?";
-}
-
-Verdict::State StoredState(int verified, bool outside_theory) {
-  if (verified == 0) return Verdict::State::kFail;
-  if (verified == 1) return outside_theory ? Verdict::State::kNotJudged : Verdict::State::kPass;
-  return Verdict::State::kNotJudged;  // not verified, or judged nothing
-}
-
 Verdict Judge(const RunVerification& v) {
   Verdict out;
   out.outside_theory = v.outside_theory;
@@ -712,10 +686,10 @@ Verdict Judge(const RunVerification& v) {
   return out;
 }
 
-Verdict VerifyResult(const experiment::Config& cfg, const experiment::RunResult& r) {
-  // The verdict only: the figures of merit (RunVerification::stats) are the run's own here.
-  const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(cfg);
-  const RunVerification v = Verify(cfg, *model, r.time, r.log, false, &r.certified);
+Verdict VerifyResult(const experiment::RunPlan& plan, const experiment::RunResult& r) {
+  // The verdict only: the figures of merit (RunVerification::stats) are the run's own here; the
+  // plan's model, not made again.
+  const RunVerification v = Verify(plan.config, *plan.model, r.time, r.log, false, &r.certified);
   if (v.samples == 0) {  // nothing to verify (e.g. the run stopped at t = 0)
     Verdict none;
     none.state = Verdict::State::kNotJudged;
@@ -724,12 +698,6 @@ Verdict VerifyResult(const experiment::Config& cfg, const experiment::RunResult&
     return none;
   }
   return Judge(v);
-}
-
-const std::vector<std::string>& RobustnessFigureNames() {
-  static const std::vector<std::string> names = {"V_rate_positive_fraction", "V_rise_max_rel", "ultimate_bound_px",
-                                                 "peak_tau_applied", "saturation_fraction"};
-  return names;
 }
 
 const std::vector<std::pair<std::string, std::string>>& VerdictRobustnessFigures() {

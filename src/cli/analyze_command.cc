@@ -31,6 +31,7 @@
 #include "atc/experiment/sweep.h"
 #include "atc/io/hdf5_file.h"
 #include "atc/io/output_file.h"
+#include "atc/experiment/parallel.h"
 #include "analyze_report.h"
 
 namespace atc::cli {
@@ -156,58 +157,38 @@ int Select(const std::vector<std::string>& words, Selection* s) {
 
 /// Verifies the selected runs on s.threads threads into results (in selection order); kContinue,
 /// or the exit code of a failure (a file that cannot be read: 2; a thread that cannot start: 1).
-/// (The pool is the one sweep has too; a shared ParallelFor will replace both.)
+/// (experiment::ParallelFor, the pool atc sweep uses too.)
 int VerifySelected(const Selection& s, std::vector<AnalysedRun>* results, long* samples_out) {
   results->assign(s.slots.size(), AnalysedRun{});
   std::mutex read_lock;  // HDF5 is not thread safe: one reader at a time
-  std::atomic<size_t> next{0};
   std::atomic<long> samples{0};
-  std::exception_ptr error;
-  std::mutex error_lock;
-  auto worker = [&] {
-    experiment::SampleLog log;
-    for (size_t i; (i = next.fetch_add(1)) < s.slots.size();) {
-      try {
-        {
-          std::lock_guard<std::mutex> lock(read_lock);
-          s.in->ReadSamples(s.slots[i], &log);
-        }
-        AnalysedRun& r = (*results)[i];
-        r.row = s.in->runs()[s.slots[i]];
-        const experiment::Config c = s.RunConfig(s.slots[i]);
-        r.v = analysis::VerifyRun(c, *experiment::MakeModel(c), s.in->time(), log);
-        analysis::JudgeCompleteness(analysis::ImpliedSamples(s.in->time(), std::string(r.row.status) == "ok", r.row.t_end),
-                                    &r.v);
-        samples += r.v.samples;
-      } catch (...) {
-        std::lock_guard<std::mutex> lock(error_lock);
-        if (!error) error = std::current_exception();
-      }
-    }
-  };
-  std::vector<std::thread> pool;
-  std::string start_error;
+  std::vector<experiment::SampleLog> logs(static_cast<size_t>(std::max(1, s.threads)));  // one per worker
   try {
-    for (int t = 0; t < s.threads; ++t) pool.emplace_back(worker);
-  } catch (const std::system_error& e) {  // a process limit: stop, and say so (no std::terminate)
-    next.store(s.slots.size());
-    start_error = "could not start worker thread " + std::to_string(pool.size() + 1) + " of " +
-                  std::to_string(s.threads) + " (" + e.what() + "); pass fewer --threads";
-  }
-  for (std::thread& t : pool) t.join();
-  *samples_out = samples.load();
-  if (!start_error.empty()) {
-    std::cerr << "atc: error: " << OneLine(start_error) << "\n";
+    experiment::ParallelFor(s.slots.size(), s.threads, [&](size_t i, int worker) {
+      experiment::SampleLog& log = logs[static_cast<size_t>(worker)];
+      {
+        std::lock_guard<std::mutex> lock(read_lock);
+        s.in->ReadSamples(s.slots[i], &log);
+      }
+      AnalysedRun& r = (*results)[i];
+      r.row = s.in->runs()[s.slots[i]];
+      const experiment::Config c = s.RunConfig(s.slots[i]);
+      r.v = analysis::VerifyRun(c, *experiment::MakeModel(c), s.in->time(), log);
+      analysis::JudgeCompleteness(analysis::ImpliedSamples(s.in->time(), std::string(r.row.status) == "ok", r.row.t_end),
+                                  &r.v);
+      samples += r.v.samples;
+      return true;
+    });
+  } catch (const experiment::ThreadStartError& e) {  // a process limit: stop, and say so (no std::terminate)
+    *samples_out = samples.load();
+    std::cerr << "atc: error: " << OneLine(e.what()) << "\n";
     return kExitError;
+  } catch (const std::exception& e) {
+    *samples_out = samples.load();
+    std::cerr << "atc: error: " << OneLine(s.file() + ": " + e.what()) << "\n";
+    return kExitBadInput;
   }
-  if (error) {
-    try {
-      std::rethrow_exception(error);
-    } catch (const std::exception& e) {
-      std::cerr << "atc: error: " << OneLine(s.file() + ": " + e.what()) << "\n";
-      return kExitBadInput;
-    }
-  }
+  *samples_out = samples.load();
   return kContinue;
 }
 

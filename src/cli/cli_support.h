@@ -17,7 +17,7 @@
 #include "atc/analysis/verification.h"
 #include "atc/closed_loop/model.h"
 #include "atc/experiment/config.h"
-#include "atc/experiment/simulation.h"
+#include "atc/experiment/run_result.h"
 #include "commands.h"
 
 namespace atc::cli {
@@ -53,9 +53,9 @@ inline constexpr int kContinue = -1;  ///< GuardBadInput's body: the input is fi
 
 /// The ranges of the count options (one place; the messages quote them).
 inline constexpr long kMaxThreads = 1024;
-inline constexpr long kMaxRuns = 1000000000L;          ///< sweep.runs' own limit (config.cc)
+using experiment::kMaxRuns;                             ///< sweep.runs' own limit (experiment/config.h)
 inline constexpr long kMaxSeed = 9000000000000000L;    ///< sweep.seed's own limit (config.cc)
-inline constexpr long kMaxShards = 1000000000L;
+inline constexpr long kMaxShards = kMaxRuns;           ///< no more shards than a sweep can have runs
 
 /// Parses a count: decimal digits only (no sign, space, exponent or fraction), in [min, max],
 /// parsed once into the type the caller keeps it in, so that no value wraps through a
@@ -84,9 +84,6 @@ std::string Fmt(const char* f, double v);
 /// The summary of `atc run` on stdout, with the run's verdict.
 void PrintSummary(std::ostream& os, const experiment::Config& cfg, const closed_loop::Model& model,
                   const experiment::RunResult& r, const analysis::Verdict& verdict, const std::string& output);
-/// Records a verdict in the run's summary, the fields the /runs row stores (verified,
-/// failed_checks, identity_residual, max_V_rate).
-void RecordVerdict(const analysis::Verdict& verdict, experiment::RunSummary* summary);
 /// The exit code of one run by its status and verdict (commands.h).
 int RunExitCode(const experiment::RunSummary& summary, const analysis::Verdict& verdict);
 /// " V' > 0 at 7.7 % of the samples, largest rise of V 1.1e-04 V(0), ultimate bound 24 px": the

@@ -65,13 +65,6 @@ std::string RobustnessText(const std::vector<std::string>& names, const std::vec
   return out;
 }
 
-void RecordVerdict(const analysis::Verdict& verdict, experiment::RunSummary* s) {
-  s->verified = verdict.stored();
-  s->failed_checks = verdict.failed_checks;
-  s->identity_residual = verdict.identity_residual;
-  s->max_V_rate = verdict.max_V_rate;
-}
-
 int RunExitCode(const experiment::RunSummary& s, const analysis::Verdict& verdict) {
   using State = analysis::Verdict::State;
   if (verdict.state == State::kFail) return kExitCheckFailed;

@@ -73,7 +73,7 @@ TEST_P(PaperVerificationTest, PaperRunsPassEveryCheck) {
   // VerifyResult, on what the recorder kept (f and the certificate), gives the same verdict and
   // the same worst values, bit for bit, as the verification recomputed from the states.
   ASSERT_EQ(r.certified.samples, 10001);
-  const Verdict verdict = VerifyResult(c, r);
+  const Verdict verdict = VerifyResult(experiment::MakeRunPlanOfValidated(c), r);
   EXPECT_EQ(verdict.state, Verdict::State::kPass);
   EXPECT_EQ(verdict.stored(), 1);
   EXPECT_EQ(verdict.failed_checks, "");
@@ -249,7 +249,7 @@ TEST(VerdictTest, ARunWhoseChecksJudgedNothingIsNotJudged) {
   EXPECT_FALSE(v.failed());
   EXPECT_EQ(v.outcome(), Outcome::kNotJudged);
   EXPECT_NE(v.not_judged_reason().find("balance, derivative judged nothing"), std::string::npos) << v.not_judged_reason();
-  const Verdict verdict = VerifyResult(c, r);
+  const Verdict verdict = VerifyResult(experiment::MakeRunPlanOfValidated(c), r);
   EXPECT_EQ(verdict.state, Verdict::State::kNotJudged);
   EXPECT_EQ(verdict.stored(), -1);  // /runs: not a pass
   EXPECT_EQ(StoredState(verdict.stored(), false), Verdict::State::kNotJudged);
@@ -275,7 +275,7 @@ TEST(VerdictTest, OutsideTheTheoryIsNotJudgedNeverPass) {
   EXPECT_FALSE(v.failed());
   EXPECT_EQ(v.outcome(), Outcome::kNotJudged);
   EXPECT_FALSE(v.pass());
-  const Verdict verdict = VerifyResult(c, r);
+  const Verdict verdict = VerifyResult(experiment::MakeRunPlanOfValidated(c), r);
   EXPECT_EQ(verdict.state, Verdict::State::kNotJudged);
   EXPECT_EQ(verdict.failed_checks, "") << "reported checks are not failures";
   EXPECT_EQ(verdict.stored(), 1);  // the encoding of atc.run/3: verified 1 with outside_theory 1
@@ -300,7 +300,7 @@ TEST(VerdictTest, OutsideTheTheoryIsNotJudgedNeverPass) {
   const RunVerification w = VerifyRun(c, r.time, r.log);
   EXPECT_FALSE(w.outside_theory);
   EXPECT_EQ(w.outcome(), Outcome::kFail);
-  EXPECT_EQ(VerifyResult(c, r).state, Verdict::State::kFail);
+  EXPECT_EQ(VerifyResult(experiment::MakeRunPlanOfValidated(c), r).state, Verdict::State::kFail);
 }
 
 TEST(VerdictTest, TheRobustnessFiguresAreTheEffectsModels) {

@@ -150,6 +150,7 @@
 #include <vector>
 
 #include "atc/experiment/config.h"
+#include "atc/experiment/run_plan.h"
 #include "atc/experiment/simulation.h"
 
 namespace atc::analysis {
@@ -245,38 +246,24 @@ int ImpliedSamples(const std::vector<double>& time, bool ok, double t_end);
 /// into a run, or a trajectory of NaN, made the samples after it (or all) unjudged: a pass.
 void JudgeCompleteness(int implied, RunVerification* v);
 
-/// The verdict of one run as the run's records carry it (beside experiment::RunSummary: /runs,
-/// the summaries of atc run and atc sweep). Made by analysis (Judge, VerifyResult); the callers
-/// store it.
-struct Verdict {
-  enum class State { kNotRun, kPass, kFail, kNotJudged };
-  State state = State::kNotRun;  ///< kNotRun: not verified (output.verify = false)
-  std::string failed_checks;     ///< comma-separated names of the checks that failed and count
-  std::string reason;            ///< not judged: why
-  double identity_residual = 0.0;
-  double max_V_rate = std::numeric_limits<double>::quiet_NaN();
-  bool outside_theory = false;
-  /// /runs `verified` (schema atc.run/1-3, unchanged): 1 no check that counts failed (within the
-  /// theory: pass; outside it, with outside_theory = 1 beside it: not judged, as atc.run/3 files
-  /// of earlier releases have it), 0 fail, -1 not verified, or within the theory nothing judged.
-  int stored() const;
-  /// "pass", "fail", "not_judged", "not_run".
-  const char* name() const;
-};
-/// The verdict a /runs row records (any schema): verified and outside_theory as stored.
-Verdict::State StoredState(int verified, bool outside_theory);
+/// The verdict of one run as the run's records carry it (experiment::RunVerdict, beside
+/// experiment::RunSummary: /runs, the summaries of atc run and atc sweep; it lives in the
+/// experiment layer so that io, which stores it, includes no analysis header). Made by analysis
+/// (Judge, VerifyResult); the callers store it.
+using Verdict = experiment::RunVerdict;
+using experiment::StoredState;
 
 /// The verdict of a verification.
 Verdict Judge(const RunVerification& v);
-/// Verifies a finished simulation, as the simulator left it (its config cfg, its
-/// CertifiedSamples if output.verify was on: see the header), and returns its verdict; the
-/// figures of merit are not recomputed. A run with no usable sample (stopped at t = 0) is not
-/// judged.
-Verdict VerifyResult(const experiment::Config& cfg, const experiment::RunResult& result);
+/// Verifies a finished simulation of `plan`, as the simulator left it (its CertifiedSamples if
+/// output.verify was on: see the header), with the plan's model (not made again), and returns
+/// its verdict; the figures of merit are not recomputed. A run with no usable sample (stopped at
+/// t = 0) is not judged.
+Verdict VerifyResult(const experiment::RunPlan& plan, const experiment::RunResult& result);
 
 /// The robustness figures of a loop with effects, by name (lyapunov/effects_model.h
-/// kRobustnessFigures, the same names in the same order: tests/analysis/verification_test.cc).
-const std::vector<std::string>& RobustnessFigureNames();
+/// kRobustnessFigures, in the same order: experiment/run_result.h).
+using experiment::RobustnessFigureNames;
 /// Those that stand in a not-judged run's verdict (the first three): name, and what they measure.
 const std::vector<std::pair<std::string, std::string>>& VerdictRobustnessFigures();
 
