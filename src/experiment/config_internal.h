@@ -5,6 +5,7 @@
 /// swept keys, ini.cc reads INI text and overrides, validation.cc checks a configuration's
 /// physics and settings, factories.cc makes the solver's and the trajectory's objects from it.
 
+#include <set>
 #include <string>
 #include <vector>
 
@@ -43,6 +44,16 @@ void Require(bool ok, const std::string& key, const std::string& value, const st
 const KeySpec* FindKey(const std::string& name);
 /// "robot" of "robot.m1".
 std::string Section(const std::string& name);
+/// The trajectory type that reads `name` ("circle" for trajectory.radius), or nullptr for
+/// trajectory.type and the keys of other sections.
+const char* TrajectoryKeyType(const std::string& name);
+/// The trajectory types cfg's runs take: trajectory.type, and the words of a grid over it.
+std::set<std::string> TrajectoryTypes(const Config& cfg);
+/// Whether Validate refuses `key`, a key of a trajectory type cfg does not take: when it was
+/// given (Config::explicit_keys); with a grid over trajectory.type, when its value is not the
+/// default (the runs of such a grid are configurations of several types, and a /config of an
+/// earlier release gave every key; docs/input-ranges.md).
+bool OtherTrajectoryKeyRefused(const Config& cfg, const std::string& key);
 /// Whether `name` is one of the projection's keys (left out of ToIni without a projection).
 bool IsProjectionKey(const std::string& name);
 /// `sweep.SECTION.KEY = SPEC`: a swept key. Returns false if name is not of that form.

@@ -2,8 +2,10 @@
 #include "atc/experiment/config.h"
 
 #include <algorithm>
+#include <iterator>
 #include <set>
 #include <sstream>
+#include <utility>
 
 #include "atc/experiment/registry.h"
 
@@ -57,6 +59,32 @@ template <typename Vec> void Assign(Vec& dst, const std::vector<double>& src) {
 }  // namespace
 
 namespace detail {
+
+const char* TrajectoryKeyType(const std::string& name) {
+  static const std::pair<const char*, const char*> kOwners[] = {
+      {"trajectory.center", "circle"}, {"trajectory.radius", "circle"},   {"trajectory.omega", "circle"},
+      {"trajectory.point", "setpoint"}, {"trajectory.offset", "sines"},   {"trajectory.u_sines", "sines"},
+      {"trajectory.v_sines", "sines"}};
+  for (const auto& [key, type] : kOwners)
+    if (name == key) return type;
+  return nullptr;
+}
+
+bool OtherTrajectoryKeyRefused(const Config& cfg, const std::string& key) {
+  for (const SweptKey& s : cfg.sweep.keys)
+    if (s.key == "trajectory.type") {  // by value: the runs of a grid over types take several
+      static const Config defaults;
+      return FindKey(key)->get(cfg) != FindKey(key)->get(defaults);
+    }
+  return cfg.explicit_keys.count(key) > 0;
+}
+
+std::set<std::string> TrajectoryTypes(const Config& cfg) {
+  std::set<std::string> types = {cfg.trajectory.type};
+  for (const SweptKey& s : cfg.sweep.keys)
+    if (s.key == "trajectory.type") types.insert(s.words.begin(), s.words.end());
+  return types;
+}
 
 bool IsProjectionKey(const std::string& name) {
   for (const char* k : {"controller.projection", "controller.theta_k_min", "controller.theta_k_max", "controller.link_ratio",
@@ -391,8 +419,12 @@ bool UsesEffectsLoop(const Config& cfg) {
 }
 
 
-std::string ToIni(const Config& cfg) {
+namespace {
+
+/// ToIni, and with every_trajectory_key the keys of the other trajectory types too (IdentityIni).
+std::string WriteIni(const Config& cfg, bool every_trajectory_key) {
   std::string out, section;
+  const std::set<std::string> trajectory_types = TrajectoryTypes(cfg);
   const ControllerType& type = FindControllerType(cfg.controller.type);
   auto unused_gain = [&](const std::string& name) {
     if (Section(name) != "controller" || cfg.explicit_keys.count(name)) return false;
@@ -404,8 +436,32 @@ std::string ToIni(const Config& cfg) {
       if (k == gain) return false;
     return true;
   };
+  // Keys of a trajectory type this configuration never takes are left out, unless Validate
+  // refuses them (OtherTrajectoryKeyRefused), so that the text is refused too: the round trip
+  // keeps the verdict. The five keys center, radius, omega, point and offset together are the
+  // complete section of earlier releases, whose other types' keys ApplyIni does not mark as given
+  // (the legacy rule): so that a given key is not ignored after a round trip, the last given one
+  // is left out then (the refusal names the first in the key table's order, which stays; without a grid
+  // over trajectory.type a complete section has at least two keys of other types).
+  std::set<std::string> left_out;
+  if (!every_trajectory_key) {
+    std::vector<std::string> written, given;
+    for (const KeySpec& k : ConfigKeys()) {
+      const char* owner = TrajectoryKeyType(k.name);
+      if (owner == nullptr || k.get(cfg).empty()) continue;
+      const bool other = trajectory_types.count(owner) == 0;
+      if (other && !OtherTrajectoryKeyRefused(cfg, k.name)) {
+        left_out.insert(k.name);
+        continue;
+      }
+      if (k.name != "trajectory.u_sines" && k.name != "trajectory.v_sines") written.push_back(k.name);
+      if (other) given.push_back(k.name);
+    }
+    if (written.size() == 5 && given.size() > 1) left_out.insert(given.back());
+  }
   for (const KeySpec& k : ConfigKeys()) {
     if (unused_gain(k.name)) continue;  // another type's gain, not given: replaying must not set it
+    if (left_out.count(k.name)) continue;
     if (IsEffectKey(k.name) && AtDefault(k, cfg)) continue;  // an effect that is off
     const std::string sec = Section(k.name);
     if (sec != section) {
@@ -418,6 +474,20 @@ std::string ToIni(const Config& cfg) {
   }
   for (const SweptKey& s : cfg.sweep.keys) out += s.key + " = " + s.spec + "\n";  // in [sweep], last
   return out;
+}
+
+}  // namespace
+
+std::string ToIni(const Config& cfg) { return WriteIni(cfg, false); }
+
+std::string IdentityIni(const Config& cfg) { return WriteIni(cfg, true); }
+
+void ForgetOtherTrajectoryKeys(Config& cfg) {
+  const std::set<std::string> types = TrajectoryTypes(cfg);
+  for (auto it = cfg.explicit_keys.begin(); it != cfg.explicit_keys.end();) {
+    const char* owner = TrajectoryKeyType(*it);
+    it = owner != nullptr && types.count(owner) == 0 ? cfg.explicit_keys.erase(it) : std::next(it);
+  }
 }
 
 namespace {

@@ -12,8 +12,13 @@ namespace {
 constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr uint64_t kNoiseKey = 0x6e6f6973652d6174ULL;  // "nois" "e-at": separates the noise from the sweep's draws
 
+/// Times closer than this are one instant (events.h).
+double Tolerance(double t) { return 1e-12 * (1.0 + std::fabs(t)); }
 /// Whether a (<= t) is due at t: times closer than 1e-12 (1 + |t|) are one instant.
-bool Due(double a, double t) { return a <= t + 1e-12 * (1.0 + std::fabs(t)); }
+bool Due(double a, double t) { return a <= t + Tolerance(t); }
+/// Tick indices stay below 2^51, where j / rate_hz is exact to the index (Validate: at most
+/// solver.max_steps ticks per run).
+constexpr double kMaxTick = 0x1p51;
 
 int Offset(const closed_loop::Model& model, const char* name) {
   const closed_loop::Slice* b = model.block(name);
@@ -42,8 +47,17 @@ Events::Events(const Config& cfg, const closed_loop::Model& model) : model_(mode
   at_payload_ = Offset(model, "payload_mass");
   at_segment_ = Offset(model, "segment");
   // Frames in flight: those captured in (t - L, t], at most floor(L fps) + 2.
-  if (fps_ > 0.0) ring_.resize(static_cast<size_t>(std::floor(latency_ * fps_)) + 3);
+  if (fps_ > 0.0) ring_.resize(static_cast<size_t>(RingFrames(cfg)));
 }
+
+double Events::RingFrames(const Config& cfg) {
+  const EffectsConfig& e = cfg.effects;
+  return e.fps > 0.0 ? std::floor(e.total_latency() * e.fps) + 3.0 : 0.0;
+}
+
+const double Events::kFrameBytes = static_cast<double>(sizeof(Events::Frame));
+
+double Events::RingBytes(const Config& cfg) { return RingFrames(cfg) * kFrameBytes; }
 
 double Events::Noise(long frame, int axis) const {
   // Box-Muller on two 53-bit uniforms in (0, 1) of one Philox block.
@@ -100,13 +114,13 @@ void Events::Schedule() {
   next_capture_ = kInf;
   double u = kInf;
   if (fps_ > 0.0) {
-    const double c = static_cast<double>(next_frame_) / fps_;
+    const double c = CaptureTime(next_frame_);
     if (c < t_final_) next_capture_ = c;
     const double d = Deliver(next_delivery_);
     if (d < t_final_ && !Due(t_final_, d)) u = std::min(u, d);
   }
-  if (rate_ > 0.0) {
-    const double tick = static_cast<double>(next_tick_) / rate_;
+  if (rate_ > 0.0 && next_tick_ >= 0) {
+    const double tick = TickTime(next_tick_);
     if (tick < t_final_ && !Due(t_final_, tick)) u = std::min(u, tick);
   }
   if (payload_pending_ && payload_time_ < t_final_ && !Due(t_final_, payload_time_)) u = std::min(u, payload_time_);
@@ -114,7 +128,7 @@ void Events::Schedule() {
 }
 
 void Events::Capture(const double* z) {
-  const double t = next_capture_;
+  const double t = CaptureTime(next_frame_);
   Frame& f = ring_[(head_ + queued_) % ring_.size()];
   if (queued_ == ring_.size()) throw std::logic_error("Events: more frames in flight than the latency allows");
   ++queued_;
@@ -136,6 +150,9 @@ void Events::Update(double t, double* z) {
     payload_pending_ = false;
   }
   while (fps_ > 0.0 && Due(Deliver(next_delivery_), t)) {
+    // A frame whose capture time is within the tolerance after t (a tick or the payload at t,
+    // a delivery less than 1e-12 (1 + t) after its capture) is captured at t: one instant.
+    if (queued_ == 0 && next_frame_ == next_delivery_ && Due(CaptureTime(next_frame_), t)) Capture(z);
     if (queued_ == 0) throw std::logic_error("Events: a frame is due for delivery before its capture");
     const Frame& f = ring_[head_];
     if (f.k != next_delivery_) throw std::logic_error("Events: frames out of order");
@@ -149,13 +166,29 @@ void Events::Update(double t, double* z) {
     --queued_;
     ++next_delivery_;
   }
-  if (rate_ > 0.0 && Due(static_cast<double>(next_tick_) / rate_, t)) {
+  if (rate_ > 0.0 && next_tick_ >= 0 && Due(TickTime(next_tick_), t)) {
     model_.CalcCommandedTorque(t, z, z + at_tau_);
-    while (Due(static_cast<double>(next_tick_) / rate_, t)) ++next_tick_;
+    next_tick_ = FirstTickAfter(t);
   }
   ++count_;
   z[at_segment_] = static_cast<double>(count_);
   Schedule();
+}
+
+long Events::FirstTickAfter(double t) const {
+  // The first tick j >= next_tick_ that is not due at t: Due(j / rate, t) holds exactly for
+  // j / rate <= t + tol (tol = 1e-12 (1 + |t|)), and j / rate rounds monotonically in j, so the
+  // due ticks are an initial run of j. floor((t + tol) rate) is that run's last index up to the
+  // rounding of two operations (a relative 2^-52 each: less than 1 for every index below 2^51),
+  // and the exact predicate settles the last index or two. The old loop `while (Due(j / rate, t))
+  // ++j` gave the same j, counting the skipped ticks one by one (hours, or forever once j wrapped,
+  // for a rate whose ticks are closer than the tolerance).
+  const double guess = std::floor((t + Tolerance(t)) * rate_);
+  if (!(guess < kMaxTick)) return -1;  // beyond any run (Validate keeps t_final rate far below)
+  long j = std::max(next_tick_, static_cast<long>(guess));
+  while (j > next_tick_ && !Due(TickTime(j - 1), t)) --j;
+  while (Due(TickTime(j), t)) ++j;
+  return j;
 }
 
 void Events::Kink(double* z) const {

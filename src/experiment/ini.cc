@@ -65,19 +65,35 @@ std::vector<IniEntry> ReadIni(const std::string& text, const std::string& origin
   return out;
 }
 
+/// Whether a key, once given, is recorded in Config::explicit_keys (Validate refuses one that
+/// the law or the trajectory type does not read).
+bool Tracked(const std::string& key) {
+  return Section(key) == "controller" || TrajectoryKeyType(key) != nullptr;
+}
+
 }  // namespace
 
 void ApplyIni(Config& cfg, const std::string& ini_text, const std::string& origin) {
   std::set<std::string> seen;
-  for (const IniEntry& e : ReadIni(ini_text, origin)) {
+  const std::vector<IniEntry> entries = ReadIni(ini_text, origin);
+  // The legacy rule (docs/input-ranges.md): ToIni wrote every trajectory key, whatever the type,
+  // until keys of other types were refused. A text with all five of them (center, radius,
+  // omega, point, offset) is such a resolved configuration, a /config of an earlier file: the
+  // keys of the types it does not take were atc's, not the user's, and are read but not marked.
+  size_t complete = 0;
+  for (const IniEntry& e : entries)
+    for (const char* key : {"trajectory.center", "trajectory.radius", "trajectory.omega", "trajectory.point", "trajectory.offset"})
+      complete += e.key == key;
+  for (const IniEntry& e : entries) {
     if (!seen.insert(e.key).second) throw ConfigError(origin + ": key '" + e.key + "' is given more than once");
     if (e.value.empty()) throw ConfigError(origin + ": " + e.key + " has an empty value");
     if (ApplySweptKey(cfg, e.key, e.value)) continue;
     const KeySpec* k = FindKey(e.key);
     if (k == nullptr) UnknownKey(e.key, origin);
     k->set(cfg, e.key, e.value);
-    if (Section(e.key) == "controller") cfg.explicit_keys.insert(e.key);
+    if (Tracked(e.key)) cfg.explicit_keys.insert(e.key);
   }
+  if (complete == 5) ForgetOtherTrajectoryKeys(cfg);
 }
 
 void ApplyIniFile(Config& cfg, const std::string& path) {
@@ -114,7 +130,7 @@ void ApplyOverrides(Config& cfg, const std::vector<std::pair<std::string, std::s
     const KeySpec* k = FindKey(key);
     if (k == nullptr) UnknownKey(key, "command line");
     k->set(cfg, key, value);
-    if (Section(key) == "controller") cfg.explicit_keys.insert(key);
+    if (Tracked(key)) cfg.explicit_keys.insert(key);
   }
 }
 

@@ -11,6 +11,7 @@
 #include <memory>
 
 #include "atc/closed_loop/model.h"
+#include "atc/experiment/events.h"
 #include "atc/experiment/registry.h"
 #include "atc/experiment/simulation.h"
 
@@ -23,6 +24,36 @@ std::string Gb(double bytes) {
   return buf;
 }
 
+/// The largest value `key` (a scalar) takes in cfg's runs: its own, or the top of its grid or
+/// random range in [sweep] (times the value for `factor`); +inf for an unclipped normal draw.
+double Largest(const Config& cfg, const std::string& key, double value) {
+  for (const SweptKey& s : cfg.sweep.keys) {
+    if (s.key != key) continue;
+    double top = value;
+    if (s.distribution == SweptKey::Distribution::kGrid)
+      for (const double g : s.grid) top = std::max(top, g);
+    else if (s.distribution == SweptKey::Distribution::kNormal)
+      top = s.hi;
+    else
+      top = s.b;
+    return s.factor ? std::max(top * value, value) : top;
+  }
+  return value;
+}
+
+/// The ring of frames of the camera (experiment/events.h) in the largest of cfg's runs, at most
+/// what Validate accepts for one run.
+double RingBytes(const Config& cfg) {
+  Config top = cfg;
+  EffectsConfig& e = top.effects;
+  e.fps = Largest(cfg, "camera.fps", e.fps);
+  e.latency = Largest(cfg, "camera.latency", e.latency);
+  e.latency_frames = Largest(cfg, "camera.latency_frames", e.latency_frames);
+  if (!(e.fps > 0.0)) return 0.0;
+  const double frames = Events::RingFrames(top);  // NaN or inf for an unbounded draw: the limit
+  return (frames <= kMaxFramesInFlight ? frames : kMaxFramesInFlight) * Events::kFrameBytes;
+}
+
 }  // namespace
 
 double RunBytes(const Config& cfg, bool verify, bool audit) {
@@ -31,7 +62,8 @@ double RunBytes(const Config& cfg, bool verify, bool audit) {
   for (const auto& b : model->blocks()) values += b.size;
   for (const auto& c : model->channels()) values += c.size;
   const double factor = (verify ? kVerifyFactor : kWriteFactor) + (audit ? kAuditFactor : 0.0);
-  return static_cast<double>(SampleCount(cfg)) * values * 8.0 * factor;
+  // The samples, and the camera's ring of frames in flight (allocated when the run starts).
+  return static_cast<double>(SampleCount(cfg)) * values * 8.0 * factor + RingBytes(cfg);
 }
 
 double MemoryBudget() {

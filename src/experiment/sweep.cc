@@ -186,13 +186,15 @@ Config StoredRunConfig(const Config& base, const std::vector<std::string>& names
   if (base.sweep.runs > 0) c.noise_stream = NoiseStream{base.sweep.seed, run / static_cast<long>(GridPoints(base))};
   c.effects_loop = UsesEffectsLoop(base);  // decided by the base's [sweep], cleared below
   c.sweep = SweepConfig{};
+  for (const SweptKey& s : base.sweep.keys)  // a grid of trajectory.type gave the base its other types' keys
+    if (s.key == "trajectory.type") ForgetOtherTrajectoryKeys(c);
   return c;
 }
 
 std::string ConfigHash(const Config& base) {
   Config c = base;
   c.sweep.runs = 0;  // the same sweep may be run with more or fewer runs (shards, --runs)
-  const std::string text = ToIni(c);
+  const std::string text = IdentityIni(c);  // every trajectory key, as ToIni wrote before: hashes stay
   unsigned long long h = 1469598103934665603ULL;
   for (unsigned char ch : text) {
     h ^= ch;

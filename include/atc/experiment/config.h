@@ -208,8 +208,10 @@ struct Config {
   /// run of the sweep uses the loop with effects, those whose values are off included.
   bool effects_loop = false;
   SweepConfig sweep;
-  /// Keys of [controller] given explicitly (INI or command line): a key the type does not use
-  /// is refused by Validate, naming the type.
+  /// Keys of [controller] and [trajectory] given explicitly (INI or command line): a key the
+  /// law or the trajectory type does not read is refused by Validate, naming the type. (The
+  /// complete [trajectory] section that atc wrote before it left other types' keys out of
+  /// ToIni marks only the keys of its own type: ApplyIni, docs/input-ranges.md.)
   std::set<std::string> explicit_keys;
 };
 
@@ -248,8 +250,16 @@ void ApplyOverrides(Config& cfg, const std::vector<std::pair<std::string, std::s
 /// Throws ConfigError naming the key.
 void Validate(const Config& cfg);
 /// The fully resolved configuration as INI text; ApplyIni(Config{}, ToIni(c)) gives back c
-/// exactly (numbers are written with 17 significant digits).
+/// exactly (numbers are written with 17 significant digits). Keys of a trajectory type the
+/// configuration never takes (trajectory.radius with type = setpoint) are not written.
 std::string ToIni(const Config& cfg);
+/// The text a sweep's identity (ConfigHash) is a hash of: ToIni's, with the keys of every
+/// trajectory type, as ToIni wrote them before it left those out. So the hash of a sweep is what
+/// it was when it was started, whichever release resumes it.
+std::string IdentityIni(const Config& cfg);
+/// Keys of the trajectory types cfg does not take are no longer marked as given (a run of a
+/// sweep whose grid of trajectory.type gave the base keys of several types).
+void ForgetOtherTrajectoryKeys(Config& cfg);
 
 /// The value of `key` in cfg, as ToIni writes it.
 std::string KeyValue(const Config& cfg, const std::string& key);

@@ -22,6 +22,13 @@
 /// stops the integrator exactly on them (CVodeSetStopTime) and restarts it (CVodeReInit).
 /// Times closer than 1e-12 (1 + t) are one instant. A stored sample at an event time shows the
 /// state after the update.
+///
+/// Cost: O(1) per event. The next tick after an update is found by floor((t + tol) rate_hz)
+/// corrected by the exact test (FirstTickAfter), never by counting skipped ticks; every frame is
+/// captured and delivered once. Validate bounds the events of a run by solver.max_steps (each
+/// delivery and each tick stops the integrator, so costs at least one step) and keeps frames and
+/// ticks at least 1e-9 (1 + solver.t_final) apart, 1000 times the tolerance
+/// (docs/input-ranges.md).
 
 #include <limits>
 #include <vector>
@@ -30,6 +37,13 @@
 #include "atc/experiment/config.h"
 
 namespace atc::experiment {
+
+/// Frames and torque ticks are at least this times (1 + solver.t_final) apart (Validate): 1000
+/// times the tolerance within which two times are one instant.
+inline constexpr double kMinEventSpacing = 1e-9;
+/// The most frames in flight (floor(L fps) + 3) that Validate accepts: the ring holds them, 40 B
+/// each, per run and thread (0.4 GB at this limit; RunBytes counts it against the budget).
+inline constexpr double kMaxFramesInFlight = 1e7;
 
 class Events {
  public:
@@ -52,6 +66,13 @@ class Events {
   /// Events applied so far (updates and kinks).
   long count() const { return count_; }
 
+  /// Frames in flight that the ring holds for cfg: floor(L fps) + 3 (0 without frames).
+  static double RingFrames(const Config& cfg);
+  /// Bytes of that ring (allocated by the constructor, per run and thread; experiment::RunBytes).
+  static double RingBytes(const Config& cfg);
+  /// Bytes per frame of the ring.
+  static const double kFrameBytes;
+
  private:
   struct Frame {
     long k = 0;
@@ -59,7 +80,11 @@ class Events {
   };
   void Schedule();
   double Noise(long frame, int axis) const;
-  double Deliver(long k) const { return static_cast<double>(k) / fps_ + latency_; }
+  double CaptureTime(long k) const { return static_cast<double>(k) / fps_; }
+  double Deliver(long k) const { return CaptureTime(k) + latency_; }
+  double TickTime(long j) const { return static_cast<double>(j) / rate_; }
+  /// The first tick not due at t (next_tick_ is due), in O(1); -1: none within any run.
+  long FirstTickAfter(double t) const;
 
   const closed_loop::Model& model_;
   double t_final_;
@@ -74,7 +99,7 @@ class Events {
   Frame last_delivered_;
   long next_frame_ = 1;      // the next frame to capture
   long next_delivery_ = 0;   // the next frame to deliver
-  long next_tick_ = 1;
+  long next_tick_ = 1;       // the next torque tick (-1: none)
   double next_capture_ = std::numeric_limits<double>::infinity();
   double next_update_ = std::numeric_limits<double>::infinity();
   mutable long count_ = 0;

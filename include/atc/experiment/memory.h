@@ -29,7 +29,9 @@ constexpr double kBytesPerSweepMergeRun = 300;
 /// buffers, 4.6 KB per run (measured: 463 MB to merge one 100,000-run file).
 constexpr double kBytesPerRunRow = 5000;
 
-/// Peak bytes of one run of `cfg` in one thread (samples x values x 8 B x factor).
+/// Peak bytes of one run of `cfg` in one thread: samples x values x 8 B x factor, plus the
+/// camera's ring of frames in flight (floor(L fps) + 3 frames of Events::kFrameBytes, for the
+/// largest camera.fps, latency and latency_frames of cfg's [sweep]; at most kMaxFramesInFlight).
 double RunBytes(const Config& cfg, bool verify, bool audit = false);
 
 /// The budget in bytes: ATC_MEMORY_BUDGET_MB if set (a positive number of MiB; otherwise a

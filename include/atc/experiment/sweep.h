@@ -58,7 +58,7 @@ Config StoredRunConfig(const Config& base, const std::vector<std::string>& names
                        long run = 0);
 Config ApplyDraws(const Config& base, const std::vector<std::string>& names, const std::vector<double>& values);
 
-/// 64-bit FNV-1a of ToIni(base) with sweep.runs = 0: identifies "the same sweep" (its seed, its
+/// 64-bit FNV-1a of IdentityIni(base) with sweep.runs = 0: identifies "the same sweep" (its seed, its
 /// distributions and grids, which ToIni writes in [sweep]).
 std::string ConfigHash(const Config& base);
 
