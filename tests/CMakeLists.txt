@@ -34,6 +34,8 @@ atc_test(hdf5_file_test io/hdf5_file_test.cc atc_io)
 atc_test(schema1_compat_test io/schema1_compat_test.cc atc_io)
 atc_test(atc_cli_test cli/atc_cli_test.cc atc_io)
 add_dependencies(atc_cli_test atc)
+atc_test(atc_inputs_test cli/atc_inputs_test.cc GTest::gtest)
+add_dependencies(atc_inputs_test atc)
 
 add_test(NAME ReferenceCrossCheck.AgreesWithIndependentScipyImplementation
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cross_check_reference.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
@@ -79,6 +81,12 @@ add_test(NAME Slurm.JobArrayAndMergeEqualTheSingleProcessSweep
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/slurm/slurm_array_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
 set_tests_properties(Slurm.JobArrayAndMergeEqualTheSingleProcessSweep PROPERTIES
                      TIMEOUT 300 SKIP_RETURN_CODE 77 LABELS "slurm")
+# scripts/slurm/ with a stand-in sbatch (tests/slurm/fake_sbatch, sbatch's %-patterns): the
+# identity rules (a changed configuration or atc option is refused) and the escaping of paths,
+# on every machine (about 10 s).
+add_test(NAME SlurmScripts.IdentityRulesAndEscapedPathsWithAStandInSbatch
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/slurm/slurm_scripts_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
+set_tests_properties(SlurmScripts.IdentityRulesAndEscapedPathsWithAStandInSbatch PROPERTIES TIMEOUT 300)
 # Files of schema atc.run/2 (tests/data/schema2): the release's verdicts in atc analyze, and
 # atc run --from replaying them bit for bit.
 add_test(NAME Schema2Compat.AnalyzeVerdictsAndBitForBitReplay

@@ -211,7 +211,21 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
       for (size_t i = 0; i < k; ++i) pick.push_back(i * results.size() / k);
     }
     for (size_t i : pick) {
-      analysis::AuditResult au = analysis::AuditRun(run_config(slots[i]), results[i].v);
+      // Re-simulated only as Validate accepts it: a crafted /sweep/draws value (a 1 GHz camera,
+      // say) is refused as a crafted /config is (exit 2), not allocated and run.
+      const experiment::Config c = run_config(slots[i]);
+      try {
+        experiment::Validate(c);
+      } catch (const experiment::ConfigError& e) {
+        if (std::string(results[i].row.status) == experiment::status::kInvalidConfig) {
+          results[i].audit = "not audited (its configuration was refused when it ran)";
+          continue;
+        }
+        std::cerr << "atc: error: " << OneLine(a.positional.front() + ", run " + std::to_string(results[i].row.run) +
+                                               ": the stored configuration is not valid: " + e.what()) << "\n";
+        return kExitBadInput;
+      }
+      analysis::AuditResult au = analysis::AuditRun(c, results[i].v);
       results[i].audit = std::move(au.verdict);
       results[i].audit_checks = std::move(au.checks);
     }
@@ -242,7 +256,7 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
     }
   }
   std::ostream& os = std::cout;
-  os << "atc analyze: " << a.positional.front() << "  (" << results.size() << " runs, " << samples.load()
+  os << "atc analyze: " << experiment::ShowValue(a.positional.front(), 4096) << "  (" << results.size() << " runs, " << samples.load()
      << " samples, " << Fmt("%.3g", seconds) << " s, " << Fmt("%.3g", samples.load() / std::max(seconds, 1e-9))
      << " samples/s)\n";
   const bool list_all = results.size() <= 10 && !a.has("quiet");

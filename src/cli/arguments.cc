@@ -91,6 +91,10 @@ std::string DecodePercent(const std::string& w) {
   return out;
 }
 
+/// Options that set a configuration key (sweep's --runs and --seed, --allow-unstable-gains).
+constexpr std::pair<const char*, const char*> kOptionKeys[] = {
+    {"runs", "sweep.runs"}, {"seed", "sweep.seed"}, {"allow-unstable-gains", "controller.allow_unstable_gains"}};
+
 void AddConfigOptions(po::options_description& o) {
   o.add_options()("config", po::value<std::string>(), "INI configuration file (default: the paper's tracking run)")
       ("allow-unstable-gains", "run even if the gains violate (26); the summary and the file say so");
@@ -144,6 +148,16 @@ Args Parse(const std::vector<std::string>& words, const po::options_description&
       known.push_back(o);
     }
   }
+  // An option that is a configuration key under another spelling: both at once is refused, not
+  // one of them silently winning (issue 22, section 8).
+  for (const auto& [option, key] : kOptionKeys) {
+    bool given = false;
+    for (const po::option& o : known) given = given || o.string_key == option;
+    for (const auto& [k, v] : a.overrides)
+      if (given && k == key)
+        throw UsageError("--" + std::string(option) + " and --" + key + " give the same setting (" + key +
+                         "); give it once");
+  }
   po::parsed_options filtered(&opts);
   filtered.options = known;
   try {
@@ -176,6 +190,8 @@ po::options_description CommandOptions(const std::string& command) {
         ("force", "replace --output and discard the parts of an interrupted sweep")
         ("shard", po::value<std::string>(), "I/K: run only the runs with index % K == I (join with atc merge)")
         ("checkpoint-seconds", po::value<std::string>(), "close a batch of finished runs this often (default 1)")
+        ("check-output", "run nothing: print whether --output is this sweep's finished file (finished), holds "
+                         "its interrupted parts (partial) or does not exist (absent); another sweep's: exit 2")
         ("quiet,q", "no progress and no summary");
     AddConfigOptions(opts);
     return opts;

@@ -1,7 +1,12 @@
 // atc: the command-line entry point. Dispatches to the commands of src/cli/commands.h.
+#include <unistd.h>
+
+#include <cerrno>
 #include <csignal>
+#include <cstring>
 #include <exception>
 #include <iostream>
+#include <streambuf>
 #include <string>
 #include <vector>
 
@@ -34,6 +39,47 @@ constexpr const char* kUsage =
     "\n"
     "exit codes: 0 success, 1 other error, 2 bad input (nothing written), 3 a run failed,\n"
     "            4 a run failed a Lyapunov check\n";
+
+/// std::cout's buffer: writes to file descriptor 1 and keeps the first error. iostreams drop a
+/// failed write silently, so `atc run ... > /dev/full` exited 0 with its summary lost; main()
+/// reports a lost output (exit 1, one line on stderr).
+class CheckedStdout : public std::streambuf {
+ public:
+  CheckedStdout() { setp(buf_, buf_ + sizeof buf_); }
+  /// errno of the first failed write, 0 if none.
+  int error() const { return error_; }
+
+ protected:
+  int overflow(int ch) override {
+    if (!Drain()) return traits_type::eof();
+    if (ch != traits_type::eof()) {
+      *pptr() = static_cast<char>(ch);
+      pbump(1);
+    }
+    return traits_type::not_eof(ch);
+  }
+  int sync() override { return Drain() ? 0 : -1; }
+
+ private:
+  bool Drain() {
+    const char* p = pbase();
+    size_t n = static_cast<size_t>(pptr() - pbase());
+    setp(buf_, buf_ + sizeof buf_);
+    while (n > 0) {
+      const ssize_t w = ::write(STDOUT_FILENO, p, n);
+      if (w < 0 && errno == EINTR) continue;
+      if (w <= 0) {
+        if (error_ == 0) error_ = w < 0 ? errno : EIO;
+        return false;
+      }
+      p += w;
+      n -= static_cast<size_t>(w);
+    }
+    return error_ == 0;
+  }
+  char buf_[8192];
+  int error_ = 0;
+};
 
 std::string Quote(const std::string& s) {
   if (!s.empty() && s.find_first_not_of("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_./=,:+") ==
@@ -97,8 +143,20 @@ int main(int argc, char** argv) {
   // (exit 141, the verdict lost, a sweep dead at its next progress line): writes then fail with
   // EPIPE, which iostreams and stdio absorb, and the verdict stays in the exit code.
   std::signal(SIGPIPE, SIG_IGN);
+  CheckedStdout out;
+  std::streambuf* const original = std::cout.rdbuf(&out);
+  if (isatty(STDOUT_FILENO)) std::cout.setf(std::ios::unitbuf);  // a terminal sees each line at once
   atc::cli::mpi::Init(&argc, &argv);
-  const int code = Main(argc, argv);
+  int code = Main(argc, argv);
+  std::cout.flush();
+  std::cout.rdbuf(original);
+  // Output that could not be written (a full disk, > /dev/full, an I/O error) is a failure of the
+  // command: exit 1 if it had succeeded (a nonzero code says more, and is kept). A reader that
+  // closed the pipe (`atc run ... | head -1`, EPIPE) stopped reading by choice: the code is kept.
+  if (out.error() != 0 && out.error() != EPIPE) {
+    std::cerr << "atc: error: writing to stdout failed (" << std::strerror(out.error()) << "): the output is lost\n";
+    if (code == atc::cli::kExitOk) code = atc::cli::kExitError;
+  }
   atc::cli::mpi::Finalize();
   return code;
 }

@@ -54,7 +54,8 @@ void PrintSummary(std::ostream& os, const experiment::Config& cfg, const closed_
                   const experiment::RunResult& r, const std::string& output) {
   const experiment::RunSummary& s = r.summary;
   char buf[512];
-  os << "atc run: " << output << "\n";
+  const std::string shown = experiment::ShowValue(output, 4096);  // control bytes of a file name escaped
+  os << "atc run: " << shown << "\n";
   os << "  controller       " << model.type() << "\n";
   os << "  status           " << s.status << (s.ok() ? "" : "  (" + s.message + ")") << "\n";
   if (cfg.allow_unstable_gains && !model.certificate().gain_condition_holds)
@@ -81,12 +82,12 @@ void PrintSummary(std::ostream& os, const experiment::Config& cfg, const closed_
   std::snprintf(buf, sizeof(buf), "  wall time        %.3f s\n", s.wall_time_s);
   os << buf;
   if (s.verified < 0)
-    os << "  Lyapunov checks  not run (output.verify = false; atc analyze " << output << " runs them)\n";
+    os << "  Lyapunov checks  not run (output.verify = false; atc analyze " << shown << " runs them)\n";
   else
     os << "  Lyapunov checks  "
        << (s.verified == 1 ? (s.outside_theory ? "pass (outside the theory: the theorem's checks are reported, not failed)" : "all pass")
                            : "FAILED: " + s.failed_checks)
-       << " (identity residual " << Fmt("%.2g", s.identity_residual) << "; details: atc analyze " << output << ")\n";
+       << " (identity residual " << Fmt("%.2g", s.identity_residual) << "; details: atc analyze " << shown << ")\n";
 }
 
 double Quantile(std::vector<double> v, double p) {
@@ -124,7 +125,7 @@ SweepOutcome PrintSweepSummary(std::ostream& os, const std::string& path) {
     for (size_t i = 0; i < figs.size() && i < figures.size(); ++i) figures[i].push_back(figs[i]);
   });
   const long ok = reasons.count("ok") ? reasons["ok"] : 0;
-  os << "atc sweep: " << path << "\n";
+  os << "atc sweep: " << experiment::ShowValue(path, 4096) << "\n";
   os << "  runs             " << total << ", succeeded " << ok << " (" << Fmt("%.1f", 100.0 * ok / std::max(1L, total))
      << " %)\n";
   for (const auto& [reason, n] : reasons)

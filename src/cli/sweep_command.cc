@@ -34,6 +34,7 @@
 #include "atc/experiment/memory.h"
 #include "atc/experiment/registry.h"
 #include "analyze_report.h"
+#include "identity_command.h"
 #include "mpi_support.h"
 
 
@@ -182,6 +183,8 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
   } catch (const io::FileError& e) {
     return bad(e.what());
   }
+  // Whether --output is this sweep's, by --resume's rule, without running it (identity_command.cc).
+  if (a.has("check-output")) return root ? CheckSweepOutput(a.str("output"), meta, expected) : kExitOk;
 
   std::vector<double> time(experiment::SampleCount(base));
   for (size_t k = 0; k < time.size(); ++k) time[k] = k / base.output.rate_hz;

@@ -17,6 +17,7 @@ namespace atc::reliability {
 ///   summary.h5  a 2-run sweep with output.save = summary
 ///   shard0.h5, shard1.h5  shards 0/2 and 1/2 of a 4-run sweep; other1.h5: shard 1/2 of another seed
 ///   invalid.h5  a 2-run sweep whose runs drew output.converged_px < 0 (status invalid_config)
+///   absurd_rate.h5  a run with a 500 Hz torque hold, whose /config then said 1e15 Hz (crafted)
 class SharedFixtures {
  public:
   static const SharedFixtures& Get() {
@@ -57,6 +58,20 @@ class SharedFixtures {
         error_ = "atc " + s.args + " exited " + std::to_string(r.exit_code) + ": " + r.err;
         return;
       }
+    }
+    const std::string absurd = dir_ / "absurd_rate.h5";
+    const Outcome held = Atc("run -o " + Q(absurd) + " -q --solver.t_final=0.2 --output.rate_hz=100 --actuator.rate_hz=500",
+                             scratch.path());
+    const Outcome crafted = Shell(
+        Q(kPython) + " -c " +
+            Q("import sys, h5py\nf = h5py.File(sys.argv[1], 'r+')\nt = f['config'][()].decode()\n"
+              "assert 'rate_hz = 500\\n' in t\ndel f['config']\n"
+              "f.create_dataset('config', data=t.replace('rate_hz = 500\\n', 'rate_hz = 1e15\\n'), dtype=h5py.string_dtype())\n") +
+            " " + Q(absurd),
+        scratch.path());
+    if (held.exit_code != 0 || crafted.exit_code != 0) {
+      error_ = "absurd_rate.h5: " + held.err + crafted.err;
+      return;
     }
     ok_ = true;
   }
