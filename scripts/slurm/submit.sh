@@ -10,7 +10,14 @@
 # SLURM_ARRAY_TASK_ID), OUT.h5.shards/logs/ (sweep-JOB_I.out, merge-JOB.out).
 # Prints the two job ids ("array JOBID" and "merge JOBID") on stdout.
 # Run it again with the same arguments to finish a sweep whose tasks failed or were cut off:
-# complete shards are skipped, interrupted ones resume from their checkpoints.
+# complete shards are skipped, interrupted ones resume from their checkpoints. What is
+# "the same sweep" is atc's rule (`atc sweep --check-output`: configuration hash, seed, runs;
+# docs/slurm.md): before submitting, every existing shard and OUT.h5 is checked, and if one
+# belongs to another sweep (the configuration or the atc options changed) nothing is submitted
+# (exit 2, naming both). Pass --force among the atc options to start such a sweep over.
+# The log paths are given to sbatch with every '%' written '%%' (sbatch expands %j, %A, %a, %x...
+# in them); a path with a backslash is refused (sbatch then drops every backslash and expands
+# nothing, so no log name could be given).
 # ATC=path/to/atc picks the executable (default: build/bin/atc of this tree).
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
@@ -25,6 +32,8 @@ sbatch_opts=()
 while [ $# -gt 0 ] && [ "$1" != -- ]; do sbatch_opts+=("$1"); shift; done
 [ $# -gt 0 ] && shift  # the --
 atc_opts=("$@")
+force=0
+for o in "${atc_opts[@]}"; do [ "$o" = --force ] && force=1; done
 
 abs() { case $1 in /*) printf '%s\n' "$1" ;; *) printf '%s/%s\n' "$PWD" "$1" ;; esac; }
 atc=$(abs "${ATC:-$here/../../build/bin/atc}")
@@ -32,16 +41,35 @@ config=$(abs "$config")
 out=$(abs "$out")
 [ -x "$atc" ] || { echo "submit.sh: $atc is not an executable (build it, or set ATC=...)" >&2; exit 2; }
 [ -r "$config" ] || { echo "submit.sh: cannot read $config" >&2; exit 2; }
+case $out in *\\*)
+  echo "submit.sh: OUT.h5 = '$out': a path with a backslash cannot name the logs (sbatch drops every backslash of an --output path and expands nothing); use another folder" >&2
+  exit 2 ;;
+esac
 shard_dir="$out.shards"
+
+# Is what is already there this sweep's? atc's answer, before anything is submitted.
+if [ $force = 0 ]; then
+  check() {
+    "$atc" sweep --config "$config" --output "$1" --check-output "${@:2}" "${atc_opts[@]}" >/dev/null ||
+      { echo "submit.sh: nothing submitted: $1 belongs to another sweep (the configuration or the atc options changed; atc's reason above). Delete it, or pass --force among the atc options to start over" >&2; exit 2; }
+  }
+  { [ -e "$out" ] || [ -e "$out.parts" ]; } && check "$out"
+  for ((i = 0; i < k; i++)); do
+    s="$shard_dir/shard-$i-of-$k.h5"
+    { [ -e "$s" ] || [ -e "$s.parts" ]; } && check "$s" --shard "$i/$k"
+  done
+fi
 mkdir -p "$shard_dir/logs"
+# sbatch expands %-patterns in --output: the folder's own '%' are written '%%'.
+logs=${shard_dir//%/%%}/logs
 
 array=$(sbatch --parsable --array="0-$((k - 1))" --job-name=atc-sweep \
-  --output="$shard_dir/logs/sweep-%A_%a.out" "${sbatch_opts[@]}" \
+  --output="$logs/sweep-%A_%a.out" "${sbatch_opts[@]}" \
   "$here/array.sh" "$atc" "$config" "$shard_dir" "$k" "${atc_opts[@]}")
 array=${array%%;*}  # --parsable prints JOBID[;CLUSTER]
 merge=$(sbatch --parsable --dependency="afterok:$array" --kill-on-invalid-dep=yes --job-name=atc-merge \
-  --output="$shard_dir/logs/merge-%j.out" "${sbatch_opts[@]}" \
-  "$here/merge.sh" "$atc" "$out" "$shard_dir" "$k")
+  --output="$logs/merge-%j.out" "${sbatch_opts[@]}" \
+  "$here/merge.sh" "$atc" "$out" "$shard_dir" "$k" "$config" "${atc_opts[@]}")
 merge=${merge%%;*}
 echo "array $array"
 echo "merge $merge"

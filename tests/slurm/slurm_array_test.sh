@@ -1,7 +1,11 @@
 #!/usr/bin/env bash
 # A real single-node Slurm (Debian's slurm-wlm + munge) runs scripts/slurm/submit.sh: a 4-task
-# job array of `atc sweep --shard I/4` and the dependent `atc merge`. The merged file must equal
-# the single-process sweep of the same configuration bit for bit (tests/slurm/same_sweep.py).
+# job array of `atc sweep --shard I/4` and the dependent `atc merge`, into a folder whose name
+# holds sbatch's %-patterns ("out %j 50%x%%": the logs must land in it). The merged file must
+# equal the single-process sweep of the same configuration bit for bit (tests/slurm/same_sweep.py);
+# submitting again changes nothing; a changed configuration is refused before anything is
+# submitted, and an array task submitted by hand on the old shard refuses (exit 2) so that its
+# dependent merge is cancelled.
 #   bash tests/slurm/slurm_array_test.sh ATC PYTHON SOURCE_DIR
 # Needs root (slurmd). The daemons are private to this test: munged on its own socket with its
 # own key, slurmctld and slurmd on free ports with a slurm.conf written to a temporary folder
@@ -24,6 +28,7 @@ done
 
 dir=$(mktemp -d /tmp/atc-slurm-test.XXXXXX)
 chmod 755 "$dir"  # munged requires its socket's folder to be searchable by all
+out_dir="$dir/out %j 50%x%%"  # sbatch would expand these: submit.sh writes them %%
 pids=()
 cleanup() {
   local code=$? pid
@@ -33,7 +38,7 @@ cleanup() {
     kill -9 "$pid" 2>/dev/null || true
   done
   if [ "$code" -ne 0 ] && [ "$code" -ne 77 ]; then
-    for f in "$dir"/*.log "$dir"/out/mc.h5.shards/logs/*; do
+    for f in "$dir"/*.log "$out_dir"/mc.h5.shards/logs/*; do
       [ -f "$f" ] && { echo "---- $f (last 20 lines)"; tail -20 "$f"; }
     done
   fi
@@ -60,7 +65,7 @@ import socket
 s = [socket.socket() for _ in range(2)]
 for x in s: x.bind(("127.0.0.1", 0))
 print(*[x.getsockname()[1] for x in s])')
-mkdir -p "$dir/state" "$dir/spool" "$dir/out"
+mkdir -p "$dir/state" "$dir/spool" "$out_dir"
 cat >"$dir/slurm.conf" <<CONF
 ClusterName=atctest
 SlurmctldHost=$host
@@ -120,7 +125,7 @@ ref_code=0
 "$atc" sweep -q --threads 1 --config "$dir/mc.ini" -o "$dir/ref.h5" || ref_code=$?
 [ "$ref_code" -eq 3 ] || fail "the single-process sweep exited $ref_code, not 3 (some runs failed)"
 
-ATC="$atc" bash "$submit" "$dir/mc.ini" "$dir/out/mc.h5" 4 --time=5 >"$dir/submit.log" 2>&1 ||
+ATC="$atc" bash "$submit" "$dir/mc.ini" "$out_dir/mc.h5" 4 --time=5 >"$dir/submit.log" 2>&1 ||
   { cat "$dir/submit.log"; fail "submit.sh exited non-zero"; }
 cat "$dir/submit.log"
 array=$(awk '$1 == "array" {print $2}' "$dir/submit.log")
@@ -140,27 +145,50 @@ done
 for i in 0 1 2 3; do
   s=$(scontrol -o show job "${array}_$i")
   echo "$s" | grep -q "JobState=COMPLETED" || fail "array task $i: $(echo "$s" | grep -o 'JobState=[A-Z]*\|ExitCode=[0-9:]*' | tr '\n' ' ')"
-  [ -f "$dir/out/mc.h5.shards/shard-$i-of-4.h5" ] || fail "no shard-$i-of-4.h5"
+  [ -f "$out_dir/mc.h5.shards/shard-$i-of-4.h5" ] || fail "no shard-$i-of-4.h5"
 done
 scontrol -o show job "$merge" | grep -q "JobState=COMPLETED" || fail "merge job: $(scontrol -o show job "$merge")"
-[ -f "$dir/out/mc.h5" ] || fail "no merged file"
-grep -h "atc-sweep: " "$dir"/out/mc.h5.shards/logs/sweep-*.out
-grep -q "atc exited 3" "$dir"/out/mc.h5.shards/logs/merge-*.out || fail "the merge did not report the failed runs"
+[ -f "$out_dir/mc.h5" ] || fail "no merged file"
+grep -h "atc-sweep: " "$out_dir"/mc.h5.shards/logs/sweep-*.out
+grep -q "atc exited 3" "$out_dir"/mc.h5.shards/logs/merge-*.out || fail "the merge did not report the failed runs"
 
-"$python" "$src/tests/slurm/same_sweep.py" "$dir/ref.h5" "$dir/out/mc.h5" || fail "the merged file differs from the single-process sweep"
+"$python" "$src/tests/slurm/same_sweep.py" "$dir/ref.h5" "$out_dir/mc.h5" || fail "the merged file differs from the single-process sweep"
 
 # Submitting again finds every shard complete and the merged file in place, and changes nothing.
-before=$(sha256sum "$dir/out/mc.h5")
-ATC="$atc" bash "$submit" "$dir/mc.ini" "$dir/out/mc.h5" 4 >"$dir/resubmit.log" 2>&1 || fail "resubmission failed"
+before=$(sha256sum "$out_dir/mc.h5")
+ATC="$atc" bash "$submit" "$dir/mc.ini" "$out_dir/mc.h5" 4 >"$dir/resubmit.log" 2>&1 || fail "resubmission failed"
 merge2=$(awk '$1 == "merge" {print $2}' "$dir/resubmit.log")
 for _ in $(seq 1200); do
   [ -z "$(squeue -h -j "$merge2" -o %i 2>/dev/null)" ] && break
   sleep 0.1
 done
 scontrol -o show job "$merge2" | grep -q "JobState=COMPLETED" || fail "resubmitted merge: $(scontrol -o show job "$merge2")"
-[ "$(grep -l "exists and is complete" "$dir"/out/mc.h5.shards/logs/sweep-*.out | wc -l)" -eq 4 ] ||
+[ "$(grep -l "is this sweep's and complete; nothing to do" "$out_dir"/mc.h5.shards/logs/sweep-*.out | wc -l)" -eq 4 ] ||
   fail "the resubmitted tasks did not skip their complete shards"
-[ "$before" = "$(sha256sum "$dir/out/mc.h5")" ] || fail "the resubmission changed the merged file"
+[ "$before" = "$(sha256sum "$out_dir/mc.h5")" ] || fail "the resubmission changed the merged file"
+
+# A changed configuration: submit.sh refuses before submitting (exit 2); an array task
+# submitted by hand on the old shard refuses (exit 2), and its dependent merge is cancelled.
+sed 's/t_final = 2/t_final = 1.5/' "$dir/mc.ini" >"$dir/changed.ini"
+code=0
+ATC="$atc" bash "$submit" "$dir/changed.ini" "$out_dir/mc.h5" 4 >"$dir/changed.log" 2>&1 || code=$?
+[ $code -eq 2 ] && grep -q "belongs to another sweep" "$dir/changed.log" ||
+  { cat "$dir/changed.log"; fail "a changed configuration: submit.sh exited $code, not 2 with the reason"; }
+task=$(sbatch --parsable --array=2 --output="$dir/task-%A_%a.out" "$src/scripts/slurm/array.sh" "$atc" "$dir/changed.ini" \
+  "$out_dir/mc.h5.shards" 4)
+task=${task%%;*}
+after=$(sbatch --parsable --dependency="afterok:$task" --kill-on-invalid-dep=yes --output="$dir/after-%j.out" \
+  "$src/scripts/slurm/merge.sh" "$atc" "$out_dir/mc.h5" "$out_dir/mc.h5.shards" 4 "$dir/changed.ini")
+after=${after%%;*}
+for _ in $(seq 1200); do
+  [ -z "$(squeue -h -j "$task,$after" -o %i 2>/dev/null)" ] && break
+  sleep 0.1
+done
+scontrol -o show job "${task}_2" | grep -q "JobState=FAILED.*ExitCode=2:0" ||
+  fail "the task on another sweep's shard: $(scontrol -o show job "${task}_2" | grep -o 'JobState=[A-Z]*\|ExitCode=[0-9:]*' | tr '\n' ' ')"
+grep -q "belongs to another sweep" "$dir/task-${task}_2.out" || fail "the refused task's log does not say why"
+scontrol -o show job "$after" | grep -q "JobState=CANCELLED" || fail "the merge after a refused task: $(scontrol -o show job "$after" | grep -o 'JobState=[A-Z]*')"
+[ "$before" = "$(sha256sum "$out_dir/mc.h5")" ] || fail "a refused submission changed the merged file"
 
 echo "PASSED: Slurm test: 4-task array + merge equals the single-process sweep bit for bit ($(
   "$python" -c "print(f'{$(date +%s.%N) - $started:.1f}')") s)"
