@@ -265,4 +265,17 @@ TEST_F(AtcInputsTest, CheckOutputSaysWhoseAFileIs) {
                 "not atc's");
 }
 
+/// The sweep identity of a file of an earlier release (tests/data/schema2/sweep6.h5, written at
+/// cc267c9, whose /config gives every trajectory key) is what atc computes from its /config now:
+/// ToIni leaves other types' keys out, and ConfigHash hashes the complete form (IdentityIni).
+TEST_F(AtcInputsTest, TheSweepIdentityOfAnEarlierReleasesFileIsUnchanged) {
+  const std::string file = std::string(ATC_SOURCE_DIR) + "/tests/data/schema2/sweep6.h5", ini = Path("sweep6.ini");
+  ASSERT_EQ(Shell(std::string(ATC_PYTHON) + " -c \"import h5py, sys; open(sys.argv[2], 'w').write(h5py.File(sys.argv[1], 'r')"
+                  "['config'][()].decode())\" " + Q(file) + " " + Q(ini)).exit_code, 0);
+  ASSERT_NE(Slurp(ini).find("point = 540 200"), std::string::npos);  // a circle's /config with the set point's key
+  const Outcome r = Atc("sweep --config " + Q(ini) + " --output " + Q(file) + " --check-output");
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(r.out, "finished\n") << r.err;
+}
+
 }  // namespace

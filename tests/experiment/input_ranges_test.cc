@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <limits>
 #include <string>
 #include <vector>
@@ -147,6 +148,23 @@ INSTANTIATE_TEST_SUITE_P(
         // ToIni wrote every trajectory key, whatever the type, before: such a text opens.
         Case{"the_complete_section_of_earlier_files",
              kSetpoint + "center = 420 200\nradius = 120 150\nomega = 4\npoint = 540 200\noffset = 0 0\n", {}, ""}));
+
+/// Every configuration of experiments/ is within the ranges (and its ToIni text round-trips).
+TEST(InputRanges, EveryExperimentFileValidates) {
+  int files = 0;
+  for (const auto& e : std::filesystem::recursive_directory_iterator(std::string(ATC_SOURCE_DIR) + "/experiments")) {
+    if (e.path().extension() != ".ini") continue;
+    Config c;
+    ApplyIniFile(c, e.path().string());
+    EXPECT_NO_THROW(Validate(c)) << e.path();
+    Config back;
+    ApplyIni(back, ToIni(c), "resolved");
+    EXPECT_EQ(ToIni(back), ToIni(c)) << e.path();
+    EXPECT_EQ(ConfigHash(back), ConfigHash(c)) << e.path();
+    ++files;
+  }
+  EXPECT_GE(files, 20);
+}
 
 /// The legacy rule and ToIni: a resolved text of an earlier release (every trajectory key) reads
 /// and validates; ToIni leaves other types' keys out; the sweep's identity (ConfigHash) is that of
