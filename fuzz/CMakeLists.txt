@@ -1,5 +1,5 @@
 # libFuzzer targets over the configuration layer and the command line (clang only).
-# scripts/fuzz.sh configures build-fuzz/ with clang, builds these three targets and runs them:
+# scripts/fuzz.sh configures build-fuzz/ with clang, builds these targets and runs them:
 #   config_fuzzer     input = INI text: ApplyIni, Validate, then ToIni and parse again; the
 #                     round trip must reproduce the same ToIni text and the same verdict
 #   overrides_fuzzer  input = lines `section.key=value`: ApplyOverrides (the --section.key path of
@@ -9,6 +9,10 @@
 #                     then the overrides as above
 #   hdf5_fuzzer       input = the bytes of an HDF5 file (seeds: small atc files): the reader code
 #                     paths of analyze, run --from and merge (src/io, VerifyRun)
+#   events_fuzzer     input = lines `section.key=value` over a run with a camera and a torque hold:
+#                     Validate, then for accepted configurations (and their first grid points) the
+#                     event schedule walked without the solver, and a short simulation when cheap;
+#                     neither may hang, throw, or schedule more events than Validate allows
 # A ConfigError is the expected rejection; any other exception, a sanitizer report or a round
 # trip that changes the text is a crash.
 if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
@@ -27,7 +31,7 @@ foreach(lib atc_experiment atc_solver atc_io atc_analysis)
   target_compile_options(${lib} PRIVATE -fsanitize=fuzzer-no-link,${ATC_FUZZ_SANITIZE} ${ATC_FUZZ_COMMON})
 endforeach()
 
-foreach(target config_fuzzer overrides_fuzzer)
+foreach(target config_fuzzer overrides_fuzzer events_fuzzer)
   add_executable(${target} ${target}.cc)
   target_link_libraries(${target} PRIVATE atc_experiment)
   target_compile_options(${target} PRIVATE -fsanitize=fuzzer,${ATC_FUZZ_SANITIZE} ${ATC_FUZZ_COMMON})
@@ -35,7 +39,8 @@ foreach(target config_fuzzer overrides_fuzzer)
 endforeach()
 
 # The command line: the cli sources are compiled into the target itself (instrumented), without MPI.
-set(ATC_CLI_SOURCES arguments.cc summaries.cc run_command.cc sweep_command.cc merge_command.cc analyze_command.cc)
+set(ATC_CLI_SOURCES arguments.cc summaries.cc run_command.cc sweep_command.cc merge_command.cc analyze_command.cc
+    identity_command.cc)
 list(TRANSFORM ATC_CLI_SOURCES PREPEND ${CMAKE_SOURCE_DIR}/src/cli/)
 add_executable(args_fuzzer args_fuzzer.cc ${ATC_CLI_SOURCES} ${CMAKE_SOURCE_DIR}/src/cli/mpi_support.cc)
 target_link_libraries(args_fuzzer PRIVATE atc_report atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)

@@ -1,11 +1,11 @@
 #!/bin/bash
-# Fuzzes the configuration parser and validator, the command-line parser and the HDF5 file readers
-# with libFuzzer (fuzz/).
+# Fuzzes the configuration parser and validator, the event schedule of the effects, the command-line
+# parser and the HDF5 file readers with libFuzzer (fuzz/).
 #
 #   scripts/fuzz.sh [SECONDS]     each target runs SECONDS (default 60)
 #
 # Configures build-fuzz/ with clang (the whole project, RelWithDebInfo, ATC_FUZZ=ON, no tests),
-# builds config_fuzzer, overrides_fuzzer, args_fuzzer and hdf5_fuzzer, and runs each for SECONDS with the seed
+# builds config_fuzzer, overrides_fuzzer, events_fuzzer, args_fuzzer and hdf5_fuzzer, and runs each for SECONDS with the seed
 # corpus of fuzz/corpus/<target>/ (read only) and the dictionary fuzz/config.dict (hdf5_fuzzer: no
 # dictionary, inputs up to 128 KiB). New corpus entries and
 # crash reproducers go to a scratch folder (ATC_FUZZ_WORK, default a new /tmp/atc-fuzz.XXXXXX),
@@ -35,7 +35,7 @@ mkdir -p "$build"
 cmake -S "$root" -B "$build" -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ -DATC_FUZZ=ON \
   -DATC_BUILD_TESTS=OFF -DCMAKE_BUILD_TYPE=RelWithDebInfo >"$build/fuzz-configure.log" 2>&1 ||
   { cat "$build/fuzz-configure.log" >&2; echo "fuzz.sh: cmake configure failed" >&2; exit 2; }
-cmake --build "$build" -j"$jobs" --target config_fuzzer overrides_fuzzer args_fuzzer hdf5_fuzzer >"$build/fuzz-build.log" 2>&1 ||
+cmake --build "$build" -j"$jobs" --target config_fuzzer overrides_fuzzer events_fuzzer args_fuzzer hdf5_fuzzer >"$build/fuzz-build.log" 2>&1 ||
   { tail -50 "$build/fuzz-build.log" >&2; echo "fuzz.sh: build failed (log: $build/fuzz-build.log)" >&2; exit 2; }
 
 work=${ATC_FUZZ_WORK:-$(mktemp -d /tmp/atc-fuzz.XXXXXX)}
@@ -43,7 +43,7 @@ mkdir -p "$work"
 echo "fuzz.sh: $seconds s per target; new corpus entries and crashes in $work"
 status=0
 summary=()
-for name in config overrides args hdf5; do
+for name in config overrides events args hdf5; do
   target=${name}_fuzzer
   corpus=$work/$name/corpus
   artifacts=$work/$name/artifacts
