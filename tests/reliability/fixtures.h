@@ -69,7 +69,8 @@ class SharedFixtures {
               "f.create_dataset('config', data=t.replace('rate_hz = 500\\n', 'rate_hz = 1e15\\n'), dtype=h5py.string_dtype())\n") +
             " " + Q(absurd),
         scratch.path());
-    if (held.exit_code != 0 || crafted.exit_code != 0) {
+    // (The paper's gains diverge under a held torque: exit 3, a result; the file is complete.)
+    if ((held.exit_code != 0 && held.exit_code != 3) || crafted.exit_code != 0) {
       error_ = "absurd_rate.h5: " + held.err + crafted.err;
       return;
     }
