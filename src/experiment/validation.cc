@@ -244,7 +244,10 @@ void ValidateTrajectory(const Config& c) {
   for (const SweptKey& sk : c.sweep.keys)
     if (TrajectoryKeyType(sk.key) != nullptr && !types.count(TrajectoryKeyType(sk.key)))
       refuse_other(sk.key, "sweep." + sk.key, sk.spec);
-  if (t.type == "sines" && t.u_sines.empty() && t.v_sines.empty())
+  // (A grid over an empty list of terms is refused by ValidateGrids, naming the grid.)
+  bool terms_swept = false;
+  for (const SweptKey& sk : c.sweep.keys) terms_swept |= sk.key == "trajectory.u_sines" || sk.key == "trajectory.v_sines";
+  if (t.type == "sines" && t.u_sines.empty() && t.v_sines.empty() && !terms_swept)
     Fail("trajectory.u_sines", "", "trajectory.type = sines needs at least one term in trajectory.u_sines or "
                                    "trajectory.v_sines (triples 'amplitude omega phase'); for a constant x_d use "
                                    "trajectory.type = setpoint");

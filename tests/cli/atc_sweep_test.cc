@@ -308,7 +308,10 @@ TEST_F(AtcSweepTest, ThreeShardsMergeToTheUnshardedSweep) {
   // Missing, overlapping and foreign shards are refused, and nothing is written.
   EXPECT_EQ(Atc("merge -q " + Path("bad.h5") + " " + Path("shard0.h5") + " " + Path("shard1.h5")), 2);
   EXPECT_EQ(Atc("merge -q " + Path("bad.h5") + shards + " " + Path("shard1.h5")), 2);
-  Atc("sweep -q --shard 2/3 -o " + Path("foreign.h5") + kSweep + " --seed 9");
+  // (Another seed: --seed with --sweep.seed on one command line is refused, so the key is changed.)
+  std::string foreign = kSweep;
+  foreign.replace(foreign.find("--sweep.seed=2020"), 17, "--sweep.seed=9");
+  Atc("sweep -q --shard 2/3 -o " + Path("foreign.h5") + foreign);
   EXPECT_EQ(Atc("merge -q " + Path("bad.h5") + " " + Path("shard0.h5") + " " + Path("shard1.h5") + " " +
                 Path("foreign.h5")),
             2);

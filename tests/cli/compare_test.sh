@@ -148,7 +148,11 @@ fi
 # --- refusals: exit 2, one line naming the difference, nothing written
 sweep seed "${T}_slotine_li_known_kinematics.ini" --sweep.seed=2021
 sweep radius "${T}_slotine_li_known_kinematics.ini" "--trajectory.radius=100 150"
-sweep runs "${T}_slotine_li_known_kinematics.ini" --runs 10  # --runs wins over SMALL's --sweep.runs
+# (10 runs in SMALL itself: --runs with SMALL's --sweep.runs on one command line is refused)
+small=("${SMALL[@]}")
+SMALL=("${SMALL[@]/--sweep.runs=12/--sweep.runs=10}")
+sweep runs "${T}_slotine_li_known_kinematics.ini"
+SMALL=("${small[@]}")
 refuse() {  # WHAT PATTERN FILES...
   local what="$1" pattern="$2" rc=0
   shift 2
