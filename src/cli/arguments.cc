@@ -183,8 +183,8 @@ po::options_description CommandOptions(const std::string& command) {
   if (command == "sweep") {
     po::options_description opts("atc sweep options");
     opts.add_options()("help,h", "this help")("output,o", po::value<std::string>(), "HDF5 file to write (required)")
-        ("runs", po::value<std::string>(), "number of runs (overrides sweep.runs)")
-        ("seed", po::value<std::string>(), "seed (overrides sweep.seed)")
+        ("runs", po::value<std::string>(), "number of runs (overrides sweep.runs of --config; not with --sweep.runs)")
+        ("seed", po::value<std::string>(), "seed (overrides sweep.seed of --config; not with --sweep.seed)")
         ("threads", po::value<std::string>(), "worker threads (default: the number of cores; 1 per rank under MPI)")
         ("resume", "finish an interrupted sweep of the same configuration")
         ("force", "replace --output and discard the parts of an interrupted sweep")
