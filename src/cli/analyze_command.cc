@@ -209,7 +209,20 @@ void Audit(const Selection& s, std::vector<AnalysedRun>* results) {
     for (size_t i = 0; i < k; ++i) pick.push_back(i * r.size() / k);
   }
   for (size_t i : pick) {
-    analysis::AuditResult au = analysis::AuditRun(s.RunConfig(s.slots[i]), r[i].v);
+    // Re-simulated only as Validate accepts it: a crafted /sweep/draws value (a 1 GHz camera,
+    // say) is refused as a crafted /config is (exit 2), not allocated and run.
+    const experiment::Config c = s.RunConfig(s.slots[i]);
+    try {
+      experiment::Validate(c);
+    } catch (const experiment::ConfigError& e) {
+      if (std::string(r[i].row.status) == experiment::status::kInvalidConfig) {
+        r[i].audit = "not audited (its configuration was refused when it ran)";
+        continue;
+      }
+      throw experiment::ConfigError(s.file() + ", run " + std::to_string(r[i].row.run) +
+                                    ": the stored configuration is not valid: " + e.what());
+    }
+    analysis::AuditResult au = analysis::AuditRun(c, r[i].v);
     r[i].audit = std::move(au.verdict);
     r[i].audit_checks = std::move(au.checks);
   }
@@ -352,7 +365,14 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
   const int verified = VerifySelected(s, &results, &samples);
   if (verified != kContinue) return verified;
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  if (s.audit > 0) Audit(s, &results);
+  if (s.audit > 0) {
+    try {
+      Audit(s, &results);
+    } catch (const experiment::ConfigError& e) {  // a crafted /sweep/draws value: bad input, as a crafted /config
+      std::cerr << "atc: error: " << OneLine(e.what()) << "\n";
+      return kExitBadInput;
+    }
+  }
 
   ReportTotals totals;
   totals.file = s.file();

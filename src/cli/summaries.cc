@@ -76,7 +76,8 @@ void PrintSummary(std::ostream& os, const experiment::Config& cfg, const closed_
                   const experiment::RunResult& r, const analysis::Verdict& verdict, const std::string& output) {
   const experiment::RunSummary& s = r.summary;
   char buf[512];
-  os << "atc run: " << output << "\n";
+  const std::string shown = experiment::ShowValue(output, 4096);  // control bytes of a file name escaped
+  os << "atc run: " << shown << "\n";
   os << "  controller       " << model.type() << "\n";
   os << "  status           " << s.status << (s.ok() ? "" : "  (" + s.message + ")") << "\n";
   if (cfg.allow_unstable_gains && !model.certificate().gain_condition_holds)
@@ -103,10 +104,10 @@ void PrintSummary(std::ostream& os, const experiment::Config& cfg, const closed_
   std::snprintf(buf, sizeof(buf), "  wall time        %.3f s\n", s.wall_time_s);
   os << buf;
   using State = analysis::Verdict::State;
-  const std::string details = "details: atc analyze " + output;
+  const std::string details = "details: atc analyze " + shown;
   switch (verdict.state) {
     case State::kNotRun:
-      os << "  Lyapunov checks  not run (output.verify = false; atc analyze " << output << " runs them)\n";
+      os << "  Lyapunov checks  not run (output.verify = false; atc analyze " << shown << " runs them)\n";
       break;
     case State::kPass:
       os << "  Lyapunov checks  pass (identity residual " << Fmt("%.2g", verdict.identity_residual) << "; " << details << ")\n";

@@ -33,6 +33,7 @@
 #include "atc/experiment/sweep.h"
 #include "atc/io/hdf5_file.h"
 #include "atc/io/sweep_store.h"
+#include "identity_command.h"
 #include "mpi_support.h"
 #include "run_path.h"
 
@@ -274,6 +275,8 @@ int SweepCommand(const std::vector<std::string>& words, const std::string& comma
                 << CommandOptions("sweep") << "\n" << KeysHelp();
     return kExitOk;
   }
+  // Whether --output is this sweep's, by --resume's rule, without running it (identity_command.cc).
+  if (s.a.has("check-output")) return root ? CheckSweepOutput(s.a.str("output"), s.meta, s.expected) : kExitOk;
 
   io::SweepStore::Options so;
   so.resume = s.a.has("resume");
