@@ -91,6 +91,10 @@ std::string DecodePercent(const std::string& w) {
   return out;
 }
 
+/// Options that set a configuration key (sweep's --runs and --seed, --allow-unstable-gains).
+constexpr std::pair<const char*, const char*> kOptionKeys[] = {
+    {"runs", "sweep.runs"}, {"seed", "sweep.seed"}, {"allow-unstable-gains", "controller.allow_unstable_gains"}};
+
 void AddConfigOptions(po::options_description& o) {
   o.add_options()("config", po::value<std::string>(), "INI configuration file (default: the paper's tracking run)")
       ("allow-unstable-gains", "run even if the gains violate (26); the summary and the file say so");
@@ -144,6 +148,16 @@ Args Parse(const std::vector<std::string>& words, const po::options_description&
       known.push_back(o);
     }
   }
+  // An option that is a configuration key under another spelling: both at once is refused, not
+  // one of them silently winning (issue 22, section 8).
+  for (const auto& [option, key] : kOptionKeys) {
+    bool given = false;
+    for (const po::option& o : known) given = given || o.string_key == option;
+    for (const auto& [k, v] : a.overrides)
+      if (given && k == key)
+        throw UsageError("--" + std::string(option) + " and --" + key + " give the same setting (" + key +
+                         "); give it once");
+  }
   po::parsed_options filtered(&opts);
   filtered.options = known;
   try {
@@ -160,22 +174,26 @@ po::options_description CommandOptions(const std::string& command) {
   if (command == "run") {
     po::options_description opts("atc run options");
     opts.add_options()("help,h", "this help")("output,o", po::value<std::string>(), "HDF5 file to write (required)")
+        ("help-markdown", "every configuration key as Markdown (docs/configuration.md), then exit")
         ("force", "replace --output if it exists")("quiet,q", "no summary on stdout")
         ("from", po::value<std::string>(), "replay one run of a sweep file (with --run; no --config or overrides)")
-        ("run", po::value<std::string>(), "with --from: the run index to replay");
+        ("run", po::value<std::string>(), "with --from: the run index to replay")
+        ("allow-law-mismatch", "with --from: replay a run of a law module even if the module found has another hash");
     AddConfigOptions(opts);
     return opts;
   }
   if (command == "sweep") {
     po::options_description opts("atc sweep options");
     opts.add_options()("help,h", "this help")("output,o", po::value<std::string>(), "HDF5 file to write (required)")
-        ("runs", po::value<std::string>(), "number of runs (overrides sweep.runs)")
-        ("seed", po::value<std::string>(), "seed (overrides sweep.seed)")
+        ("runs", po::value<std::string>(), "number of runs (overrides sweep.runs of --config; not with --sweep.runs)")
+        ("seed", po::value<std::string>(), "seed (overrides sweep.seed of --config; not with --sweep.seed)")
         ("threads", po::value<std::string>(), "worker threads (default: the number of cores; 1 per rank under MPI)")
         ("resume", "finish an interrupted sweep of the same configuration")
         ("force", "replace --output and discard the parts of an interrupted sweep")
         ("shard", po::value<std::string>(), "I/K: run only the runs with index % K == I (join with atc merge)")
         ("checkpoint-seconds", po::value<std::string>(), "close a batch of finished runs this often (default 1)")
+        ("check-output", "run nothing: print whether --output is this sweep's finished file (finished), holds "
+                         "its interrupted parts (partial) or does not exist (absent); another sweep's: exit 2")
         ("quiet,q", "no progress and no summary");
     AddConfigOptions(opts);
     return opts;
@@ -192,7 +210,8 @@ po::options_description CommandOptions(const std::string& command) {
         ("audit", po::value<std::string>(), "re-simulate the K runs with the largest V increase (or K spread over the "
                                             "file if none) at 100x tighter tolerances")
         ("threads", po::value<std::string>(), "worker threads (default: the number of cores)")
-        ("force", "replace --json if it exists")("quiet,q", "print only the file summary");
+        ("force", "replace --json if it exists")("quiet,q", "print only the file summary")
+        ("allow-law-mismatch", "analyse a file written with a law module even if the module found has another hash");
     return opts;
   }
   throw std::logic_error("CommandOptions: unknown command '" + command + "'");
@@ -298,6 +317,77 @@ std::string KeysHelp() {
        << "\n      keys: " << keys << "\n";
     if (!t.ignores.empty()) os << "      ignores " << t.ignores << "\n";
     os << "      controller.mutation (TESTING ONLY): " << mutations << "\n";
+  }
+  return os.str();
+}
+
+}  // namespace atc::cli
+
+// ---- atc run --help-markdown: docs/configuration.md, generated from the same key table as --help
+
+namespace atc::cli {
+
+namespace {
+/// Text for one cell of a Markdown table: '|' escaped, line breaks as spaces.
+std::string Cell(const std::string& s) {
+  std::string out;
+  for (char ch : s) {
+    if (ch == '|') {
+      out += "\\|";
+    } else if (ch == '\n') {
+      out += ' ';
+    } else {
+      out += ch;
+    }
+  }
+  return out;
+}
+}  // namespace
+
+std::string KeysMarkdown() {
+  std::ostringstream os;
+  const experiment::Config defaults;
+  os << "# Configuration keys\n\n"
+        "<!-- Generated by `build/bin/atc run --help-markdown > docs/configuration.md` from the key table\n"
+        "     (src/experiment/config_keys.cc) and the registry of laws; do not edit by hand. The test\n"
+        "     Docs.ConfigurationIsGenerated fails when this file is stale. -->\n\n"
+        "Every key of an INI file (`[section]` then `key = value`) or of the command line\n"
+        "(`--section.key=value`), with its default and unit. Vectors are space- or comma-separated;\n"
+        "the defaults are the paper's trajectory-tracking run. How the file is read and how runs stop:\n"
+        "[usage.md](usage.md); what the keys mean for the model: [model.md](model.md),\n"
+        "[controllers.md](controllers.md), [projection.md](projection.md), [effects.md](effects.md).\n";
+  std::string section;
+  for (const experiment::KeySpec& k : experiment::ConfigKeys()) {
+    const std::string sec = k.name.substr(0, k.name.find('.'));
+    if (sec != section) {
+      os << "\n## `[" << (section = sec) << "]`\n\n| key | default | unit | meaning |\n|---|---|---|---|\n";
+    }
+    const std::string def = k.get(defaults);
+    os << "| `" << k.name << "` | " << (def.empty() ? "(empty)" : "`" + Cell(def) + "`") << " | "
+       << Cell(k.unit) << " | " << Cell(k.help) << " |\n";
+  }
+  os << "\n## Swept keys\n\n"
+        "Besides `runs` and `seed`, `[sweep]` holds one line per swept key, `SECTION.KEY = SPEC` "
+        "([sweeps.md](sweeps.md)):\n\n"
+        "| spec | meaning |\n|---|---|\n"
+        "| `[factor] uniform LO HI`, `[factor] loguniform LO HI`, `[factor] normal MEAN SD [LO HI]` | "
+        "draw each element of a numeric key for every run; with `factor` the draw multiplies the true value "
+        "(initial.theta_d_hat, initial.theta_k_hat) or the configured one |\n"
+        "| `[factor] grid V1 V2 ...`, `grid WORD1 WORD2 ...` | every value of the grid (each element of a "
+        "vector is an axis); the sweep runs every grid point times sweep.runs draws, the same draws at every "
+        "point |\n";
+  os << "\n## Controller types (`controller.type`)\n\n"
+        "A `[controller]` key the type does not read is refused. The laws: "
+        "[controllers.md](controllers.md).\n\n"
+        "| type | law | keys | ignores | `controller.mutation` (testing only) |\n|---|---|---|---|---|\n";
+  for (const experiment::ControllerType& t : experiment::Registry()) {
+    std::string keys, mutations = "none";
+    for (const std::string& k : t.keys) keys += (keys.empty() ? "" : ", ") + k;
+    for (const std::string& m : t.mutations) mutations += ", " + m;
+    for (const std::string& m : t.projection_mutations) mutations += ", " + m + " (with a projection)";
+    os << "| `" << t.name << "`" << (t.name == experiment::Config{}.controller.type ? " (default)" : "")
+       << " | " << Cell(t.summary) << " | " << Cell(keys) << " | "
+       << (t.ignores.empty() ? "" : Cell(t.ignores)) << " | " << Cell(mutations) << " |\n";
   }
   return os.str();
 }

@@ -14,9 +14,10 @@
 
 #include <boost/program_options.hpp>
 
+#include "atc/analysis/verification.h"
 #include "atc/closed_loop/model.h"
 #include "atc/experiment/config.h"
-#include "atc/experiment/simulation.h"
+#include "atc/experiment/run_result.h"
 #include "commands.h"
 
 namespace atc::cli {
@@ -52,9 +53,9 @@ inline constexpr int kContinue = -1;  ///< GuardBadInput's body: the input is fi
 
 /// The ranges of the count options (one place; the messages quote them).
 inline constexpr long kMaxThreads = 1024;
-inline constexpr long kMaxRuns = 1000000000L;          ///< sweep.runs' own limit (config.cc)
+using experiment::kMaxRuns;                             ///< sweep.runs' own limit (experiment/config.h)
 inline constexpr long kMaxSeed = 9000000000000000L;    ///< sweep.seed's own limit (config.cc)
-inline constexpr long kMaxShards = 1000000000L;
+inline constexpr long kMaxShards = kMaxRuns;           ///< no more shards than a sweep can have runs
 
 /// Parses a count: decimal digits only (no sign, space, exponent or fraction), in [min, max],
 /// parsed once into the type the caller keeps it in, so that no value wraps through a
@@ -80,19 +81,29 @@ experiment::Config LoadConfig(const Args& a);
 std::string SamplesText(const experiment::Config& cfg);
 /// snprintf of one number.
 std::string Fmt(const char* f, double v);
-/// The summary of `atc run` on stdout.
+/// The summary of `atc run` on stdout, with the run's verdict.
 void PrintSummary(std::ostream& os, const experiment::Config& cfg, const closed_loop::Model& model,
-                  const experiment::RunResult& r, const std::string& output);
+                  const experiment::RunResult& r, const analysis::Verdict& verdict, const std::string& output);
+/// The exit code of one run by its status and verdict (commands.h).
+int RunExitCode(const experiment::RunSummary& summary, const analysis::Verdict& verdict);
+/// " V' > 0 at 7.7 % of the samples, largest rise of V 1.1e-04 V(0), ultimate bound 24 px": the
+/// robustness figures that stand in a not-judged run's verdict, from a run's figures and their
+/// names ("" if the run has none of them).
+std::string RobustnessText(const std::vector<std::string>& names, const std::vector<double>& values);
 /// The p-quantile (linear interpolation; NaN for no values).
 double Quantile(std::vector<double> v, double p);
 /// One line "NAME median M  p95 P  max X UNIT".
 void PrintQuantiles(std::ostream& os, const char* name, const std::vector<double>& v, const char* unit);
 
-/// What a finished sweep file says: failed runs, and runs that failed a Lyapunov check.
+/// What a finished sweep file says: failed runs, runs that failed a Lyapunov check, runs whose
+/// verdict is not judged.
 struct SweepOutcome {
   long failures = 0;
   long check_failures = 0;
-  int exit_code() const { return check_failures > 0 ? kExitCheckFailed : failures > 0 ? kExitRunFailed : kExitOk; }
+  long not_judged = 0;
+  int exit_code() const {
+    return check_failures > 0 ? kExitCheckFailed : failures > 0 ? kExitRunFailed : not_judged > 0 ? kExitNotJudged : kExitOk;
+  }
 };
 
 /// Prints the sweep summary from a finished file's /runs table.

@@ -286,6 +286,28 @@ int LawCommand(const std::vector<std::string>& args, const std::string& command_
 
 // ---- law_support.h -----------------------------------------------------------------------------
 
+void LoadLawOfFile(const io::FileMeta& meta, const std::string& file, bool allow_mismatch) {
+  const io::Provenance& p = meta.provenance;
+  if (p.law_module.empty()) return;  // a built-in law's file
+  const std::string recorded = p.law_module + " (hash " + p.law_module_hash + ", " + p.law_module_path + ")";
+  const std::string dir = p.law_module_path.substr(0, p.law_module_path.rfind('/'));
+  try {
+    experiment::LoadLaw(p.law_module, dir);
+  } catch (const experiment::ConfigError& e) {
+    throw experiment::ConfigError("'" + file + "' was written with the law module " + recorded + ", which cannot be loaded: " +
+                                  e.what());
+  }
+  const experiment::LawModule* m = experiment::FindLawModule(p.law_module);
+  if (m == nullptr)
+    throw experiment::ConfigError("'" + file + "' was written with the law module " + recorded +
+                                  "; this atc has a built-in law of that name");
+  if (m->hash == p.law_module_hash) return;
+  const std::string what = "'" + file + "' was written with the law module " + recorded + "; the module of that name found is " +
+                           m->path + " with hash " + m->hash;
+  if (!allow_mismatch) throw experiment::ConfigError(what + ": rebuild the module the file was written with, or pass --allow-law-mismatch");
+  std::cerr << "atc: warning: " << what << " (--allow-law-mismatch: used anyway)\n";
+}
+
 std::string ModuleUnit(const std::string& name, const std::string& flags) {
   std::string quoted;
   for (char c : flags) quoted += c == '"' || c == '\\' ? std::string("\\") + c : std::string(1, c);

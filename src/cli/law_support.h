@@ -6,6 +6,8 @@
 #include <string>
 #include <vector>
 
+#include "atc/io/hdf5_file.h"
+
 namespace atc::cli {
 
 /// atc-law-build.txt, written by CMake into atc's build tree: how a law module is compiled.
@@ -33,6 +35,12 @@ std::vector<std::string> SplitWords(const std::string& s);
 std::vector<std::string> ListDirectory(const std::string& dir);
 /// Runs a program (argv[0] on PATH), its output on ours; its exit status.
 int RunProgram(const std::vector<std::string>& argv);
+
+/// Before a stored file's /config is read (atc analyze, atc run --from): when the file was written
+/// with a law module, loads the module of that name (ATC_LAW_PATH, then the directory it was
+/// loaded from when the file was written) and refuses (ConfigError, naming the module) one with
+/// another hash unless allow_mismatch (then a warning on stderr), and a missing one always.
+void LoadLawOfFile(const io::FileMeta& meta, const std::string& file, bool allow_mismatch);
 
 /// atc law check (law_check.cc).
 int LawCheck(const std::vector<std::string>& args, const std::string& command_line);

@@ -145,7 +145,7 @@ TEST(ProjectionTest, GuaranteedBoundHoldsOverOmega1AndTheBand) {
     atc::testing::Report("observed min |det J^| over Omega1 x band / bound, " + ns.name, observed / bound);
     EXPECT_GE(observed, bound) << ns.name;
   }
-  // The number of beyond-the-paper.md 2b: rho in [0.9, 1.6], m = 80, 100, without a boundary
+  // The number of docs/projection.md, section 3: rho in [0.9, 1.6], m = 80, 100, without a boundary
   // layer: 1290 px^2.
   EXPECT_NEAR(ProjectionSet::RatioWedge(0.9, 1.6, 80.0, 100.0, 1e-9).GuaranteedDetBound(0.409), 1290.0, 1.0);
   // and the box's half-width limit tan(phi/2) = 0.214: +-21 % is guaranteed, +-22 % is not.
@@ -283,8 +283,8 @@ TEST(ProjectionRunTest, EstimateStaysInOmega1AlongWholeRuns) {
       if (atc::testing::Figure(*m, r.summary, "time_outside_band") == 0.0) {
         EXPECT_GE(atc::testing::Figure(*m, r.summary, "min_det_over_bound"), 1.0) << name;
       }
-      analysis::VerifyInto(c, &r);
-      EXPECT_EQ(r.summary.verified, 1) << name << ": " << r.summary.failed_checks;
+      const analysis::Verdict verdict = analysis::VerifyResult(experiment::MakeRunPlanOfValidated(c), r);
+      EXPECT_EQ(verdict.state, analysis::Verdict::State::kPass) << name << ": " << verdict.failed_checks << verdict.reason;
       // A doctored sample of the same run is caught (theta_k^_1 + 5 px/rad at t = 1.5 s).
       const closed_loop::Slice& b = atc::testing::SliceNamed(m->blocks(), "theta_k_hat");
       r.log.state(750)[b.offset] += 5.0;

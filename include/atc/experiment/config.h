@@ -98,7 +98,7 @@ struct SolverConfig {
   solver::LinearSolver linear_solver = solver::LinearSolver::kFixed;  ///< `fixed` | `dense`
   // CVODE's tuning knobs (0 / false: CVODE's own default); see solver::SolverOptions. The
   // defaults are the measured fastest at equal accuracy on the paper's runs (bench/atc_tune,
-  // README "Performance"): a tighter Newton test (0.01, CVODE's is 0.1) and a fresher Jacobian
+  // docs/performance.md): a tighter Newton test (0.01, CVODE's is 0.1) and a fresher Jacobian
   // (every 10 steps, CVODE's is 51) halve the steps of the tracking run, because the looser
   // Newton error spoiled CVODE's local error estimates (7x the error-test failures).
   long jac_eval_frequency = 10;
@@ -106,8 +106,10 @@ struct SolverConfig {
   double nonlin_conv_coef = 0.01;
   int max_nonlin_iters = 0;
   bool stab_lim_det = false;
-  /// TESTING ONLY: makes the right-hand side fail from t >= fault_time on.
-  enum class Fault { kNone, kRecoverableOnce, kRecoverableAlways, kNaN, kUnrecoverable };
+  /// TESTING ONLY: makes the right-hand side fail from t >= fault_time on (kThrow: the run
+  /// throws, an internal error; kStall: every evaluation of f is slowed down, a stuck run;
+  /// experiment::FaultInjectingSystem).
+  enum class Fault { kNone, kRecoverableOnce, kRecoverableAlways, kNaN, kUnrecoverable, kThrow, kStall };
   Fault fault = Fault::kNone;
   double fault_time = 0.0;
 };
@@ -120,7 +122,7 @@ struct OutputConfig {
   bool verify = true;             ///< verify each run's Lyapunov checks as it is written
 };
 
-/// The effects the paper leaves out (shared/docs/beyond-the-paper.md section 3, and
+/// The effects the paper leaves out (docs/effects.md, and
 /// include/atc/closed_loop/effects.h for the models): all off by default, and with all of them
 /// off every controller's results are bit for bit those of the ideal loop.
 struct EffectsConfig {
@@ -194,8 +196,13 @@ struct SweptKey {
 };
 
 /// The [sweep] section: how many runs, the seed, and what is drawn for each run.
+/// The most runs a sweep may have (sweep.runs, and grid points x sweep.runs): the one place the
+/// limit is written. Validate, the CLI's count options and the file reader all use it.
+inline constexpr long kMaxRuns = 1000000000L;
+inline constexpr const char* kMaxRunsText = "1e9";  ///< kMaxRuns as the messages write it
+
 struct SweepConfig {
-  long runs = 0;          ///< 0: no sweep section; with grids, the draws per grid point
+  long runs = 0;          ///< 0: no sweep section; with grids, the draws per grid point (at most kMaxRuns)
   unsigned long long seed = 0;
   std::vector<SweptKey> keys;  ///< in the order of ConfigKeys()
 };
@@ -215,8 +222,10 @@ struct Config {
   /// run of the sweep uses the loop with effects, those whose values are off included.
   bool effects_loop = false;
   SweepConfig sweep;
-  /// Keys of [controller] given explicitly (INI or command line): a key the type does not use
-  /// is refused by Validate, naming the type.
+  /// Keys of [controller] and [trajectory] given explicitly (INI or command line): a key the
+  /// law or the trajectory type does not read is refused by Validate, naming the type. (The
+  /// complete [trajectory] section that atc wrote before it left other types' keys out of
+  /// ToIni marks only the keys of its own type: ApplyIni, docs/input-ranges.md.)
   std::set<std::string> explicit_keys;
 };
 
@@ -255,8 +264,16 @@ void ApplyOverrides(Config& cfg, const std::vector<std::pair<std::string, std::s
 /// Throws ConfigError naming the key.
 void Validate(const Config& cfg);
 /// The fully resolved configuration as INI text; ApplyIni(Config{}, ToIni(c)) gives back c
-/// exactly (numbers are written with 17 significant digits).
+/// exactly (numbers are written with 17 significant digits). Keys of a trajectory type the
+/// configuration never takes (trajectory.radius with type = setpoint) are not written.
 std::string ToIni(const Config& cfg);
+/// The text a sweep's identity (ConfigHash) is a hash of: ToIni's, with the keys of every
+/// trajectory type, as ToIni wrote them before it left those out. So the hash of a sweep is what
+/// it was when it was started, whichever release resumes it.
+std::string IdentityIni(const Config& cfg);
+/// Keys of the trajectory types cfg does not take are no longer marked as given (a run of a
+/// sweep whose grid of trajectory.type gave the base keys of several types).
+void ForgetOtherTrajectoryKeys(Config& cfg);
 
 /// The value of `key` in cfg, as ToIni writes it.
 std::string KeyValue(const Config& cfg, const std::string& key);
