@@ -86,7 +86,7 @@ INI
 same "$tmp/s1.h5" "$tmp/s2.h5" && pass "module sweep: 1 and 2 threads bit for bit" || fail "module sweep differs between 1 and 2 threads"
 same "$tmp/s1.h5" "$tmp/sb.h5" && pass "module sweep = built-in sweep bit for bit" || fail "module sweep differs from the built-in law's"
 if [[ -n "$MPI" && -x "$MPI" ]] && command -v mpirun >/dev/null; then
-  mpirun --oversubscribe --allow-run-as-root -n 2 "$MPI" sweep --config "$tmp/sweep.ini" --controller.type=sl_copy \
+  OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 mpirun --oversubscribe -n 2 "$MPI" sweep --config "$tmp/sweep.ini" --controller.type=sl_copy \
     --controller.law_path="$tmp/sl" --output "$tmp/smpi.h5" -q
   same "$tmp/s1.h5" "$tmp/smpi.h5" && pass "module sweep on 2 MPI ranks bit for bit" || fail "module sweep differs on 2 MPI ranks"
 else
@@ -97,9 +97,9 @@ ATC_LAW_PATH="$tmp/sl" "$ATC" analyze "$tmp/s1.h5" >"$tmp/an.txt" && pass "analy
 "$ATC" run --from "$tmp/s1.h5" --run 3 --output "$tmp/r3.h5" -q
 "$ATC" run --from "$tmp/sb.h5" --run 3 --output "$tmp/rb3.h5" -q
 same "$tmp/r3.h5" "$tmp/rb3.h5" && pass "run --from replays the module's run 3 as the built-in law's" || fail "run --from of the module differs"
-"$ATC" sweep --config "$tmp/sweep.ini" --controller.type=sl_copy --controller.law_path="$tmp/sl" --sweep.grid.controller.kp="1 2" \
-  --threads 2 --output "$tmp/grid.h5" -q 2>/dev/null && pass "a grid sweep with the module" || echo "note: grid sweep spelling not accepted here"
-if "$PYTHON" "$SRC/analysis/compare.py" "$tmp/sb.h5" "$tmp/s1.h5" --out "$tmp/cmp" >"$tmp/cmp.txt" 2>&1; then
+"$ATC" sweep --config "$tmp/sweep.ini" --controller.type=sl_copy --controller.law_path="$tmp/sl" "--sweep.controller.kp=grid 1 2" \
+  --threads 2 --output "$tmp/grid.h5" -q && pass "a grid sweep with the module" || fail "a grid sweep with the module"
+if "$PYTHON" "$SRC/analysis/compare.py" "$tmp/sb.h5" "$tmp/s1.h5" --outdir "$tmp/cmp" >"$tmp/cmp.txt" 2>&1; then
   pass "analysis/compare.py compares the module's sweep with the built-in law's"
 else
   fail "compare.py on the module sweep: $(tail -3 "$tmp/cmp.txt")"
