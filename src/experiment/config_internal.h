@@ -20,6 +20,10 @@ namespace atc::experiment::detail {
 
 /// Validate(cfg), returning the model the validation made (MakeRunPlan's one MakeModel).
 std::unique_ptr<closed_loop::Model> ValidateAndMakeModel(const Config& cfg);
+/// The projection's guaranteed lower bound of |det J^| on its band (controller.projection other
+/// than none; control/projection.h), for Validate, which needs the number without the law
+/// templates (src/experiment/registry.cc).
+double ProjectionDetBound(const Config& cfg);
 
 /// The shortest of %.15g, %.16g, %.17g that reads back as the same double.
 std::string FormatDouble(double v);

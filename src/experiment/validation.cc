@@ -489,7 +489,7 @@ std::unique_ptr<closed_loop::Model> detail::ValidateAndMakeModel(const Config& c
   if (c.controller.projection != "none") {
     // The law's check wants the bound > 0; a bound that overflowed to +inf (a width of 1e200
     // used to be accepted, and the file recorded det_bound = inf) guarantees nothing either.
-    const double bound = MakeProjection(c).det_bound;
+    const double bound = detail::ProjectionDetBound(c);
     if (!std::isfinite(bound))
       RefuseKey(c, "controller.projection_width",
                 "the set's guaranteed lower bound of |det J^| on the band is " + Num(bound) +
