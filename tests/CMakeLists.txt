@@ -27,8 +27,8 @@ atc_test(lyapunov_test lyapunov/lyapunov_test.cc atc_experiment)
 atc_test(closed_loop_test closed_loop/closed_loop_test.cc atc_experiment)
 atc_test(cvode_integrator_test solver/cvode_integrator_test.cc atc_solver)
 atc_test(config_test experiment/config_test.cc atc_experiment)
-atc_test(registry_test experiment/registry_test.cc atc_experiment)
 atc_test(input_ranges_test experiment/input_ranges_test.cc atc_experiment)
+atc_test(registry_test experiment/registry_test.cc atc_experiment)
 atc_test(simulation_test experiment/simulation_test.cc atc_experiment)
 atc_test(effects_test experiment/effects_test.cc atc_analysis)
 atc_test(hdf5_file_test io/hdf5_file_test.cc atc_io)
@@ -95,6 +95,14 @@ set_tests_properties(SlurmScripts.IdentityRulesAndEscapedPathsWithAStandInSbatch
 add_test(NAME Schema2Compat.AnalyzeVerdictsAndBitForBitReplay
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/io/schema2_compat_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
 set_tests_properties(Schema2Compat.AnalyzeVerdictsAndBitForBitReplay PROPERTIES TIMEOUT 300)
+
+# The whiteboard rules of the layers over the include graph (tests/house/include_rules.py): io
+# includes no solver, analysis or law header, analysis and cli no law or effects header, only
+# src/solver includes SUNDIALS and only src/io HDF5, and no layer includes a higher one. The
+# self-test shows each rule catching a tree that breaks it.
+add_test(NAME House.IncludeRules COMMAND ${ATC_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/house/include_rules.py ${CMAKE_SOURCE_DIR})
+add_test(NAME House.IncludeRulesCatchEachBreach COMMAND ${ATC_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/house/include_rules.py --self-test)
+set_tests_properties(House.IncludeRules House.IncludeRulesCatchEachBreach PROPERTIES LABELS "house" TIMEOUT 60)
 # A sweep written before controller.gamma_g (tests/data/legacy_gamma): the same config_hash from
 # today's atc (the shards merge) and its run replayed bit for bit.
 add_test(NAME LegacyGammaD.ShardOf071486cMergesAndReplaysBitForBit
@@ -122,11 +130,3 @@ set_tests_properties(LawCheck.BuiltInLawsPassAndAMutantFails PROPERTIES TIMEOUT 
 add_test(NAME LawExample.DesiredCompensationBuildsAndPassesTheCheck
          COMMAND bash ${CMAKE_SOURCE_DIR}/examples/laws/check_example.sh $<TARGET_FILE:atc> ${CMAKE_SOURCE_DIR}/examples/laws/desired_compensation)
 set_tests_properties(LawExample.DesiredCompensationBuildsAndPassesTheCheck PROPERTIES TIMEOUT 600 LABELS law_module)
-
-# The whiteboard rules of the layers over the include graph (tests/house/include_rules.py): io
-# includes no solver, analysis or law header, analysis and cli no law or effects header, only
-# src/solver includes SUNDIALS and only src/io HDF5, and no layer includes a higher one. The
-# self-test shows each rule catching a tree that breaks it.
-add_test(NAME House.IncludeRules COMMAND ${ATC_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/house/include_rules.py ${CMAKE_SOURCE_DIR})
-add_test(NAME House.IncludeRulesCatchEachBreach COMMAND ${ATC_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/house/include_rules.py --self-test)
-set_tests_properties(House.IncludeRules House.IncludeRulesCatchEachBreach PROPERTIES LABELS "house" TIMEOUT 60)

@@ -33,7 +33,7 @@ struct FinishedRun {
 
 /// The provenance strings of this build (the SUNDIALS version and how it was built) and of the
 /// run's law if it is a module (its name, hash and path), which the caller hands to io::MakeMeta.
-io::Provenance BuildProvenance(const std::string& controller_type);
+io::Provenance BuildProvenance(const std::string& controller_type = "");
 
 /// Simulates plan with sim, verifies the result if plan.config.output.verify, and writes the run
 /// file at path atomically. Throws io::FileError if the file cannot be written, and whatever

@@ -234,6 +234,8 @@ control::ProjectionSetup MakeProjection(const Config& cfg) {
   return p;
 }
 
+double detail::ProjectionDetBound(const Config& cfg) { return MakeProjection(cfg).det_bound; }
+
 camera::ThetaK InitialThetaKHat(const Config& cfg) {
   const control::ProjectionSet set = MakeSet(cfg.controller);
   if (set.kind == control::ProjectionKind::kNone) return cfg.initial.theta_k_hat;
