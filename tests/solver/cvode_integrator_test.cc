@@ -1,5 +1,6 @@
 #include "atc/solver/cvode_integrator.h"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -258,6 +259,218 @@ TEST(CvodeIntegratorTest, TuningKnobsAreApplied) {
   tuned.max_nonlin_iters = 5;
   tuned.max_order = 3;
   EXPECT_GT(solve(tuned).nonlin_iters, defaults.nonlin_iters);
+}
+
+
+/// A linear problem with parameters p = [a, b, c, y0(0)] and known sensitivities:
+///   y0' = -a y0,  y1' = -b (y1 - c)   =>  y0 = y00 e^{-a t},  y1 = c + (y10 - c) e^{-b t}
+/// and quadratures Q0 = int y0^2 dt, Q1 = int y1 dt. Root functions (optional): sin(w t), to
+/// force restarts at roots, where the solver's internal time is past the root.
+class ParamSystem final : public OdeSystem {
+ public:
+  double a = 0.7, b = 50.0, c = 2.0;
+  int size() const override { return 2; }
+  int CalcRhs(double, const double* y, double* f) noexcept override {
+    f[0] = -a * y[0];
+    f[1] = -b * (y[1] - c);
+    return 0;
+  }
+  bool has_jacobian() const override { return true; }
+  int CalcJacobian(double, const double*, const double*, double* J) noexcept override {
+    J[0] = -a;
+    J[1] = 0.0;
+    J[2] = 0.0;
+    J[3] = -b;
+    return 0;
+  }
+  // (S): (df/dz) s_i + df/dp_i; p = [a, b, c, y0(0)] (y0(0) enters only s(0)).
+  int CalcSensitivityRhs(double, const double* y, const double*, int ns, const double* const* s,
+                         double* const* sdot) noexcept override {
+    for (int i = 0; i < ns; ++i) {
+      sdot[i][0] = -a * s[i][0] + (i == 0 ? -y[0] : 0.0);
+      sdot[i][1] = -b * s[i][1] + (i == 1 ? -(y[1] - c) : 0.0) + (i == 2 ? b : 0.0);
+    }
+    ++sens_calls;
+    return 0;
+  }
+  int quadrature_count() const override { return 2; }
+  int CalcQuadratureRhs(double, const double* y, double* q) noexcept override {
+    q[0] = y[0] * y[0];
+    q[1] = y[1];
+    return 0;
+  }
+  int CalcQuadratureSensitivityRhs(double, const double* y, int ns, const double* const* s, const double*,
+                                   double* const* qs) noexcept override {
+    for (int i = 0; i < ns; ++i) {
+      qs[i][0] = 2.0 * y[0] * s[i][0];
+      qs[i][1] = s[i][1];
+    }
+    return 0;
+  }
+  int root_count() const override { return omega > 0.0 ? 1 : 0; }
+  int CalcRoots(double t, const double*, double* g) noexcept override {
+    g[0] = std::sin(omega * t);
+    return 0;
+  }
+  double omega = 0.0;
+  long sens_calls = 0;
+};
+
+struct Exact {
+  double y[2], s[4][2], q[2], qs[4][2];
+};
+Exact ExactParamSolution(const ParamSystem& p, double y00, double y10, double T) {
+  const double a = p.a, b = p.b, c = p.c, ea = std::exp(-a * T), eb = std::exp(-b * T), e2a = ea * ea;
+  Exact e{};
+  e.y[0] = y00 * ea;
+  e.y[1] = c + (y10 - c) * eb;
+  e.s[0][0] = -T * y00 * ea;            // d/da
+  e.s[1][1] = -(y10 - c) * T * eb;      // d/db
+  e.s[2][1] = 1.0 - eb;                 // d/dc
+  e.s[3][0] = ea;                       // d/dy00
+  e.q[0] = y00 * y00 * (1.0 - e2a) / (2.0 * a);
+  e.q[1] = c * T + (y10 - c) * (1.0 - eb) / b;
+  e.qs[0][0] = y00 * y00 * (T * e2a / a - (1.0 - e2a) / (2.0 * a * a));
+  e.qs[1][1] = (y10 - c) * (T * eb * b - (1.0 - eb)) / (b * b);
+  e.qs[2][1] = T - (1.0 - eb) / b;
+  e.qs[3][0] = y00 * (1.0 - e2a) / a;
+  return e;
+}
+
+/// Runs ParamSystem to T with sensitivities and quadratures on, restarting at every root.
+struct SensRun {
+  double y[2], s[8], q[2], qs[8];
+  long restarts = 0;
+  SolverStats stats;
+  SensitivityStats sens;
+};
+SensRun RunParamSystem(ParamSystem& sys, const SensitivityOptions& so, double rtol, double T) {
+  SolverOptions o;
+  o.rtol = rtol;
+  o.atol = {rtol * 1e-2};
+  CvodeIntegrator cv(sys, o);
+  SensRun out{};
+  double y[2] = {1.5, 0.3};
+  double s0[8] = {0, 0, 0, 0, 0, 0, 1, 0};  // s(0) = e_0 for y0(0), zero for the rest
+  double q0[2] = {0, 0};
+  cv.Reset(0.0, y, o);
+  cv.StartQuadratures(q0, {rtol * 1e-2});
+  cv.StartSensitivities(4, s0, nullptr, so);
+  for (;;) {
+    const AdvanceResult r = cv.AdvanceTo(T, y);
+    if (r.kind == AdvanceResult::Kind::kRoot) {
+      cv.Restart(r.t, y);  // the re-inits from values interpolated at the root
+      ++out.restarts;
+      continue;
+    }
+    EXPECT_EQ(r.kind, AdvanceResult::Kind::kReached) << r.message;
+    break;
+  }
+  std::copy(y, y + 2, out.y);
+  EXPECT_TRUE(cv.InterpolateSensitivities(T, out.s));
+  EXPECT_TRUE(cv.InterpolateQuadratures(T, out.q));
+  EXPECT_TRUE(cv.InterpolateQuadratureSensitivities(T, out.qs));
+  out.stats = cv.stats();
+  out.sens = cv.sensitivity_stats();
+  return out;
+}
+
+double MaxSensitivityError(const SensRun& r, const Exact& e) {
+  double m = 0.0;
+  for (int i = 0; i < 4; ++i)
+    for (int k = 0; k < 2; ++k) {
+      m = std::max(m, std::fabs(r.s[2 * i + k] - e.s[i][k]) / (1.0 + std::fabs(e.s[i][k])));
+      m = std::max(m, std::fabs(r.qs[2 * i + k] - e.qs[i][k]) / (1.0 + std::fabs(e.qs[i][k])));
+    }
+  for (int k = 0; k < 2; ++k) m = std::max(m, std::fabs(r.q[k] - e.q[k]) / (1.0 + std::fabs(e.q[k])));
+  return m;
+}
+
+TEST(CvodeIntegratorSensitivityTest, ForwardSensitivitiesAndQuadraturesMatchTheExactSolution) {
+  for (const SensitivityCorrector corrector : {SensitivityCorrector::kStaggered, SensitivityCorrector::kSimultaneous}) {
+    ParamSystem sys;
+    SensitivityOptions so;
+    so.corrector = corrector;
+    so.pbar = {sys.a, sys.b, sys.c, 1.5};
+    const SensRun r = RunParamSystem(sys, so, 1e-10, 2.0);
+    const Exact e = ExactParamSolution(sys, 1.5, 0.3, 2.0);
+    EXPECT_LT(MaxSensitivityError(r, e), 1e-8) << static_cast<int>(corrector);
+    EXPECT_GT(sys.sens_calls, 0);
+    EXPECT_GT(r.sens.sens_rhs_evals, 0);
+    EXPECT_GT(r.sens.quad_rhs_evals, 0);
+    EXPECT_GT(r.sens.quad_sens_rhs_evals, 0);
+  }
+}
+
+/// At a root the solver's internal time is past it: restarting without the sensitivity and
+/// quadrature re-inits (the TESTING ONLY state-only restart) counts [t*, t_n] twice. With the
+/// re-inits, 200 restarts leave the results at the exact solution; without, they are far off.
+TEST(CvodeIntegratorSensitivityTest, RestartsAtRootsReinitializeSensitivitiesAndQuadratures) {
+  ParamSystem sys;
+  sys.omega = 100.0 * M_PI;  // a root every 10 ms: 199 roots in 2 s
+  SensitivityOptions so;
+  so.pbar = {sys.a, sys.b, sys.c, 1.5};
+  const Exact e = ExactParamSolution(sys, 1.5, 0.3, 2.0);
+  const SensRun good = RunParamSystem(sys, so, 1e-10, 2.0);
+  EXPECT_GE(good.restarts, 190);
+  EXPECT_EQ(good.sens.restarts, good.restarts);
+  EXPECT_LT(MaxSensitivityError(good, e), 1e-7);
+  // Counters accumulate over the restarts (each re-init resets CVODES's own).
+  EXPECT_GT(good.sens.sens_rhs_evals, good.stats.steps);
+  so.testing_state_only_restart = true;
+  const SensRun bad = RunParamSystem(sys, so, 1e-10, 2.0);
+  EXPECT_GT(MaxSensitivityError(bad, e), 1e-3);
+}
+
+/// A run that starts neither sensitivities nor quadratures after one that did is the bare
+/// algorithm: the same steps and the same bits as a fresh integrator.
+TEST(CvodeIntegratorSensitivityTest, ABareRunAfterASensitivityRunIsTheBareAlgorithm) {
+  ParamSystem sys;
+  SolverOptions o;
+  CvodeIntegrator fresh(sys, o), reused(sys, o);
+  double a[2] = {1.5, 0.3}, b[2] = {1.5, 0.3};
+  fresh.Reset(0.0, a, o);
+  ASSERT_EQ(fresh.AdvanceTo(2.0, a).kind, AdvanceResult::Kind::kReached);
+  double y[2] = {1.5, 0.3}, s0[8] = {0, 0, 0, 0, 0, 0, 1, 0}, q0[2] = {0, 0};
+  SensitivityOptions so;
+  so.pbar = {1, 1, 1, 1};
+  reused.Reset(0.0, y, o);
+  reused.StartQuadratures(q0, {1e-10});
+  reused.StartSensitivities(4, s0, nullptr, so);
+  ASSERT_EQ(reused.AdvanceTo(2.0, y).kind, AdvanceResult::Kind::kReached);
+  EXPECT_TRUE(reused.sensitivities_on());
+  reused.Reset(0.0, b, o);
+  ASSERT_EQ(reused.AdvanceTo(2.0, b).kind, AdvanceResult::Kind::kReached);
+  EXPECT_FALSE(reused.sensitivities_on());
+  EXPECT_FALSE(reused.quadratures_on());
+  EXPECT_EQ(a[0], b[0]);
+  EXPECT_EQ(a[1], b[1]);
+  EXPECT_EQ(fresh.stats().steps, reused.stats().steps);
+  double s[8];
+  EXPECT_FALSE(reused.InterpolateSensitivities(2.0, s));
+  // And sensitivities again, with the memory of the first run (CVodeSensReInit).
+  double z[2] = {1.5, 0.3};
+  reused.Reset(0.0, z, o);
+  reused.StartQuadratures(q0, {1e-10});
+  reused.StartSensitivities(4, s0, nullptr, so);
+  ASSERT_EQ(reused.AdvanceTo(2.0, z).kind, AdvanceResult::Kind::kReached);
+  EXPECT_TRUE(reused.InterpolateSensitivities(2.0, s));
+  EXPECT_NEAR(s[6], std::exp(-0.7 * 2.0), 1e-6);
+}
+
+TEST(CvodeIntegratorSensitivityTest, RefusesBadSensitivitySettings) {
+  ParamSystem sys;
+  SolverOptions o;
+  CvodeIntegrator cv(sys, o);
+  double y[2] = {1, 1}, s0[8] = {};
+  SensitivityOptions so;
+  so.pbar = {1, 1, 1};
+  EXPECT_THROW(cv.StartSensitivities(4, s0, nullptr, so), std::logic_error);  // before Reset
+  cv.Reset(0.0, y, o);
+  EXPECT_THROW(cv.StartSensitivities(4, s0, nullptr, so), std::invalid_argument);  // pbar size
+  so.pbar = {1, 1, 0, 1};
+  EXPECT_THROW(cv.StartSensitivities(4, s0, nullptr, so), std::invalid_argument);  // pbar 0
+  EXPECT_THROW(cv.StartQuadratures(s0, {1, 1, 1}), std::invalid_argument);        // atol size
 }
 
 TEST(CvodeIntegratorTest, ReportsTheLibraryVersion) { EXPECT_EQ(CvodeIntegrator::SundialsVersion().substr(0, 2), "6."); }

@@ -1,7 +1,8 @@
 #pragma once
 /// @file
-/// Layer 6 (solver): a reusable SUNDIALS CVODE integrator. The only header of the project
-/// that the CVODE headers stand behind (they are included in the .cc only).
+/// Layer 6 (solver): a reusable SUNDIALS CVODES integrator (CVODES is CVODE with forward
+/// sensitivities and quadratures; the state's algorithm is CVODE's). The only header of the
+/// project that the SUNDIALS headers stand behind (they are included in the .cc only).
 ///
 /// Order of use: construct once (context, vectors, CVodeCreate, linear solver), then for each
 /// run Reset (CVodeInit the first time, CVodeReInit after), then either AdvanceTo each output
@@ -9,6 +10,18 @@
 /// (CV_ONE_STEP) and Interpolate at every output time the step covered. Step/Interpolate is
 /// what the simulator uses: the output grid then costs one interpolation per sample and never
 /// changes the steps the solver takes (they are those of a single CVode call to t_final).
+///
+/// Forward sensitivities and quadratures (OdeSystem's optional callbacks), per run, after Reset:
+/// StartQuadratures (CVodeQuadInit the first time, CVodeQuadReInit after), then
+/// StartSensitivities (CVodeSensInit / CVodeSensReInit, and CVodeQuadSensInit / ReInit when
+/// quadratures are on), or neither: a run that starts neither has them off (CVodeSensToggleOff;
+/// quadratures freed), so a bare run after a sensitivity run is the bare algorithm. Error
+/// control is on for all of them, the sensitivities' tolerances those of the state divided by
+/// |p_i| (CVodeSetSensParams pbar, CVodeSensEEtolerances). Restart re-initializes whatever is
+/// on (CVodeReInit, then CVodeSensReInit, CVodeQuadReInit, CVodeQuadSensReInit) from values the
+/// caller gives, usually interpolated at the event time: CVodeReInit alone leaves the
+/// sensitivities' and quadratures' histories as they were at the solver's last internal time,
+/// which is past a root.
 
 #include <memory>
 #include <string>
@@ -63,6 +76,39 @@ struct SolverStats {
   double last_step = 0.0;
 };
 
+/// The corrector of the sensitivity equations (CVodeSensInit's ism).
+enum class SensitivityCorrector {
+  kStaggered,     ///< CV_STAGGERED: the state's Newton iteration first, then all sensitivities
+  kSimultaneous,  ///< CV_SIMULTANEOUS: one Newton iteration over the state and the sensitivities
+};
+
+/// How the sensitivities are integrated (StartSensitivities).
+struct SensitivityOptions {
+  SensitivityCorrector corrector = SensitivityCorrector::kStaggered;
+  /// |p_i|, or another positive magnitude of parameter i (one per parameter): the sensitivity
+  /// s_i = dz/dp_i is controlled with the state's rtol and atol / pbar_i (CVodeSensEEtolerances),
+  /// so that p_i s_i, the change of z per relative change of p_i, is as accurate as z.
+  std::vector<double> pbar;
+  /// TESTING ONLY: Restart re-initializes the state alone (CVodeReInit), leaving the
+  /// sensitivities' and quadratures' histories stale (the trap the re-inits avoid), so that a
+  /// test can show it is caught.
+  bool testing_state_only_restart = false;
+};
+
+/// Counters of the sensitivities and quadratures of the last run (since Reset, over every Restart).
+struct SensitivityStats {
+  long sens_rhs_evals = 0;       ///< calls of the sensitivity right-hand side (CVodeGetSensStats nfSevals)
+  long sens_err_test_fails = 0;  ///< steps rejected for the sensitivities' error
+  long sens_lin_setups = 0;
+  long sens_nonlin_iters = 0;
+  long sens_nonlin_conv_fails = 0;
+  long quad_rhs_evals = 0;
+  long quad_err_test_fails = 0;
+  long quad_sens_rhs_evals = 0;
+  long quad_sens_err_test_fails = 0;
+  long restarts = 0;             ///< Restart calls
+};
+
 /// What one AdvanceTo ended with.
 struct AdvanceResult {
   enum class Kind { kReached, kRoot, kFailure };
@@ -101,7 +147,35 @@ class CvodeIntegrator {
   /// Starts again at (t0, z0) after a discontinuity of f (an event), with the same options and
   /// root functions: CVodeReInit (no allocation), the last step size as the first step.
   /// stats() and the step budget go on counting over the whole run.
+  /// With sensitivities or quadratures on, those are re-initialized too (CVodeSensReInit,
+  /// CVodeQuadReInit, CVodeQuadSensReInit) from their values interpolated at t0.
   void Restart(double t0, const double* z0);
+  /// Restart with the sensitivities s0 (ns x size(), parameter-major: s_i at s0 + i size()), the
+  /// quadratures q0 and their sensitivities qs0 (ns x quadrature_count(), parameter-major) at t0,
+  /// for those that are on (the others' pointers may be null).
+  void Restart(double t0, const double* z0, const double* s0, const double* q0, const double* qs0);
+
+  /// Starts the system's quadratures at q(t0) = q0 (quadrature_count() numbers), with error
+  /// control at the state's rtol and these absolute tolerances (one, or one per quadrature).
+  /// After Reset, before StartSensitivities.
+  void StartQuadratures(const double* q0, const std::vector<double>& atol);
+  /// Starts ns forward sensitivities at s(t0) = s0 (parameter-major), with error control; with
+  /// quadratures on, their sensitivities too, at qs0 (parameter-major; null: zero). After
+  /// Reset (and StartQuadratures). The first call allocates CVODES's sensitivity memory; later
+  /// calls with the same ns do not.
+  void StartSensitivities(int ns, const double* s0, const double* qs0, const SensitivityOptions& options);
+  /// Whether sensitivities (quadratures) are on in this run.
+  bool sensitivities_on() const;
+  bool quadratures_on() const;
+  int sensitivity_count() const;
+  /// s(t) of the last step (CVodeGetSensDky), parameter-major; false if t is outside it.
+  bool InterpolateSensitivities(double t, double* s);
+  /// Q(t) of the last step (CVodeGetQuadDky); false if t is outside it.
+  bool InterpolateQuadratures(double t, double* q);
+  /// dQ/dp(t) of the last step (CVodeGetQuadSensDky), parameter-major; false if t is outside it.
+  bool InterpolateQuadratureSensitivities(double t, double* qs);
+  /// The sensitivities' and quadratures' counters since Reset, over every Restart.
+  SensitivityStats sensitivity_stats() const;
   /// The run's counters since Reset, over every Restart.
   SolverStats stats() const;
   const SolverOptions& options() const { return options_; }
@@ -116,6 +190,8 @@ class CvodeIntegrator {
  private:
   AdvanceResult BudgetExhausted() const;
   void Classify(int flag, double t, AdvanceResult* out) const;
+  void PrepareStep();  // turns off what this run did not start
+  void RestartWith(double t0, const double* z0);  // the re-inits, from the vectors they read
 
   struct Impl;
   std::unique_ptr<Impl> impl_;

@@ -7,6 +7,13 @@ namespace atc::solver {
 
 /// z' = f(t, z) of fixed size, with optional root functions g(t, z) whose sign changes stop
 /// the integration. Implementations must not throw: return codes follow CVODE's convention.
+///
+/// Optionally (CVODES, CvodeIntegrator::StartSensitivities / StartQuadratures), for parameters
+/// p_1 .. p_ns that f depends on, the forward sensitivities s_i = dz/dp_i, which obey
+///   s_i' = (df/dz) s_i + df/dp_i                                          (S)
+/// and quadratures Q(t) = int q(t, z) dt with their sensitivities
+///   (dQ/dp_i)' = (dq/dz) s_i + dq/dp_i                                    (QS)
+/// A system that supplies none keeps the defaults (nothing is asked of it).
 class OdeSystem {
  public:
   virtual ~OdeSystem() = default;
@@ -24,6 +31,25 @@ class OdeSystem {
   /// Writes J = ∂f/∂z at (t, z), column-major with leading dimension size(). fz = f(t, z).
   /// Same return convention as CalcRhs.
   virtual int CalcJacobian(double /*t*/, const double* /*z*/, const double* /*fz*/, double* /*J*/) noexcept { return -1; }
+
+  // ---- Forward sensitivities and quadratures (optional) ----------------------------------------
+
+  /// Writes sdot[i] = (df/dz) s[i] + df/dp_i of (S) for the ns parameters at once, each s[i] and
+  /// sdot[i] size() numbers; fz = f(t, z). Same return convention as CalcRhs.
+  virtual int CalcSensitivityRhs(double /*t*/, const double* /*z*/, const double* /*fz*/, int /*ns*/,
+                                 const double* const* /*s*/, double* const* /*sdot*/) noexcept {
+    return -1;
+  }
+  /// The number of quadrature integrands q (0: none).
+  virtual int quadrature_count() const { return 0; }
+  /// Writes the quadrature_count() integrands q(t, z). Same return convention as CalcRhs.
+  virtual int CalcQuadratureRhs(double /*t*/, const double* /*z*/, double* /*qdot*/) noexcept { return -1; }
+  /// Writes qsdot[i] = (dq/dz) s[i] + dq/dp_i of (QS), quadrature_count() numbers each; qdot =
+  /// q(t, z). Same return convention as CalcRhs.
+  virtual int CalcQuadratureSensitivityRhs(double /*t*/, const double* /*z*/, int /*ns*/, const double* const* /*s*/,
+                                           const double* /*qdot*/, double* const* /*qsdot*/) noexcept {
+    return -1;
+  }
 };
 
 }  // namespace atc::solver
