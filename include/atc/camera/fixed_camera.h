@@ -25,16 +25,18 @@ template <typename T> using KinematicRegressor = Eigen::Matrix<T, 2, kKinematicP
 /// theta_k as numbers.
 using ThetaK = Vec4<double>;
 
-/// Camera constants: scale factors v1, v2 (px/m) and the image offset x0 (px).
-struct CameraParameters {
-  double v1 = 400.0;
-  double v2 = 500.0;
-  Eigen::Vector2d x0{100.0, 200.0};
+/// Camera constants: scale factors v1, v2 (px/m) and the image offset x0 (px). S: double, or
+/// an AD scalar (as model::ArmParametersT).
+template <typename S = double> struct CameraParametersT {
+  S v1 = 400.0;
+  S v2 = 500.0;
+  Eigen::Matrix<S, 2, 1> x0 = Eigen::Matrix<S, 2, 1>(S(100.0), S(200.0));
 };
+using CameraParameters = CameraParametersT<>;
 
 /// theta_k = [v1 l1, v1 l2, v2 l1, v2 l2]; the paper's values give [400, 480, 500, 600].
-inline Vec4<double> KinematicParameters(const CameraParameters& c, double l1, double l2) {
-  return Vec4<double>(c.v1 * l1, c.v1 * l2, c.v2 * l1, c.v2 * l2);
+template <typename S, typename L> Vec4<S> KinematicParameters(const CameraParametersT<S>& c, const L& l1, const L& l2) {
+  return Vec4<S>(c.v1 * l1, c.v1 * l2, c.v2 * l1, c.v2 * l2);
 }
 
 /// Image Jacobian, 2x2, linear in theta_k:
@@ -105,14 +107,15 @@ KinematicRegressor<T> KinematicRegressorMatrix(const Vec2<T>& q, const Vec2<T>& 
   return KinematicRegressorMatrix(model::JointTrig<T>::From(q), qd);
 }
 
-/// The camera as a model object: its constants, the arm's link lengths, and the true theta_k.
-class FixedCamera {
+/// The camera as a model object: its constants, the arm's link lengths, and the true theta_k
+/// (S: the scalar of its parameters, as CameraParametersT's).
+template <typename S = double> class FixedCameraT {
  public:
-  FixedCamera(const CameraParameters& c, double l1, double l2)
+  FixedCameraT(const CameraParametersT<S>& c, const S& l1, const S& l2)
       : params_(c), l1_(l1), l2_(l2), theta_k_(KinematicParameters(c, l1, l2)) {}
 
-  const CameraParameters& params() const { return params_; }
-  const Vec4<double>& theta_k() const { return theta_k_; }
+  const CameraParametersT<S>& params() const { return params_; }
+  const Vec4<S>& theta_k() const { return theta_k_; }
 
   /// Image position of the end effector, x = diag(v1, v2) p(q) + x0 (px).
   template <typename T> Vec2<T> Position(const model::JointTrig<T>& tr) const {
@@ -124,9 +127,10 @@ class FixedCamera {
   template <typename T> Vec2<T> Position(const Vec2<T>& q) const { return Position(model::JointTrig<T>::From(q)); }
 
  private:
-  CameraParameters params_;
-  double l1_, l2_;
-  Vec4<double> theta_k_;
+  CameraParametersT<S> params_;
+  S l1_, l2_;
+  Vec4<S> theta_k_;
 };
+using FixedCamera = FixedCameraT<>;
 
 }  // namespace atc::camera

@@ -93,9 +93,11 @@ template <typename T> struct Drive {
   int saturated = 0;           ///< joints at their limit
 };
 
-template <class Law> class EffectsLoop {
+/// Plant and Sensor: as ClosedLoop's (their parameters' scalar is double but for a sensitivity
+/// analysis, sensitivity/loop_sensitivity.h).
+template <class Law, class Plant = model::TwoLinkArm, class Sensor = camera::FixedCamera> class EffectsLoop {
  public:
-  using Ideal = ClosedLoop<Law>;
+  using Ideal = ClosedLoop<Law, Plant, Sensor>;
   static constexpr int kIntegrated = Ideal::kSize;
   static constexpr int kHeldAt = kIntegrated;
   static constexpr int kSize = kIntegrated + kHeldStates;
@@ -105,11 +107,16 @@ template <class Law> class EffectsLoop {
 
   EffectsLoop(const Ideal& ideal, const EffectSettings& s)
       : ideal_(ideal), payload_arm_(ideal.arm().params(), s.theta_d_payload), s_(s) {}
+  /// With the plant that carries the payload given (its true theta_d is not s.theta_d_payload's
+  /// scalar in a sensitivity analysis).
+  EffectsLoop(const Ideal& ideal, const EffectSettings& s, const Plant& payload_plant)
+      : ideal_(ideal), payload_arm_(payload_plant), s_(s) {}
 
   const Ideal& ideal() const { return ideal_; }
   const EffectSettings& settings() const { return s_; }
-  const model::TwoLinkArm& arm() const { return ideal_.arm(); }
-  const camera::FixedCamera& camera() const { return ideal_.camera(); }
+  const Plant& arm() const { return ideal_.arm(); }
+  const Plant& payload_arm() const { return payload_arm_; }
+  const Sensor& camera() const { return ideal_.camera(); }
   const Law& law() const { return ideal_.law(); }
   const control::DesiredTrajectory& trajectory() const { return ideal_.trajectory(); }
 
@@ -174,7 +181,7 @@ template <class Law> class EffectsLoop {
     const Terms<T> c = CalcControl(t, z);
     const Drive<T> d = Actuate(c.tau, z);
     const model::Vec2<T> qd = z.template segment<2>(kQdot);
-    const model::TwoLinkArm& plant = PayloadOn(z) ? payload_arm_ : ideal_.arm();
+    const Plant& plant = PayloadOn(z) ? payload_arm_ : ideal_.arm();
     zdot.template segment<2>(kQ) = qd;
     zdot.template segment<2>(kQdot) = plant.Acceleration(c.trig, qd, model::Vec2<T>(d.tau_applied - d.tau_f));
     zdot.template segment<kOwn>(kPlantStates) = c.rates;
@@ -226,7 +233,7 @@ template <class Law> class EffectsLoop {
 
  private:
   Ideal ideal_;
-  model::TwoLinkArm payload_arm_;
+  Plant payload_arm_;
   EffectSettings s_;
 };
 

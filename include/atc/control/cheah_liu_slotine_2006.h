@@ -39,14 +39,26 @@
 
 namespace atc::control {
 
-struct CheahLiuSlotineGains {
-  double kp = 1.0;
-  double kv = 0.1;
-  double alpha = 10.0;
-  double k_s = 0.0;
-  model::ThetaD gamma_d = model::ThetaD::Constant(0.5);
-  camera::ThetaK gamma_k = camera::ThetaK::Constant(100.0);
+/// S: double, or an AD scalar (as YihWu2020GainsT).
+template <typename S = double> struct CheahLiuSlotineGainsT {
+  S kp = 1.0;
+  S kv = 0.1;
+  S alpha = 10.0;
+  S k_s = 0.0;
+  model::Vec5<S> gamma_d = model::Vec5<S>::Constant(S(0.5));
+  camera::Vec4<S> gamma_k = camera::Vec4<S>::Constant(S(100.0));
+
+  /// The differentiable gains: f(KEY, i, scalar), KEY the [controller] key, i its entry (-1: scalar).
+  template <typename F> void ForEachScalar(F&& f) {
+    f("kp", -1, kp);
+    f("kv", -1, kv);
+    f("alpha", -1, alpha);
+    f("k_s", -1, k_s);
+    for (int i = 0; i < model::kDynamicParameters; ++i) f("gamma_d", i, gamma_d(i));
+    for (int i = 0; i < camera::kKinematicParameters; ++i) f("gamma_k", i, gamma_k(i));
+  }
 };
+using CheahLiuSlotineGains = CheahLiuSlotineGainsT<>;
 
 template <typename T> struct CheahLiuSlotineTerms {
   model::JointTrig<T> trig;
@@ -76,7 +88,8 @@ enum class CheahLiuSlotineMutation {
   kProjectionUnprojectedRate,
 };
 
-template <CheahLiuSlotineMutation kMutation = CheahLiuSlotineMutation::kNone, bool kProjectedLaw = false>
+template <CheahLiuSlotineMutation kMutation = CheahLiuSlotineMutation::kNone, bool kProjectedLaw = false,
+          typename S = double>
 class CheahLiuSlotineLaw {
  public:
   static constexpr const char* kType = "cheah_liu_slotine_2006";
@@ -102,12 +115,17 @@ class CheahLiuSlotineLaw {
   static constexpr const char* kGainCondition = "kp, kv, alpha, gamma_d, gamma_k > 0 and k_s >= 0";
   static constexpr const char* kDissipation = "-k_s |s|^2 - kv |x' - x_d'|^2 - alpha kp |x - x_d|^2";
   template <typename T> using Terms = CheahLiuSlotineTerms<T>;
-  using Gains = CheahLiuSlotineGains;
+  using Gains = CheahLiuSlotineGainsT<S>;
 
   CheahLiuSlotineLaw(const Gains& gains, double g, const ProjectionSetup& projection = {})
       : gains_(gains), g_(g), projection_(projection) {}
   const Gains& gains() const { return gains_; }
   const ProjectionSetup& projection() const { return projection_; }
+  /// The same law with gains of scalar S2 (as YihWu2020Law's).
+  template <typename S2> using Rebound = CheahLiuSlotineLaw<kMutation, kProjectedLaw, S2>;
+  template <typename S2> Rebound<S2> Rebind(const CheahLiuSlotineGainsT<S2>& gains, const camera::Vec4<S2>& /*theta_k*/) const {
+    return Rebound<S2>(gains, g_, projection_);
+  }
 
   template <typename T, typename Derived>
   Terms<T> Calc(const Measurement<T>& m, const Eigen::MatrixBase<Derived>& own, const DesiredSample<T>& desired) const {
@@ -153,8 +171,9 @@ class CheahLiuSlotineLaw {
     return c;
   }
 
-  Eigen::Matrix<double, kStates, 1> InitialState(const model::Vec2<double>&, const InitialEstimates& e) const {
-    Eigen::Matrix<double, kStates, 1> own;
+  template <typename E>
+  Eigen::Matrix<E, kStates, 1> InitialState(const model::Vec2<E>&, const InitialEstimatesT<E>& e) const {
+    Eigen::Matrix<E, kStates, 1> own;
     own << e.theta_d_hat, e.theta_k_hat;
     return own;
   }

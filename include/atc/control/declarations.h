@@ -83,11 +83,14 @@ template <typename T> struct Truth {
 
 /// The initial estimates every law is started from (a law that does not estimate one ignores
 /// it): so that two sweeps with the same seed draw the same estimates for every law.
-struct InitialEstimates {
-  Eigen::Vector2d x_tilde{0.0, 0.0};  ///< x~(0) = x(0) - x^(0), for laws with an observer
-  model::ThetaD theta_d_hat = model::ThetaD::Zero();
-  camera::ThetaK theta_k_hat = camera::ThetaK::Zero();
+/// S: double, or an AD scalar (the initial estimates are parameters of a sensitivity analysis,
+/// sensitivity/loop_sensitivity.h: they set z(0), so s(0) = dz(0)/dp is not zero for them).
+template <typename S = double> struct InitialEstimatesT {
+  Eigen::Matrix<S, 2, 1> x_tilde = Eigen::Matrix<S, 2, 1>::Zero();  ///< x~(0) = x(0) - x^(0), for laws with an observer
+  model::Vec5<S> theta_d_hat = model::Vec5<S>::Zero();
+  camera::Vec4<S> theta_k_hat = camera::Vec4<S>::Zero();
 };
+using InitialEstimates = InitialEstimatesT<>;
 
 /// Inverse of a 2x2 matrix in closed form (AutoDiff friendly, no pivoting needed at this size).
 template <typename T> model::Mat2<T> Inverse2(const model::Mat2<T>& A, const T& det) {

@@ -204,9 +204,10 @@ template <typename T> struct ProjectedUpdate {
   bool active = false;         ///< f > 0 and grad f^T tau > 0
 };
 
-template <typename T>
+/// gamma: Gamma's diagonal, of scalar double or T (an AD gain of a sensitivity analysis).
+template <typename T, typename G>
 ProjectedUpdate<T> Project(const ProjectionSet& set, const camera::Vec4<T>& theta, const camera::Vec4<T>& tau,
-                           const camera::ThetaK& gamma, double sign = -1.0) {
+                           const Eigen::MatrixBase<G>& gamma, double sign = -1.0) {
   using std::exp;
   using std::log;
   constexpr double beta = ProjectionSet::kSharpness;

@@ -31,12 +31,23 @@
 
 namespace atc::control {
 
-struct TransposeJacobianGains {
-  double kp = 1.0;
-  double kd = 1000.0;  ///< N m s/rad
-  camera::ThetaK gamma_k = camera::ThetaK::Constant(100.0);
-  Eigen::Vector2d gamma_g = Eigen::Vector2d::Constant(0.5);
+/// S: double, or an AD scalar (as YihWu2020GainsT).
+template <typename S = double> struct TransposeJacobianGainsT {
+  S kp = 1.0;
+  S kd = 1000.0;  ///< N m s/rad
+  camera::Vec4<S> gamma_k = camera::Vec4<S>::Constant(S(100.0));
+  model::Vec2<S> gamma_g = model::Vec2<S>::Constant(S(0.5));
+
+  /// The differentiable gains: f(KEY, i, scalar), KEY the [controller] key, i its entry (-1: scalar).
+  /// Gamma_g is set by entries 4 and 5 of controller.gamma_d (indices 3 and 4).
+  template <typename F> void ForEachScalar(F&& f) {
+    f("kp", -1, kp);
+    f("kd", -1, kd);
+    for (int i = 0; i < camera::kKinematicParameters; ++i) f("gamma_k", i, gamma_k(i));
+    for (int i = 0; i < model::kGravityParameters; ++i) f("gamma_d", model::kGravityAt + i, gamma_g(i));
+  }
 };
+using TransposeJacobianGains = TransposeJacobianGainsT<>;
 
 template <typename T> struct TransposeJacobianTerms {
   model::JointTrig<T> trig;
@@ -54,7 +65,8 @@ template <typename T> struct TransposeJacobianTerms {
 /// Deliberate sign errors (tests only; separate instantiations, see YihWu2020Mutation).
 enum class TransposeJacobianMutation { kNone, kKinematicUpdateSign, kGravityUpdateSign, kFeedbackSign };
 
-template <TransposeJacobianMutation kMutation = TransposeJacobianMutation::kNone> class TransposeJacobianLaw {
+template <TransposeJacobianMutation kMutation = TransposeJacobianMutation::kNone, typename S = double>
+class TransposeJacobianLaw {
  public:
   static constexpr const char* kType = "transpose_jacobian_adaptive";
   static constexpr int kThetaKAt = 0, kThetaGAt = camera::kKinematicParameters;
@@ -74,10 +86,15 @@ template <TransposeJacobianMutation kMutation = TransposeJacobianMutation::kNone
   static constexpr const char* kGainCondition = "kp, kd, gamma_k, gamma_g > 0 and a constant x_d";
   static constexpr const char* kDissipation = "-kd |q'|^2";
   template <typename T> using Terms = TransposeJacobianTerms<T>;
-  using Gains = TransposeJacobianGains;
+  using Gains = TransposeJacobianGainsT<S>;
 
   TransposeJacobianLaw(const Gains& gains, double g) : gains_(gains), g_(g) {}
   const Gains& gains() const { return gains_; }
+  /// The same law with gains of scalar S2 (as YihWu2020Law's).
+  template <typename S2> using Rebound = TransposeJacobianLaw<kMutation, S2>;
+  template <typename S2> Rebound<S2> Rebind(const TransposeJacobianGainsT<S2>& gains, const camera::Vec4<S2>& /*theta_k*/) const {
+    return Rebound<S2>(gains, g_);
+  }
 
   template <typename T, typename Derived>
   Terms<T> Calc(const Measurement<T>& m, const Eigen::MatrixBase<Derived>& own, const DesiredSample<T>& desired) const {
@@ -109,9 +126,10 @@ template <TransposeJacobianMutation kMutation = TransposeJacobianMutation::kNone
   /// exactly qd^T (tau_applied - tau - tau_f) to V' (declarations.h).
   template <typename T> const Vec2<T>& PowerVelocity(const Terms<T>& c) const { return c.qd; }
   /// theta_k^(0) and theta_g^(0) = entries 4 and 5 of initial.theta_d_hat.
-  Eigen::Matrix<double, kStates, 1> InitialState(const model::Vec2<double>&, const InitialEstimates& e) const {
-    Eigen::Matrix<double, kStates, 1> own;
-    own << e.theta_k_hat, e.theta_d_hat.segment<model::kGravityParameters>(model::kGravityAt);
+  template <typename E>
+  Eigen::Matrix<E, kStates, 1> InitialState(const model::Vec2<E>&, const InitialEstimatesT<E>& e) const {
+    Eigen::Matrix<E, kStates, 1> own;
+    own << e.theta_k_hat, e.theta_d_hat.template segment<model::kGravityParameters>(model::kGravityAt);
     return own;
   }
 

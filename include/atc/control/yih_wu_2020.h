@@ -54,15 +54,28 @@ using model::Regressor;
 using model::Vec2;
 using model::Vec5;
 
-/// Gains of (7)-(14). Gamma_d and Gamma_k are diagonal, stored as their diagonals.
-struct YihWu2020Gains {
-  double kp = 1.0;
-  double kv = 0.1;
-  double alpha = 10.0;
-  double lambda = 4.0;
-  model::ThetaD gamma_d = model::ThetaD::Constant(0.5);
-  Eigen::Matrix<double, 4, 1> gamma_k = Eigen::Matrix<double, 4, 1>::Constant(100.0);
+/// Gains of (7)-(14). Gamma_d and Gamma_k are diagonal, stored as their diagonals. S: double,
+/// or an AD scalar seeded at a sensitivity analysis's directions (sensitivity/loop_sensitivity.h).
+template <typename S = double> struct YihWu2020GainsT {
+  S kp = 1.0;
+  S kv = 0.1;
+  S alpha = 10.0;
+  S lambda = 4.0;
+  model::Vec5<S> gamma_d = model::Vec5<S>::Constant(S(0.5));
+  camera::Vec4<S> gamma_k = camera::Vec4<S>::Constant(S(100.0));
+
+  /// The differentiable gains: f(KEY, i, scalar) for each, KEY the [controller] key that sets it
+  /// and i its entry (-1 for a scalar key), in this order.
+  template <typename F> void ForEachScalar(F&& f) {
+    f("kp", -1, kp);
+    f("kv", -1, kv);
+    f("alpha", -1, alpha);
+    f("lambda", -1, lambda);
+    for (int i = 0; i < model::kDynamicParameters; ++i) f("gamma_d", i, gamma_d(i));
+    for (int i = 0; i < camera::kKinematicParameters; ++i) f("gamma_k", i, gamma_k(i));
+  }
 };
+using YihWu2020Gains = YihWu2020GainsT<>;
 
 /// Everything the law computes at one instant; the closed loop, the certificate and the logger
 /// all read from here so that no quantity is computed in two places.
@@ -102,7 +115,8 @@ enum class YihWu2020Mutation {
   kProjectionUnprojectedRate, ///< (8) with the unprojected theta_k^' in J^': q_r'' is no longer d/dt q_r'
 };
 
-template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone, bool kProjectedLaw = false> class YihWu2020Law {
+template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone, bool kProjectedLaw = false, typename S = double>
+class YihWu2020Law {
  public:
   static constexpr const char* kType = "yih_wu_2020";
   /// Whether theta_k^' is projected (13P); `controller.projection` other than none.
@@ -139,12 +153,18 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone, bool kProjecte
   static constexpr const char* kGainCondition = "(26): lambda kv < 4 and alpha > lambda kp / (4 - lambda kv)";
   static constexpr const char* kDissipation = "-y^T A y, y = [e_x; e_v; x~]  (24)";
   template <typename T> using Terms = YihWu2020Terms<T>;
-  using Gains = YihWu2020Gains;
+  using Gains = YihWu2020GainsT<S>;
 
   YihWu2020Law(const Gains& gains, double g, const ProjectionSetup& projection = {})
       : gains_(gains), g_(g), projection_(projection) {}
   const Gains& gains() const { return gains_; }
   const ProjectionSetup& projection() const { return projection_; }
+  /// The same law with gains of scalar S2 (sensitivity/loop_sensitivity.h seeds them as AD
+  /// directions); theta_k is the true one, which this law does not know.
+  template <typename S2> using Rebound = YihWu2020Law<kMutation, kProjectedLaw, S2>;
+  template <typename S2> Rebound<S2> Rebind(const YihWu2020GainsT<S2>& gains, const camera::Vec4<S2>& /*theta_k*/) const {
+    return Rebound<S2>(gains, g_, projection_);
+  }
 
   /// Evaluates (4)-(14) from the measurement, the law's own states [x^; theta_d^; theta_k^]
   /// and the desired sample.
@@ -202,9 +222,10 @@ template <YihWu2020Mutation kMutation = YihWu2020Mutation::kNone, bool kProjecte
     return c;
   }
 
-  /// The law's states at t = 0: x^(0) = x(q(0)) - x~(0), and the initial estimates.
-  Eigen::Matrix<double, kStates, 1> InitialState(const Vec2<double>& x0, const InitialEstimates& e) const {
-    Eigen::Matrix<double, kStates, 1> own;
+  /// The law's states at t = 0: x^(0) = x(q(0)) - x~(0), and the initial estimates (any scalar E).
+  template <typename E>
+  Eigen::Matrix<E, kStates, 1> InitialState(const Vec2<E>& x0, const InitialEstimatesT<E>& e) const {
+    Eigen::Matrix<E, kStates, 1> own;
     own << x0 - e.x_tilde, e.theta_d_hat, e.theta_k_hat;
     return own;
   }

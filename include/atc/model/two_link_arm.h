@@ -14,18 +14,21 @@
 namespace atc::model {
 
 /// Physical constants of the arm. Lengths in m, masses in kg, inertias in kg m^2 (about
-/// each link's centre of mass), g in m/s^2. Defaults are the paper's Section 5.1.
-struct ArmParameters {
-  double m1 = 1.0;
-  double m2 = 2.0;
-  double l1 = 1.0;
-  double l2 = 1.2;
-  double lc1 = 0.5;
-  double lc2 = 0.6;
-  double I1 = 0.12;
-  double I2 = 0.25;
+/// each link's centre of mass), g in m/s^2. Defaults are the paper's Section 5.1. S is the
+/// scalar of the masses, lengths and inertias: double, or an AD scalar whose derivatives are the
+/// directions of a sensitivity analysis (sensitivity/loop_sensitivity.h); g is a constant.
+template <typename S = double> struct ArmParametersT {
+  S m1 = 1.0;
+  S m2 = 2.0;
+  S l1 = 1.0;
+  S l2 = 1.2;
+  S lc1 = 0.5;
+  S lc2 = 0.6;
+  S I1 = 0.12;
+  S I2 = 0.25;
   double g = 9.81;
 };
+using ArmParameters = ArmParametersT<>;
 
 template <typename T> using Vec2 = Eigen::Matrix<T, 2, 1>;
 template <typename T> using Mat2 = Eigen::Matrix<T, 2, 2>;
@@ -41,8 +44,8 @@ using ThetaD = Vec5<double>;
 ///   theta_d = [I1 + I2 + m1 lc1^2 + m2 (l1^2 + lc2^2),  I2 + m2 lc2^2,  m2 l1 lc2,
 ///              m1 lc1 + m2 l1,  m2 lc2]
 /// The paper's values give [3.34, 0.97, 1.2, 2.5, 1.2].
-inline Vec5<double> DynamicParameters(const ArmParameters& a) {
-  Vec5<double> t;
+template <typename S> Vec5<S> DynamicParameters(const ArmParametersT<S>& a) {
+  Vec5<S> t;
   t << a.I1 + a.I2 + a.m1 * a.lc1 * a.lc1 + a.m2 * (a.l1 * a.l1 + a.lc2 * a.lc2),
       a.I2 + a.m2 * a.lc2 * a.lc2, a.m2 * a.l1 * a.lc2, a.m1 * a.lc1 + a.m2 * a.l1, a.m2 * a.lc2;
   return t;
@@ -51,10 +54,10 @@ inline Vec5<double> DynamicParameters(const ArmParameters& a) {
 /// theta_d of the arm carrying a point mass m_p at the tip (l2 from joint 2):
 ///   theta_d + m_p [l1^2 + l2^2, l2^2, l1 l2, l1, l2]
 /// (a point mass has no inertia about its own centre, so it adds m_p |r|^2 terms only).
-inline Vec5<double> PayloadThetaD(const ArmParameters& a, double m_p) {
-  Vec5<double> d;
+template <typename S, typename M> Vec5<S> PayloadThetaD(const ArmParametersT<S>& a, const M& m_p) {
+  Vec5<S> d;
   d << a.l1 * a.l1 + a.l2 * a.l2, a.l2 * a.l2, a.l1 * a.l2, a.l1, a.l2;
-  return DynamicParameters(a) + m_p * d;
+  return DynamicParameters(a) + S(m_p) * d;
 }
 
 /// The sines and cosines of the joint angles that the model, the camera and the controller all
@@ -164,15 +167,16 @@ Regressor<T> DynamicRegressor(const Vec2<T>& q, const Vec2<T>& qd, const Vec2<T>
   return DynamicRegressor(JointTrig<T>::From(q), qd, v, a, g);
 }
 
-/// The arm as a model object: its constants and the true theta_d derived from them.
-class TwoLinkArm {
+/// The arm as a model object: its constants and the true theta_d derived from them (S: the
+/// scalar of its parameters, as ArmParametersT's).
+template <typename S = double> class TwoLinkArmT {
  public:
-  explicit TwoLinkArm(const ArmParameters& p = {}) : params_(p), theta_d_(DynamicParameters(p)) {}
+  explicit TwoLinkArmT(const ArmParametersT<S>& p = {}) : params_(p), theta_d_(DynamicParameters(p)) {}
   /// The arm with these constants but another true theta_d (e.g. PayloadThetaD).
-  TwoLinkArm(const ArmParameters& p, const Vec5<double>& theta_d) : params_(p), theta_d_(theta_d) {}
+  TwoLinkArmT(const ArmParametersT<S>& p, const Vec5<S>& theta_d) : params_(p), theta_d_(theta_d) {}
 
-  const ArmParameters& params() const { return params_; }
-  const Vec5<double>& theta_d() const { return theta_d_; }
+  const ArmParametersT<S>& params() const { return params_; }
+  const Vec5<S>& theta_d() const { return theta_d_; }
   double g() const { return params_.g; }
 
   /// Forward dynamics with the true parameters: q'' = M^-1 (tau - C q' - G).
@@ -194,8 +198,9 @@ class TwoLinkArm {
   }
 
  private:
-  ArmParameters params_;
-  Vec5<double> theta_d_;
+  ArmParametersT<S> params_;
+  Vec5<S> theta_d_;
 };
+using TwoLinkArm = TwoLinkArmT<>;
 
 }  // namespace atc::model
