@@ -128,7 +128,9 @@ target_link_libraries(atc_solver PRIVATE Eigen3::Eigen SUNDIALS::cvodes SUNDIALS
 find_path(RANDOM123_INCLUDE_DIR Random123/philox.h REQUIRED)
 add_library(atc_experiment STATIC src/experiment/config_values.cc src/experiment/config_keys.cc src/experiment/ini.cc src/experiment/validation.cc src/experiment/factories.cc src/experiment/memory.cc src/experiment/simulation.cc src/experiment/events.cc src/experiment/sweep.cc
             src/experiment/registry.cc src/experiment/registry_yih_wu_2020.cc src/experiment/registry_slotine_li.cc
-            src/experiment/registry_cheah_liu_slotine.cc src/experiment/registry_transpose_jacobian.cc)
+            src/experiment/registry_cheah_liu_slotine.cc src/experiment/registry_transpose_jacobian.cc
+            src/experiment/sensitivity.cc src/experiment/sensitivity_yih_wu_2020.cc src/experiment/sensitivity_slotine_li.cc
+            src/experiment/sensitivity_cheah_liu_slotine.cc src/experiment/sensitivity_transpose_jacobian.cc)
 target_include_directories(atc_experiment PRIVATE ${RANDOM123_INCLUDE_DIR})
 target_link_libraries(atc_experiment PUBLIC atc_lyapunov atc_solver Threads::Threads)
 

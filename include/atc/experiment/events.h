@@ -51,6 +51,12 @@ class Events {
   void Kink(double* z) const;
   /// Events applied so far (updates and kinks).
   long count() const { return count_; }
+  /// For the sensitivity driver (experiment/sensitivity.h), which follows the held inputs'
+  /// sensitivities: frames captured so far (frame 0 at Start), the next frame to deliver (frame
+  /// 0 counts as delivered at Start without latency), and torque ticks so far (the first at Start).
+  long frames_captured() const { return next_frame_; }
+  long next_delivery() const { return next_delivery_; }
+  long ticks() const { return next_tick_; }
 
  private:
   struct Frame {

@@ -1,0 +1,50 @@
+#pragma once
+/// @file
+/// Layer 7 (experiment), internal: the per-law factories of the sensitivity models
+/// (sensitivity_<law>.cc, one translation unit per law: each instantiates the AD loop of its law,
+/// the slowest code to compile), and what they share with sensitivity.cc.
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "atc/experiment/config.h"
+#include "atc/experiment/registry.h"
+#include "atc/sensitivity/loop_sensitivity.h"
+
+namespace atc::experiment::detail {
+
+/// One law's entry: its controller.type, its differentiable gains ("controller.kp",
+/// "controller.gamma_k[2]", from its Gains' ForEachScalar) and its sensitivity model's factory.
+struct SensitivityLaw {
+  std::string type;
+  std::vector<std::string> (*gains)();
+  std::unique_ptr<sensitivity::LoopSensitivity> (*make)(const Config& cfg, const sensitivity::SensitivitySetup& setup);
+};
+
+SensitivityLaw YihWu2020Sensitivity();
+SensitivityLaw SlotineLiSensitivity();
+SensitivityLaw CheahLiuSlotineSensitivity();
+SensitivityLaw TransposeJacobianSensitivity();
+
+/// The gain names of Law's Gains, as parameter names.
+template <class Law> std::vector<std::string> GainNames() {
+  std::vector<std::string> out;
+  typename Law::Gains g;
+  g.ForEachScalar([&](const char* key, int index, double&) {
+    out.push_back("controller." + std::string(key) + (index >= 0 ? "[" + std::to_string(index) + "]" : ""));
+  });
+  return out;
+}
+
+/// The sensitivity model of Law's loop for cfg: with effects when the run uses them.
+template <class Law>
+std::unique_ptr<sensitivity::LoopSensitivity> MakeLawSensitivity(const Config& cfg, const sensitivity::SensitivitySetup& setup) {
+  const closed_loop::ClosedLoop<Law> loop = MakeLoop<Law>(cfg);
+  if (UsesEffectsLoop(cfg))
+    return std::make_unique<sensitivity::LoopSensitivityOf<Law, true>>(closed_loop::EffectsLoop<Law>(loop, MakeEffectSettings(cfg)),
+                                                                       setup);
+  return std::make_unique<sensitivity::LoopSensitivityOf<Law, false>>(loop, setup);
+}
+
+}  // namespace atc::experiment::detail
