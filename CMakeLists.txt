@@ -137,7 +137,7 @@ target_link_libraries(atc_experiment PUBLIC atc_lyapunov atc_solver Threads::Thr
 add_library(atc_analysis STATIC src/analysis/verification.cc src/analysis/audit.cc)
 target_link_libraries(atc_analysis PUBLIC atc_experiment)
 
-add_library(atc_io STATIC src/io/hdf5_support.cc src/io/run_file_writer.cc src/io/run_file_reader.cc src/io/simulate_to_file.cc src/io/global_heap.cc src/io/output_file.cc src/io/sweep_store.cc)
+add_library(atc_io STATIC src/io/hdf5_support.cc src/io/run_file_writer.cc src/io/run_file_reader.cc src/io/simulate_to_file.cc src/io/global_heap.cc src/io/output_file.cc src/io/sweep_store.cc src/io/sensitivity_file.cc)
 target_link_libraries(atc_io PUBLIC atc_experiment PRIVATE atc_hdf5)
 
 # The JSON report of atc analyze (schema docs/analyze-report.schema.json), a library of its own for its tests.

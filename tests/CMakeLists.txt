@@ -32,6 +32,7 @@ atc_test(sensitivity_test experiment/sensitivity_test.cc atc_experiment)
 atc_test(effects_test experiment/effects_test.cc atc_analysis)
 atc_test(hdf5_file_test io/hdf5_file_test.cc atc_io)
 atc_test(schema1_compat_test io/schema1_compat_test.cc atc_io)
+atc_test(schema3_compat_test io/schema3_compat_test.cc atc_io)
 atc_test(atc_cli_test cli/atc_cli_test.cc atc_io)
 add_dependencies(atc_cli_test atc)
 
@@ -84,3 +85,7 @@ set_tests_properties(Slurm.JobArrayAndMergeEqualTheSingleProcessSweep PROPERTIES
 add_test(NAME Schema2Compat.AnalyzeVerdictsAndBitForBitReplay
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/io/schema2_compat_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
 set_tests_properties(Schema2Compat.AnalyzeVerdictsAndBitForBitReplay PROPERTIES TIMEOUT 300)
+# Files of schema atc.run/3 (tests/data/schema3): the same, for the last release before atc.run/4.
+add_test(NAME Schema3Compat.AnalyzeVerdictsAndBitForBitReplay
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/io/schema3_compat_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
+set_tests_properties(Schema3Compat.AnalyzeVerdictsAndBitForBitReplay PROPERTIES TIMEOUT 300)

@@ -98,8 +98,10 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
     if (schema.empty()) throw FileError("not an atc file (no 'schema' attribute)");
     if (schema == kSchemaV1) d.version = 1;
     else if (schema == kSchemaV2) d.version = 2;
+    else if (schema == kSchemaV3) d.version = 3;  // atc.run/4 without /sensitivities
     else if (schema != kSchema)
-      throw FileError("schema is '" + schema + "', expected '" + kSchema + "', '" + kSchemaV2 + "' or '" + kSchemaV1 + "'");
+      throw FileError("schema is '" + schema + "', expected '" + kSchema + "', '" + kSchemaV3 + "', '" + kSchemaV2 + "' or '" +
+                      kSchemaV1 + "'");
     for (const char* name : {"schema", "atc_version", "git_commit", "sundials_version", "sundials_build", "hdf5_version",
                              "eigen_version", "created_utc", "command_line", "kind", "save", "config_hash",
                              "shard", "controller"})

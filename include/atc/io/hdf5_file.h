@@ -2,7 +2,7 @@
 /// @file
 /// Layer 8 (io): the HDF5 run file. The only layer whose implementation includes HDF5.
 ///
-/// One layout (schema "atc.run/3") serves a single run, a sweep, a shard of a sweep and the
+/// One layout (schema "atc.run/4") serves a single run, a sweep, a shard of a sweep and the
 /// batch files of a sweep in progress; the README shows how to read it with h5py. Everything
 /// that depends on the controller is named in the file, from the model's declarations
 /// (closed_loop::Model):
@@ -30,7 +30,9 @@
 ///                      [sweep] section of /config lists; experiment/sweep.h)
 /// A loop with effects (closed_loop/effects.h) has its held inputs as blocks after the integrated
 /// ones, its effect channels after the law's, and the robustness figures after the law's figures;
-/// /runs has `outside_theory` (atc.run/3). Files of schema "atc.run/2" (before the effects; no
+/// /runs has `outside_theory` (atc.run/3). atc.run/4 is atc.run/3 with an optional group
+/// /sensitivities (io/sensitivity_file.h: the gradients of `atc sens`); files of schema
+/// "atc.run/3" read as atc.run/4 without it. Files of schema "atc.run/2" (before the effects; no
 /// `outside_theory`, read as 0) are read too, and so are
 /// files of schema "atc.run/1" (atc before controller.type; always yih_wu_2020):
 /// their /trajectories holds the blocks and channels together, `Vdot` is the claimed rate, and
@@ -51,8 +53,9 @@
 
 namespace atc::io {
 
-inline constexpr const char* kSchema = "atc.run/3";
-inline constexpr int kSchemaVersion = 3;
+inline constexpr const char* kSchema = "atc.run/4";
+inline constexpr int kSchemaVersion = 4;
+inline constexpr const char* kSchemaV3 = "atc.run/3";  ///< still read: no /sensitivities
 inline constexpr const char* kSchemaV2 = "atc.run/2";  ///< still read: /runs without `outside_theory`
 inline constexpr const char* kSchemaV1 = "atc.run/1";  ///< still read
 
