@@ -134,10 +134,16 @@ add_library(atc_experiment STATIC src/experiment/config_values.cc src/experiment
 target_include_directories(atc_experiment PRIVATE ${RANDOM123_INCLUDE_DIR})
 target_link_libraries(atc_experiment PUBLIC atc_lyapunov atc_solver Threads::Threads)
 
+# atc tune's engine (experiment/tune.h): NLopt (Debian's libnlopt-cxx-dev; its C library, which
+# loads no C++ runtime) over the sensitivities of atc_experiment.
+find_package(NLopt REQUIRED)
+add_library(atc_tune STATIC src/experiment/tune.cc src/experiment/tune_settings.cc src/experiment/tune_gain_conditions.cc)
+target_link_libraries(atc_tune PUBLIC atc_experiment PRIVATE NLopt::nlopt)
+
 add_library(atc_analysis STATIC src/analysis/verification.cc src/analysis/audit.cc)
 target_link_libraries(atc_analysis PUBLIC atc_experiment)
 
-add_library(atc_io STATIC src/io/hdf5_support.cc src/io/run_file_writer.cc src/io/run_file_reader.cc src/io/simulate_to_file.cc src/io/global_heap.cc src/io/output_file.cc src/io/sweep_store.cc src/io/sensitivity_file.cc)
+add_library(atc_io STATIC src/io/hdf5_support.cc src/io/run_file_writer.cc src/io/run_file_reader.cc src/io/simulate_to_file.cc src/io/global_heap.cc src/io/output_file.cc src/io/sweep_store.cc src/io/sensitivity_file.cc src/io/tune_file.cc)
 target_link_libraries(atc_io PUBLIC atc_experiment PRIVATE atc_hdf5)
 
 # The JSON report of atc analyze (schema docs/analyze-report.schema.json), a library of its own for its tests.
@@ -149,8 +155,8 @@ target_link_libraries(atc_report PUBLIC atc_io atc_analysis PRIVATE nlohmann_jso
 # built with OpenMPI, for `mpirun -n K atc-mpi sweep ...`. `atc` refuses to run under a launcher
 # that started more than one process (src/cli/mpi_support.cc).
 add_library(atc_cli OBJECT src/cli/main.cc src/cli/arguments.cc src/cli/summaries.cc src/cli/run_command.cc
-            src/cli/sweep_command.cc src/cli/merge_command.cc src/cli/analyze_command.cc)
-target_link_libraries(atc_cli PUBLIC atc_report atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
+            src/cli/sweep_command.cc src/cli/merge_command.cc src/cli/analyze_command.cc src/cli/tune_command.cc)
+target_link_libraries(atc_cli PUBLIC atc_report atc_io atc_analysis atc_tune atc_experiment Boost::program_options Threads::Threads)
 add_executable(atc src/cli/mpi_support.cc)
 target_link_libraries(atc PRIVATE atc_cli)
 if(ATC_STATIC_DEPS)

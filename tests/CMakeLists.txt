@@ -89,3 +89,8 @@ set_tests_properties(Schema2Compat.AnalyzeVerdictsAndBitForBitReplay PROPERTIES 
 add_test(NAME Schema3Compat.AnalyzeVerdictsAndBitForBitReplay
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/io/schema3_compat_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
 set_tests_properties(Schema3Compat.AnalyzeVerdictsAndBitForBitReplay PROPERTIES TIMEOUT 300)
+# atc tune on a small problem: the same history on 1 and 2 threads and 2 MPI ranks, --resume,
+# the outputs (T.h5 verified by atc analyze, T.ini, --json), and bad [tune] input (exit 2, one line).
+add_test(NAME Tune.SameHistoryOnThreadsAndRanksResumeOutputsAndRefusals
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/tune_test.sh $<TARGET_FILE:atc> "${ATC_MPI_BINARY}" ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
+set_tests_properties(Tune.SameHistoryOnThreadsAndRanksResumeOutputsAndRefusals PROPERTIES TIMEOUT 600)

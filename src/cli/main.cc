@@ -28,6 +28,8 @@ constexpr const char* kUsage =
     "  merge   join the shards of a sweep: atc merge OUT.h5 SHARD.h5...\n"
     "  analyze verify the Lyapunov argument run by run from a file's stored states\n"
     "          atc analyze FILE.h5 [--json OUT.json] [--runs LIST] [--audit K] [--threads T]\n"
+    "  tune    tune gains over a sweep's draws (NLopt, sensitivities), held-out check, T.h5 + T.ini\n"
+    "          atc tune --config FILE --output T.h5 [--json T.json] [--threads N] [--resume]\n"
     "\n"
     "  atc <command> --help   the command's options and every configuration key\n"
     "  atc --version          version and git commit\n"
@@ -52,7 +54,7 @@ int Main(int argc, char** argv) {
   for (const std::string& a : args) command_line += " " + Quote(a);
   try {
     if (args.empty()) {
-      std::cerr << "atc: error: a command is required (run, sweep, merge, analyze; see atc --help)\n";
+      std::cerr << "atc: error: a command is required (run, sweep, merge, analyze, tune; see atc --help)\n";
       return atc::cli::kExitBadInput;
     }
     const std::string cmd = args.front();
@@ -81,7 +83,8 @@ int Main(int argc, char** argv) {
     if (cmd == "sweep") return atc::cli::SweepCommand(rest, command_line);
     if (cmd == "merge") return atc::cli::MergeCommand(rest, command_line);
     if (cmd == "analyze") return atc::cli::AnalyzeCommand(rest, command_line);
-    std::cerr << "atc: error: unknown command '" << atc::cli::OneLine(cmd) << "' (allowed: run, sweep, merge, analyze; see atc --help)\n";
+    if (cmd == "tune") return atc::cli::TuneCommand(rest, command_line);
+    std::cerr << "atc: error: unknown command '" << atc::cli::OneLine(cmd) << "' (allowed: run, sweep, merge, analyze, tune; see atc --help)\n";
     return atc::cli::kExitBadInput;
   } catch (const std::exception& e) {
     std::cerr << "atc: error: " << atc::cli::OneLine(e.what()) << "\n";

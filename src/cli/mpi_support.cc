@@ -1,7 +1,9 @@
 #include "mpi_support.h"
 
 #include <cstdlib>
+#include <cstdint>
 #include <initializer_list>
+#include <vector>
 #include <iostream>
 
 #ifdef ATC_WITH_MPI
@@ -83,6 +85,18 @@ long SumAll(long value) {
   return out;
 #else
   return value;
+#endif
+}
+
+void OrAll(std::vector<uint64_t>& words) {
+#ifdef ATC_WITH_MPI
+  if (g_active && !words.empty()) {
+    static_assert(sizeof(unsigned long long) == sizeof(uint64_t), "MPI_UNSIGNED_LONG_LONG is 64 bits");
+    MPI_Allreduce(MPI_IN_PLACE, words.data(), static_cast<int>(words.size()), MPI_UNSIGNED_LONG_LONG, MPI_BOR,
+                  MPI_COMM_WORLD);
+  }
+#else
+  (void)words;
 #endif
 }
 

@@ -5,6 +5,9 @@
 /// process was started by an MPI launcher (mpirun/mpiexec, Slurm's srun), so a plain `atc`
 /// never touches it. Without MPI support compiled in, every call is the one-process answer.
 
+#include <cstdint>
+#include <vector>
+
 namespace atc::cli::mpi {
 
 /// Initialises MPI if launched by mpirun (or the like). Call once, first thing in main.
@@ -18,5 +21,8 @@ void Barrier();
 int Broadcast(int value);
 /// The sum over ranks, everywhere.
 long SumAll(long value);
+/// The bitwise OR over ranks of each word, everywhere (atc tune: each rank fills its own draws'
+/// words, the others are zero, so the result is every rank's words exactly).
+void OrAll(std::vector<uint64_t>& words);
 
 }  // namespace atc::cli::mpi

@@ -1,0 +1,91 @@
+#!/usr/bin/env bash
+# The tuning studies of docs/tuning.md (experiments/tune/). Writes a NEW folder
+# results/tune-<UTC time>/ (results/tune-latest points to it):
+#   a_slsqp.h5 .ini .json .log     study (a): the paper's run, 2 s, SLSQP
+#   a_cobyla.h5 .ini .json .log    study (a): COBYLA at equal compute (see below)
+#   a/                             analysis/tune.py on both: convergence, parameters, held-out
+#   b.h5 ... b/                    study (b): 60 / 30 N m, from the hand-found set
+#   c.h5 ... c/                    study (c): a 250 Hz camera with one frame of latency
+#   configs/                       copies of the INI files used
+#
+#   scripts/run_tune.sh [a] [b] [c] [-- atc tune options for (b) and (c)...]
+#   scripts/run_tune.sh a                                   # study (a) only
+#   scripts/run_tune.sh b c -- --tune.holdout=100           # (b) and (c) with 100 held-out draws
+# Equal compute: COBYLA's tune.max_evals is SLSQP's compute in bare solves, value-only
+# evaluations + gradient evaluations x the ratio of their measured CPU seconds per evaluation
+# (from SLSQP's own run: /tune attributes gradient_cpu_seconds, value_cpu_seconds), rounded up.
+# ATC=path/to/atc (default build/bin/atc), PYTHON (default /usr/bin/python3), THREADS (default
+# nproc). Exit 3 or 4 of atc tune (a held-out run failed / failed a check) is a result recorded
+# in the file, not an error. Exit status: 0, or 1 if a tune or tune.py failed otherwise.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ATC="${ATC:-build/bin/atc}"
+PYTHON="${PYTHON:-/usr/bin/python3}"
+THREADS="${THREADS:-$(nproc)}"
+OUT_ROOT="${OUT_ROOT:-results}"
+studies=()
+extra=()
+while [[ $# -gt 0 ]]; do
+  case "$1" in
+    a | b | c) studies+=("$1") ;;
+    --) shift; extra=("$@"); break ;;
+    *) echo "run_tune.sh: unknown argument '$1' (studies: a b c; atc tune options after --)" >&2; exit 2 ;;
+  esac
+  shift
+done
+[[ ${#studies[@]} -eq 0 ]] && studies=(a b c)
+if [[ ! -x "$ATC" ]]; then
+  echo "run_tune.sh: $ATC not found or not executable (build first, or set ATC=)" >&2
+  exit 1
+fi
+mkdir -p "$OUT_ROOT"
+stamp="$(date -u +%Y%m%dT%H%M%SZ)"
+out="$OUT_ROOT/tune-$stamp"
+mkdir "$out"
+ln -sfn "tune-$stamp" "$OUT_ROOT/tune-latest"
+mkdir "$out/configs"
+cp experiments/tune/*.ini "$out/configs/"
+
+# tune NAME INI [options...]: exit 0, 3, 4 are results
+tune() {
+  local name="$1" ini="$2"; shift 2
+  echo "== atc tune $name ($ini $*)"
+  local code=0
+  /usr/bin/time -f "%e s wall, %U s user" "$ATC" tune --config "$ini" --output "$out/$name.h5" --json "$out/$name.json" \
+    --threads "$THREADS" "$@" > "$out/$name.log" 2> "$out/$name.err" || code=$?
+  cat "$out/$name.log"
+  tail -1 "$out/$name.err"
+  if [[ $code -ne 0 && $code -ne 3 && $code -ne 4 ]]; then
+    echo "run_tune.sh: atc tune $name exited $code: $(tail -2 "$out/$name.err")" >&2
+    exit 1
+  fi
+}
+
+for s in "${studies[@]}"; do
+  case "$s" in
+    a)
+      tune a_slsqp experiments/tune/paper_slsqp.ini
+      budget=$("$PYTHON" - "$out/a_slsqp.h5" <<'EOF'
+import math, sys, h5py
+t = h5py.File(sys.argv[1], "r")["tune"].attrs
+ng, nv = int(t["with_gradient"]), int(t["value_only"])
+ratio = (t["gradient_cpu_seconds"] / ng) / (t["value_cpu_seconds"] / nv) if ng and nv else 1.0
+print(math.ceil(nv + ng * ratio))
+print(f"SLSQP: {ng} gradient + {nv} value-only evaluations; a gradient evaluation costs {ratio:.3f} value-only ones", file=sys.stderr)
+EOF
+)
+      echo "COBYLA's budget at equal compute: $budget evaluations"
+      tune a_cobyla experiments/tune/paper_cobyla.ini --tune.max_evals="$budget"
+      "$PYTHON" analysis/tune.py "$out/a_slsqp.h5" "$out/a_cobyla.h5" --labels SLSQP,COBYLA --out "$out/a"
+      ;;
+    b)
+      tune b experiments/tune/torque_60_30.ini "${extra[@]}"
+      "$PYTHON" analysis/tune.py "$out/b.h5" --labels "(b) 60/30 N m" --out "$out/b"
+      ;;
+    c)
+      tune c experiments/tune/camera_250hz.ini "${extra[@]}"
+      "$PYTHON" analysis/tune.py "$out/c.h5" --labels "(c) 250 Hz camera" --out "$out/c"
+      ;;
+  esac
+done
+echo "results in $out"
