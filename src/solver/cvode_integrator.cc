@@ -566,6 +566,10 @@ void CvodeIntegrator::StartSensitivities(int ns, const double* s0, const double*
   if (!d.yS || ns != d.ns) {
     d.FreeSensitivityVectors();
     d.yS = CheckPtr(N_VCloneVectorArray(ns, d.y), "N_VCloneVectorArray");
+    // Fused vector operations for the sensitivities only (CVODES clones its sensitivity vectors
+    // from these): their many small array operations become one call each. The state's vectors
+    // keep the unfused operations, so that a bare run keeps its bits.
+    for (int i = 0; i < ns; ++i) Check(N_VEnableFusedOps_Serial(d.yS[i], SUNTRUE), "N_VEnableFusedOps_Serial");
     d.ns = ns;
     d.s_in.assign(ns, nullptr);
     d.s_out.assign(ns, nullptr);
