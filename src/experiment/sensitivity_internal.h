@@ -37,14 +37,22 @@ template <class Law> std::vector<std::string> GainNames() {
   return out;
 }
 
+/// Law's model of the AD width for the number of parameters: fixed 4 or 8 (the directions past
+/// the parameters zero), dynamic of at most kMaxParameters above (loop_sensitivity.h, measured).
+template <class Law, bool kEffects, class Loop>
+std::unique_ptr<sensitivity::LoopSensitivity> MakeOfWidth(const Loop& loop, const sensitivity::SensitivitySetup& setup) {
+  const size_t np = setup.parameters.size();
+  if (np <= 4) return std::make_unique<sensitivity::LoopSensitivityOf<Law, kEffects, Eigen::Matrix<double, 4, 1>>>(loop, setup);
+  if (np <= 8) return std::make_unique<sensitivity::LoopSensitivityOf<Law, kEffects, Eigen::Matrix<double, 8, 1>>>(loop, setup);
+  return std::make_unique<sensitivity::LoopSensitivityOf<Law, kEffects>>(loop, setup);
+}
+
 /// The sensitivity model of Law's loop for cfg: with effects when the run uses them.
 template <class Law>
 std::unique_ptr<sensitivity::LoopSensitivity> MakeLawSensitivity(const Config& cfg, const sensitivity::SensitivitySetup& setup) {
   const closed_loop::ClosedLoop<Law> loop = MakeLoop<Law>(cfg);
-  if (UsesEffectsLoop(cfg))
-    return std::make_unique<sensitivity::LoopSensitivityOf<Law, true>>(closed_loop::EffectsLoop<Law>(loop, MakeEffectSettings(cfg)),
-                                                                       setup);
-  return std::make_unique<sensitivity::LoopSensitivityOf<Law, false>>(loop, setup);
+  if (UsesEffectsLoop(cfg)) return MakeOfWidth<Law, true>(closed_loop::EffectsLoop<Law>(loop, MakeEffectSettings(cfg)), setup);
+  return MakeOfWidth<Law, false>(loop, setup);
 }
 
 }  // namespace atc::experiment::detail

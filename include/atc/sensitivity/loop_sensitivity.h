@@ -157,11 +157,13 @@ namespace internal {
 inline double ValueOf(double x) { return x; }
 template <class D> double ValueOf(const Eigen::AutoDiffScalar<D>& x) { return x.value(); }
 
-/// x with value v and derivatives d (np numbers, stride apart).
-template <class S> void Seed(S& x, double v, int np, const double* d, int stride) {
+/// x with value v and derivatives d (np numbers, stride apart), width wide (np <= width: the
+/// directions past np are zero).
+template <class S> void Seed(S& x, double v, int np, const double* d, int stride, int width) {
   x.value() = v;
-  x.derivatives().resize(np);
+  x.derivatives().resize(width);
   for (int i = 0; i < np; ++i) x.derivatives()(i) = d[static_cast<size_t>(i) * stride];
+  for (int i = np; i < width; ++i) x.derivatives()(i) = 0.0;
 }
 /// v as a parameter of an analysis of np parameters: derivative zero, np wide. Every parameter
 /// scalar is np wide (seeded or not): Eigen's AutoDiffScalar with dynamic-size derivatives
@@ -170,9 +172,9 @@ template <class S> void Seed(S& x, double v, int np, const double* d, int stride
 template <class S = Scalar> S Lift(double v, int np) {
   return S(v, S::DerType::Zero(np));
 }
-/// x with derivative e_i (np wide), its value kept.
-template <class S> void SeedDirection(S& x, int np, int i) {
-  x.derivatives() = S::DerType::Zero(np);
+/// x with derivative e_i (width wide), its value kept.
+template <class S> void SeedDirection(S& x, int width, int i) {
+  x.derivatives() = S::DerType::Zero(width);
   x.derivatives()(i) = 1.0;
 }
 /// The derivatives of x, np of them (zero if x is a constant).
@@ -190,9 +192,11 @@ template <class S> bool FiniteDerivatives(const S& x) {
 
 /// The sensitivity model of the compile-time loop of Law: the ideal loop (kEffects = false) or
 /// the loop with effects. Law must declare Rebound<S>, Rebind(gains, theta_k) and a Gains type
-/// with ForEachScalar (control/yih_wu_2020.h shows them). D: the AD derivatives' type, the
-/// dynamic one of at most kMaxParameters (production), or a fixed size equal to the number of
-/// parameters (measured against it in bench/sensitivity_bench.cc).
+/// with ForEachScalar (control/yih_wu_2020.h shows them). D: the AD derivatives' type, of a
+/// fixed size W >= the number of parameters (the directions past them zero), or dynamic of at
+/// most kMaxParameters. The per-law factories take W = 4 or 8 when it serves and the dynamic one
+/// above: measured (bench/sensitivity_bench.cc), a pass of width 4 costs 3.3 f fixed and 15 f
+/// dynamic, of 13 parameters 15 f fixed and 19 f dynamic.
 template <class Law, bool kEffects, class D = Derivatives> class LoopSensitivityOf final : public LoopSensitivity {
  public:
   using Scalar = Eigen::AutoDiffScalar<D>;
@@ -211,8 +215,9 @@ template <class Law, bool kEffects, class D = Derivatives> class LoopSensitivity
   LoopSensitivityOf(const LoopD& loop, const SensitivitySetup& setup)
       : loop_d_(loop), loop_s_(MakeLoopS(loop, setup, &det0_, &estimates_s_, &x0_s_)), setup_(setup) {
     np_ = static_cast<int>(setup.parameters.size());
-    if (D::SizeAtCompileTime != Eigen::Dynamic && D::SizeAtCompileTime != np_)
-      throw std::invalid_argument("LoopSensitivityOf: fixed-size derivatives need exactly as many parameters");
+    if (D::SizeAtCompileTime != Eigen::Dynamic && D::SizeAtCompileTime < np_)
+      throw std::invalid_argument("LoopSensitivityOf: fixed-size derivatives narrower than the parameters");
+    width_ = Width(np_);
     n_ = kSize;
     nint_ = kIntegrated;
     costs_ = setup.costs;
@@ -316,7 +321,7 @@ template <class Law, bool kEffects, class D = Derivatives> class LoopSensitivity
     State za;
     for (int k = 0; k < kSize; ++k) {
       za(k).value() = z[k];
-      za(k).derivatives() = D::Zero(np_);
+      za(k).derivatives() = D::Zero(width_);
     }
     State fa;
     loop_s_.CalcDerivatives(Scalar(t), za, fa);
@@ -333,10 +338,10 @@ template <class Law, bool kEffects, class D = Derivatives> class LoopSensitivity
   /// scalar, the requested ones seeded at their directions.
   static LoopS MakeLoopS(const LoopD& loop, const SensitivitySetup& setup, Scalar* det0,
                          control::InitialEstimatesT<Scalar>* estimates, model::Vec2<Scalar>* x0) {
-    const int np = static_cast<int>(setup.parameters.size());
+    const int np = static_cast<int>(setup.parameters.size()), width = Width(np);
     const closed_loop::ClosedLoop<Law>& ideal = Ideal(loop);
     // Gains.
-    auto Lift = [](double v, int n) { return internal::Lift<Scalar>(v, n); };
+    auto Lift = [width](double v, int) { return internal::Lift<Scalar>(v, width); };
     typename LawS::Gains gains;
     {
       typename Law::Gains g = ideal.law().gains();  // the double gains as the registry made them
@@ -347,7 +352,7 @@ template <class Law, bool kEffects, class D = Derivatives> class LoopSensitivity
         v = Lift(values[k++], np);
         for (int i = 0; i < np; ++i) {
           const Parameter& p = setup.parameters[i];
-          if (p.kind == ParameterKind::kGain && p.field == key && p.index == index) internal::SeedDirection(v, np, i);
+          if (p.kind == ParameterKind::kGain && p.field == key && p.index == index) internal::SeedDirection(v, width, i);
         }
       });
     }
@@ -397,7 +402,7 @@ template <class Law, bool kEffects, class D = Derivatives> class LoopSensitivity
                                  : nullptr;
           break;
       }
-      if (x != nullptr) internal::SeedDirection(*x, np, i);
+      if (x != nullptr) internal::SeedDirection(*x, width, i);
     }
     const ArmS plant(arm);
     const CameraS camera_s(cam, arm.l1, arm.l2);
@@ -425,26 +430,36 @@ template <class Law, bool kEffects, class D = Derivatives> class LoopSensitivity
     for (int k = 0; k < kIntegrated; ++k) {
       Scalar& x = (*za)(k);
       x.value() = z[k];
-      x.derivatives().resize(np_);
+      x.derivatives().resize(width_);
       for (int i = 0; i < np_; ++i) x.derivatives()(i) = s[i][k];
+      for (int i = np_; i < width_; ++i) x.derivatives()(i) = 0.0;
     }
-    for (int k = kIntegrated; k < kSize; ++k) internal::Seed((*za)(k), z[k], np_, s_held + (k - kIntegrated), kHeld);
+    for (int k = kIntegrated; k < kSize; ++k) internal::Seed((*za)(k), z[k], np_, s_held + (k - kIntegrated), kHeld, width_);
   }
   /// The same from a full, parameter-major S.
   void SeedFull(const double* z, const double* S, State* za) const {
-    for (int k = 0; k < kSize; ++k) internal::Seed((*za)(k), z[k], np_, S + k, kSize);
+    for (int k = 0; k < kSize; ++k) internal::Seed((*za)(k), z[k], np_, S + k, kSize, width_);
   }
+  /// The AD width for np parameters: D's fixed size, or np.
+  static int Width(int np) { return D::SizeAtCompileTime == Eigen::Dynamic ? np : D::SizeAtCompileTime; }
   /// TESTING ONLY: sdot - 2 df/dp, which is (df/dz) s - df/dp.
   void FlipParameterPart(double t, const double* z, double* const* sdot) const {
     State za;
     for (int k = 0; k < kSize; ++k) {
       za(k).value() = z[k];
-      za(k).derivatives() = D::Zero(np_);
+      za(k).derivatives() = D::Zero(width_);
     }
     State fa;
     loop_s_.CalcDerivatives(Scalar(t), za, fa);
     for (int k = 0; k < kIntegrated; ++k)
       for (int i = 0; i < np_; ++i) sdot[i][k] -= 2.0 * internal::DerivativeOf(fa(k), i);
+  }
+
+  /// det J^ = det J(q, theta_k^) of the law's estimate (the true theta_k for a law without one).
+  template <typename T, class L, class Z> T DetJHat(const L& loop, const Z& z) const {
+    const model::JointTrig<T> tr = model::JointTrig<T>::From(model::Vec2<T>(z.template segment<2>(closed_loop::kQ)));
+    return theta_k_hat_at_ >= 0 ? camera::JacobianDeterminant(tr, camera::Vec4<T>(z.template segment<4>(theta_k_hat_at_)))
+                                : camera::JacobianDeterminant(tr, loop.camera().theta_k());
   }
 
   /// The quadratures' integrands at (t, z) of `loop` (the double loop, or the AD one).
@@ -478,10 +493,7 @@ template <class Law, bool kEffects, class D = Derivatives> class LoopSensitivity
           }
           break;
         case Cost::kDetMargin: {
-          const T det = theta_k_hat_at_ >= 0
-                            ? camera::JacobianDeterminant(tr, camera::Vec4<T>(z.template segment<4>(theta_k_hat_at_)))
-                            : camera::JacobianDeterminant(tr, loop.camera().theta_k());
-          const T short_of = costs_.det_d0 - abs(det) / det0;
+          const T short_of = costs_.det_d0 - abs(DetJHat<T>(loop, z)) / det0;
           if (internal::ValueOf(short_of) > 0.0) v = short_of * short_of;
           break;
         }
@@ -498,6 +510,7 @@ template <class Law, bool kEffects, class D = Derivatives> class LoopSensitivity
   LoopS loop_s_;
   SensitivitySetup setup_;
   bool needs_law_ = false;
+  int width_ = 0;  // the AD width (>= np_)
   int x_hat_at_ = -1, theta_k_hat_at_ = -1;
 };
 
