@@ -186,6 +186,7 @@ class SensitivitySystem final : public solver::OdeSystem {
   int CalcJacobian(double t, const double* z, const double* fz, double* J) noexcept override {
     return base_.CalcJacobian(t, z, fz, J);
   }
+  /// The model's roots (stops, kinks), then the forced restarts.
   int root_count() const override { return base_.root_count() + (forced_ > 0 ? 1 : 0); }
   int root_direction(int i) const override { return i < base_.root_count() ? base_.root_direction(i) : 0; }
   int CalcRoots(double t, const double* z, double* g) noexcept override {
@@ -224,7 +225,7 @@ struct SensitivityEvaluator::Buffers {
   std::unique_ptr<closed_loop::Model> model;
   std::unique_ptr<sensitivity::LoopSensitivity> sens;
   std::unique_ptr<Events> events;
-  std::vector<double> z, zc, S, Sint, q, qs, scap, stau, grad;
+  std::vector<double> z, zc, S, Sint, q, qs, scap, stau, grad, atolq;
   // Frames captured and not yet delivered, with their sensitivities: [x (2), x^ (2)] per parameter.
   std::vector<double> ring;
   std::vector<long> ring_frame;
@@ -445,7 +446,12 @@ const SensitivityResult& SensitivityEvaluator::Evaluate(const std::vector<double
   int_from_full();
   system_->SetHeld(z);
   cv.Reset(0.0, z, options);
-  if (nq > 0) cv.StartQuadratures(b.q.data(), {options.atol[0]});  // the costs are large: rtol governs
+  if (nq > 0) {
+    std::vector<double>& atolq = b.atolq;
+    atolq.clear();
+    for (Cost c : sens.quadratures()) atolq.push_back(options.atol[0] * sensitivity::kCostScales[static_cast<size_t>(c)]);
+    cv.StartQuadratures(b.q.data(), atolq);
+  }
   if (with_gradient) {
     solver::SensitivityOptions so;
     so.corrector = request_.corrector;
@@ -548,7 +554,7 @@ const SensitivityResult& SensitivityEvaluator::Evaluate(const std::vector<double
       done = true;
       break;
     }
-    if (root) {  // a kink (f is continuous: s too) or a forced restart; the integrated states do not jump
+    if (root) {  // a kink (f is continuous: s too) or a forced restart: the integrated states do not jump
       cv.Interpolate(r.t, z);
       if (which == 1) b.events->Kink(z);
       system_->SetHeld(z);

@@ -83,6 +83,10 @@ enum class Cost { kTrackingIse, kFinalError, kEffort, kTorqueExcess, kDetMargin 
 inline constexpr std::array<const char*, 5> kCostNames{{"tracking_ise", "final_error", "effort", "torque_excess",
                                                         "det_margin"}};
 inline constexpr std::array<const char*, 5> kCostUnits{{"px^2 s", "px", "N^2 m^2 s", "N^2 m^2 s", "s"}};
+/// The magnitude that scales a quadrature's absolute tolerance (solver.atol times this, in its
+/// unit): det_margin is of order 1e-3 s where it is not zero, the others are large (the
+/// quadratures do not feed back into the state, so a small atol costs only their own steps).
+inline constexpr std::array<double, 5> kCostScales{{1.0, 1.0, 1.0, 1.0, 1e-6}};
 /// Whether a cost is an integral (a quadrature); final_error is a value at T.
 inline constexpr bool IsQuadrature(Cost c) { return c != Cost::kFinalError; }
 
