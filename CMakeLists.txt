@@ -149,7 +149,7 @@ target_link_libraries(atc_report PUBLIC atc_io atc_analysis PRIVATE nlohmann_jso
 # built with OpenMPI, for `mpirun -n K atc-mpi sweep ...`. `atc` refuses to run under a launcher
 # that started more than one process (src/cli/mpi_support.cc).
 add_library(atc_cli OBJECT src/cli/main.cc src/cli/arguments.cc src/cli/summaries.cc src/cli/run_command.cc
-            src/cli/sweep_command.cc src/cli/merge_command.cc src/cli/analyze_command.cc)
+            src/cli/sweep_command.cc src/cli/merge_command.cc src/cli/analyze_command.cc src/cli/sens_command.cc)
 target_link_libraries(atc_cli PUBLIC atc_report atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
 add_executable(atc src/cli/mpi_support.cc)
 target_link_libraries(atc PRIVATE atc_cli)

@@ -35,6 +35,8 @@ atc_test(schema1_compat_test io/schema1_compat_test.cc atc_io)
 atc_test(schema3_compat_test io/schema3_compat_test.cc atc_io)
 atc_test(atc_cli_test cli/atc_cli_test.cc atc_io)
 add_dependencies(atc_cli_test atc)
+atc_test(atc_sens_test cli/atc_sens_test.cc atc_io nlohmann_json::nlohmann_json)
+add_dependencies(atc_sens_test atc)
 
 add_test(NAME ReferenceCrossCheck.AgreesWithIndependentScipyImplementation
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cross_check_reference.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})

@@ -23,6 +23,8 @@ int RunCommand(const std::vector<std::string>& args, const std::string& command_
 int SweepCommand(const std::vector<std::string>& args, const std::string& command_line);
 /// `atc merge OUT.h5 SHARD.h5...`: joins the shards of one sweep.
 int MergeCommand(const std::vector<std::string>& args, const std::string& command_line);
+/// `atc sens`: a run's costs and their gradients with respect to declared parameters.
+int SensCommand(const std::vector<std::string>& args, const std::string& command_line);
 /// `atc analyze FILE.h5`: verifies the Lyapunov argument run by run from the stored states.
 int AnalyzeCommand(const std::vector<std::string>& args, const std::string& command_line);
 /// The list of every configuration key with default and unit.

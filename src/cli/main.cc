@@ -28,6 +28,9 @@ constexpr const char* kUsage =
     "  merge   join the shards of a sweep: atc merge OUT.h5 SHARD.h5...\n"
     "  analyze verify the Lyapunov argument run by run from a file's stored states\n"
     "          atc analyze FILE.h5 [--json OUT.json] [--runs LIST] [--audit K] [--threads T]\n"
+    "  sens    a run's costs and their gradients by forward sensitivities\n"
+    "          atc sens --config FILE --params K1,K2,... [--costs C1,...] [--json OUT.json]\n"
+    "                   [--output OUT.h5] [--check-gradient] [--section.key=value ...]\n"
     "\n"
     "  atc <command> --help   the command's options and every configuration key\n"
     "  atc --version          version and git commit\n"
@@ -52,7 +55,7 @@ int Main(int argc, char** argv) {
   for (const std::string& a : args) command_line += " " + Quote(a);
   try {
     if (args.empty()) {
-      std::cerr << "atc: error: a command is required (run, sweep, merge, analyze; see atc --help)\n";
+      std::cerr << "atc: error: a command is required (run, sweep, merge, analyze, sens; see atc --help)\n";
       return atc::cli::kExitBadInput;
     }
     const std::string cmd = args.front();
@@ -67,7 +70,7 @@ int Main(int argc, char** argv) {
     }
     // Only a sweep shares its work among MPI ranks; run, merge and analyze under
     // `mpirun -n K` (K > 1) had every rank do the whole job and write the same output.
-    if ((cmd == "run" || cmd == "merge" || cmd == "analyze") && atc::cli::mpi::size() > 1) {
+    if ((cmd == "run" || cmd == "merge" || cmd == "analyze" || cmd == "sens") && atc::cli::mpi::size() > 1) {
       if (atc::cli::mpi::rank() == 0)
         std::cerr << "atc: error: atc " << cmd << " is one process; under mpirun it needs -n 1 (" << atc::cli::mpi::size()
                   << " ranks were started); only atc sweep shares its runs among ranks\n";
@@ -81,7 +84,8 @@ int Main(int argc, char** argv) {
     if (cmd == "sweep") return atc::cli::SweepCommand(rest, command_line);
     if (cmd == "merge") return atc::cli::MergeCommand(rest, command_line);
     if (cmd == "analyze") return atc::cli::AnalyzeCommand(rest, command_line);
-    std::cerr << "atc: error: unknown command '" << atc::cli::OneLine(cmd) << "' (allowed: run, sweep, merge, analyze; see atc --help)\n";
+    if (cmd == "sens") return atc::cli::SensCommand(rest, command_line);
+    std::cerr << "atc: error: unknown command '" << atc::cli::OneLine(cmd) << "' (allowed: run, sweep, merge, analyze, sens; see atc --help)\n";
     return atc::cli::kExitBadInput;
   } catch (const std::exception& e) {
     std::cerr << "atc: error: " << atc::cli::OneLine(e.what()) << "\n";
