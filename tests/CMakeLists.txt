@@ -48,6 +48,11 @@ foreach(type slotine_li_known_kinematics cheah_liu_slotine_2006 transpose_jacobi
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cross_check_reference.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR} ${type})
   set_tests_properties(ReferenceCrossCheck.${type} PROPERTIES TIMEOUT 300)
 endforeach()
+# atc sens against central differences of the independent Python loop: the stored reference
+# (tests/data/sensitivity_reference.json) and a re-run of the script on a subset (about 1 min).
+add_test(NAME SensitivityReference.GradientsAgreeWithIndependentCentralDifferences
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/sens_reference_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
+set_tests_properties(SensitivityReference.GradientsAgreeWithIndependentCentralDifferences PROPERTIES TIMEOUT 600)
 # analysis/compare.py on a small paired sweep of every type, and its refusals.
 add_test(NAME CompareStudy.PairedSweepsFiguresTableAndRefusals
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/compare_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
