@@ -132,13 +132,15 @@ template <class D> double TimeSensitivityRhs(const Config& cfg, const std::vecto
 int main(int argc, char** argv) {
   double t_final = 2.0;
   int repeat = 5;
-  std::string reference;
+  std::string reference, only;
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--t-final") && i + 1 < argc) t_final = std::atof(argv[++i]);
     else if (!std::strcmp(argv[i], "--repeat") && i + 1 < argc) repeat = std::atoi(argv[++i]);
     else if (!std::strcmp(argv[i], "--reference") && i + 1 < argc) reference = argv[++i];
+    else if (!std::strcmp(argv[i], "--only") && i + 1 < argc) only = argv[++i];
     else {
-      std::fprintf(stderr, "usage: atc_sens_bench [--t-final T] [--repeat N] [--reference FILE.json]\n");
+      std::fprintf(stderr, "usage: atc_sens_bench [--t-final T] [--repeat N] [--reference FILE.json] [--only CASE]\n"
+                           "  --only CASE: run that case (its name as printed) --repeat times and nothing else (for a profiler)\n");
       return 2;
     }
   }
@@ -190,6 +192,16 @@ int main(int argc, char** argv) {
   add("gradients, 4 gains, simultaneous", s4m.get(), true);
   add("gradients, 13 gains, staggered", s13.get(), true);
   add("gradients, 13 gains, simultaneous", s13m.get(), true);
+  if (!only.empty()) {
+    for (Case& c : cases)
+      if (c.name == only) {
+        for (int r = 0; r < repeat; ++r) c.run();
+        std::printf("%s: %s\n", c.name.c_str(), c.detail.c_str());
+        return 0;
+      }
+    std::fprintf(stderr, "atc_sens_bench: --only '%s': no such case\n", only.c_str());
+    return 2;
+  }
   for (Case& c : cases) c.run();  // warm-up
   for (int r = 0; r < repeat; ++r)
     for (Case& c : cases) c.times.push_back(Seconds(c.run));  // interleaved: the machine's load affects all alike
