@@ -35,7 +35,7 @@
 
 #include "atc/experiment/config.h"
 #include "atc/experiment/simulation.h"
-#include "atc/sensitivity/loop_sensitivity.h"
+#include "atc/sensitivity/declarations.h"
 #include "atc/solver/cvode_integrator.h"
 
 namespace atc::experiment {
