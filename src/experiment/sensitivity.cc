@@ -488,6 +488,17 @@ const SensitivityResult& SensitivityEvaluator::Evaluate(const std::vector<double
       ++k;
     }
   };
+  // A captured frame's sensitivities [x (2), x^ (2)] per parameter, from S at the capture, queued
+  // until its delivery.
+  auto queue_frame = [&](double tc, const double* zc, long frame) {
+    double cap[4];
+    sens.CaptureSensitivity(tc, zc, S, cap, b.scap.data());
+    if (b.queued == b.ring_frame.size()) throw std::logic_error("SensitivityEvaluator: more frames in flight than the latency allows");
+    const size_t slot = (b.head + b.queued) % b.ring_frame.size();
+    std::copy(b.scap.begin(), b.scap.end(), b.ring.begin() + static_cast<std::ptrdiff_t>(slot * np * 4));
+    b.ring_frame[slot] = frame;
+    ++b.queued;
+  };
   auto restart = [&](double t) {
     cv.Restart(t, z);  // CVodeReInit and, for what is on, the re-inits from values interpolated at t
     ++out.restarts;
@@ -530,13 +541,7 @@ const SensitivityResult& SensitivityEvaluator::Evaluate(const std::vector<double
       if (with_gradient) {
         cv.InterpolateSensitivities(tc, b.Sint.data());
         to_full(b.Sint.data());  // S is rebuilt from the integrator at every use
-        double cap[4];
-        sens.CaptureSensitivity(tc, b.zc.data(), S, cap, b.scap.data());
-        if (b.queued == b.ring_frame.size()) throw std::logic_error("SensitivityEvaluator: more frames in flight than the latency allows");
-        const size_t slot = (b.head + b.queued) % b.ring_frame.size();
-        std::copy(b.scap.begin(), b.scap.end(), b.ring.begin() + static_cast<std::ptrdiff_t>(slot * np * 4));
-        b.ring_frame[slot] = frame;
-        ++b.queued;
+        queue_frame(tc, b.zc.data(), frame);
       }
       b.events->Capture(b.zc.data());
     }
@@ -565,12 +570,17 @@ const SensitivityResult& SensitivityEvaluator::Evaluate(const std::vector<double
       cv.Interpolate(r.t, z);
       if (cost_from_pending && std::fabs(r.t - request_.cost_from) <= 1e-12 * (1.0 + r.t)) cost_from_pending = false;
       if (b.events && std::fabs(b.events->next_update() - r.t) <= 1e-12 * (1.0 + std::fabs(r.t))) {
-        const long d0 = b.events->next_delivery(), k0 = b.events->ticks();
+        const long f0 = b.events->frames_captured(), d0 = b.events->next_delivery(), k0 = b.events->ticks();
         b.events->Update(r.t, z);
-        const long d1 = b.events->next_delivery(), k1 = b.events->ticks();
-        if (track) {
+        const long f1 = b.events->frames_captured(), d1 = b.events->next_delivery(), k1 = b.events->ticks();
+        if (with_gradient) {
           cv.InterpolateSensitivities(r.t, b.Sint.data());
           to_full(b.Sint.data());
+          // A frame due within rounding after t is captured by Update, at t (events.h: one
+          // instant): its sensitivities are those at t (the integrated states do not jump).
+          for (long fr = f0; fr < f1; ++fr) queue_frame(r.t, z, fr);
+        }
+        if (track) {
           // The delivered frames' sensitivities become the held ones (s_x_held = (dx/dz) s(t_c) + dx/dp).
           for (long d = d0; d < d1; ++d) {
             if (b.queued == 0 || b.ring_frame[b.head] != d) throw std::logic_error("SensitivityEvaluator: frames out of order");
@@ -586,7 +596,7 @@ const SensitivityResult& SensitivityEvaluator::Evaluate(const std::vector<double
             --b.queued;
           }
           // A tick: s_tau_held = (dtau/dz) s + (dtau/dh) s_h + dtau/dp, after the deliveries.
-          if (k1 > k0 && e.torque_held()) {
+          if (k1 != k0 && e.torque_held()) {  // ticks() advances, or becomes -1 after the last tick
             double tau[2];
             sens.CommandedTorqueSensitivity(r.t, z, S, tau, b.stau.data());
             set_rows(b.at_tau, b.stau.data(), 2, 0, 2);
