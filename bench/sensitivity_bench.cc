@@ -18,6 +18,7 @@
 
 #include "atc/experiment/registry.h"
 #include "atc/experiment/sensitivity.h"
+#include "atc/experiment/run_plan.h"
 #include "atc/experiment/simulation.h"
 #include "atc/sensitivity/loop_sensitivity.h"
 #include "atc/solver/cvode_integrator.h"

@@ -12,13 +12,15 @@
 #include <string>
 #include <vector>
 
-#include "atc/analysis/verification.h"
 #include "atc/experiment/config.h"
+#include "atc/experiment/run_plan.h"
 #include "atc/experiment/sensitivity.h"
+#include "atc/experiment/run_result.h"
 #include "atc/experiment/simulation.h"
 #include "atc/io/output_file.h"
 #include "atc/io/sensitivity_file.h"
 #include "cli_support.h"
+#include "run_path.h"
 
 namespace atc::cli {
 namespace {
@@ -291,14 +293,16 @@ int SensCommand(const std::vector<std::string>& words, const std::string& comman
         rec.samples = experiment::SampleCount(cfg);
         rec.state_size = static_cast<int>(rec.state.size() / (static_cast<size_t>(rec.samples) * P));
       }
+      // The run as atc run writes it (the one run path: plan, simulate, verify, write), with
+      // /sensitivities added before the file is published.
+      const experiment::RunPlan plan = experiment::MakeRunPlan(cfg);
       experiment::Simulator sim;
-      experiment::RunResult run;
-      io::WriteOptions wo;
+      FinishedRun run;
+      RunFileOptions wo;
       wo.command_line = command_line;
       wo.force = a.has("force");
-      io::SimulateWithSensitivitiesToFile(sim, cfg, a.str("output"), wo, &run, [&](experiment::RunResult& rr) {
-        if (cfg.output.verify) analysis::VerifyInto(cfg, &rr);
-      }, rec);
+      wo.before_publish = [&rec](const std::string& tmp) { io::WriteSensitivities(tmp, rec); };
+      RunToFile(plan, sim, a.str("output"), wo, &run);
       if (!quiet) std::printf("  wrote %s (the run as atc run writes it, and /sensitivities)\n", a.str("output").c_str());
     }
   } catch (const io::FileError& e) {

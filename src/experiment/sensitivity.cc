@@ -13,6 +13,8 @@
 
 #include "atc/experiment/events.h"
 #include "atc/experiment/registry.h"
+#include "atc/experiment/run_plan.h"
+#include "atc/experiment/run_result.h"
 #include "config_internal.h"
 #include "sensitivity_internal.h"
 

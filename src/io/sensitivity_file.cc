@@ -1,8 +1,7 @@
-// The /sensitivities group of a run file (io/sensitivity_file.h): written into the finished run
-// file under its temporary name, before it is published.
+// The /sensitivities group of a run file (io/sensitivity_file.h): written into the closed run
+// file under its temporary name, before it is published (cli::RunToFile's hook).
 #include "atc/io/sensitivity_file.h"
 
-#include "atc/experiment/registry.h"
 #include "hdf5_support.h"
 
 namespace atc::io {
@@ -19,6 +18,17 @@ void WriteArray(hid_t loc, const char* name, const std::vector<double>& v, const
   if (!v.empty())
     CheckWrite(H5Dwrite(ds.get(), H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()), std::string("writing ") + name);
 }
+
+double ReadDouble(hid_t obj, const char* name) {
+  if (H5Aexists(obj, name) <= 0) return 0.0;
+  Handle a(H5Aopen(obj, name, H5P_DEFAULT), H5Aclose, std::string("opening attribute ") + name);
+  detail::RequireScalar(a.get(), true, name);
+  double v = 0.0;
+  Check(H5Aread(a.get(), H5T_NATIVE_DOUBLE, &v), std::string("reading attribute ") + name);
+  return v;
+}
+
+}  // namespace
 
 void WriteSensitivities(const std::string& path, const SensitivitiesRecord& r) {
   const size_t P = r.parameters.size(), C = r.costs.size();
@@ -46,41 +56,6 @@ void WriteSensitivities(const std::string& path, const SensitivitiesRecord& r) {
   g.Close();
   CheckWrite(H5Fflush(f.get(), H5F_SCOPE_GLOBAL), "flushing '" + path + "'");
   f.Close();
-}
-
-double ReadDouble(hid_t obj, const char* name) {
-  if (H5Aexists(obj, name) <= 0) return 0.0;
-  Handle a(H5Aopen(obj, name, H5P_DEFAULT), H5Aclose, std::string("opening attribute ") + name);
-  detail::RequireScalar(a.get(), true, name);
-  double v = 0.0;
-  Check(H5Aread(a.get(), H5T_NATIVE_DOUBLE, &v), std::string("reading attribute ") + name);
-  return v;
-}
-
-}  // namespace
-
-void SimulateWithSensitivitiesToFile(experiment::Simulator& sim, const experiment::Config& cfg, const std::string& path,
-                                     const WriteOptions& opt, experiment::RunResult* result,
-                                     const std::function<void(experiment::RunResult&)>& before_row,
-                                     const SensitivitiesRecord& rec) {
-  // As SimulateToFile (simulate_to_file.cc), with the group added before the file is published.
-  CheckOutputPath(path, opt.force);
-  PendingOutput out(path, opt.force);
-  experiment::RunResult& r = *result;
-  const std::vector<double> time = experiment::SampleTimes(cfg);
-  const size_t N = time.size();
-  const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(cfg);
-  {
-    RunFileWriter w(out.tmp(), MakeMeta(cfg, *model, "run", opt.command_line), *model, time, 1, cfg.output.compress);
-    out.Created();
-    sim.Run(cfg, r);
-    w.WriteSamples(r.log, 0, N);
-    if (before_row) before_row(r);
-    w.AppendRow(MakeRunRow(0, 0, r.summary), r.summary.figures, {});
-    w.Close();
-  }
-  WriteSensitivities(out.tmp(), rec);
-  out.Commit();
 }
 
 bool ReadSensitivities(const std::string& path, SensitivitiesRecord* rec) {
