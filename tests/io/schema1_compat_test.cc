@@ -1,11 +1,13 @@
 // Files of schema atc.run/1, written by atc before controller.type (tests/data/schema1, made by
-// commit 77a47b2; README there): they keep opening, and the yih_wu_2020 loop reproduces them.
+// commit 77a47b2; how: tests/data/schema1/README.md): they keep opening, and the yih_wu_2020
+// loop reproduces them.
 #include <cmath>
 #include <cstring>
 
 #include <gtest/gtest.h>
 
 #include "atc/experiment/registry.h"
+#include "atc/experiment/simulation.h"
 #include "atc/io/hdf5_file.h"
 
 namespace atc::io {

@@ -6,10 +6,14 @@
 // sweep. A command whose estimate exceeds the budget is refused up front (ConfigError, exit 2)
 // with the estimate, what it is made of and the budget, instead of failing with bad_alloc after
 // minutes, or driving the machine into swap. The constants are measured peaks (/usr/bin/time
-// -f %M, README "Memory budget"), rounded up.
+// -f %M, docs/sweeps.md "Memory budget"), rounded up.
 #include <string>
 
 #include "atc/experiment/config.h"
+
+namespace atc::closed_loop {
+class Model;
+}
 
 namespace atc::experiment {
 
@@ -29,8 +33,12 @@ constexpr double kBytesPerSweepMergeRun = 300;
 /// buffers, 4.6 KB per run (measured: 463 MB to merge one 100,000-run file).
 constexpr double kBytesPerRunRow = 5000;
 
-/// Peak bytes of one run of `cfg` in one thread (samples x values x 8 B x factor).
+/// Peak bytes of one run of `cfg` in one thread: samples x values x 8 B x factor, plus the
+/// camera's ring of frames in flight (floor(L fps) + 3 frames of Events::kFrameBytes, for the
+/// largest camera.fps, latency and latency_frames of cfg's [sweep]; at most kMaxFramesInFlight).
 double RunBytes(const Config& cfg, bool verify, bool audit = false);
+/// The same for the loop `model` of cfg, already made (a RunPlan's: no MakeModel).
+double RunBytes(const Config& cfg, const closed_loop::Model& model, bool verify, bool audit = false);
 
 /// The budget in bytes: ATC_MEMORY_BUDGET_MB if set (a positive number of MiB; otherwise a
 /// ConfigError naming it), else 80 % of the smaller of the machine's physical memory and the

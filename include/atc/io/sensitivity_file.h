@@ -10,15 +10,12 @@
 ///     gradient   (C, P)       d cost / d parameter
 ///     state      (N, n, P)    dz/dp at /time, n the state size (blocks as /trajectories lists
 ///                             them); only with output.save = full; NaN after a stop
-/// The rest of the file is the run as `atc run` writes it (the same simulation, its own solve).
+/// The rest of the file is the run as `atc run` writes it (cli::RunToFile: its own bare solve).
 /// Files without /sensitivities (every other atc.run/4 file, and atc.run/1-3) read as before.
 
-#include <functional>
 #include <string>
 #include <vector>
 
-#include "atc/experiment/config.h"
-#include "atc/experiment/simulation.h"
 #include "atc/io/hdf5_file.h"
 
 namespace atc::io {
@@ -37,14 +34,11 @@ struct SensitivitiesRecord {
   int samples = 0, state_size = 0;
 };
 
-/// `atc sens --output`: simulates cfg (validated) with sim as `atc run` does (SimulateToFile),
-/// then adds /sensitivities from rec, and publishes the file atomically (a temporary name,
-/// renamed when complete). Throws FileError if the file cannot be written; nothing is left
-/// under path or the temporary name then.
-void SimulateWithSensitivitiesToFile(experiment::Simulator& sim, const experiment::Config& cfg, const std::string& path,
-                                     const WriteOptions& opt, experiment::RunResult* result,
-                                     const std::function<void(experiment::RunResult&)>& before_row,
-                                     const SensitivitiesRecord& rec);
+/// Adds /sensitivities from rec to the closed run file at path (`atc sens --output` calls it on
+/// the file cli::RunToFile wrote under its temporary name, before it is published). Throws
+/// FileError if the group cannot be written; std::invalid_argument for a record whose sizes do
+/// not match.
+void WriteSensitivities(const std::string& path, const SensitivitiesRecord& rec);
 
 /// Reads /sensitivities of a run file into rec (the state too if it is there). Returns false if
 /// the file has none; FileError for a file that cannot be read or a damaged group.
