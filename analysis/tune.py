@@ -83,10 +83,8 @@ def compute_units(d, ratio=None):
 
 
 def gradient_ratio(d):
-    wg, cpu = d["h_wg"], d["h_cpu"]
-    if wg.any() and (~wg).any():
-        return float(np.mean(cpu[wg]) / np.mean(cpu[~wg]))
-    return float("nan")
+    """A sensitivity solve's cost in value-only solves, as atc tune measured it at the start."""
+    return float(d["attrs"].get("sensitivity_cost_ratio", float("nan")))
 
 
 def main():

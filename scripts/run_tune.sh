@@ -11,9 +11,10 @@
 #   scripts/run_tune.sh [a] [b] [c] [-- atc tune options for (b) and (c)...]
 #   scripts/run_tune.sh a                                   # study (a) only
 #   scripts/run_tune.sh b c -- --tune.holdout=100           # (b) and (c) with 100 held-out draws
-# Equal compute: COBYLA's tune.max_evals is SLSQP's compute in bare solves, value-only
-# evaluations + gradient evaluations x the ratio of their measured CPU seconds per evaluation
-# (from SLSQP's own run: /tune attributes gradient_cpu_seconds, value_cpu_seconds), rounded up.
+# Equal compute: COBYLA's tune.max_evals is SLSQP's compute in value-only evaluations: its
+# value-only evaluations + its gradient evaluations x the measured cost of a sensitivity solve in
+# value-only solves (/tune attribute sensitivity_cost_ratio: atc tune times both kinds at the
+# start, interleaved), rounded up. (A value-only solve is the bare solve plus the quadratures.)
 # ATC=path/to/atc (default build/bin/atc), PYTHON (default /usr/bin/python3), THREADS (default
 # nproc). Exit 3 or 4 of atc tune (a held-out run failed / failed a check) is a result recorded
 # in the file, not an error. Exit status: 0, or 1 if a tune or tune.py failed otherwise.
@@ -69,9 +70,10 @@ for s in "${studies[@]}"; do
 import math, sys, h5py
 t = h5py.File(sys.argv[1], "r")["tune"].attrs
 ng, nv = int(t["with_gradient"]), int(t["value_only"])
-ratio = (t["gradient_cpu_seconds"] / ng) / (t["value_cpu_seconds"] / nv) if ng and nv else 1.0
+ratio = float(t["sensitivity_cost_ratio"])
 print(math.ceil(nv + ng * ratio))
-print(f"SLSQP: {ng} gradient + {nv} value-only evaluations; a gradient evaluation costs {ratio:.3f} value-only ones", file=sys.stderr)
+print(f"SLSQP: {ng} gradient + {nv} value-only evaluations; a sensitivity solve costs {ratio:.3f} value-only ones "
+      "(measured by atc tune at the start)", file=sys.stderr)
 EOF
 )
       echo "COBYLA's budget at equal compute: $budget evaluations"

@@ -144,6 +144,7 @@ io::TuneRecord MakeRecord(const experiment::Config& base, const experiment::Tune
   t.gradient_cpu_seconds = r.gradient_cpu_seconds;
   t.value_cpu_seconds = r.value_cpu_seconds;
   t.effort0 = r.reference.back();
+  t.sensitivity_cost_ratio = r.sensitivity_cost_ratio;
   t.parameters = s.parameters;
   for (bool l : s.log_transform) t.transform.push_back(l ? "log" : "linear");
   t.lower = s.lower;
@@ -198,7 +199,7 @@ std::string JsonSummary(const experiment::TuneSettings& s, const experiment::Tun
      << "},\n";
   js << "  \"evaluations\": {\"with_gradient\": " << r.with_gradient << ", \"value_only\": " << r.value_only
      << ", \"gradient_cpu_seconds\": " << Num(r.gradient_cpu_seconds) << ", \"value_cpu_seconds\": " << Num(r.value_cpu_seconds)
-     << "},\n";
+     << ", \"sensitivity_cost_ratio\": " << Num(r.sensitivity_cost_ratio) << "},\n";
   js << "  \"optimizer\": " << Quoted(s.optimizer) << ", \"nlopt_status\": " << Quoted(r.nlopt_status) << "\n}\n";
   return js.str();
 }
@@ -374,6 +375,7 @@ int TuneCommand(const std::vector<std::string>& words, const std::string& comman
       std::printf("atc tune: %s, %zu parameter(s), %ld evaluations with gradient and %ld value-only (%.1f s and %.1f s CPU)\n",
                   settings.optimizer.c_str(), settings.parameters.size(), r.with_gradient, r.value_only,
                   r.gradient_cpu_seconds, r.value_cpu_seconds);
+      std::printf("  a sensitivity solve costs %.2f value-only solves (measured at the start)\n", r.sensitivity_cost_ratio);
       std::printf("  %-28s %14s %14s\n", "parameter", "start", "result");
       for (size_t i = 0; i < settings.parameters.size(); ++i)
         std::printf("  %-28s %14.6g %14.6g\n", settings.parameters[i].c_str(), r.start_values[i], r.result_values[i]);

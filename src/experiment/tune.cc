@@ -181,7 +181,22 @@ class Engine {
                           " at the start on the nominal estimates, so it cannot be normalized (weight a cost that is > 0 there)");
     effort0_ = reference_[effort_at_];
     if (!(effort0_ > 0.0)) throw ConfigError("tune: the start's effort is 0 on the nominal estimates");
+    // What a sensitivity solve costs in value-only solves (the bare solve and the quadratures),
+    // measured here at the start on the nominal estimates, interleaved, the least of three each
+    // (thread CPU time): the exchange rate of "equal compute" (docs/tuning.md).
+    double best_value = HUGE_VAL, best_gradient = HUGE_VAL;
+    for (int rep = 0; rep < 3; ++rep) {
+      const double t0 = ThreadCpuSeconds();
+      ev.Evaluate(p0_, false);
+      const double t1 = ThreadCpuSeconds();
+      ev.Evaluate(p0_, true);
+      const double t2 = ThreadCpuSeconds();
+      best_value = std::min(best_value, t1 - t0);
+      best_gradient = std::min(best_gradient, t2 - t1);
+    }
+    cost_ratio_ = best_value > 0.0 ? best_gradient / best_value : std::nan("");
   }
+  double cost_ratio() const { return cost_ratio_; }
   const std::vector<double>& reference() const { return reference_; }
   double effort0() const { return effort0_; }
 
@@ -430,7 +445,7 @@ class Engine {
   std::vector<std::pair<size_t, double>> weight_;
   size_t effort_at_ = 0, torque_at_ = 0, det_at_ = 0;
   std::vector<double> p0_, reference_;
-  double effort0_ = 0.0;
+  double effort0_ = 0.0, cost_ratio_ = 0.0;
   std::vector<std::unique_ptr<SensitivityEvaluator>> train_;
   std::vector<std::string> train_error_;
 };
@@ -680,6 +695,7 @@ TuneResult Tune(const Config& base, const TuneSettings& s, const TuneOptions& op
   TuneResult out;
   out.reference = engine.reference();
   out.reference.push_back(engine.effort0());
+  out.sensitivity_cost_ratio = engine.cost_ratio();
   const size_t P = s.parameters.size(), M = engine.constraint_names().size();
   Journal journal(options, TuneIdentity(base, s), P, M);
   std::vector<double> lo, hi;

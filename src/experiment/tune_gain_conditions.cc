@@ -1,6 +1,6 @@
-// The law's declared gain condition with a margin, for the tuner (experiment/tune.h): each law
-// declares its inequalities next to its certificate (kGainConstraints and GainConstraints in its
-// header, (26) for yih_wu_2020); evaluated here with AD gains for the exact gradients.
+// The law's declared gain condition with a margin, for the tuner (experiment/tune.h): each law's
+// inequalities are declared in control/gain_conditions.h ((26) for yih_wu_2020), evaluated here
+// with AD gains for the exact gradients.
 #include <string>
 #include <tuple>
 #include <type_traits>
@@ -9,6 +9,7 @@
 #include <Eigen/Core>
 #include <unsupported/Eigen/AutoDiff>
 
+#include "atc/control/gain_conditions.h"
 #include "atc/experiment/registry.h"
 #include "atc/experiment/tune.h"
 
@@ -17,9 +18,6 @@ namespace {
 
 using Ad = Eigen::AutoDiffScalar<Eigen::VectorXd>;
 
-template <class Law, class = void> struct Declared : std::integral_constant<int, 0> {};
-template <class Law>
-struct Declared<Law, std::void_t<decltype(Law::kGainConstraints)>> : std::integral_constant<int, Law::kGainConstraints> {};
 
 template <class Law, class = void> struct Projected : std::false_type {};
 template <class Law> struct Projected<Law, std::void_t<decltype(Law::kProjected)>> : std::bool_constant<Law::kProjected> {};
@@ -33,7 +31,7 @@ std::string GainName(const char* key, int index) {
 template <class Law>
 GainConstraintValues Evaluate(const Config& cfg, const std::vector<std::string>& parameters, double margin) {
   GainConstraintValues out;
-  constexpr int m = Declared<Law>::value;
+  constexpr int m = control::GainConditionOf<Law>::kCount;
   if constexpr (m > 0) {
     const int np = static_cast<int>(parameters.size());
     typename Law::template Rebound<Ad>::Gains gains;
@@ -44,7 +42,7 @@ GainConstraintValues Evaluate(const Config& cfg, const std::vector<std::string>&
         if (parameters[i] == name) v.derivatives()(i) = 1.0;
     });
     Ad g[m];
-    Law::GainConstraints(gains, margin, g);
+    control::GainConditionOf<Law>::Evaluate(gains, margin, g);
     for (int j = 0; j < m; ++j) {
       out.values.push_back(g[j].value());
       std::vector<double> grad(np, 0.0);

@@ -54,6 +54,7 @@ void WriteTuneGroup(const std::string& path, const TuneRecord& r) {
   detail::WriteDoubleAttribute(g.get(), "gradient_cpu_seconds", r.gradient_cpu_seconds);
   detail::WriteDoubleAttribute(g.get(), "value_cpu_seconds", r.value_cpu_seconds);
   detail::WriteDoubleAttribute(g.get(), "effort0", r.effort0);
+  detail::WriteDoubleAttribute(g.get(), "sensitivity_cost_ratio", r.sensitivity_cost_ratio);
   detail::WriteNames(g.get(), "parameters", r.parameters);
   detail::WriteNames(g.get(), "transform", r.transform);
   WriteArray(g.get(), "lower", r.lower, {P});

@@ -287,14 +287,6 @@ class YihWu2020Law {
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(DissipationCore(), Eigen::EigenvaluesOnly);
     return es.eigenvalues()(0);
   }
-  /// (26) with a margin m in [0, 1), as smooth inequalities g_j <= 0 for a tuner
-  /// (experiment/tune.h): g_0 = lambda kv - 4 (1 - m), g_1 = (1 + m) lambda kp - alpha (4 - lambda kv).
-  /// m = 0 is the closure of (26); a larger m keeps the gains inside it. T: double or an AD scalar.
-  static constexpr int kGainConstraints = 2;
-  template <typename T> static void GainConstraints(const YihWu2020GainsT<T>& k, double m, T* g) {
-    g[0] = k.lambda * k.kv - T(4.0 * (1.0 - m));
-    g[1] = T(1.0 + m) * k.lambda * k.kp - k.alpha * (T(4.0) - k.lambda * k.kv);
-  }
   /// The paper's condition (26) for A > 0.
   bool SatisfiesGainCondition() const {
     const Gains& k = gains_;

@@ -131,6 +131,9 @@ struct TuneResult {
   bool gain_condition_start = true, gain_condition_result = true;
   long with_gradient = 0, value_only = 0;  ///< simulated evaluations (replayed ones included)
   double gradient_cpu_seconds = 0.0, value_cpu_seconds = 0.0;
+  /// A sensitivity solve's CPU time over a value-only solve's, at the start on the nominal
+  /// estimates (the least of three interleaved pairs): what "equal compute" counts it as.
+  double sensitivity_cost_ratio = 0.0;
 };
 
 /// Exchanges the per-draw results among MPI ranks: words zero except a rank's own draws' rows,

@@ -13,7 +13,9 @@
 ///                         lambda_min_result (the certificate's margin coefficient, lambda_min(A)
 ///                         for yih_wu_2020), gain_condition_start, gain_condition_result,
 ///                         with_gradient, value_only, gradient_cpu_seconds, value_cpu_seconds,
-///                         effort0 (the start's nominal effort, which scales the torque terms)
+///                         effort0 (the start's nominal effort, which scales the torque terms),
+///                         sensitivity_cost_ratio (a sensitivity solve's CPU time in value-only
+///                         solves, measured at the start: what equal compute counts it as)
 ///     parameters (P) strings, lower (P), upper (P), transform (P) strings (log | linear),
 ///     start (P), result (P)
 ///     costs (C) strings, reference (C): each cost at the start on the nominal estimates
@@ -41,7 +43,7 @@ struct TuneRecord {
   double lambda_min_start = 0, lambda_min_result = 0;
   bool gain_condition_start = true, gain_condition_result = true;
   long with_gradient = 0, value_only = 0;
-  double gradient_cpu_seconds = 0, value_cpu_seconds = 0, effort0 = 0;
+  double gradient_cpu_seconds = 0, value_cpu_seconds = 0, effort0 = 0, sensitivity_cost_ratio = 0;
   std::vector<std::string> parameters, transform, costs, constraints;
   std::vector<double> lower, upper, start, result, reference;
   // history, E rows
