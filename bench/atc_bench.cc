@@ -7,6 +7,7 @@
 
 #include "../src/cli/run_path.h"
 #include "atc/analysis/verification.h"
+#include "atc/experiment/law_list.h"
 #include "atc/experiment/registry.h"
 #include "atc/experiment/run_plan.h"
 #include "atc/experiment/simulation.h"
@@ -344,8 +345,8 @@ void BM_SimulateEvents(benchmark::State& st) {
   for (auto _ : st) sim.Run(cfg, r);
   if (!r.summary.ok()) st.SkipWithError(("run ended " + r.summary.status).c_str());
   Counters(st, r.summary.stats);
-  const atc::closed_loop::Slice* seg = sim.model().block("segment");
-  st.counters["events"] = seg ? r.log.state(r.samples_reached - 1)[seg->offset] : 0.0;
+  const int seg = sim.model().segment_offset();
+  st.counters["events"] = seg >= 0 ? r.log.state(r.samples_reached - 1)[seg] : 0.0;
 }
 BENCHMARK(BM_SimulateEvents)->DenseRange(0, 4)->ArgName("case")->Unit(benchmark::kMillisecond);
 

@@ -12,6 +12,7 @@
 #include <stdexcept>
 
 #include "atc/experiment/events.h"
+#include "atc/experiment/registered_laws.h"
 #include "atc/experiment/registry.h"
 #include "atc/experiment/run_plan.h"
 #include "atc/experiment/run_result.h"

@@ -1,5 +1,6 @@
 // The sensitivity model of cheah_liu_slotine_2006 (control/cheah_liu_slotine_2006.h), with and
 // without its projection.
+#include "atc/control/cheah_liu_slotine_2006.h"
 #include "sensitivity_internal.h"
 
 namespace atc::experiment::detail {

@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "atc/experiment/config.h"
+#include "atc/experiment/registered_laws.h"
 #include "atc/experiment/registry.h"
 #include "atc/sensitivity/loop_sensitivity.h"
 

@@ -1,4 +1,5 @@
 // The sensitivity model of slotine_li_known_kinematics (control/slotine_li_known_kinematics.h).
+#include "atc/control/slotine_li_known_kinematics.h"
 #include "sensitivity_internal.h"
 
 namespace atc::experiment::detail {

@@ -1,4 +1,5 @@
 // The sensitivity model of transpose_jacobian_adaptive (control/transpose_jacobian_adaptive.h).
+#include "atc/control/transpose_jacobian_adaptive.h"
 #include "sensitivity_internal.h"
 
 namespace atc::experiment::detail {

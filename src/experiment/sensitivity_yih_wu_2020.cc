@@ -1,4 +1,5 @@
 // The sensitivity model of yih_wu_2020 (control/yih_wu_2020.h), with and without its projection.
+#include "atc/control/yih_wu_2020.h"
 #include "sensitivity_internal.h"
 
 namespace atc::experiment::detail {

@@ -10,6 +10,7 @@
 #include <unsupported/Eigen/AutoDiff>
 
 #include "atc/control/gain_conditions.h"
+#include "atc/experiment/law_list.h"
 #include "atc/experiment/registry.h"
 #include "atc/experiment/tune.h"
 

@@ -35,15 +35,13 @@ RANK = {name: i for i, name in enumerate(LAYERS)}
 RANK["io"] = RANK["analysis"]  # peers
 VOCABULARY = {"include/atc/control/declarations.h", "include/atc/control/trajectory.h"}
 EFFECTS = {"include/atc/closed_loop/effects.h", "include/atc/lyapunov/effects_model.h"}
-GENERATED = {"atc/version.h"}  # configured into the build tree (include/atc/version.h.in): no includes
+# Configured into the build tree: atc/version.h (no includes) and atc/experiment/law_list.h (from
+# CMake's atc_law list: registered_laws.h and every law header, an experiment-layer file that only
+# src/experiment/registry.cc, the tests and the benchmarks include).
+GENERATED = {"atc/version.h", "atc/experiment/law_list.h"}
 
 # Edges not followed (including file -> included file, or -> "*" for every include of a file).
 EXEMPT = {
-    # registry.h still includes every law header and lyapunov/effects_model.h, for the
-    # MakeLoopModel template; the "laws" change moves the templates to a header of their own, so
-    # that registry.h includes no law. Until then a direct include of registry.h is checked like
-    # any experiment header, but it is not followed.
-    ("include/atc/experiment/registry.h", "*"): "pending: the law templates leave registry.h (issue 23 §3)",
     # Config names the solver's settings (solver::Method, solver::LinearSolver) and
     # MakeSolverOptions returns solver::SolverOptions, which cvode_integrator.h declares beside the
     # integrator. Pending a header of the solver's settings alone (the integrator abstraction of
@@ -161,7 +159,7 @@ def self_test():
         "include/atc/solver/cvode_integrator.h": "\n",
         "src/solver/cvode_integrator.cc": '#include <cvode/cvode.h>\n#include "atc/solver/cvode_integrator.h"\n',
         "include/atc/experiment/config.h": '#include "atc/solver/cvode_integrator.h"\n#include "atc/control/trajectory.h"\n',
-        "include/atc/experiment/registry.h": '#include "atc/control/law.h"\n#include "atc/closed_loop/effects.h"\n',
+        "include/atc/experiment/registry.h": '#include "atc/experiment/config.h"\n',
         "include/atc/experiment/run_result.h": '#include "atc/closed_loop/model.h"\n#include "atc/experiment/config.h"\n',
         "include/atc/analysis/verification.h": '#include "atc/experiment/run_result.h"\n',
         "include/atc/io/file.h": '#include "atc/experiment/run_result.h"\n',
@@ -173,6 +171,8 @@ def self_test():
         "order": ("include/atc/experiment/run_result.h", '#include "atc/io/file.h"\n', "higher layer io"),
         "peers": ("src/io/file.cc", '#include "atc/analysis/verification.h"\n', "analysis and io include none"),
         "io-solver": ("include/atc/io/file.h", '#include "atc/solver/cvode_integrator.h"\n', "io includes no solver header"),
+        "registry-law": ("include/atc/experiment/registry.h", '#include "atc/closed_loop/effects.h"\n',
+                         "io includes no law or effects header"),
         "io-law-transitive": ("include/atc/experiment/run_result.h", '#include "atc/control/law.h"\n',
                               "io includes no law or effects header"),
         "cli-effects": ("src/cli/main.cc", '#include "atc/closed_loop/effects.h"\n', "cli includes no law or effects header"),
