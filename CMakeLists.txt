@@ -165,6 +165,9 @@ if(ATC_WITH_MPI)
   target_compile_definitions(atc-mpi PRIVATE ATC_WITH_MPI)
 endif()
 
+# The Python package atc (python/atc/), staged into build/python/ by the default build.
+add_subdirectory(python)
+
 if(ATC_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)

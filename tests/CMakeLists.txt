@@ -15,7 +15,8 @@ function(atc_test name source)
   target_compile_definitions(${name} PRIVATE
     ATC_BINARY="$<TARGET_FILE:atc>" ATC_MPI_BINARY="${ATC_MPI_BINARY}" ATC_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
     ATC_PYTHON="${ATC_PYTHON}")
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+  # PYTHONPATH: the staged Python package atc, which analysis/*.py import.
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 ENVIRONMENT "PYTHONPATH=${ATC_PYTHON_DIR}")
 endfunction()
 
 atc_test(two_link_arm_test model/two_link_arm_test.cc atc_experiment)
@@ -32,7 +33,7 @@ atc_test(effects_test experiment/effects_test.cc atc_analysis)
 atc_test(hdf5_file_test io/hdf5_file_test.cc atc_io)
 atc_test(schema1_compat_test io/schema1_compat_test.cc atc_io)
 atc_test(atc_cli_test cli/atc_cli_test.cc atc_io)
-add_dependencies(atc_cli_test atc)
+add_dependencies(atc_cli_test atc atc_python)
 
 add_test(NAME ReferenceCrossCheck.AgreesWithIndependentScipyImplementation
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cross_check_reference.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
@@ -47,16 +48,23 @@ endforeach()
 # analysis/compare.py on a small paired sweep of every type, and its refusals.
 add_test(NAME CompareStudy.PairedSweepsFiguresTableAndRefusals
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/compare_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
-set_tests_properties(CompareStudy.PairedSweepsFiguresTableAndRefusals PROPERTIES TIMEOUT 300)
+set_tests_properties(CompareStudy.PairedSweepsFiguresTableAndRefusals PROPERTIES ENVIRONMENT "PYTHONPATH=${ATC_PYTHON_DIR}" TIMEOUT 300)
 # A small singularity study (scripts/run_singularity.sh, analysis/singularity.py) and atc analyze on it.
 add_test(NAME SingularityStudy.SmallPairedStudyAnalyzeAndRefusals
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/singularity_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
-set_tests_properties(SingularityStudy.SmallPairedStudyAnalyzeAndRefusals PROPERTIES TIMEOUT 300)
+set_tests_properties(SingularityStudy.SmallPairedStudyAnalyzeAndRefusals PROPERTIES ENVIRONMENT "PYTHONPATH=${ATC_PYTHON_DIR}" TIMEOUT 300)
 # analysis/robustness.py on a tiny grid sweep (existing keys): its per-cell numbers against /runs
 # read with h5py, an atc.run/3 file with the effects' figures, and its refusals (about 10 s on an idle machine).
 add_test(NAME RobustnessMaps.GridSweepCellsAgainstRunsAndRefusals
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/robustness_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
-set_tests_properties(RobustnessMaps.GridSweepCellsAgainstRunsAndRefusals PROPERTIES TIMEOUT 120)
+set_tests_properties(RobustnessMaps.GridSweepCellsAgainstRunsAndRefusals PROPERTIES ENVIRONMENT "PYTHONPATH=${ATC_PYTHON_DIR}" TIMEOUT 120)
+# atc.study (python/atc/study.py), the study scripts' shared layer, with pytest: the INI rule against
+# atc's own reader and ToIni, the grid words and run order, the verdicts against atc analyze, quantiles
+# and Wilson intervals against SciPy and atc analyze, the figure options (about 5 s).
+add_test(NAME Python.Study
+         COMMAND ${ATC_PYTHON} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/python/test_study.py)
+set_tests_properties(Python.Study PROPERTIES TIMEOUT 300 ENVIRONMENT
+                     "PYTHONPATH=${ATC_PYTHON_DIR};ATC_BINARY=$<TARGET_FILE:atc>;ATC_SOURCE_DIR=${CMAKE_SOURCE_DIR};MPLBACKEND=Agg")
 atc_test(sweep_test experiment/sweep_test.cc atc_experiment)
 atc_test(atc_sweep_test cli/atc_sweep_test.cc atc_io)
 add_dependencies(atc_sweep_test atc)
@@ -65,7 +73,7 @@ if(TARGET atc-mpi)
 endif()
 atc_test(verification_test analysis/verification_test.cc atc_analysis)
 atc_test(atc_analyze_test cli/atc_analyze_test.cc GTest::gtest)
-add_dependencies(atc_analyze_test atc)
+add_dependencies(atc_analyze_test atc atc_python)
 atc_test(analyze_report_test cli/analyze_report_test.cc atc_report nlohmann_json::nlohmann_json)
 atc_test(atc_analyze_report_test cli/atc_analyze_report_test.cc GTest::gtest)
 add_dependencies(atc_analyze_report_test atc)

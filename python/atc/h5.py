@@ -1,4 +1,3 @@
-#!/usr/bin/python3
 """Reader for atc run files (HDF5, root attribute schema = "atc.run/3", "atc.run/2" or
 "atc.run/1"; atc.run/3 has the layout of atc.run/2).
 
@@ -8,20 +7,21 @@ that depends on the controller is named in the file itself; files of schema
 atc.run/1 (before controller.type; always yih_wu_2020) are mapped to the same
 view as atc.run/2 and /3.
 
-Usage:
+Usage (PYTHONPATH=build/python, where `cmake --build build` stages the package):
 
-    import atc_h5
-    run = atc_h5.open_run("out.h5", run=0)
+    import atc.h5
+    run = atc.h5.open_run("out.h5", run=0)
     run.controller, run.schema_version, run.block_names, run.channel_names
     run.time, run["x"], run["theta_d_hat"], run.theta_d, run.figures["final_e_x"]
     run.status, run.t_end, run.info (row of /runs), run.attrs, run.config
 
-    f = atc_h5.open_file("sweep.h5", trajectories=("x", "x_d"))
+    f = atc.h5.open_file("sweep.h5", trajectories=("x", "x_d"))
     f.runs, f.status, f.n_runs, f.data["x"] (R, N, 2), f.has_trajectories,
     f.field("final_position_error"), f.figure("pe_index"), f.figures (R, F)
 
 `blocks` and `channels` are lists of Series(name, size, unit, scale, path) in
-file order; `path` is the dataset they are read from.
+file order; `path` is the dataset they are read from.  analysis/atc_h5.py
+re-exports this module under its old name.
 
 Every problem with the file (missing, unreadable, not an atc file, missing or
 malformed dataset, run index out of range) raises AtcFileError with a
