@@ -2,6 +2,7 @@
 """Paired comparison of controllers run on the same Monte Carlo draws.
 
     compare.py A.h5 B.h5 [C.h5 ...] [--outdir DIR] [--no-trajectories]
+               [--format pdf|svg|png] [--dpi N] [--tmin S] [--tmax S] [--no-title]
 
 Each file is an `atc sweep` (or `atc run`) file, typically of the same [sweep]
 section under different controller.type (experiments/compare/).  Run K of one
@@ -33,44 +34,62 @@ Paired against the FIRST file (reference A), for each other file B:
     statistics of the differences, binomial coverage >= 95 %), how many pairs
     B has the lower error, and the Wilcoxon signed-rank p-value.
 
-Quantiles interpolate linearly between order statistics at the virtual index
-q (n - 1) (numpy's method="linear"), evaluated as atc's C++ summary does
-(Quantile in src/cli/commands.cc), so the medians agree with `atc sweep`'s
-summary to the bit; with +inf entries (never converged) a quantile between a
-finite value and +inf is +inf, as in the C++.
+Where each law fails, draw by draw (a run fails when its status is not "ok"):
+    the matrix of draws that fail under the row's law and not under the
+    column's; every pattern of failing laws with its number of draws and their
+    run indices; compare_failures.csv, one line per draw that fails under some
+    law (its statuses and draws); and the failure maps: the runs over the two
+    most influential draw columns, one panel per law, failures coloured by
+    status.  Influence of a draw column: the mutual information (bits) between
+    a law's failures and the column's decile (10 equal-count bins; a column of
+    at most 10 distinct values: one bin per value), the largest over the laws;
+    compare.md lists it per column and law.  Initial estimates are drawn as
+    factors of the truth, theta^(0) / theta.
+
+Quantiles and Wilson intervals: atc.study (quantile: linear between order
+statistics at q (n - 1), numpy's method="linear", evaluated as atc's C++
+summaries, so the medians agree with `atc sweep`'s summary to the bit; +inf
+entries (never converged) as there).
 
 Written into --outdir (default: the folder of the first file), paths printed
-on stderr; the markdown table is printed on stdout:
+on stderr; the markdown table is printed on stdout.  Each figure in every
+--format (default PDF and a 300 dpi PNG; --no-title leaves titles out,
+--tmin/--tmax window the time axis of error_vs_time):
     compare.md                        the tables below, with links to figures
-    ecdf_final_position_error.png     ECDFs over the ok runs of each controller,
-    ecdf_convergence_time.png         all controllers on one axis (y = fraction
-    ecdf_theta_k_rel_error.png        of that controller's ok runs: a curve that
-    ecdf_peak_tau.png                 ends below 1 has ok runs that never reach
-    ecdf_control_effort.png           a finite value, e.g. never converged)
-    error_vs_time.png                 only when every file holds trajectories
+    compare_failures.csv              the draws that fail under some law
+    ecdf_final_position_error         ECDFs over the ok runs of each controller,
+    ecdf_convergence_time             all controllers on one axis (y = fraction
+    ecdf_theta_k_rel_error            of that controller's ok runs: a curve that
+    ecdf_peak_tau                     ends below 1 has ok runs that never reach
+    ecdf_control_effort               a finite value, e.g. never converged)
+    failure_map                       where each law fails over the two most
+                                      influential draw columns (with at least
+                                      two paired draw columns)
+    error_vs_time                     only when every file holds trajectories
                                       (output.save = full) and not with
                                       --no-trajectories: median and 5-95 % band
                                       of |x - x_d|(t) over each controller's ok runs
 Exit codes: 0 written, 2 bad input (unreadable file, files not pairable), 1 other.
 """
 
-import argparse
 import collections
+import csv
 import math
 import os
 import sys
 
-import numpy as np
+import _package
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import atc_h5  # noqa: E402
+PROG = "compare.py"
+atc_h5, study = _package.load(PROG)
 
+import numpy as np  # noqa: E402
 from scipy import stats  # noqa: E402
 
 plt = None  # matplotlib.pyplot, imported once the files are accepted (a refusal stays fast)
 
-DPI = 120
-Z95 = 1.959963984540054  # two-sided 95 % normal quantile
+quantile = study.quantile
+wilson = study.wilson
 
 # (figure file stem, table heading, unit, where: ("runs", column) or ("figure", name), log x)
 METRICS = (
@@ -80,6 +99,9 @@ METRICS = (
     ("peak_tau", "peak \\|tau\\|", "N m", ("runs", "peak_tau"), True),
     ("control_effort", "control effort", "N^2 m^2 s", ("runs", "control_effort"), True),
 )
+BINS = 10  # equal-count bins of a draw column for the mutual information
+STATUS_COLOURS = {"diverged": "tab:red", "singular_jacobian_estimate": "tab:purple",
+                  "singular_jacobian": "tab:purple"}
 
 
 class Refused(Exception):
@@ -87,35 +109,6 @@ class Refused(Exception):
 
 
 # --------------------------------------------------------------- statistics
-
-def quantile(values, q):
-    """Quantile q (linear between order statistics at q (n - 1)), evaluated as
-    Quantile in src/cli/commands.cc (same as analysis/report.py): v[i] + f
-    (v[i+1] - v[i]); between an infinite and another value the lower one if q
-    falls exactly on it, else the upper one.  NaN for an empty input."""
-    v = np.sort(np.asarray(values, dtype=float).reshape(-1))
-    n = v.size
-    if n == 0:
-        return math.nan
-    pos = q * (n - 1)
-    i = int(pos)
-    if i + 1 >= n or v[i] == v[i + 1]:
-        return float(v[i])
-    if not (np.isfinite(v[i]) and np.isfinite(v[i + 1])):
-        return float(v[i] if pos == i else v[i + 1])
-    return float(v[i] + (pos - i) * (v[i + 1] - v[i]))
-
-
-def wilson(k, n, z=Z95):
-    """95 % Wilson score interval of a binomial proportion k / n."""
-    if n == 0:
-        return math.nan, math.nan
-    p = k / n
-    den = 1 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return max(0.0, mid - half), min(1.0, mid + half)
-
 
 def median_ci(d, level=0.95):
     """Distribution-free interval [d_(k), d_(n-k+1)] for the median of d, with
@@ -170,21 +163,16 @@ def fmt_p(p):
 
 # ------------------------------------------------------------------- files
 
-def parse_ini(text):
-    """The /config text -> {section: {key: value}} (comments and blanks dropped)."""
-    out, section = collections.OrderedDict(), ""
-    for raw in (text or "").splitlines():
-        line = raw.split("#", 1)[0].strip()
-        if not line:
-            continue
-        if line.startswith("[") and line.endswith("]"):
-            section = line[1:-1].strip()
-            out.setdefault(section, collections.OrderedDict())
-            continue
-        if "=" in line:
-            k, v = line.split("=", 1)
-            out.setdefault(section, collections.OrderedDict())[k.strip()] = " ".join(v.split())
-    return out
+def config_sections(text, origin):
+    """The /config text -> {section: {key: value}} by atc's INI rule (atc.study.parse_ini),
+    values with their blanks collapsed (so that "120  150" and "120 150" compare equal)."""
+    try:
+        ini = study.parse_ini(text, origin)
+    except study.IniError as exc:
+        raise Refused(str(exc)) from None
+    return collections.OrderedDict(
+        (sec, collections.OrderedDict((k, " ".join(v.split())) for k, v in kv.items()))
+        for sec, kv in ini.sections.items())
 
 
 class Entry:
@@ -194,7 +182,7 @@ class Entry:
         self.path, self.f = path, f
         self.name = os.path.basename(path)
         self.controller = f.controller
-        self.config = parse_ini(f.config)
+        self.config = config_sections(f.config, f"{path}:/config")
         self.n = f.n_runs
         self.status = np.array(f.status, dtype=object)
         self.ok = self.status == "ok"
@@ -285,16 +273,13 @@ def notes_for(a, b, common):
 
 # ----------------------------------------------------------------- figures
 
-def save(fig, outdir, name, written):
-    path = os.path.join(outdir, name)
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    written.append(path)
-    print(path, file=sys.stderr)
+def save(fig, outdir, stem, written, opts):
+    for path in study.save_figure(fig, outdir, stem, opts):
+        written.append(path)
+        print(path, file=sys.stderr)
 
 
-def ecdf_figure(entries, stem, heading, unit, where, logx, outdir, written):
+def ecdf_figure(entries, stem, heading, unit, where, logx, outdir, written, opts):
     fig, ax = plt.subplots(figsize=(7, 4.5))
     drawn = 0
     finite_all = []
@@ -325,30 +310,146 @@ def ecdf_figure(entries, stem, heading, unit, where, logx, outdir, written):
         ax.grid(True, alpha=0.3)
     ax.set_xlabel(f"{title}" + (f" [{unit}]" if unit else ""))
     ax.set_ylabel("fraction of the controller's ok runs")
-    ax.set_title(f"ECDF of {title} (runs with status ok)")
-    save(fig, outdir, f"ecdf_{stem}.png", written)
+    study.set_title(ax, f"ECDF of {title} (runs with status ok)", opts)
+    save(fig, outdir, f"ecdf_{stem}", written, opts)
 
 
-def error_vs_time_figure(entries, outdir, written):
+def error_vs_time_figure(entries, outdir, written, opts):
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for e in entries:
         x, xd = e.f.data["x"], e.f.data["x_d"]
         err = np.linalg.norm(x - xd, axis=2)[e.ok]
         if err.shape[0] == 0:
             continue
-        t = e.f.time
-        med = np.array([quantile(c, 0.5) for c in err.T])
-        lo = np.array([quantile(c, 0.05) for c in err.T])
-        hi = np.array([quantile(c, 0.95) for c in err.T])
+        w = study.time_window(e.f.time, opts)
+        t, err = e.f.time[w], err[:, w]
+        med = study.quantile_along(err, 0.5, axis=0)
+        lo = study.quantile_along(err, 0.05, axis=0)
+        hi = study.quantile_along(err, 0.95, axis=0)
         line, = ax.plot(t, med, label=f"{e.label} (median, 5-95 %, {err.shape[0]} ok)")
         ax.fill_between(t, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
     ax.set_yscale("log")
+    study.set_time_axis(ax, entries[0].f.time, opts)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("|x - x_d| [px]")
-    ax.set_title("|x - x_d|(t) over each controller's ok runs")
+    study.set_title(ax, "|x - x_d|(t) over each controller's ok runs", opts)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    save(fig, outdir, "error_vs_time.png", written)
+    save(fig, outdir, "error_vs_time", written, opts)
+
+
+# ------------------------------------------------- where each law fails
+
+def draw_axis(A, name):
+    """(values per run, axis label) of draw column `name` of the reference file: an initial
+    estimate as its factor of the truth, theta^(0) / theta; any other draw as drawn."""
+    v = A.draws[:, A.draw_names.index(name)]
+    for block in ("theta_d_hat", "theta_k_hat", "theta_g_hat"):
+        prefix = f"initial.{block}["
+        if name.startswith(prefix) and name.endswith("]"):
+            i = int(name[len(prefix):-1])
+            param = block[:-len("_hat")]
+            true = A.f.parameters.get(param)
+            if true is not None and i < true.size and true[i] != 0:
+                sym = param.split("_", 1)[1]
+                return v / true[i], f"theta_{sym}{i + 1}^(0) / theta_{sym}{i + 1}"
+    return v, name
+
+
+def bins_of(v):
+    """Bin index per run: one bin per value for at most BINS distinct values, else BINS
+    equal-count bins (edges at the deciles; ties stay in one bin)."""
+    distinct = np.unique(v)
+    if distinct.size <= BINS:
+        return np.searchsorted(distinct, v)
+    edges = [quantile(v, k / BINS) for k in range(1, BINS)]
+    return np.searchsorted(np.asarray(edges), v, side="right")
+
+
+def mutual_information(fail, b):
+    """I(fail; bin) in bits, from the empirical joint distribution."""
+    n = fail.size
+    if n == 0:
+        return 0.0
+    mi = 0.0
+    pf = np.array([(~fail).mean(), fail.mean()])
+    for k in np.unique(b):
+        in_k = b == k
+        pk = in_k.mean()
+        for y, py in ((0, pf[0]), (1, pf[1])):
+            pxy = np.mean(in_k & (fail == bool(y)))
+            if pxy > 0:
+                mi += pxy * math.log2(pxy / (pk * py))
+    return max(mi, 0.0)
+
+
+def influence(entries, common):
+    """{column: [MI per law]} over the draw columns every file shares, and the columns in
+    decreasing order of their largest MI (ties: draw order)."""
+    A = entries[0]
+    table = collections.OrderedDict()
+    for name in common:
+        b = bins_of(A.draws[:, A.draw_names.index(name)])
+        table[name] = [mutual_information(~e.ok, b) for e in entries]
+    order = sorted(table, key=lambda c: (-max(table[c]), common.index(c)))
+    return table, order
+
+
+def failure_patterns(entries):
+    """[(laws failing, run indices)] for every combination of failing laws that occurs,
+    most draws first."""
+    fails = np.column_stack([~e.ok for e in entries])
+    groups = collections.OrderedDict()
+    for r in np.flatnonzero(fails.any(axis=1)):
+        key = tuple(bool(x) for x in fails[r])
+        groups.setdefault(key, []).append(int(r))
+    out = [([e.label for e, x in zip(entries, key) if x], runs) for key, runs in groups.items()]
+    return sorted(out, key=lambda t: (-len(t[1]), t[1][0]))
+
+
+def failure_map_figure(entries, columns, outdir, written, opts):
+    """One panel per law over the two draw columns: ok runs grey, failures by status."""
+    A = entries[0]
+    xv, xl = draw_axis(A, columns[0])
+    yv, yl = draw_axis(A, columns[1])
+    n = len(entries)
+    ncol = min(n, 4)
+    nrow = (n + ncol - 1) // ncol
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.6 * ncol, 3.4 * nrow), sharex=True, sharey=True,
+                             squeeze=False)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    for ax, e in zip(axes.flat, entries):
+        ax.scatter(xv[e.ok], yv[e.ok], s=5, c="0.75", lw=0, label=f"ok ({int(e.ok.sum())})")
+        for st in sorted(set(e.status[~e.ok])):
+            m = e.status == st
+            ax.scatter(xv[m], yv[m], s=16, c=STATUS_COLOURS.get(st, "tab:orange"), lw=0.3,
+                       edgecolor="white", label=f"{st} ({int(m.sum())})")
+        ax.set_title(f"{e.label}: {int((~e.ok).sum())} of {e.n} fail", fontsize=9)  # tells panels apart
+        ax.legend(fontsize=7, loc="best", markerscale=1.5)
+        ax.grid(True, alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel(xl)
+    for ax in axes[:, 0]:
+        ax.set_ylabel(yl)
+    study.set_title(fig, "Where each law fails over the two most influential draws "
+                    "(mutual information with the failures)", opts, fontsize=10)
+    save(fig, outdir, "failure_map", written, opts)
+
+
+def write_failures_csv(entries, outdir, written):
+    """compare_failures.csv: the draws that fail under some law, their statuses and draws."""
+    A = entries[0]
+    fails = np.column_stack([~e.ok for e in entries]).any(axis=1)
+    path = os.path.join(outdir, "compare_failures.csv")
+    with open(path + ".tmp", "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(["run"] + [f"status {e.label}" for e in entries] + list(A.draw_names))
+        for r in np.flatnonzero(fails):
+            w.writerow([int(r)] + [e.status[r] for e in entries] + [repr(float(v)) for v in A.draws[r]])
+    os.replace(path + ".tmp", path)
+    written.append(path)
+    print(path, file=sys.stderr)
 
 
 # ---------------------------------------------------------------- markdown
@@ -357,7 +458,7 @@ def med_p95(v):
     return f"{fmt(quantile(v, 0.5))} / {fmt(quantile(v, 0.95))}"
 
 
-def markdown(entries, notes, figures):
+def markdown(entries, notes, figures, where_fail):
     A = entries[0]
     traj = A.config.get("trajectory", {})
     ttype = traj.get("type", "?")
@@ -439,6 +540,8 @@ def markdown(entries, notes, figures):
                          f"[{fmt(lo)}, {fmt(hi)}] | {lower} of {d.size} | {fmt_p(wilcoxon_p(d))} |")
         lines.append("")
 
+    lines += failure_markdown(entries, where_fail)
+
     if notes:
         lines.append("## Notes")
         lines.append("")
@@ -456,18 +559,58 @@ def markdown(entries, notes, figures):
     return "\n".join(lines) + "\n"
 
 
+def failure_markdown(entries, wf):
+    """The sections on where the laws fail: the pairwise matrix, the patterns, the influence."""
+    L = ["## Where the laws fail, draw by draw", "",
+         "A run fails when its status is not ok. Row law fails, column law ok: the number of draws "
+         "(the diagonal: every failure of the row's law). The draws themselves: "
+         "[compare_failures.csv](compare_failures.csv).", ""]
+    L.append("| fails under \\ ok under | " + " | ".join(e.label for e in entries) + " |")
+    L.append("|---|" + "---|" * len(entries))
+    for a in entries:
+        row = []
+        for b in entries:
+            row.append(str(int((~a.ok).sum())) if a is b else str(int((~a.ok & b.ok).sum())))
+        L.append(f"| {a.label} | " + " | ".join(row) + " |")
+    L.append("")
+    L.append("| laws that fail | draws | runs |")
+    L.append("|---|---|---|")
+    if not wf["patterns"]:
+        L.append("| none | 0 | |")
+    for laws, runs in wf["patterns"]:
+        shown = ", ".join(str(r) for r in runs[:12]) + (f", ... ({len(runs) - 12} more)" if len(runs) > 12 else "")
+        L.append(f"| {', '.join(laws)} | {len(runs)} | {shown} |")
+    L.append("")
+    if wf["table"]:
+        L.append("## Which draws matter")
+        L.append("")
+        L.append(f"Mutual information (bits) between each law's failures and a draw column's decile "
+                 f"({BINS} equal-count bins; one bin per value for at most {BINS} values). "
+                 + (f"The failure map shows the two largest: {wf['map'][0]} and {wf['map'][1]}."
+                    if wf["map"] else "No failure map: fewer than two draw columns are shared."))
+        L.append("")
+        L.append("| draw | " + " | ".join(e.label for e in entries) + " |")
+        L.append("|---|" + "---|" * len(entries))
+        for c in wf["order"]:
+            L.append(f"| {c} | " + " | ".join(f"{v:.3f}" for v in wf["table"][c]) + " |")
+        L.append("")
+    return L
+
+
 # -------------------------------------------------------------------- main
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description="Paired comparison of atc sweeps on the same draws.")
+    ap = study.ArgumentParser(prog=PROG, description="Paired comparison of atc sweeps on the same draws.")
     ap.add_argument("files", nargs="+", help="atc sweep files; the first is the reference")
     ap.add_argument("--outdir", help="folder for compare.md and the figures "
                     "(default: the folder of the first file)")
     ap.add_argument("--no-trajectories", action="store_true",
-                    help="do not read trajectories (skips error_vs_time.png)")
+                    help="do not read trajectories (skips error_vs_time)")
+    study.add_figure_arguments(ap)
     args = ap.parse_args(argv)
 
     try:
+        opts = study.figure_options(args)
         if len(set(os.path.realpath(p) for p in args.files)) < len(args.files):
             raise Refused("a file is named twice")
         entries = load(args.files, not args.no_trajectories)
@@ -477,8 +620,10 @@ def main(argv=None):
                 common = check_pairable(entries[i], entries[j])
                 if i == 0:
                     notes += notes_for(entries[i], entries[j], common)
-    except Refused as exc:
-        print(f"compare.py: {exc}", file=sys.stderr)
+        outdir = args.outdir or os.path.dirname(os.path.abspath(args.files[0]))
+        study.require_writable_dir(outdir)
+    except (Refused, study.StudyError) as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
 
     global plt
@@ -486,23 +631,33 @@ def main(argv=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    outdir = args.outdir or os.path.dirname(os.path.abspath(args.files[0]))
-    os.makedirs(outdir, exist_ok=True)
     for n in notes:
-        print(f"compare.py: note: {n}", file=sys.stderr)
+        print(f"{PROG}: note: {n}", file=sys.stderr)
 
     written = []
     for stem, heading, unit, where, logx in METRICS:
-        ecdf_figure(entries, stem, heading, unit, where, logx, outdir, written)
+        ecdf_figure(entries, stem, heading, unit, where, logx, outdir, written, opts)
     with_traj = [("x" in e.f.data and "x_d" in e.f.data) for e in entries]
     if not args.no_trajectories and all(with_traj):
-        error_vs_time_figure(entries, outdir, written)
+        error_vs_time_figure(entries, outdir, written, opts)
     elif not args.no_trajectories and any(with_traj):
-        print("compare.py: note: error_vs_time.png skipped: "
+        print(f"{PROG}: note: error_vs_time skipped: "
               f"{entries[with_traj.index(False)].path} holds no trajectories (output.save = summary)",
               file=sys.stderr)
 
-    md = markdown(entries, notes, written)
+    # where each law fails: over the draw columns every file holds (the same values: paired)
+    common = [c for c in entries[0].draw_names if all(c in e.draw_names for e in entries[1:])]
+    table, order = influence(entries, common)
+    map_columns = order[:2] if len(order) >= 2 else None
+    if map_columns:
+        failure_map_figure(entries, map_columns, outdir, written, opts)
+    else:
+        print(f"{PROG}: note: failure_map skipped: fewer than two draw columns are shared by the files",
+              file=sys.stderr)
+    write_failures_csv(entries, outdir, written)
+    where_fail = {"table": table, "order": order, "map": map_columns, "patterns": failure_patterns(entries)}
+
+    md = markdown(entries, notes, [w for w in written if not w.endswith(".csv")], where_fail)
     path = os.path.join(outdir, "compare.md")
     with open(path + ".tmp", "w", encoding="utf-8") as out:
         out.write(md)

@@ -3,10 +3,14 @@
 #   tests/cli/compare_test.sh ATC PYTHON SOURCE_DIR
 # - tracking (experiments/compare/tracking_*.ini, 12 runs, t_final 1 s): yih_wu_2020 against
 #   slotine_li_known_kinematics and every other tracking type the binary knows; compare.py
-#   exits 0, writes every figure (PNG) and compare.md, prints the same table on stdout, and its
+#   exits 0, writes every figure (PDF and PNG) and compare.md, prints the same table on stdout, and its
 #   median final |x - x_d| equals the one of atc sweep's own summary (same quantile definition);
+#   where each law fails (the matrix, the patterns, compare_failures.csv, the mutual information
+#   that picks the failure map's two draw columns) equals what check_compare_failures.py
+#   computes from /runs and /sweep with h5py and SciPy alone;
 # - set-point (experiments/compare/setpoint_*.ini): every set-point type the binary knows;
-# - save = full: compare.py also draws error_vs_time.png;
+# - save = full: compare.py also draws error_vs_time; with --format svg --no-title --tmin 0.5 it
+#   writes SVG only, without titles, error_vs_time from t = 0.5 s;
 # - a draw only one file has (appended to the spec list) is noted and not compared (exit 0);
 # - refusals, exit 2 with exactly one line on stderr naming the difference and nothing written:
 #   a different seed, a different trajectory, a different run count, a file named twice, a
@@ -63,7 +67,8 @@ case_files() {  # CASE -> prints h5 paths, runs the sweeps
 }
 
 FIGS=(ecdf_final_position_error.png ecdf_convergence_time.png ecdf_theta_k_rel_error.png
-      ecdf_peak_tau.png ecdf_control_effort.png)
+      ecdf_peak_tau.png ecdf_control_effort.png failure_map.png)
+CHECK="$SRC/tests/cli/check_compare_failures.py"
 
 # check_outputs DIR STDOUT FILES...: every figure is a PNG, compare.md is there and was printed
 check_outputs() {
@@ -75,6 +80,7 @@ check_outputs() {
     else
       fail "$dir/$f missing or not a PNG"
     fi
+    [[ "$(head -c 4 "$dir/${f%.png}.pdf" 2>/dev/null)" == "%PDF" ]] || fail "$dir/${f%.png}.pdf missing or not a PDF"
   done
   [[ -s "$dir/compare.md" ]] || fail "$dir/compare.md missing"
   cmp -s "$dir/compare.md" "$out" || fail "stdout of compare.py differs from $dir/compare.md"
@@ -103,6 +109,11 @@ if [[ ${#tracking[@]} -ge 2 ]]; then
     else
       fail "median final |x - x_d|: atc sweep says '$atc_med', compare.md '$md_med'"
     fi
+    if "$PYTHON" "$CHECK" "$tmp/out_tracking" "${tracking[@]}"; then
+      pass "tracking: where each law fails agrees with /runs and /sweep"
+    else
+      fail "tracking: where each law fails disagrees with /runs and /sweep"
+    fi
   else
     fail "compare.py on tracking exited $rc: $(cat "$tmp/tracking.err")"
   fi
@@ -117,6 +128,8 @@ rc=0
 if [[ $rc -eq 0 ]]; then
   check_outputs "$tmp/out_setpoint" "$tmp/setpoint.md" "${setpoint[@]}"
   pass "set-point: ${#setpoint[@]} controllers"
+  "$PYTHON" "$CHECK" "$tmp/out_setpoint" "${setpoint[@]}" && pass "set-point: where each law fails agrees" ||
+    fail "set-point: where each law fails disagrees with /runs and /sweep"
 else
   fail "compare.py on set-point exited $rc: $(cat "$tmp/setpoint.err")"
 fi
@@ -132,6 +145,16 @@ if [[ $rc -eq 0 && -s "$tmp/out_full/error_vs_time.png" ]]; then
   pass "save = full: error_vs_time.png"
 else
   fail "save = full: compare.py exited $rc or no error_vs_time.png: $(cat "$tmp/full.err")"
+fi
+rc=0
+"$PYTHON" "$COMPARE" "$tmp/full_yw.h5" "$tmp/full_sl.h5" --outdir "$tmp/out_svg" --format svg --no-title --tmin 0.5 \
+  >/dev/null 2>"$tmp/svg.err" || rc=$?
+if [[ $rc -eq 0 && -s "$tmp/out_svg/error_vs_time.svg" && -z "$(ls "$tmp/out_svg" | grep -E '\.(png|pdf)$')" ]] &&
+   ! grep -q "over each controller's ok runs -->" "$tmp/out_svg/error_vs_time.svg" &&
+   ! grep -q "ECDF of" "$tmp/out_svg/ecdf_peak_tau.svg"; then
+  pass "--format svg --no-title --tmin 0.5: SVG only, no titles"
+else
+  fail "--format svg --no-title: exit $rc: $(cat "$tmp/svg.err"; ls "$tmp/out_svg" 2>/dev/null | tr '\n' ' ')"
 fi
 
 # --- a draw only one file has: noted, not compared (solver.* sorts after initial.*, so the
