@@ -1,16 +1,18 @@
 #!/usr/bin/python3
-"""Robustness maps of atc grid sweeps: success and error per grid cell.
+"""Robustness maps of atc grid sweeps: success, the Lyapunov verdict and error per grid cell.
 
-    robustness.py FILE.h5 [FILE2.h5 ...] --x KEY --y KEY [--facet KEY]
+    PYTHONPATH=build/python robustness.py FILE.h5 [FILE2.h5 ...] --x KEY --y KEY [--facet KEY]
                   [--where KEY=VALUE ...] [--success-px 5] [--threshold 0.9]
                   [--threshold-table] [--out DIR] [--title TEXT]
+                  [--format pdf|svg|png] [--dpi N] [--no-title]
 
 The files are `atc sweep` files with grid keys ([sweep] KEY = [factor] grid
 V1 V2 ..., experiment/sweep.h), of the same sweep (e.g. shards) or of
 different ones; their runs are concatenated.  Each run's grid values are read
 from /sweep/draws (columns /sweep/draw_names; a vector key element by element
 as key[i]; a word grid as an index into the grid's words, which the [sweep]
-section of that file's /config lists, mapped back to the word here).
+section of that file's /config lists, mapped back to the word here: the
+shared rule of atc.study.SweepDraws).
 
 KEY is a grid key (controller.kp, camera.innovation), one element of a vector
 grid key (actuator.tau_max[1]), or a whole vector grid key (its elements
@@ -22,44 +24,59 @@ base configurations can be put side by side (--facet controller.kp).
 other grid key must be single-valued over the kept runs or is marginalised
 (its runs are pooled into the cells); the output says which.
 
+Per run, the Lyapunov verdict (atc.study.run_verdicts): "pass", "fail" or
+"not judged", the /runs field verdict when the file has it, else derived from
+/runs verified and outside_theory (a run outside the theory, a sampled camera
+or a held torque, is not judged: its theorem checks are only reported).
+
 Per cell (facet value, x value, y value):
     n                 runs
-    success fraction  runs with status "ok" AND ultimate bound <= --success-px;
-                      ultimate bound = the figure ultimate_bound_px (max
-                      |x - x_d| over the last second) when the file has it,
-                      else final_position_error of /runs (said per file)
+    success fraction  runs with status "ok", ultimate bound <= --success-px AND
+                      a Lyapunov verdict "pass" or "not judged" (a run that
+                      failed a check is never a success); ultimate bound = the
+                      figure ultimate_bound_px (max |x - x_d| over the last
+                      second) when the file has it, else final_position_error
+                      of /runs (said per file)
+    pass, fail, not judged   the fractions of the cell's runs with each verdict
     median final |x - x_d| (px, /runs final_position_error, over the ok runs)
     median ultimate_bound_px, V_rate_positive_fraction, peak_tau_applied (over
                       the ok runs; only when a file has the figure)
     outside theory    runs with /runs outside_theory = 1 (absent: 0)
+Medians are atc.study.quantile(.., 0.5), the definition of atc's summaries.
 
-Written into --out (default: the folder of the first file), paths on stderr:
+Written into --out (default: the folder of the first file), paths on stderr;
+each figure in every --format (default PDF and a 300 dpi PNG):
     robustness.md                   the table (also printed on stdout)
     robustness.json                 the same numbers
-    robustness_success.png          heat map of the success fraction, one
-                                    panel per facet value
-    robustness_median_error.png     heat map of the median final |x - x_d|
+    robustness_success              heat map of the success fraction, one
+                                    panel per facet value; each cell also
+                                    shows its verdict fractions as a bar
+                                    (pass / fail / not judged) and in text
+    robustness_median_error         heat map of the median final |x - x_d|
                                     (log colour scale)
 Axes: numbers in increasing order, words in the order of the grid.
 --threshold-table adds (and prints) per (facet, x) value the smallest y at
 which the success fraction falls below --threshold (default 0.9), or "none":
 e.g. the latency at which success falls below 90 % per fps and innovation.
+--no-title leaves the figures' titles out (panel labels stay); --title TEXT
+starts robustness.md's heading and the figures' titles.
 
 Exit codes: 0 written; 2 bad input (a missing key, a file without grids, a
 file that is not an atc file, no run left after --where), with one line on
 stderr; 1 other.
 """
 
-import argparse
 import json
 import math
 import os
 import sys
 
-import numpy as np
+import _package
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import atc_h5  # noqa: E402
+PROG = "robustness.py"
+atc_h5, study = _package.load(PROG)
+
+import numpy as np  # noqa: E402
 
 FIG_BOUND = "ultimate_bound_px"
 FIG_VRATE = "V_rate_positive_fraction"
@@ -81,40 +98,6 @@ class Refused(Exception):
 
 
 # ----------------------------------------------------------------- config text
-
-def ini_sections(text):
-    """INI text of /config -> {section: {key: value}} (values as written)."""
-    out, section = {}, None
-    for raw in (text or "").splitlines():
-        line = raw.strip()
-        if not line or line[0] in "#;":
-            continue
-        if line.startswith("[") and line.endswith("]"):
-            section = line[1:-1].strip()
-            out.setdefault(section, {})
-            continue
-        if "=" in line and section is not None:
-            k, v = line.split("=", 1)
-            out[section][k.strip()] = v.strip()
-    return out
-
-
-def grid_specs(sections):
-    """The grid keys of a [sweep] section: {key: (words or None, values)}."""
-    grids = {}
-    for key, spec in sections.get("sweep", {}).items():
-        tokens = spec.split()
-        if tokens and tokens[0] == "factor":
-            tokens = tokens[1:]
-        if not tokens or tokens[0] != "grid":
-            continue
-        vals = tokens[1:]
-        try:
-            grids[key] = (None, [float(v) for v in vals])
-        except ValueError:
-            grids[key] = (vals, list(range(len(vals))))
-    return grids
-
 
 def number_or_word(text):
     try:
@@ -155,19 +138,23 @@ def jsonable(v):
 # ----------------------------------------------------------------- one file
 
 class SweepFile:
-    """The runs of one file: grid values by key, status, errors, figures."""
+    """The runs of one file: grid values by key, status, verdicts, errors, figures."""
 
     def __init__(self, path):
         f = atc_h5.open_file(path)
         self.path = path
         self.n = f.n_runs
-        self.sections = ini_sections(f.config)
-        self.grids = grid_specs(self.sections)
+        try:
+            self.draws = study.SweepDraws(f)
+            self.verdict = study.run_verdicts(f)
+        except study.StudyError as exc:
+            raise Refused(str(exc)) from None
+        self.ini = self.draws.ini
+        self.grids = self.draws.grids
         if not self.grids or f.draw_names is None:
             raise Refused(f"{path}: no grid keys (a sweep with [sweep] KEY = grid "
                           "V1 V2 ... is needed)")
-        self.draw_names = list(f.draw_names)
-        self.draws = f.draws
+        self.has_verdict_field = "verdict" in f.runs.dtype.names
         self.status = np.array(f.status, dtype=object)
         self.final_error = np.asarray(f.field("final_position_error"), dtype=float)
         names = f.runs.dtype.names
@@ -175,15 +162,7 @@ class SweepFile:
                         if "outside_theory" in names else np.zeros(self.n, dtype=int))
         self.has_outside_field = "outside_theory" in names
         self.figures = {name: f.figure(name) for name in f.figure_names}
-        self.columns = {}  # grid column name -> (grid key, element or None)
-        for key in self.grids:
-            cols = [c for c in self.draw_names
-                    if c == key or (c.startswith(key + "[") and c.endswith("]"))]
-            if not cols:
-                raise Refused(f"{path}: grid key {key} of /config [sweep] has no "
-                              "column in /sweep/draw_names")
-            for c in cols:
-                self.columns[c] = key
+        self.columns = self.draws.grid_columns()  # grid column name -> grid key
 
     def grid_key_names(self):
         """Every name a run can be grouped by: grid keys and their elements."""
@@ -196,59 +175,45 @@ class SweepFile:
         return names
 
     def _cols(self, key):
-        return [c for c in self.draw_names if self.columns.get(c) == key]
+        return [c for c, k in self.columns.items() if k == key]
 
     def _column(self, col):
-        key = self.columns[col]
-        words, _ = self.grids[key]
-        raw = self.draws[:, self.draw_names.index(col)]
-        if words is None:
-            return [float(v) for v in raw]
-        out = []
-        for v in raw:
-            i = int(round(v))
-            if not 0 <= i < len(words) or i != v:
-                raise Refused(f"{self.path}: /sweep/draws {col} = {v:g} is not an index "
-                              f"into the grid's words ({' '.join(words)})")
-            out.append(words[i])
-        return out
+        try:
+            return self.draws.decoded(col)
+        except study.StudyError as exc:
+            raise Refused(str(exc)) from None
 
     def values(self, key):
         """(values of every run, how they were found) or None if the key is unknown."""
         if key in self.columns:
             return [norm(v) for v in self._column(key)], "grid"
         if key in self.grids:
-            cols = self._cols(key)
-            per = [self._column(c) for c in cols]
+            per = [self._column(c) for c in self._cols(key)]
             return [norm(tuple(t)) for t in zip(*per)], "grid"
-        if key in self.draw_names:
+        if key in self.draws.names:
             raise Refused(f"{self.path}: {key} is drawn at random, not a grid key "
                           f"(grid keys: {' '.join(self.grid_key_names())})")
-        section, _, name = key.partition(".")
         base = key.split("[", 1)[0]
-        bsec, _, bname = base.partition(".")
-        if base != key and bname in self.sections.get(bsec, {}):
-            parts = self.sections[bsec][bname].split()
+        value = self.ini.get(base)
+        if value is None:
+            return None
+        parts = [p for p in value.replace(",", " ").replace("\t", " ").split(" ") if p]
+        if base != key:
             try:
-                i = int(key[len(base) + 1:-1])
-                v = number_or_word(parts[i])
+                v = number_or_word(parts[int(key[len(base) + 1:-1])])
             except (ValueError, IndexError):
                 return None
             return [norm(v)] * self.n, "config"
-        if name and name in self.sections.get(section, {}):
-            parts = self.sections[section][name].split()
-            v = (number_or_word(parts[0]) if len(parts) == 1
-                 else tuple(number_or_word(p) for p in parts))
-            return [norm(v)] * self.n, "config"
-        return None
+        v = (number_or_word(parts[0]) if len(parts) == 1
+             else tuple(number_or_word(p) for p in parts))
+        return [norm(v)] * self.n, "config"
 
 
 # ----------------------------------------------------------------- statistics
 
 def median(a):
-    a = np.asarray(a, dtype=float)
-    a = a[~np.isnan(a)]
-    return float(np.median(a)) if a.size else float("nan")
+    """atc's median (atc.study.quantile at 0.5) of the non-NaN values; NaN for none."""
+    return study.quantile(a, 0.5)
 
 
 def axis_order(values, grid_words):
@@ -377,14 +342,18 @@ def analyse(files, args):
         notes.append("/runs has no outside_theory field in "
                      + ", ".join(sf.path for sf in files if not sf.has_outside_field)
                      + " (counted as 0)")
+    verdict = np.concatenate([sf.verdict for sf in files])
     ok = status == "ok"
-    success = ok & (bound <= args.success_px)
+    success = ok & (bound <= args.success_px) & (verdict != "fail")
+    verdict_source = {sf.path: ("/runs verdict" if sf.has_verdict_field
+                                else "derived from /runs verified and outside_theory")
+                      for sf in files}
 
     words = []
     for sf in files:
-        for key, (w, _) in sf.grids.items():
-            if w:
-                words.append((key, w))
+        for key, g in sf.grids.items():
+            if g.words:
+                words.append((key, g.words))
     def order(key):
         kw = [w for k, ws in words if k == key for w in ws]
         return axis_order([v for v, k in zip(cols[key], keep) if k], kw)
@@ -407,8 +376,13 @@ def analyse(files, args):
                 c = {"facet": fv, "x": xv, "y": yv, "n": int(rows.size),
                      "n_ok": int(ok[rows].sum()), "n_success": int(success[rows].sum()),
                      "success_fraction": float(success[rows].mean()),
+                     "n_pass": int((verdict[rows] == "pass").sum()),
+                     "n_fail": int((verdict[rows] == "fail").sum()),
+                     "n_not_judged": int((verdict[rows] == "not_judged").sum()),
                      "median_final_position_error": median(final[rows][ok[rows]]),
                      "n_outside_theory": int(outside[rows].sum())}
+                for v in study.VERDICTS:
+                    c[f"{v}_fraction"] = c[f"n_{v}"] / c["n"]
                 for fig, col, _ in OPTIONAL_FIGURES:
                     if fig in figs:
                         c[col] = median(figs[fig][rows][ok[rows]])
@@ -429,7 +403,9 @@ def analyse(files, args):
     return {"files": [sf.path for sf in files], "runs": int(keep.sum()),
             "runs_in_files": n_all, "x": args.x, "y": args.y, "facet": args.facet,
             "where": where, "success_px": args.success_px, "threshold": args.threshold,
-            "ultimate_bound_source": bound_source, "single_valued": single,
+            "ultimate_bound_source": bound_source, "verdict_source": verdict_source,
+            "success_rule": "status ok, ultimate bound <= success_px, Lyapunov verdict pass or not judged",
+            "single_valued": single,
             "marginalised": marginal, "x_values": xs, "y_values": ys,
             "facet_values": facets if args.facet else [], "figures": list(figs),
             "cells": cells, "thresholds": thresholds}, list(dict.fromkeys(notes))
@@ -455,8 +431,14 @@ def markdown(res, args):
         src = srcs.pop()
     else:
         src = "; ".join(f"{p}: {s}" for p, s in res["ultimate_bound_source"].items())
-    L.append(f"Success: status ok and ultimate bound <= {res['success_px']:g} px; "
+    L.append(f"Success: status ok, ultimate bound <= {res['success_px']:g} px and a Lyapunov "
+             f"verdict pass or not judged (a run that failed a check is not a success); "
              f"ultimate bound = {src}.")
+    vsrc = set(res["verdict_source"].values())
+    vtxt = vsrc.pop() if len(vsrc) == 1 else "; ".join(
+        f"{p}: {s}" for p, s in res["verdict_source"].items())
+    L.append(f"Verdicts (fractions of each cell's runs): pass, fail, not judged (outside the theory "
+             f"or nothing judged); {vtxt}.")
     if res["single_valued"]:
         L.append("Single-valued grid keys: " + ", ".join(
             f"{k} = {label(v)}" for k, v in res["single_valued"].items()) + ".")
@@ -469,7 +451,8 @@ def markdown(res, args):
     L.append("Medians over the ok runs of each cell.")
     L.append("")
     head = ([res["facet"]] if res["facet"] else []) + [
-        res["x"], res["y"], "n", "ok", "success", "median final \\|x - x_d\\| (px)"]
+        res["x"], res["y"], "n", "ok", "success", "pass", "fail", "not judged",
+        "median final \\|x - x_d\\| (px)"]
     extra = [(col, h) for fig, col, h in OPTIONAL_FIGURES if fig in res["figures"]]
     head += [h for _, h in extra] + ["outside theory"]
     L.append("| " + " | ".join(head) + " |")
@@ -477,7 +460,8 @@ def markdown(res, args):
     for c in res["cells"]:
         row = ([label(c["facet"])] if res["facet"] else []) + [
             label(c["x"]), label(c["y"]), str(c["n"]), str(c["n_ok"]),
-            f"{c['success_fraction']:.3f}", fmt(c["median_final_position_error"])]
+            f"{c['success_fraction']:.3f}", f"{c['pass_fraction']:.3f}", f"{c['fail_fraction']:.3f}",
+            f"{c['not_judged_fraction']:.3f}", fmt(c["median_final_position_error"])]
         row += [fmt(c[col]) for col, _ in extra] + [str(c["n_outside_theory"])]
         L.append("| " + " | ".join(row) + " |")
     if args.threshold_table:
@@ -506,20 +490,29 @@ def to_json(res):
     return json.dumps(conv(out), indent=1, allow_nan=False) + "\n"
 
 
-def heatmaps(res, args, outdir):
+VERDICT_COLOURS = (("pass", "#2166ac", "pass"), ("fail", "#d01c8b", "fail"),
+                   ("not_judged", "#bababa", "not judged"))
+
+
+def heatmaps(res, args, outdir, opts):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.colors import LogNorm
+    from matplotlib.patches import Patch, Rectangle
 
     xs, ys = res["x_values"], res["y_values"]
     facets = res["facet_values"] or [None]
     title = args.title or ""
     paths = []
+    px = res["success_px"]
     for what, col, cmap, log, unit in (
-            ("success", "success_fraction", "RdYlGn", False, "success fraction"),
+            ("success", "success_fraction", "RdYlGn", False,
+             f"success fraction\n(status ok, ultimate bound <= {px:g} px,\n"
+             "Lyapunov verdict pass or not judged)"),
             ("median_error", "median_final_position_error", "viridis", True,
              "median final |x - x_d| (px)")):
+        verdicts = what == "success"
         grids = []
         for fv in facets:
             g = np.full((len(ys), len(xs)), np.nan)
@@ -537,11 +530,17 @@ def heatmaps(res, args, outdir):
         else:
             normk = {"vmin": 0.0, "vmax": 1.0}
         nf = len(facets)
-        fig, axes = plt.subplots(1, nf, figsize=(1.2 + 0.9 * len(xs) * nf + 1.5 * nf,
-                                                 1.6 + 0.6 * len(ys)),
-                                 squeeze=False, constrained_layout=True)
+        cell_w = 1.3 if verdicts else 0.9
+        cell_h = 0.85 if verdicts else 0.6
+        width = 1.2 + cell_w * len(xs) * nf + 1.9 * nf
+        fig = plt.figure(figsize=(max(width, 7.0) if verdicts else width,
+                                  1.6 + cell_h * len(ys) + (0.55 if verdicts else 0.0)),
+                         constrained_layout=True)
+        rows = fig.add_gridspec(2 if verdicts else 1, nf,
+                                height_ratios=[1.6 + cell_h * len(ys), 0.5] if verdicts else None)
+        axes = [fig.add_subplot(rows[0, i]) for i in range(nf)]
         im = None
-        for ax, fv, g in zip(axes[0], facets, grids):
+        for ax, fv, g in zip(axes, facets, grids):
             im = ax.imshow(np.ma.masked_invalid(g), origin="lower", aspect="auto",
                            cmap=cmap, **normk)
             ax.set_xticks(range(len(xs)))
@@ -550,38 +549,51 @@ def heatmaps(res, args, outdir):
             ax.set_yticklabels([label(v) for v in ys])
             ax.set_xlabel(res["x"])
             ax.set_ylabel(res["y"])
-            if fv is not None:
+            if fv is not None:  # tells the panels apart: kept with --no-title
                 ax.set_title(f"{res['facet']} = {label(fv)}")
             for c in res["cells"]:
                 if c["facet"] != fv:
                     continue
+                i, j = xs.index(c["x"]), ys.index(c["y"])
                 v = c[col]
-                text = (f"{v:.2f}" if not log else fmt(v)) + f"\nn={c['n']}"
-                ax.text(xs.index(c["x"]), ys.index(c["y"]), text, ha="center",
-                        va="center", fontsize=7, color="black",
-                        bbox=dict(boxstyle="round,pad=0.15", fc="white", alpha=0.6, lw=0))
-        fig.colorbar(im, ax=list(axes[0]), label=unit)
-        desc = (f"success: status ok and ultimate bound <= {res['success_px']:g} px"
-                if what == "success" else unit)
+                if verdicts:
+                    text = (f"{v:.2f}  n={c['n']}\nP {c['pass_fraction']:.2f} "
+                            f"F {c['fail_fraction']:.2f} N {c['not_judged_fraction']:.2f}")
+                    ax.text(i, j + 0.12, text, ha="center", va="center", fontsize=6.5, color="black",
+                            bbox=dict(boxstyle="round,pad=0.15", fc="white", alpha=0.65, lw=0))
+                    x0, w, y0, h = i - 0.42, 0.84, j - 0.36, 0.14
+                    for name, colour, _ in VERDICT_COLOURS:
+                        share = c[f"{name}_fraction"] * w
+                        if share > 0:
+                            ax.add_patch(Rectangle((x0, y0), share, h, fc=colour, ec="none"))
+                        x0 += share
+                    ax.add_patch(Rectangle((i - 0.42, y0), w, h, fc="none", ec="black", lw=0.5))
+                else:
+                    text = fmt(v) + f"\nn={c['n']}"
+                    ax.text(i, j, text, ha="center", va="center", fontsize=7, color="black",
+                            bbox=dict(boxstyle="round,pad=0.15", fc="white", alpha=0.6, lw=0))
+        fig.colorbar(im, ax=axes, label=unit)
+        if verdicts:
+            lax = fig.add_subplot(rows[1, :])
+            lax.axis("off")
+            lax.legend(handles=[Patch(fc=colour, ec="black", lw=0.5, label=text)
+                                for _, colour, text in VERDICT_COLOURS],
+                       loc="center", ncol=3, fontsize=8, frameon=False,
+                       title="bar and P / F / N: the fractions of the cell's runs by Lyapunov verdict\n"
+                             "(not judged: outside the theory, or nothing judged)",
+                       title_fontsize=8)
+        desc = ("success and Lyapunov verdict per cell" if verdicts else unit)
         sup = f"{title}: {desc}" if title else desc
         if res["where"]:
             sup += " (" + ", ".join(f"{k} = {label(v)}" for k, v in res["where"]) + ")"
-        fig.suptitle(sup, fontsize=10)
-        path = os.path.join(outdir, f"robustness_{what}.png")
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-        paths.append(path)
+        study.set_title(fig, sup, opts, fontsize=10)
+        paths += study.save_figure(fig, outdir, f"robustness_{what}", opts, tight=False)
     return paths
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit 2
-        print(f"robustness.py: {message}", file=sys.stderr)
-        sys.exit(2)
-
-
 def main(argv=None):
-    ap = _Parser(description="Robustness maps (success, median error) of atc grid sweeps.")
+    ap = study.ArgumentParser(prog=PROG, description="Robustness maps (success, verdicts, median error) "
+                              "of atc grid sweeps.")
     ap.add_argument("files", nargs="+", help="atc sweep files with grid keys")
     ap.add_argument("--x", required=True, help="grid key along x")
     ap.add_argument("--y", required=True, help="grid key along y")
@@ -596,24 +608,28 @@ def main(argv=None):
                     help="per (facet, x): the smallest y with success < --threshold")
     ap.add_argument("--out", help="output folder (default: the first file's folder)")
     ap.add_argument("--title", help="title of robustness.md, and the start of the figures' titles")
+    study.add_figure_arguments(ap, time_axis=False)
     args = ap.parse_args(argv)
     try:
+        opts = study.figure_options(args)
         if len(set(os.path.realpath(p) for p in args.files)) != len(args.files):
             raise Refused("a file is named twice")
         files = [SweepFile(p) for p in args.files]
         res, notes = analyse(files, args)
-    except (Refused, atc_h5.AtcFileError) as exc:
-        print(f"robustness.py: {exc}", file=sys.stderr)
+        outdir = args.out or os.path.dirname(os.path.abspath(args.files[0]))
+        study.require_writable_dir(outdir)
+    except (Refused, atc_h5.AtcFileError, study.StudyError) as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
     for n in notes:
-        print(f"robustness.py: note: {n}", file=sys.stderr)
+        print(f"{PROG}: note: {n}", file=sys.stderr)
     for p, s in res["ultimate_bound_source"].items():
-        print(f"robustness.py: note: ultimate bound of {p}: {s}", file=sys.stderr)
+        print(f"{PROG}: note: ultimate bound of {p}: {s}", file=sys.stderr)
+    for p, s in res["verdict_source"].items():
+        print(f"{PROG}: note: verdicts of {p}: {s}", file=sys.stderr)
     if res["marginalised"]:
-        print("robustness.py: note: marginalised over " + ", ".join(
+        print(f"{PROG}: note: marginalised over " + ", ".join(
             res["marginalised"]), file=sys.stderr)
-    outdir = args.out or os.path.dirname(os.path.abspath(args.files[0]))
-    os.makedirs(outdir, exist_ok=True)
     md = markdown(res, args)
     paths = []
     for name, text in (("robustness.md", md), ("robustness.json", to_json(res))):
@@ -621,7 +637,7 @@ def main(argv=None):
         with open(path, "w") as f:
             f.write(text)
         paths.append(path)
-    paths += heatmaps(res, args, outdir)
+    paths += heatmaps(res, args, outdir, opts)
     sys.stdout.write(md)
     for p in paths:
         print(p, file=sys.stderr)

@@ -5,9 +5,11 @@
 
 Recomputes, from the file alone (not through analysis/atc_h5.py or
 robustness.py), per (facet, controller.kp, controller.alpha) cell: the number
-of runs, the ok runs, the successes (status ok and bound <= SUCCESS_PX, bound =
-figure ultimate_bound_px if the file has it, else final_position_error), the
-median final_position_error over the ok runs, and the smallest alpha per
+of runs, the ok runs, the successes (status ok, bound <= SUCCESS_PX and no
+failed Lyapunov check; bound = figure ultimate_bound_px if the file has it,
+else final_position_error), the runs per verdict (the /runs field verdict, else
+verified 0: fail, 1: pass, or not judged with outside_theory = 1, -1: not
+judged), the median final_position_error over the ok runs, and the smallest alpha per
 (facet, kp) with success < THRESHOLD; and compares them with the JSON. The
 facet is a word grid key (its /sweep/draws column is an index into the words
 of its [sweep] line in /config) or absent. Exit 0 if all agree, 1 otherwise.
@@ -42,7 +44,15 @@ def main():
     bound = (fig_values[:, fig_names.index("ultimate_bound_px")]
              if "ultimate_bound_px" in fig_names else final)
     ok = status == "ok"
-    success = ok & (bound <= success_px)
+    if "verdict" in runs.dtype.names:
+        verdict = np.array([v.decode() for v in runs["verdict"]])
+    else:
+        verified = runs["verified"].astype(int)
+        outside = (runs["outside_theory"].astype(int) if "outside_theory" in runs.dtype.names
+                   else np.zeros(len(verified), dtype=int))
+        verdict = np.where(verified == 0, "fail",
+                           np.where((verified == 1) & (outside == 0), "pass", "not_judged"))
+    success = ok & (bound <= success_px) & (verdict != "fail")
     kp = draws[:, names.index("controller.kp")]
     alpha = draws[:, names.index("controller.alpha")]
     fv = ([words[int(i)] for i in draws[:, names.index(facet)]] if facet
@@ -74,6 +84,10 @@ def main():
             fails.append(f"cell {key}: n, ok, success {got} != {(rows.size, n_ok, n_succ)}")
         if abs(c["success_fraction"] - n_succ / rows.size) > 1e-12:
             fails.append(f"cell {key}: success fraction {c['success_fraction']}")
+        for v in ("pass", "fail", "not_judged"):
+            want = int((verdict[rows] == v).sum())
+            if c[f"n_{v}"] != want or abs(c[f"{v}_fraction"] - want / rows.size) > 1e-12:
+                fails.append(f"cell {key}: {v} {c[f'n_{v}']} ({c[f'{v}_fraction']}) != {want}")
         m = c["median_final_position_error"]
         if (med is None) != (m is None) or (med is not None and abs(m - med) > 1e-9 * med):
             fails.append(f"cell {key}: median final error {m} != {med}")
@@ -93,7 +107,8 @@ def main():
     if fails:
         return 1
     print(f"ok: {len(expect)} cells of {len(kp)} runs agree with /runs "
-          f"({int(success.sum())} successes)")
+          f"({int(success.sum())} successes; verdicts: "
+          + ", ".join(f"{int((verdict == v).sum())} {v}" for v in ("pass", "fail", "not_judged")) + ")")
     return 0
 
 

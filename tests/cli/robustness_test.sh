@@ -4,12 +4,16 @@
 # - `[sweep] runs = 3`, controller.kp = grid 0.5 1, controller.alpha = grid 10 20,
 #   solver.method = grid bdf adams (a word grid), theta_k^ drawn, t_final 0.2 s, save = summary;
 # - robustness.py --facet solver.method --threshold-table exits 0, writes robustness.md (equal
-#   to its stdout), robustness.json and two PNG heat maps; its JSON (runs, ok runs, successes,
-#   success fraction, median final error per cell, the threshold table) equals what
-#   check_robustness.py computes from /runs and /sweep with h5py alone;
+#   to its stdout), robustness.json and two heat maps (PDF and PNG); its JSON (runs, ok runs,
+#   successes, success fraction, runs per Lyapunov verdict, median final error per cell, the
+#   threshold table) equals what check_robustness.py computes from /runs and /sweep with h5py alone;
 # - without --facet, solver.method is reported as marginalised; --where solver.method=adams
 #   keeps its 12 runs;
-# - the same file made atc.run/3 with a figure ultimate_bound_px: that figure is the bound;
+# - the same file made atc.run/3 with a figure ultimate_bound_px, every run outside the theory
+#   and every third run failing a check (verified = 0): that figure is the bound, the runs
+#   outside the theory are not judged, a run that failed a check is never a success;
+# - the same with a /runs field verdict that contradicts verified: the field is what counts;
+# - --format svg --no-title writes SVG maps only, without titles;
 # - refusals, exit 2 with one line on stderr and nothing written: a missing key, a file without
 #   grids, a non-atc HDF5 file, a file that is not HDF5, a missing file, a --where value no run has.
 # About 10 s on an idle machine. The temporary folder is removed on exit.
@@ -63,6 +67,9 @@ if [[ $rc -eq 0 ]]; then
   for f in robustness_success.png robustness_median_error.png; do
     is_png "$out/$f" || fail "$out/$f missing or not a PNG"
   done
+  for f in robustness_success.pdf robustness_median_error.pdf; do
+    [[ "$(head -c 4 "$out/$f" 2>/dev/null)" == "%PDF" ]] || fail "$out/$f missing or not a PDF"
+  done
   cmp -s "$out/robustness.md" "$tmp/stdout.md" || fail "stdout differs from robustness.md"
   grep -qF "## Smallest controller.alpha with success < 0.9" "$out/robustness.md" ||
     fail "robustness.md has no threshold table"
@@ -114,6 +121,7 @@ with h5py.File(sys.argv[2], "r+") as f:
     for n in runs.dtype.names:
         new[n] = runs[n]
     new["outside_theory"] = 1
+    new["verified"][::3] = 0  # every third run failed a check
     del f["/runs"]
     f["/runs"] = new
     names = [n.decode() for n in f["/figures/names"][()]] + ["ultimate_bound_px"]
@@ -132,6 +140,46 @@ if [[ $rc -eq 0 ]] && grep -q "ultimate bound of .*figure ultimate_bound_px" "$t
   pass "atc.run/3: the figure ultimate_bound_px is the bound, the JSON agrees"
 else
   fail "atc.run/3: exit $rc: $(cat "$tmp/stderr")"
+fi
+verdicts="$("$PYTHON" -c 'import json,sys; c=json.load(open(sys.argv[1]))["cells"]; print(sum(x["n_pass"] for x in c), sum(x["n_fail"] for x in c), sum(x["n_not_judged"] for x in c))' "$tmp/v3/robustness.json" 2>/dev/null || echo '?')"
+[[ "$verdicts" == "0 8 16" ]] && pass "atc.run/3: 0 pass, 8 fail, 16 not judged" ||
+  fail "atc.run/3: verdicts (pass fail not_judged) $verdicts, want 0 8 16"
+
+# --- a /runs field verdict wins over verified and outside_theory
+VF="$tmp/verdict_field.h5"
+"$PYTHON" - "$V3" "$VF" <<'EOF'
+import shutil, sys
+import h5py, numpy as np
+shutil.copy(sys.argv[1], sys.argv[2])
+with h5py.File(sys.argv[2], "r+") as f:
+    runs = f["/runs"][()]
+    dt = np.dtype([(n, runs.dtype[n]) for n in runs.dtype.names] + [("verdict", "S10")])
+    new = np.zeros(runs.shape, dt)
+    for n in runs.dtype.names:
+        new[n] = runs[n]
+    new["verdict"] = [b"pass", b"fail"] * (len(runs) // 2)
+    del f["/runs"]
+    f["/runs"] = new
+EOF
+rc=0
+"$PYTHON" "$ROB" "$VF" --x controller.kp --y controller.alpha --facet solver.method \
+  --threshold-table --out "$tmp/vf" >/dev/null 2>"$tmp/stderr" || rc=$?
+if [[ $rc -eq 0 ]] && grep -q "verdicts of .*: /runs verdict" "$tmp/stderr" &&
+   "$PYTHON" "$CHECK" "$VF" "$tmp/vf/robustness.json" 5 0.9 solver.method; then
+  pass "a /runs field verdict is read, the JSON agrees"
+else
+  fail "/runs verdict: exit $rc: $(cat "$tmp/stderr")"
+fi
+
+# --- --format svg --no-title: SVG only, no title text
+rc=0
+"$PYTHON" "$ROB" "$G" --x controller.kp --y controller.alpha --title "TITLE_MARK" --format svg --no-title \
+  --out "$tmp/svg" >/dev/null 2>"$tmp/stderr" || rc=$?
+if [[ $rc -eq 0 && -s "$tmp/svg/robustness_success.svg" && ! -e "$tmp/svg/robustness_success.png" ]] &&
+   ! grep -q "TITLE_MARK" "$tmp/svg/robustness_success.svg"; then
+  pass "--format svg --no-title: SVG maps without the title"
+else
+  fail "--format svg --no-title: exit $rc: $(cat "$tmp/stderr"; ls "$tmp/svg" 2>/dev/null)"
 fi
 
 # --- refusals: exit 2, one line on stderr, nothing written
