@@ -1,9 +1,13 @@
 #!/usr/bin/python3
 """Figures and a markdown summary for one atc HDF5 file (a run or a sweep).
 
-    report.py FILE.h5 [--outdir DIR] [--threshold PX]
+    PYTHONPATH=build/python report.py FILE.h5 [--outdir DIR] [--threshold PX]
+        [--format pdf|svg|png] [--dpi N] [--tmin S] [--tmax S] [--no-title]
 
-Writes into DIR (default: <dir of FILE>/<stem>_report/) and prints each path:
+Writes into DIR (default: <dir of FILE>/<stem>_report/) and prints each path;
+each figure in every --format (default PDF and a 300 dpi PNG; --tmin/--tmax
+window the time axes of lyapunov_envelope and kinematic_estimates, --no-title
+leaves the titles out):
 
     ecdf_convergence_time.png   ECDF over all runs of the convergence time:
                                 the first stored sample time after which
@@ -40,14 +44,15 @@ Writes into DIR (default: <dir of FILE>/<stem>_report/) and prints each path:
 
 Everything is computed from /time, /parameters, /runs, /figures, /sweep and
 the blocks and channels the file declares (x, x_d, V; x_hat and theta_k_hat
-where the controller has them), read with atc_h5.py (atc.run/2 and /1); the
+where the controller has them), read with atc.h5 (every schema); the
 final values are the last stored sample.  A figure the controller's series do
-not allow is skipped with a note on stderr.  Quantiles interpolate linearly
-between order statistics (numpy's np.quantile(..., method="linear")), the
-definition of the C++ summaries of `atc sweep` and `atc analyze`, evaluated as
-the C++ does, so the medians here and there agree on the same file to the
+not allow is skipped with a note on stderr.  Quantiles are atc.study.quantile:
+linear between order statistics (numpy's np.quantile(..., method="linear")),
+the definition of the C++ summaries of `atc sweep` and `atc analyze`, evaluated
+as the C++ does, so the medians here and there agree on the same file to the
 bit; with +inf entries (runs that never converge) a quantile that falls
-between a finite value and +inf is +inf, as in the C++.
+between a finite value and +inf is +inf, as in the C++.  The bands of
+lyapunov_envelope are the same quantiles per sample (atc.study.quantile_along).
 
 Outcome classes (scatter plot and markdown):
     converged        status ok and the convergence time is finite
@@ -67,14 +72,15 @@ Exit status: 0 ok; 2 on a bad command line, a missing, unreadable or
 non-atc file, or a file without trajectories (one line on stderr).
 """
 
-import argparse
-import configparser
 import os
 import sys
 import time as _time
-import warnings
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import _package
+
+PROG = "report.py"
+atc_h5, study = _package.load(PROG)
+AtcFileError, open_file = atc_h5.AtcFileError, atc_h5.open_file
 
 import matplotlib  # noqa: E402
 
@@ -85,10 +91,6 @@ from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 import numpy as np  # noqa: E402
 
-from atc_h5 import AtcFileError, open_file  # noqa: E402
-
-PROG = "report.py"
-DPI = 120
 # Channels every controller logs, needed for the trajectory figures; and the
 # series only some controllers have (yih_wu_2020: both).
 NEEDED = ("x", "x_d", "V")
@@ -122,26 +124,7 @@ class UsageError(Exception):
 
 # ---------------------------------------------------------------- numerics
 
-def quantile(values, q):
-    """Quantile q of values (no NaN; +inf allowed): linear interpolation
-    between order statistics at the virtual index q (n - 1), the definition of
-    np.quantile(..., method="linear") and of the C++ summaries (Quantile in
-    src/cli/commands.cc).  It is evaluated as the C++ does, v[i] + f (v[i+1] -
-    v[i]), so the values agree to the bit (numpy's own evaluation can differ
-    in the last bit).  Between an infinite and another value, the C++ rule:
-    the lower one if q falls exactly on it, else the upper one.  NaN for an
-    empty input."""
-    v = np.sort(np.asarray(values, dtype=float).reshape(-1))
-    n = v.size
-    if n == 0:
-        return np.nan
-    pos = q * (n - 1)
-    i = int(pos)
-    if i + 1 >= n or v[i] == v[i + 1]:
-        return float(v[i])
-    if not (np.isfinite(v[i]) and np.isfinite(v[i + 1])):
-        return float(v[i] if pos == i else v[i + 1])
-    return float(v[i] + (pos - i) * (v[i + 1] - v[i]))
+quantile = study.quantile
 
 
 def convergence_times(time, err, threshold):
@@ -190,12 +173,17 @@ def ecdf_xy(v, n_total):
     return v, y
 
 
-def save(fig, outdir, name, written):
-    path = os.path.join(outdir, name)
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    written.append(path)
-    print(path)
+def save(fig, outdir, name, written, opts):
+    """Writes figure `name` (its .png name) in every format of opts and prints the paths."""
+    for path in study.save_figure(fig, outdir, os.path.splitext(name)[0], opts, tight=False):
+        written.append(path)
+        print(path)
+
+
+def link(name, opts):
+    """The file of figure `name` (a .png name) that the markdown links: the PNG if written."""
+    stem = os.path.splitext(name)[0]
+    return f"{stem}.png" if "png" in opts.formats else f"{stem}.{opts.formats[0]}"
 
 
 def no_data(ax, text):
@@ -234,12 +222,12 @@ def fig_convergence(d, outdir, written):
     ax.set_ylim(0, 1.02)
     ax.set_xlabel("convergence time (s)")
     ax.set_ylabel("fraction of runs")
-    ax.set_title(f"Convergence time: first t after which "
-                 rf"$|x - x_d| < {thr:g}$ px until T" "\n"
-                 f"{d['name']}", fontsize=11)
+    study.set_title(ax, f"Convergence time: first t after which "
+                    rf"$|x - x_d| < {thr:g}$ px until T" "\n"
+                    f"{d['name']}", d["opts"], fontsize=11)
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=9, framealpha=0.95)
-    save(fig, outdir, FIG_CONV, written)
+    save(fig, outdir, FIG_CONV, written, d['opts'])
 
 
 def fig_final(d, outdir, written):
@@ -295,12 +283,12 @@ def fig_final(d, outdir, written):
         if ax.lines:
             ax.legend(loc="upper left", fontsize=9)
     a1.set_xlabel("final error (px)")
-    a1.set_title("Final image-plane errors at T", fontsize=11)
+    study.set_title(a1, "Final image-plane errors at T", d["opts"], fontsize=11)
     a2.set_xlabel(r"relative error of the estimate at T (-)")
-    a2.set_title("Final parameter estimate errors", fontsize=11)
-    fig.suptitle(f"Final errors over runs with status ok ({n_ok} of {d['R']})"
-                 f" - {d['name']}", fontsize=12)
-    save(fig, outdir, FIG_FINAL, written)
+    study.set_title(a2, "Final parameter estimate errors", d["opts"], fontsize=11)
+    study.set_title(fig, f"Final errors over runs with status ok ({n_ok} of {d['R']})"
+                    f" - {d['name']}", d["opts"], fontsize=12)
+    save(fig, outdir, FIG_FINAL, written, d['opts'])
 
 
 def fig_lyapunov(d, outdir, written):
@@ -312,21 +300,12 @@ def fig_lyapunov(d, outdir, written):
     pos = ratio[ratio > 0]
     floor = float(pos.min()) if pos.size else 1e-300
     ratio = np.where(ratio > 0, ratio, np.where(np.isnan(ratio), np.nan, floor))
+    window = study.time_window(t, d["opts"])   # V(0) stays the first sample's
+    t, ratio = t[window], ratio[:, window]
     running = np.isfinite(ratio).sum(axis=0)
 
-    cols = running > 0
-    lo = np.full(t.size, np.nan)
-    med = np.full(t.size, np.nan)
-    hi = np.full(t.size, np.nan)
-    if cols.any():
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            sub = ratio[:, cols]
-            if np.isnan(sub).any():
-                qs = np.nanquantile(sub, [0.05, 0.5, 0.95], axis=0)
-            else:
-                qs = np.quantile(sub, [0.05, 0.5, 0.95], axis=0)
-        lo[cols], med[cols], hi[cols] = qs
+    # per sample, over the runs still running (NaN dropped): atc's quantile
+    lo, med, hi = (study.quantile_along(ratio, q, axis=0) for q in (0.05, 0.5, 0.95))
 
     fig, (ax, axn) = plt.subplots(
         2, 1, figsize=(9, 6.5), sharex=True, constrained_layout=True,
@@ -355,8 +334,8 @@ def fig_lyapunov(d, outdir, written):
                 label=label)
     ax.set_yscale("log")
     ax.set_ylabel(r"$V(t) / V(0)$ (-)")
-    ax.set_title(f"Lyapunov function, normalised, {R} run"
-                 f"{'s' if R != 1 else ''} - {d['name']}", fontsize=11)
+    study.set_title(ax, f"Lyapunov function, normalised, {R} run"
+                    f"{'s' if R != 1 else ''} - {d['name']}", d["opts"], fontsize=11)
     ax.grid(alpha=0.3, which="both")
     ax.legend(loc="upper right", fontsize=9)
 
@@ -365,7 +344,8 @@ def fig_lyapunov(d, outdir, written):
     axn.set_ylabel("runs running")
     axn.set_xlabel("time (s)")
     axn.grid(alpha=0.3)
-    save(fig, outdir, FIG_LYAP, written)
+    study.set_time_axis(axn, t, d["opts"])
+    save(fig, outdir, FIG_LYAP, written, d['opts'])
 
 
 def fig_scatter(d, outdir, written):
@@ -457,13 +437,15 @@ def fig_scatter(d, outdir, written):
              f"\n{d['factor_source']}"
              f"\n{extra.lstrip('; ')}",
              fontsize=12 if m >= 7 else 8, va="top", ha="left", color="0.2")
-    fig.suptitle("Initial-estimate factors by outcome - " + d["name"],
-                 fontsize=16 if m >= 7 else 12)
-    save(fig, outdir, FIG_SCATTER, written)
+    study.set_title(fig, "Initial-estimate factors by outcome - " + d["name"], d["opts"],
+                    fontsize=16 if m >= 7 else 12)
+    save(fig, outdir, FIG_SCATTER, written, d['opts'])
 
 
 def fig_kinematic(d, outdir, written):
     t, TK, tk_true = d["time"], d["theta_k_hat"], d["theta_k"]
+    window = study.time_window(t, d["opts"])
+    t, TK = t[window], TK[:, window, :]
     R = d["R"]
     if R > MAX_KIN_RUNS:
         idx = np.unique(np.linspace(0, R - 1, MAX_KIN_RUNS).round()
@@ -494,9 +476,9 @@ def fig_kinematic(d, outdir, written):
             a, b = min(v.min(), tk_true[c]), max(v.max(), tk_true[c])
             pad = 0.05 * (b - a) if b > a else 0.05 * max(abs(a), 1.0)
             ax.set_ylim(a - pad, b + pad)
-        ax.set_xlim(t[0], t[-1])
-        ax.set_title(THETA_K_LABELS[c], fontsize=11)
-        ax.set_ylabel("estimate (px)")
+        study.set_time_axis(ax, t, d["opts"])
+        ax.set_title(THETA_K_LABELS[c], fontsize=11)  # tells the panels apart: kept with --no-title
+        ax.set_ylabel("estimate (px/rad)")
         ax.grid(alpha=0.3)
         if c >= 2:
             ax.set_xlabel("time (s)")
@@ -509,9 +491,9 @@ def fig_kinematic(d, outdir, written):
     axes.flat[0].legend(handles=handles, loc="upper right", fontsize=9)
     how = ("all runs" if idx.size == R else
            f"{idx.size} of {R} runs, evenly spaced run indices")
-    fig.suptitle(r"Kinematic parameter estimates $\hat\theta_k(t)$ "
-                 f"({how}) - {d['name']}", fontsize=12)
-    save(fig, outdir, FIG_KIN, written)
+    study.set_title(fig, r"Kinematic parameter estimates $\hat\theta_k(t)$ "
+                    f"({how}) - {d['name']}", d["opts"], fontsize=12)
+    save(fig, outdir, FIG_KIN, written, d['opts'])
 
 
 # ---------------------------------------------------------------- markdown
@@ -613,6 +595,7 @@ def write_markdown(d, outdir, stem, figures, written):
 
     L += ["## Figures", "", "| figure | shows |", "|---|---|"]
     for name, what in figures:
+        name = link(name, d["opts"])
         L.append(f"| [{name}]({name}) | {what} |")
     for note in d["notes"]:
         L += ["", md_escape(note) + "."]
@@ -645,19 +628,15 @@ FIGURE_TEXT = {
 def _config_vectors(text):
     """[initial] KEY = numbers of the stored base configuration -> dict."""
     out = {}
-    if not text:
-        return out
-    cp = configparser.ConfigParser(interpolation=None)
     try:
-        cp.read_string(text)
-    except configparser.Error:
+        ini = study.parse_ini(text, "/config")
+    except study.IniError:
         return out
-    if cp.has_section("initial"):
-        for key, val in cp.items("initial"):
-            try:
-                out[key] = np.array([float(v) for v in val.split()])
-            except ValueError:
-                pass
+    for key, val in ini.section("initial").items():
+        try:
+            out[key] = np.array(study.vector(val, "initial." + key))
+        except study.IniError:
+            pass
     return out
 
 
@@ -810,7 +789,7 @@ def load(path, threshold):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(
+    ap = study.ArgumentParser(
         prog=PROG,
         description="Figures and a markdown summary of an atc HDF5 file.")
     ap.add_argument("file", metavar="FILE.h5", help="atc run or sweep file")
@@ -820,6 +799,7 @@ def main(argv=None):
     ap.add_argument("--threshold", type=float, default=1.0, metavar="PX",
                     help="convergence threshold on |x - x_d| in px "
                          "(default 1)")
+    study.add_figure_arguments(ap)
     args = ap.parse_args(argv)
 
     def fail(msg):
@@ -834,12 +814,14 @@ def main(argv=None):
                     f"got {args.threshold:g}")
     t0 = _time.perf_counter()
     try:
+        opts = study.figure_options(args)
         d = load(args.file, args.threshold)
-    except AtcFileError as exc:
+    except (AtcFileError, study.StudyError) as exc:
         return fail(str(exc))
     except MemoryError:
         return fail(f"{args.file}: not enough memory to load the trajectories")
 
+    d["opts"] = opts
     stem = os.path.splitext(os.path.basename(args.file))[0]
     outdir = args.outdir or os.path.join(
         os.path.dirname(args.file) or ".", f"{stem}_report")

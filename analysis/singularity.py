@@ -2,7 +2,8 @@
 """The singularity study: the same Monte Carlo draws with and without the projection of the
 kinematic update (experiments/singularity/, scripts/run_singularity.sh).
 
-    singularity.py NONE.h5 OTHER.h5 [OTHER.h5 ...] [--outdir DIR]
+    PYTHONPATH=build/python singularity.py NONE.h5 OTHER.h5 [OTHER.h5 ...] [--outdir DIR]
+        [--format pdf|svg|png] [--dpi N] [--tmin S] [--tmax S] [--no-title]
 
 The first file is the reference (controller.projection = none). Run K of every file is paired
 with run K of the first: the files must have the same number of runs and the same drawn
@@ -18,29 +19,46 @@ q left the band (time_outside_band > 0), runs whose theta_k^ left Omega1, runs w
 estimate was projected, and the median time with the projection active. Paired with the first
 file: runs that fail there and succeed here, and the reverse.
 
-Written into --outdir (default: the first file's folder); the table is printed on stdout:
+Written into --outdir (default: the first file's folder), each figure in every --format
+(default PDF and a 300 dpi PNG; --tmin/--tmax window the time axis of det_margin_over_time,
+--no-title leaves titles out); the table is printed on stdout:
     singularity.md                     the table, the list of runs that still fail and why
-    scatter_initial_estimates.png      theta_k^(0): the factor of k2 against the ratio spread
+    scatter_initial_estimates          theta_k^(0): the factor of k2 against the ratio spread
                                        (k4^/k3^) / (k2^/k1^) (log), coloured by outcome, for the
                                        first file and for each projected file
-    det_margin_over_time.png           |det J^|(t) (px^2) for the runs that fail
+    det_margin_over_time               |det J^|(t) (px^2) for the runs that fail
                                        without projection, without (left) and with each
                                        projection, with the guaranteed bound (needs
                                        output.save = full; skipped with a note otherwise)
+Success intervals: atc.study.wilson; quantiles: atc.study.quantile (atc's summaries' definition).
 Exit codes: 0 written, 2 bad input, 1 other.
 """
 
-import argparse
 import collections
 import math
 import os
 import sys
 
-import numpy as np
+import _package
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import atc_h5  # noqa: E402
-from compare import parse_ini, wilson, quantile, fmt  # noqa: E402
+PROG = "singularity.py"
+atc_h5, study = _package.load(PROG)
+
+import numpy as np  # noqa: E402
+
+wilson = study.wilson
+quantile = study.quantile
+
+
+def fmt(x, spec="%.3g"):
+    if x is None:
+        return "—"
+    x = float(x)
+    if math.isnan(x):
+        return "—"
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    return spec % x
 
 COLOURS = {"ok": "tab:green", "diverged": "tab:red", "singular_jacobian_estimate": "tab:purple"}
 
@@ -56,10 +74,12 @@ class Entry:
         except atc_h5.AtcFileError as exc:
             raise Refused(str(exc)) from None
         self.path = path
-        self.config = parse_ini(self.f.config)
-        ctrl = self.config.get("controller", {})
-        self.projection = ctrl.get("projection", "none")
-        self.trajectory = self.config.get("trajectory", {}).get("type", "circle")
+        try:
+            self.config = study.parse_ini(self.f.config, f"{path}:/config")
+        except study.IniError as exc:
+            raise Refused(str(exc)) from None
+        self.projection = self.config.get("controller.projection", "none")
+        self.trajectory = self.config.get("trajectory.type", "circle")
         self.label = self.f.controller + ("" if self.projection == "none" else " + " + self.projection)
         if self.trajectory != "circle":
             self.label += f" ({self.trajectory})"
@@ -150,7 +170,7 @@ def still_failing(e):
     return lines
 
 
-def scatter(entries, outdir, written, plt):
+def scatter(entries, outdir, written, plt, opts):
     shown = [entries[0]] + [e for e in entries[1:] if e.projection != "none"]
     fig, axes = plt.subplots(1, len(shown), figsize=(4.6 * len(shown), 4.2), sharex=True, sharey=True, squeeze=False)
     truth = np.asarray(entries[0].f.theta_k, dtype=float)
@@ -166,37 +186,35 @@ def scatter(entries, outdir, written, plt):
             ax.axhline(y, color="0.5", lw=0.8, ls="--")
         ax.set_yscale("log")
         ax.set_xlabel("theta_k2^(0) / theta_k2")
-        ax.set_title(e.label, fontsize=9)
+        ax.set_title(e.label, fontsize=9)  # tells the panels apart: kept with --no-title
         ax.legend(fontsize=7, loc="lower right")
     axes[0][0].set_ylabel("ratio spread (k4^/k3^) / (k2^/k1^) at t = 0\n(dashed: the criterion of 2b, sigma = 0.409)")
-    save(fig, outdir, "scatter_initial_estimates.png", written, plt)
+    save(fig, outdir, "scatter_initial_estimates", written, opts)
 
 
-def save(fig, outdir, name, written, plt):
-    """Writes one figure into outdir and lists it."""
-    fig.tight_layout()
-    path = os.path.join(outdir, name)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    written.append(path)
+def save(fig, outdir, stem, written, opts):
+    """Writes one figure into outdir in every format and lists the files."""
+    written.extend(study.save_figure(fig, outdir, stem, opts))
 
 
-def det_margin(entries, outdir, written, notes, plt):
+def det_margin(entries, outdir, written, notes, plt, opts):
     ref = entries[0]
     failing = np.flatnonzero(~ref.ok)
     usable = [e for e in entries if e.trajectory == ref.trajectory and "det_J_hat" in e.f.data]
     if ref not in usable or len(failing) == 0:
-        notes.append("det_margin_over_time.png not drawn: no failing runs, or no stored det_J_hat "
+        notes.append("det_margin_over_time not drawn: no failing runs, or no stored det_J_hat "
                      "(output.save = full needed)")
         return
     fig, axes = plt.subplots(1, len(usable), figsize=(4.6 * len(usable), 4.0), sharey=True, squeeze=False)
     for ax, e in zip(axes[0], usable):
         d = np.abs(e.f.data["det_J_hat"])
         t = e.f.time
+        window = study.time_window(t, opts)
         for r in failing:
             y = d[r]
-            m = np.isfinite(y) & (t <= float(e.f.field("t_end")[r]) + 1e-12)
+            m = np.isfinite(y) & (t <= float(e.f.field("t_end")[r]) + 1e-12) & window
             ax.plot(t[m], y[m], lw=0.7, color=COLOURS.get(e.status[r], "tab:orange"), alpha=0.7)
+        study.set_time_axis(ax, t, opts)
         bound = e.figure("det_bound")
         if bound is not None:
             ax.axhline(float(np.nanmin(bound)), color="k", lw=1.0, ls="--", label="guaranteed bound")
@@ -205,14 +223,21 @@ def det_margin(entries, outdir, written, notes, plt):
         ax.set_xlabel("t (s)")
         ax.set_title(f"{e.label}: the {len(failing)} runs that\nfail without projection", fontsize=9)
     axes[0][0].set_ylabel("|det J^| (px^2); red diverged, purple singular, green ok")
-    save(fig, outdir, "det_margin_over_time.png", written, plt)
+    save(fig, outdir, "det_margin_over_time", written, opts)
+
+
+def image_link(stem, opts):
+    """The file a markdown page shows for figure `stem`: its PNG, else its first format."""
+    return f"{stem}.png" if "png" in opts.formats else f"{stem}.{opts.formats[0]}"
 
 
 def main(argv):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = study.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     ap.add_argument("files", nargs="+")
     ap.add_argument("--outdir")
+    study.add_figure_arguments(ap)
     args = ap.parse_args(argv)
+    opts = study.figure_options(args)
     if len(args.files) < 2:
         raise Refused("need the reference (projection = none) and at least one other file")
     entries = [Entry(p, want_traj=True) for p in args.files]
@@ -223,7 +248,7 @@ def main(argv):
     for e in entries[1:]:
         check_pairable(entries[0], e, notes)
     outdir = args.outdir or os.path.dirname(os.path.abspath(args.files[0]))
-    os.makedirs(outdir, exist_ok=True)
+    study.require_writable_dir(outdir)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -232,11 +257,11 @@ def main(argv):
     md = ["# Singularity study", "", "Files: " + ", ".join(e.path for e in entries), "", table(rows), ""]
     fails = [line for e in entries for line in still_failing(e)]
     md += ["## Runs that still fail with a projection", ""] + (fails or ["none"]) + [""]
-    scatter(entries, outdir, written, plt)
-    det_margin(entries, outdir, written, notes, plt)
-    md += ["![scatter](scatter_initial_estimates.png)", ""]
-    if os.path.join(outdir, "det_margin_over_time.png") in written:
-        md += ["![det margin](det_margin_over_time.png)", ""]
+    scatter(entries, outdir, written, plt, opts)
+    det_margin(entries, outdir, written, notes, plt, opts)
+    md += [f"![scatter]({image_link('scatter_initial_estimates', opts)})", ""]
+    if any(os.path.basename(w).startswith("det_margin_over_time.") for w in written):
+        md += [f"![det margin]({image_link('det_margin_over_time', opts)})", ""]
     text = "\n".join(md)
     path = os.path.join(outdir, "singularity.md")
     with open(path, "w") as fh:
@@ -253,6 +278,6 @@ def main(argv):
 if __name__ == "__main__":
     try:
         sys.exit(main(sys.argv[1:]))
-    except Refused as exc:
-        print(f"singularity.py: {exc}", file=sys.stderr)
+    except (Refused, study.StudyError) as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)
         sys.exit(2)

@@ -6,8 +6,9 @@ default configuration, t_final = 10 s); SciPy uses the independent numpy right-h
 side of reference_closed_loop.py (finite-difference Jacobians, as SciPy does by
 default).
 
-    /usr/bin/python3 analysis/work_precision.py --atc build/bin/atc --out DIR [--quick]
-        [--extra-atc LABEL=PATH ...] [--replot DIR/work_precision.json]
+    PYTHONPATH=build/python /usr/bin/python3 analysis/work_precision.py --atc build/bin/atc --out DIR
+        [--quick] [--extra-atc LABEL=PATH ...] [--replot DIR/work_precision.json]
+        [--format pdf|svg|png] [--dpi N] [--no-title]
 
 1. Reference z_ref = z(10 s) from atc at rtol 1e-14, atol 1e-16 (--ref-rtol), cross-
    checked against SciPy Radau at rtol 1e-12 and against atc at rtol 1e-12, atol 1e-14
@@ -16,8 +17,9 @@ default).
    near 1e-9, hence 1e-14 (--ref-rtol 1e-12 gives the atc-1e-12 reference).
 2. atc at rtol 1e-4 ... 1e-12, one per decade (1e-12 so that the curve reaches 1e-9).
 3. SciPy LSODA, BDF, Radau, DOP853 at rtol 1e-3 ... 1e-10.
-4. DIR/work_precision.png, DIR/work_precision.json, a table, and the speedup of
-   atc over the fastest SciPy method at equal accuracy, 1e-4 ... 1e-9.
+4. DIR/work_precision.{pdf,png} (every --format; default PDF and a 300 dpi PNG; --no-title
+   leaves the title out), DIR/work_precision.json, a table, and the speedup of atc over the
+   fastest SciPy method at equal accuracy, 1e-4 ... 1e-9.
 
 Tolerances: every run, atc and SciPy alike, uses atol_i = rtol * 1e-2 * scale_i with
 the per-state scales of reference_closed_loop.STATE_SCALE (q 1, q' 10, x^ 1e3,
@@ -49,9 +51,12 @@ import time
 
 import numpy as np
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, HERE)
-import reference_closed_loop as ref  # noqa: E402
+import _package
+
+PROG = "work_precision.py"
+_, study = _package.load(PROG)
+
+import reference_closed_loop as ref  # noqa: E402  (beside this script)
 
 T_FINAL = 10.0
 BLOCK_ORDER = ["q", "qdot", "x_hat", "theta_d_hat", "theta_k_hat"]
@@ -255,7 +260,7 @@ def speedup_table(points, atcs, methods):
     return speedups, verdict, worst
 
 
-def plot(points, atcs, methods, png):
+def plot(points, atcs, methods, outdir, opts):
     def curve(label, key="wall_s"):
         return _curve(points, label, key)
 
@@ -291,16 +296,14 @@ def plot(points, atcs, methods, png):
     ax.set_xlabel("error at t = 10 s:  max$_i$ |z$_i$ - z$_{ref,i}$| / max(|z$_{ref,i}$|, 1)"
                   "   (more accurate $\\rightarrow$)")
     ax.set_ylabel("wall time per run [s]")
-    ax.set_title("Work-precision, paper's tracking run (15 states, 10 s)\n"
-                 "atol = rtol$\\cdot$1e-2$\\cdot$scale; numbers: atc rtol; "
-                 "grey band: 1e-4 ... 1e-9")
+    study.set_title(ax, "Work-precision, paper's tracking run (15 states, 10 s)\n"
+                    "atol = rtol$\\cdot$1e-2$\\cdot$scale; numbers: atc rtol; "
+                    "grey band: 1e-4 ... 1e-9", opts)
     ax.grid(True, which="major", alpha=0.5)
     ax.grid(True, which="minor", alpha=0.15)
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.11), ncol=2,
               frameon=False)
-    fig.tight_layout()
-    fig.savefig(png, dpi=150)
-    plt.close(fig)
+    return study.save_figure(fig, outdir, "work_precision", opts)
 
 
 # ---------------------------------------------------------------------------
@@ -313,8 +316,8 @@ def fmt_t(t):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = study.ArgumentParser(prog=PROG, description=__doc__,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--atc", help="the atc binary")
     ap.add_argument("--out", required=True, help="output folder")
     ap.add_argument("--quick", action="store_true",
@@ -335,7 +338,9 @@ def main(argv=None):
     ap.add_argument("--replot", metavar="JSON",
                     help="only redraw DIR/work_precision.png and reprint the speedups from "
                          "a work_precision.json written before (no runs)")
+    study.add_figure_arguments(ap, time_axis=False)
     a = ap.parse_args(argv)
+    opts = study.figure_options(a)
 
     if a.replot:
         with open(a.replot) as fh:
@@ -345,9 +350,8 @@ def main(argv=None):
         methods = [m for m in SCIPY_METHODS if any(p["method"] == m for p in pts)]
         speedup_table(pts, atcs, methods)
         os.makedirs(a.out, exist_ok=True)
-        png = os.path.join(a.out, "work_precision.png")
-        plot(pts, atcs, methods, png)
-        print("wrote", png)
+        for path in plot(pts, atcs, methods, a.out, opts):
+            print("wrote", path)
         return 0
     if not a.atc:
         ap.error("--atc is required")
@@ -468,8 +472,7 @@ def main(argv=None):
 
     # ---- 4. speedups, plot, json ----------------------------------------------------
     speedups, verdict, worst = speedup_table(points, atcs, methods)
-    png = os.path.join(a.out, "work_precision.png")
-    plot(points, atcs, methods, png)
+    figures = plot(points, atcs, methods, a.out, opts)
 
     def clean(o):
         if isinstance(o, dict):
@@ -512,7 +515,7 @@ def main(argv=None):
     js = os.path.join(a.out, "work_precision.json")
     with open(js, "w") as fh:
         json.dump(clean(doc), fh, indent=1)
-    print("\nwrote %s and %s (%.0f s in all)" % (png, js, time.perf_counter() - t_start))
+    print("\nwrote %s and %s (%.0f s in all)" % (", ".join(figures), js, time.perf_counter() - t_start))
     return 0
 
 
