@@ -180,7 +180,7 @@ std::vector<KeySpec> BuildKeys() {
       ATC_FIXED("initial.qdot", initial.qdot, 2, "rad/s", "q'(0)"),
       ATC_FIXED("initial.x_tilde", initial.x_tilde, 2, "px", "observer error x(0) - x^(0) (types with an observer)"),
       ATC_FIXED("initial.theta_d_hat", initial.theta_d_hat, 5, "", "theta_d^(0) (every type starts from it; a type that does not estimate theta_d ignores it)"),
-      ATC_FIXED("initial.theta_k_hat", initial.theta_k_hat, 4, "px", "theta_k^(0) (a type that does not estimate theta_k ignores it)"),
+      ATC_FIXED("initial.theta_k_hat", initial.theta_k_hat, 4, "px/rad", "theta_k^(0) (a type that does not estimate theta_k ignores it)"),
       KeySpec{"trajectory.type", "", "circle | setpoint | sines",
               [](Config& c, const std::string& key, const std::string& v) {
                 if (v != "circle" && v != "setpoint" && v != "sines") Fail(key, v, "allowed: circle, setpoint, sines");
