@@ -42,11 +42,10 @@ done
 # no projected run left Omega1, none stopped as singular
 "$PYTHON" -c '
 import sys, os
-sys.path.insert(0, os.path.join(sys.argv[1], "analysis"))
-import atc_h5
+import atc.h5
 bad = 0
 for p in sys.argv[2:]:
-    f = atc_h5.open_file(p)
+    f = atc.h5.open_file(p)
     left = int((f.figure("left_omega1") > 0).sum())
     sing = sum(s == "singular_jacobian_estimate" for s in f.status)
     mf = f.figure("max_set_f").max()
