@@ -65,6 +65,12 @@ add_test(NAME Python.Study
          COMMAND ${ATC_PYTHON} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/python/test_study.py)
 set_tests_properties(Python.Study PROPERTIES TIMEOUT 300 ENVIRONMENT
                      "PYTHONPATH=${ATC_PYTHON_DIR};ATC_BINARY=$<TARGET_FILE:atc>;ATC_SOURCE_DIR=${CMAKE_SOURCE_DIR};MPLBACKEND=Agg")
+# Every study script's documented small run (scripts/run_{paper,compare,robustness,singularity}.sh):
+# each works, writes only into its OUT_ROOT, and leaves docs/ as it was (about 60 s: LABEL studies).
+add_test(NAME Studies.DocumentedSmallRuns
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/studies/small_runs_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
+set_tests_properties(Studies.DocumentedSmallRuns PROPERTIES TIMEOUT 900 LABELS "studies"
+                     ENVIRONMENT "ATC_PYTHONPATH=${ATC_PYTHON_DIR};MPLBACKEND=Agg")
 atc_test(sweep_test experiment/sweep_test.cc atc_experiment)
 atc_test(atc_sweep_test cli/atc_sweep_test.cc atc_io)
 add_dependencies(atc_sweep_test atc)
