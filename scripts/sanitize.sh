@@ -22,7 +22,8 @@ cmake --build build-asan -j"$jobs"
 cd build-asan
 # Left to scripts/test.sh: the studies whose time is spent in Python and in repeating the same C++
 # paths other tests already run here (the NumPy/SciPy cross-checks, the paired comparison study,
-# the Slurm scripts, the figure script): about 400 s of this suite's 1100 s under ASan.
+# the Slurm scripts, the figure script, the study scripts' small runs): about 400 s of this
+# suite's 1100 s under ASan.
 ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
   LSAN_OPTIONS=suppressions="$PWD/../tests/lsan.supp":print_suppressions=0 \
-  ctest --output-on-failure -j"$jobs" -E '^(ReferenceCrossCheck|CompareStudy|Slurm)\.|FigureScriptWritesTheImages'
+  ctest --output-on-failure -j"$jobs" -E '^(ReferenceCrossCheck|CompareStudy|Slurm|Studies)\.|FigureScriptWritesTheImages'
