@@ -76,7 +76,8 @@ FIGURES = (
 KEYS = [f[0] for f in FIGURES]
 # theta_d = [I1 + I2 + m1 lc1^2 + m2 (l1^2 + lc2^2), I2 + m2 lc2^2, m2 l1 lc2, m1 lc1 + m2 l1, m2 lc2]
 THETA_D_UNITS = ("kg m$^2$", "kg m$^2$", "kg m$^2$", "kg m", "kg m")
-UV = ("u", "v")
+# Image coordinates 1 (u, horizontal) and 2 (v, vertical), as the paper's x_d1, x_d2.
+UV = ("1", "2")
 
 
 class Refused(Exception):
@@ -239,8 +240,8 @@ class Plotter:
             ax.plot(xd[i, 0], xd[i, 1], "s", color=COLORS[1], ms=7,
                     mfc="none", mew=2, label=r"start $x_d(0)$")
         ax.set_aspect("equal", adjustable="datalim")
-        ax.set_xlabel("u (px)")
-        ax.set_ylabel("v (px)")
+        ax.set_xlabel(r"$x_1$, horizontal (px)")
+        ax.set_ylabel(r"$x_2$, vertical (px)")
         study.set_title(ax, self.title("Task-space path in the image plane", "task_path"), self.opts)
         ax.grid(True, alpha=0.4)
         ax.legend(loc="best")
