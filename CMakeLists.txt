@@ -81,6 +81,10 @@ if(ATC_STATIC_DEPS)
 else()
   target_link_libraries(atc_hdf5 INTERFACE hdf5::hdf5)
 endif()
+# The shared libhdf5 for a target with ATC_SHARED_HDF5 set (the Python extension: h5py loads the
+# same library into the same process, and one HDF5 per process is what HDF5 supports).
+add_library(atc_hdf5_shared INTERFACE)
+target_link_libraries(atc_hdf5_shared INTERFACE hdf5::hdf5)
 # Debian's python3-h5py/numpy/matplotlib belong to /usr/bin/python3, not to whatever python3
 # comes first on PATH.
 find_program(ATC_PYTHON NAMES python3 PATHS /usr/bin NO_DEFAULT_PATH REQUIRED)
@@ -138,7 +142,7 @@ add_library(atc_analysis STATIC src/analysis/verification.cc src/analysis/held_i
 target_link_libraries(atc_analysis PUBLIC atc_experiment)
 
 add_library(atc_io STATIC src/io/hdf5_support.cc src/io/run_file_writer.cc src/io/run_file_reader.cc src/io/global_heap.cc src/io/output_file.cc src/io/sweep_store.cc)
-target_link_libraries(atc_io PUBLIC atc_experiment PRIVATE atc_hdf5)
+target_link_libraries(atc_io PUBLIC atc_experiment PRIVATE $<IF:$<BOOL:$<TARGET_PROPERTY:ATC_SHARED_HDF5>>,atc_hdf5_shared,atc_hdf5>)
 
 # The JSON report of atc analyze (schema docs/analyze-report.schema.json), a library of its own for its tests.
 add_library(atc_report STATIC src/cli/analyze_report.cc)
@@ -153,10 +157,11 @@ target_link_libraries(atc_run_path PUBLIC atc_io atc_analysis atc_experiment)
 # `atc` without MPI, which starts without loading OpenMPI (~4 ms of libraries), and `atc-mpi`,
 # built with OpenMPI, for `mpirun -n K atc-mpi sweep ...`. `atc` refuses to run under a launcher
 # that started more than one process (src/cli/mpi_support.cc).
-add_library(atc_cli OBJECT src/cli/main.cc src/cli/arguments.cc src/cli/summaries.cc src/cli/run_command.cc
+# main.cc is the executables' own (the Python extension links the commands without it).
+add_library(atc_cli OBJECT src/cli/arguments.cc src/cli/summaries.cc src/cli/run_command.cc
             src/cli/sweep_command.cc src/cli/merge_command.cc src/cli/analyze_command.cc)
 target_link_libraries(atc_cli PUBLIC atc_run_path atc_report atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
-add_executable(atc src/cli/mpi_support.cc)
+add_executable(atc src/cli/main.cc src/cli/mpi_support.cc)
 target_link_libraries(atc PRIVATE atc_cli)
 if(ATC_STATIC_DEPS)
   # atc loads no C++ shared library now, so libstdc++ can be static too: ld.so then resolves
@@ -167,7 +172,7 @@ endif()
 option(ATC_WITH_MPI "Build atc-mpi, the atc that distributes atc sweep over MPI ranks (OpenMPI)" ON)
 if(ATC_WITH_MPI)
   find_package(MPI REQUIRED COMPONENTS CXX)
-  add_executable(atc-mpi src/cli/mpi_support.cc)
+  add_executable(atc-mpi src/cli/main.cc src/cli/mpi_support.cc)
   target_link_libraries(atc-mpi PRIVATE atc_cli MPI::MPI_CXX)
   target_compile_definitions(atc-mpi PRIVATE ATC_WITH_MPI)
 endif()

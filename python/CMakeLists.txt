@@ -17,3 +17,30 @@ foreach(src ${ATC_PYTHON_SOURCES})
   list(APPEND ATC_PYTHON_STAGED ${dst})
 endforeach()
 add_custom_target(atc_python ALL DEPENDS ${ATC_PYTHON_STAGED})
+
+# The compiled part, atc._core (src/python/core.cc, pybind11 from Debian's pybind11-dev), built
+# for /usr/bin/python3 (ATC_PYTHON: the interpreter with numpy and h5py, never another python3
+# on PATH) into the same staged folder. A Python extension is a shared object, so the static
+# libraries it links are compiled as position-independent code (-fno-semantic-interposition
+# keeps the inlining of -fPIE: the same machine code paths, the same numbers), and it links the
+# shared libhdf5 that h5py loads too (ATC_SHARED_HDF5: one HDF5 per process).
+option(ATC_WITH_PYTHON "Build the Python extension atc._core (pybind11)" ON)
+if(ATC_WITH_PYTHON)
+  set(Python_EXECUTABLE ${ATC_PYTHON})
+  set(PYBIND11_FINDPYTHON ON)
+  find_package(Python 3 REQUIRED COMPONENTS Interpreter Development.Module)
+  find_package(pybind11 2.6 CONFIG REQUIRED)
+  foreach(lib atc_solver atc_experiment atc_analysis atc_io atc_report atc_run_path atc_cli)
+    set_target_properties(${lib} PROPERTIES POSITION_INDEPENDENT_CODE ON)
+    target_compile_options(${lib} PRIVATE -fno-semantic-interposition)
+  endforeach()
+  pybind11_add_module(atc_core MODULE ${CMAKE_SOURCE_DIR}/src/python/core.cc ${CMAKE_SOURCE_DIR}/src/cli/mpi_support.cc)
+  # The commands themselves (atc_cli: atc analyze and atc sweep run in-process for atc.analyze
+  # and atc.sweep(output=...)); --exclude-libs keeps the static libraries' symbols (Boost, the
+  # project's) out of the extension's exports.
+  target_link_libraries(atc_core PRIVATE atc_cli atc_run_path atc_report atc_io atc_analysis atc_experiment)
+  target_link_options(atc_core PRIVATE -Wl,--exclude-libs,ALL)
+  set_target_properties(atc_core PROPERTIES OUTPUT_NAME _core ATC_SHARED_HDF5 ON
+                        LIBRARY_OUTPUT_DIRECTORY ${ATC_PYTHON_DIR}/atc)
+  add_dependencies(atc_python atc_core)
+endif()

@@ -700,6 +700,13 @@ Verdict VerifyResult(const experiment::RunPlan& plan, const experiment::RunResul
   return Judge(v);
 }
 
+RunVerification VerifyResultInFull(const experiment::RunPlan& plan, const experiment::RunResult& r) {
+  RunVerification v = Verify(plan.config, *plan.model, r.time, r.log, false, &r.certified);
+  v.stats = r.summary;
+  JudgeCompleteness(ImpliedSamples(r.time, r.summary.ok(), r.summary.t_end), &v);
+  return v;
+}
+
 const std::vector<std::pair<std::string, std::string>>& VerdictRobustnessFigures() {
   static const std::vector<std::pair<std::string, std::string>> figures = {
       {"V_rate_positive_fraction", "fraction of the samples with V' > 0"},

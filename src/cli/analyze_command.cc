@@ -67,6 +67,7 @@ struct Selection {
   std::vector<size_t> slots;    ///< the runs to analyse (indices into in->runs())
   int threads = std::max(1u, std::thread::hardware_concurrency());
   long audit = 0;
+  FailOn fail_on = FailOn::kFailed;
   const std::string& file() const { return args.positional.front(); }
   /// A run's own configuration (its draws applied to the file's base).
   experiment::Config RunConfig(size_t slot) const {
@@ -133,9 +134,10 @@ int Select(const std::vector<std::string>& words, Selection* s) {
       return kExitOk;
     }
     if (a.positional.size() != 1) throw UsageError("usage: atc analyze FILE.h5 [options] (one file)");
+    s->fail_on = ParseFailOn(a);
     if (a.has("threads")) s->threads = ParseCount<int>("threads", a.str("threads"), 1, kMaxThreads);
     if (a.has("audit")) s->audit = ParseCount<long>("audit", a.str("audit"), 1, kMaxRuns);
-    if (a.has("json")) {
+    if (a.has("json") && a.str("json") != "-") {  // `--json -`: stdout
       io::CheckOutputPath(a.str("json"), a.has("force"), "--json");
       io::RefuseInputAsOutput(a.str("json"), a.positional, "--json");
     }
@@ -320,6 +322,14 @@ void PrintText(std::ostream& os, const Selection& s, const ReportTotals& t, cons
 int WriteJson(const Selection& s, const ReportTotals& totals, const std::vector<AnalysedRun>& results) {
   if (!s.args.has("json")) return kContinue;
   const std::string path = s.args.str("json");
+  if (path == "-") {  // the report on stdout (the text report went to stderr)
+    std::cout << AnalyzeReportJson(totals, results) << std::flush;
+    if (!std::cout) {
+      std::cerr << "atc: error: cannot write the JSON report to stdout\n";
+      return kExitError;
+    }
+    return kContinue;
+  }
   try {
     io::PendingOutput out(path, s.args.has("force"));
     // Created here (O_EXCL): an entry at that name, a link to a file of the user's included,
@@ -362,10 +372,11 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
   totals.controller = s.in->meta().controller;
   totals.figure_names = s.in->meta().figure_names;
   Tally(results, &totals);
-  PrintText(std::cout, s, totals, results);
+  // With `--json -` stdout holds the JSON report alone, and the text report goes to stderr.
+  PrintText(s.args.str("json") == "-" ? std::cerr : std::cout, s, totals, results);
   const int json = WriteJson(s, totals, results);
   if (json != kContinue) return json;
-  return totals.failed > 0 ? kExitCheckFailed : totals.not_judged > 0 ? kExitNotJudged : kExitOk;
+  return ApplyFailOn(totals.failed > 0 ? kExitCheckFailed : totals.not_judged > 0 ? kExitNotJudged : kExitOk, s.fail_on);
 }
 
 }  // namespace atc::cli

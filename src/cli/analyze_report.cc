@@ -158,6 +158,10 @@ std::string Hex(const std::string& s) {
   return out;
 }
 
+std::string AnalysedRunJson(const AnalysedRun& run, const std::vector<std::string>& figure_names) {
+  return RunJson(run, figure_names).dump(-1, ' ', false, Json::error_handler_t::strict);
+}
+
 std::string AnalyzeReportJson(const ReportTotals& totals, const std::vector<AnalysedRun>& runs) {
   Json j;
   j["report_schema"] = kReportSchema;

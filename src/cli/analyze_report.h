@@ -61,6 +61,9 @@ struct ReportTotals {
 /// The report as JSON text (UTF-8, ending in a newline).
 std::string AnalyzeReportJson(const ReportTotals& totals, const std::vector<AnalysedRun>& runs);
 
+/// One run's object of the report's `runs` list, as JSON text (the Python atc.run's verdict).
+std::string AnalysedRunJson(const AnalysedRun& run, const std::vector<std::string>& figure_names);
+
 /// True if s is valid UTF-8 (RFC 3629: no overlong forms, no surrogates, at most U+10FFFF).
 bool IsValidUtf8(const std::string& s);
 /// s with every byte that is not part of a valid UTF-8 sequence written as `\xHH`: valid UTF-8.

@@ -163,7 +163,9 @@ po::options_description CommandOptions(const std::string& command) {
         ("help-markdown", "every configuration key as Markdown (docs/configuration.md), then exit")
         ("force", "replace --output if it exists")("quiet,q", "no summary on stdout")
         ("from", po::value<std::string>(), "replay one run of a sweep file (with --run; no --config or overrides)")
-        ("run", po::value<std::string>(), "with --from: the run index to replay");
+        ("run", po::value<std::string>(), "with --from: the run index to replay")
+        ("fail-on", po::value<std::string>(), "none|failed|checks: which outcomes give a non-zero exit (default failed: "
+                                                "3 a run failed, 4 a check failed, 5 not judged; checks: only 4; none: 0)");
     AddConfigOptions(opts);
     return opts;
   }
@@ -177,7 +179,9 @@ po::options_description CommandOptions(const std::string& command) {
         ("force", "replace --output and discard the parts of an interrupted sweep")
         ("shard", po::value<std::string>(), "I/K: run only the runs with index % K == I (join with atc merge)")
         ("checkpoint-seconds", po::value<std::string>(), "close a batch of finished runs this often (default 1)")
-        ("quiet,q", "no progress and no summary");
+        ("quiet,q", "no progress and no summary")
+        ("fail-on", po::value<std::string>(), "none|failed|checks: which outcomes give a non-zero exit (default failed: "
+                                                "3 a run failed, 4 a check failed, 5 not judged; checks: only 4; none: 0)");
     AddConfigOptions(opts);
     return opts;
   }
@@ -188,12 +192,15 @@ po::options_description CommandOptions(const std::string& command) {
   }
   if (command == "analyze") {
     po::options_description opts("atc analyze options");
-    opts.add_options()("help,h", "this help")("json", po::value<std::string>(), "write the JSON report here (docs/analyze-report.schema.json)")
+    opts.add_options()("help,h", "this help")("json", po::value<std::string>(), "write the JSON report here (docs/analyze-report.schema.json); "
+                                            "- writes it to stdout (the text report then goes to stderr)")
         ("runs", po::value<std::string>(), "analyse only these runs, e.g. 0,3,5-9 (default: all)")
         ("audit", po::value<std::string>(), "re-simulate the K runs with the largest V increase (or K spread over the "
                                             "file if none) at 100x tighter tolerances")
         ("threads", po::value<std::string>(), "worker threads (default: the number of cores)")
-        ("force", "replace --json if it exists")("quiet,q", "print only the file summary");
+        ("force", "replace --json if it exists")("quiet,q", "print only the file summary")
+        ("fail-on", po::value<std::string>(), "none|failed|checks: which outcomes give a non-zero exit (default failed: "
+                                                "3 a run failed, 4 a check failed, 5 not judged; checks: only 4; none: 0)");
     return opts;
   }
   throw std::logic_error("CommandOptions: unknown command '" + command + "'");
@@ -216,6 +223,22 @@ int GuardBadInput(const std::function<int()>& body) {
     std::cerr << "atc: error: " << OneLine(e.what()) << "\n";
   }
   return kExitBadInput;
+}
+
+FailOn ParseFailOn(const Args& a) {
+  if (!a.has("fail-on")) return FailOn::kFailed;
+  const std::string v = a.str("fail-on");
+  if (v == "failed") return FailOn::kFailed;
+  if (v == "checks") return FailOn::kChecks;
+  if (v == "none") return FailOn::kNone;
+  throw UsageError("--fail-on = '" + experiment::ShowValue(v) + "': expected none, failed or checks");
+}
+
+int ApplyFailOn(int code, FailOn mode) {
+  const bool outcome = code == kExitRunFailed || code == kExitCheckFailed || code == kExitNotJudged;
+  if (!outcome || mode == FailOn::kFailed) return code;
+  if (mode == FailOn::kChecks) return code == kExitCheckFailed ? code : kExitOk;
+  return kExitOk;
 }
 
 /// The configuration a command line describes: --config file, then overrides, then flags.

@@ -74,6 +74,16 @@ T ParseCount(const std::string& option, const std::string& text, T min, T max) {
   return static_cast<T>(v);
 }
 
+/// --fail-on none|failed|checks (run, sweep, analyze): which outcomes of the runs make the exit
+/// code non-zero. `failed` (the default): 3 a run failed, 4 a run failed a Lyapunov check, 5 a run
+/// was not judged (commands.h); `checks`: only 4; `none`: none of them (a study that records
+/// failed runs as results). Bad input (2) and other errors (1) are never masked.
+enum class FailOn { kFailed, kChecks, kNone };
+/// The --fail-on of a command line (UsageError naming the allowed values).
+FailOn ParseFailOn(const Args& a);
+/// code as --fail-on makes it.
+int ApplyFailOn(int code, FailOn mode);
+
 /// The configuration a command line describes: --config file, then overrides, then flags.
 experiment::Config LoadConfig(const Args& a);
 

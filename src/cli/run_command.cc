@@ -47,17 +47,6 @@ experiment::RunPlan StoredRunPlan(const std::string& from, long given) {
   return plan;
 }
 
-/// The plan of --config and the overrides. A [sweep] section is validated as atc sweep would
-/// (a bad one is refused), but a single run is not a sweep: the section is not run and not
-/// stored, or the file's /config would announce draws it does not hold (atc analyze refused such
-/// a file).
-experiment::RunPlan ConfiguredRunPlan(const Args& a) {
-  experiment::Config cfg = LoadConfig(a);
-  if (cfg.sweep.runs != 0 || !cfg.sweep.keys.empty()) experiment::Validate(cfg);
-  cfg.sweep = experiment::SweepConfig{};
-  return experiment::MakeRunPlan(cfg);
-}
-
 }  // namespace
 
 // ---- atc run
@@ -66,8 +55,10 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
   const po::options_description opts = CommandOptions("run");
   Args a;
   experiment::RunPlan plan;
+  FailOn fail_on = FailOn::kFailed;
   const int input = GuardBadInput([&] {
     a = Parse(words, opts, false, true, "run");
+    fail_on = ParseFailOn(a);
     if (a.has("help")) {
       std::cout << "usage: atc run --config FILE --output OUT.h5 [options] [--section.key=value ...]\n"
                    "       atc run --from SWEEP.h5 --run K --output ONE.h5   (--run may be left out for a file of one run)\n\n"
@@ -85,11 +76,9 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
       plan = StoredRunPlan(a.str("from"), a.has("run") ? ParseCount<long>("run", a.str("run"), 0, kMaxRuns - 1) : -1);
     } else {
       if (a.has("run")) throw UsageError("--run goes with --from");
-      plan = ConfiguredRunPlan(a);
+      plan = SingleRunPlan(LoadConfig(a));  // a [sweep] section validated and dropped; the budget
     }
-    const experiment::Config& cfg = plan.config;
-    experiment::RequireWithinBudget(experiment::RunBytes(cfg, *plan.model, cfg.output.verify), "this run",
-                                    SamplesText(cfg) + (cfg.output.verify ? ", verified" : ""));
+    if (a.has("from")) RequireRunBudget(plan);
     io::CheckOutputPath(a.str("output"), a.has("force"));
     io::RefuseInputAsOutput(a.str("output"), {a.has("from") ? a.str("from") : a.str("config")});
     return kContinue;
@@ -108,7 +97,7 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
     return kExitError;
   }
   if (!a.has("quiet")) PrintSummary(std::cout, plan.config, *plan.model, run.result, run.verdict, a.str("output"));
-  return RunExitCode(run.result.summary, run.verdict);
+  return ApplyFailOn(RunExitCode(run.result.summary, run.verdict), fail_on);
 }
 
 }  // namespace atc::cli

@@ -2,10 +2,26 @@
 #include "run_path.h"
 
 #include "atc/analysis/verification.h"
+#include "atc/experiment/memory.h"
 #include "atc/solver/cvode_integrator.h"
 #include "atc/version.h"
 
 namespace atc::cli {
+
+experiment::RunPlan SingleRunPlan(experiment::Config cfg) {
+  if (cfg.sweep.runs != 0 || !cfg.sweep.keys.empty()) experiment::Validate(cfg);
+  cfg.sweep = experiment::SweepConfig{};
+  experiment::RunPlan plan = experiment::MakeRunPlan(cfg);
+  RequireRunBudget(plan);
+  return plan;
+}
+
+void RequireRunBudget(const experiment::RunPlan& plan) {
+  const experiment::Config& cfg = plan.config;
+  experiment::RequireWithinBudget(experiment::RunBytes(cfg, *plan.model, cfg.output.verify), "this run",
+                                  std::to_string(experiment::SampleCount(cfg)) + " samples" +
+                                      (cfg.output.verify ? ", verified" : ""));
+}
 
 io::Provenance BuildProvenance() {
   io::Provenance p;

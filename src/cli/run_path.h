@@ -31,6 +31,15 @@ struct FinishedRun {
   experiment::RunVerdict verdict;  ///< not verified (verified = -1) unless plan.config.output.verify
 };
 
+/// The plan of one run of cfg, as `atc run` makes it (and atc.run in Python): a [sweep] section is
+/// validated as atc sweep would (a bad one is refused), but a single run is not a sweep, so the
+/// section is then dropped (not run and not stored: the file's /config would announce draws it
+/// does not hold); then experiment::MakeRunPlan, and the memory the run needs against the budget
+/// (experiment/memory.h). Throws experiment::ConfigError naming the key.
+experiment::RunPlan SingleRunPlan(experiment::Config cfg);
+/// Refuses (ConfigError) a plan whose run would need more memory than the budget.
+void RequireRunBudget(const experiment::RunPlan& plan);
+
 /// The provenance strings of this build (the SUNDIALS version and how it was built), which the
 /// caller hands to io::MakeMeta.
 io::Provenance BuildProvenance();

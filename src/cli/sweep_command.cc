@@ -115,6 +115,7 @@ struct SweepSetup {
   int threads = 1;
   int shard = 0, shards = 1;
   double checkpoint = 1.0;
+  FailOn fail_on = FailOn::kFailed;
 };
 
 /// The counts of --threads, --shard and --checkpoint-seconds, and the sweep's size.
@@ -149,6 +150,7 @@ void CheckInput(const std::vector<std::string>& words, const std::string& comman
   s->a = Parse(words, opts, false, true, "sweep");
   const Args& a = s->a;
   if (a.has("help")) return;
+  s->fail_on = ParseFailOn(a);
   if (!a.has("output")) throw UsageError("--output is required (the HDF5 file to write)");
   experiment::Config base = LoadConfig(a);
   ParseCounts(s, &base);
@@ -183,7 +185,7 @@ int PrintOutcome(const SweepSetup& s) {
   std::ostringstream summary;
   const SweepOutcome outcome = PrintSweepSummary(summary, s.a.str("output"));
   if (!s.a.has("quiet")) std::cout << summary.str();
-  return outcome.exit_code();
+  return ApplyFailOn(outcome.exit_code(), s.fail_on);
 }
 
 /// Runs this rank's share of the runs the parts folder does not hold yet into the store.

@@ -1,13 +1,14 @@
 #!/usr/bin/python3
 """The whiteboard rules of the layers, checked over the include graph of include/ and src/.
 
-    model -> camera -> control -> closed_loop -> lyapunov -> solver -> experiment -> analysis, io -> cli
+    model -> camera -> control -> closed_loop -> lyapunov -> solver -> experiment -> analysis, io -> cli -> python
 
   order     a file includes no header of a higher layer; analysis and io, peers, include none of
             each other's;
   io        includes no solver, analysis or law header: it only reads and writes files (the
             simulator, the verifier and the provenance strings reach it as data);
-  laws      analysis and cli include no law or effects header;
+  laws      analysis, cli and python (the extension atc._core, src/python) include no law or effects
+            header;
   SUNDIALS  only src/solver includes CVODE/SUNDIALS headers;
   HDF5      only src/io includes HDF5 headers.
 
@@ -30,7 +31,8 @@ import shutil
 import sys
 import tempfile
 
-LAYERS = ["model", "camera", "control", "closed_loop", "lyapunov", "solver", "experiment", "analysis", "io", "cli"]
+LAYERS = ["model", "camera", "control", "closed_loop", "lyapunov", "solver", "experiment", "analysis", "io", "cli",
+          "python"]
 RANK = {name: i for i, name in enumerate(LAYERS)}
 RANK["io"] = RANK["analysis"]  # peers
 VOCABULARY = {"include/atc/control/declarations.h", "include/atc/control/trajectory.h"}
@@ -144,7 +146,7 @@ def check(root):
                 problems.append(f"{f}: includes {h}{via}: analysis and io include none of each other's headers")
             if layer == "io" and hl in ("solver", "analysis"):
                 problems.append(f"{f}: includes {h}{via}: io includes no {hl} header")
-            if layer in ("io", "analysis", "cli") and is_law(h):
+            if layer in ("io", "analysis", "cli", "python") and is_law(h):
                 problems.append(f"{f}: includes {h}{via}: {layer} includes no law or effects header")
     return problems
 
@@ -168,6 +170,8 @@ def self_test():
         "src/io/file.cc": '#include <hdf5.h>\n#include "atc/io/file.h"\n#include "atc/experiment/registry.h"\n#include "local.h"\n',
         "src/io/local.h": "\n",
         "src/cli/main.cc": '#include "atc/io/file.h"\n#include "atc/analysis/verification.h"\n#include "atc/version.h"\n',
+        "src/cli/commands.h": "#pragma once\n",
+        "src/python/core.cc": '#include "../cli/commands.h"\n#include "atc/io/file.h"\n',
     }
     breaches = {
         "order": ("include/atc/experiment/run_result.h", '#include "atc/io/file.h"\n', "higher layer io"),
@@ -181,6 +185,9 @@ def self_test():
         "sundials": ("src/io/file.cc", "#include <sundials/sundials_types.h>\n", "only src/solver includes CVODE"),
         "cvode-header": ("include/atc/solver/cvode_integrator.h", "#include <cvode/cvode.h>\n", "only src/solver includes CVODE"),
         "hdf5": ("src/cli/main.cc", "#include <H5Ppublic.h>\n", "only src/io includes HDF5"),
+        "cli-python": ("src/cli/main.cc", '#include "../python/core.cc"\n', "higher layer python"),
+        "python-law": ("src/python/core.cc", '#include "atc/control/law.h"\n', "python includes no law or effects header"),
+        "python-hdf5": ("src/python/core.cc", "#include <hdf5.h>\n", "only src/io includes HDF5"),
         "missing": ("src/cli/main.cc", '#include "atc/io/nothing.h"\n', "names no file"),
     }
 

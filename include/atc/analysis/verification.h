@@ -260,6 +260,11 @@ Verdict Judge(const RunVerification& v);
 /// its verdict; the figures of merit are not recomputed. A run with no usable sample (stopped at
 /// t = 0) is not judged.
 Verdict VerifyResult(const experiment::RunPlan& plan, const experiment::RunResult& result);
+/// The same verification in full, as `atc analyze` reports a run (the Python atc.run's verdict):
+/// the checks of VerifyResult from the same recorded samples, then `complete` against the run's
+/// own status and t_end (JudgeCompleteness), and the figures of merit the run computed
+/// (result.summary) as its stats.
+RunVerification VerifyResultInFull(const experiment::RunPlan& plan, const experiment::RunResult& result);
 
 /// The robustness figures of a loop with effects, by name (lyapunov/effects_model.h
 /// kRobustnessFigures, in the same order: experiment/run_result.h).
