@@ -66,6 +66,16 @@ add_test(NAME Python.Study
          COMMAND ${ATC_PYTHON} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/python/test_study.py)
 set_tests_properties(Python.Study PROPERTIES TIMEOUT 300 ENVIRONMENT
                      "PYTHONPATH=${ATC_PYTHON_DIR};ATC_BINARY=$<TARGET_FILE:atc>;ATC_SOURCE_DIR=${CMAKE_SOURCE_DIR};MPLBACKEND=Agg")
+# atc's Python API (python/atc/api.py over the extension atc._core) against the atc executable:
+# atc.run bit for bit the arrays of atc run's file and its verdict atc analyze's run object,
+# atc.sweep the file of atc sweep, analyze/open/keys, hostile input (ValueError with the CLI's
+# line, no crash), the GIL released, the notebook example of docs/python.md (about 15 s).
+if(TARGET atc_core)
+  add_test(NAME Python.Api
+           COMMAND ${ATC_PYTHON} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/python/test_api.py)
+  set_tests_properties(Python.Api PROPERTIES TIMEOUT 300 ENVIRONMENT
+                       "PYTHONPATH=${ATC_PYTHON_DIR};ATC_BINARY=$<TARGET_FILE:atc>;ATC_SOURCE_DIR=${CMAKE_SOURCE_DIR};MPLBACKEND=Agg")
+endif()
 # Every study script's documented small run (scripts/run_{paper,compare,robustness,singularity}.sh):
 # each works, writes only into its OUT_ROOT, and leaves docs/ as it was (about 60 s: LABEL studies).
 add_test(NAME Studies.DocumentedSmallRuns

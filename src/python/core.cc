@@ -180,7 +180,7 @@ py::dict Run(const std::string& path, const std::string& ini, const std::string&
     experiment::Simulator sim;
     if (!output.empty()) {
       io::CheckOutputPath(output, force);
-      io::RefuseInputAsOutput(output, {path});
+      if (!path.empty()) io::RefuseInputAsOutput(output, {path});
       cli::RunFileOptions wo;
       wo.command_line = command_line;
       wo.force = force;

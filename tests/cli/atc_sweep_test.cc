@@ -559,3 +559,55 @@ TEST_F(AtcSweepTest, InterruptedGridSweepResumesToTheSameData) {
   EXPECT_EQ(Atc("sweep -q --resume -o " + out + sweep), ref_code) << Log();
   ExpectSameData(ref, out);
 }
+
+// --fail-on (cli_support.h): a study records failed runs as results. The reference sweep has
+// diverging runs (exit 3); with --fail-on none or checks it exits 0 with the same file, with
+// failed the default's 3. A run that fails a Lyapunov check (a sign-flipped law, exit 4) is 4
+// under checks and 0 under none; a failed run (a NaN fault, exit 3) is 0 under checks. analyze
+// follows the same rule.
+TEST_F(AtcSweepTest, FailOnDecidesWhichOutcomesGiveANonZeroExit) {
+  const std::string ref = Reference();
+  for (const auto& [mode, code] : std::vector<std::pair<std::string, int>>{{"none", 0}, {"checks", 0}, {"failed", 3}}) {
+    const std::string out = Path("fail_on_" + mode + ".h5");
+    EXPECT_EQ(Atc("sweep -q --threads 2 --fail-on " + mode + " -o " + out + kSweep), code) << mode << "\n" << Log();
+    ExpectSameData(ref, out);
+  }
+  const std::string flipped = " --solver.t_final=0.3 --controller.mutation=feedback_sign";
+  EXPECT_EQ(Atc("run -q -o " + Path("flip.h5") + flipped), 4) << Log();
+  EXPECT_EQ(Atc("run -q --fail-on checks -o " + Path("flip_c.h5") + flipped), 4) << Log();
+  EXPECT_EQ(Atc("run -q --fail-on none -o " + Path("flip_n.h5") + flipped), 0) << Log();
+  EXPECT_TRUE(Exists(Path("flip_n.h5")));
+  const std::string nan = " --solver.t_final=0.3 --solver.fault=nan --solver.fault_time=0.1";
+  EXPECT_EQ(Atc("run -q -o " + Path("nan.h5") + nan), 3) << Log();
+  EXPECT_EQ(Atc("run -q --fail-on checks -o " + Path("nan_c.h5") + nan), 0) << Log();
+  EXPECT_EQ(Atc("analyze -q " + Path("flip.h5")), 4) << Log();
+  EXPECT_EQ(Atc("analyze -q --fail-on checks " + Path("flip.h5")), 4) << Log();
+  EXPECT_EQ(Atc("analyze -q --fail-on none " + Path("flip.h5")), 0) << Log();
+  // Bad input is never masked.
+  EXPECT_EQ(Atc("run -q --fail-on none -o " + Path("bad.h5") + " --robot.m1=-1"), 2) << Log();
+  EXPECT_FALSE(Exists(Path("bad.h5")));
+}
+
+// atc-mpi under mpirun -n 2 ends with the sweep's exit code, after MPI_Finalize on every rank:
+// mpirun passes exit 3 on without its "exiting improperly" report of a rank that did not
+// finalize; with --fail-on none the sweep of failed runs exits 0 and mpirun prints nothing at
+// all (OpenMPI 4.1's mpirun prints its "non-zero exit code" banner for any non-zero exit).
+TEST_F(AtcSweepTest, AtcMpiEndsWithTheSweepsExitCodeAfterFinalize) {
+  if (kAtcMpi.empty()) GTEST_SKIP() << "built without MPI (ATC_WITH_MPI=OFF): no atc-mpi";
+  if (Shell("command -v mpirun >/dev/null") != 0) GTEST_SKIP() << "mpirun is not installed";
+  const std::string ref = Reference();
+  const std::string log3 = Path("mpi3.log"), log0 = Path("mpi0.log");
+  EXPECT_EQ(Shell(kMpirun + "-n 2 " + kAtcMpi + " sweep -q -o " + Path("mpi_exit3.h5") + kSweep + " >'" + log3 +
+                  "' 2>&1 </dev/null"),
+            3);
+  const std::string text3 = atc::testing::Slurp(log3);
+  EXPECT_EQ(text3.find("exiting improperly"), std::string::npos) << text3;
+  EXPECT_EQ(text3.find("MPI_ABORT"), std::string::npos) << text3;
+  ExpectSameData(ref, Path("mpi_exit3.h5"));
+  EXPECT_EQ(Shell(kMpirun + "-n 2 " + kAtcMpi + " sweep -q --fail-on none -o " + Path("mpi_exit0.h5") + kSweep +
+                  " >'" + log0 + "' 2>&1 </dev/null"),
+            0);
+  const std::string text0 = atc::testing::Slurp(log0);
+  EXPECT_EQ(text0, "") << text0;
+  ExpectSameData(ref, Path("mpi_exit0.h5"));
+}
