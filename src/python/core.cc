@@ -15,7 +15,10 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <signal.h>
+
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -43,10 +46,6 @@
 
 namespace py = pybind11;
 
-PYBIND11_NUMPY_DTYPE(atc::io::RunRow, run, status, message, t_end, seed, steps, rhs_evals, lin_rhs_evals, jac_evals,
-                     err_test_fails, nonlin_iters, nonlin_conv_fails, last_step, wall_time_s, final_position_error, V0,
-                     V_end, max_V_increase, max_V_rate_claimed, max_V_rate, peak_tau, convergence_time, control_effort,
-                     verified, failed_checks, identity_residual, outside_theory);
 
 namespace atc::python {
 namespace {
@@ -167,6 +166,48 @@ void RaiseOnError(const Captured& c) {
   if (c.code == cli::kExitError) throw std::runtime_error(c.error());
 }
 
+/// Ctrl-C during an in-memory run or sweep (called from the main thread): SIGINT sets a flag
+/// that cancels the simulations within one evaluation of their right-hand side (the sweep's own
+/// mechanism, experiment/simulation.h), and the call then raises KeyboardInterrupt. Python's own
+/// handler is put back when the guard ends. Off the main thread nothing changes.
+std::atomic<bool> g_interrupted{false};
+extern "C" void OnInterrupt(int) { g_interrupted.store(true); }
+
+class InterruptGuard {
+ public:
+  explicit InterruptGuard(bool on) : on_(on) {
+    if (!on_) return;
+    g_interrupted.store(false);
+    struct sigaction sa {};
+    sa.sa_handler = OnInterrupt;
+    sigemptyset(&sa.sa_mask);
+    sigaction(SIGINT, &sa, &old_);
+  }
+  ~InterruptGuard() {
+    if (on_) sigaction(SIGINT, &old_, nullptr);
+  }
+  const std::atomic<bool>* flag() const { return on_ ? &g_interrupted : nullptr; }
+  InterruptGuard(const InterruptGuard&) = delete;
+  InterruptGuard& operator=(const InterruptGuard&) = delete;
+
+ private:
+  bool on_;
+  struct sigaction old_ {};
+};
+
+/// Whether Python calls from its main thread, the one its signal handlers run on (GIL held).
+bool OnMainThread() {
+  const py::module_ threading = py::module_::import("threading");
+  return threading.attr("current_thread")().is(threading.attr("main_thread")());
+}
+
+void RaiseIfInterrupted(const InterruptGuard& guard) {
+  if (guard.flag() && guard.flag()->load()) {
+    PyErr_SetNone(PyExc_KeyboardInterrupt);
+    throw py::error_already_set();
+  }
+}
+
 // ---- atc.run
 
 py::dict Run(const std::string& path, const std::string& ini, const std::string& origin, const Overrides& overrides,
@@ -174,6 +215,8 @@ py::dict Run(const std::string& path, const std::string& ini, const std::string&
   experiment::RunPlan plan;
   cli::FinishedRun run;
   analysis::RunVerification verification;
+  // A run into a file is not interrupted (RunToFile publishes what it ran); one in memory is.
+  InterruptGuard interrupt(output.empty() && OnMainThread());
   Translated([&] {
     py::gil_scoped_release release;
     plan = cli::SingleRunPlan(LoadConfig(path, ini, origin, overrides, allow_unstable_gains));
@@ -186,6 +229,7 @@ py::dict Run(const std::string& path, const std::string& ini, const std::string&
       wo.force = force;
       cli::RunToFile(plan, sim, output, wo, &run);  // the file atc run writes, the same way
     } else {
+      sim.SetCancelFlag(interrupt.flag());
       sim.Run(plan, run.result);
     }
     if (plan.config.output.verify) {
@@ -194,6 +238,7 @@ py::dict Run(const std::string& path, const std::string& ini, const std::string&
     }
     return 0;
   });
+  RaiseIfInterrupted(interrupt);
   const closed_loop::Model& model = *plan.model;
   const experiment::RunResult& r = run.result;
   const size_t n = plan.time.size();
@@ -238,6 +283,7 @@ py::dict Sweep(const std::string& path, const std::string& ini, const std::strin
   std::vector<io::RunRow> rows;          // in run order
   std::vector<double> figures, draws;    // R x F, R x D
   std::vector<double> states, channels;  // R x N x width
+  InterruptGuard interrupt(OnMainThread());
   Translated([&] {
     py::gil_scoped_release release;
     experiment::Config cfg = LoadConfig(path, ini, origin, overrides, allow_unstable_gains);
@@ -279,6 +325,7 @@ py::dict Sweep(const std::string& path, const std::string& ini, const std::strin
     }
     experiment::SweepOptions opt;
     opt.threads = threads;
+    opt.stop = interrupt.flag();
     if (c.output.verify)
       opt.process = [](const experiment::RunPlan& plan, experiment::SweepRecord& rec) {
         rec.verdict = analysis::VerifyResult(plan, rec.result);
@@ -298,6 +345,7 @@ py::dict Sweep(const std::string& path, const std::string& ini, const std::strin
     });
     return 0;
   });
+  RaiseIfInterrupted(interrupt);
   const closed_loop::Model& model = *base.model;
   const auto sR = static_cast<py::ssize_t>(R);
   py::dict out;
@@ -369,6 +417,11 @@ PYBIND11_MODULE(_core, m) {
   m.doc() = "atc's compiled core (use the functions of the package atc: docs/python.md)";
   // A read deadline is a SIGALRM that ends the process (io/hdf5_file.h): not in an interpreter.
   io::SetReadDeadlineSeconds(0);
+  // The /runs row, field for field (io/hdf5_file.h): the dtype of atc.sweep's table.
+  PYBIND11_NUMPY_DTYPE(atc::io::RunRow, run, status, message, t_end, seed, steps, rhs_evals, lin_rhs_evals, jac_evals,
+                       err_test_fails, nonlin_iters, nonlin_conv_fails, last_step, wall_time_s, final_position_error, V0,
+                       V_end, max_V_increase, max_V_rate_claimed, max_V_rate, peak_tau, convergence_time, control_effort,
+                       verified, failed_checks, identity_residual, outside_theory);
   m.attr("version") = ATC_VERSION;
   m.attr("git_commit") = ATC_GIT_COMMIT;
   m.def("run", &python::Run, py::arg("path"), py::arg("ini"), py::arg("origin"), py::arg("overrides"),
@@ -382,7 +435,6 @@ PYBIND11_MODULE(_core, m) {
         int (*f)(const std::vector<std::string>&, const std::string&) = nullptr;
         if (name == "analyze") f = &cli::AnalyzeCommand;
         else if (name == "sweep") f = &cli::SweepCommand;
-        else if (name == "run") f = &cli::RunCommand;
         else throw py::value_error("unknown command '" + name + "'");
         const python::Captured c = python::RunCommand(f, words, command_line);
         python::RaiseOnError(c);

@@ -406,3 +406,38 @@ def test_the_notebook_example_runs_as_written(tmp_path):
     assert p.returncode == 0, p.stderr
     assert re.match(r"^ok pass \S+", p.stdout), p.stdout
     assert (tmp_path / "e_x.png").stat().st_size > 1000
+
+
+# ---------------------------------------------------------------- Ctrl-C
+
+INTERRUPTED = r"""
+import os, signal, threading, time
+import atc
+def later():
+    time.sleep(0.5)
+    os.kill(os.getpid(), signal.SIGINT)
+for what in ("sweep", "run"):
+    threading.Thread(target=later).start()
+    t0 = time.monotonic()
+    try:
+        if what == "sweep":
+            atc.sweep(None, {"sweep.runs": 100000, "solver.t_final": 10,
+                             "sweep.initial.theta_k_hat": "factor uniform 0.5 1.5"}, threads=1)
+        else:
+            atc.run({"solver.t_final": 100000, "output.rate_hz": 1})
+        print(what, "not interrupted")
+    except KeyboardInterrupt:
+        print(what, "interrupted after %.1f s" % (time.monotonic() - t0))
+print("alive")
+"""
+
+
+def test_ctrl_c_interrupts_a_run_or_sweep_in_memory():
+    p = subprocess.run([sys.executable, "-c", INTERRUPTED], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                       text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    lines = p.stdout.splitlines()
+    assert lines[-1] == "alive", p.stdout
+    for what, line in zip(("sweep", "run"), lines):
+        m = re.match(rf"{what} interrupted after ([0-9.]+) s", line)
+        assert m and float(m.group(1)) < 10, p.stdout
