@@ -159,7 +159,7 @@ target_link_libraries(atc_run_path PUBLIC atc_io atc_analysis atc_experiment)
 # that started more than one process (src/cli/mpi_support.cc).
 # main.cc is the executables' own (the Python extension links the commands without it).
 add_library(atc_cli OBJECT src/cli/arguments.cc src/cli/summaries.cc src/cli/run_command.cc
-            src/cli/sweep_command.cc src/cli/merge_command.cc src/cli/analyze_command.cc)
+            src/cli/sweep_command.cc src/cli/merge_command.cc src/cli/analyze_command.cc src/cli/identity_command.cc)
 target_link_libraries(atc_cli PUBLIC atc_run_path atc_report atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
 add_executable(atc src/cli/main.cc src/cli/mpi_support.cc)
 target_link_libraries(atc PRIVATE atc_cli)

@@ -211,7 +211,20 @@ void Audit(const Selection& s, std::vector<AnalysedRun>* results) {
     for (size_t i = 0; i < k; ++i) pick.push_back(i * r.size() / k);
   }
   for (size_t i : pick) {
-    analysis::AuditResult au = analysis::AuditRun(s.RunConfig(s.slots[i]), r[i].v);
+    // Re-simulated only as Validate accepts it: a crafted /sweep/draws value (a 1 GHz camera,
+    // say) is refused as a crafted /config is (exit 2), not allocated and run.
+    const experiment::Config c = s.RunConfig(s.slots[i]);
+    try {
+      experiment::Validate(c);
+    } catch (const experiment::ConfigError& e) {
+      if (std::string(r[i].row.status) == experiment::status::kInvalidConfig) {
+        r[i].audit = "not audited (its configuration was refused when it ran)";
+        continue;
+      }
+      throw experiment::ConfigError(s.file() + ", run " + std::to_string(r[i].row.run) +
+                                    ": the stored configuration is not valid: " + e.what());
+    }
+    analysis::AuditResult au = analysis::AuditRun(c, r[i].v);
     r[i].audit = std::move(au.verdict);
     r[i].audit_checks = std::move(au.checks);
   }
@@ -322,12 +335,8 @@ void PrintText(std::ostream& os, const Selection& s, const ReportTotals& t, cons
 int WriteJson(const Selection& s, const ReportTotals& totals, const std::vector<AnalysedRun>& results) {
   if (!s.args.has("json")) return kContinue;
   const std::string path = s.args.str("json");
-  if (path == "-") {  // the report on stdout (the text report went to stderr)
+  if (path == "-") {  // the report on stdout (the text report went to stderr); a lost stdout is main()'s exit 1
     std::cout << AnalyzeReportJson(totals, results) << std::flush;
-    if (!std::cout) {
-      std::cerr << "atc: error: cannot write the JSON report to stdout\n";
-      return kExitError;
-    }
     return kContinue;
   }
   try {
@@ -362,7 +371,14 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
   const int verified = VerifySelected(s, &results, &samples);
   if (verified != kContinue) return verified;
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  if (s.audit > 0) Audit(s, &results);
+  if (s.audit > 0) {
+    try {
+      Audit(s, &results);
+    } catch (const experiment::ConfigError& e) {  // a crafted /sweep/draws value: bad input, as a crafted /config
+      std::cerr << "atc: error: " << OneLine(e.what()) << "\n";
+      return kExitBadInput;
+    }
+  }
 
   ReportTotals totals;
   totals.file = s.file();
