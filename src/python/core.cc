@@ -391,10 +391,13 @@ py::list Keys() {
     d["unit"] = k.unit;
     d["help"] = k.help;
     d["integer"] = k.integer;
-    // Which controller types read the key: a [controller] key only the types that list it,
-    // every other key all of them.
+    // Which controller types read the key: a [controller] key only the types that list it (the
+    // rule of Validate, which refuses it for the others), except type, allow_unstable_gains and
+    // mutation, which every type has; every other key all of them.
     std::vector<std::string> types;
-    if (k.name.rfind("controller.", 0) == 0 && k.name != "controller.type") {
+    const bool every = k.name == "controller.type" || k.name == "controller.allow_unstable_gains" ||
+                       k.name == "controller.mutation";
+    if (k.name.rfind("controller.", 0) == 0 && !every) {
       const std::string key = k.name.substr(std::strlen("controller."));
       for (const experiment::ControllerType& t : experiment::Registry())
         if (std::find(t.keys.begin(), t.keys.end(), key) != t.keys.end() ||

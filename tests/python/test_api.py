@@ -239,16 +239,18 @@ def test_keys_are_the_table_of_help_markdown(atc_bin):
         k = keys[name]
         assert ("(empty)" if k["default"] == "" else f"`{k['default']}`") == default.replace("\\|", "|"), name
         assert k["unit"] == unit, name
-    types = [t["name"] if isinstance(t, dict) else t for t in keys["controller.type"]["types"]]
-    assert "yih_wu_2020" in types and len(types) >= 4
+    assert "yih_wu_2020" in keys["robot.m1"]["types"] and len(keys["robot.m1"]["types"]) >= 4
     # a [controller] key is read by the types that list it in `atc run --help`
     help_text = cli(atc_bin, ["run", "--help"]).stdout.decode()
     listed = {}
     for m in re.finditer(r"^  ([a-z_0-9]+)(?: \(default\))?\n      .*\n      keys: (.*)$", help_text, re.M):
         listed[m.group(1)] = {w.strip() for w in m.group(2).split(",")}
     assert listed
+    every = {"controller.type", "controller.allow_unstable_gains", "controller.mutation"}
+    for name in every:
+        assert sorted(keys[name]["types"]) == sorted(listed), name
     for name, k in keys.items():
-        if name.startswith("controller.") and name != "controller.type":
+        if name.startswith("controller.") and name not in every:
             short = name[len("controller."):]
             expected = sorted(t for t, ks in listed.items() if short in ks or name in ks)
             assert sorted(k["types"]) == expected, name
