@@ -34,11 +34,17 @@ if(ATC_WITH_PYTHON)
     set_target_properties(${lib} PROPERTIES POSITION_INDEPENDENT_CODE ON)
     target_compile_options(${lib} PRIVATE -fno-semantic-interposition)
   endforeach()
-  pybind11_add_module(atc_core MODULE ${CMAKE_SOURCE_DIR}/src/python/core.cc ${CMAKE_SOURCE_DIR}/src/cli/mpi_support.cc)
-  # The commands themselves (atc_cli: atc analyze and atc sweep run in-process for atc.analyze
-  # and atc.sweep(output=...)); --exclude-libs keeps the static libraries' symbols (Boost, the
-  # project's) out of the extension's exports.
-  target_link_libraries(atc_core PRIVATE atc_cli atc_run_path atc_report atc_io atc_analysis atc_experiment)
+  # The commands themselves (atc_cli's objects: atc analyze and atc sweep run in-process for
+  # atc.analyze and atc.sweep(output=...)), with the shared Boost.Program_options (Debian's
+  # static archive is not position-independent); --exclude-libs keeps the static libraries'
+  # symbols out of the extension's exports. No LTO (pybind11's default): the objects are the
+  # ones the executables link.
+  set(CMAKE_INTERPROCEDURAL_OPTIMIZATION OFF)
+  find_library(ATC_BOOST_PO_SHARED NAMES libboost_program_options.so REQUIRED)
+  pybind11_add_module(atc_core MODULE ${CMAKE_SOURCE_DIR}/src/python/core.cc ${CMAKE_SOURCE_DIR}/src/cli/mpi_support.cc
+                      $<TARGET_OBJECTS:atc_cli>)
+  target_link_libraries(atc_core PRIVATE atc_run_path atc_report atc_io atc_analysis atc_experiment ${ATC_BOOST_PO_SHARED}
+                        Threads::Threads)
   target_link_options(atc_core PRIVATE -Wl,--exclude-libs,ALL)
   set_target_properties(atc_core PROPERTIES OUTPUT_NAME _core ATC_SHARED_HDF5 ON
                         LIBRARY_OUTPUT_DIRECTORY ${ATC_PYTHON_DIR}/atc)

@@ -82,6 +82,7 @@ CASES = {
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_run_gives_the_arrays_of_atc_run_bit_for_bit(atc_bin, tmp_path, case):
     ini, ov = CASES[case]
+    ov = {**ov, "output.save": "full"}  # the study configurations keep only the table
     path = os.path.join(SRC, ini)
     out = tmp_path / "cli.h5"
     p = cli(atc_bin, ["run", "-q", "--config", path, "-o", out] + words(ov))
@@ -121,6 +122,7 @@ def test_run_gives_the_arrays_of_atc_run_bit_for_bit(atc_bin, tmp_path, case):
 @pytest.mark.parametrize("case", ["paper", "camera", "fails"])
 def test_verdict_is_the_run_object_of_atc_analyze(atc_bin, tmp_path, case):
     ini, ov = CASES[case]
+    ov = {**ov, "output.save": "full"}
     path = os.path.join(SRC, ini)
     out = tmp_path / "run.h5"
     r = atc.run(path, ov, output=out)
@@ -140,7 +142,7 @@ def test_path_text_and_dict_give_the_same_run():
     text = "[solver]\nt_final = 0.3\n[controller]\nkp = 0.001  # the paper's value\n"
     a = atc.run(text)
     b = atc.run({"solver.t_final": 0.3, "controller.kp": 0.001})
-    c = atc.run(None, {"solver.t_final": "0.3"})
+    c = atc.run(None, {"solver.t_final": "0.3", "controller.kp": "0.001"})
     for x in (b, c):
         assert same_bits(a.states["q"], x.states["q"])
         assert same_bits(a.channels["x"], x.channels["x"])
@@ -402,7 +404,7 @@ def example_lines():
 def test_the_notebook_example_runs_as_written(tmp_path):
     code = example_lines()
     assert len(code.strip().splitlines()) == 5
-    env = dict(os.environ, MPLBACKEND="Agg")
+    env = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=os.path.dirname(os.path.dirname(os.path.abspath(atc.__file__))))
     p = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
                        stderr=subprocess.PIPE, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
@@ -415,6 +417,7 @@ def test_the_notebook_example_runs_as_written(tmp_path):
 INTERRUPTED = r"""
 import os, signal, threading, time
 import atc
+atc.keys()  # the package imported (h5py too) before the signal comes
 def later():
     time.sleep(0.5)
     os.kill(os.getpid(), signal.SIGINT)
@@ -435,8 +438,9 @@ print("alive")
 
 
 def test_ctrl_c_interrupts_a_run_or_sweep_in_memory():
+    env = dict(os.environ, PYTHONPATH=os.path.dirname(os.path.dirname(os.path.abspath(atc.__file__))))
     p = subprocess.run([sys.executable, "-c", INTERRUPTED], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                       text=True, timeout=120)
+                       text=True, timeout=120, env=env)
     assert p.returncode == 0, p.stderr
     lines = p.stdout.splitlines()
     assert lines[-1] == "alive", p.stdout
