@@ -351,8 +351,7 @@ class HeldJudge {
 }  // namespace
 
 bool HasHeldInputs(const closed_loop::Model& model) {
-  const closed_loop::Slice* b = model.block("segment");
-  return b != nullptr && b->discrete;
+  return model.segment_offset() >= 0;
 }
 
 void CheckHeldInputs(const StoredRun& run, CheckResult* segments, CheckResult* held) {

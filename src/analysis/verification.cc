@@ -295,8 +295,7 @@ class RunSamples {
 
   /// The events and the resolution guard of the header, and the quadrature-error estimates of V'.
   void Guards() {
-    const closed_loop::Slice* segment_block = model.block("segment");
-    seg = segment_block != nullptr && segment_block->discrete ? segment_block->offset : -1;
+    seg = model.segment_offset();
     vdiff.assign(n, 0.0), h6.assign(n, 0.0);
     for (int k = 1; k + 1 < n; ++k) {
       const double h = 0.5 * (time[k + 1] - time[k - 1]);
