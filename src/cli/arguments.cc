@@ -246,14 +246,18 @@ ParsedArguments ParseArguments(const std::string& command, const std::vector<std
 
 std::string OneLine(const std::string& msg) {
   std::string out;
-  // A backstop: the values inside messages are shortened where they are quoted (ShowValue);
-  // no line, whatever it holds, is longer than this.
-  constexpr size_t kMaxLine = 4000;
+  // A backstop: the values inside messages are shortened where they are quoted (ShowValue,
+  // io::ShowPath); no line, whatever it holds, is longer than about this. A longer one loses its
+  // middle, not its end: the reason comes last ("...: cannot read it").
+  constexpr size_t kMaxLine = 4000, kKeepEnd = 1000;
+  if (msg.size() > kMaxLine) {
+    size_t head = kMaxLine - kKeepEnd, tail = msg.size() - kKeepEnd;
+    while (head > 0 && (static_cast<unsigned char>(msg[head]) & 0xC0) == 0x80) --head;
+    while (tail < msg.size() && (static_cast<unsigned char>(msg[tail]) & 0xC0) == 0x80) ++tail;
+    return OneLine(msg.substr(0, head)) + "[... " + std::to_string(tail - head) + " bytes ...]" +
+           OneLine(msg.substr(tail));
+  }
   for (char ch : msg) {
-    if (out.size() >= kMaxLine) {
-      out += "... (" + std::to_string(msg.size()) + " bytes)";
-      break;
-    }
     const auto u = static_cast<unsigned char>(ch);
     if (ch == '\n') out += "\\n";
     else if (ch == '\r') out += "\\r";

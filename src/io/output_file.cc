@@ -4,12 +4,16 @@
 #include <limits.h>
 #include <signal.h>
 #include <stdio.h>
+#include <sys/random.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
 #include <atomic>
 #include <cerrno>
+#include <chrono>
 #include <cstring>
+
+#include "atc/experiment/config.h"
 
 namespace atc::io {
 namespace {
@@ -18,6 +22,32 @@ std::string Folder(const std::string& path) {
   const size_t slash = path.find_last_of('/');
   if (slash == std::string::npos) return ".";
   return slash == 0 ? "/" : path.substr(0, slash);
+}
+
+/// The last component of a path, and everything before it (with its slash, or "").
+std::pair<std::string, std::string> SplitName(const std::string& path) {
+  const size_t slash = path.find_last_of('/');
+  if (slash == std::string::npos) return {"", path};
+  return {path.substr(0, slash + 1), path.substr(slash + 1)};
+}
+
+/// The first `n` bytes of a name, not cutting a UTF-8 sequence in two.
+std::string Prefix(const std::string& name, size_t n) {
+  if (name.size() <= n) return name;
+  while (n > 0 && (static_cast<unsigned char>(name[n]) & 0xC0) == 0x80) --n;
+  return name.substr(0, n);
+}
+
+/// 64-bit FNV-1a, as hex.
+std::string Fnv(const std::string& s) {
+  unsigned long long h = 1469598103934665603ULL;
+  for (unsigned char c : s) {
+    h ^= c;
+    h *= 1099511628211ULL;
+  }
+  char buf[20];
+  std::snprintf(buf, sizeof buf, "%016llx", h);
+  return buf;
 }
 
 // The temporary files a signal handler must delete: a fixed table (no allocation, no locks in
@@ -63,29 +93,80 @@ extern "C" void RemovePendingAndDie(int sig) {
 
 void CheckOutputPath(const std::string& path, bool force, const std::string& option) {
   if (path.empty()) throw FileError(option + ": a file name is required");
-  const std::string folder = Folder(path);
+  const std::string folder = Folder(path), shown = ShowPath(path);
   struct stat st {};
   if (stat(folder.c_str(), &st) != 0 || !S_ISDIR(st.st_mode))
-    throw FileError(option + " '" + path + "': folder '" + folder + "' does not exist");
+    throw FileError(option + " '" + shown + "': folder '" + ShowPath(folder) + "' does not exist");
+  if (SplitName(path).second.size() > NAME_MAX)
+    throw FileError(option + " '" + shown + "': the file name is " + std::to_string(SplitName(path).second.size()) +
+                    " bytes long, at most " + std::to_string(NAME_MAX));
   if (lstat(path.c_str(), &st) == 0) {
-    if (S_ISDIR(st.st_mode)) throw FileError(option + " '" + path + "' is a folder");
-    if (!S_ISREG(st.st_mode)) throw FileError(option + " '" + path + "' exists and is not a regular file; not replaced");
-    if (!force) throw FileError(option + " '" + path + "' exists already; pass --force to replace it");
+    if (S_ISDIR(st.st_mode)) throw FileError(option + " '" + shown + "' is a folder");
+    if (!S_ISREG(st.st_mode)) throw FileError(option + " '" + shown + "' exists and is not a regular file; not replaced");
+    if (!force) throw FileError(option + " '" + shown + "' exists already; pass --force to replace it");
   }
-  // access(W_OK) says yes to root everywhere; creating a file is the only real test.
-  const std::string probe = path + ".probe-" + std::to_string(getpid());
-  const int fd = ::open(probe.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
-  if (fd < 0) throw FileError(option + " '" + path + "': cannot create files in '" + folder + "' (" + std::strerror(errno) + ")");
-  ::close(fd);
-  ::unlink(probe.c_str());
+  // access(W_OK) says yes to root everywhere; creating a file is the only real test. The probe's
+  // name is random, not the PID: in a container every atc has the same PID, and a probe left by
+  // a killed one must not block the next (an entry at the name is skipped, never deleted).
+  for (int attempt = 0;; ++attempt) {
+    const std::string probe = SiblingName(path, ".probe-" + RandomNonce());
+    const int fd = ::open(probe.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
+    if (fd < 0 && errno == EEXIST && attempt < 8) continue;
+    if (fd < 0)
+      throw FileError(option + " '" + ShowPath(path) + "': cannot create files in '" + ShowPath(folder) + "' (" +
+                      std::strerror(errno) + ")");
+    ::close(fd);
+    ::unlink(probe.c_str());
+    return;
+  }
+}
+
+std::string RandomNonce() {
+  unsigned long long v = 0;
+  if (getrandom(&v, sizeof v, GRND_NONBLOCK) != static_cast<ssize_t>(sizeof v)) {
+    // No entropy yet (early boot) or no getrandom: the clock, the address space and a counter.
+    static std::atomic<unsigned long long> counter{0};
+    const unsigned long long t =
+        static_cast<unsigned long long>(std::chrono::steady_clock::now().time_since_epoch().count());
+    v = t * 0x9E3779B97F4A7C15ULL ^ reinterpret_cast<uintptr_t>(&v) ^ (counter.fetch_add(1) << 48) ^
+        static_cast<unsigned long long>(getpid());
+  }
+  char buf[20];
+  std::snprintf(buf, sizeof buf, "%016llx", v);
+  return buf;
+}
+
+std::string SiblingName(const std::string& path, const std::string& suffix) {
+  const auto [folder, name] = SplitName(path);
+  if (name.size() + suffix.size() <= NAME_MAX) return path + suffix;
+  return folder + Prefix(name, NAME_MAX > suffix.size() ? NAME_MAX - suffix.size() : 0) + suffix;
+}
+
+std::string DerivedName(const std::string& path, const std::string& suffix) {
+  const auto [folder, name] = SplitName(path);
+  if (name.size() + suffix.size() <= NAME_MAX) return path + suffix;
+  // Shortened, and told apart from other names of the same beginning by a hash of the whole.
+  const std::string tag = "~" + Fnv(name);
+  return folder + Prefix(name, NAME_MAX - suffix.size() - tag.size()) + tag + suffix;
 }
 
 std::string TemporaryName(const std::string& path) {
-  const std::string base = path + ".tmp-" + std::to_string(getpid());
-  std::string name = base;
   struct stat st {};
-  for (int k = 1; lstat(name.c_str(), &st) == 0; ++k) name = base + "-" + std::to_string(k);
-  return name;
+  for (;;) {
+    const std::string name = SiblingName(path, ".tmp-" + RandomNonce());
+    if (lstat(name.c_str(), &st) != 0) return name;
+  }
+}
+
+std::string ShowPath(const std::string& path) {
+  // Long paths keep their beginning and their end (the file name), so that the reason after
+  // them in a message stays on its line.
+  constexpr size_t kHead = 96, kTail = 320;
+  if (path.size() <= kHead + kTail + 32) return path;
+  size_t head = kHead, tail = path.size() - kTail;
+  while (head > 0 && (static_cast<unsigned char>(path[head]) & 0xC0) == 0x80) --head;
+  while (tail < path.size() && (static_cast<unsigned char>(path[tail]) & 0xC0) == 0x80) ++tail;
+  return path.substr(0, head) + "[... " + std::to_string(tail - head) + " bytes ...]" + path.substr(tail);
 }
 
 void RefuseInputAsOutput(const std::string& output, const std::vector<std::string>& inputs, const std::string& option) {
@@ -94,7 +175,7 @@ void RefuseInputAsOutput(const std::string& output, const std::vector<std::strin
   for (const std::string& in : inputs) {
     struct stat st {};
     if (stat(in.c_str(), &st) == 0 && st.st_dev == out.st_dev && st.st_ino == out.st_ino)
-      throw FileError(option + " '" + output + "' is the input '" + in +
+      throw FileError(option + " '" + ShowPath(output) + "' is the input '" + ShowPath(in) +
                       "' (the same file); it is never replaced, not even with --force");
   }
 }
@@ -105,7 +186,7 @@ void Publish(const std::string& tmp, const std::string& path, bool force) {
   if (rc != 0) {
     const int err = errno;
     ::unlink(tmp.c_str());
-    throw WriteError("'" + path + "': cannot create it (" + std::strerror(err) + ")");
+    throw WriteError("'" + ShowPath(path) + "': cannot create it (" + std::strerror(err) + ")");
   }
 }
 
@@ -119,7 +200,8 @@ PendingOutput::PendingOutput(std::string path, bool force, std::string tmp)
   }
   // Listed for the signal handler now, not at Created(): a signal between the file's creation
   // (inside H5Fcreate or open) and Created() would otherwise leave it behind. Nothing was at this
-  // name when it was chosen, and it carries this process's PID.
+  // name when it was chosen, and it carries a random nonce (not the PID, which a container
+  // gives every process alike).
   slot_ = Register(tmp_);
 }
 
@@ -132,7 +214,7 @@ void PendingOutput::Created() { created_ = true; }
 
 int PendingOutput::CreateExclusive() {
   const int fd = ::open(tmp_.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
-  if (fd < 0) throw FileError("cannot create '" + tmp_ + "' (" + std::strerror(errno) + ")");
+  if (fd < 0) throw WriteError("cannot create '" + ShowPath(tmp_) + "' (" + std::strerror(errno) + ")");
   Created();
   return fd;
 }

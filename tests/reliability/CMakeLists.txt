@@ -17,3 +17,9 @@ atc_reliability_test(reliability_fault_test fault_test.cc "reliability" atc_io)
 atc_reliability_test(reliability_disk_full_test disk_full_test.cc "reliability" atc_io)
 atc_reliability_test(reliability_found_bugs_test found_bugs_test.cc "reliability")
 atc_reliability_test(reliability_sequence_test sequence_test.cc "reliability" atc_io)
+
+# getpid() = a constant, by LD_PRELOAD: atc as a PID namespace runs it (io_names_test.cc).
+add_library(atc_constant_pid MODULE constant_pid.cc)
+atc_reliability_test(reliability_io_names_test io_names_test.cc "reliability" atc_io)
+target_compile_definitions(reliability_io_names_test PRIVATE ATC_CONSTANT_PID_SHIM="$<TARGET_FILE:atc_constant_pid>")
+add_dependencies(reliability_io_names_test atc_constant_pid)

@@ -35,9 +35,27 @@ void CheckOutputPath(const std::string& path, bool force, const std::string& opt
 void RefuseInputAsOutput(const std::string& output, const std::vector<std::string>& inputs,
                          const std::string& option = "--output");
 
-/// A temporary name beside `path` at which nothing exists yet: PATH.tmp-PID, or PATH.tmp-PID-N if
-/// a stale entry (another process's, or the user's) has that name. Never deleted unless created.
+/// A temporary name beside `path` at which nothing exists yet: PATH.tmp-NONCE, NONCE 16 random
+/// hex digits (getrandom), never the PID: in a PID namespace (Docker, Podman, Apptainer,
+/// Kubernetes) every atc has the same PID, so a killed one's leftovers would hold the next one's
+/// name. Fits NAME_MAX (SiblingName). Never deleted unless created.
 std::string TemporaryName(const std::string& path);
+
+/// 16 hex digits from getrandom(2) (or, if the kernel has no entropy yet, from the clock, an
+/// address and a counter): a name part that no other process, or earlier run, picks.
+std::string RandomNonce();
+
+/// `path` + `suffix`, its file name shortened (never the folder) so that name and suffix fit
+/// NAME_MAX: a user's legal name of up to 255 bytes gets a temporary name of its own.
+std::string SiblingName(const std::string& path, const std::string& suffix);
+/// The same for a name that must be found again from `path` alone (a sweep's parts folder): when
+/// it is shortened, a hash of the whole file name keeps two long names that begin alike apart.
+std::string DerivedName(const std::string& path, const std::string& suffix);
+
+/// A path as messages quote it: one over ~450 bytes shortened in the middle, so that its file
+/// name and the reason after it stay on the message's one line (whose control bytes the CLI's
+/// error printer escapes; text printed otherwise goes through experiment::ShowValue too).
+std::string ShowPath(const std::string& path);
 
 /// Moves a finished temporary file onto its final name; without force it never replaces a file.
 /// On failure the temporary file is deleted and FileError names `path`.
@@ -49,7 +67,8 @@ void Publish(const std::string& tmp, const std::string& path, bool force);
 ///   ...; out.Commit();                         // renamed onto `path`
 /// Until Commit(), the destructor deletes the temporary file if Created() was called, and a
 /// SIGINT, SIGTERM or SIGHUP (once RemovePendingOutputsOnSignals() is installed) deletes whatever
-/// is at the temporary name: nothing was there when the name was chosen, and it carries the PID.
+/// is at the temporary name: nothing was there when the name was chosen, and it carries a random
+/// nonce.
 class PendingOutput {
  public:
   /// `tmp`, when given, is a fixed name of atc's own (inside a sweep's parts folder), replaced
