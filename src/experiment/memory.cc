@@ -31,7 +31,14 @@ double RunBytes(const Config& cfg, bool verify, bool audit) {
   for (const auto& b : model->blocks()) values += b.size;
   for (const auto& c : model->channels()) values += c.size;
   const double factor = (verify ? kVerifyFactor : kWriteFactor) + (audit ? kAuditFactor : 0.0);
-  return static_cast<double>(SampleCount(cfg)) * values * 8.0 * factor;
+  return static_cast<double>(SampleCount(cfg)) * values * 8.0 * factor + EventLoopBytes(cfg);
+}
+
+double EventLoopBytes(const Config& cfg) {
+  const EffectsConfig& e = cfg.effects;
+  if (!(e.fps > 0.0)) return 0.0;
+  const double frames = std::floor(e.total_latency() * e.fps) + 3.0;  // as events.cc sizes its ring
+  return frames * kBytesPerFrameInFlight;
 }
 
 double MemoryBudget() {

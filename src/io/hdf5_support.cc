@@ -13,7 +13,7 @@ namespace atc::io::detail {
 namespace {
 
 unsigned g_deadline_seconds = 10;
-char g_deadline_line[1024];
+char g_deadline_line[8192];
 size_t g_deadline_length = 0;
 
 extern "C" void OnReadDeadline(int) {
@@ -59,14 +59,14 @@ void WriteStringAttribute(hid_t obj, const char* name, const std::string& value)
   Handle attr(H5Acreate2(obj, name, type.get(), space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose,
               std::string("creating attribute ") + name);
   const char* p = value.c_str();
-  Check(H5Awrite(attr.get(), type.get(), &p), std::string("writing attribute ") + name);
+  CheckWrite(H5Awrite(attr.get(), type.get(), &p), std::string("writing attribute ") + name);
 }
 
 void WriteIntAttribute(hid_t obj, const char* name, long value) {
   Handle space(H5Screate(H5S_SCALAR), H5Sclose, "H5Screate");
   Handle attr(H5Acreate2(obj, name, H5T_NATIVE_LONG, space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose,
               std::string("creating attribute ") + name);
-  Check(H5Awrite(attr.get(), H5T_NATIVE_LONG, &value), std::string("writing attribute ") + name);
+  CheckWrite(H5Awrite(attr.get(), H5T_NATIVE_LONG, &value), std::string("writing attribute ") + name);
 }
 
 Handle SmallConversionBuffer() {
@@ -82,17 +82,17 @@ void WriteStringDataset(hid_t loc, const char* name, const std::string& value) {
             H5Dclose, std::string("creating ") + name);
   const char* p = value.c_str();
   Handle dxpl = SmallConversionBuffer();
-  Check(H5Dwrite(ds.get(), type.get(), H5S_ALL, H5S_ALL, dxpl.get(), &p), std::string("writing ") + name);
+  CheckWrite(H5Dwrite(ds.get(), type.get(), H5S_ALL, H5S_ALL, dxpl.get(), &p), std::string("writing ") + name);
 }
 
 void WriteDoubles(hid_t loc, const char* name, const std::vector<double>& v) {
   const hsize_t n = v.size();
   Handle space(H5Screate_simple(1, &n, nullptr), H5Sclose, "H5Screate_simple");
   Handle dcpl(H5Pcreate(H5P_DATASET_CREATE), H5Pclose, "H5Pcreate");
-  Check(H5Pset_fill_time(dcpl.get(), H5D_FILL_TIME_NEVER), "H5Pset_fill_time");
+  CheckWrite(H5Pset_fill_time(dcpl.get(), H5D_FILL_TIME_NEVER), "H5Pset_fill_time");
   Handle ds(H5Dcreate2(loc, name, H5T_NATIVE_DOUBLE, space.get(), H5P_DEFAULT, dcpl.get(), H5P_DEFAULT), H5Dclose,
             std::string("creating ") + name);
-  Check(H5Dwrite(ds.get(), H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()),
+  CheckWrite(H5Dwrite(ds.get(), H5T_NATIVE_DOUBLE, H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()),
         std::string("writing ") + name);
 }
 
@@ -105,7 +105,7 @@ void WriteNames(hid_t loc, const char* name, const std::vector<std::string>& nam
   std::vector<const char*> p;
   for (const std::string& s : names) p.push_back(s.c_str());
   Handle dxpl = SmallConversionBuffer();
-  if (n > 0) Check(H5Dwrite(ds.get(), type.get(), H5S_ALL, H5S_ALL, dxpl.get(), p.data()), std::string("writing ") + name);
+  if (n > 0) CheckWrite(H5Dwrite(ds.get(), type.get(), H5S_ALL, H5S_ALL, dxpl.get(), p.data()), std::string("writing ") + name);
 }
 
 void WriteNamesAttribute(hid_t obj, const char* name, const std::vector<std::string>& names) {
@@ -116,14 +116,14 @@ void WriteNamesAttribute(hid_t obj, const char* name, const std::vector<std::str
               std::string("creating attribute ") + name);
   std::vector<const char*> p;
   for (const std::string& s : names) p.push_back(s.c_str());
-  if (n > 0) Check(H5Awrite(attr.get(), type.get(), p.data()), std::string("writing attribute ") + name);
+  if (n > 0) CheckWrite(H5Awrite(attr.get(), type.get(), p.data()), std::string("writing attribute ") + name);
 }
 
 void WriteDoubleAttribute(hid_t obj, const char* name, double value) {
   Handle space(H5Screate(H5S_SCALAR), H5Sclose, "H5Screate");
   Handle attr(H5Acreate2(obj, name, H5T_NATIVE_DOUBLE, space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose,
               std::string("creating attribute ") + name);
-  Check(H5Awrite(attr.get(), H5T_NATIVE_DOUBLE, &value), std::string("writing attribute ") + name);
+  CheckWrite(H5Awrite(attr.get(), H5T_NATIVE_DOUBLE, &value), std::string("writing attribute ") + name);
 }
 
 Handle RunRowType(int version) {
@@ -355,7 +355,7 @@ void WriteLongLongAttribute(hid_t obj, const char* name, long long value) {
   Handle space(H5Screate(H5S_SCALAR), H5Sclose, "H5Screate");
   Handle attr(H5Acreate2(obj, name, H5T_NATIVE_LLONG, space.get(), H5P_DEFAULT, H5P_DEFAULT), H5Aclose,
               std::string("creating attribute ") + name);
-  Check(H5Awrite(attr.get(), H5T_NATIVE_LLONG, &value), std::string("writing attribute ") + name);
+  CheckWrite(H5Awrite(attr.get(), H5T_NATIVE_LLONG, &value), std::string("writing attribute ") + name);
 }
 
 std::vector<hsize_t> Dims(hid_t ds) {
@@ -375,7 +375,7 @@ void RequireFloat(hid_t ds, const std::string& name) {
     throw FileError("dataset '/" + name + "' holds " + ClassName(cls) + " values, expected floating-point numbers");
 }
 
-void RequireStored(hid_t ds, const std::string& name) {
+void RequireStored(hid_t ds, const std::string& name, double max_ratio) {
   Handle space(H5Dget_space(ds), H5Sclose, "H5Dget_space");
   Handle type(H5Dget_type(ds), H5Tclose, "reading the type of " + name);
   const hssize_t n = H5Sget_simple_extent_npoints(space.get());
@@ -391,13 +391,17 @@ void RequireStored(hid_t ds, const std::string& name) {
   if (n > 0 && (H5Dget_space_status(ds, &status) < 0 || status == H5D_SPACE_STATUS_NOT_ALLOCATED))
     throw FileError("dataset '/" + name + "' declares " + std::to_string(n) +
                     " values but the file does not store them all (never written: damaged or crafted file?)");
-  const double can_hold = filters > 0 ? kMaxCompression * stored + 65536.0 : stored;
+  const double can_hold = filters > 0 ? max_ratio * stored + 65536.0 : stored;
   if (declared > can_hold) {
     // As doubles: a crafted declaration can exceed what a long long holds (hdf5_fuzzer).
-    char bytes[96];
-    std::snprintf(bytes, sizeof(bytes), "%.6g bytes) but the file stores %.6g", declared, stored);
+    char bytes[160];
+    if (filters > 0)
+      std::snprintf(bytes, sizeof(bytes), "%.6g bytes) but the file stores %.6g bytes of it, compressed; at most %.0f:1 is "
+                    "accepted", declared, stored, max_ratio);
+    else
+      std::snprintf(bytes, sizeof(bytes), "%.6g bytes) but the file stores %.6g bytes of it", declared, stored);
     throw FileError("dataset '/" + name + "' declares " + std::to_string(n) + " values (" + bytes +
-                    " bytes of it (damaged or crafted file?)");
+                    " (damaged or crafted file?)");
   }
 }
 
@@ -420,6 +424,23 @@ std::vector<double> ReadAllDoubles(hid_t loc, const std::string& name, std::vect
           "reading " + name + " (damaged or truncated file?)");
   if (dims) *dims = d;
   return v;
+}
+
+void ReadRowBlocks(hid_t ds, hid_t type, size_t row_bytes, hsize_t rows, void* out, const std::string& what) {
+  if (rows == 0) return;
+  std::vector<hsize_t> dims = Dims(ds);
+  if (dims.empty() || dims[0] != rows) throw FileError("dataset '/" + what + "' has the wrong shape");
+  Handle filespace(H5Dget_space(ds), H5Sclose, "H5Dget_space");
+  std::vector<hsize_t> start(dims.size(), 0), count = dims;
+  for (hsize_t r = 0; r < rows; r += kRowBlock) {
+    start[0] = r;
+    count[0] = std::min(kRowBlock, rows - r);
+    Check(H5Sselect_hyperslab(filespace.get(), H5S_SELECT_SET, start.data(), nullptr, count.data(), nullptr),
+          "H5Sselect_hyperslab");
+    Handle mem(H5Screate_simple(static_cast<int>(count.size()), count.data(), nullptr), H5Sclose, "H5Screate_simple");
+    Check(H5Dread(ds, type, mem.get(), filespace.get(), H5P_DEFAULT, static_cast<char*>(out) + r * row_bytes),
+          "reading " + what + " (damaged or truncated file?)");
+  }
 }
 
 Handle SelectRow(hid_t filespace, const std::vector<hsize_t>& dims, hsize_t r) {
@@ -482,8 +503,7 @@ std::vector<std::string> ReadNames(hid_t loc, const std::string& name, size_t ma
 
 ReadDeadline::ReadDeadline(const std::string& path) : seconds_(g_deadline_seconds) {
   if (seconds_ == 0) return;
-  std::string p;
-  for (char c : path.substr(0, 400)) p += static_cast<unsigned char>(c) < 0x20 || c == 0x7f ? '?' : c;
+  const std::string p = experiment::ShowValue(ShowPath(path), 4096);  // printed raw by the handler
   const std::string line = "atc: error: '" + p + "': reading its metadata did not finish within " +
                            std::to_string(seconds_) + " s (a damaged file: libhdf5 loops on some damaged heaps)\n";
   g_deadline_length = std::min(line.size(), sizeof(g_deadline_line));

@@ -12,6 +12,7 @@
 
 #include <hdf5.h>
 
+#include "atc/experiment/memory.h"
 #include "atc/io/hdf5_file.h"
 
 namespace atc::io::detail {
@@ -125,15 +126,33 @@ void RequireFloat(hid_t ds, const std::string& name);
 /// and merge allocate 1.6 GB before refusing it.
 constexpr hsize_t kMaxSamples = 10000001;
 
-/// Deflate compresses at most about 1032:1; with the shuffle filter and headroom, 1100.
+/// How many times its stored bytes a deflated dataset may declare. Deflate itself packs at most
+/// about 1032:1 (kMaxCompression, with headroom: any other filtered dataset). What atc writes
+/// needs less (docs/reliability-io.md "Compression ratios", measured over paper runs, sweeps with
+/// output.compress and summary sweeps): the trajectories up to 216:1 (a run that stopped at t = 0
+/// is NaN padding; a set point's x_d is constant), /runs up to 30:1 (every run refused with the
+/// same message); /figures/values and /sweep/draws are not deflated (up to 3.3:1 in files of
+/// earlier releases, chunked by row). The bounds are about twice those, and a file whose data
+/// declare more is refused before anything of it is read.
 constexpr double kMaxCompression = 1100.0;
+constexpr double kMaxTrajectoryCompression = 400.0;
+constexpr double kMaxTableCompression = 64.0;
 
-void RequireStored(hid_t ds, const std::string& name);
+/// Refuses a dataset that declares more values than its stored bytes can hold: all of them if it
+/// is not filtered, `max_ratio` times them if it is (compressed).
+void RequireStored(hid_t ds, const std::string& name, double max_ratio = kMaxCompression);
 /// Every string field of a row read from a file ends with a NUL (a fixed-length field that
 /// the file fills completely has none).
 void Terminate(RunRow& row);
 /// Reads the whole float64 dataset `name`.
 std::vector<double> ReadAllDoubles(hid_t loc, const std::string& name, std::vector<hsize_t>* dims = nullptr);
+/// Rows read at once by ReadRowBlocks. libhdf5 keeps a map entry (two dataspaces, ~2 KB) per chunk
+/// a read touches: read whole, a table chunked by row (/figures/values and /sweep/draws of files
+/// before 2026-12) cost 4.4 KB per run and 0.2 ms per run (453 MB and 19 s for 100,000 runs).
+constexpr hsize_t kRowBlock = static_cast<hsize_t>(experiment::kRowsPerBlock);
+/// Reads rows [0, rows) of the dataset ds (of shape (rows, ...), `row_bytes` bytes per row in
+/// memory type `type`) into `out`, kRowBlock rows per H5Dread.
+void ReadRowBlocks(hid_t ds, hid_t type, size_t row_bytes, hsize_t rows, void* out, const std::string& what);
 /// Selects row `r` of a dataset of shape (R, ...) and returns the memory space of one row.
 Handle SelectRow(hid_t filespace, const std::vector<hsize_t>& dims, hsize_t r);
 /// Runs while a file's metadata is read (see the section comment above); 0 s disables it.

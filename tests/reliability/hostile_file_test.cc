@@ -6,7 +6,9 @@
 #include <sys/stat.h>
 
 #include <cstdio>
+#include <cstdlib>
 #include <fstream>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -78,12 +80,29 @@ class ReliabilityHostileFile : public ::testing::Test {
     std::vector<std::string> files;
     for (const auto& [name, size] : Snapshot(dir_.path()))
       if (name.size() > 3 && name.compare(name.size() - 3, 3, ".h5") == 0) {
-        const bool special = name.rfind("content_", 0) == 0 || name.rfind("value_", 0) == 0 ||
-                             name.rfind("outside_", 0) == 0 || name.rfind("judged_", 0) == 0 ||
-                             name.rfind("huge_", 0) == 0 || name.rfind("text_", 0) == 0;
+        bool special = false;
+        for (const char* p : {"content_", "value_", "outside_", "judged_", "huge_", "text_", "trust_", "attr_", "grid_",
+                              "budget_", "large_"})
+          special |= name.rfind(p, 0) == 0;
         if (prefix.empty() ? !special : name.rfind(prefix, 0) == 0) files.push_back(name);
       }
     return files;
+  }
+  /// Writes the `large_*` or `budget_*` files (make_hostile_files.py --only WHICH) into dir_.
+  void GenerateOnly(const std::string& which) {
+    const Outcome gen = Shell(Q(kPython) + " " + Q(kHere + "/make_hostile_files.py") + " " + Q(good_) + " " +
+                                  Q(dir_.path()) + " --only " + which,
+                              dir_.path());
+    ASSERT_EQ(gen.exit_code, 0) << gen.err;
+  }
+  /// `atc ARGS` under /usr/bin/time: its outcome and peak resident memory in MB.
+  Outcome Measured(const std::string& args, const std::string& env, double* peak_mb) {
+    const std::string mem = dir_ / ".maxrss";
+    const Outcome r = Shell(env + " /usr/bin/time -f %M -o " + Q(mem) + " timeout -k 5 60 " + Q(kAtc) + " " + args,
+                            dir_.path());
+    *peak_mb = std::atof(Slurp(mem).c_str()) / 1024.0;
+    ::unlink(mem.c_str());
+    return r;
   }
   void Summary(const char* what, int refused) {
     std::printf("[ measured ] %s: %d reader runs, %d refused correctly\n", what, tried_, refused);
@@ -276,6 +295,146 @@ TEST_F(ReliabilityHostileFile, HugeDeclaredShapesAreRefusedBeforeAllocating) {
   EXPECT_LT(ru.ru_maxrss, 400L * 1024) << "a reader (or the generator) peaked at " << ru.ru_maxrss / 1024 << " MB";
   Summary("huge declared shapes", refused);
   EXPECT_EQ(refused, tried_);
+}
+
+/// What a file says about itself that can be recomputed from its /config (issue 22 section 7):
+/// the configuration hash (of /config itself, not a label), the sweep's seed and runs, each
+/// run's grid values (from its index) and the run indices (0 <= run < sweep_runs, each once,
+/// a shard's own). When these tests were written no reader recomputed any of them: analyze and
+/// run --from accepted every file here, merge those its run list did not catch.
+TEST_F(ReliabilityHostileFile, FilesThatContradictTheirOwnConfigAreRefused) {
+  int refused = 0;
+  const std::vector<std::string> files = GenerateNamed("trust_");
+  ASSERT_EQ(files.size(), 10u);
+  for (const std::string& f : files) refused += RefusedByEveryReader(dir_ / f, f);
+  Summary("files that contradict their own /config", refused);
+  EXPECT_EQ(refused, tried_);
+}
+
+/// Root attributes outside what atc writes (issue 22 section 8): sweep_seed = -1, shard = 9/2
+/// (and 0/1, 1/two, a shard on a whole sweep), save = summary over stored trajectories,
+/// kind = run for 2 runs. Each was accepted by every reader when these tests were written.
+TEST_F(ReliabilityHostileFile, AttributesOutsideWhatAtcWritesAreRefusedNamingThem) {
+  int refused = 0;
+  const std::vector<std::string> files = GenerateNamed("attr_");
+  ASSERT_EQ(files.size(), 7u);
+  const std::map<std::string, std::string> named = {
+      {"attr_sweep_seed_negative.h5", "sweep_seed"}, {"attr_shard_9_of_2.h5", "shard"},
+      {"attr_shard_1_of_1.h5", "shard"}, {"attr_shard_not_a_fraction.h5", "shard"},
+      {"attr_shard_of_a_whole_sweep.h5", "shard"}, {"attr_save_summary_with_trajectories.h5", "save"},
+      {"attr_kind_run_with_2_runs.h5", "kind"}};
+  for (const std::string& f : files) {
+    refused += RefusedByEveryReader(dir_ / f, f);
+    const Outcome r = Atc("analyze " + Q(dir_ / f), dir_.path());
+    EXPECT_NE(r.err.find("attribute '" + named.at(f) + "'"), std::string::npos) << f << ": " << r.err;
+  }
+  Summary("attributes outside what atc writes", refused);
+  EXPECT_EQ(refused, tried_);
+}
+
+/// A /time that is not the output grid its /config gives (issue 22 section 4): longer, of another
+/// rate, or a /config with another t_final. The memory estimates count samples from /config.
+TEST_F(ReliabilityHostileFile, ATimeThatIsNotTheGridOfItsConfigIsRefused) {
+  int refused = 0;
+  const std::vector<std::string> files = GenerateNamed("grid_");
+  ASSERT_EQ(files.size(), 3u);
+  for (const std::string& f : files) refused += RefusedByEveryReader(dir_ / f, f);
+  Summary("a /time that is not the grid of /config", refused);
+  EXPECT_EQ(refused, tried_);
+}
+
+/// Tables compressed beyond what atc writes (issue 22 section 4): 200,000 runs in 0.5 MB. The
+/// bound was deflate's own 1100:1, and run --from and merge read them whole.
+TEST_F(ReliabilityHostileFile, TablesCompressedBeyondWhatAtcWritesAreRefused) {
+  int refused = 0;
+  GenerateOnly("budget");
+  std::vector<std::string> files;
+  for (const auto& [name, size] : Snapshot(dir_.path()))
+    if (name.rfind("budget_", 0) == 0) files.push_back(name);
+  ASSERT_EQ(files.size(), 1u);
+  for (const std::string& f : files) {
+    refused += RefusedByEveryReader(dir_ / f, f);
+    const Outcome r = Atc("run --from " + Q(dir_ / f) + " --run 0 -o " + Q(dir_ / "x.h5"), dir_.path());
+    EXPECT_NE(r.err.find("at most 64:1 is accepted"), std::string::npos) << r.err;
+  }
+  Summary("tables compressed beyond what atc writes", refused);
+  EXPECT_EQ(refused, tried_);
+}
+
+/// A valid file whose rows do not fit the memory budget (ATC_MEMORY_BUDGET_MB=40; the rows of
+/// 100,000 runs need ~70 MB) is refused by every reader before it reads them, naming the budget,
+/// and none grows beyond 40 MB. When this test was written `run --from` read them without any
+/// check (exit 0 at 110 MB), and analyze only after reading them.
+TEST_F(ReliabilityHostileFile, RowsBeyondTheMemoryBudgetAreRefusedBeforeTheyAreRead) {
+  GenerateOnly("large");
+  const std::string f = dir_ / "large_100000_runs.h5";
+  for (const Reader& rd : kReaders) {
+    TempDir out("hostile_out");
+    double peak = 0;
+    const Outcome r = Measured(rd.args(f, out.path()), "ATC_MEMORY_BUDGET_MB=40", &peak);
+    EXPECT_TRUE(RefusalProblems(r).empty()) << rd.name << ": " << RefusalProblems(r) << ": " << r.err;
+    EXPECT_NE(r.err.find("the memory budget is"), std::string::npos) << rd.name << ": " << r.err;
+    EXPECT_LT(peak, 40.0) << rd.name << " grew to " << peak << " MB before refusing";
+    EXPECT_TRUE(Snapshot(out.path()).empty()) << rd.name;
+    std::printf("[ measured ] %s on 100,000 runs under a 40 MiB budget: exit %d, peak %.0f MB\n", rd.name, r.exit_code, peak);
+  }
+  // Without the budget the same file is read (run --from replays its run 0).
+  TempDir out("hostile_out");
+  double peak = 0;
+  const Outcome r = Measured("run -q --from " + Q(f) + " --run 0 -o " + Q(out / "r.h5"), "", &peak);
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  std::printf("[ measured ] run --from on 100,000 runs: peak %.0f MB\n", peak);
+}
+
+/// /figures/values and /sweep/draws chunked by row, as atc wrote them before 2026-12: read
+/// whole, libhdf5 kept ~2 KB of bookkeeping per chunk (453 MB for 100,000 runs; "a 6 MB file cost
+/// 1.2 GB"). Read in blocks of rows, the file of 50,000 runs stays below 100 MB, and replays.
+TEST_F(ReliabilityHostileFile, TablesChunkedByRowAreReadInBoundedMemory) {
+  GenerateOnly("large");
+  const std::string f = dir_ / "large_50000_runs_chunked_by_row.h5";
+  TempDir out("hostile_out");
+  double peak = 0;
+  const Outcome r = Measured("run -q --from " + Q(f) + " --run 49999 -o " + Q(out / "r.h5"), "", &peak);
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_LT(peak, 100.0) << "run --from peaked at " << peak << " MB";
+  std::printf("[ measured ] run --from on 50,000 runs chunked by row: peak %.0f MB\n", peak);
+}
+
+/// Shards of two different grid sweeps, labelled one sweep: the second's config_hash set to the
+/// first's (merge compared that label alone), or its /config replaced by the first's too (its
+/// runs' grid values then are not those of their indices). Merge joined both into a file whose
+/// /config did not describe its runs, and analyze passed it. Both are refused now.
+TEST_F(ReliabilityHostileFile, ShardsOfAnotherGridAreNotMerged) {
+  const std::string common = " -q --threads 1 --runs 1 --seed 4 --solver.t_final=0.2 --output.rate_hz=100";
+  ASSERT_EQ(Atc("sweep -o " + Q(dir_ / "a0.h5") + common + " '--sweep.controller.kp=grid 1 2' --shard 0/2", dir_.path())
+                .exit_code, 0);
+  ASSERT_EQ(Atc("sweep -o " + Q(dir_ / "b1.h5") + common + " '--sweep.controller.kp=grid 1 3' --shard 1/2", dir_.path())
+                .exit_code, 0);
+  const std::string forge = Q(kPython) + " -c " +
+                            Q("import h5py, sys\n"
+                              "a, b, whole = sys.argv[1], sys.argv[2], sys.argv[3] == '1'\n"
+                              "with h5py.File(a, 'r') as fa, h5py.File(b, 'a') as fb:\n"
+                              "    fb.attrs['config_hash'] = fa.attrs['config_hash']\n"
+                              "    if whole:\n"
+                              "        del fb['config']\n"
+                              "        fb['config'] = fa['config'][()]\n");
+  for (const char* whole : {"0", "1"}) {
+    const std::string b = dir_ / (std::string("b1_forged_") + whole + ".h5");
+    ASSERT_EQ(Shell("cp " + Q(dir_ / "b1.h5") + " " + Q(b) + " && " + forge + " " + Q(dir_ / "a0.h5") + " " + Q(b) + " " +
+                        whole,
+                    dir_.path())
+                  .exit_code, 0);
+    const Outcome r = Atc("merge " + Q(dir_ / "m.h5") + " " + Q(dir_ / "a0.h5") + " " + Q(b), dir_.path());
+    EXPECT_TRUE(RefusalProblems(r).empty()) << (whole[0] == '1' ? "/config and hash" : "hash") << " forged: "
+                                            << RefusalProblems(r) << "\n" << r.out << r.err;
+    EXPECT_NE(r.err.find(whole[0] == '1' ? "of the grid in /config" : "hashes to"), std::string::npos) << r.err;
+    EXPECT_FALSE(Exists(dir_ / "m.h5"));
+  }
+  // The two real shards of one grid sweep still merge.
+  ASSERT_EQ(Atc("sweep -o " + Q(dir_ / "a1.h5") + common + " '--sweep.controller.kp=grid 1 2' --shard 1/2", dir_.path())
+                .exit_code, 0);
+  const Outcome ok = Atc("merge -q " + Q(dir_ / "m.h5") + " " + Q(dir_ / "a0.h5") + " " + Q(dir_ / "a1.h5"), dir_.path());
+  EXPECT_EQ(ok.exit_code, 0) << ok.err;
 }
 
 /// Found by fuzz/hdf5_fuzzer: a run file with one damaged byte in its global heap (where

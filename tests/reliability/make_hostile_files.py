@@ -1,10 +1,14 @@
 """Writes damaged and foreign HDF5 files for hostile_file_test.cc, from one good atc sweep file.
 
-usage: /usr/bin/python3 make_hostile_files.py GOOD.h5 OUTDIR
+usage: /usr/bin/python3 make_hostile_files.py GOOD.h5 OUTDIR [--only large|budget]
 
 Every file is named after what is wrong with it. Deterministic: no randomness, no clock.
+`--only large` writes only the `large_*` files (valid files of 50,000-100,000 runs, ~12 MB
+each, for the memory budget tests) and `--only budget` the `budget_*` files (200,000 runs):
+they take seconds to write, and only their own tests read them.
 """
 import os
+import re
 import shutil
 import sys
 
@@ -12,8 +16,33 @@ import h5py
 import numpy as np
 
 
+def fnv(data):
+    """64-bit FNV-1a, as experiment::ConfigHash computes it."""
+    h = 1469598103934665603
+    for c in data:
+        h ^= c
+        h = (h * 1099511628211) & 0xFFFFFFFFFFFFFFFF
+    return "%016x" % h
+
+
+def config_hash(text):
+    """The configuration hash of a stored /config: the text, its [sweep] runs read as 0."""
+    return fnv(re.sub(r"(\[sweep\]\n)runs = \d+", r"\1runs = 0", text, count=1).encode())
+
+
+def set_config(f, text):
+    """Replaces /config, and sets config_hash to its hash (a consistent crafted file)."""
+    del f["config"]
+    f["config"] = text
+    f.attrs["config_hash"] = config_hash(text)
+
+
 def main():
     good, out = sys.argv[1], sys.argv[2]
+    if sys.argv[3:] == ["--only", "large"]:
+        large(good, out)
+        return
+    only_budget = sys.argv[3:] == ["--only", "budget"]
     with h5py.File(good, "r") as f:
         R, N = f["channels/x"].shape[:2]
         assert "sweep" in f, "the good file must be a sweep with drawn keys"
@@ -26,6 +55,9 @@ def main():
         with h5py.File(path(name), "a") as f:
             change(f)
     variant.path = path
+    if only_budget:
+        budget(variant)
+        return
 
     def replace(dataset, value):
         def change(f):
@@ -102,6 +134,169 @@ def main():
     judged(variant, R, N)
     huge(variant)
     text(variant)
+    trust(variant, R)
+    attributes(variant)
+    grid(variant, replace, N)
+
+
+def trust(variant, R):
+    """`trust_*`: what a file says about itself that the readers recompute from its /config and
+    refuse when it differs (issue 22 section 7). When these tests were written merge compared
+    the config_hash attribute alone and never the hash of /config, checked no run's grid values
+    against its index, and no reader checked the run indices of /runs: analyze and run --from
+    accepted every file below, merge all but those its run list caught."""
+    def attr(name, value):
+        def change(f):
+            del f.attrs[name]
+            f.attrs[name] = value
+        return change
+    variant("trust_config_hash_forged", attr("config_hash", "0123456789abcdef"))
+
+    def other_sweep(f):  # the /config of another sweep, under the file's hash
+        text = f["config"][()].decode()
+        assert "controller.kp = factor uniform 0.9 1.1" in text
+        del f["config"]
+        f["config"] = text.replace("controller.kp = factor uniform 0.9 1.1", "controller.kp = factor uniform 0.5 2")
+    variant("trust_config_of_another_sweep", other_sweep)
+
+    def grid_config(f):  # a grid sweep's /config with its right hash, over runs drawn at random
+        text = f["config"][()].decode()
+        text = text.replace("controller.kp = factor uniform 0.9 1.1", "controller.kp = factor grid 0.9 1.1")
+        set_config(f, re.sub(r"(\[sweep\]\n)runs = \d+", r"\1runs = 1", text))
+        return text
+    variant("trust_grid_values_not_those_of_the_run_index", grid_config)
+
+    def grid_swapped(f):  # the grid's own values, each at the other run
+        text = grid_config(f)
+        kp = float(re.search(r"\[controller\]\n(?:.*\n)*?kp = (\S+)", text).group(1))
+        f["sweep/draws"][...] = np.array([[kp * 1.1], [kp * 0.9]])
+    variant("trust_grid_values_of_the_other_run", grid_swapped)
+
+    def runs_edit(fn):
+        def change(f):
+            r = f["runs"][:]
+            fn(r)
+            f["runs"][...] = r
+        return change
+    variant("trust_run_index_negative", runs_edit(lambda r: r.__setitem__("run", np.array([-1, 1]))))
+    variant("trust_run_index_twice", runs_edit(lambda r: r.__setitem__("run", np.array([1, 1]))))
+    variant("trust_run_index_beyond_sweep_runs", runs_edit(lambda r: r.__setitem__("run", np.array([0, R]))))
+    variant("trust_sweep_seed_not_that_of_config", attr("sweep_seed", np.int64(2)))
+
+    def runs_of_config(f):  # /config (and hash) with 3 runs, sweep_runs 2
+        text = f["config"][()].decode()
+        set_config(f, re.sub(r"(\[sweep\]\n)runs = \d+", r"\1runs = 3", text))
+    variant("trust_sweep_runs_not_those_of_config", runs_of_config)
+
+    def shard_runs(f):  # shard 1/2 of a 4-run sweep holding runs 0 and 2 (shard 0's)
+        text = f["config"][()].decode()
+        set_config(f, re.sub(r"(\[sweep\]\n)runs = \d+", r"\1runs = 4", text))
+        f.attrs["kind"], f.attrs["shard"], f.attrs["sweep_runs"] = "shard", "1/2", np.int64(4)
+        r = f["runs"][:]
+        r["run"] = np.array([0, 2])
+        f["runs"][...] = r
+    variant("trust_run_index_of_another_shard", shard_runs)
+
+
+def attributes(variant):
+    """`attr_*`: root attributes outside what atc writes (issue 22 section 8), accepted by every
+    reader when these tests were written: a negative sweep_seed (read as 2^64 - 1), a shard
+    9/2, a shard on a whole sweep, save = summary over stored trajectories, kind = run for a file
+    of 2 runs."""
+    def attrs(**values):
+        def change(f):
+            for name, value in values.items():
+                if name in f.attrs:
+                    del f.attrs[name]
+                f.attrs[name] = value
+        return change
+    variant("attr_sweep_seed_negative", attrs(sweep_seed=np.int64(-1)))
+    variant("attr_shard_9_of_2", attrs(kind="shard", shard="9/2"))
+    variant("attr_shard_1_of_1", attrs(kind="shard", shard="0/1"))
+    variant("attr_shard_not_a_fraction", attrs(kind="shard", shard="1/two"))
+    variant("attr_shard_of_a_whole_sweep", attrs(shard="0/2"))
+    variant("attr_save_summary_with_trajectories", attrs(save="summary"))
+    variant("attr_kind_run_with_2_runs", attrs(kind="run"))
+
+
+def grid(variant, replace, N):
+    """`grid_*`: a /time that is not the output grid of /config (issue 22 section 4): the memory
+    estimates count samples from /config, and a longer /time made the readers allocate what
+    they never estimated."""
+    variant("grid_time_longer_than_config", replace("time", np.arange(N + 10) / 100.0))
+    variant("grid_time_of_another_rate", replace("time", np.arange(N) / 200.0))
+
+    def t_final(f):
+        text = f["config"][()].decode()
+        assert "t_final = 0.2\n" in text
+        set_config(f, text.replace("t_final = 0.2\n", "t_final = 0.4\n"))
+    variant("grid_config_t_final_not_that_of_time", t_final)
+
+
+def summary_rows(f, R, ratio_high):
+    """Replaces the file's runs by R runs in the summary layout (no trajectories): /runs,
+    /figures/values and /sweep/draws of R rows, /config, sweep_runs and config_hash to match.
+    With ratio_high the rows are zeros but for their index and status (they compress ~200:1),
+    otherwise real rows with their numbers varied (they compress ~5:1, as a real sweep's)."""
+    for g in ["trajectories", "channels"]:
+        del f[g]
+    f.attrs["save"] = "summary"
+    text = f["config"][()].decode()
+    set_config(f, re.sub(r"(\[sweep\]\n)runs = \d+", r"\1runs = %d" % R, text).replace(
+        "save = full", "save = summary"))
+    f.attrs["sweep_runs"] = np.int64(R)
+    rows0 = f["runs"][:]
+    F = f["figures/values"].shape[1]
+    del f["runs"], f["figures/values"], f["sweep/draws"]
+    runs = f.create_dataset("runs", shape=(R,), dtype=rows0.dtype, chunks=(256,), compression="gzip",
+                            compression_opts=9 if ratio_high else 1, shuffle=True)
+    figs = f.create_dataset("figures/values", shape=(R, F), dtype="f8", chunks=(256, F), compression="gzip",
+                            compression_opts=9 if ratio_high else 1, shuffle=True)
+    draws = f.create_dataset("sweep/draws", shape=(R, 1), dtype="f8", chunks=(256, 1), compression="gzip",
+                             compression_opts=9 if ratio_high else 1, shuffle=True)
+    x = np.random.default_rng(7)  # deterministic
+    for a in range(0, R, 65536):
+        n = min(65536, R - a)
+        r = np.zeros(n, dtype=rows0.dtype) if ratio_high else np.resize(rows0, n)
+        r["run"] = np.arange(a, a + n)
+        r["status"] = b"ok"
+        if not ratio_high:
+            for name in ["t_end", "wall_time_s", "V0", "V_end", "final_position_error", "peak_tau", "control_effort"]:
+                r[name] = x.random(n)
+            r["seed"] = x.integers(0, 2 ** 62, n)
+            r["steps"] = x.integers(100, 100000, n)
+        runs[a:a + n] = r
+        figs[a:a + n] = 0.0 if ratio_high else x.random((n, F))
+        draws[a:a + n] = 1.0 if ratio_high else 0.9 + 0.2 * x.random((n, 1))
+
+
+def budget(variant):
+    """`budget_*`: tables compressed beyond what real atc files need (issue 22 section 4). The
+    readers held them to 1100:1 (deflate's own limit), so a few MB declared gigabytes that every
+    reader loaded whole: the bound of /runs, /figures/values and /sweep/draws is now 64:1 (real
+    files: at most 30:1, docs/reliability-io.md). Here 200,000 runs in 0.5 MB: `run --from` and
+    merge accepted it."""
+    variant("budget_runs_compressed_beyond_what_atc_writes", lambda f: summary_rows(f, 200000, True))
+
+
+def large(good, out):
+    """`large_*`: valid summary sweeps of many runs, a few MB each (issue 22 section 4).
+    large_100000_runs.h5: the rows need ~70 MB, which a small ATC_MEMORY_BUDGET_MB refuses before
+    they are read. large_50000_runs_chunked_by_row.h5: /figures/values and /sweep/draws in chunks
+    of one row, as atc wrote them before 2026-12: read whole, libhdf5 kept ~2 KB per chunk (4.4 KB
+    per run in all, 1.78 GB for 400,000 runs)."""
+    def make(name, R, by_row):
+        path = os.path.join(out, name + ".h5")
+        shutil.copyfile(good, path)
+        with h5py.File(path, "a") as f:
+            summary_rows(f, R, False)
+            if by_row:
+                for ds in ["figures/values", "sweep/draws"]:
+                    v = f[ds][...]
+                    del f[ds]
+                    f.create_dataset(ds, data=v, chunks=(1, v.shape[1]))
+    make("large_100000_runs", 100000, False)
+    make("large_50000_runs_chunked_by_row", 50000, True)
 
 
 def text(variant):
@@ -272,7 +467,9 @@ def judged(variant, R, N):
             d = f["figures/values"][...]
             del f["figures/values"]
             f["figures/values"] = d[:0]
-        f.attrs["sweep_runs"] = np.int64(0)
+        # A shard of the file's sweep that holds none of its runs: everything else is consistent
+        # (a whole sweep of 0 runs contradicts its /config, which the readers refuse first).
+        f.attrs["kind"], f.attrs["shard"] = "shard", "0/2"
     variant("judged_no_runs", no_runs)
 
 

@@ -29,8 +29,29 @@ constexpr double kBytesPerSweepMergeRun = 300;
 /// buffers, 4.6 KB per run (measured: 463 MB to merge one 100,000-run file).
 constexpr double kBytesPerRunRow = 5000;
 
-/// Peak bytes of one run of `cfg` in one thread (samples x values x 8 B x factor).
+/// Reading a file's /runs, /figures/values and /sweep/draws whole (io::RunFileReader, before it
+/// allocates them): per row the RunRow (504 B), 16 B for the check of its run index and 8 B per
+/// figure and draw, plus what libhdf5 keeps for the block of (at most 4096) rows it reads at once:
+/// its conversion buffers, chunk bookkeeping and free lists, 26 MB measured for a block of 4096
+/// rows, so 8 KB per row of the block. Measured: docs/reliability-io.md "Budgets".
+constexpr double kBytesPerStoredRow = 600;
+constexpr double kBytesPerBlockRow = 8192;
+constexpr double kRowsPerBlock = 4096;  ///< io reads tables in blocks of this many rows
+inline double StoredRowsBytes(double rows, size_t figures, size_t draws) {
+  return rows * (kBytesPerStoredRow + 8.0 * static_cast<double>(figures + draws)) +
+         (rows < kRowsPerBlock ? rows : kRowsPerBlock) * kBytesPerBlockRow;
+}
+
+/// Peak bytes of one run of `cfg` in one thread (samples x values x 8 B x factor), plus what its
+/// event loop holds (EventLoopBytes).
 double RunBytes(const Config& cfg, bool verify, bool audit = false);
+
+/// Bytes of one run's event loop that do not scale with the samples: the camera's ring of frames
+/// in flight, floor(latency x fps) + 3 frames (experiment/events.cc sizes it so at Events'
+/// construction) of kBytesPerFrameInFlight each. Kept as its own function so that the event
+/// loop's owner can follow a change of the ring here; RunBytes adds it once per run (per thread).
+constexpr double kBytesPerFrameInFlight = 48;  // Events::Frame: a long and four doubles (40 B), rounded up
+double EventLoopBytes(const Config& cfg);
 
 /// The budget in bytes: ATC_MEMORY_BUDGET_MB if set (a positive number of MiB; otherwise a
 /// ConfigError naming it), else 80 % of the smaller of the machine's physical memory and the

@@ -109,7 +109,9 @@ FileMeta MakeMeta(const experiment::Config& cfg, const closed_loop::Model& model
 ///
 /// Layout: with `expected_runs` > 0 and no compression the trajectory datasets are contiguous
 /// (no chunk index to build or hold in memory, and writes go straight from the caller's
-/// buffer); extendible or compressed datasets are chunked, one run's row per chunk.
+/// buffer); extendible or compressed datasets are chunked, one run's row per chunk. The tables
+/// are chunked by 256 rows; with compression /runs is deflated, /figures/values and /sweep/draws
+/// are not (a table of NaN would pack beyond the ratio the readers accept of a table).
 class RunFileWriter {
  public:
   /// `expected_runs` > 0 sizes the datasets; 0 makes them extendible (batch files). The blocks,
@@ -132,7 +134,18 @@ class RunFileWriter {
   /// Flushes and closes; throws FileError if the data could not be written (disk full...).
   void Close();
 
+  // Block copies (a merge): the runs [count(), count() + n) at once, dataset by dataset as a
+  // RunFileReader's ReadStoredRows gives them, then their rows. One hyperslab per dataset.
+  /// Writes trajectory dataset `dataset` (the model's blocks, then its channels, in order) of the
+  /// next n runs from `data`: n x N x size values, row-major (ignored with save = summary).
+  void WriteStoredRows(size_t dataset, size_t n, const double* data);
+  /// Appends the n rows of /runs, /figures/values (n x F) and /sweep/draws (n x D) of those runs.
+  void AppendRows(const std::vector<RunRow>& rows, const std::vector<double>& figures,
+                  const std::vector<double>& draws);
+
  private:
+  void CreateLayout(const std::string& path, const FileMeta& meta, const closed_loop::Model& model,
+                    const std::vector<double>& time, bool compress);
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
@@ -165,6 +178,8 @@ class RunFileReader {
   const std::string& path() const;
   const FileMeta& meta() const;
   const std::map<std::string, std::string>& attributes() const;
+  /// The file's /config, parsed and validated (the base configuration of a sweep).
+  const experiment::Config& config() const;
   const std::vector<double>& time() const;
   /// The true parameter `name` (/parameters/NAME), or FileError.
   const std::vector<double>& parameter(const std::string& name) const;
@@ -182,6 +197,14 @@ class RunFileReader {
   bool has_trajectories() const;
   /// The stored samples of the run at `slot`: states (blocks in order) and channels.
   void ReadSamples(size_t slot, experiment::SampleLog* out) const;
+  /// Trajectory datasets: the blocks, then the channels, in order (0 with save = summary).
+  size_t stored_datasets() const;
+  /// Values per sample of stored dataset `dataset` (its slice's size).
+  int stored_size(size_t dataset) const;
+  /// Reads stored dataset `dataset` of the runs at `slots` (increasing) into `out`, as stored:
+  /// slots.size() x N x size values, row-major. One hyperslab read (consecutive slots joined),
+  /// whole chunks: no read per sample (a merge).
+  void ReadStoredRows(size_t dataset, const std::vector<size_t>& slots, double* out) const;
 
  private:
   struct Impl;
