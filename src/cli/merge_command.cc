@@ -53,26 +53,40 @@ int MergeCommand(const std::vector<std::string>& words, const std::string& comma
       return kExitOk;
     }
     if (a.positional.size() < 2) throw UsageError("usage: atc merge OUT.h5 SHARD.h5 [SHARD.h5 ...]");
+    const std::string& output = a.positional.front();
     const std::vector<std::string> inputs(a.positional.begin() + 1, a.positional.end());
-    io::RefuseInputAsOutput(a.positional.front(), inputs, "the output");
+    io::RefuseInputAsOutput(output, inputs, "the output");
     long runs = 0, held = 0;
+    double samples = 0;  // one run's samples, copied a window at a time (at most 64 MiB)
     for (const std::string& in : inputs) {
       const io::RunFileReader r(in, false);
-      if (&in == &inputs.front()) runs = r.meta().sweep_runs;
-      if (r.meta().sweep_runs <= 0) throw io::FileError("'" + in + "' is not part of a sweep");
+      if (&in == &inputs.front()) {
+        runs = r.meta().sweep_runs;
+        samples = experiment::RunBytes(r.config(), false);
+      }
+      if (r.meta().sweep_runs <= 0) throw io::FileError("'" + io::ShowPath(in) + "' is not part of a sweep");
       held += static_cast<long>(r.run_count());
     }
-    if (held != runs)
-      throw io::FileError("the files hold " + std::to_string(held) + " runs, the sweep has " + std::to_string(runs) +
-                          " (missing or overlapping shards?)");
-    experiment::RequireWithinBudget(static_cast<double>(runs) * experiment::kBytesPerRunRow, "this merge",
+    if (held != runs) {
+      std::string files;
+      for (size_t i = 0; i < inputs.size() && i < 3; ++i) files += (i ? ", '" : "'") + io::ShowPath(inputs[i]) + "'";
+      if (inputs.size() > 3) files += " and " + std::to_string(inputs.size() - 3) + " more";
+      throw io::FileError((inputs.size() == 1 ? files + " holds " : "the files " + files + " hold ") + std::to_string(held) +
+                          " runs, the sweep has " + std::to_string(runs) + " (missing or overlapping shards?)");
+    }
+    // The rows of every run (read whole, input by input), one run's samples and the copy window.
+    experiment::RequireWithinBudget(static_cast<double>(runs) * experiment::kBytesPerRunRow + 2 * samples, "this merge",
                                     std::to_string(runs) + " runs");
     std::vector<long> all(runs);
     for (long r = 0; r < runs; ++r) all[r] = r;
-    io::MergeSweepFiles(inputs, a.positional.front(), "sweep", all, command_line, a.has("force"));
+    io::MergeSweepFiles(inputs, output, "sweep", all, command_line, a.has("force"));
     std::ostringstream summary;
-    const SweepOutcome outcome = PrintSweepSummary(summary, a.positional.front());
-    if (!a.has("quiet")) std::cout << summary.str();
+    const SweepOutcome outcome = PrintSweepSummary(summary, output);
+    // The summary names the file as given: its control bytes shown, not sent to the terminal.
+    std::string text = summary.str();
+    if (const size_t at = text.find(output); at != std::string::npos)
+      text.replace(at, output.size(), experiment::ShowValue(io::ShowPath(output), 4096));
+    if (!a.has("quiet")) std::cout << text;
     return outcome.exit_code();
   });
 }

@@ -2,6 +2,9 @@
 // declarations (RunFileWriter, MakeMeta, MakeRunRow).
 #include "atc/io/hdf5_file.h"
 
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <cerrno>
 #include <cstring>
@@ -41,16 +44,18 @@ struct RunFileWriter::Impl {
   bool extendible = false, trajectories = true;
 
   /// A dataset of shape (R, rest...), extendible in R when capacity is 0. Contiguous if asked
-  /// and possible (fixed size, no compression); chunked otherwise.
+  /// and possible (fixed size, no compression); chunked otherwise, `rows_per_chunk` rows per
+  /// chunk: 1 for the trajectories (a run's row), 256 for the tables (/runs, /figures/values,
+  /// /sweep/draws), whose rows are small (one chunk per row made every reader keep libhdf5's
+  /// bookkeeping of ~2 KB per chunk, 4.4 KB per run).
   Handle Create(hid_t loc, const char* name, hid_t type, std::vector<hsize_t> rest, bool compress,
-                bool contiguous = false) {
-    std::vector<hsize_t> dims{capacity}, max{extendible ? H5S_UNLIMITED : capacity}, chunk{1};
+                bool contiguous = false, hsize_t rows_per_chunk = 1) {
+    std::vector<hsize_t> dims{capacity}, max{extendible ? H5S_UNLIMITED : capacity}, chunk{rows_per_chunk};
     for (hsize_t r : rest) {
       dims.push_back(r);
       max.push_back(r);
       chunk.push_back(std::max<hsize_t>(1, std::min<hsize_t>(r, 4096)));
     }
-    if (rest.empty()) chunk[0] = 256;  // rows of /runs
     if (!extendible) chunk[0] = std::max<hsize_t>(1, std::min(chunk[0], capacity));  // chunks may not exceed fixed dims
     contiguous = contiguous && !extendible && !compress;
     Handle space(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), max.data()), H5Sclose,
@@ -68,7 +73,11 @@ struct RunFileWriter::Impl {
       // included): filling it first would write it twice.
       if (contiguous) CheckWrite(H5Pset_fill_time(dcpl.get(), H5D_FILL_TIME_NEVER), "H5Pset_fill_time");
     }
+    // A table's rows arrive one at a time (a sweep's batches): a cache of its chunks (libhdf5's
+    // default, 1 MiB) gathers them, instead of rewriting a chunk per row. A trajectory's chunk is
+    // written whole at once: no cache.
     Handle dapl = NoChunkCache();
+    if (rows_per_chunk > 1) CheckWrite(H5Pset_chunk_cache(dapl.get(), 521, 1 << 20, 1.0), "H5Pset_chunk_cache");
     return Handle(H5Dcreate2(loc, name, type, space.get(), H5P_DEFAULT, dcpl.get(), dapl.get()), H5Dclose,
                   std::string("creating ") + name);
   }
@@ -81,6 +90,30 @@ struct RunFileWriter::Impl {
       CheckWrite(H5Dset_extent(ds, dims.data()), "H5Dset_extent");
     }
     return dims;
+  }
+
+  /// Makes rows [count, count + n) of ds exist; returns ds's dimensions.
+  std::vector<hsize_t> EnsureRows(hid_t ds, hsize_t n) {
+    std::vector<hsize_t> dims = Dims(ds);
+    if (extendible && dims[0] < count + n) {
+      dims[0] = count + n;
+      CheckWrite(H5Dset_extent(ds, dims.data()), "H5Dset_extent");
+    }
+    return dims;
+  }
+
+  /// Writes `data` (n rows of ds, contiguous) as rows [count, count + n) of ds: one hyperslab.
+  void WriteRows(hid_t ds, hid_t type, hsize_t n, const void* data) {
+    if (n == 0) return;
+    std::vector<hsize_t> dims = EnsureRows(ds, n);
+    Handle filespace(H5Dget_space(ds), H5Sclose, "H5Dget_space");
+    std::vector<hsize_t> start(dims.size(), 0);
+    start[0] = count;
+    dims[0] = n;
+    CheckWrite(H5Sselect_hyperslab(filespace.get(), H5S_SELECT_SET, start.data(), nullptr, dims.data(), nullptr),
+               "H5Sselect_hyperslab");
+    Handle mem(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr), H5Sclose, "H5Screate_simple");
+    CheckWrite(H5Dwrite(ds, type, mem.get(), filespace.get(), H5P_DEFAULT, data), "writing runs (disk full?)");
   }
 
   /// Writes `data` as row `count` of ds (extending it first if needed).
@@ -145,8 +178,32 @@ RunFileWriter::RunFileWriter(const std::string& path, const FileMeta& meta, cons
   d.capacity = expected_runs;
   d.extendible = expected_runs == 0;
   d.trajectories = meta.save_trajectories;
-  d.file = Handle(H5Fcreate(path.c_str(), H5F_ACC_EXCL, H5P_DEFAULT, SmallMetadataCache().get()), H5Fclose,
-                  "creating '" + path + "'");
+  // H5Fcreate creates the file and then writes its superblock: on a full disk (or under ulimit -f)
+  // the second step fails and an empty file is left. Nothing was at `path` before (the caller
+  // chose a free name, and H5F_ACC_EXCL refuses any other), so whatever is there after a failure
+  // is this writer's, and goes (WriteError: exit 1, the input was fine).
+  struct stat st {};
+  const bool free_name = lstat(path.c_str(), &st) != 0;
+  try {
+    const hid_t id = H5Fcreate(path.c_str(), H5F_ACC_EXCL, H5P_DEFAULT, SmallMetadataCache().get());
+    if (id < 0) {
+      const int err = errno;
+      throw WriteError("cannot create '" + ShowPath(path) + "' (" + (err ? std::strerror(err) : "HDF5 error") + ")");
+    }
+    d.file = Handle(id, H5Fclose, "creating the file");
+    CreateLayout(path, meta, model, time, compress);
+  } catch (const FileError& e) {
+    impl_.reset();  // closes what was created
+    if (free_name && lstat(path.c_str(), &st) == 0 && S_ISREG(st.st_mode)) ::unlink(path.c_str());
+    if (dynamic_cast<const WriteError*>(&e)) throw;
+    throw WriteError(e.what());
+  }
+}
+
+void RunFileWriter::CreateLayout(const std::string& path, const FileMeta& meta, const closed_loop::Model& model,
+                                 const std::vector<double>& time, bool compress) {
+  (void)path;
+  Impl& d = *impl_;
   const hid_t f = d.file.get();
   WriteStringAttribute(f, "schema", kSchema);
   WriteIntAttribute(f, "schema_version", kSchemaVersion);
@@ -180,16 +237,19 @@ RunFileWriter::RunFileWriter(const std::string& path, const FileMeta& meta, cons
     d.CreateSlices(f, "channels", d.channel_specs, compress, false, &d.channels);
   }
   d.row_type = RunRowType();
-  d.runs = d.Create(f, "runs", d.row_type.get(), {}, compress);
+  d.runs = d.Create(f, "runs", d.row_type.get(), {}, compress, false, 256);
   if (d.F > 0) {
     Handle figures(H5Gcreate2(f, "figures", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose, "creating /figures");
     WriteNames(figures.get(), "names", model.figures());
-    d.figures = d.Create(figures.get(), "values", H5T_NATIVE_DOUBLE, {d.F}, compress);
+    // Never deflated: a table of NaN (runs that stopped at t = 0) would pack ~160:1 in chunks of
+    // 256 rows, beyond the 64:1 the readers accept of a table (hdf5_support.h); its 8 B per value
+    // are small beside the trajectories.
+    d.figures = d.Create(figures.get(), "values", H5T_NATIVE_DOUBLE, {d.F}, false, false, 256);
   }
   if (d.D > 0) {
     Handle sweep(H5Gcreate2(f, "sweep", H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose, "creating /sweep");
     WriteNames(sweep.get(), "draw_names", meta.draw_names);
-    d.draws = d.Create(sweep.get(), "draws", H5T_NATIVE_DOUBLE, {d.D}, compress);
+    d.draws = d.Create(sweep.get(), "draws", H5T_NATIVE_DOUBLE, {d.D}, false, false, 256);  // as /figures/values
   }
 }
 
@@ -229,6 +289,30 @@ void RunFileWriter::AppendRow(const RunRow& row, const std::vector<double>& figu
   ++d.count;
 }
 
+void RunFileWriter::WriteStoredRows(size_t dataset, size_t n, const double* data) {
+  SilenceHdf5();
+  Impl& d = *impl_;
+  if (!d.extendible && d.count + n > d.capacity) throw std::logic_error("RunFileWriter: more runs than expected");
+  if (!d.trajectories || n == 0) return;
+  const size_t B = d.blocks.size();
+  if (dataset >= B + d.channels.size()) throw std::logic_error("RunFileWriter: no such trajectory dataset");
+  d.WriteRows(dataset < B ? d.blocks[dataset].get() : d.channels[dataset - B].get(), H5T_NATIVE_DOUBLE, n, data);
+}
+
+void RunFileWriter::AppendRows(const std::vector<RunRow>& rows, const std::vector<double>& figures,
+                               const std::vector<double>& draws) {
+  SilenceHdf5();
+  Impl& d = *impl_;
+  const hsize_t n = rows.size();
+  if (!d.extendible && d.count + n > d.capacity) throw std::logic_error("RunFileWriter: more runs than expected");
+  if (draws.size() != n * d.D) throw std::logic_error("RunFileWriter: wrong number of draws");
+  if (figures.size() != n * d.F) throw std::logic_error("RunFileWriter: wrong number of figures");
+  if (d.D > 0) d.WriteRows(d.draws.get(), H5T_NATIVE_DOUBLE, n, draws.data());
+  if (d.F > 0) d.WriteRows(d.figures.get(), H5T_NATIVE_DOUBLE, n, figures.data());
+  d.WriteRows(d.runs.get(), d.row_type.get(), n, rows.data());
+  d.count += n;
+}
+
 size_t RunFileWriter::count() const { return impl_->count; }
 
 void RunFileWriter::Close() {
@@ -250,7 +334,19 @@ RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::RunSummary& s) {
   RunRow r;
   r.run = run;
   CopyString(r.status, sizeof(r.status), s.status);
-  CopyString(r.message, sizeof(r.message), s.message);
+  // A message longer than the field keeps its beginning (what failed) and its end (why): cut at
+  // the field's end, "KEY = 'VALUE': WHY" lost its reason.
+  std::string message = s.message;
+  if (message.size() >= sizeof(r.message)) {
+    constexpr size_t kHead = 64;
+    const std::string gap = " [...] ";
+    size_t tail = message.size() - (sizeof(r.message) - 1 - kHead - gap.size());
+    while (tail < message.size() && (static_cast<unsigned char>(message[tail]) & 0xC0) == 0x80) ++tail;
+    size_t head = kHead;
+    while (head > 0 && (static_cast<unsigned char>(message[head]) & 0xC0) == 0x80) --head;
+    message = message.substr(0, head) + gap + message.substr(tail);
+  }
+  CopyString(r.message, sizeof(r.message), message);
   r.t_end = s.t_end;
   r.seed = seed;
   r.steps = s.stats.steps;

@@ -12,7 +12,10 @@
 #include <cerrno>
 #include <chrono>
 #include <cstring>
+#include <limits>
 #include <map>
+
+#include "atc/experiment/memory.h"
 
 namespace atc::io {
 namespace {
@@ -35,6 +38,21 @@ bool EndsWith(const std::string& s, const std::string& suffix) {
 }
 
 bool IsBatch(const std::string& name) { return name.rfind("batch-", 0) == 0 && EndsWith(name, ".h5"); }
+
+/// The sequence number of a batch's name (batch-...-SEQ.h5, as this and earlier releases name
+/// them), or 0.
+long BatchSequence(const std::string& name) {
+  if (!IsBatch(name)) return 0;
+  const std::string stem = name.substr(0, name.size() - 3);
+  const size_t dash = stem.find_last_of('-');
+  if (dash == std::string::npos || dash + 1 == stem.size() || stem.size() - dash > 12) return 0;
+  long v = 0;
+  for (size_t i = dash + 1; i < stem.size(); ++i) {
+    if (stem[i] < '0' || stem[i] > '9') return 0;
+    v = v * 10 + (stem[i] - '0');
+  }
+  return v;
+}
 
 /// Whether a file's metadata says it belongs to the sweep `meta` describes: everything that
 /// defines a sweep (configuration, seed, number of runs, shard). The number of runs is not part
@@ -86,8 +104,8 @@ void RefuseLinkedFolder(const std::string& dir) {
   struct stat st {};
   if (lstat(dir.c_str(), &st) != 0) return;
   if (S_ISLNK(st.st_mode))
-    throw FileError("'" + dir + "' is a symbolic link; atc keeps a sweep's parts only in a folder it created itself");
-  if (!S_ISDIR(st.st_mode)) throw FileError("'" + dir + "' exists and is not a folder");
+    throw FileError("'" + ShowPath(dir) + "' is a symbolic link; atc keeps a sweep's parts only in a folder it created itself");
+  if (!S_ISDIR(st.st_mode)) throw FileError("'" + ShowPath(dir) + "' exists and is not a folder");
 }
 
 }  // namespace
@@ -98,68 +116,98 @@ std::vector<long> ShardRuns(long runs, int shard, int shards) {
   return v;
 }
 
-void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& output, const std::string& kind,
-                     const std::vector<long>& expected, const std::string& command_line, bool force,
-                     const std::string& shard, const std::string& tmp_name) {
-  if (inputs.empty()) throw FileError("merge: no input files");
-  CheckOutputPath(output, force);
-  RefuseInputAsOutput(output, inputs, "the output");
-  // Pass 1: which input holds which run; every input is opened once and closed again, so
-  // memory and open files do not grow with the number of inputs.
-  FileMeta first;
+namespace {
+
+/// Where a run is: input file and row (slot) in it.
+struct Location {
+  int64_t run;
+  uint32_t input;
+  uint32_t slot;
+};
+
+/// What pass 1 of a merge learns: the sweep (of the first input) and where each run is.
+struct MergeIndex {
+  FileMeta meta;
+  experiment::Config base;
   std::vector<double> time;
-  std::map<long, std::pair<size_t, size_t>> where;  // run -> (input, slot)
+  std::vector<Location> where;  // by run
+};
+
+/// Runs of the merge's window (the samples copied at once): at most 64 MiB, at most 1/16 of the
+/// memory budget, at least one run.
+size_t WindowRuns(size_t bytes_per_run, size_t runs) {
+  const double budget = experiment::MemoryBudget();
+  const double window = std::min(64.0 * 1024 * 1024, budget / 16);
+  const size_t w = bytes_per_run > 0 ? static_cast<size_t>(window / static_cast<double>(bytes_per_run)) : runs;
+  return std::max<size_t>(1, std::min(w, std::max<size_t>(runs, 1)));
+}
+
+/// Pass 1: which input holds which run. Every input is opened once and closed again, so memory
+/// and open files do not grow with the number of inputs. Each reader has checked its file
+/// against its own /config (hash, seed, runs, grid, run indices); here the inputs are checked
+/// against each other, and together they must hold each run of `expected` exactly once.
+MergeIndex IndexInputs(const std::vector<std::string>& inputs, const std::vector<long>& expected) {
+  MergeIndex x;
   for (size_t i = 0; i < inputs.size(); ++i) {
     const RunFileReader r(inputs[i]);
     const FileMeta& m = r.meta();
     if (i == 0) {
-      first = m;
-      time = r.time();
+      x.meta = m;
+      x.base = r.config();
+      x.time = r.time();
     }
-    if (m.config_hash.empty() || m.config_hash != first.config_hash || m.sweep_seed != first.sweep_seed)
-      throw FileError("'" + inputs[i] + "' belongs to another sweep than '" + inputs[0] + "' (config hash " +
-                      m.config_hash + " vs " + first.config_hash + ", seed " + std::to_string(m.sweep_seed) +
-                      " vs " + std::to_string(first.sweep_seed) + ")");
-    if (m.save_trajectories != first.save_trajectories || r.time() != time)
-      throw FileError("'" + inputs[i] + "' was saved differently (save = full/summary or output grid)");
+    const FileMeta& first = x.meta;
+    if (m.config_hash.empty() || m.config_hash != first.config_hash || m.sweep_seed != first.sweep_seed ||
+        m.sweep_runs != first.sweep_runs)
+      throw FileError("'" + ShowPath(inputs[i]) + "' belongs to another sweep than '" + ShowPath(inputs[0]) +
+                      "' (config hash " + experiment::ShowValue(m.config_hash, 20) + " vs " +
+                      experiment::ShowValue(first.config_hash, 20) + ", seed " + std::to_string(m.sweep_seed) + " vs " +
+                      std::to_string(first.sweep_seed) + ", " + std::to_string(m.sweep_runs) + " vs " +
+                      std::to_string(first.sweep_runs) + " runs)");
+    if (m.save_trajectories != first.save_trajectories || r.time() != x.time)
+      throw FileError("'" + ShowPath(inputs[i]) + "' was saved differently (save = full/summary or output grid)");
     const auto& rows = r.runs();
-    for (size_t k = 0; k < rows.size(); ++k) {
-      const auto [it, fresh] = where.emplace(rows[k].run, std::make_pair(i, k));
-      if (!fresh)
-        throw FileError("run " + std::to_string(rows[k].run) + " is in both '" + inputs[it->second.first] + "' and '" +
-                        inputs[i] + "'");
-    }
+    for (size_t k = 0; k < rows.size(); ++k)
+      x.where.push_back({rows[k].run, static_cast<uint32_t>(i), static_cast<uint32_t>(k)});
   }
-  const std::set<long> want(expected.begin(), expected.end());
-  for (const auto& [run, loc] : where)
-    if (!want.count(run))
-      throw FileError("run " + std::to_string(run) + " in '" + inputs[loc.first] +
+  std::vector<Location>& where = x.where;
+  std::sort(where.begin(), where.end(), [](const Location& a, const Location& b) { return a.run < b.run; });
+  for (size_t k = 1; k < where.size(); ++k)
+    if (where[k].run == where[k - 1].run)
+      throw FileError("run " + std::to_string(where[k].run) + " is in both '" + ShowPath(inputs[where[k - 1].input]) +
+                      "' and '" + ShowPath(inputs[where[k].input]) + "'");
+  std::vector<long> want(expected);
+  std::sort(want.begin(), want.end());
+  size_t j = 0;
+  for (const Location& l : where) {
+    while (j < want.size() && want[j] < l.run) ++j;
+    if (j == want.size() || want[j] != l.run)
+      throw FileError("run " + std::to_string(l.run) + " in '" + ShowPath(inputs[l.input]) +
                       "' is not one of the runs this file should hold");
-  std::vector<long> missing;
-  for (long r : expected)
-    if (!where.count(r)) missing.push_back(r);
-  if (!missing.empty())
-    throw FileError(std::to_string(missing.size()) + " of " + std::to_string(expected.size()) +
-                    " runs are missing (the first is run " + std::to_string(missing.front()) + ")");
-
-  experiment::Config base;
-  try {
-    experiment::ApplyIni(base, first.config, inputs[0] + ":/config");
-    experiment::Validate(base);
-  } catch (const experiment::ConfigError& e) {
-    throw FileError("'" + inputs[0] + "': the stored configuration is not valid: " + e.what());
   }
-  if (first.draw_names != experiment::DrawNames(base))
-    throw FileError("'" + inputs[0] + "': /sweep/draw_names do not match the stored [sweep] section");
-  FileMeta meta = first;
-  meta.kind = kind;
-  meta.command_line = command_line;
-  meta.shard = shard;
-  // Pass 2, in run order, keeping the few most recently used inputs open. Runs in order come
-  // from the batches that the workers were filling at the same time, so a few suffice; each
-  // open file costs HDF5 about 2 MB (its cache structure and metadata), which with 16 open
-  // made the merge's memory grow with the sweep's length (31 -> 64 MB, 600 -> 4800 runs).
+  if (where.size() != want.size()) {
+    size_t missing = 0, k = 0;
+    long first_missing = -1;
+    for (long r : want) {
+      while (k < where.size() && where[k].run < r) ++k;
+      if ((k == where.size() || where[k].run != r) && missing++ == 0) first_missing = r;
+    }
+    throw FileError(std::to_string(missing) + " of " + std::to_string(want.size()) +
+                    " runs are missing (the first is run " + std::to_string(first_missing) + ")");
+  }
+  return x;
+}
+
+/// Pass 2, in run order, a window of runs at a time: for each input that holds runs of the
+/// window, each trajectory dataset is read in one hyperslab (whole chunks; no read per sample,
+/// which with libhdf5's element-wise transfer into strided columns cost ~14,000 reads of 8-16
+/// bytes per run), and the window is written in one hyperslab per dataset, then its rows. The few
+/// most recently used inputs stay open: runs in order come from the batches the workers were
+/// filling at the same time. Each open file costs libhdf5 about 2 MB (its caches and metadata).
+void CopyInRunOrder(const std::vector<std::string>& inputs, const MergeIndex& x, const closed_loop::Model& model,
+                    RunFileWriter* w) {
   constexpr size_t kOpen = 6;
+  const FileMeta& meta = x.meta;
   std::vector<std::pair<size_t, std::unique_ptr<RunFileReader>>> open;  // most recent last
   auto reader = [&](size_t i) -> const RunFileReader& {
     for (size_t j = 0; j < open.size(); ++j)
@@ -169,27 +217,87 @@ void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& 
       }
     if (open.size() == kOpen) open.erase(open.begin());
     open.emplace_back(i, std::make_unique<RunFileReader>(inputs[i]));
+    if (meta.save_trajectories) CheckFileMatchesModel(*open.back().second, model);
     return *open.back().second;
   };
+  const std::vector<Location>& where = x.where;
+  const size_t N = x.time.size(), F = meta.figure_names.size(), D = meta.draw_names.size();
+  std::vector<size_t> sizes;  // values per sample of each trajectory dataset
+  if (meta.save_trajectories) {
+    for (const closed_loop::Slice& b : model.blocks()) sizes.push_back(static_cast<size_t>(b.size));
+    for (const closed_loop::Slice& c : model.channels()) sizes.push_back(static_cast<size_t>(c.size));
+  }
+  size_t per_run = 0;
+  for (size_t k : sizes) per_run += N * k * sizeof(double);
+  const size_t W = WindowRuns(per_run, where.size());
+  std::vector<std::vector<double>> window(sizes.size());
+  std::vector<double> part, figures, draws;
+  std::vector<RunRow> rows;
+  std::vector<std::pair<uint32_t, size_t>> order;  // (input, position in the window), by input then slot
+  std::vector<size_t> slots;
+  for (size_t a = 0; a < where.size(); a += W) {
+    const size_t n = std::min(W, where.size() - a);
+    rows.assign(n, RunRow{});
+    figures.assign(n * F, 0.0);
+    draws.assign(n * D, 0.0);
+    for (size_t j = 0; j < sizes.size(); ++j) window[j].resize(n * N * sizes[j]);
+    order.clear();
+    for (size_t p = 0; p < n; ++p) order.emplace_back(where[a + p].input, p);
+    std::sort(order.begin(), order.end(), [&](const auto& u, const auto& v) {
+      return u.first != v.first ? u.first < v.first : where[a + u.second].slot < where[a + v.second].slot;
+    });
+    for (size_t g = 0; g < order.size();) {
+      size_t h = g;
+      while (h < order.size() && order[h].first == order[g].first) ++h;  // [g, h): one input's runs
+      const RunFileReader& in = reader(order[g].first);
+      slots.clear();
+      for (size_t q = g; q < h; ++q) {
+        const size_t p = order[q].second, slot = where[a + p].slot;
+        slots.push_back(slot);
+        rows[p] = in.runs()[slot];
+        const std::vector<double> fg = in.figures(slot), dr = in.draws(slot);
+        std::copy(fg.begin(), fg.end(), figures.begin() + p * F);
+        std::copy(dr.begin(), dr.end(), draws.begin() + p * D);
+      }
+      for (size_t j = 0; j < sizes.size(); ++j) {
+        const size_t row = N * sizes[j];
+        part.resize(slots.size() * row);
+        in.ReadStoredRows(j, slots, part.data());
+        for (size_t q = g; q < h; ++q)
+          std::copy(part.begin() + (q - g) * row, part.begin() + (q - g + 1) * row,
+                    window[j].begin() + order[q].second * row);
+      }
+      g = h;
+    }
+    for (size_t j = 0; j < sizes.size(); ++j) w->WriteStoredRows(j, n, window[j].data());
+    w->AppendRows(rows, figures, draws);
+  }
+}
+
+}  // namespace
+
+void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& output, const std::string& kind,
+                     const std::vector<long>& expected, const std::string& command_line, bool force,
+                     const std::string& shard, const std::string& tmp_name) {
+  if (inputs.empty()) throw FileError("merge: no input files");
+  if (inputs.size() > std::numeric_limits<uint32_t>::max()) throw FileError("merge: too many input files");
+  CheckOutputPath(output, force);
+  RefuseInputAsOutput(output, inputs, "the output");
+  const MergeIndex x = IndexInputs(inputs, expected);
+  FileMeta meta = x.meta;
+  meta.kind = kind;
+  meta.command_line = command_line;
+  meta.shard = shard;
+  const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(x.base);
+  if (meta.controller != model->type() || meta.figure_names != model->figures())
+    throw FileError("'" + ShowPath(inputs[0]) + "': its controller (" + experiment::ShowValue(meta.controller) +
+                    ") and figures are not those of its /config (" + model->type() + ")");
   // Beside the output: a fresh name (a stale entry there is not atc's to delete). In a parts
   // folder (tmp_name): atc's own name, left by a killed merge, replaced if it is a regular file.
   PendingOutput out(output, force, tmp_name);
-  const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(base);
-  if (meta.controller != model->type() || meta.figure_names != model->figures())
-    throw FileError("'" + inputs[0] + "': its controller (" + meta.controller + ") and figures are not those of its /config (" +
-                    model->type() + ")");
-  RunFileWriter w(out.tmp(), meta, *model, time, expected.size(), base.output.compress);
+  RunFileWriter w(out.tmp(), meta, *model, x.time, expected.size(), x.base.output.compress);
   out.Created();
-  experiment::SampleLog log;
-  for (long r : expected) {
-    const auto [i, k] = where.at(r);
-    const RunFileReader& in = reader(i);
-    if (meta.save_trajectories) {
-      CheckFileMatchesModel(in, *model);
-      in.ReadSamples(k, &log);
-    }
-    w.Append(in.runs()[k], in.figures(k), log, in.draws(k));
-  }
+  CopyInRunOrder(inputs, x, *model, &w);
   w.Close();
   out.Commit();
 }
@@ -203,13 +311,18 @@ struct SweepStore::Impl {
   Options options;
   int lock_fd = -1;
   long seq = 0;
+  std::string nonce = RandomNonce();
   std::unique_ptr<PendingOutput> batch_out;  // declared first: the writer closes before it deletes
   std::unique_ptr<RunFileWriter> batch;
   std::chrono::steady_clock::time_point opened;
 
+  /// A batch's name: batch-WRITER-NONCE-SEQ.h5. Not the PID: in a PID namespace every atc has
+  /// the same one, and a resumed sweep's first batch took the killed one's name (the resume
+  /// failed on every try). The nonce is drawn once per process; SEQ continues after the highest
+  /// sequence in the folder, so names also sort in the order they were written.
   void Open() {
     ++seq;
-    const std::string name = dir + "/batch-" + options.writer_id + "-" + std::to_string(getpid()) + "-" + std::to_string(seq) + ".h5";
+    const std::string name = dir + "/batch-" + options.writer_id + "-" + nonce + "-" + std::to_string(seq) + ".h5";
     batch_out = std::make_unique<PendingOutput>(name, false, name + ".tmp");
     FileMeta m = meta;
     m.kind = "batch";
@@ -224,7 +337,7 @@ SweepStore::SweepStore(const std::string& output, const FileMeta& meta, const ex
     : impl_(std::make_unique<Impl>()) {
   Impl& d = *impl_;
   d.output = output;
-  d.dir = output + ".parts";
+  d.dir = PartsFolder(output);
   d.meta = meta;
   d.base = base;
   d.time = time;
@@ -236,17 +349,22 @@ SweepStore::SweepStore(const std::string& output, const FileMeta& meta, const ex
     struct stat st {};
     const bool existed = stat(d.dir.c_str(), &st) == 0;
     if (!existed && ::mkdir(d.dir.c_str(), 0777) != 0 && errno != EEXIST)
-      throw FileError("cannot create '" + d.dir + "' (" + std::strerror(errno) + ")");
+    {
+      const int err = errno;  // a full disk is the machine's failure (exit 1); anything else, the input's
+      const std::string why = "cannot create '" + ShowPath(d.dir) + "' (" + std::strerror(err) + ")";
+      if (err == ENOSPC || err == EDQUOT || err == EIO) throw WriteError(why);
+      throw FileError(why);
+    }
     if (options.take_lock) {
       d.lock_fd = ::open((d.dir + "/lock").c_str(), O_RDWR | O_CREAT | O_CLOEXEC | O_NOFOLLOW, 0666);
       if (d.lock_fd < 0 || ::flock(d.lock_fd, LOCK_EX | LOCK_NB) != 0)
-        throw FileError("another sweep is writing '" + output + "' (" + d.dir + "/lock is held)");
+        throw FileError("another sweep is writing '" + ShowPath(output) + "' (" + ShowPath(d.dir + "/lock") + " is held)");
     }
     if (existed) {
       bool has_batches = false;
       for (const std::string& n : ListDir(d.dir)) has_batches |= IsBatch(n);
       if (has_batches && !options.resume && !options.force)
-        throw FileError("an interrupted sweep left '" + d.dir +
+        throw FileError("an interrupted sweep left '" + ShowPath(d.dir) +
                         "': pass --resume to finish it, or --force to start over");
       for (const std::string& n : ListDir(d.dir)) {
         // Temporary files are batches that never closed; with --force every batch goes. Only
@@ -265,8 +383,9 @@ SweepStore::SweepStore(const std::string& output, const FileMeta& meta, const ex
     }
   } else {
     struct stat st {};
-    if (stat(d.dir.c_str(), &st) != 0) throw FileError("'" + d.dir + "' does not exist");
+    if (stat(d.dir.c_str(), &st) != 0) throw FileError("'" + ShowPath(d.dir) + "' does not exist");
   }
+  for (const std::string& n : ListDir(d.dir)) d.seq = std::max(d.seq, BatchSequence(n));
 }
 
 SweepStore::~SweepStore() {
@@ -285,7 +404,7 @@ std::set<long> SweepStore::CompletedRuns() const {
     if (!IsBatch(n)) continue;
     const RunFileReader r(d.dir + "/" + n);
     if (!SameSweep(r.meta(), d.meta))
-      throw FileError("'" + d.dir + "/" + n + "' belongs to another sweep (" + Identity(r.meta()) + ", not " +
+      throw FileError("'" + ShowPath(d.dir + "/" + n) + "' belongs to another sweep (" + Identity(r.meta()) + ", not " +
                       Identity(d.meta) + "); pass --force to start over");
     for (const RunRow& row : r.runs()) done.insert(row.run);
   }
@@ -323,8 +442,10 @@ void SweepStore::Finish(const std::string& kind, const std::vector<long>& expect
   RemoveOurFiles(d.dir, &d.meta);
 }
 
+std::string PartsFolder(const std::string& output) { return DerivedName(output, ".parts"); }
+
 bool SweepStore::AlreadyFinished(const std::string& output, const FileMeta& meta) {
-  const std::string dir = output + ".parts";
+  const std::string dir = PartsFolder(output);
   struct stat st {};
   if (stat(output.c_str(), &st) != 0 || lstat(dir.c_str(), &st) != 0 || !S_ISDIR(st.st_mode)) return false;
   try {

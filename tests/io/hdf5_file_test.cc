@@ -12,6 +12,8 @@
 
 #include "../scratch_dir.h"
 #include "atc/experiment/registry.h"
+#include "atc/experiment/sweep.h"
+#include "atc/io/sweep_store.h"
 
 namespace atc::io {
 namespace {
@@ -45,6 +47,13 @@ TEST_F(Hdf5FileTest, WriteThenReadBack) {
     c.controller.type = type.name;
     c.solver.t_final = 1.0;
     c.solver.max_steps = 300;  // stops early: exercises the NaN padding
+    // The reader validates a file's /config: a set-point law gets a set point.
+    try {
+      experiment::Validate(c);
+    } catch (const experiment::ConfigError&) {
+      experiment::ApplyOverrides(c, {{"trajectory.type", "setpoint"}});
+    }
+    experiment::Validate(c);
     const experiment::RunResult r = Simulate(c);
     ASSERT_EQ(r.summary.status, "CV_TOO_MUCH_WORK");
     const std::string path = Path(type.name + ".h5");
@@ -149,6 +158,97 @@ TEST_F(Hdf5FileTest, SimulatedFileLeavesNothingOnError) {
   EXPECT_EQ(std::system(("test -z \"$(ls -A '" + dir_ + "')\"").c_str()), 0) << "a temporary file was left";
 }
 
+/// The merge's block copy: ReadStoredRows of any increasing set of slots gives, dataset by
+/// dataset, the rows ReadSamples gives run by run; WriteStoredRows and AppendRows (through
+/// MergeSweepFiles) write them so that the merged file reads as the runs did, in run order, from
+/// a batch (extendible) whose runs came out of order, in two windows of runs (a 1 MiB budget).
+TEST_F(Hdf5FileTest, StoredRowsCopyRunsAsReadSamplesReadsThem) {
+  experiment::Config c;
+  c.solver.t_final = 0.3;
+  experiment::ApplyOverrides(c, {{"sweep.runs", "5"}, {"sweep.seed", "3"},
+                                 {"sweep.controller.kp", "factor uniform 0.9 1.1"}});
+  experiment::Validate(c);
+  const std::unique_ptr<closed_loop::Model> m = experiment::MakeModel(c);
+  FileMeta meta = MakeMeta(c, *m, "batch", "test");
+  meta.sweep_runs = 5;
+  meta.sweep_seed = 3;
+  meta.config_hash = experiment::ConfigHash(c);
+  meta.draw_names = experiment::DrawNames(c);
+  const std::vector<double> time = experiment::SampleTimes(c);
+  const size_t N = time.size();
+  std::vector<experiment::RunResult> results(5);
+  const std::vector<int> order = {4, 1, 3, 0, 2};  // as the workers finished them
+  {
+    RunFileWriter w(Path("batch.h5"), meta, *m, time, 0, false);
+    for (int k : order) {
+      experiment::Draws d;
+      experiment::Config ck = experiment::DrawRun(c, k, &d);
+      if (k == 3) ck.solver.max_steps = 40;  // stops early: NaN padding
+      results[k] = Simulate(ck);
+      w.Append(MakeRunRow(k, 3, results[k].summary), results[k].summary.figures, results[k].log, d.values);
+    }
+    w.Close();
+  }
+  auto same = [](double a, double b) { return a == b || (std::isnan(a) && std::isnan(b)); };
+  const RunFileReader in(Path("batch.h5"));
+  ASSERT_EQ(in.stored_datasets(), m->blocks().size() + m->channels().size());
+  for (const std::vector<size_t>& slots : {std::vector<size_t>{0, 1, 2, 3, 4}, {1, 3, 4}, {2}, {0, 4}}) {
+    size_t at_state = 0, at_channel = 0;
+    for (size_t j = 0; j < in.stored_datasets(); ++j) {
+      const size_t k = static_cast<size_t>(in.stored_size(j));
+      const bool block = j < m->blocks().size();
+      std::vector<double> rows(slots.size() * N * k);
+      in.ReadStoredRows(j, slots, rows.data());
+      for (size_t q = 0; q < slots.size(); ++q) {
+        const experiment::SampleLog& want = results[order[slots[q]]].log;
+        for (size_t n = 0; n < N; ++n)
+          for (size_t e = 0; e < k; ++e) {
+            const double ref = block ? want.states[n * want.state_size + at_state + e]
+                                     : want.channels[n * want.channel_size + at_channel + e];
+            ASSERT_TRUE(same(rows[(q * N + n) * k + e], ref)) << "dataset " << j << ", slot " << slots[q] << ", sample " << n;
+          }
+      }
+      (block ? at_state : at_channel) += k;
+    }
+  }
+  EXPECT_THROW(in.ReadStoredRows(0, {3, 1}, nullptr), std::out_of_range);  // not increasing
+  EXPECT_THROW(in.ReadStoredRows(0, {5}, nullptr), std::out_of_range);     // not in the file
+
+  // Merged in run order, a window of a few runs at a time (the window is 1/16 of the budget:
+  // 32 KiB, 4 runs of 31 samples x 31 values).
+  {
+    struct Budget {
+      Budget() { setenv("ATC_MEMORY_BUDGET_MB", "0.5", 1); }
+      ~Budget() { unsetenv("ATC_MEMORY_BUDGET_MB"); }
+    } budget;
+    MergeSweepFiles({Path("batch.h5")}, Path("merged.h5"), "sweep", {0, 1, 2, 3, 4}, "test", false);
+  }
+  const RunFileReader out(Path("merged.h5"));
+  ASSERT_EQ(out.runs().size(), 5u);
+  for (size_t k = 0; k < 5; ++k) {
+    EXPECT_EQ(out.runs()[k].run, static_cast<int64_t>(k));
+    EXPECT_EQ(out.runs()[k].steps, results[k].summary.stats.steps);
+    EXPECT_TRUE(SameBits(out.figures(k), results[k].summary.figures));
+    experiment::SampleLog log;
+    out.ReadSamples(k, &log);
+    EXPECT_TRUE(SameBits(log.states, results[k].log.states)) << "run " << k;
+    EXPECT_TRUE(SameBits(log.channels, results[k].log.channels)) << "run " << k;
+  }
+}
+
+/// A run's message longer than its /runs field (200 bytes) keeps its end, where the reason is.
+TEST(RunRowTest, ALongMessageKeepsItsReason) {
+  experiment::RunSummary s;
+  s.message = "initial.theta_k_hat = '" + std::string(150, '4') + "': must be positive (the camera's gains)";
+  const RunRow r = MakeRunRow(0, 0, s);
+  const std::string m = r.message;
+  EXPECT_LT(m.size(), sizeof(r.message));
+  EXPECT_EQ(m.rfind("initial.theta_k_hat = '", 0), 0u) << m;
+  EXPECT_NE(m.find("': must be positive (the camera's gains)"), std::string::npos) << m;
+  s.message = "short";
+  EXPECT_STREQ(MakeRunRow(0, 0, s).message, "short");
+}
+
 TEST_F(Hdf5FileTest, NeverOverwritesWithoutForce) {
   experiment::Config c;
   c.solver.t_final = 0.05;
@@ -165,7 +265,7 @@ TEST_F(Hdf5FileTest, NeverOverwritesWithoutForce) {
   SimulateToFile(sim, c, Path("keep.h5"), force, &r);
   EXPECT_NO_THROW(RunFileReader(Path("keep.h5")));
   // No temporary file is left behind.
-  EXPECT_NE(access(Path("keep.h5.tmp-" + std::to_string(getpid())).c_str(), F_OK), 0);
+  EXPECT_EQ(std::system(("test \"$(ls -A '" + dir_ + "')\" = keep.h5").c_str()), 0) << "a temporary file was left";
 }
 
 TEST_F(Hdf5FileTest, RefusesBadOutputPaths) {

@@ -3,8 +3,10 @@
 /// Layer 8 (io): crash-safe storage of a sweep in progress, and merging of sweep files.
 ///
 /// Mechanism. While `atc sweep --output OUT.h5` runs, finished runs go into batch files in the
-/// folder OUT.h5.parts/. A batch is written under a temporary name (`*.h5.tmp`) and renamed to
-/// `batch-*.h5` once closed, at most `checkpoint_seconds` after its first run; HDF5 files are not
+/// folder OUT.h5.parts/ (PartsFolder). A batch is written under a temporary name (`*.h5.tmp`) and
+/// renamed to `batch-W-NONCE-SEQ.h5` once closed (W the writer, NONCE random per process, SEQ
+/// after the highest in the folder: unique without the PID, which containers repeat), at most
+/// `checkpoint_seconds` after its first run; HDF5 files are not
 /// crash safe while open, but a renamed batch is complete. So a sweep killed at any moment
 /// (kill -9 included) loses only the runs of its open batch; every `batch-*.h5` on disk opens
 /// and reads, and `--resume` runs exactly the runs that no complete batch holds. At the end the
@@ -65,10 +67,15 @@ class SweepStore {
 /// Merges run files of one sweep (shards or batches) into `output`, in run order. Checks that
 /// they belong to the same sweep (config hash and seed) and together hold each run of
 /// `expected` exactly once. Writes via a temporary name; never replaces output without force.
-/// `tmp` is the temporary name to write under (default: OUTPUT.tmp-PID).
+/// `tmp` is the temporary name to write under (default: TemporaryName(output)). Copies a window
+/// of runs at a time, each dataset in one hyperslab (docs/reliability-io.md, section 5).
 void MergeSweepFiles(const std::vector<std::string>& inputs, const std::string& output, const std::string& kind,
                      const std::vector<long>& expected, const std::string& command_line, bool force,
                      const std::string& shard = "", const std::string& tmp = "");
+
+/// The parts folder of a sweep writing `output`: OUTPUT.parts, or for a file name too long for
+/// that suffix (NAME_MAX), a shortened name with a hash of the whole (DerivedName).
+std::string PartsFolder(const std::string& output);
 
 /// Runs of a sweep of `runs` runs that shard I of K holds: those with index % K == I.
 std::vector<long> ShardRuns(long runs, int shard, int shards);
