@@ -100,7 +100,13 @@ class ReliabilityHostileFile : public ::testing::Test {
     const std::string mem = dir_ / ".maxrss";
     const Outcome r = Shell(env + " /usr/bin/time -f %M -o " + Q(mem) + " timeout -k 5 60 " + Q(kAtc) + " " + args,
                             dir_.path());
-    *peak_mb = std::atof(Slurp(mem).c_str()) / 1024.0;
+    // The last line: GNU time puts "Command exited with non-zero status N" before it when the
+    // command fails (read as 0 MB, every refusal "stayed below" any bound).
+    std::string text = Slurp(mem);
+    while (!text.empty() && text.back() == '\n') text.pop_back();
+    *peak_mb = std::atof(text.substr(text.find_last_of('\n') == std::string::npos ? 0 : text.find_last_of('\n') + 1).c_str()) /
+               1024.0;
+    EXPECT_GT(*peak_mb, 0.0) << "no peak measured: " << text;
     ::unlink(mem.c_str());
     return r;
   }
