@@ -35,7 +35,7 @@ find_package(SUNDIALS 6 REQUIRED CONFIG COMPONENTS cvode nvecserial sunmatrixden
 message(STATUS "SUNDIALS: ${ATC_SUNDIALS_BUILD} (${SUNDIALS_DIR})")
 find_package(Eigen3 3.4 REQUIRED CONFIG)
 find_package(Threads REQUIRED)
-# Start-up time (README, Performance): Debian's shared libhdf5_serial.so pulls in libcurl, GnuTLS,
+# Start-up time (docs/performance.md): Debian's shared libhdf5_serial.so pulls in libcurl, GnuTLS,
 # LDAP and Kerberos for a remote-file driver atc never uses, and resolving them took ~17 ms of a
 # 29 ms `atc --version`. Linked from Debian's own static archives (libhdf5.a and its szip/zlib;
 # HDF5's ROS3 driver, the only user of curl and libcrypto, is not referenced and stays out) with
@@ -126,29 +126,36 @@ target_link_libraries(atc_solver PRIVATE Eigen3::Eigen SUNDIALS::cvode SUNDIALS:
                       SUNDIALS::sunmatrixdense SUNDIALS::sunlinsoldense)
 
 find_path(RANDOM123_INCLUDE_DIR Random123/philox.h REQUIRED)
-add_library(atc_experiment STATIC src/experiment/config_values.cc src/experiment/config_keys.cc src/experiment/ini.cc src/experiment/validation.cc src/experiment/factories.cc src/experiment/memory.cc src/experiment/simulation.cc src/experiment/events.cc src/experiment/sweep.cc
+add_library(atc_experiment STATIC src/experiment/config_values.cc src/experiment/config_keys.cc src/experiment/ini.cc src/experiment/validation.cc src/experiment/factories.cc src/experiment/memory.cc src/experiment/run_plan.cc src/experiment/run_result.cc src/experiment/simulation.cc src/experiment/events.cc src/experiment/sweep.cc src/experiment/parallel.cc
             src/experiment/registry.cc src/experiment/registry_yih_wu_2020.cc src/experiment/registry_slotine_li.cc
             src/experiment/registry_cheah_liu_slotine.cc src/experiment/registry_transpose_jacobian.cc)
 target_include_directories(atc_experiment PRIVATE ${RANDOM123_INCLUDE_DIR})
 target_link_libraries(atc_experiment PUBLIC atc_lyapunov atc_solver Threads::Threads)
+# The event schedule as a pure function of the configuration (events.h), which analysis judges held inputs by.
+target_sources(atc_experiment PRIVATE src/experiment/event_schedule.cc)
 
-add_library(atc_analysis STATIC src/analysis/verification.cc src/analysis/audit.cc)
+add_library(atc_analysis STATIC src/analysis/verification.cc src/analysis/held_inputs.cc src/analysis/audit.cc)
 target_link_libraries(atc_analysis PUBLIC atc_experiment)
 
-add_library(atc_io STATIC src/io/hdf5_support.cc src/io/run_file_writer.cc src/io/run_file_reader.cc src/io/simulate_to_file.cc src/io/global_heap.cc src/io/output_file.cc src/io/sweep_store.cc)
+add_library(atc_io STATIC src/io/hdf5_support.cc src/io/run_file_writer.cc src/io/run_file_reader.cc src/io/global_heap.cc src/io/output_file.cc src/io/sweep_store.cc)
 target_link_libraries(atc_io PUBLIC atc_experiment PRIVATE atc_hdf5)
 
 # The JSON report of atc analyze (schema docs/analyze-report.schema.json), a library of its own for its tests.
 add_library(atc_report STATIC src/cli/analyze_report.cc)
 target_link_libraries(atc_report PUBLIC atc_io atc_analysis PRIVATE nlohmann_json::nlohmann_json)
 
+# The one run path of atc run (src/cli/run_path.h: plan -> simulate -> verify -> write), a
+# library of its own so that its tests and the benchmarks' "atc run as shipped" call it too.
+add_library(atc_run_path STATIC src/cli/run_path.cc)
+target_link_libraries(atc_run_path PUBLIC atc_io atc_analysis atc_experiment)
+
 # Two executables from the same sources, as HPC codes ship them (GROMACS: gmx and gmx_mpi):
 # `atc` without MPI, which starts without loading OpenMPI (~4 ms of libraries), and `atc-mpi`,
 # built with OpenMPI, for `mpirun -n K atc-mpi sweep ...`. `atc` refuses to run under a launcher
 # that started more than one process (src/cli/mpi_support.cc).
 add_library(atc_cli OBJECT src/cli/main.cc src/cli/arguments.cc src/cli/summaries.cc src/cli/run_command.cc
-            src/cli/sweep_command.cc src/cli/merge_command.cc src/cli/analyze_command.cc)
-target_link_libraries(atc_cli PUBLIC atc_report atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
+            src/cli/sweep_command.cc src/cli/merge_command.cc src/cli/analyze_command.cc src/cli/identity_command.cc)
+target_link_libraries(atc_cli PUBLIC atc_run_path atc_report atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
 add_executable(atc src/cli/mpi_support.cc)
 target_link_libraries(atc PRIVATE atc_cli)
 if(ATC_STATIC_DEPS)

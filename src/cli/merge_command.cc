@@ -82,11 +82,7 @@ int MergeCommand(const std::vector<std::string>& words, const std::string& comma
     io::MergeSweepFiles(inputs, output, "sweep", all, command_line, a.has("force"));
     std::ostringstream summary;
     const SweepOutcome outcome = PrintSweepSummary(summary, output);
-    // The summary names the file as given: its control bytes shown, not sent to the terminal.
-    std::string text = summary.str();
-    if (const size_t at = text.find(output); at != std::string::npos)
-      text.replace(at, output.size(), experiment::ShowValue(io::ShowPath(output), 4096));
-    if (!a.has("quiet")) std::cout << text;
+    if (!a.has("quiet")) std::cout << summary.str();  // names the file with its control bytes shown (OneLine)
     return outcome.exit_code();
   });
 }

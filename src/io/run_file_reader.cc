@@ -33,7 +33,7 @@ void SetReadDeadlineSeconds(unsigned seconds) { SetDeadline(seconds); }
 namespace {
 
 constexpr long long kMaxSweepSeed = 9000000000000000LL;  // sweep.seed's own limit (config_keys.cc)
-constexpr long long kMaxSweepRuns = 1000000000LL;        // sweep.runs' own limit (validation.cc)
+constexpr long long kMaxSweepRuns = experiment::kMaxRuns;  // sweep.runs' own limit
 
 /// "I/K" with 0 <= I < K <= 1e9, both plain decimal numbers; false otherwise.
 bool ParseShard(const std::string& s, long long* i, long long* k) {
@@ -206,6 +206,8 @@ void RunFileReader::Impl::ReadRootAttributes(hid_t f) {
     throw FileError("attribute 'sweep_runs' is " + std::to_string(m.sweep_runs) + ", expected an integer in [0, 1e9]");
   m.config_hash = ReadStringAttribute(f, "config_hash", "");
   m.shard = ReadStringAttribute(f, "shard", "");
+  m.provenance.sundials_version = ReadStringAttribute(f, "sundials_version", "");
+  m.provenance.sundials_build = ReadStringAttribute(f, "sundials_build", "");
   // A shard is I/K of a sweep of K > 1 shards; a whole sweep or run is none; a batch belongs to
   // either.
   const bool parsed = ParseShard(m.shard, &shard_index, &shard_count);

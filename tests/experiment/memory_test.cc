@@ -1,12 +1,14 @@
-// The memory estimates of experiment/memory.h that are not measured peaks: the event loop's
-// frame ring, which RunBytes adds per run (the camera's ring is floor(latency x fps) + 3 frames,
-// src/experiment/events.cc; 987 MB at 1 MHz and a latency of 25 s, under a 100 MiB budget, when
-// RunBytes did not count it), and the rows a reader loads.
+// The memory estimates of experiment/memory.h that are not measured peaks: the camera's ring of
+// frames in flight, which RunBytes adds per run (Events::RingBytes: floor(latency x fps) + 3
+// frames; 987 MB under a 100 MiB budget when RunBytes did not count it), and the rows a reader
+// loads (StoredRowsBytes, checked by io::RunFileReader before it reads them).
 #include "atc/experiment/memory.h"
 
 #include <gtest/gtest.h>
 
 #include <cmath>
+
+#include "atc/experiment/events.h"
 
 namespace atc::experiment {
 namespace {
@@ -15,15 +17,18 @@ TEST(MemoryTest, RunBytesCountsTheCameraRingOfFramesInFlight) {
   Config c;
   c.solver.t_final = 1.0;
   const double without = RunBytes(c, false);
-  EXPECT_EQ(EventLoopBytes(c), 0.0);  // the paper's camera: continuous, no frames
-  c.effects.fps = 1.0e6;
+  EXPECT_EQ(Events::RingFrames(c), 0.0);  // the paper's camera: continuous, no frames
+  c.effects.fps = 1.0e5;
   c.effects.latency = 25.0;
-  const double ring = (std::floor(25.0 * 1.0e6) + 3) * kBytesPerFrameInFlight;
-  EXPECT_EQ(EventLoopBytes(c), ring);
-  EXPECT_GE(RunBytes(c, false), without + ring);  // ~1.2 GB: what the ring takes
-  EXPECT_GT(RunBytes(c, false), 1.0e9);
-  c.effects.latency_frames = 2;  // latency in frames counts too (total_latency)
-  EXPECT_EQ(EventLoopBytes(c), (std::floor((25.0 + 2 / 1.0e6) * 1.0e6) + 3) * kBytesPerFrameInFlight);
+  const double ring = (std::floor(25.0 * 1.0e5) + 3) * Events::kFrameBytes;
+  EXPECT_EQ(Events::RingBytes(c), ring);
+  EXPECT_GE(RunBytes(c, false), without + ring);  // ~100 MB: what the ring takes
+  EXPECT_GT(RunBytes(c, false), 1.0e8);
+  // The largest frame rate of the sweep's runs counts, not the base configuration's.
+  Config s = c;
+  s.effects.fps = 10.0;
+  ApplyOverrides(s, {{"sweep.runs", "2"}, {"sweep.camera.fps", "grid 10 100000"}});
+  EXPECT_GE(RunBytes(s, false), without + ring);
 }
 
 TEST(MemoryTest, StoredRowsBytesGrowsWithRowsFiguresAndDraws) {

@@ -12,8 +12,10 @@
 
 #include "../scratch_dir.h"
 #include "atc/experiment/registry.h"
+#include "atc/experiment/simulation.h"
 #include "atc/experiment/sweep.h"
 #include "atc/io/sweep_store.h"
+#include "atc/solver/cvode_integrator.h"
 
 namespace atc::io {
 namespace {
@@ -32,11 +34,23 @@ class Hdf5FileTest : public atc::testing::ScratchDirTest {
     return r;
   }
   /// A one-run file of a finished result, written directly with RunFileWriter.
-  void WriteOne(const std::string& path, const experiment::Config& c, const experiment::RunResult& r) {
+  void WriteOne(const std::string& path, const experiment::Config& c, const experiment::RunResult& r,
+                const experiment::RunVerdict& verdict = {}) {
     const std::unique_ptr<closed_loop::Model> m = experiment::MakeModel(c);
-    RunFileWriter w(path, MakeMeta(c, *m, "run", "atc run --test"), *m, r.time, 1, false);
-    w.Append(MakeRunRow(0, 0, r.summary), r.summary.figures, r.log, {});
+    const Provenance provenance{solver::CvodeIntegrator::SundialsVersion(), "the test's"};
+    RunFileWriter w(path, MakeMeta(c, *m, "run", "atc run --test", provenance), *m, r.time, 1, false);
+    w.Append(MakeRunRow(0, 0, r.summary, verdict), r.summary.figures, r.log, {});
     w.Close();
+  }
+  /// The metadata of a sweep of cfg (its [sweep] section) as the sweep writes it: the readers
+  /// check the identity against /config.
+  static FileMeta SweepMeta(const experiment::Config& c, const closed_loop::Model& m, const std::string& kind) {
+    FileMeta meta = MakeMeta(c, m, kind, "test", Provenance{});
+    meta.sweep_runs = experiment::SweepRuns(c);
+    meta.sweep_seed = c.sweep.seed;
+    meta.config_hash = experiment::ConfigHash(c);
+    meta.draw_names = experiment::DrawNames(c);
+    return meta;
   }
 };
 
@@ -66,7 +80,9 @@ TEST_F(Hdf5FileTest, WriteThenReadBack) {
     EXPECT_EQ(f.attributes().at("controller"), type.name);
     EXPECT_EQ(f.meta().controller, type.name);
     EXPECT_EQ(f.attributes().at("command_line"), "atc run --test");
-    EXPECT_EQ(f.attributes().at("sundials_version").substr(0, 2), "6.");
+    EXPECT_EQ(f.attributes().at("sundials_version").substr(0, 2), "6.");  // the caller's Provenance
+    EXPECT_EQ(f.attributes().at("sundials_build"), "the test's");
+    EXPECT_EQ(f.meta().provenance.sundials_build, "the test's");
     EXPECT_EQ(f.meta().config, experiment::ToIni(c));
     EXPECT_EQ(f.time(), r.time);
     // The file names the model's blocks, channels and figures, in order.
@@ -96,36 +112,48 @@ TEST_F(Hdf5FileTest, WriteThenReadBack) {
   }
 }
 
-/// `atc run`'s file (SimulateToFile) holds the same values as a file written from the finished
-/// result, for a complete run and for one that stopped early (its NaN padding included), and
-/// the row carries what before_row set.
-TEST_F(Hdf5FileTest, SimulatedFileEqualsTheFinishedResult) {
-  experiment::Config done;
-  done.solver.t_final = 1.0;
-  experiment::Config stopped = done;
-  stopped.solver.max_steps = 150;
-  for (const experiment::Config& c : {done, stopped}) {
-    const experiment::RunResult whole = Simulate(c);
-    EXPECT_EQ(whole.summary.ok(), c.solver.max_steps == done.solver.max_steps) << "the stopped case must stop";
-    WriteOne(Path("whole.h5"), c, whole);
-    experiment::Simulator sim;
-    experiment::RunResult streamed;
-    SimulateToFile(sim, c, Path("streamed.h5"), WriteOptions{}, &streamed,
-                   [](experiment::RunResult& r) { r.summary.identity_residual = 42.0; });
-    const RunFileReader a(Path("whole.h5")), b(Path("streamed.h5"));
-    SCOPED_TRACE(whole.summary.status);
-    experiment::SampleLog la, lb;
-    a.ReadSamples(0, &la);
-    b.ReadSamples(0, &lb);
-    EXPECT_TRUE(SameBits(la.states, lb.states));
-    EXPECT_TRUE(SameBits(la.channels, lb.channels));
-    EXPECT_EQ(a.time(), b.time());
-    ASSERT_EQ(b.runs().size(), 1u);
-    EXPECT_STREQ(a.runs()[0].status, b.runs()[0].status);
-    EXPECT_EQ(a.runs()[0].steps, b.runs()[0].steps);
-    EXPECT_EQ(b.runs()[0].identity_residual, 42.0);
-    std::remove(Path("whole.h5").c_str());
-    std::remove(Path("streamed.h5").c_str());
+/// The row stores the verdict it is given (not the summary's: the verdict is its own type), and
+/// a log without samples (a sweep's run that has no result) writes NaN, in an extendible batch
+/// file as in a fixed-size contiguous one, so that the reader's storage checks hold.
+TEST_F(Hdf5FileTest, RowsTakeTheVerdictAndALogWithoutSamplesIsNaN) {
+  experiment::Config c;
+  c.solver.t_final = 0.5;
+  experiment::ApplyOverrides(c, {{"sweep.runs", "2"}});  // two runs: a sweep's (kind run holds one)
+  const experiment::RunResult r = Simulate(c);
+  experiment::RunVerdict verdict;
+  verdict.state = experiment::RunVerdict::State::kFail;
+  verdict.failed_checks = "rate,margin";
+  verdict.identity_residual = 42.0;
+  verdict.max_V_rate = 3.5;
+  const std::unique_ptr<closed_loop::Model> m = experiment::MakeModel(c);
+  experiment::RunResult none;
+  none.log.Resize(0, m->size(), m->channel_size());
+  none.summary.status = experiment::status::kInternalError;
+  none.summary.figures.assign(m->figures().size(), std::nan(""));
+  for (const size_t expected : {size_t{0}, size_t{2}}) {  // 0: extendible (a batch), 2: contiguous
+    SCOPED_TRACE(expected ? "contiguous" : "extendible");
+    const std::string path = Path("rows" + std::to_string(expected) + ".h5");
+    {
+      RunFileWriter w(path, SweepMeta(c, *m, "batch"), *m, r.time, expected, false);
+      w.Append(MakeRunRow(0, 0, r.summary, verdict), r.summary.figures, r.log, {});
+      w.Append(MakeRunRow(1, 0, none.summary, {}), none.summary.figures, none.log, {});
+      w.Close();
+    }
+    const RunFileReader f(path);
+    ASSERT_EQ(f.runs().size(), 2u);
+    EXPECT_EQ(f.runs()[0].verified, 0);
+    EXPECT_STREQ(f.runs()[0].failed_checks, "rate,margin");
+    EXPECT_EQ(f.runs()[0].identity_residual, 42.0);
+    EXPECT_EQ(f.runs()[0].max_V_rate, 3.5);
+    EXPECT_EQ(f.runs()[1].verified, -1);
+    EXPECT_TRUE(std::isnan(f.runs()[1].max_V_rate));
+    experiment::SampleLog log;
+    f.ReadSamples(0, &log);
+    EXPECT_TRUE(SameBits(log.states, r.log.states));
+    f.ReadSamples(1, &log);
+    ASSERT_EQ(log.states.size(), r.log.states.size());
+    for (double v : log.states) ASSERT_TRUE(std::isnan(v));
+    for (double v : log.channels) ASSERT_TRUE(std::isnan(v));
   }
 }
 
@@ -144,20 +172,6 @@ TEST_F(Hdf5FileTest, ScanRunsGivesRowsAndFigures) {
   EXPECT_EQ(rows, 1);
 }
 
-/// An error while the file is written (here: before_row throws) leaves nothing behind.
-TEST_F(Hdf5FileTest, SimulatedFileLeavesNothingOnError) {
-  experiment::Config c;
-  c.solver.t_final = 0.5;
-  experiment::Simulator sim;
-  experiment::RunResult r;
-  EXPECT_THROW(SimulateToFile(sim, c, Path("x.h5"), WriteOptions{}, &r,
-                              [](experiment::RunResult&) { throw FileError("no space"); }),
-               FileError);
-  struct stat st {};
-  EXPECT_NE(stat(Path("x.h5").c_str(), &st), 0);
-  EXPECT_EQ(std::system(("test -z \"$(ls -A '" + dir_ + "')\"").c_str()), 0) << "a temporary file was left";
-}
-
 /// The merge's block copy: ReadStoredRows of any increasing set of slots gives, dataset by
 /// dataset, the rows ReadSamples gives run by run; WriteStoredRows and AppendRows (through
 /// MergeSweepFiles) write them so that the merged file reads as the runs did, in run order, from
@@ -169,11 +183,7 @@ TEST_F(Hdf5FileTest, StoredRowsCopyRunsAsReadSamplesReadsThem) {
                                  {"sweep.controller.kp", "factor uniform 0.9 1.1"}});
   experiment::Validate(c);
   const std::unique_ptr<closed_loop::Model> m = experiment::MakeModel(c);
-  FileMeta meta = MakeMeta(c, *m, "batch", "test");
-  meta.sweep_runs = 5;
-  meta.sweep_seed = 3;
-  meta.config_hash = experiment::ConfigHash(c);
-  meta.draw_names = experiment::DrawNames(c);
+  const FileMeta meta = SweepMeta(c, *m, "batch");
   const std::vector<double> time = experiment::SampleTimes(c);
   const size_t N = time.size();
   std::vector<experiment::RunResult> results(5);
@@ -185,7 +195,7 @@ TEST_F(Hdf5FileTest, StoredRowsCopyRunsAsReadSamplesReadsThem) {
       experiment::Config ck = experiment::DrawRun(c, k, &d);
       if (k == 3) ck.solver.max_steps = 40;  // stops early: NaN padding
       results[k] = Simulate(ck);
-      w.Append(MakeRunRow(k, 3, results[k].summary), results[k].summary.figures, results[k].log, d.values);
+      w.Append(MakeRunRow(k, 3, results[k].summary, {}), results[k].summary.figures, results[k].log, d.values);
     }
     w.Close();
   }
@@ -240,32 +250,13 @@ TEST_F(Hdf5FileTest, StoredRowsCopyRunsAsReadSamplesReadsThem) {
 TEST(RunRowTest, ALongMessageKeepsItsReason) {
   experiment::RunSummary s;
   s.message = "initial.theta_k_hat = '" + std::string(150, '4') + "': must be positive (the camera's gains)";
-  const RunRow r = MakeRunRow(0, 0, s);
+  const RunRow r = MakeRunRow(0, 0, s, {});
   const std::string m = r.message;
   EXPECT_LT(m.size(), sizeof(r.message));
   EXPECT_EQ(m.rfind("initial.theta_k_hat = '", 0), 0u) << m;
   EXPECT_NE(m.find("': must be positive (the camera's gains)"), std::string::npos) << m;
   s.message = "short";
-  EXPECT_STREQ(MakeRunRow(0, 0, s).message, "short");
-}
-
-TEST_F(Hdf5FileTest, NeverOverwritesWithoutForce) {
-  experiment::Config c;
-  c.solver.t_final = 0.05;
-  { std::ofstream(Path("keep.h5")) << "precious"; }
-  experiment::Simulator sim;
-  experiment::RunResult r;
-  EXPECT_THROW(SimulateToFile(sim, c, Path("keep.h5"), WriteOptions{}, &r), FileError);
-  std::ifstream in(Path("keep.h5"));
-  std::string content;
-  in >> content;
-  EXPECT_EQ(content, "precious");
-  WriteOptions force;
-  force.force = true;
-  SimulateToFile(sim, c, Path("keep.h5"), force, &r);
-  EXPECT_NO_THROW(RunFileReader(Path("keep.h5")));
-  // No temporary file is left behind.
-  EXPECT_EQ(std::system(("test \"$(ls -A '" + dir_ + "')\" = keep.h5").c_str()), 0) << "a temporary file was left";
+  EXPECT_STREQ(MakeRunRow(0, 0, s, {}).message, "short");
 }
 
 TEST_F(Hdf5FileTest, RefusesBadOutputPaths) {
@@ -284,9 +275,7 @@ TEST_F(Hdf5FileTest, RefusesForeignAndDamagedFiles) {
   // A truncated copy of a good file.
   experiment::Config c;
   c.solver.t_final = 0.5;
-  experiment::Simulator sim;
-  experiment::RunResult r;
-  SimulateToFile(sim, c, Path("good.h5"), WriteOptions{}, &r);
+  WriteOne(Path("good.h5"), c, Simulate(c));
   struct stat st {};
   ASSERT_EQ(stat(Path("good.h5").c_str(), &st), 0);
   ASSERT_EQ(std::system(("head -c " + std::to_string(st.st_size / 2) + " '" + Path("good.h5") + "' > '" +

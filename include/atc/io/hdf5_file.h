@@ -1,40 +1,17 @@
 #pragma once
 /// @file
-/// Layer 8 (io): the HDF5 run file. The only layer whose implementation includes HDF5.
+/// Layer 8 (io): the HDF5 run file. The only layer whose implementation includes HDF5. io only
+/// reads and writes files: it does not run the simulator, call the verifier or include the solver
+/// (what it stores of them, a RunResult, a RunVerdict and the Provenance strings, comes in as
+/// data; the composition is the caller's: src/cli/run_path.h, docs/architecture.md).
 ///
 /// One layout (schema "atc.run/3") serves a single run, a sweep, a shard of a sweep and the
-/// batch files of a sweep in progress; the README shows how to read it with h5py. Everything
-/// that depends on the controller is named in the file, from the model's declarations
-/// (closed_loop::Model):
-///   /                  attributes: schema, schema_version, atc_version, git_commit,
-///                      sundials_version, sundials_build, hdf5_version, eigen_version,
-///                      created_utc, command_line, allow_unstable_gains, kind (run | sweep |
-///                      shard | batch), save (full | summary), sweep_runs, sweep_seed,
-///                      config_hash, shard, controller (the controller.type)
-///   /config            string: the fully resolved base configuration as INI text
-///   /time              (N)            s
-///   /parameters/NAME   the true parameters (theta_d (5), theta_k (4))
-///   /trajectories/B    (R, N, k)      one dataset per state block B of the model, in state order
-///                                     (yih_wu_2020: q qdot x_hat theta_d_hat theta_k_hat);
-///                                     group attribute `names` lists them in that order, and each
-///                                     dataset has attributes `unit` and `scale`.
-///   /channels/C        (R, N, k)      one per logged channel (k = 1 is stored as (R, N)), in order:
-///                                     x x_d xdot x_d_dot tau V V_rate_claimed, then the law's own
-///                                     (yih_wu_2020: x_hat_dot det_J_hat); attribute `names`.
-///                      NaN after a run stopped; both groups absent with save = summary.
-///   /runs              (R) compound   one row per run (RunRow: what every controller has),
-///                                     `run` = index in the sweep
-///   /figures/names (F) strings, /figures/values (R, F): the law's own per-run figures
-///   /sweep/draw_names  (D) strings, /sweep/draws (R, D): the values drawn for each run, and
-///                      its grid values (a word as its index into the grid's words, which the
-///                      [sweep] section of /config lists; experiment/sweep.h)
-/// A loop with effects (closed_loop/effects.h) has its held inputs as blocks after the integrated
-/// ones, its effect channels after the law's, and the robustness figures after the law's figures;
-/// /runs has `outside_theory` (atc.run/3). Files of schema "atc.run/2" (before the effects; no
-/// `outside_theory`, read as 0) are read too, and so are
-/// files of schema "atc.run/1" (atc before controller.type; always yih_wu_2020):
-/// their /trajectories holds the blocks and channels together, `Vdot` is the claimed rate, and
-/// the law's figures are columns of /runs.
+/// batch files of a sweep in progress. Everything that depends on the controller is named in
+/// the file, from the model's declarations (closed_loop::Model): the state blocks in
+/// /trajectories, the channels in /channels, the law's figures in /figures, one /runs row
+/// (RunRow) per run, the draws in /sweep. Files of schemas "atc.run/2" and "atc.run/1" are read
+/// too. The layout, field by field, and the older schemas: docs/hdf5-schema.md (its one
+/// description, shared with analysis/atc_h5.py).
 /// Files are written under a temporary name in the same folder and renamed when complete, so a
 /// file with its final name is always whole.
 
@@ -46,7 +23,7 @@
 #include <string>
 #include <vector>
 
-#include "atc/experiment/simulation.h"
+#include "atc/experiment/run_result.h"
 #include "atc/io/output_file.h"
 
 namespace atc::io {
@@ -82,7 +59,15 @@ struct RunRow {
   int32_t outside_theory = 0;
 };
 
-RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::RunSummary& s);
+/// The row of a run: its summary and its verdict (experiment::RunVerdict{} if not verified).
+RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::RunSummary& s, const experiment::RunVerdict& v);
+
+/// What made a file's data besides atc itself (whose version and commit io stamps), as the
+/// caller knows it: io does not include the solver. Stored as root attributes.
+struct Provenance {
+  std::string sundials_version;  ///< `sundials_version`, the library's own version string ("6.4.1")
+  std::string sundials_build;    ///< `sundials_build`, how that library was built
+};
 
 /// What a file says about itself, besides its runs.
 struct FileMeta {
@@ -98,11 +83,12 @@ struct FileMeta {
   std::vector<std::string> draw_names;
   std::string controller = "yih_wu_2020";  ///< controller.type
   std::vector<std::string> figure_names;   ///< the law's per-run figures
+  Provenance provenance;                   ///< read back from the attributes (a merge keeps its inputs')
 };
 
 /// Metadata of a single run or sweep of `cfg`, whose loop is `model`.
 FileMeta MakeMeta(const experiment::Config& cfg, const closed_loop::Model& model, const std::string& kind,
-                  const std::string& command_line);
+                  const std::string& command_line, const Provenance& provenance);
 
 /// Writes a run file one run at a time (memory does not grow with the number of runs). The file
 /// is only valid after Close(); write it under a PendingOutput's temporary name.
@@ -127,6 +113,8 @@ class RunFileWriter {
               const std::vector<double>& draws);
   /// Streams samples [k0, k1) of the log of the run that the next AppendRow completes
   /// (ignored with save = summary). Any order; unwritten samples stay NaN only in chunked files.
+  /// A log without samples (a sweep's run that has no result: experiment::SweepRecord) writes
+  /// NaN there, a piece at a time (no buffer of the run's size).
   void WriteSamples(const experiment::SampleLog& log, size_t k0, size_t k1);
   /// Appends the row, figures and draws of a run whose samples went through WriteSamples.
   void AppendRow(const RunRow& row, const std::vector<double>& figures, const std::vector<double>& draws);
@@ -149,21 +137,6 @@ class RunFileWriter {
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
-
-/// How `atc run` writes its file.
-struct WriteOptions {
-  std::string command_line;
-  bool force = false;
-};
-
-/// `atc run`: simulates cfg (validated) with sim and writes the run file at path atomically
-/// (a temporary name, published when complete; the file is created before the run starts).
-/// `before_row`, if given, is applied to the finished result before its row is written (the
-/// Lyapunov verification). Throws FileError if the file cannot be written; nothing is left
-/// under path or the temporary name then.
-void SimulateToFile(experiment::Simulator& sim, const experiment::Config& cfg, const std::string& path,
-                    const WriteOptions& opt, experiment::RunResult* result,
-                    const std::function<void(experiment::RunResult&)>& before_row = {});
 
 /// Reads a run file: metadata and /runs at once, trajectories one run at a time.
 class RunFileReader {
