@@ -6,7 +6,9 @@
 # The configuration is experiments/mc_initial_estimates.ini cut to solver.t_final = 2 s at
 # output.rate_hz = 100 (201 samples, 31 values per sample: 50 KB per run), 2 threads.
 # Prints one table row per size; `reads` counts pread64 + read calls (strace -f -c), in a
-# separate run from the timed one (strace slows the process).
+# separate run from the timed one (strace slows the process). STRACE=0 skips the strace runs (their
+# columns print "-"): the release before this merge made ~30 million reads at 10,000 runs, which
+# strace takes an hour over.
 set -euo pipefail
 ATC="$1"; OUT="$2"; shift 2
 SIZES=("$@"); [[ ${#SIZES[@]} -gt 0 ]] || SIZES=(100 1000 10000)
@@ -28,7 +30,7 @@ sweep() {  # sweep RUNS SAVE FILE [strace-output]
 }
 calls() {  # calls STRACE-FILE NAME...: the summed call counts
   awk -v names="${*:2}" 'BEGIN { n = split(names, w, " "); for (i = 1; i <= n; i++) want[w[i]] = 1 }
-       $NF in want { s += $4 } END { print s + 0 }' "$1"
+       $NF in want { if ($4 == "-") dash = 1; else s += $4 } END { print dash ? "-" : s + 0 }' "$1"
 }
 printf "%6s %10s %10s %9s %9s %10s %12s %12s %12s %12s\n" runs summary_s full_s write_s ratio full_MB \
   full_reads full_writes summary_reads summary_writes
@@ -42,8 +44,12 @@ for R in "${SIZES[@]}"; do
 n = $bytes // 8
 with h5py.File('$OUT/w.h5', 'w') as f: f['x'] = np.random.default_rng(0).random(n)" ; } 2>&1 )
   rm -f "$OUT/w.bin" "$OUT/w.h5"
-  sweep "$R" summary "$OUT/s.h5" "$OUT/s.strace" >/dev/null
-  sweep "$R" full "$OUT/f.h5" "$OUT/f.strace" >/dev/null
+  if [[ "${STRACE:-1}" != 0 ]]; then
+    sweep "$R" summary "$OUT/s.h5" "$OUT/s.strace" >/dev/null
+    sweep "$R" full "$OUT/f.h5" "$OUT/f.strace" >/dev/null
+  else
+    printf '%s\n' "- - - - pread64" "- - - - pwrite64" > "$OUT/f.strace"; cp "$OUT/f.strace" "$OUT/s.strace"
+  fi
   ratio=$(awk -v f="$tf" -v s="$ts" -v w="$tw" 'BEGIN { printf "%.2f", (f - w) / s }')
   printf "%6s %10s %10s %9s %9s %10.1f %12s %12s %12s %12s   (h5py write %s s; peak RSS summary %s MB, full %s MB)\n" \
     "$R" "$ts" "$tf" "$tw" "$ratio" "$(awk -v b="$bytes" 'BEGIN { print b / 1e6 }')" \
