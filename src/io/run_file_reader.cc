@@ -51,11 +51,11 @@ bool ParseShard(const std::string& s, long long* i, long long* k) {
   return number(s.substr(0, slash), i) && number(s.substr(slash + 1), k) && *k >= 1 && *k <= kMaxSweepRuns && *i < *k;
 }
 
-/// The configuration hash of a stored /config, as the sweep that wrote it computed it
-/// (experiment::ConfigHash: 64-bit FNV-1a of the resolved INI with sweep.runs = 0): the stored
-/// text itself, its [sweep] `runs = N` line read as `runs = 0`. From the text, not from the text
-/// parsed and written again, so that files of earlier releases (whose INI had other keys) are
-/// judged by the hash they were written with.
+/// The configuration hash of a stored /config as releases before 2026-12-22 computed it (64-bit
+/// FNV-1a of the resolved INI with sweep.runs = 0, which was the stored text): the text itself,
+/// its [sweep] `runs = N` line read as `runs = 0`. Files whose INI had other keys (atc.run/1) are
+/// judged by the hash they were written with; files of this release by experiment::ConfigHash of
+/// their parsed /config (IdentityIni, not the stored ToIni text).
 std::string StoredConfigHash(const std::string& text) {
   unsigned long long h = 1469598103934665603ULL;
   auto add = [&](const std::string& part) {
@@ -241,8 +241,10 @@ void RunFileReader::Impl::ReadConfig(hid_t f) {
     throw FileError(std::string("the stored configuration is not valid: ") + e.what());
   }
   if (m.kind == "run") return;  // a single run: no sweep to compare (its hash and seed are empty)
-  const std::string hash = StoredConfigHash(m.config);
-  if (m.config_hash != hash)
+  // What the sweep computed (experiment::ConfigHash of the configuration /config holds), or for
+  // files of earlier releases, whose /config was the very text hashed, the hash of that text.
+  const std::string hash = experiment::ConfigHash(config);
+  if (m.config_hash != hash && m.config_hash != StoredConfigHash(m.config))
     throw FileError("attribute 'config_hash' is '" + experiment::ShowValue(m.config_hash, 40) +
                     "', but the file's /config hashes to " + hash +
                     " (its runs are not of the configuration it stores: damaged or crafted file?)");

@@ -253,7 +253,7 @@ TEST_F(ReliabilityNames, ControlBytesOfFileNamesAreEscapedInTheMergeSummary) {
   const Outcome r = Run("merge \"" + dir_.path() + "/$(printf 'm\\033[2J\\a\\r\\tx').h5\" " + Q(fx / "shard0.h5") + " " +
                         Q(fx / "shard1.h5"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  EXPECT_NE(r.out.find("m\\x1b[2J\\x07\\x0d\\x09x.h5"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("m\\x1b[2J\\x07\\r\\tx.h5"), std::string::npos) << r.out;  // as cli::OneLine shows them
   for (char ch : r.out) {
     const auto u = static_cast<unsigned char>(ch);
     if ((u < 0x20 && ch != '\n') || u == 0x7f) {
