@@ -120,7 +120,7 @@ int Main(int argc, char** argv) {
       return atc::cli::kExitBadInput;
     }
     // Ctrl-C, SIGTERM or SIGHUP while a run, merge or JSON report is being written delete its
-    // temporary file (OUT.tmp-PID) and then end the process with that signal. A sweep has its
+    // temporary file (OUT.tmp-NONCE) and then end the process with that signal. A sweep has its
     // own handlers (it stops cleanly, keeping its finished batches for --resume).
     if (cmd != "sweep") atc::io::RemovePendingOutputsOnSignals();
     if (cmd == "run") return atc::cli::RunCommand(rest, command_line);
