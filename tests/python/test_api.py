@@ -401,6 +401,18 @@ def example_lines():
     return m.group(1)
 
 
+def readme_example():
+    with open(os.path.join(SRC, "README.md"), encoding="utf-8") as f:
+        text = f.read()
+    m = re.search(r"a notebook in five lines:\n\n```python\n(.*?)```", text, re.S)
+    assert m, "README.md has no five-line notebook example"
+    return m.group(1)
+
+
+def test_the_readme_example_is_the_documented_one():
+    assert readme_example() == example_lines()
+
+
 def test_the_notebook_example_runs_as_written(tmp_path):
     code = example_lines()
     assert len(code.strip().splitlines()) == 5
