@@ -31,7 +31,7 @@ else()
   endif()
   set(ATC_SUNDIALS_BUILD "Debian libsundials-dev (unoptimized)")
 endif()
-find_package(SUNDIALS 6 REQUIRED CONFIG COMPONENTS cvode nvecserial sunmatrixdense sunlinsoldense)
+find_package(SUNDIALS 6 REQUIRED CONFIG COMPONENTS cvode arkode nvecserial sunmatrixdense sunlinsoldense)
 message(STATUS "SUNDIALS: ${ATC_SUNDIALS_BUILD} (${SUNDIALS_DIR})")
 find_package(Eigen3 3.4 REQUIRED CONFIG)
 find_package(Threads REQUIRED)
@@ -120,9 +120,9 @@ target_link_libraries(atc_closed_loop INTERFACE atc_control)
 add_library(atc_lyapunov INTERFACE)
 target_link_libraries(atc_lyapunov INTERFACE atc_closed_loop)
 
-add_library(atc_solver STATIC src/solver/cvode_integrator.cc)
+add_library(atc_solver STATIC src/solver/cvode_integrator.cc src/solver/arkode_integrator.cc src/solver/integrator.cc)
 target_include_directories(atc_solver PUBLIC ${CMAKE_SOURCE_DIR}/include)
-target_link_libraries(atc_solver PRIVATE Eigen3::Eigen SUNDIALS::cvode SUNDIALS::nvecserial
+target_link_libraries(atc_solver PRIVATE Eigen3::Eigen SUNDIALS::cvode SUNDIALS::arkode SUNDIALS::nvecserial
                       SUNDIALS::sunmatrixdense SUNDIALS::sunlinsoldense)
 
 find_path(RANDOM123_INCLUDE_DIR Random123/philox.h REQUIRED)

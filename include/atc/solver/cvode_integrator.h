@@ -14,11 +14,14 @@
 #include <string>
 #include <vector>
 
+#include "atc/solver/integrator.h"
 #include "atc/solver/ode_system.h"
 
 namespace atc::solver {
 
-enum class Method { kBdf, kAdams };
+/// solver.method: CVODE's bdf and adams (CvodeIntegrator), ARKODE's erk and dirk
+/// (ArkodeIntegrator, arkode_integrator.h), or auto (one of them per run: integrator.h).
+enum class Method : int { kBdf, kAdams, kErk, kDirk, kAuto };
 
 /// The largest system the compile-time LU (LinearSolver::kFixed) serves.
 inline constexpr int kMaxFixedSize = 16;
@@ -49,6 +52,17 @@ struct SolverOptions {
   double nonlin_conv_coef = 0.0; ///< Newton convergence test coefficient, CVodeSetNonlinConvCoef [0.1]
   int max_nonlin_iters = 0;      ///< Newton iterations per attempt, CVodeSetMaxNonlinIters [3]
   bool stab_lim_det = false;     ///< BDF stability limit detection, CVodeSetStabLimDet [off]
+  /// erk, dirk: ARKODE's Butcher table by name (RkTableNames); "": the method's DefaultRkTable.
+  std::string rk_table;
+  /// auto: the events the run declares, per second (held-input updates that stop and restart
+  /// the integrator; 0: none). Read by ChooseMethod only.
+  double event_rate_hz = 0.0;
+  /// auto: the stiffness of the run's loop, 1/s (the spectral radius of its Jacobian); 0: let
+  /// ChooseMethod measure it on the system at the run's start. Read by ChooseMethod only.
+  double stiffness_hz = 0.0;
+  /// dirk: keep the Jacobian across Restart (ArkodeIntegrator); false: what ARKODE does by
+  /// itself, a new one at the first Newton setup after every restart (no key: for measuring).
+  bool keep_jacobian_at_restart = true;
 };
 
 /// Counters of the last run (since Reset, over every Restart).
@@ -61,6 +75,7 @@ struct SolverStats {
   long nonlin_iters = 0;
   long nonlin_conv_fails = 0;
   double last_step = 0.0;
+  Method method = Method::kBdf;  ///< the method that ran (with auto: the one it chose)
 };
 
 /// What one AdvanceTo ended with.
@@ -75,7 +90,7 @@ struct AdvanceResult {
   bool tstop = false;          ///< kReached at the stop time (SetStopTime)
 };
 
-class CvodeIntegrator {
+class CvodeIntegrator final : public Integrator {
  public:
   /// Allocates everything for systems of sys.size() states. Throws std::runtime_error naming
   /// the SUNDIALS call that failed.
@@ -85,30 +100,30 @@ class CvodeIntegrator {
   CvodeIntegrator& operator=(const CvodeIntegrator&) = delete;
 
   /// Starts a run at (t0, z0) with these options (the method must be the constructor's).
-  void Reset(double t0, const double* z0, const SolverOptions& options);
+  void Reset(double t0, const double* z0, const SolverOptions& options) override;
   /// Integrates to tout or to the first root, writing the state at the returned time into z.
-  AdvanceResult AdvanceTo(double tout, double* z);
+  AdvanceResult AdvanceTo(double tout, double* z) override;
   /// Takes one internal step towards tout (CV_ONE_STEP), or stops at a root inside it. The
   /// returned t is the end of the step (or the root). tout must stay the same for a whole run:
   /// CVODE uses it for the initial step size and the direction only.
-  AdvanceResult Step(double tout);
+  AdvanceResult Step(double tout) override;
   /// The solution at t, from the interpolant of the last step: t must lie in that step,
   /// [t_n - h, t_n] (CVodeGetDky, order 0). Returns false if it does not.
-  bool Interpolate(double t, double* z);
+  bool Interpolate(double t, double* z) override;
   /// Ends the step that would pass t_stop exactly at t_stop (the next Step returns there, as
   /// kReached with `tstop` set); one stop at a time, cleared when reached.
-  void SetStopTime(double t_stop);
+  void SetStopTime(double t_stop) override;
   /// Starts again at (t0, z0) after a discontinuity of f (an event), with the same options and
   /// root functions: CVodeReInit (no allocation), the last step size as the first step.
   /// stats() and the step budget go on counting over the whole run.
-  void Restart(double t0, const double* z0);
+  void Restart(double t0, const double* z0) override;
   /// The run's counters since Reset, over every Restart.
-  SolverStats stats() const;
-  const SolverOptions& options() const { return options_; }
-  int size() const;
+  SolverStats stats() const override;
+  const SolverOptions& options() const override { return options_; }
+  int size() const override;
   /// The linear solver actually made, e.g. "fixed LU 15x15" or "SUNDIALS dense LU" ("" before
   /// the first Reset).
-  std::string linear_solver_name() const;
+  std::string linear_solver_name() const override;
 
   /// "6.4.1", the library's own version string.
   static std::string SundialsVersion();
