@@ -10,6 +10,7 @@
 #include "atc/experiment/registry.h"
 #include "atc/experiment/simulation.h"
 #include "atc/solver/cvode_integrator.h"
+#include "atc/solver/integrator.h"
 
 namespace atc::analysis {
 namespace {
@@ -48,7 +49,7 @@ class Reintegration {
   bool Run(double t0, const double* z0, double t1) {
     if (!cvode_) {
       system_.Set(model_);
-      cvode_ = std::make_unique<solver::CvodeIntegrator>(system_, options_);
+      cvode_ = solver::MakeIntegrator(system_, options_);  // the run's own method
       const int N = model_.size();
       z.assign(kReintegrationPoints + 1, Eigen::VectorXd(N));
       f_.resize(N);
@@ -76,7 +77,7 @@ class Reintegration {
   const closed_loop::Model& model_;
   solver::SolverOptions options_;
   experiment::ModelSystem system_;
-  std::unique_ptr<solver::CvodeIntegrator> cvode_;
+  std::unique_ptr<solver::Integrator> cvode_;
   Eigen::VectorXd f_;
 };
 

@@ -198,13 +198,40 @@ std::vector<KeySpec> BuildKeys() {
       KeySpec{"trajectory.v_sines", "px rad/s rad", "sines: vertical terms as triples 'a w phi', at most 8",
               [](Config& c, const std::string& key, const std::string& v) { c.trajectory.v_sines = ParseList(key, v); },
               [](const Config& c) { return FormatVector(c.trajectory.v_sines); }},
-      KeySpec{"solver.method", "", "bdf | adams (both with Newton iteration and a dense linear solver)",
+      // ---- issue 27 (arkode): solver.method (bdf | adams | erk | dirk | auto) and solver.rk_table
+      KeySpec{"solver.method", "",
+              "bdf | adams (CVODE, Newton iteration with a dense linear solver) | erk (ARKODE explicit Runge-Kutta) | "
+              "dirk (ARKODE diagonally implicit Runge-Kutta, Newton as bdf) | auto (per run: bdf without held-input "
+              "events, else erk or dirk by the stiffness over one event interval; docs/hybrid-methods.md)",
               [](Config& c, const std::string& key, const std::string& v) {
-                if (v == "bdf") c.solver.method = solver::Method::kBdf;
-                else if (v == "adams") c.solver.method = solver::Method::kAdams;
-                else Fail(key, v, "allowed: bdf, adams");
+                using M = solver::Method;
+                for (M m : {M::kBdf, M::kAdams, M::kErk, M::kDirk, M::kAuto})
+                  if (v == solver::MethodName(m)) {
+                    c.solver.method = m;
+                    return;
+                  }
+                Fail(key, v, "allowed: bdf, adams, erk, dirk, auto");
               },
-              [](const Config& c) { return std::string(c.solver.method == solver::Method::kBdf ? "bdf" : "adams"); }},
+              [](const Config& c) { return std::string(solver::MethodName(c.solver.method)); }},
+      KeySpec{"solver.rk_table", "",
+              std::string("erk, dirk: ARKODE's Butcher table by name, or default (erk: ") +
+                  solver::DefaultRkTable(solver::Method::kErk) + ", dirk: " + solver::DefaultRkTable(solver::Method::kDirk) +
+                  "); the method's tables are listed when a wrong one is given",
+              [](Config& c, const std::string& key, const std::string& v) {
+                using M = solver::Method;
+                bool known = v == "default";
+                for (M m : {M::kErk, M::kDirk})
+                  for (const std::string& name : solver::RkTableNames(m)) known = known || v == name;
+                if (!known) {
+                  std::string allowed = "default";
+                  for (M m : {M::kErk, M::kDirk})
+                    for (const std::string& name : solver::RkTableNames(m)) allowed += ", " + name;
+                  Fail(key, v, "allowed: " + allowed);
+                }
+                c.solver.rk_table = v;
+              },
+              [](const Config& c) { return c.solver.rk_table; }},
+      // ---- end of issue 27's keys
       ATC_SCALAR("solver.rtol", solver.rtol, "", "relative tolerance"),
       KeySpec{"solver.atol", "", "absolute tolerance: 1 value, or 1 per state block of the controller type (yih_wu_2020: 5, for q, q', x^, theta_d^, theta_k^)",
               [](Config& c, const std::string& key, const std::string& v) {
@@ -407,6 +434,7 @@ std::string ToIni(const Config& cfg) {
   for (const KeySpec& k : ConfigKeys()) {
     if (unused_gain(k.name)) continue;  // another type's gain, not given: replaying must not set it
     if (IsEffectKey(k.name) && AtDefault(k, cfg)) continue;  // an effect that is off
+    if (k.name == "solver.rk_table" && AtDefault(k, cfg)) continue;  // issue 27: files without it stay byte for byte
     const std::string sec = Section(k.name);
     if (sec != section) {
       out += (section.empty() ? "[" : "\n[") + sec + "]\n";

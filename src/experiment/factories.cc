@@ -1,7 +1,9 @@
 // The solver options and the desired trajectory made from a configuration.
 #include "atc/experiment/config.h"
 
-
+#include "atc/closed_loop/model.h"
+#include "atc/experiment/registry.h"
+#include "atc/experiment/simulation.h"
 
 #include "config_internal.h"
 
@@ -42,7 +44,31 @@ solver::SolverOptions MakeSolverOptions(const SolverConfig& s, const std::vector
   o.nonlin_conv_coef = s.nonlin_conv_coef;
   o.max_nonlin_iters = s.max_nonlin_iters;
   o.stab_lim_det = s.stab_lim_det;
+  o.rk_table = s.rk_table == "default" ? "" : s.rk_table;
   return o;
+}
+
+// issue 27 (arkode): what solver.method = auto reads of the run's events and stiffness.
+double DeclaredEventRate(const Config& cfg, const closed_loop::Model& model) {
+  if (model.integrated_size() == model.size()) return 0.0;  // no held inputs: no events
+  const EffectsConfig& e = cfg.effects;
+  // Deliveries of frames (every 1 / fps, shifted by the latency) and ticks of the hold stop the
+  // integrator; captures do not (they are read from its interpolant), a payload is one event,
+  // and kinks (Model::kink_count) are roots whose number is not known in advance.
+  return (e.camera_sampled() ? e.fps : 0.0) + (e.torque_held() ? e.rate_hz : 0.0);
+}
+
+double StiffnessEstimate(const Config& cfg) {
+  Config unlimited = cfg;
+  unlimited.effects.tau_max.setZero();  // 0: no limit
+  unlimited.effects_loop = UsesEffectsLoop(cfg);  // the same state layout, limits or not
+  const std::unique_ptr<closed_loop::Model> model = MakeModel(unlimited);
+  ModelSystem sys;
+  sys.Set(*model);
+  std::vector<double> z0(model->size());
+  model->InitialState(z0.data());
+  sys.SetHeld(z0.data());
+  return solver::SpectralRadius(sys, 0.0, z0.data());
 }
 
 }  // namespace atc::experiment

@@ -81,7 +81,10 @@ solver::SolverOptions MakeSolverOptions(const Config& cfg, const closed_loop::Mo
   std::vector<int> sizes;
   for (const closed_loop::Slice& b : model.blocks())
     if (!b.discrete) sizes.push_back(b.size);  // the held inputs are not integrated
-  return MakeSolverOptions(cfg.solver, sizes);
+  solver::SolverOptions o = MakeSolverOptions(cfg.solver, sizes);
+  o.event_rate_hz = DeclaredEventRate(cfg, model);
+  if (cfg.solver.method == solver::Method::kAuto && o.event_rate_hz > 0.0) o.stiffness_hz = StiffnessEstimate(cfg);
+  return o;
 }
 
 void ModelSystem::Set(const closed_loop::Model& model) {
@@ -165,7 +168,7 @@ void Simulator::Run(const Config& cfg, RunResult& out, const RecordOptions& reco
   if (!integrator_ || integrated_ != sys || integrator_->size() != model.size() ||
       integrator_->options().method != options.method || integrator_->options().linear_solver != options.linear_solver) {
     integrator_.reset();
-    integrator_ = std::make_unique<solver::CvodeIntegrator>(*sys, options);
+    integrator_ = solver::MakeIntegrator(*sys, options);
     integrated_ = sys;
   }
 

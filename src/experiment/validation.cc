@@ -1,6 +1,7 @@
 // Validate: the physics and settings a configuration must satisfy, each refusal naming its key.
 #include "atc/experiment/config.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cfloat>
 #include <set>
@@ -73,6 +74,38 @@ void ValidateGrids(const Config& c) {
     }
   }
 }
+
+// ---- issue 27 (arkode): solver.method and solver.rk_table
+/// What applies to which method: max_order to CVODE's, rk_table to ARKODE's (one of the
+/// method's own tables), stab_lim_det to bdf.
+void ValidateMethod(const Config& c) {
+  const SolverConfig& s = c.solver;
+  using M = solver::Method;
+  const bool cvode = s.method == M::kBdf || s.method == M::kAdams;
+  if (cvode) {
+    const int order_max = s.method == M::kBdf ? 5 : 12;
+    Require(s.max_order >= 0 && s.max_order <= order_max, "solver.max_order", Get(c, "solver.max_order"),
+            "must be in [0, " + std::to_string(order_max) + "] for this method");
+  } else {
+    Require(s.max_order == 0, "solver.max_order", Get(c, "solver.max_order"),
+            std::string("applies to solver.method = bdf or adams; ") + solver::MethodName(s.method) +
+                " takes its order from its Butcher table (solver.rk_table); allowed: 0");
+  }
+  if (s.rk_table != "default") {
+    if (s.method != M::kErk && s.method != M::kDirk)
+      RefuseKey(c, "solver.rk_table", std::string("applies to solver.method = erk or dirk, not ") +
+                                          solver::MethodName(s.method) + "; allowed: default");
+    const std::vector<std::string>& names = solver::RkTableNames(s.method);
+    if (std::find(names.begin(), names.end(), s.rk_table) == names.end()) {
+      std::string allowed = "default";
+      for (const std::string& n : names) allowed += ", " + n;
+      RefuseKey(c, "solver.rk_table",
+                std::string("is not a table of solver.method = ") + solver::MethodName(s.method) + "; allowed: " + allowed);
+    }
+  }
+}
+
+// ---- end of issue 27's checks
 
 /// The effects (EffectsConfig): signs and finiteness, what needs a sampled camera, the times
 /// within the run, and what applies to some laws only (the registry's declarations).
@@ -157,9 +190,7 @@ void Validate(const Config& c) {
   Require(s.t_final > 0.0 && s.t_final <= 1e6, "solver.t_final", Get(c, "solver.t_final"), "must be in (0, 1e6] s");
   Require(s.max_step >= 0.0, "solver.max_step", Get(c, "solver.max_step"), "must be >= 0 (0: no limit)");
   Require(s.initial_step >= 0.0, "solver.initial_step", Get(c, "solver.initial_step"), "must be >= 0 (0: CVODE's estimate)");
-  const int order_max = s.method == solver::Method::kBdf ? 5 : 12;
-  Require(s.max_order >= 0 && s.max_order <= order_max, "solver.max_order", Get(c, "solver.max_order"),
-          "must be in [0, " + std::to_string(order_max) + "] for this method");
+  ValidateMethod(c);
   Require(s.max_steps > 0, "solver.max_steps", Get(c, "solver.max_steps"), "must be > 0");
   Require(s.jac_eval_frequency >= 0, "solver.jac_eval_frequency", Get(c, "solver.jac_eval_frequency"),
           "must be >= 0 (0: CVODE's default)");
@@ -246,6 +277,16 @@ void Validate(const Config& c) {
          "expected 1 number or " + std::to_string(blocks) + " (one per state block of " + type.name + ")");
   ValidateGrids(c);
 }
+
+// ---- issue 27 (arkode)
+void RequireSensitivities(const Config& c, const std::string& command) {
+  if (!solver::HasSensitivities(c.solver.method))
+    RefuseKey(c, "solver.method",
+              command + " needs CVODES' forward sensitivities, which solver.method = " +
+                  solver::MethodName(c.solver.method) +
+                  " cannot give (ARKODE 6.4.1 has none; auto may pick ARKODE); allowed: bdf, adams");
+}
+// ---- end of issue 27's refusal
 
 std::string KeyValue(const Config& cfg, const std::string& key) { return Get(cfg, key); }
 

@@ -75,7 +75,10 @@ struct TrajectoryConfig {
 };
 
 struct SolverConfig {
+  /// bdf | adams (CVODE) | erk | dirk (ARKODE) | auto (one per run; solver/integrator.h)
   solver::Method method = solver::Method::kBdf;
+  /// erk, dirk: ARKODE's Butcher table by name; "default": the method's (solver::DefaultRkTable)
+  std::string rk_table = "default";
   double rtol = 1e-8;
   /// One value, or one per state block of the controller type (e.g. five for yih_wu_2020:
   /// q, q', x^, theta_d^, theta_k^).
@@ -247,6 +250,9 @@ void ApplyOverrides(Config& cfg, const std::vector<std::pair<std::string, std::s
 /// Checks every constraint that is not a matter of syntax (signs, ranges, (26), J^ at t = 0).
 /// Throws ConfigError naming the key.
 void Validate(const Config& cfg);
+/// Refuses (ConfigError naming solver.method) a configuration whose method cannot give forward
+/// sensitivities (solver::HasSensitivities: erk, dirk, auto), for `command` ("atc sens", "atc tune").
+void RequireSensitivities(const Config& cfg, const std::string& command);
 /// The fully resolved configuration as INI text; ApplyIni(Config{}, ToIni(c)) gives back c
 /// exactly (numbers are written with 17 significant digits).
 std::string ToIni(const Config& cfg);

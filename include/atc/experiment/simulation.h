@@ -19,6 +19,7 @@
 #include "atc/control/declarations.h"
 #include "atc/experiment/config.h"
 #include "atc/solver/cvode_integrator.h"
+#include "atc/solver/integrator.h"
 #include "atc/solver/ode_system.h"
 
 namespace atc::experiment {
@@ -108,8 +109,17 @@ void CalcFiguresOfMerit(const Config& cfg, const closed_loop::Model& model, cons
 int SampleCount(const Config& cfg);
 /// The output grid t_k = k / rate_hz, k < SampleCount(cfg): the one place it is computed.
 std::vector<double> SampleTimes(const Config& cfg);
-/// The solver options of cfg for model's blocks.
+/// The solver options of cfg for model's blocks (with the event rate solver.method = auto reads).
 solver::SolverOptions MakeSolverOptions(const Config& cfg, const closed_loop::Model& model);
+/// The held-input updates per second that stop and restart the integrator (camera deliveries,
+/// torque ticks; 0 for a loop without held inputs): SolverOptions::event_rate_hz.
+double DeclaredEventRate(const Config& cfg, const closed_loop::Model& model);
+/// solver.method = auto's stiffness estimate (SolverOptions::stiffness_hz): the spectral radius of
+/// the Jacobian at t = 0 of cfg's loop with its torque limits lifted. A run that starts
+/// saturated (the torque-limited gains do) has the law's feedback, and so its fast mode, cut off
+/// at t = 0; unsaturated it is the stiffest the loop gets. A held torque stays held: within its
+/// segments the integrator never sees the law's feedback.
+double StiffnessEstimate(const Config& cfg);
 
 /// A model as the solver sees it (solver::OdeSystem): f, its Jacobian by AD, and the model's
 /// stop conditions as root functions (each decreasing through zero). A non-finite f is reported
@@ -202,7 +212,7 @@ class Simulator {
   std::unique_ptr<closed_loop::Model> model_;
   ModelSystem system_;
   std::unique_ptr<FaultInjectingSystem> faulty_;
-  std::unique_ptr<solver::CvodeIntegrator> integrator_;
+  std::unique_ptr<solver::Integrator> integrator_;  // solver::MakeIntegrator of the run's solver.method
   solver::OdeSystem* integrated_ = nullptr;  // the system integrator_ was made for
 };
 
