@@ -1,6 +1,6 @@
 #!/usr/bin/python3
-"""Reader for atc run files (HDF5, root attribute schema = "atc.run/3", "atc.run/2" or
-"atc.run/1"; atc.run/3 has the layout of atc.run/2).
+"""Reader for atc run files (HDF5, root attribute schema = "atc.run/4", "atc.run/3", "atc.run/2"
+or "atc.run/1"; atc.run/3 and /4 have the layout of atc.run/2).
 
 Layout written by the C++ code (include/atc/io/hdf5_file.h); everything that
 depends on the controller is named in the file itself:
@@ -50,13 +50,16 @@ import h5py
 import numpy as np
 
 __all__ = ["AtcFileError", "AtcRun", "open_run", "AtcFile", "open_file",
-           "Series", "SCHEMA_V1", "SCHEMA_V2", "SCHEMA_V3"]
+           "Series", "SCHEMA_V1", "SCHEMA_V2", "SCHEMA_V3", "SCHEMA_V4"]
 
 SCHEMA_V1 = "atc.run/1"
 SCHEMA_V2 = "atc.run/2"
 # atc.run/3 (issue 12, effects) is atc.run/2 with more /runs fields
 # (outside_theory) and figures: the same layout, read the same way.
 SCHEMA_V3 = "atc.run/3"
+# atc.run/4 (issue 27, integration methods) is atc.run/3 with the /runs field `method` (the
+# method that ran: bdf, adams, erk or dirk).
+SCHEMA_V4 = "atc.run/4"
 
 Series = collections.namedtuple("Series", "name size unit scale path")
 Series.__doc__ = ("One state block or channel: name, components k, unit, "
@@ -198,8 +201,10 @@ def _layout(f, fname, attrs, n_runs, n):
         version = 2
     elif schema == SCHEMA_V3:
         version = 3
+    elif schema == SCHEMA_V4:
+        version = 4
     elif isinstance(schema, str) and schema.startswith("atc."):
-        raise AtcFileError(f"{fname}: schema is {schema!r}, expected "
+        raise AtcFileError(f"{fname}: schema is {schema!r}, expected {SCHEMA_V4!r}, "
                            f"{SCHEMA_V3!r}, {SCHEMA_V2!r} or {SCHEMA_V1!r}")
     else:
         raise AtcFileError(f"{fname}: not an atc run file "

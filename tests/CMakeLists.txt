@@ -83,3 +83,9 @@ set_tests_properties(Slurm.JobArrayAndMergeEqualTheSingleProcessSweep PROPERTIES
 add_test(NAME Schema2Compat.AnalyzeVerdictsAndBitForBitReplay
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/io/schema2_compat_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
 set_tests_properties(Schema2Compat.AnalyzeVerdictsAndBitForBitReplay PROPERTIES TIMEOUT 300)
+# Files of schema atc.run/3 with effects (tests/data/schema3, written at 071486c, before issue 27
+# added figures and /runs `method`): verdicts, stored figures, bit-for-bit replay, and a figure
+# list that is not the first of the model's refused.
+add_test(NAME Schema3Compat.EffectsFilesOfTheReleaseBeforeTheChatterFigures
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/io/schema3_compat_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
+set_tests_properties(Schema3Compat.EffectsFilesOfTheReleaseBeforeTheChatterFigures PROPERTIES TIMEOUT 300)

@@ -108,7 +108,7 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
     }
     if (in->meta().draw_names != experiment::DrawNames(base))
       throw io::FileError("'" + a.positional.front() + "': /sweep/draw_names do not match the stored [sweep] section");
-    io::CheckFileMatchesModel(*in, *experiment::MakeModel(base));
+    io::CheckFileMatchesModel(*in, *experiment::MakeModel(base), true);  // an earlier release's figures: the first ones
     std::vector<std::pair<long, long>> wanted;
     if (a.has("runs")) wanted = ParseRunList(a.str("runs"));
     auto listed = [&](long r) {
@@ -302,7 +302,10 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
       quantiles("convergence_time", conv);
       quantiles("final_position_error", position);
       for (size_t i = 0; i < figure_names.size(); ++i) quantiles(figure_names[i].c_str(), figures[i]);
-      totals.file_schema = in->schema_version() == 1 ? io::kSchemaV1 : in->schema_version() == 2 ? io::kSchemaV2 : io::kSchema;
+      totals.file_schema = in->schema_version() == 1   ? io::kSchemaV1
+                           : in->schema_version() == 2 ? io::kSchemaV2
+                           : in->schema_version() == 3 ? io::kSchemaV3
+                                                       : io::kSchema;
       totals.controller = in->meta().controller;
       totals.figure_names = figure_names;
       const std::string text = AnalyzeReportJson(totals, results);

@@ -68,7 +68,7 @@ int RunCommand(const std::vector<std::string>& words, const std::string& command
       try {
         experiment::Config base;
         experiment::ApplyIni(base, in.meta().config, a.str("from") + ":/config");
-        io::CheckFileMatchesModel(in, *experiment::MakeModel(base));
+        io::CheckFileMatchesModel(in, *experiment::MakeModel(base), true);  // an earlier release's figures: the first ones
         cfg = experiment::StoredRunConfig(base, in.meta().draw_names, in.draws(slot), static_cast<long>(in.runs()[slot].run));
         cfg.output.save_trajectories = true;
         experiment::Validate(cfg);

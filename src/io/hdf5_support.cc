@@ -164,6 +164,8 @@ Handle RunRowType(int version) {
   ATC_FIELD(failed_checks, failed.get());
   ATC_FIELD(identity_residual, H5T_NATIVE_DOUBLE);
   if (version >= 3) ATC_FIELD(outside_theory, H5T_NATIVE_INT32);
+  Handle method = StringType(sizeof(RunRow::method));
+  if (version >= 4) ATC_FIELD(method, method.get());
 #undef ATC_FIELD
   return t;
 }

@@ -98,8 +98,10 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
     if (schema.empty()) throw FileError("not an atc file (no 'schema' attribute)");
     if (schema == kSchemaV1) d.version = 1;
     else if (schema == kSchemaV2) d.version = 2;
+    else if (schema == kSchemaV3) d.version = 3;
     else if (schema != kSchema)
-      throw FileError("schema is '" + schema + "', expected '" + kSchema + "', '" + kSchemaV2 + "' or '" + kSchemaV1 + "'");
+      throw FileError("schema is '" + schema + "', expected '" + kSchema + "', '" + kSchemaV3 + "', '" + kSchemaV2 +
+                      "' or '" + kSchemaV1 + "'");
     for (const char* name : {"schema", "atc_version", "git_commit", "sundials_version", "sundials_build", "hdf5_version",
                              "eigen_version", "created_utc", "command_line", "kind", "save", "config_hash",
                              "shard", "controller"})
@@ -354,7 +356,7 @@ void RunFileReader::ReadSamples(size_t slot, experiment::SampleLog* out) const {
   d.ReadSlices(slot, d.channels, d.channel_ds, d.channel_size, out->channels.data(), d.version == 1 ? "trajectories" : "channels");
 }
 
-void CheckFileMatchesModel(const RunFileReader& in, const closed_loop::Model& model) {
+void CheckFileMatchesModel(const RunFileReader& in, const closed_loop::Model& model, bool older_figures) {
   auto same = [](const std::vector<closed_loop::Slice>& a, const std::vector<closed_loop::Slice>& b) {
     if (a.size() != b.size()) return false;
     for (size_t i = 0; i < a.size(); ++i)
@@ -367,7 +369,11 @@ void CheckFileMatchesModel(const RunFileReader& in, const closed_loop::Model& mo
                     model.type());
   if (in.has_trajectories() && (!same(in.blocks(), model.blocks()) || !same(in.channels(), model.channels())))
     throw FileError("'" + path + "': its stored blocks and channels are not those of controller.type = " + model.type());
-  if (in.meta().figure_names != model.figures())
+  const std::vector<std::string>& stored = in.meta().figure_names;
+  const std::vector<std::string>& figures = model.figures();
+  const bool prefix = older_figures && stored.size() < figures.size() &&
+                      std::equal(stored.begin(), stored.end(), figures.begin());
+  if (stored != figures && !prefix)
     throw FileError("'" + path + "': its /figures/names are not those of controller.type = " + model.type());
 }
 

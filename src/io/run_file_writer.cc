@@ -275,6 +275,7 @@ RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::RunSummary& s) {
   CopyString(r.failed_checks, sizeof(r.failed_checks), s.failed_checks);
   r.identity_residual = s.identity_residual;
   r.outside_theory = s.outside_theory ? 1 : 0;
+  CopyString(r.method, sizeof(r.method), solver::MethodName(s.stats.method));
   return r;
 }
 

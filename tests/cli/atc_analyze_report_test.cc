@@ -89,7 +89,7 @@ TEST_F(AtcAnalyzeReportTest, EachControllerTypesReportValidates) {
     ASSERT_EQ(Atc(run), 0) << Err();
     ASSERT_EQ(Atc({"analyze", f, "--json", j}), 0) << Out() << Err();
     EXPECT_EQ(Check("validate", j), 0) << Out();
-    EXPECT_EQ(Json(j, "j['controller'], j['schema'], len(j['runs'][0]['figures']) > 0"), type + " atc.run/3 True");
+    EXPECT_EQ(Json(j, "j['controller'], j['schema'], len(j['runs'][0]['figures']) > 0"), type + " atc.run/4 True");
   }
 }
 
@@ -99,7 +99,7 @@ TEST_F(AtcAnalyzeReportTest, APaperRunsReportValidates) {
   ASSERT_EQ(Atc({"analyze", f, "--json", j}), 0) << Out() << Err();
   EXPECT_EQ(Check("validate", j, {"--raw", "file", Hex(f), "--raw", "runs.0.status", Hex("ok")}), 0) << Out();
   EXPECT_EQ(Json(j, "j['report_schema'], j['report_schema_version'], j['schema'], 'file_hex' in j"),
-            "atc.analyze-report/1 1 atc.run/3 False");
+            "atc.analyze-report/1 1 atc.run/4 False");
   EXPECT_EQ(Json(j, "j['runs_analysed'], j['runs_passed'], j['failing_runs'], j['check_failures']"), "1 1 [] {}");
   // The checks may not fail on it: the broken copies of a real report are each rejected.
   EXPECT_EQ(Check("reject", j), 0) << Out();

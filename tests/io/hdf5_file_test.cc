@@ -53,7 +53,7 @@ TEST_F(Hdf5FileTest, WriteThenReadBack) {
     const RunFileReader f(path);
     const std::unique_ptr<closed_loop::Model> m = experiment::MakeModel(c);
     EXPECT_EQ(f.attributes().at("schema"), kSchema);
-    EXPECT_EQ(f.schema_version(), 3);
+    EXPECT_EQ(f.schema_version(), 4);
     EXPECT_EQ(f.attributes().at("controller"), type.name);
     EXPECT_EQ(f.meta().controller, type.name);
     EXPECT_EQ(f.attributes().at("command_line"), "atc run --test");

@@ -30,7 +30,7 @@ with h5py.File(sys.argv[1], "r") as a, h5py.File(sys.argv[2], "r") as b:
     for n in names:
         x, y = a["trajectories/" + n][0], b["trajectories/" + n][0]
         assert np.array_equal(x, y, equal_nan=True), (sys.argv[1], n, np.nanmax(np.abs(x - y)))
-    assert b.attrs["schema"] in (b"atc.run/3", "atc.run/3")
+    assert b.attrs["schema"] in (b"atc.run/4", "atc.run/4")
 PY
   echo "ok: $name"
 done

@@ -2,7 +2,7 @@
 /// @file
 /// Layer 8 (io): the HDF5 run file. The only layer whose implementation includes HDF5.
 ///
-/// One layout (schema "atc.run/3") serves a single run, a sweep, a shard of a sweep and the
+/// One layout (schema "atc.run/4") serves a single run, a sweep, a shard of a sweep and the
 /// batch files of a sweep in progress; the README shows how to read it with h5py. Everything
 /// that depends on the controller is named in the file, from the model's declarations
 /// (closed_loop::Model):
@@ -30,8 +30,10 @@
 ///                      [sweep] section of /config lists; experiment/sweep.h)
 /// A loop with effects (closed_loop/effects.h) has its held inputs as blocks after the integrated
 /// ones, its effect channels after the law's, and the robustness figures after the law's figures;
-/// /runs has `outside_theory` (atc.run/3). Files of schema "atc.run/2" (before the effects; no
-/// `outside_theory`, read as 0) are read too, and so are
+/// /runs has `outside_theory` (atc.run/3) and `method`, the integration method that ran
+/// (atc.run/4: solver.method, or with auto the one it chose). Files of schema "atc.run/3" (no
+/// `method`, read as ""; the run's method is its solver.method, bdf or adams) and "atc.run/2"
+/// (before the effects; no `outside_theory`, read as 0) are read too, and so are
 /// files of schema "atc.run/1" (atc before controller.type; always yih_wu_2020):
 /// their /trajectories holds the blocks and channels together, `Vdot` is the claimed rate, and
 /// the law's figures are columns of /runs.
@@ -51,8 +53,9 @@
 
 namespace atc::io {
 
-inline constexpr const char* kSchema = "atc.run/3";
-inline constexpr int kSchemaVersion = 3;
+inline constexpr const char* kSchema = "atc.run/4";
+inline constexpr int kSchemaVersion = 4;
+inline constexpr const char* kSchemaV3 = "atc.run/3";  ///< still read: /runs without `method`
 inline constexpr const char* kSchemaV2 = "atc.run/2";  ///< still read: /runs without `outside_theory`
 inline constexpr const char* kSchemaV1 = "atc.run/1";  ///< still read
 
@@ -80,6 +83,9 @@ struct RunRow {
   /// atc.run/3: 1 if the run's loop is outside the theory (camera sampling, latency, noise, a
   /// held torque: closed_loop/effects.h), its theorem checks reported, not failed; 0 in older files.
   int32_t outside_theory = 0;
+  /// atc.run/4 (issue 27): the method that integrated the run, "bdf", "adams", "erk" or "dirk"
+  /// (solver.method = auto: the one it chose); "" in older files.
+  char method[8] = {0};
 };
 
 RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::RunSummary& s);
@@ -199,8 +205,12 @@ void ScanRuns(const std::string& path, const std::function<void(const RunRow&, c
 void SetReadDeadlineSeconds(unsigned seconds);
 
 /// Refuses (FileError naming the file) a file whose controller, stored blocks, channels or
-/// figures are not those of `model`, the loop its /config describes.
-void CheckFileMatchesModel(const RunFileReader& in, const closed_loop::Model& model);
+/// figures are not those of `model`, the loop its /config describes. With `older_figures`
+/// (what reads a file, `atc analyze` and `atc run --from`) the stored figures may be the first
+/// ones of the model's list: a release that wrote the file before figures were added at the end
+/// of a loop's list (the loop with effects' tau_held_* of issue 27). Writing runs into a file
+/// (a resumed sweep, a merge) needs the same list.
+void CheckFileMatchesModel(const RunFileReader& in, const closed_loop::Model& model, bool older_figures = false);
 
 /// The HDF5 library's version, "1.10.8".
 std::string Hdf5Version();

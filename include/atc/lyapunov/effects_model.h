@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <vector>
 
 #include <Eigen/Core>
 
@@ -20,12 +21,15 @@
 namespace atc::lyapunov {
 
 /// The robustness figures every loop with effects adds after its law's (see CalcFigures).
-inline constexpr std::array<const char*, 5> kRobustnessFigures{{
+inline constexpr std::array<const char*, 7> kRobustnessFigures{{
     "V_rate_positive_fraction",  ///< fraction of the samples with V' > 0 (beyond the rounding of the rate check)
     "V_rise_max_rel",            ///< max_k (V_k - min_j<=k V_j) / V_0: the largest rise of V
     "ultimate_bound_px",         ///< max |x - x_d| over the last second of the run (px)
     "peak_tau_applied",          ///< max_k |tau_applied|_inf (N m)
     "saturation_fraction",       ///< fraction of the samples with a joint at its torque limit
+    // issue 27: chatter of a held torque (CalcChatter), NaN without a hold or resolved ticks
+    "tau_held_change_median",    ///< median over the last second's ticks of |Delta tau_held|_inf (N m)
+    "tau_held_flip_fraction",    ///< fraction of those ticks whose Delta tau_held reverses sign on a joint
 }};
 
 template <class Law> class EffectsLoopModel final : public LawModel<Law, closed_loop::EffectsLoop<Law>> {
@@ -132,6 +136,7 @@ template <class Law> class EffectsLoopModel final : public LawModel<Law, closed_
     r[2] = bound;
     r[3] = peak;
     r[4] = saturated / samples;
+    CalcChatter(log, r + 5);
   }
   closed_loop::CertificateSample Certify(double t, const double* z, double* f) const override {
     Eigen::Map<const State> zm(z);
@@ -188,6 +193,47 @@ template <class Law> class EffectsLoopModel final : public LawModel<Law, closed_
     s.defect = loop_.Defect(ci, loop_.Actuate(c.tau, zm), zm);  // the torque that really reaches the joints
     s.margin_norm2 = loop_.law().MarginNorm2(ci);
     return s;
+  }
+
+  /// Chatter of the zero-order hold (issue 27, docs/hybrid-methods.md): a period-2 oscillation
+  /// of the loop's fast mode makes the held torque alternate from tick to tick. The ticks the
+  /// samples resolve are the pairs of consecutive samples one event apart (`segment` + 1) whose
+  /// tau_held differs (a tick; a frame delivery leaves it alone); over those within the last
+  /// second, out[0] = the median of |Delta tau_held|_inf and out[1] = the fraction of them whose
+  /// Delta reverses sign on a joint against the tick just before (when that one is resolved
+  /// too: no event between them). A converged hold changes sign only at the torque's extrema; a chattering one at every
+  /// tick. Both NaN without a hold or when the output grid resolves fewer than 10 ticks of the
+  /// last second (output.rate_hz below actuator.rate_hz).
+  void CalcChatter(const control::SampleLogView& log, double* out) const {
+    out[0] = out[1] = std::numeric_limits<double>::quiet_NaN();
+    if (!loop_.settings().torque_held) return;
+    const int last = log.last();
+    const int tau = Loop::kHeldAt + closed_loop::held::kTau, seg = Loop::kHeldAt + closed_loop::held::kSegment;
+    auto at = [&](int k, int i) { return log.states[static_cast<size_t>(k) * log.state_size + i]; };
+    std::vector<double> change;
+    int flips = 0, followed = 0;
+    double prev_segment = -1.0;  // the segment after the last resolved tick
+    double prev[2] = {0.0, 0.0};
+    for (int k = 1; k <= last; ++k) {
+      if (log.time[k] < log.time[last] - 1.0) continue;
+      const double d[2] = {at(k, tau) - at(k - 1, tau), at(k, tau + 1) - at(k - 1, tau + 1)};
+      if (at(k, seg) - at(k - 1, seg) != 1.0 || (d[0] == 0.0 && d[1] == 0.0)) continue;
+      change.push_back(std::max(std::fabs(d[0]), std::fabs(d[1])));
+      if (prev_segment == at(k - 1, seg)) {  // the tick before this one is resolved too
+        ++followed;
+        if (d[0] * prev[0] < 0.0 || d[1] * prev[1] < 0.0) ++flips;
+      }
+      prev_segment = at(k, seg);
+      prev[0] = d[0];
+      prev[1] = d[1];
+    }
+    if (change.size() < 10) return;  // too few resolved ticks to speak of the last second
+    const size_t mid = change.size() / 2;
+    std::nth_element(change.begin(), change.begin() + mid, change.end());
+    double median = change[mid];
+    if (change.size() % 2 == 0) median = 0.5 * (median + *std::max_element(change.begin(), change.begin() + mid));
+    out[0] = median;
+    if (followed > 0) out[1] = static_cast<double>(flips) / followed;
   }
 
   int x_hat_at_ = -1;
