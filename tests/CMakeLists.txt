@@ -29,6 +29,7 @@ atc_test(cvode_integrator_test solver/cvode_integrator_test.cc atc_solver)
 atc_test(config_test experiment/config_test.cc atc_experiment)
 atc_test(simulation_test experiment/simulation_test.cc atc_experiment)
 atc_test(effects_test experiment/effects_test.cc atc_analysis)
+atc_test(hybrid_methods_test experiment/hybrid_methods_test.cc atc_io)  # issue 27: solver.method on whole runs
 atc_test(hdf5_file_test io/hdf5_file_test.cc atc_io)
 atc_test(schema1_compat_test io/schema1_compat_test.cc atc_io)
 atc_test(atc_cli_test cli/atc_cli_test.cc atc_io)
