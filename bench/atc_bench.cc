@@ -3,6 +3,10 @@
 //   cmake -S . -B build -DATC_BUILD_BENCH=ON && cmake --build build -j2 && build/bin/atc_bench
 #include <unistd.h>
 
+#include <cmath>
+#include <map>
+#include <utility>
+
 #include <benchmark/benchmark.h>
 
 #include "atc/analysis/verification.h"
@@ -307,44 +311,105 @@ void BM_SimulateOutput(benchmark::State& st) {
 }
 BENCHMARK(BM_SimulateOutput)->ArgsProduct({{6, 8, 10}, {0, 1}})->ArgNames({"rtol_exp", "verify"})->Unit(benchmark::kMillisecond);
 
-// Events (issue 12, experiment/events.h): a run whose held inputs make the integrator stop and
-// restart, against the continuous run of the same configuration, in one run (compare ratios):
+// Events (issues 12 and 27, experiment/events.h): runs whose held inputs make the integrator
+// stop and restart, with each method (solver.method, solver/integrator.h), at one tolerance
+// rtol = atol = 10^-rtol_exp, in one run (compare ratios):
 //   case 0  continuous (no effect: the ideal loop)
-//   case 1  a 60 Hz camera with one frame of latency (600 deliveries in 10 s)
-//   case 2  a 1 kHz zero-order hold of the torque, with the limits 60 / 30 N m (10,000 ticks)
-//   case 3  torque limits 60 / 30 N m, continuous torque (the kinks are roots)
-//   case 4  continuous, with case 1's Gamma_k = 30 (case 1's reference)
-// With the torque-limited gains (experiments/robustness/torque.ini; the paper's diverge under a
-// sampled camera or a held torque), output at 1 Hz and no verification: the solve and its
-// restarts are what is timed. Counters: steps, RHS evaluations, and events.
-void BM_SimulateEvents(benchmark::State& st) {
+//   case 1  torque limits 60 / 30 N m, continuous torque (kinks as roots): the continuous run of
+//           experiments/robustness/torque.ini, the reference of the targets
+//   case 2  a 2 kHz zero-order hold of the torque, with the limits (20,000 ticks)
+//   case 3  a 60 Hz camera, one frame of latency, delay-matched innovation, Gamma_k = 30 (the
+//           camera study's gains, experiments/robustness/camera.ini), with the limits (600
+//           deliveries; the camera target's run: torque.ini with the camera)
+//   case 4  a 250 Hz camera, the same otherwise (2,500 deliveries)
+//   method  0 bdf, 1 adams, 2 erk, 3 dirk, 4 auto
+// With the torque-limited gains, output at 1 Hz and no verification: the solve and its restarts
+// are what is timed. Counters: steps, rhs, jac, events, `error` = max_i |z_i(10) - z_ref,i| /
+// max(|z_ref,i|, 1) over the integrated states, against the same hybrid run by bdf at rtol =
+// atol = 1e-12 (`ref_spread`: that reference against dirk's at 1e-12, its own uncertainty), and
+// `method` the one that ran (auto: the one it chose; 0 bdf, 2 erk, 3 dirk).
+//   build/bin/atc_bench --benchmark_filter=BM_SimulateEvents --benchmark_repetitions=3 \
+//     --benchmark_out=events.json --benchmark_out_format=json
+//   /usr/bin/python3 analysis/work_precision_hybrid.py events.json --out docs
+atc::experiment::Config EventsConfig(int which, atc::solver::Method method, double rtol) {
   atc::experiment::Config cfg;
   cfg.controller.kp = 0.03, cfg.controller.kv = 0.01, cfg.controller.alpha = 1.0;
   cfg.controller.gamma_d.setConstant(0.1);
   cfg.output.rate_hz = 1.0;
   cfg.output.verify = false;
-  switch (st.range(0)) {
-    case 1:  // with the camera study's Gamma_k (experiments/robustness/camera.ini): with 100 it diverges
-      cfg.effects.fps = 60.0, cfg.effects.latency_frames = 1.0, cfg.effects.innovation = atc::experiment::EffectsConfig::Innovation::kDelayMatched;
+  cfg.solver.method = method;
+  cfg.solver.rtol = rtol;
+  cfg.solver.atol = {rtol};
+  using Innovation = atc::experiment::EffectsConfig::Innovation;
+  switch (which) {
+    case 1: cfg.effects.tau_max << 60.0, 30.0; break;
+    case 2: cfg.effects.rate_hz = 2000.0, cfg.effects.tau_max << 60.0, 30.0; break;
+    case 3:
+    case 4:  // with Gamma_k = 100 a 60 Hz camera with a frame of latency diverges
+      cfg.effects.tau_max << 60.0, 30.0;
+      cfg.effects.fps = which == 3 ? 60.0 : 250.0, cfg.effects.latency_frames = 1.0;
+      cfg.effects.innovation = Innovation::kDelayMatched;
       cfg.controller.gamma_k.setConstant(30.0);
       break;
-    case 4:  // the continuous run of case 1's gains
-      cfg.controller.gamma_k.setConstant(30.0);
-      break;
-    case 2: cfg.effects.rate_hz = 1000.0, cfg.effects.tau_max << 60.0, 30.0; break;
-    case 3: cfg.effects.tau_max << 60.0, 30.0; break;
     default: break;
   }
   atc::experiment::Validate(cfg);
+  return cfg;
+}
+
+/// The integrated states at the last sample of cfg's run.
+Eigen::VectorXd FinalState(const atc::experiment::Config& cfg, atc::experiment::RunResult* out = nullptr) {
+  atc::experiment::Simulator sim;
+  atc::experiment::RunResult r;
+  sim.Run(cfg, r);
+  const int nc = sim.model().integrated_size();
+  Eigen::VectorXd z = Eigen::Map<const Eigen::VectorXd>(r.log.state(r.samples_reached - 1), nc);
+  if (out) *out = std::move(r);
+  return z;
+}
+
+/// The case's reference (bdf at rtol 1e-12), made once, and its spread against dirk's.
+const std::pair<Eigen::VectorXd, double>& EventsReference(int which) {
+  static std::map<int, std::pair<Eigen::VectorXd, double>> refs;
+  auto it = refs.find(which);
+  if (it == refs.end()) {
+    const Eigen::VectorXd bdf = FinalState(EventsConfig(which, atc::solver::Method::kBdf, 1e-12));
+    const Eigen::VectorXd dirk = FinalState(EventsConfig(which, atc::solver::Method::kDirk, 1e-12));
+    const double spread = ((dirk - bdf).array().abs() / bdf.array().abs().max(1.0)).maxCoeff();
+    it = refs.emplace(which, std::make_pair(bdf, spread)).first;
+  }
+  return it->second;
+}
+
+void BM_SimulateEvents(benchmark::State& st) {
+  using M = atc::solver::Method;
+  const M methods[] = {M::kBdf, M::kAdams, M::kErk, M::kDirk, M::kAuto};
+  const int which = static_cast<int>(st.range(0));
+  const atc::experiment::Config cfg = EventsConfig(which, methods[st.range(1)], std::pow(10.0, -st.range(2)));
+  const auto& [ref, spread] = EventsReference(which);
   atc::experiment::Simulator sim;
   atc::experiment::RunResult r;
   for (auto _ : st) sim.Run(cfg, r);
-  if (!r.summary.ok()) st.SkipWithError(("run ended " + r.summary.status).c_str());
+  if (!r.summary.ok()) {
+    st.SkipWithError(("run ended " + r.summary.status).c_str());
+    return;
+  }
   Counters(st, r.summary.stats);
   const atc::closed_loop::Slice* seg = sim.model().block("segment");
   st.counters["events"] = seg ? r.log.state(r.samples_reached - 1)[seg->offset] : 0.0;
+  const int nc = sim.model().integrated_size();
+  const Eigen::VectorXd z = Eigen::Map<const Eigen::VectorXd>(r.log.state(r.samples_reached - 1), nc);
+  st.counters["error"] = ((z - ref).array().abs() / ref.array().abs().max(1.0)).maxCoeff();
+  st.counters["ref_spread"] = spread;
+  st.counters["method"] = static_cast<double>(r.summary.stats.method);
+  st.counters["err_test_fails"] = static_cast<double>(r.summary.stats.err_test_fails);
+  st.counters["nonlin_iters"] = static_cast<double>(r.summary.stats.nonlin_iters);
+  st.SetLabel(atc::solver::MethodName(r.summary.stats.method));
 }
-BENCHMARK(BM_SimulateEvents)->DenseRange(0, 4)->ArgName("case")->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_SimulateEvents)
+    ->ArgsProduct({{0, 1, 2, 3, 4}, {0, 1, 2, 3, 4}, {6, 7, 8, 9, 10}})
+    ->ArgNames({"case", "method", "rtol_exp"})
+    ->Unit(benchmark::kMillisecond);
 
 // The cost of the output grid: rtol 1e-8, output at 1, 100 and 1000 Hz.
 void BM_SimulateOutputRate(benchmark::State& st) {
