@@ -271,6 +271,17 @@ std::vector<KeySpec> BuildKeys() {
       KeySpec{"solver.stab_lim_det", "", "true | false: BDF stability limit detection (CVodeSetStabLimDet)",
               [](Config& c, const std::string& key, const std::string& v) { c.solver.stab_lim_det = ParseBool(key, v); },
               [](const Config& c) { return std::string(c.solver.stab_lim_det ? "true" : "false"); }},
+      // issue 27 (arkode)
+      KeySpec{"solver.jacobian_at_restart", "",
+              "keep | new: dirk, at a restart after an event, reuses the Jacobian of its Newton matrix (only the held "
+              "inputs jumped) or evaluates a new one (ARKStepReset's own behaviour); bdf and adams always evaluate a new "
+              "one after CVodeReInit",
+              [](Config& c, const std::string& key, const std::string& v) {
+                if (v == "keep") c.solver.keep_jacobian_at_restart = true;
+                else if (v == "new") c.solver.keep_jacobian_at_restart = false;
+                else Fail(key, v, "allowed: keep, new");
+              },
+              [](const Config& c) { return std::string(c.solver.keep_jacobian_at_restart ? "keep" : "new"); }},
       KeySpec{"solver.fault", "", "TESTING ONLY, fault injection from solver.fault_time on: none|recoverable_once|"
               "recoverable_always|nan|unrecoverable",
               [](Config& c, const std::string& key, const std::string& v) {
@@ -434,7 +445,8 @@ std::string ToIni(const Config& cfg) {
   for (const KeySpec& k : ConfigKeys()) {
     if (unused_gain(k.name)) continue;  // another type's gain, not given: replaying must not set it
     if (IsEffectKey(k.name) && AtDefault(k, cfg)) continue;  // an effect that is off
-    if (k.name == "solver.rk_table" && AtDefault(k, cfg)) continue;  // issue 27: files without it stay byte for byte
+    if ((k.name == "solver.rk_table" || k.name == "solver.jacobian_at_restart") && AtDefault(k, cfg))
+      continue;  // issue 27: files without them stay byte for byte  // issue 27: files without it stay byte for byte
     const std::string sec = Section(k.name);
     if (sec != section) {
       out += (section.empty() ? "[" : "\n[") + sec + "]\n";

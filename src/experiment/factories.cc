@@ -45,6 +45,7 @@ solver::SolverOptions MakeSolverOptions(const SolverConfig& s, const std::vector
   o.max_nonlin_iters = s.max_nonlin_iters;
   o.stab_lim_det = s.stab_lim_det;
   o.rk_table = s.rk_table == "default" ? "" : s.rk_table;
+  o.keep_jacobian_at_restart = s.keep_jacobian_at_restart;
   return o;
 }
 

@@ -91,6 +91,10 @@ void ValidateMethod(const Config& c) {
             std::string("applies to solver.method = bdf or adams; ") + solver::MethodName(s.method) +
                 " takes its order from its Butcher table (solver.rk_table); allowed: 0");
   }
+  if (!s.keep_jacobian_at_restart && s.method != M::kDirk && s.method != M::kAuto)
+    RefuseKey(c, "solver.jacobian_at_restart",
+              std::string("applies to solver.method = dirk (or auto), not ") + solver::MethodName(s.method) +
+                  " (CVODE evaluates a new Jacobian after every restart; erk has none); allowed: keep");
   if (s.rk_table != "default") {
     if (s.method != M::kErk && s.method != M::kDirk)
       RefuseKey(c, "solver.rk_table", std::string("applies to solver.method = erk or dirk, not ") +

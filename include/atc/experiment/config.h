@@ -102,6 +102,10 @@ struct SolverConfig {
   double nonlin_conv_coef = 0.01;
   int max_nonlin_iters = 0;
   bool stab_lim_det = false;
+  /// dirk (issue 27): at a restart after an event keep the Jacobian of the Newton matrix (only
+  /// held inputs jumped; solver.jacobian_at_restart = keep) or evaluate a new one (new: what
+  /// ARKStepReset alone does). bdf and adams always evaluate a new one after CVodeReInit.
+  bool keep_jacobian_at_restart = true;
   /// TESTING ONLY: makes the right-hand side fail from t >= fault_time on.
   enum class Fault { kNone, kRecoverableOnce, kRecoverableAlways, kNaN, kUnrecoverable };
   Fault fault = Fault::kNone;
