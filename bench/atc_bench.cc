@@ -411,6 +411,67 @@ BENCHMARK(BM_SimulateEvents)
     ->ArgNames({"case", "method", "rtol_exp"})
     ->Unit(benchmark::kMillisecond);
 
+// Issue 27, the levers of the one-step methods on the hybrid cases of BM_SimulateEvents (same
+// configurations, references and counters):
+// BM_SimulateEventsTables: erk with each of these explicit tables (solver.rk_table), the cost
+// of a step being its stages; at the hold's floor of one step per segment a cheaper table
+// reaches the accuracy bdf reaches at the same tolerance with fewer RHS evaluations.
+//   build/bin/atc_bench --benchmark_filter=BM_SimulateEventsTables --benchmark_repetitions=3
+const char* const kEventsTables[] = {"ARKODE_HEUN_EULER_2_1_2", "ARKODE_BOGACKI_SHAMPINE_4_2_3", "ARKODE_ZONNEVELD_5_3_4",
+                                     "ARKODE_CASH_KARP_6_4_5", "ARKODE_DORMAND_PRINCE_7_4_5", "ARKODE_VERNER_8_5_6"};
+void EventsCounters(benchmark::State& st, const atc::experiment::Simulator& sim, const atc::experiment::RunResult& r,
+                    int which) {
+  const auto& [ref, spread] = EventsReference(which);
+  Counters(st, r.summary.stats);
+  const atc::closed_loop::Slice* seg = sim.model().block("segment");
+  st.counters["events"] = seg ? r.log.state(r.samples_reached - 1)[seg->offset] : 0.0;
+  const int nc = sim.model().integrated_size();
+  const Eigen::VectorXd z = Eigen::Map<const Eigen::VectorXd>(r.log.state(r.samples_reached - 1), nc);
+  st.counters["error"] = ((z - ref).array().abs() / ref.array().abs().max(1.0)).maxCoeff();
+  st.counters["ref_spread"] = spread;
+  st.counters["err_test_fails"] = static_cast<double>(r.summary.stats.err_test_fails);
+}
+void BM_SimulateEventsTables(benchmark::State& st) {
+  const int which = static_cast<int>(st.range(0));
+  atc::experiment::Config cfg = EventsConfig(which, atc::solver::Method::kErk, std::pow(10.0, -st.range(2)));
+  cfg.solver.rk_table = kEventsTables[st.range(1)];
+  atc::experiment::Validate(cfg);
+  atc::experiment::Simulator sim;
+  atc::experiment::RunResult r;
+  for (auto _ : st) sim.Run(cfg, r);
+  if (!r.summary.ok()) {
+    st.SkipWithError(("run ended " + r.summary.status).c_str());
+    return;
+  }
+  EventsCounters(st, sim, r, which);
+  st.SetLabel(cfg.solver.rk_table);
+}
+BENCHMARK(BM_SimulateEventsTables)
+    ->ArgsProduct({{2, 3, 4}, {0, 1, 2, 3, 4, 5}, {6, 7, 8, 9, 10}})
+    ->ArgNames({"case", "table", "rtol_exp"})
+    ->Unit(benchmark::kMillisecond);
+
+// BM_RestartJacobian: dirk with the Jacobian kept across a restart (solver.jacobian_at_restart
+// = keep, 1) or evaluated anew at every restart (new, 0: what ARKStepReset alone asks for), at
+// rtol 1e-8, on the hold and the two cameras.
+void BM_RestartJacobian(benchmark::State& st) {
+  const int which = static_cast<int>(st.range(0));
+  atc::experiment::Config cfg = EventsConfig(which, atc::solver::Method::kDirk, 1e-8);
+  cfg.solver.keep_jacobian_at_restart = st.range(1) != 0;
+  atc::experiment::Validate(cfg);
+  atc::experiment::Simulator sim;
+  atc::experiment::RunResult r;
+  for (auto _ : st) sim.Run(cfg, r);
+  if (!r.summary.ok()) {
+    st.SkipWithError(("run ended " + r.summary.status).c_str());
+    return;
+  }
+  EventsCounters(st, sim, r, which);
+  st.counters["nonlin_iters"] = static_cast<double>(r.summary.stats.nonlin_iters);
+  st.counters["nonlin_conv_fails"] = static_cast<double>(r.summary.stats.nonlin_conv_fails);
+}
+BENCHMARK(BM_RestartJacobian)->ArgsProduct({{2, 3, 4}, {0, 1}})->ArgNames({"case", "keep"})->Unit(benchmark::kMillisecond);
+
 // The cost of the output grid: rtol 1e-8, output at 1, 100 and 1000 Hz.
 void BM_SimulateOutputRate(benchmark::State& st) {
   atc::experiment::Config cfg = RunConfig(1e-8, true);
