@@ -10,11 +10,15 @@ tau_held_flip_fraction (the fraction of those ticks whose Delta reverses sign on
 the run's steps, final |x - x_d| and ultimate bound.
 
     /usr/bin/python3 analysis/chatter_rate.py --atc build/bin/atc [--config FILE]
-        [--rates 500,1000,...] [--json OUT.json] [-- --solver.method=bdf ...]
+        [--rates 500,1000,...] [--change-nm 1] [--json OUT.json] [-- --solver.method=bdf ...]
 
-A rate chatters when the flip fraction is above 0.5 (a converged hold reverses only at the
-torque's extrema: a few ticks per second). The threshold printed is the interval between the
-highest chattering rate and the lowest rate above it that does not.
+A rate chatters when the median tick-to-tick change is above --change-nm (default 1 N m) and
+the flip fraction above 0.5: a period-2 oscillation of the held torque at an amplitude that
+matters. The flip fraction alone does not decide it: just above the threshold rate the period-2
+mode is barely damped, and the small changes that remain (about 0.03 N m, measured) still
+alternate at 40-50 % of the ticks; the chattering rates change by 50 N m and more, so the two
+populations lie three orders of magnitude apart. The threshold printed is the interval between
+the highest chattering rate and the lowest rate above it that does not.
 """
 from __future__ import annotations
 
@@ -52,6 +56,8 @@ def main():
     ap.add_argument("--config", default=os.path.join(HERE, "..", "experiments", "robustness", "torque.ini"))
     ap.add_argument("--rates", default=",".join(str(r) for r in DEFAULT_RATES))
     ap.add_argument("--json")
+    ap.add_argument("--change-nm", type=float, default=1.0,
+                    help="median |dtau_held| above which a hold chatters (N m; with flip fraction > 0.5)")
     ap.add_argument("extra", nargs="*", help="more atc run arguments (after --)")
     args = ap.parse_args()
     rates = [float(r) for r in args.rates.split(",")]
@@ -71,7 +77,8 @@ def main():
     print("|---|---|---|---|---|---|---|")
     for r in rows:
         flips = r["tau_held_flip_fraction"]
-        r["chatters"] = bool(np.isfinite(flips) and flips > 0.5)
+        change = r["tau_held_change_median"]
+        r["chatters"] = bool(np.isfinite(flips) and flips > 0.5 and change > args.change_nm)
         print(f"| {r['rate_hz']:g} | {r['status']} | {r['tau_held_change_median']:.3g} | {flips:.3f} | "
               f"{'yes' if r['chatters'] else 'no'} | {r['steps']:,} | {r['ultimate_bound_px']:.3g} |")
     chattering = [r["rate_hz"] for r in rows if r["chatters"]]
