@@ -16,6 +16,7 @@
 #include "atc/lyapunov/effects_model.h"
 #include "atc/solver/integrator.h"
 
+#include "../../src/cli/run_path.h"
 #include "../scratch_dir.h"
 
 namespace atc::experiment {
@@ -195,11 +196,11 @@ TEST(HybridMethods, TheRunFileRecordsTheMethodThatRan) {
   ASSERT_TRUE(dir.ok());
   for (M m : {M::kBdf, M::kErk, M::kAuto}) {
     Config c = Hybrid(Case::kHold2k, 0.05, m);
-    Validate(c);
     Simulator sim;
-    RunResult r;
+    cli::FinishedRun finished;
     const std::string path = dir / (std::string(solver::MethodName(m)) + ".h5");
-    io::SimulateToFile(sim, c, path, io::WriteOptions{}, &r);
+    cli::RunToFile(MakeRunPlan(c), sim, path, cli::RunFileOptions{}, &finished);
+    const RunResult& r = finished.result;
     const io::RunFileReader f(path);
     EXPECT_EQ(f.schema_version(), 4);
     ASSERT_EQ(f.runs().size(), 1u);
