@@ -142,7 +142,10 @@ TEST(HybridMethods, TheStepBudgetIsForTheWholeRunWithEveryMethod) {
     ASSERT_EQ(run.r.summary.status, "ok");
     EXPECT_GE(run.r.summary.stats.steps, 400);  // at least one step per segment
     Config tight = c;
-    tight.solver.max_steps = run.r.summary.stats.steps / 2;
+    // Half the steps, but not below one per tick: a budget the ticks alone exceed is refused
+    // by Validate (docs/input-ranges.md). erk takes about one step per tick.
+    tight.solver.max_steps = std::max<long>(run.r.summary.stats.steps / 2, 401);
+    ASSERT_GT(run.r.summary.stats.steps, tight.solver.max_steps) << solver::MethodName(m);
     const Outcome t = Simulate(tight);
     EXPECT_EQ(t.r.summary.status, m == M::kBdf || m == M::kAdams ? "CV_TOO_MUCH_WORK" : "ARK_TOO_MUCH_WORK");
     EXPECT_EQ(t.r.summary.stats.steps, tight.solver.max_steps) << solver::MethodName(m);
