@@ -18,8 +18,9 @@ reach it).
 
 Error of a run (the benchmark's counter): max_i |z_i(10) - z_ref,i| / max(|z_ref,i|, 1) over the
 integrated states, z_ref the same hybrid run by bdf at rtol = atol = 1e-12 (ref_spread: that
-reference against dirk's at 1e-12). Time: the median over the repetitions of one run's wall time
-(Simulator::Run, output at 1 Hz, no verification).
+reference against dirk's at 1e-12). Time: the median over the repetitions of one run's CPU time
+(--time cpu, the default: on a shared machine the wall time also counts the waits for a core) or
+wall time (--time real), Simulator::Run, output at 1 Hz, no verification.
 """
 from __future__ import annotations
 
@@ -42,7 +43,7 @@ COLORS = {"bdf": "tab:blue", "adams": "tab:orange", "erk": "tab:green", "dirk": 
 SHIPPED = 8  # rtol = 1e-8 (experiments/robustness/torque.ini)
 
 
-def load(path):
+def load(path, clock="cpu"):
     with open(path) as f:
         data = json.load(f)
     points = {}
@@ -60,7 +61,8 @@ def load(path):
         unit = {"ns": 1e-6, "us": 1e-3, "ms": 1.0, "s": 1e3}[b.get("time_unit", "ms")]
         points[key] = {
             "case": key[0], "method": METHODS[key[1]], "rtol": 10.0 ** -key[2], "rtol_exp": key[2],
-            "time_ms": b["real_time"] * unit, "steps": b.get("steps"), "rhs": b.get("rhs"), "jac": b.get("jac"),
+            "time_ms": b["cpu_time" if clock == "cpu" else "real_time"] * unit,
+            "real_ms": b["real_time"] * unit, "cpu_ms": b["cpu_time"] * unit, "steps": b.get("steps"), "rhs": b.get("rhs"), "jac": b.get("jac"),
             "error": b.get("error"), "ref_spread": b.get("ref_spread"), "events": b.get("events"),
             "ran": METHODS.get(int(b.get("method", key[1])), "?"), "err_test_fails": b.get("err_test_fails"),
         }
@@ -75,18 +77,15 @@ def curve(points, case, method):
 
 
 def time_at(points, case, method, target):
-    """Time the method needs for error `target`, log-log interpolated on its curve."""
+    """Time the method needs for error `target`: the least of its measured points that reach it
+    and of the log-log interpolations between neighbouring points (by error) that bracket it."""
     c = sorted(curve(points, case, method), key=lambda p: -p["error"])  # decreasing error
+    best = [p["time_ms"] for p in c if p["error"] <= target]
     for a, b in zip(c, c[1:]):
-        if a["error"] >= target >= b["error"]:
-            if a["error"] == b["error"]:
-                return min(a["time_ms"], b["time_ms"])
+        if a["error"] > target > b["error"]:
             s = (math.log(target) - math.log(a["error"])) / (math.log(b["error"]) - math.log(a["error"]))
-            return math.exp(math.log(a["time_ms"]) + s * (math.log(b["time_ms"]) - math.log(a["time_ms"])))
-    for p in c:  # a curve that starts below the target: its loosest point reaches it
-        if p is c[0] and p["error"] <= target:
-            return p["time_ms"]
-    return None
+            best.append(math.exp(math.log(a["time_ms"]) + s * (math.log(b["time_ms"]) - math.log(a["time_ms"]))))
+    return min(best) if best else None
 
 
 def fmt(v, spec):
@@ -150,12 +149,17 @@ def plot(points, path):
             ax.axhline(limit * cont["time_ms"], color="grey", ls="--", lw=1)
             ax.text(0.02, limit * cont["time_ms"] * 1.05, f"target {limit:g}x the continuous run (bdf, 1e-8)", transform=ax.get_yaxis_transform(),
                     fontsize=8, color="grey")
+        spread = next((p["ref_spread"] for p in points.values() if p["case"] == case and p["ref_spread"]), None)
+        if spread:  # the reference's own uncertainty: errors below it are not resolved
+            ax.axvline(spread, color="grey", ls=":", lw=1)
+            ax.text(spread, 0.02, " reference spread", transform=ax.get_xaxis_transform(), fontsize=7, color="grey",
+                    rotation=90, va="bottom")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.invert_xaxis()
         ax.set_title(CASES[case], fontsize=11)
         ax.set_xlabel("error at t = 10 s: max_i |z_i - z_ref,i| / max(|z_ref,i|, 1)  (more accurate ->)", fontsize=8)
-        ax.set_ylabel("wall time per run [ms]")
+        ax.set_ylabel("time per run [ms]")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8, loc="upper left")
     for ax in list(axes.flat)[len(cases):]:
@@ -170,8 +174,9 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("bench_json")
     ap.add_argument("--out", default="docs")
+    ap.add_argument("--time", choices=("cpu", "real"), default="cpu")
     args = ap.parse_args()
-    points = load(args.bench_json)
+    points = load(args.bench_json, args.time)
     os.makedirs(args.out, exist_ok=True)
     plot(points, os.path.join(args.out, "work_precision_hybrid.png"))
     with open(os.path.join(args.out, "work_precision_hybrid.json"), "w") as f:
