@@ -11,6 +11,7 @@
 
 #include "../src/cli/run_path.h"
 #include "atc/analysis/verification.h"
+#include "atc/experiment/law_list.h"
 #include "atc/experiment/registry.h"
 #include "atc/experiment/run_plan.h"
 #include "atc/experiment/simulation.h"
@@ -398,8 +399,8 @@ void BM_SimulateEvents(benchmark::State& st) {
     return;
   }
   Counters(st, r.summary.stats);
-  const atc::closed_loop::Slice* seg = sim.model().block("segment");
-  st.counters["events"] = seg ? r.log.state(r.samples_reached - 1)[seg->offset] : 0.0;
+  const int seg = sim.model().segment_offset();
+  st.counters["events"] = seg >= 0 ? r.log.state(r.samples_reached - 1)[seg] : 0.0;
   const int nc = sim.model().integrated_size();
   const Eigen::VectorXd z = Eigen::Map<const Eigen::VectorXd>(r.log.state(r.samples_reached - 1), nc);
   st.counters["error"] = ((z - ref).array().abs() / ref.array().abs().max(1.0)).maxCoeff();
@@ -426,8 +427,8 @@ void EventsCounters(benchmark::State& st, const atc::experiment::Simulator& sim,
                     int which) {
   const auto& [ref, spread] = EventsReference(which);
   Counters(st, r.summary.stats);
-  const atc::closed_loop::Slice* seg = sim.model().block("segment");
-  st.counters["events"] = seg ? r.log.state(r.samples_reached - 1)[seg->offset] : 0.0;
+  const int seg = sim.model().segment_offset();
+  st.counters["events"] = seg >= 0 ? r.log.state(r.samples_reached - 1)[seg] : 0.0;
   const int nc = sim.model().integrated_size();
   const Eigen::VectorXd z = Eigen::Map<const Eigen::VectorXd>(r.log.state(r.samples_reached - 1), nc);
   st.counters["error"] = ((z - ref).array().abs() / ref.array().abs().max(1.0)).maxCoeff();

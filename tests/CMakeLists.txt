@@ -28,6 +28,7 @@ atc_test(closed_loop_test closed_loop/closed_loop_test.cc atc_experiment)
 atc_test(cvode_integrator_test solver/cvode_integrator_test.cc atc_solver)
 atc_test(config_test experiment/config_test.cc atc_experiment)
 atc_test(input_ranges_test experiment/input_ranges_test.cc atc_experiment)
+atc_test(registry_test experiment/registry_test.cc atc_experiment)
 atc_test(simulation_test experiment/simulation_test.cc atc_experiment)
 atc_test(effects_test experiment/effects_test.cc atc_analysis)
 atc_test(hybrid_methods_test experiment/hybrid_methods_test.cc atc_run_path)  # issue 27: solver.method on whole runs
@@ -109,3 +110,8 @@ set_tests_properties(Schema3Compat.EffectsFilesOfTheReleaseBeforeTheChatterFigur
 add_test(NAME House.IncludeRules COMMAND ${ATC_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/house/include_rules.py ${CMAKE_SOURCE_DIR})
 add_test(NAME House.IncludeRulesCatchEachBreach COMMAND ${ATC_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/house/include_rules.py --self-test)
 set_tests_properties(House.IncludeRules House.IncludeRulesCatchEachBreach PROPERTIES LABELS "house" TIMEOUT 60)
+# A sweep written before controller.gamma_g (tests/data/legacy_gamma): the same config_hash from
+# today's atc (the shards merge) and its run replayed bit for bit.
+add_test(NAME LegacyGammaD.ShardOf071486cMergesAndReplaysBitForBit
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/experiment/legacy_gamma_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
+set_tests_properties(LegacyGammaD.ShardOf071486cMergesAndReplaysBitForBit PROPERTIES TIMEOUT 120)
