@@ -40,7 +40,7 @@ TARGET = {"hold 2 kHz": 25.0, "camera 60 Hz": 16.0}
 def one(atc, path, args):
     rc = subprocess.run([atc, "run", "--config", TORQUE, "-o", path, "-q", "--force"] + args,
                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    if rc.returncode not in (0, 3, 4):
+    if rc.returncode not in (0, 3, 4, 5):  # 5: not judged (a run outside the theory, verified)
         sys.exit(f"atc run {' '.join(args)}: exit {rc.returncode}: {rc.stderr.strip()}")
     with h5py.File(path, "r") as f:
         r = f["runs"][0]

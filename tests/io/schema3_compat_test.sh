@@ -2,8 +2,9 @@
 # Files of schema atc.run/3 (tests/data/schema3, written by atc at 071486c, before issue 27):
 # loops with effects whose figure list is the first of today's (tau_held_change_median and
 # tau_held_flip_fraction came after it) and whose /runs has no `method`.
-# - `atc analyze` gives the verdicts of that release (exit code, per run: status, pass, every
-#   check's pass) and the same stored figures, under their stored names;
+# - `atc analyze` gives the verdicts of that release as today's verdicts say them (a pass outside
+#   the theory is `not judged`, exit 5), every check's pass, and the same stored figures and
+#   robustness figures, under their stored names;
 # - `atc run --from` replays run 0 of each bit for bit (every stored block), into an atc.run/4
 #   file with today's figures (the stored ones first, equal) and /runs `method` = bdf;
 # - a copy whose figures are NOT the first of the model's (two swapped) is refused, exit 2.
@@ -14,20 +15,31 @@ tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 for name in hold_camera torque_limits camera_sweep4; do
   f="$SRC/tests/data/schema3/$name.h5"
   rc=0; "$ATC" analyze "$f" --json "$tmp/$name.json" > /dev/null || rc=$?
-  [[ $rc == 0 ]] || { echo "FAIL: atc analyze $name exited $rc (the release: 0)"; exit 1; }
-  "$PYTHON" - "$SRC/tests/data/schema3/$name.analyze.json" "$tmp/$name.json" <<'PY'
+  "$PYTHON" - "$SRC/tests/data/schema3/$name.analyze.json" "$tmp/$name.json" "$rc" <<'PY'
 import json, sys
 old, new = (json.load(open(p)) for p in sys.argv[1:3])
+rc = int(sys.argv[3])
 assert new["schema"] == "atc.run/3", new["schema"]
-assert old["runs_passed"] == new["runs_passed"], (old["runs_passed"], new["runs_passed"])
 assert len(old["runs"]) == len(new["runs"])
+# The release's verdicts (report schema 1: pass true / false), as today's verdicts say them
+# (report schema 2): a run that passed within the theory passes; one that passed outside it
+# (a sampled camera, a held torque) is not judged, its checks reported (docs/verification.md).
+expected = []
 for a, b in zip(old["runs"], new["runs"]):
-    assert (a["run"], a["status"], a["pass"]) == (b["run"], b["status"], b["pass"]), (a["run"], b["run"])
+    assert (a["run"], a["status"]) == (b["run"], b["status"]), (a["run"], b["run"])
+    want = "fail" if not a["pass"] else ("not_judged" if b["theory"] == "outside" else "pass")
+    assert b["verdict"] == want, (a["run"], a["pass"], b["theory"], b["verdict"])
+    expected.append(want)
     for name, c in a["checks"].items():
         assert b["checks"][name]["pass"] == c["pass"], (a["run"], name)
     assert a["figures"] == b["figures"], (a["run"], a["figures"], b["figures"])  # the stored names only
+    assert a["robustness"] == b["robustness"], (a["run"], a["robustness"], b["robustness"])
+assert new["runs_passed"] == expected.count("pass") and new["runs_failed"] == expected.count("fail"), new
+want_rc = 4 if "fail" in expected else 5 if "not_judged" in expected else 0
+assert rc == want_rc, f"atc analyze exited {rc}, expected {want_rc} for verdicts {expected}"
 PY
-  "$ATC" run --from "$f" --run 0 --output "$tmp/$name.replay.h5" -q || { echo "FAIL: run --from $name"; exit 1; }
+  rc=0; "$ATC" run --from "$f" --run 0 --output "$tmp/$name.replay.h5" -q || rc=$?
+  [[ $rc == 0 || $rc == 5 ]] || { echo "FAIL: run --from $name exited $rc"; exit 1; }
   "$PYTHON" - "$f" "$tmp/$name.replay.h5" <<'PY'
 import sys
 import h5py, numpy as np
