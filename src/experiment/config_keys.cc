@@ -234,7 +234,7 @@ std::vector<KeySpec> BuildKeys() {
       KeySpec{"solver.method", "",
               "bdf | adams (CVODE, Newton iteration with a dense linear solver) | erk (ARKODE explicit Runge-Kutta) | "
               "dirk (ARKODE diagonally implicit Runge-Kutta, Newton as bdf) | auto (per run: bdf without held-input "
-              "events, else erk or dirk by the stiffness over one event interval; docs/hybrid-methods.md)",
+              "events, else erk while the stiffness times the event interval is <= 40, else bdf; docs/hybrid-methods.md)",
               [](Config& c, const std::string& key, const std::string& v) {
                 using M = solver::Method;
                 for (M m : {M::kBdf, M::kAdams, M::kErk, M::kDirk, M::kAuto})
