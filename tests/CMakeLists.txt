@@ -33,6 +33,7 @@ atc_test(input_ranges_test experiment/input_ranges_test.cc atc_experiment)
 atc_test(registry_test experiment/registry_test.cc atc_experiment)
 atc_test(simulation_test experiment/simulation_test.cc atc_experiment)
 atc_test(effects_test experiment/effects_test.cc atc_analysis)
+atc_test(hybrid_methods_test experiment/hybrid_methods_test.cc atc_run_path)  # issue 27: solver.method on whole runs
 atc_test(hdf5_file_test io/hdf5_file_test.cc atc_io)
 atc_test(schema1_compat_test io/schema1_compat_test.cc atc_io)
 atc_test(atc_cli_test cli/atc_cli_test.cc atc_io)
@@ -120,6 +121,12 @@ set_tests_properties(SlurmScripts.IdentityRulesAndEscapedPathsWithAStandInSbatch
 add_test(NAME Schema2Compat.AnalyzeVerdictsAndBitForBitReplay
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/io/schema2_compat_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
 set_tests_properties(Schema2Compat.AnalyzeVerdictsAndBitForBitReplay PROPERTIES TIMEOUT 300)
+# Files of schema atc.run/3 with effects (tests/data/schema3, written at 071486c, before issue 27
+# added figures and /runs `method`): verdicts, stored figures, bit-for-bit replay, and a figure
+# list that is not the first of the model's refused.
+add_test(NAME Schema3Compat.EffectsFilesOfTheReleaseBeforeTheChatterFigures
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/io/schema3_compat_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
+set_tests_properties(Schema3Compat.EffectsFilesOfTheReleaseBeforeTheChatterFigures PROPERTIES TIMEOUT 300)
 
 # The whiteboard rules of the layers over the include graph (tests/house/include_rules.py): io
 # includes no solver, analysis or law header, analysis and cli no law or effects header, only

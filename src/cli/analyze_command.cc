@@ -92,7 +92,7 @@ void OpenFile(Selection* s) {
   }
   if (s->in->meta().draw_names != experiment::DrawNames(s->base))
     throw io::FileError("'" + f + "': /sweep/draw_names do not match the stored [sweep] section");
-  io::CheckFileMatchesModel(*s->in, *experiment::MakeModel(s->base));
+  io::CheckFileMatchesModel(*s->in, *experiment::MakeModel(s->base), true);  // an earlier release's figures: the first ones
 }
 
 /// The runs of --runs (all by default); every listed run must be in the file.
@@ -384,7 +384,10 @@ int AnalyzeCommand(const std::vector<std::string>& words, const std::string& com
   totals.file = s.file();
   totals.samples = samples;
   totals.seconds = seconds;
-  totals.file_schema = s.in->schema_version() == 1 ? io::kSchemaV1 : s.in->schema_version() == 2 ? io::kSchemaV2 : io::kSchema;
+  totals.file_schema = s.in->schema_version() == 1   ? io::kSchemaV1
+                       : s.in->schema_version() == 2 ? io::kSchemaV2
+                       : s.in->schema_version() == 3 ? io::kSchemaV3
+                                                     : io::kSchema;
   totals.controller = s.in->meta().controller;
   totals.figure_names = s.in->meta().figure_names;
   Tally(results, &totals);

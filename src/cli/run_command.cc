@@ -43,7 +43,7 @@ experiment::RunPlan StoredRunPlan(const std::string& from, long given) {
     throw io::FileError("'" + from + "', run " + std::to_string(k) + ": the stored configuration is not valid: " + e.what());
   }
   // A run's model has the shape of its sweep's (experiment/sweep.h), which the file stores.
-  io::CheckFileMatchesModel(in, *plan.model);
+  io::CheckFileMatchesModel(in, *plan.model, true);  // an earlier release's figures: the first ones
   return plan;
 }
 

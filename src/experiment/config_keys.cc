@@ -8,6 +8,7 @@
 #include <utility>
 
 #include "atc/experiment/registry.h"
+#include "atc/solver/integrator.h"
 
 #include "config_internal.h"
 
@@ -229,13 +230,40 @@ std::vector<KeySpec> BuildKeys() {
       KeySpec{"trajectory.v_sines", "px rad/s rad", "sines: vertical terms as triples 'a w phi', at most 8",
               [](Config& c, const std::string& key, const std::string& v) { c.trajectory.v_sines = ParseList(key, v); },
               [](const Config& c) { return FormatVector(c.trajectory.v_sines); }},
-      KeySpec{"solver.method", "", "bdf | adams (both with Newton iteration and a dense linear solver)",
+      // ---- issue 27 (arkode): solver.method (bdf | adams | erk | dirk | auto) and solver.rk_table
+      KeySpec{"solver.method", "",
+              "bdf | adams (CVODE, Newton iteration with a dense linear solver) | erk (ARKODE explicit Runge-Kutta) | "
+              "dirk (ARKODE diagonally implicit Runge-Kutta, Newton as bdf) | auto (per run: bdf without held-input "
+              "events, else erk while the stiffness times the event interval is <= 40, else bdf; docs/hybrid-methods.md)",
               [](Config& c, const std::string& key, const std::string& v) {
-                if (v == "bdf") c.solver.method = solver::Method::kBdf;
-                else if (v == "adams") c.solver.method = solver::Method::kAdams;
-                else Fail(key, v, "allowed: bdf, adams");
+                using M = solver::Method;
+                for (M m : {M::kBdf, M::kAdams, M::kErk, M::kDirk, M::kAuto})
+                  if (v == solver::MethodName(m)) {
+                    c.solver.method = m;
+                    return;
+                  }
+                Fail(key, v, "allowed: bdf, adams, erk, dirk, auto");
               },
-              [](const Config& c) { return std::string(c.solver.method == solver::Method::kBdf ? "bdf" : "adams"); }},
+              [](const Config& c) { return std::string(solver::MethodName(c.solver.method)); }},
+      KeySpec{"solver.rk_table", "",
+              std::string("erk, dirk: ARKODE's Butcher table by name, or default (erk: ") +
+                  solver::DefaultRkTable(solver::Method::kErk) + ", dirk: " + solver::DefaultRkTable(solver::Method::kDirk) +
+                  "); the method's tables are listed when a wrong one is given",
+              [](Config& c, const std::string& key, const std::string& v) {
+                using M = solver::Method;
+                bool known = v == "default";
+                for (M m : {M::kErk, M::kDirk})
+                  for (const std::string& name : solver::RkTableNames(m)) known = known || v == name;
+                if (!known) {
+                  std::string allowed = "default";
+                  for (M m : {M::kErk, M::kDirk})
+                    for (const std::string& name : solver::RkTableNames(m)) allowed += ", " + name;
+                  Fail(key, v, "allowed: " + allowed);
+                }
+                c.solver.rk_table = v;
+              },
+              [](const Config& c) { return c.solver.rk_table; }},
+      // ---- end of issue 27's keys
       ATC_SCALAR("solver.rtol", solver.rtol, "", "relative tolerance"),
       KeySpec{"solver.atol", "", "absolute tolerance: 1 value, or 1 per state block of the controller type (yih_wu_2020: 5, for q, q', x^, theta_d^, theta_k^)",
               [](Config& c, const std::string& key, const std::string& v) {
@@ -275,6 +303,17 @@ std::vector<KeySpec> BuildKeys() {
       KeySpec{"solver.stab_lim_det", "", "true | false: BDF stability limit detection (CVodeSetStabLimDet)",
               [](Config& c, const std::string& key, const std::string& v) { c.solver.stab_lim_det = ParseBool(key, v); },
               [](const Config& c) { return std::string(c.solver.stab_lim_det ? "true" : "false"); }},
+      // issue 27 (arkode)
+      KeySpec{"solver.jacobian_at_restart", "",
+              "keep | new: dirk, at a restart after an event, reuses the Jacobian of its Newton matrix (only the held "
+              "inputs jumped) or evaluates a new one (ARKStepReset's own behaviour); bdf and adams always evaluate a new "
+              "one after CVodeReInit",
+              [](Config& c, const std::string& key, const std::string& v) {
+                if (v == "keep") c.solver.keep_jacobian_at_restart = true;
+                else if (v == "new") c.solver.keep_jacobian_at_restart = false;
+                else Fail(key, v, "allowed: keep, new");
+              },
+              [](const Config& c) { return std::string(c.solver.keep_jacobian_at_restart ? "keep" : "new"); }},
       KeySpec{"solver.fault", "", "TESTING ONLY, fault injection from solver.fault_time on: none|recoverable_once|"
               "recoverable_always|nan|unrecoverable|throw (an internal error)|stall (a stuck run)",
               [](Config& c, const std::string& key, const std::string& v) {
@@ -471,6 +510,8 @@ std::string WriteIni(const Config& cfg, bool every_trajectory_key) {
     if (unused_gain(k.name)) continue;  // another type's gain, not given: replaying must not set it
     if (left_out.count(k.name)) continue;
     if (IsEffectKey(k.name) && AtDefault(k, cfg)) continue;  // an effect that is off
+    if ((k.name == "solver.rk_table" || k.name == "solver.jacobian_at_restart") && AtDefault(k, cfg))
+      continue;  // issue 27: files without them stay byte for byte  // issue 27: files without it stay byte for byte
     const std::string sec = Section(k.name);
     if (sec != section) {
       out += (section.empty() ? "[" : "\n[") + sec + "]\n";

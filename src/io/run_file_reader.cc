@@ -175,9 +175,10 @@ void RunFileReader::Impl::ReadRootAttributes(hid_t f) {
   if (schema.empty()) throw FileError("not an atc file (no 'schema' attribute)");
   if (schema == kSchemaV1) version = 1;
   else if (schema == kSchemaV2) version = 2;
+  else if (schema == kSchemaV3) version = 3;
   else if (schema != kSchema)
-    throw FileError("schema is '" + experiment::ShowValue(schema) + "', expected '" + kSchema + "', '" + kSchemaV2 +
-                    "' or '" + kSchemaV1 + "'");
+    throw FileError("schema is '" + experiment::ShowValue(schema) + "', expected '" + kSchema + "', '" + kSchemaV3 +
+                    "', '" + kSchemaV2 + "' or '" + kSchemaV1 + "'");
   for (const char* name : {"schema", "atc_version", "git_commit", "sundials_version", "sundials_build", "hdf5_version",
                            "eigen_version", "created_utc", "command_line", "kind", "save", "config_hash", "shard",
                            "controller"})
@@ -667,7 +668,7 @@ void RunFileReader::ReadStoredRows(size_t dataset, const std::vector<size_t>& sl
                     "/" + sl.name + " failed (damaged or truncated file?)");
 }
 
-void CheckFileMatchesModel(const RunFileReader& in, const closed_loop::Model& model) {
+void CheckFileMatchesModel(const RunFileReader& in, const closed_loop::Model& model, bool older_figures) {
   auto same = [](const std::vector<closed_loop::Slice>& a, const std::vector<closed_loop::Slice>& b) {
     if (a.size() != b.size()) return false;
     for (size_t i = 0; i < a.size(); ++i)
@@ -680,7 +681,11 @@ void CheckFileMatchesModel(const RunFileReader& in, const closed_loop::Model& mo
                     " but its /config says " + model.type());
   if (in.has_trajectories() && (!same(in.blocks(), model.blocks()) || !same(in.channels(), model.channels())))
     throw FileError("'" + path + "': its stored blocks and channels are not those of controller.type = " + model.type());
-  if (in.meta().figure_names != model.figures())
+  const std::vector<std::string>& stored = in.meta().figure_names;
+  const std::vector<std::string>& figures = model.figures();
+  const bool prefix = older_figures && stored.size() < figures.size() &&
+                      std::equal(stored.begin(), stored.end(), figures.begin());
+  if (stored != figures && !prefix)
     throw FileError("'" + path + "': its /figures/names are not those of controller.type = " + model.type());
 }
 

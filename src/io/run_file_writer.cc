@@ -397,6 +397,7 @@ RunRow MakeRunRow(int64_t run, uint64_t seed, const experiment::RunSummary& s, c
   CopyString(r.failed_checks, sizeof(r.failed_checks), v.failed_checks);
   r.identity_residual = v.identity_residual;
   r.outside_theory = s.outside_theory ? 1 : 0;
+  CopyString(r.method, sizeof(r.method), experiment::MethodWord(s.stats.method));
   return r;
 }
 

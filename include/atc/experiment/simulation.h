@@ -27,6 +27,7 @@
 #include "atc/experiment/run_plan.h"
 #include "atc/experiment/run_result.h"
 #include "atc/solver/cvode_integrator.h"
+#include "atc/solver/integrator.h"
 #include "atc/solver/ode_system.h"
 
 namespace atc::experiment {
@@ -152,7 +153,7 @@ class Simulator {
   const std::atomic<bool>* cancel_ = nullptr;
   ModelSystem system_;
   std::unique_ptr<FaultInjectingSystem> faulty_;
-  std::unique_ptr<solver::CvodeIntegrator> integrator_;
+  std::unique_ptr<solver::Integrator> integrator_;  // solver::MakeIntegrator of the run's solver.method
   solver::OdeSystem* integrated_ = nullptr;  // the system integrator_ was made for
 };
 

@@ -5,13 +5,13 @@
 /// (what it stores of them, a RunResult, a RunVerdict and the Provenance strings, comes in as
 /// data; the composition is the caller's: src/cli/run_path.h, docs/architecture.md).
 ///
-/// One layout (schema "atc.run/3") serves a single run, a sweep, a shard of a sweep and the
+/// One layout (schema "atc.run/4") serves a single run, a sweep, a shard of a sweep and the
 /// batch files of a sweep in progress. Everything that depends on the controller is named in
 /// the file, from the model's declarations (closed_loop::Model): the state blocks in
 /// /trajectories, the channels in /channels, the law's figures in /figures, one /runs row
-/// (RunRow) per run, the draws in /sweep. Files of schemas "atc.run/2" and "atc.run/1" are read
-/// too. The layout, field by field, and the older schemas: docs/hdf5-schema.md (its one
-/// description, shared with analysis/atc_h5.py).
+/// (RunRow) per run, the draws in /sweep. Files of schemas "atc.run/3" (/runs without `method`,
+/// issue 27), "atc.run/2" and "atc.run/1" are read too. The layout, field by field, and the older
+/// schemas: docs/hdf5-schema.md (its one description, shared with analysis/atc_h5.py).
 /// Files are written under a temporary name in the same folder and renamed when complete, so a
 /// file with its final name is always whole.
 
@@ -28,8 +28,9 @@
 
 namespace atc::io {
 
-inline constexpr const char* kSchema = "atc.run/3";
-inline constexpr int kSchemaVersion = 3;
+inline constexpr const char* kSchema = "atc.run/4";
+inline constexpr int kSchemaVersion = 4;
+inline constexpr const char* kSchemaV3 = "atc.run/3";  ///< still read: /runs without `method`
 inline constexpr const char* kSchemaV2 = "atc.run/2";  ///< still read: /runs without `outside_theory`
 inline constexpr const char* kSchemaV1 = "atc.run/1";  ///< still read
 
@@ -57,6 +58,9 @@ struct RunRow {
   /// atc.run/3: 1 if the run's loop is outside the theory (camera sampling, latency, noise, a
   /// held torque: closed_loop/effects.h), its theorem checks reported, not failed; 0 in older files.
   int32_t outside_theory = 0;
+  /// atc.run/4 (issue 27): the method that integrated the run, "bdf", "adams", "erk" or "dirk"
+  /// (solver.method = auto: the one it chose); "" in older files.
+  char method[8] = {0};
 };
 
 /// The row of a run: its summary and its verdict (experiment::RunVerdict{} if not verified).
@@ -195,8 +199,12 @@ void ScanRuns(const std::string& path, const std::function<void(const RunRow&, c
 void SetReadDeadlineSeconds(unsigned seconds);
 
 /// Refuses (FileError naming the file) a file whose controller, stored blocks, channels or
-/// figures are not those of `model`, the loop its /config describes.
-void CheckFileMatchesModel(const RunFileReader& in, const closed_loop::Model& model);
+/// figures are not those of `model`, the loop its /config describes. With `older_figures`
+/// (what reads a file, `atc analyze` and `atc run --from`) the stored figures may be the first
+/// ones of the model's list: a release that wrote the file before figures were added at the end
+/// of a loop's list (the loop with effects' tau_held_* of issue 27). Writing runs into a file
+/// (a resumed sweep, a merge) needs the same list.
+void CheckFileMatchesModel(const RunFileReader& in, const closed_loop::Model& model, bool older_figures = false);
 
 /// The HDF5 library's version, "1.10.8".
 std::string Hdf5Version();
