@@ -17,6 +17,7 @@
 #include "atc/experiment/config.h"
 #include "atc/experiment/events.h"
 #include "atc/experiment/memory.h"
+#include "atc/experiment/registered_laws.h"  // MakeProjection
 #include "atc/experiment/registry.h"
 #include "atc/experiment/simulation.h"
 #include "atc/experiment/sweep.h"
