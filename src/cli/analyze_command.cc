@@ -306,7 +306,7 @@ void PrintRun(std::ostream& os, const ReportTotals& totals, const AnalysedRun& r
 }
 
 void PrintText(std::ostream& os, const Selection& s, const ReportTotals& t, const std::vector<AnalysedRun>& results) {
-  os << "atc analyze: " << OneLine(s.file()) << "  (" << results.size() << " runs, " << t.samples << " samples, "
+  os << "atc analyze: " << experiment::ShowValue(s.file(), 4096) << "  (" << results.size() << " runs, " << t.samples << " samples, "
      << Fmt("%.3g", t.seconds) << " s, " << Fmt("%.3g", t.samples / std::max(t.seconds, 1e-9)) << " samples/s)\n";
   const bool quiet = s.args.has("quiet");
   const bool list_all = results.size() <= 10 && !quiet;

@@ -424,7 +424,7 @@ PYBIND11_MODULE(_core, m) {
   PYBIND11_NUMPY_DTYPE(atc::io::RunRow, run, status, message, t_end, seed, steps, rhs_evals, lin_rhs_evals, jac_evals,
                        err_test_fails, nonlin_iters, nonlin_conv_fails, last_step, wall_time_s, final_position_error, V0,
                        V_end, max_V_increase, max_V_rate_claimed, max_V_rate, peak_tau, convergence_time, control_effort,
-                       verified, failed_checks, identity_residual, outside_theory);
+                       verified, failed_checks, identity_residual, outside_theory, method);
   m.attr("version") = ATC_VERSION;
   m.attr("git_commit") = ATC_GIT_COMMIT;
   m.def("run", &python::Run, py::arg("path"), py::arg("ini"), py::arg("origin"), py::arg("overrides"),

@@ -129,7 +129,8 @@ TEST_F(AtcInputsTest, CraftedConfigTextsAreRefusedAsTheCommandLineIs) {
 }
 
 /// A crafted value of /sweep/draws (a grid value of camera.fps made 1e13) is refused before the
-/// audit re-simulates it; the file's other runs would have been audited.
+/// audit re-simulates it: the reader finds it differs from the grid value its /config gives that
+/// run (docs/reliability-io.md), before any run is verified.
 TEST_F(AtcInputsTest, CraftedDrawsAreRefusedBeforeTheAuditSimulatesThem) {
   const std::string sweep = Path("grid.h5");
   const Outcome made = Atc("sweep -q --threads 1 -o " + sweep + " --runs 1 --solver.t_final=0.2 --output.rate_hz=100 "
@@ -139,7 +140,7 @@ TEST_F(AtcInputsTest, CraftedDrawsAreRefusedBeforeTheAuditSimulatesThem) {
                          " -c \"import h5py, sys; f = h5py.File(sys.argv[1], 'r+'); d = f['sweep/draws']; v = d[()]; "
                          "v[:, 0] = 1e13; d[...] = v\" " + sweep;
   ASSERT_EQ(Shell(py).exit_code, 0);
-  ExpectRefused(Atc("analyze -q --audit 2 " + sweep), "camera.fps = '10000000000000'", "crafted draws");
+  ExpectRefused(Atc("analyze -q --audit 2 " + sweep), "/sweep/draws row 0 (run 0) has camera.fps = 1", "crafted draws");
 }
 
 /// An option and the key it sets, both on one command line: refused naming both.

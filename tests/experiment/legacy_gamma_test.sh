@@ -19,7 +19,11 @@ def text(v):
     return v.decode() if isinstance(v, bytes) else str(v)
 with h5py.File(sys.argv[1], "r") as old, h5py.File(sys.argv[2], "r") as new, \
      h5py.File(sys.argv[3], "r") as replay, h5py.File(sys.argv[4], "r") as merged:
-    assert text(old["config"]) == text(new["config"]), "the resolved configuration changed"
+    # Today's ToIni leaves out the keys of the other trajectory types (they are refused as input,
+    # docs/input-ranges.md); every other line is the 071486c text, and the identity is the same.
+    other = ("center =", "radius =", "omega =", "offset =")
+    kept = [l for l in text(old["config"]).splitlines() if not l.startswith(other)]
+    assert kept == text(new["config"]).splitlines(), "the resolved configuration changed"
     assert "gamma_g" not in text(new["config"])
     assert text(old.attrs["config_hash"]) == text(new.attrs["config_hash"]), (old.attrs["config_hash"], new.attrs["config_hash"])
     assert merged["runs"].shape[0] == 4, merged["runs"].shape

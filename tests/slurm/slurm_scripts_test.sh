@@ -34,7 +34,7 @@ seed = 2020
 initial.theta_d_hat = factor uniform 0.5 1.5
 INI
 sed 's/t_final = 0.5/t_final = 0.6/' "$dir/mc.ini" >"$dir/changed.ini"
-ref() { local code=0; "$atc" sweep -q --threads 1 --config "$1" -o "$2" "${@:3}" || code=$?; [ $code -le 4 ] && [ $code -ne 1 ] && [ $code -ne 2 ] || fail "reference sweep exited $code"; }
+ref() { local code=0; "$atc" sweep -q --threads 1 --config "$1" -o "$2" "${@:3}" || code=$?; [ $code -le 5 ] && [ $code -ne 1 ] && [ $code -ne 2 ] || fail "reference sweep exited $code"; }  # 3, 4, 5: results
 ref "$dir/mc.ini" "$dir/ref.h5"
 ref "$dir/changed.ini" "$dir/ref_changed.h5"
 
