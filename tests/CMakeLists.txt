@@ -60,13 +60,13 @@ add_test(NAME RobustnessMaps.GridSweepCellsAgainstRunsAndRefusals
 set_tests_properties(RobustnessMaps.GridSweepCellsAgainstRunsAndRefusals PROPERTIES ENVIRONMENT "PYTHONPATH=${ATC_PYTHON_DIR}" TIMEOUT 120)
 # atc.study (python/atc/study.py), the study scripts' shared layer, with pytest: the INI rule against
 # atc's own reader and ToIni, the grid words and run order, the verdicts against atc analyze, quantiles
-# and Wilson intervals against SciPy and atc analyze, the figure options (about 5 s).
+# and Wilson intervals against SciPy and atc analyze, the figure options (about 15 s on 2 shared cores).
 add_test(NAME Python.Study
          COMMAND ${ATC_PYTHON} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/python/test_study.py)
 set_tests_properties(Python.Study PROPERTIES TIMEOUT 300 ENVIRONMENT
                      "PYTHONPATH=${ATC_PYTHON_DIR};ATC_BINARY=$<TARGET_FILE:atc>;ATC_SOURCE_DIR=${CMAKE_SOURCE_DIR};MPLBACKEND=Agg")
 # Every study script's documented small run (scripts/run_{paper,compare,robustness,singularity}.sh):
-# each works, writes only into its OUT_ROOT, and leaves docs/ as it was (about 60 s: LABEL studies).
+# each works, writes only into its OUT_ROOT, and leaves docs/ as it was (45 s of CPU: LABEL studies).
 add_test(NAME Studies.DocumentedSmallRuns
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/studies/small_runs_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
 set_tests_properties(Studies.DocumentedSmallRuns PROPERTIES TIMEOUT 900 LABELS "studies"

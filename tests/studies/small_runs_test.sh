@@ -11,8 +11,8 @@
 #   success map is copied into DIR (STUDY=DIR with the torque grid alone);
 # - scripts/run_singularity.sh --sweep.runs=40 --solver.t_final=3: exit 0, singularity.md.
 # Every script writes into OUT_ROOT (a temporary folder, removed on exit) and nothing else: the
-# tracked files under docs/ are byte for byte what they were. About 60 s on 2 idle cores
-# (ctest -L studies).
+# tracked files under docs/ are byte for byte what they were. 45 s of CPU, so
+# within about 45 s on 2 idle cores (ctest -L studies).
 set -euo pipefail
 if [[ $# -ne 3 ]]; then
   echo "usage: $0 ATC PYTHON SOURCE_DIR" >&2
