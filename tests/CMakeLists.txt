@@ -28,12 +28,16 @@ atc_test(lyapunov_test lyapunov/lyapunov_test.cc atc_experiment)
 atc_test(closed_loop_test closed_loop/closed_loop_test.cc atc_experiment)
 atc_test(cvode_integrator_test solver/cvode_integrator_test.cc atc_solver)
 atc_test(config_test experiment/config_test.cc atc_experiment)
+atc_test(input_ranges_test experiment/input_ranges_test.cc atc_experiment)
 atc_test(simulation_test experiment/simulation_test.cc atc_experiment)
 atc_test(effects_test experiment/effects_test.cc atc_analysis)
 atc_test(hdf5_file_test io/hdf5_file_test.cc atc_io)
 atc_test(schema1_compat_test io/schema1_compat_test.cc atc_io)
 atc_test(atc_cli_test cli/atc_cli_test.cc atc_io)
+atc_test(run_path_test cli/run_path_test.cc atc_run_path)
 add_dependencies(atc_cli_test atc atc_python)
+atc_test(atc_inputs_test cli/atc_inputs_test.cc GTest::gtest)
+add_dependencies(atc_inputs_test atc)
 
 add_test(NAME ReferenceCrossCheck.AgreesWithIndependentScipyImplementation
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cross_check_reference.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
@@ -93,8 +97,22 @@ add_test(NAME Slurm.JobArrayAndMergeEqualTheSingleProcessSweep
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/slurm/slurm_array_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
 set_tests_properties(Slurm.JobArrayAndMergeEqualTheSingleProcessSweep PROPERTIES
                      TIMEOUT 300 SKIP_RETURN_CODE 77 LABELS "slurm")
+# scripts/slurm/ with a stand-in sbatch (tests/slurm/fake_sbatch, sbatch's %-patterns): the
+# identity rules (a changed configuration or atc option is refused) and the escaping of paths,
+# on every machine (about 10 s).
+add_test(NAME SlurmScripts.IdentityRulesAndEscapedPathsWithAStandInSbatch
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/slurm/slurm_scripts_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
+set_tests_properties(SlurmScripts.IdentityRulesAndEscapedPathsWithAStandInSbatch PROPERTIES TIMEOUT 300)
 # Files of schema atc.run/2 (tests/data/schema2): the release's verdicts in atc analyze, and
 # atc run --from replaying them bit for bit.
 add_test(NAME Schema2Compat.AnalyzeVerdictsAndBitForBitReplay
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/io/schema2_compat_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
 set_tests_properties(Schema2Compat.AnalyzeVerdictsAndBitForBitReplay PROPERTIES TIMEOUT 300)
+
+# The whiteboard rules of the layers over the include graph (tests/house/include_rules.py): io
+# includes no solver, analysis or law header, analysis and cli no law or effects header, only
+# src/solver includes SUNDIALS and only src/io HDF5, and no layer includes a higher one. The
+# self-test shows each rule catching a tree that breaks it.
+add_test(NAME House.IncludeRules COMMAND ${ATC_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/house/include_rules.py ${CMAKE_SOURCE_DIR})
+add_test(NAME House.IncludeRulesCatchEachBreach COMMAND ${ATC_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/house/include_rules.py --self-test)
+set_tests_properties(House.IncludeRules House.IncludeRulesCatchEachBreach PROPERTIES LABELS "house" TIMEOUT 60)

@@ -46,7 +46,7 @@ sweep() {
   local name="$1" ini="$2" rc=0
   shift 2
   "$ATC" sweep --config "$ini" --output "$tmp/$name.h5" "${SMALL[@]}" "$@" >"$tmp/$name.log" 2>&1 || rc=$?
-  if [[ $rc -ne 0 && $rc -ne 3 && $rc -ne 4 ]]; then
+  if [[ $rc -ne 0 && $rc -ne 3 && $rc -ne 4 && $rc -ne 5 ]]; then
     fail "atc sweep $name exited $rc: $(tail -n1 "$tmp/$name.log")"
     return 1
   fi
@@ -171,7 +171,11 @@ fi
 # --- refusals: exit 2, one line naming the difference, nothing written
 sweep seed "${T}_slotine_li_known_kinematics.ini" --sweep.seed=2021
 sweep radius "${T}_slotine_li_known_kinematics.ini" "--trajectory.radius=100 150"
-sweep runs "${T}_slotine_li_known_kinematics.ini" --runs 10  # --runs wins over SMALL's --sweep.runs
+# (10 runs in SMALL itself: --runs with SMALL's --sweep.runs on one command line is refused)
+small=("${SMALL[@]}")
+SMALL=("${SMALL[@]/--sweep.runs=12/--sweep.runs=10}")
+sweep runs "${T}_slotine_li_known_kinematics.ini"
+SMALL=("${small[@]}")
 refuse() {  # WHAT PATTERN FILES...
   local what="$1" pattern="$2" rc=0
   shift 2

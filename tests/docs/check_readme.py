@@ -20,7 +20,7 @@ MAX_README_LINES = 300
 QUICK_START = ["scripts/run_paper.sh", "scripts/test.sh"]
 # Pages linked from the README and docs/index.md that are written on other branches; remove a
 # name once its page is merged (the check then requires it like any other link).
-PENDING = {"docs/verification.md", "docs/architecture.md", "docs/adding-a-law.md"}
+PENDING = {"docs/adding-a-law.md"}
 
 LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)\)")
 
