@@ -63,7 +63,7 @@ for c in "${CASES[@]}"; do
     0) note="all runs ok" ;;
     3) note="some runs failed (a result, see the table)" ;;
     4) note="a run failed a Lyapunov check (a result, see the log)" ;;
-    5) note="no run failed a check, some were not judged (a result, see the log)" ;;
+    5) note="no run failed a check, some were not judged (outside the theory, or nothing judged: a result, see the log)" ;;
     *) note="FAILED (exit $rc): $(grep -m1 -i 'error' "$out/$c.log" || tail -n1 "$out/$c.log")"; status=1 ;;
   esac
   echo "  $c: exit $rc, $note ($(($(date +%s) - start)) s)"
