@@ -16,8 +16,10 @@ if [ -f build-asan/CMakeCache.txt ] && ! grep -q '^CMAKE_CXX_COMPILER:.*clang' b
   echo "sanitize.sh: build-asan/ was configured with another compiler; configuring it afresh" >&2
   rm -rf build-asan
 fi
+# Without the Python extension: a sanitized shared module cannot be loaded into Debian's
+# /usr/bin/python3, which has no ASan runtime (Python.Api runs in scripts/test.sh's build).
 cmake -S . -B build-asan -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=Sanitize \
-  -DCMAKE_C_FLAGS_SANITIZE="-O1 -g1" -DCMAKE_CXX_FLAGS_SANITIZE="-O1 -g1" -DATC_SANITIZE=ON >/dev/null
+  -DCMAKE_C_FLAGS_SANITIZE="-O1 -g1" -DCMAKE_CXX_FLAGS_SANITIZE="-O1 -g1" -DATC_SANITIZE=ON -DATC_WITH_PYTHON=OFF >/dev/null
 cmake --build build-asan -j"$jobs"
 cd build-asan
 # Left to scripts/test.sh: the studies whose time is spent in Python and in repeating the same C++
