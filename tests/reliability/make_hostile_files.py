@@ -91,7 +91,7 @@ def main():
         f.attrs["schema"] = "atc.run/1"
     with h5py.File(path("foreign_empty_hdf5"), "w") as f:
         pass
-    variant("schema_other_version", set_attr("schema", "atc.run/4"))
+    variant("schema_other_version", set_attr("schema", "atc.run/99"))
     variant("schema_v2_layout_labelled_v1", set_attr("schema", "atc.run/1"))
     variant("schema_is_integer", set_attr("schema", 3))
     variant("schema_missing", lambda f: f.attrs.__delitem__("schema"))
