@@ -59,9 +59,21 @@ void ExpectSameData(const std::string& a_path, const std::string& b_path) {
     EXPECT_TRUE(SameValues(d.data, b.trajectories.at(name).data)) << name << ": " << a_path << " vs " << b_path;
   }
   for (size_t r = 0; r < a.runs.size(); ++r) {
-    atc::io::RunRow x = a.runs[r], y = b.runs[r];
-    x.wall_time_s = y.wall_time_s = 0.0;
-    EXPECT_EQ(std::memcmp(&x, &y, sizeof(x)), 0) << "row " << r << " of " << a_path << " vs " << b_path;
+    // Field by field, bit for bit: a memcmp of the whole struct would compare its padding, which
+    // H5Dread never writes (indeterminate: it differed under ASan, whose malloc fills memory).
+    const atc::io::RunRow &x = a.runs[r], &y = b.runs[r];
+    std::string differ;
+#define ATC_SAME_FIELD(f) \
+  if (std::memcmp(&x.f, &y.f, sizeof(x.f)) != 0) differ += " " #f;
+    ATC_SAME_FIELD(run) ATC_SAME_FIELD(status) ATC_SAME_FIELD(message) ATC_SAME_FIELD(t_end) ATC_SAME_FIELD(seed)
+    ATC_SAME_FIELD(steps) ATC_SAME_FIELD(rhs_evals) ATC_SAME_FIELD(lin_rhs_evals) ATC_SAME_FIELD(jac_evals)
+    ATC_SAME_FIELD(err_test_fails) ATC_SAME_FIELD(nonlin_iters) ATC_SAME_FIELD(nonlin_conv_fails)
+    ATC_SAME_FIELD(last_step) ATC_SAME_FIELD(final_position_error) ATC_SAME_FIELD(V0) ATC_SAME_FIELD(V_end)
+    ATC_SAME_FIELD(max_V_increase) ATC_SAME_FIELD(max_V_rate_claimed) ATC_SAME_FIELD(max_V_rate)
+    ATC_SAME_FIELD(peak_tau) ATC_SAME_FIELD(convergence_time) ATC_SAME_FIELD(control_effort) ATC_SAME_FIELD(verified)
+    ATC_SAME_FIELD(failed_checks) ATC_SAME_FIELD(identity_residual) ATC_SAME_FIELD(outside_theory) ATC_SAME_FIELD(method)
+#undef ATC_SAME_FIELD
+    EXPECT_EQ(differ, "") << "row " << r << " of " << a_path << " vs " << b_path;
     EXPECT_EQ(a.draws[r], b.draws[r]) << "draws of row " << r;
   }
 }
@@ -93,7 +105,21 @@ TEST_F(AtcSweepTest, SameResultsOnOneAndTwoThreads) {
   for (size_t r = 0; r < f.runs.size(); ++r) EXPECT_EQ(f.runs[r].run, static_cast<int64_t>(r));
 }
 
-const std::string kMpirun = "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 mpirun --oversubscribe ";
+// ASAN_OPTIONS=detect_leaks=0: under the sanitizers, LeakSanitizer reports OpenMPI's own
+// allocations at exit (its MCA components, never freed by MPI_Finalize) and aborts the rank.
+const std::string kMpirun =
+    "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 ASAN_OPTIONS=detect_leaks=0 mpirun --oversubscribe ";
+#if defined(__SANITIZE_ADDRESS__)
+constexpr int kSlowdown = 5;  // the sanitized build runs about 5x slower
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+constexpr int kSlowdown = 5;
+#else
+constexpr int kSlowdown = 1;
+#endif
+#else
+constexpr int kSlowdown = 1;
+#endif
 
 TEST_F(AtcSweepTest, SameResultsOnOneAndThreeMpiRanks) {
   if (kAtcMpi.empty()) GTEST_SKIP() << "built without MPI (ATC_WITH_MPI=OFF): no atc-mpi";
@@ -289,8 +315,9 @@ TEST_F(AtcSweepTest, EachStopSignalStopsASweepOfStuckRunsInBoundedTime) {
     const std::string out = Path("stuck" + std::to_string(sig) + ".h5");
     const std::string cmd = kAtc + " sweep -o " + out + sweep + " >>'" + dir_ + "/log' 2>&1 </dev/null";
     double seconds = -1;
-    // 3 s after the handlers are installed: the quick runs are done, both threads are in long runs.
-    ASSERT_EQ(Interrupt(cmd, sig, std::chrono::milliseconds(3000), &seconds), 1) << "signal " << sig << "\n" << Log();
+    // 3 s after the handlers are installed (5 times that under the sanitizers): the quick runs
+    // are done, both threads are in long runs.
+    ASSERT_EQ(Interrupt(cmd, sig, std::chrono::milliseconds(3000 * kSlowdown), &seconds), 1) << "signal " << sig << "\n" << Log();
     std::printf("[ measured ] signal %d to exit: %.3f s (runs in flight: two of minutes each)\n", sig, seconds);
     EXPECT_LT(seconds, 10.0) << "signal " << sig;
     EXPECT_FALSE(Exists(out));

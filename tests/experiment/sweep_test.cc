@@ -290,10 +290,14 @@ TEST(ParallelForTest, EveryIndexOnceOnEveryThreadCount) {
 /// stops new indices and returns normally.
 TEST(ParallelForTest, AnExceptionOrAStopEndsItEarly) {
   std::atomic<int> calls{0};
+  // The other indices take 0.2 ms each, so that the worker that throws at index 3 is not
+  // outrun by the other thread before its exception stops new indices (it was under ASan,
+  // where a throw is slow: 1000 of 1000 calls).
   EXPECT_THROW(ParallelFor(1000, 2,
                            [&](size_t i, int) {
                              ++calls;
                              if (i == 3) throw std::runtime_error("run 3");
+                             std::this_thread::sleep_for(std::chrono::microseconds(200));
                              return true;
                            }),
                std::runtime_error);
