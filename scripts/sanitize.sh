@@ -22,10 +22,13 @@ cmake -S . -B build-asan -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ -
   -DCMAKE_C_FLAGS_SANITIZE="-O1 -g1" -DCMAKE_CXX_FLAGS_SANITIZE="-O1 -g1" -DATC_SANITIZE=ON -DATC_WITH_PYTHON=OFF >/dev/null
 cmake --build build-asan -j"$jobs"
 cd build-asan
+# Left to scripts/test.sh as well: the tests that measure a process's peak memory (ASan's shadow
+# memory is in it: 45 MB against a 40 MiB bound) and the one that preloads a fixed-PID shim
+# (LD_PRELOAD ahead of the ASan runtime: exit 127).
 # Left to scripts/test.sh: the studies whose time is spent in Python and in repeating the same C++
 # paths other tests already run here (the NumPy/SciPy cross-checks, the paired comparison study,
 # the Slurm scripts, the figure script, the study scripts' small runs): about 400 s of this
 # suite's 1100 s under ASan.
 ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
   LSAN_OPTIONS=suppressions="$PWD/../tests/lsan.supp":print_suppressions=0 \
-  ctest --output-on-failure -j"$jobs" -E '^(ReferenceCrossCheck|CompareStudy|Slurm|Studies)\.|FigureScriptWritesTheImages'
+  ctest --output-on-failure -j"$jobs" -E '^(ReferenceCrossCheck|CompareStudy|Slurm|Studies)\.|FigureScriptWritesTheImages|RowsBeyondTheMemoryBudgetAreRefused|TablesChunkedByRowAreReadInBoundedMemory|LeftoversOfAKilledAtcWithTheSamePid'
