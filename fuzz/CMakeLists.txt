@@ -27,7 +27,7 @@ set(ATC_FUZZ_COMMON -fno-omit-frame-pointer -fno-sanitize-recover=undefined -g)
 # allows target_compile_options/target_link_options on targets of another directory).
 # atc_io and atc_analysis are instrumented for hdf5_fuzzer. atc_experiment compiles the configuration (config_*.cc, ini.cc, validation.cc), and with it the header-only layers that Validate uses
 # (model, camera, control, lyapunov).
-foreach(lib atc_experiment atc_solver atc_io atc_analysis)
+foreach(lib atc_experiment atc_solver atc_io atc_analysis atc_run_path atc_report)
   target_compile_options(${lib} PRIVATE -fsanitize=fuzzer-no-link,${ATC_FUZZ_SANITIZE} ${ATC_FUZZ_COMMON})
 endforeach()
 
@@ -39,11 +39,12 @@ foreach(target config_fuzzer overrides_fuzzer events_fuzzer)
 endforeach()
 
 # The command line: the cli sources are compiled into the target itself (instrumented), without MPI.
-set(ATC_CLI_SOURCES arguments.cc summaries.cc run_command.cc sweep_command.cc merge_command.cc analyze_command.cc
-    identity_command.cc)
-list(TRANSFORM ATC_CLI_SOURCES PREPEND ${CMAKE_SOURCE_DIR}/src/cli/)
+# They are taken from the atc_cli target, so that a command added there is fuzzed here without a
+# second list to keep in step (a second list once missed run_path.cc, and the link failed).
+get_target_property(ATC_CLI_SOURCES atc_cli SOURCES)
+list(TRANSFORM ATC_CLI_SOURCES PREPEND ${CMAKE_SOURCE_DIR}/)
 add_executable(args_fuzzer args_fuzzer.cc ${ATC_CLI_SOURCES} ${CMAKE_SOURCE_DIR}/src/cli/mpi_support.cc)
-target_link_libraries(args_fuzzer PRIVATE atc_report atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
+target_link_libraries(args_fuzzer PRIVATE atc_run_path atc_report atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
 target_compile_options(args_fuzzer PRIVATE -fsanitize=fuzzer,${ATC_FUZZ_SANITIZE} ${ATC_FUZZ_COMMON})
 target_link_options(args_fuzzer PRIVATE -fsanitize=fuzzer,${ATC_FUZZ_SANITIZE})
 
