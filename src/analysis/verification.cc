@@ -11,6 +11,7 @@
 #include "atc/experiment/registry.h"
 #include "atc/experiment/simulation.h"
 #include "atc/solver/cvode_integrator.h"
+#include "atc/solver/integrator.h"
 
 namespace atc::analysis {
 namespace {
@@ -101,7 +102,7 @@ class Reintegration {
   bool Run(double t0, const double* z0, double t1) {
     if (!cvode_) {
       system_.Set(model_);
-      cvode_ = std::make_unique<solver::CvodeIntegrator>(system_, options_);
+      cvode_ = solver::MakeIntegrator(system_, options_);  // the run's own method
       const int N = model_.size();
       z.assign(kReintegrationPoints + 1, Eigen::VectorXd(N));
       f_.resize(N);
@@ -129,7 +130,7 @@ class Reintegration {
   const closed_loop::Model& model_;
   solver::SolverOptions options_;
   experiment::ModelSystem system_;
-  std::unique_ptr<solver::CvodeIntegrator> cvode_;
+  std::unique_ptr<solver::Integrator> cvode_;
   Eigen::VectorXd f_;
 };
 
@@ -697,6 +698,13 @@ Verdict VerifyResult(const experiment::RunPlan& plan, const experiment::RunResul
     return none;
   }
   return Judge(v);
+}
+
+RunVerification VerifyResultInFull(const experiment::RunPlan& plan, const experiment::RunResult& r) {
+  RunVerification v = Verify(plan.config, *plan.model, r.time, r.log, false, &r.certified);
+  v.stats = r.summary;
+  JudgeCompleteness(ImpliedSamples(r.time, r.summary.ok(), r.summary.t_end), &v);
+  return v;
 }
 
 const std::vector<std::pair<std::string, std::string>>& VerdictRobustnessFigures() {

@@ -177,7 +177,9 @@ po::options_description CommandOptions(const std::string& command) {
         ("help-markdown", "every configuration key as Markdown (docs/configuration.md), then exit")
         ("force", "replace --output if it exists")("quiet,q", "no summary on stdout")
         ("from", po::value<std::string>(), "replay one run of a sweep file (with --run; no --config or overrides)")
-        ("run", po::value<std::string>(), "with --from: the run index to replay");
+        ("run", po::value<std::string>(), "with --from: the run index to replay")
+        ("fail-on", po::value<std::string>(), "none|failed|checks: which outcomes give a non-zero exit (default failed: "
+                                                "3 a run failed, 4 a check failed, 5 not judged; checks: only 4; none: 0)");
     AddConfigOptions(opts);
     return opts;
   }
@@ -193,7 +195,9 @@ po::options_description CommandOptions(const std::string& command) {
         ("checkpoint-seconds", po::value<std::string>(), "close a batch of finished runs this often (default 1)")
         ("check-output", "run nothing: print whether --output is this sweep's finished file (finished), holds "
                          "its interrupted parts (partial) or does not exist (absent); another sweep's: exit 2")
-        ("quiet,q", "no progress and no summary");
+        ("quiet,q", "no progress and no summary")
+        ("fail-on", po::value<std::string>(), "none|failed|checks: which outcomes give a non-zero exit (default failed: "
+                                                "3 a run failed, 4 a check failed, 5 not judged; checks: only 4; none: 0)");
     AddConfigOptions(opts);
     return opts;
   }
@@ -204,12 +208,15 @@ po::options_description CommandOptions(const std::string& command) {
   }
   if (command == "analyze") {
     po::options_description opts("atc analyze options");
-    opts.add_options()("help,h", "this help")("json", po::value<std::string>(), "write the JSON report here (docs/analyze-report.schema.json)")
+    opts.add_options()("help,h", "this help")("json", po::value<std::string>(), "write the JSON report here (docs/analyze-report.schema.json); "
+                                            "- writes it to stdout (the text report then goes to stderr)")
         ("runs", po::value<std::string>(), "analyse only these runs, e.g. 0,3,5-9 (default: all)")
         ("audit", po::value<std::string>(), "re-simulate the K runs with the largest V increase (or K spread over the "
                                             "file if none) at 100x tighter tolerances")
         ("threads", po::value<std::string>(), "worker threads (default: the number of cores)")
-        ("force", "replace --json if it exists")("quiet,q", "print only the file summary");
+        ("force", "replace --json if it exists")("quiet,q", "print only the file summary")
+        ("fail-on", po::value<std::string>(), "none|failed|checks: which outcomes give a non-zero exit (default failed: "
+                                                "3 a run failed, 4 a check failed, 5 not judged; checks: only 4; none: 0)");
     return opts;
   }
   throw std::logic_error("CommandOptions: unknown command '" + command + "'");
@@ -232,6 +239,22 @@ int GuardBadInput(const std::function<int()>& body) {
     std::cerr << "atc: error: " << OneLine(e.what()) << "\n";
   }
   return kExitBadInput;
+}
+
+FailOn ParseFailOn(const Args& a) {
+  if (!a.has("fail-on")) return FailOn::kFailed;
+  const std::string v = a.str("fail-on");
+  if (v == "failed") return FailOn::kFailed;
+  if (v == "checks") return FailOn::kChecks;
+  if (v == "none") return FailOn::kNone;
+  throw UsageError("--fail-on = '" + experiment::ShowValue(v) + "': expected none, failed or checks");
+}
+
+int ApplyFailOn(int code, FailOn mode) {
+  const bool outcome = code == kExitRunFailed || code == kExitCheckFailed || code == kExitNotJudged;
+  if (!outcome || mode == FailOn::kFailed) return code;
+  if (mode == FailOn::kChecks) return code == kExitCheckFailed ? code : kExitOk;
+  return kExitOk;
 }
 
 /// The configuration a command line describes: --config file, then overrides, then flags.
@@ -263,14 +286,18 @@ ParsedArguments ParseArguments(const std::string& command, const std::vector<std
 
 std::string OneLine(const std::string& msg) {
   std::string out;
-  // A backstop: the values inside messages are shortened where they are quoted (ShowValue);
-  // no line, whatever it holds, is longer than this.
-  constexpr size_t kMaxLine = 4000;
+  // A backstop: the values inside messages are shortened where they are quoted (ShowValue,
+  // io::ShowPath); no line, whatever it holds, is longer than about this. A longer one loses its
+  // middle, not its end: the reason comes last ("...: cannot read it").
+  constexpr size_t kMaxLine = 4000, kKeepEnd = 1000;
+  if (msg.size() > kMaxLine) {
+    size_t head = kMaxLine - kKeepEnd, tail = msg.size() - kKeepEnd;
+    while (head > 0 && (static_cast<unsigned char>(msg[head]) & 0xC0) == 0x80) --head;
+    while (tail < msg.size() && (static_cast<unsigned char>(msg[tail]) & 0xC0) == 0x80) ++tail;
+    return OneLine(msg.substr(0, head)) + "[... " + std::to_string(tail - head) + " bytes ...]" +
+           OneLine(msg.substr(tail));
+  }
   for (char ch : msg) {
-    if (out.size() >= kMaxLine) {
-      out += "... (" + std::to_string(msg.size()) + " bytes)";
-      break;
-    }
     const auto u = static_cast<unsigned char>(ch);
     if (ch == '\n') out += "\\n";
     else if (ch == '\r') out += "\\r";

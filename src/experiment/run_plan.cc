@@ -35,7 +35,10 @@ solver::SolverOptions MakeSolverOptions(const Config& cfg, const closed_loop::Mo
   std::vector<int> sizes;
   for (const closed_loop::Slice& b : model.blocks())
     if (!b.discrete) sizes.push_back(b.size);  // the held inputs are not integrated
-  return MakeSolverOptions(cfg.solver, sizes);
+  solver::SolverOptions o = MakeSolverOptions(cfg.solver, sizes);
+  o.event_rate_hz = DeclaredEventRate(cfg, model);  // issue 27: what solver.method = auto reads
+  if (cfg.solver.method == solver::Method::kAuto && o.event_rate_hz > 0.0) o.stiffness_hz = StiffnessEstimate(cfg);
+  return o;
 }
 
 }  // namespace atc::experiment

@@ -59,9 +59,21 @@ void ExpectSameData(const std::string& a_path, const std::string& b_path) {
     EXPECT_TRUE(SameValues(d.data, b.trajectories.at(name).data)) << name << ": " << a_path << " vs " << b_path;
   }
   for (size_t r = 0; r < a.runs.size(); ++r) {
-    atc::io::RunRow x = a.runs[r], y = b.runs[r];
-    x.wall_time_s = y.wall_time_s = 0.0;
-    EXPECT_EQ(std::memcmp(&x, &y, sizeof(x)), 0) << "row " << r << " of " << a_path << " vs " << b_path;
+    // Field by field, bit for bit: a memcmp of the whole struct would compare its padding, which
+    // H5Dread never writes (indeterminate: it differed under ASan, whose malloc fills memory).
+    const atc::io::RunRow &x = a.runs[r], &y = b.runs[r];
+    std::string differ;
+#define ATC_SAME_FIELD(f) \
+  if (std::memcmp(&x.f, &y.f, sizeof(x.f)) != 0) differ += " " #f;
+    ATC_SAME_FIELD(run) ATC_SAME_FIELD(status) ATC_SAME_FIELD(message) ATC_SAME_FIELD(t_end) ATC_SAME_FIELD(seed)
+    ATC_SAME_FIELD(steps) ATC_SAME_FIELD(rhs_evals) ATC_SAME_FIELD(lin_rhs_evals) ATC_SAME_FIELD(jac_evals)
+    ATC_SAME_FIELD(err_test_fails) ATC_SAME_FIELD(nonlin_iters) ATC_SAME_FIELD(nonlin_conv_fails)
+    ATC_SAME_FIELD(last_step) ATC_SAME_FIELD(final_position_error) ATC_SAME_FIELD(V0) ATC_SAME_FIELD(V_end)
+    ATC_SAME_FIELD(max_V_increase) ATC_SAME_FIELD(max_V_rate_claimed) ATC_SAME_FIELD(max_V_rate)
+    ATC_SAME_FIELD(peak_tau) ATC_SAME_FIELD(convergence_time) ATC_SAME_FIELD(control_effort) ATC_SAME_FIELD(verified)
+    ATC_SAME_FIELD(failed_checks) ATC_SAME_FIELD(identity_residual) ATC_SAME_FIELD(outside_theory) ATC_SAME_FIELD(method)
+#undef ATC_SAME_FIELD
+    EXPECT_EQ(differ, "") << "row " << r << " of " << a_path << " vs " << b_path;
     EXPECT_EQ(a.draws[r], b.draws[r]) << "draws of row " << r;
   }
 }
@@ -93,7 +105,21 @@ TEST_F(AtcSweepTest, SameResultsOnOneAndTwoThreads) {
   for (size_t r = 0; r < f.runs.size(); ++r) EXPECT_EQ(f.runs[r].run, static_cast<int64_t>(r));
 }
 
-const std::string kMpirun = "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 mpirun --oversubscribe ";
+// ASAN_OPTIONS=detect_leaks=0: under the sanitizers, LeakSanitizer reports OpenMPI's own
+// allocations at exit (its MCA components, never freed by MPI_Finalize) and aborts the rank.
+const std::string kMpirun =
+    "OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 ASAN_OPTIONS=detect_leaks=0 mpirun --oversubscribe ";
+#if defined(__SANITIZE_ADDRESS__)
+constexpr int kSlowdown = 5;  // the sanitized build runs about 5x slower
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+constexpr int kSlowdown = 5;
+#else
+constexpr int kSlowdown = 1;
+#endif
+#else
+constexpr int kSlowdown = 1;
+#endif
 
 TEST_F(AtcSweepTest, SameResultsOnOneAndThreeMpiRanks) {
   if (kAtcMpi.empty()) GTEST_SKIP() << "built without MPI (ATC_WITH_MPI=OFF): no atc-mpi";
@@ -289,8 +315,9 @@ TEST_F(AtcSweepTest, EachStopSignalStopsASweepOfStuckRunsInBoundedTime) {
     const std::string out = Path("stuck" + std::to_string(sig) + ".h5");
     const std::string cmd = kAtc + " sweep -o " + out + sweep + " >>'" + dir_ + "/log' 2>&1 </dev/null";
     double seconds = -1;
-    // 3 s after the handlers are installed: the quick runs are done, both threads are in long runs.
-    ASSERT_EQ(Interrupt(cmd, sig, std::chrono::milliseconds(3000), &seconds), 1) << "signal " << sig << "\n" << Log();
+    // 3 s after the handlers are installed (5 times that under the sanitizers): the quick runs
+    // are done, both threads are in long runs.
+    ASSERT_EQ(Interrupt(cmd, sig, std::chrono::milliseconds(3000 * kSlowdown), &seconds), 1) << "signal " << sig << "\n" << Log();
     std::printf("[ measured ] signal %d to exit: %.3f s (runs in flight: two of minutes each)\n", sig, seconds);
     EXPECT_LT(seconds, 10.0) << "signal " << sig;
     EXPECT_FALSE(Exists(out));
@@ -561,4 +588,56 @@ TEST_F(AtcSweepTest, InterruptedGridSweepResumesToTheSameData) {
   EXPECT_FALSE(Exists(out));
   EXPECT_EQ(Atc("sweep -q --resume -o " + out + sweep), ref_code) << Log();
   ExpectSameData(ref, out);
+}
+
+// --fail-on (cli_support.h): a study records failed runs as results. The reference sweep has
+// diverging runs (exit 3); with --fail-on none or checks it exits 0 with the same file, with
+// failed the default's 3. A run that fails a Lyapunov check (a sign-flipped law, exit 4) is 4
+// under checks and 0 under none; a failed run (a NaN fault, exit 3) is 0 under checks. analyze
+// follows the same rule.
+TEST_F(AtcSweepTest, FailOnDecidesWhichOutcomesGiveANonZeroExit) {
+  const std::string ref = Reference();
+  for (const auto& [mode, code] : std::vector<std::pair<std::string, int>>{{"none", 0}, {"checks", 0}, {"failed", 3}}) {
+    const std::string out = Path("fail_on_" + mode + ".h5");
+    EXPECT_EQ(Atc("sweep -q --threads 2 --fail-on " + mode + " -o " + out + kSweep), code) << mode << "\n" << Log();
+    ExpectSameData(ref, out);
+  }
+  const std::string flipped = " --solver.t_final=0.3 --controller.mutation=feedback_sign";
+  EXPECT_EQ(Atc("run -q -o " + Path("flip.h5") + flipped), 4) << Log();
+  EXPECT_EQ(Atc("run -q --fail-on checks -o " + Path("flip_c.h5") + flipped), 4) << Log();
+  EXPECT_EQ(Atc("run -q --fail-on none -o " + Path("flip_n.h5") + flipped), 0) << Log();
+  EXPECT_TRUE(Exists(Path("flip_n.h5")));
+  const std::string nan = " --solver.t_final=0.3 --solver.fault=nan --solver.fault_time=0.1";
+  EXPECT_EQ(Atc("run -q -o " + Path("nan.h5") + nan), 3) << Log();
+  EXPECT_EQ(Atc("run -q --fail-on checks -o " + Path("nan_c.h5") + nan), 0) << Log();
+  EXPECT_EQ(Atc("analyze -q " + Path("flip.h5")), 4) << Log();
+  EXPECT_EQ(Atc("analyze -q --fail-on checks " + Path("flip.h5")), 4) << Log();
+  EXPECT_EQ(Atc("analyze -q --fail-on none " + Path("flip.h5")), 0) << Log();
+  // Bad input is never masked.
+  EXPECT_EQ(Atc("run -q --fail-on none -o " + Path("bad.h5") + " --robot.m1=-1"), 2) << Log();
+  EXPECT_FALSE(Exists(Path("bad.h5")));
+}
+
+// atc-mpi under mpirun -n 2 ends with the sweep's exit code, after MPI_Finalize on every rank:
+// mpirun passes exit 3 on without its "exiting improperly" report of a rank that did not
+// finalize; with --fail-on none the sweep of failed runs exits 0 and mpirun prints nothing at
+// all (OpenMPI 4.1's mpirun prints its "non-zero exit code" banner for any non-zero exit).
+TEST_F(AtcSweepTest, AtcMpiEndsWithTheSweepsExitCodeAfterFinalize) {
+  if (kAtcMpi.empty()) GTEST_SKIP() << "built without MPI (ATC_WITH_MPI=OFF): no atc-mpi";
+  if (Shell("command -v mpirun >/dev/null") != 0) GTEST_SKIP() << "mpirun is not installed";
+  const std::string ref = Reference();
+  const std::string log3 = Path("mpi3.log"), log0 = Path("mpi0.log");
+  EXPECT_EQ(Shell(kMpirun + "-n 2 " + kAtcMpi + " sweep -q -o " + Path("mpi_exit3.h5") + kSweep + " >'" + log3 +
+                  "' 2>&1 </dev/null"),
+            3);
+  const std::string text3 = atc::testing::Slurp(log3);
+  EXPECT_EQ(text3.find("exiting improperly"), std::string::npos) << text3;
+  EXPECT_EQ(text3.find("MPI_ABORT"), std::string::npos) << text3;
+  ExpectSameData(ref, Path("mpi_exit3.h5"));
+  EXPECT_EQ(Shell(kMpirun + "-n 2 " + kAtcMpi + " sweep -q --fail-on none -o " + Path("mpi_exit0.h5") + kSweep +
+                  " >'" + log0 + "' 2>&1 </dev/null"),
+            0);
+  const std::string text0 = atc::testing::Slurp(log0);
+  EXPECT_EQ(text0, "") << text0;
+  ExpectSameData(ref, Path("mpi_exit0.h5"));
 }

@@ -18,7 +18,7 @@ std::string Data(const std::string& name) { return std::string(ATC_SOURCE_DIR) +
 bool SameBits(const double* a, const double* b, size_t n) { return std::memcmp(a, b, n * sizeof(double)) == 0; }
 
 TEST(Schema3CompatTest, OpensAsBeforeWithoutSensitivities) {
-  for (const char* name : {"paper_tracking.h5", "torque_limits.h5"}) {
+  for (const char* name : {"paper_tracking.h5", "torque_limits_600.h5"}) {
     SCOPED_TRACE(name);
     const RunFileReader f(Data(name));
     EXPECT_EQ(f.schema_version(), 3);
@@ -37,7 +37,7 @@ TEST(Schema3CompatTest, OpensAsBeforeWithoutSensitivities) {
 /// The switch from CVODE to CVODES keeps the state's algorithm: the same steps, the same stored
 /// states and channels, bit for bit, for the ideal loop and for the loop with effects (kinks).
 TEST(Schema3CompatTest, RunsAreBitIdenticalToTheCvodeRelease) {
-  for (const char* name : {"paper_tracking.h5", "torque_limits.h5"}) {
+  for (const char* name : {"paper_tracking.h5", "torque_limits_600.h5"}) {
     SCOPED_TRACE(name);
     const RunFileReader f(Data(name));
     experiment::Config cfg;

@@ -78,7 +78,10 @@ struct TrajectoryConfig {
 };
 
 struct SolverConfig {
+  /// bdf | adams (CVODE) | erk | dirk (ARKODE) | auto (one per run; solver/integrator.h)
   solver::Method method = solver::Method::kBdf;
+  /// erk, dirk: ARKODE's Butcher table by name; "default": the method's (solver::DefaultRkTable)
+  std::string rk_table = "default";
   double rtol = 1e-8;
   /// One value, or one per state block of the controller type (e.g. five for yih_wu_2020:
   /// q, q', x^, theta_d^, theta_k^).
@@ -102,6 +105,10 @@ struct SolverConfig {
   double nonlin_conv_coef = 0.01;
   int max_nonlin_iters = 0;
   bool stab_lim_det = false;
+  /// dirk (issue 27): at a restart after an event keep the Jacobian of the Newton matrix (only
+  /// held inputs jumped; solver.jacobian_at_restart = keep) or evaluate a new one (new: what
+  /// ARKStepReset alone does). bdf and adams always evaluate a new one after CVodeReInit.
+  bool keep_jacobian_at_restart = true;
   /// TESTING ONLY: makes the right-hand side fail from t >= fault_time on (kThrow: the run
   /// throws, an internal error; kStall: every evaluation of f is slowed down, a stuck run;
   /// experiment::FaultInjectingSystem).
@@ -259,6 +266,12 @@ void ApplyOverrides(Config& cfg, const std::vector<std::pair<std::string, std::s
 /// Checks every constraint that is not a matter of syntax (signs, ranges, (26), J^ at t = 0).
 /// Throws ConfigError naming the key.
 void Validate(const Config& cfg);
+/// Refuses (ConfigError naming solver.method) a configuration whose method cannot give forward
+/// sensitivities (solver::HasSensitivities: erk, dirk, auto), for `command` ("atc sens", "atc tune").
+void RequireSensitivities(const Config& cfg, const std::string& command);
+/// solver.method's word for m: "bdf", "adams", "erk", "dirk" or "auto" (solver::MethodName, for
+/// the layers that do not include the solver: io writes it into /runs `method`).
+const char* MethodWord(solver::Method m);
 /// The fully resolved configuration as INI text; ApplyIni(Config{}, ToIni(c)) gives back c
 /// exactly (numbers are written with 17 significant digits). Keys of a trajectory type the
 /// configuration never takes (trajectory.radius with type = setpoint) are not written.

@@ -33,6 +33,19 @@ constexpr double kBytesPerSweepMergeRun = 300;
 /// buffers, 4.6 KB per run (measured: 463 MB to merge one 100,000-run file).
 constexpr double kBytesPerRunRow = 5000;
 
+/// Reading a file's /runs, /figures/values and /sweep/draws whole (io::RunFileReader, before it
+/// allocates them): per row the RunRow (504 B), 16 B for the check of its run index and 8 B per
+/// figure and draw, plus what libhdf5 keeps for the block of (at most 4096) rows it reads at once:
+/// its conversion buffers, chunk bookkeeping and free lists, 26 MB measured for a block of 4096
+/// rows, so 8 KB per row of the block. Measured: docs/reliability-io.md "Budgets".
+constexpr double kBytesPerStoredRow = 600;
+constexpr double kBytesPerBlockRow = 8192;
+constexpr double kRowsPerBlock = 4096;  ///< io reads tables in blocks of this many rows
+inline double StoredRowsBytes(double rows, size_t figures, size_t draws) {
+  return rows * (kBytesPerStoredRow + 8.0 * static_cast<double>(figures + draws)) +
+         (rows < kRowsPerBlock ? rows : kRowsPerBlock) * kBytesPerBlockRow;
+}
+
 /// Peak bytes of one run of `cfg` in one thread: samples x values x 8 B x factor, plus the
 /// camera's ring of frames in flight (floor(L fps) + 3 frames of Events::kFrameBytes, for the
 /// largest camera.fps, latency and latency_frames of cfg's [sweep]; at most kMaxFramesInFlight).

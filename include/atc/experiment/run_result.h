@@ -67,6 +67,8 @@ struct RunStats {
   long nonlin_iters = 0;
   long nonlin_conv_fails = 0;
   double last_step = 0.0;
+  /// The method that integrated the run (solver.method; with auto the one it chose: issue 27).
+  solver::Method method = solver::Method::kBdf;
 };
 
 /// Outcome, statistics and figures of merit of one run. The figures every loop has are fields;

@@ -9,11 +9,11 @@
 /// batch files of a sweep in progress. Everything that depends on the controller is named in
 /// the file, from the model's declarations (closed_loop::Model): the state blocks in
 /// /trajectories, the channels in /channels, the law's figures in /figures, one /runs row
-/// (RunRow) per run, the draws in /sweep. atc.run/4 is atc.run/3 with an optional group
-/// /sensitivities (io/sensitivity_file.h: the gradients of `atc sens`); files of schemas
-/// "atc.run/3" (read as atc.run/4 without it), "atc.run/2" and "atc.run/1" are read too. The
-/// layout, field by field, and the older schemas: docs/hdf5-schema.md (its one description,
-/// shared with analysis/atc_h5.py).
+/// (RunRow) per run, the draws in /sweep. atc.run/4 added /runs `method` (the integrator) and
+/// an optional group /sensitivities (io/sensitivity_file.h: the gradients of `atc sens`); files
+/// of schemas "atc.run/3" (/runs without `method`, no /sensitivities), "atc.run/2" and
+/// "atc.run/1" are read too. The layout, field by field, and the older schemas:
+/// docs/hdf5-schema.md (its one description, shared with python/atc/h5.py).
 /// Files are written under a temporary name in the same folder and renamed when complete, so a
 /// file with its final name is always whole.
 
@@ -32,7 +32,7 @@ namespace atc::io {
 
 inline constexpr const char* kSchema = "atc.run/4";
 inline constexpr int kSchemaVersion = 4;
-inline constexpr const char* kSchemaV3 = "atc.run/3";  ///< still read: no /sensitivities
+inline constexpr const char* kSchemaV3 = "atc.run/3";  ///< still read: /runs without `method`, no /sensitivities
 inline constexpr const char* kSchemaV2 = "atc.run/2";  ///< still read: /runs without `outside_theory`
 inline constexpr const char* kSchemaV1 = "atc.run/1";  ///< still read
 
@@ -60,6 +60,9 @@ struct RunRow {
   /// atc.run/3: 1 if the run's loop is outside the theory (camera sampling, latency, noise, a
   /// held torque: closed_loop/effects.h), its theorem checks reported, not failed; 0 in older files.
   int32_t outside_theory = 0;
+  /// atc.run/4 (issue 27): the method that integrated the run, "bdf", "adams", "erk" or "dirk"
+  /// (solver.method = auto: the one it chose); "" in older files.
+  char method[8] = {0};
 };
 
 /// The row of a run: its summary and its verdict (experiment::RunVerdict{} if not verified).
@@ -98,7 +101,9 @@ FileMeta MakeMeta(const experiment::Config& cfg, const closed_loop::Model& model
 ///
 /// Layout: with `expected_runs` > 0 and no compression the trajectory datasets are contiguous
 /// (no chunk index to build or hold in memory, and writes go straight from the caller's
-/// buffer); extendible or compressed datasets are chunked, one run's row per chunk.
+/// buffer); extendible or compressed datasets are chunked, one run's row per chunk. The tables
+/// are chunked by 256 rows; with compression /runs is deflated, /figures/values and /sweep/draws
+/// are not (a table of NaN would pack beyond the ratio the readers accept of a table).
 class RunFileWriter {
  public:
   /// `expected_runs` > 0 sizes the datasets; 0 makes them extendible (batch files). The blocks,
@@ -123,7 +128,18 @@ class RunFileWriter {
   /// Flushes and closes; throws FileError if the data could not be written (disk full...).
   void Close();
 
+  // Block copies (a merge): the runs [count(), count() + n) at once, dataset by dataset as a
+  // RunFileReader's ReadStoredRows gives them, then their rows. One hyperslab per dataset.
+  /// Writes trajectory dataset `dataset` (the model's blocks, then its channels, in order) of the
+  /// next n runs from `data`: n x N x size values, row-major (ignored with save = summary).
+  void WriteStoredRows(size_t dataset, size_t n, const double* data);
+  /// Appends the n rows of /runs, /figures/values (n x F) and /sweep/draws (n x D) of those runs.
+  void AppendRows(const std::vector<RunRow>& rows, const std::vector<double>& figures,
+                  const std::vector<double>& draws);
+
  private:
+  void CreateLayout(const std::string& path, const FileMeta& meta, const closed_loop::Model& model,
+                    const std::vector<double>& time, bool compress);
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };
@@ -141,6 +157,8 @@ class RunFileReader {
   const std::string& path() const;
   const FileMeta& meta() const;
   const std::map<std::string, std::string>& attributes() const;
+  /// The file's /config, parsed and validated (the base configuration of a sweep).
+  const experiment::Config& config() const;
   const std::vector<double>& time() const;
   /// The true parameter `name` (/parameters/NAME), or FileError.
   const std::vector<double>& parameter(const std::string& name) const;
@@ -158,6 +176,14 @@ class RunFileReader {
   bool has_trajectories() const;
   /// The stored samples of the run at `slot`: states (blocks in order) and channels.
   void ReadSamples(size_t slot, experiment::SampleLog* out) const;
+  /// Trajectory datasets: the blocks, then the channels, in order (0 with save = summary).
+  size_t stored_datasets() const;
+  /// Values per sample of stored dataset `dataset` (its slice's size).
+  int stored_size(size_t dataset) const;
+  /// Reads stored dataset `dataset` of the runs at `slots` (increasing) into `out`, as stored:
+  /// slots.size() x N x size values, row-major. One hyperslab read (consecutive slots joined),
+  /// whole chunks: no read per sample (a merge).
+  void ReadStoredRows(size_t dataset, const std::vector<size_t>& slots, double* out) const;
 
  private:
   struct Impl;
@@ -175,8 +201,12 @@ void ScanRuns(const std::string& path, const std::function<void(const RunRow&, c
 void SetReadDeadlineSeconds(unsigned seconds);
 
 /// Refuses (FileError naming the file) a file whose controller, stored blocks, channels or
-/// figures are not those of `model`, the loop its /config describes.
-void CheckFileMatchesModel(const RunFileReader& in, const closed_loop::Model& model);
+/// figures are not those of `model`, the loop its /config describes. With `older_figures`
+/// (what reads a file, `atc analyze` and `atc run --from`) the stored figures may be the first
+/// ones of the model's list: a release that wrote the file before figures were added at the end
+/// of a loop's list (the loop with effects' tau_held_* of issue 27). Writing runs into a file
+/// (a resumed sweep, a merge) needs the same list.
+void CheckFileMatchesModel(const RunFileReader& in, const closed_loop::Model& model, bool older_figures = false);
 
 /// The HDF5 library's version, "1.10.8".
 std::string Hdf5Version();
