@@ -15,7 +15,8 @@ function(atc_test name source)
   target_compile_definitions(${name} PRIVATE
     ATC_BINARY="$<TARGET_FILE:atc>" ATC_MPI_BINARY="${ATC_MPI_BINARY}" ATC_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
     ATC_PYTHON="${ATC_PYTHON}")
-  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+  # PYTHONPATH: the staged Python package atc, which analysis/*.py import.
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600 ENVIRONMENT "PYTHONPATH=${ATC_PYTHON_DIR}")
 endfunction()
 
 atc_test(two_link_arm_test model/two_link_arm_test.cc atc_experiment)
@@ -27,15 +28,21 @@ atc_test(lyapunov_test lyapunov/lyapunov_test.cc atc_experiment)
 atc_test(closed_loop_test closed_loop/closed_loop_test.cc atc_experiment)
 atc_test(cvode_integrator_test solver/cvode_integrator_test.cc atc_solver)
 atc_test(config_test experiment/config_test.cc atc_experiment)
+atc_test(memory_test experiment/memory_test.cc atc_experiment)
 atc_test(input_ranges_test experiment/input_ranges_test.cc atc_experiment)
 atc_test(registry_test experiment/registry_test.cc atc_experiment)
 atc_test(simulation_test experiment/simulation_test.cc atc_experiment)
+atc_test(sensitivity_test experiment/sensitivity_test.cc atc_experiment)
 atc_test(effects_test experiment/effects_test.cc atc_analysis)
+atc_test(hybrid_methods_test experiment/hybrid_methods_test.cc atc_run_path)  # issue 27: solver.method on whole runs
 atc_test(hdf5_file_test io/hdf5_file_test.cc atc_io)
 atc_test(schema1_compat_test io/schema1_compat_test.cc atc_io)
+atc_test(schema3_compat_test io/schema3_compat_test.cc atc_io)
 atc_test(atc_cli_test cli/atc_cli_test.cc atc_io)
 atc_test(run_path_test cli/run_path_test.cc atc_run_path)
-add_dependencies(atc_cli_test atc)
+add_dependencies(atc_cli_test atc atc_python)
+atc_test(atc_sens_test cli/atc_sens_test.cc atc_io nlohmann_json::nlohmann_json)
+add_dependencies(atc_sens_test atc)
 atc_test(atc_inputs_test cli/atc_inputs_test.cc GTest::gtest)
 add_dependencies(atc_inputs_test atc)
 
@@ -49,19 +56,47 @@ foreach(type slotine_li_known_kinematics cheah_liu_slotine_2006 transpose_jacobi
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cross_check_reference.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR} ${type})
   set_tests_properties(ReferenceCrossCheck.${type} PROPERTIES TIMEOUT 300)
 endforeach()
+# atc sens against central differences of the independent Python loop: the stored reference
+# (tests/data/sensitivity_reference.json) and a re-run of the script on a subset (about 1 min).
+add_test(NAME SensitivityReference.GradientsAgreeWithIndependentCentralDifferences
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/sens_reference_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
+set_tests_properties(SensitivityReference.GradientsAgreeWithIndependentCentralDifferences PROPERTIES TIMEOUT 600)
 # analysis/compare.py on a small paired sweep of every type, and its refusals.
 add_test(NAME CompareStudy.PairedSweepsFiguresTableAndRefusals
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/compare_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
-set_tests_properties(CompareStudy.PairedSweepsFiguresTableAndRefusals PROPERTIES TIMEOUT 300)
+set_tests_properties(CompareStudy.PairedSweepsFiguresTableAndRefusals PROPERTIES ENVIRONMENT "PYTHONPATH=${ATC_PYTHON_DIR}" TIMEOUT 300)
 # A small singularity study (scripts/run_singularity.sh, analysis/singularity.py) and atc analyze on it.
 add_test(NAME SingularityStudy.SmallPairedStudyAnalyzeAndRefusals
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/singularity_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
-set_tests_properties(SingularityStudy.SmallPairedStudyAnalyzeAndRefusals PROPERTIES TIMEOUT 300)
+set_tests_properties(SingularityStudy.SmallPairedStudyAnalyzeAndRefusals PROPERTIES ENVIRONMENT "PYTHONPATH=${ATC_PYTHON_DIR}" TIMEOUT 300)
 # analysis/robustness.py on a tiny grid sweep (existing keys): its per-cell numbers against /runs
 # read with h5py, an atc.run/3 file with the effects' figures, and its refusals (about 10 s on an idle machine).
 add_test(NAME RobustnessMaps.GridSweepCellsAgainstRunsAndRefusals
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/robustness_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
-set_tests_properties(RobustnessMaps.GridSweepCellsAgainstRunsAndRefusals PROPERTIES TIMEOUT 120)
+set_tests_properties(RobustnessMaps.GridSweepCellsAgainstRunsAndRefusals PROPERTIES ENVIRONMENT "PYTHONPATH=${ATC_PYTHON_DIR}" TIMEOUT 120)
+# atc.study (python/atc/study.py), the study scripts' shared layer, with pytest: the INI rule against
+# atc's own reader and ToIni, the grid words and run order, the verdicts against atc analyze, quantiles
+# and Wilson intervals against SciPy and atc analyze, the figure options (about 15 s on 2 shared cores).
+add_test(NAME Python.Study
+         COMMAND ${ATC_PYTHON} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/python/test_study.py)
+set_tests_properties(Python.Study PROPERTIES TIMEOUT 300 ENVIRONMENT
+                     "PYTHONPATH=${ATC_PYTHON_DIR};ATC_BINARY=$<TARGET_FILE:atc>;ATC_SOURCE_DIR=${CMAKE_SOURCE_DIR};MPLBACKEND=Agg")
+# atc's Python API (python/atc/api.py over the extension atc._core) against the atc executable:
+# atc.run bit for bit the arrays of atc run's file and its verdict atc analyze's run object,
+# atc.sweep the file of atc sweep, analyze/open/keys, hostile input (ValueError with the CLI's
+# line, no crash), the GIL released, the notebook example of docs/python.md (about 15 s).
+if(TARGET atc_core)
+  add_test(NAME Python.Api
+           COMMAND ${ATC_PYTHON} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/python/test_api.py)
+  set_tests_properties(Python.Api PROPERTIES TIMEOUT 300 ENVIRONMENT
+                       "PYTHONPATH=${ATC_PYTHON_DIR};ATC_BINARY=$<TARGET_FILE:atc>;ATC_SOURCE_DIR=${CMAKE_SOURCE_DIR};MPLBACKEND=Agg")
+endif()
+# Every study script's documented small run (scripts/run_{paper,compare,robustness,singularity}.sh):
+# each works, writes only into its OUT_ROOT, and leaves docs/ as it was (45 s of CPU: LABEL studies).
+add_test(NAME Studies.DocumentedSmallRuns
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/studies/small_runs_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
+set_tests_properties(Studies.DocumentedSmallRuns PROPERTIES TIMEOUT 900 LABELS "studies"
+                     ENVIRONMENT "ATC_PYTHONPATH=${ATC_PYTHON_DIR};MPLBACKEND=Agg")
 atc_test(sweep_test experiment/sweep_test.cc atc_experiment)
 atc_test(atc_sweep_test cli/atc_sweep_test.cc atc_io)
 add_dependencies(atc_sweep_test atc)
@@ -70,7 +105,7 @@ if(TARGET atc-mpi)
 endif()
 atc_test(verification_test analysis/verification_test.cc atc_analysis)
 atc_test(atc_analyze_test cli/atc_analyze_test.cc GTest::gtest)
-add_dependencies(atc_analyze_test atc)
+add_dependencies(atc_analyze_test atc atc_python)
 atc_test(analyze_report_test cli/analyze_report_test.cc atc_report nlohmann_json::nlohmann_json)
 atc_test(atc_analyze_report_test cli/atc_analyze_report_test.cc GTest::gtest)
 add_dependencies(atc_analyze_report_test atc)
@@ -95,6 +130,12 @@ set_tests_properties(SlurmScripts.IdentityRulesAndEscapedPathsWithAStandInSbatch
 add_test(NAME Schema2Compat.AnalyzeVerdictsAndBitForBitReplay
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/io/schema2_compat_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
 set_tests_properties(Schema2Compat.AnalyzeVerdictsAndBitForBitReplay PROPERTIES TIMEOUT 300)
+# Files of schema atc.run/3 with effects (tests/data/schema3, written at 071486c, before issue 27
+# added figures and /runs `method`): verdicts, stored figures, bit-for-bit replay, and a figure
+# list that is not the first of the model's refused.
+add_test(NAME Schema3Compat.EffectsFilesOfTheReleaseBeforeTheChatterFigures
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/io/schema3_compat_test.sh $<TARGET_FILE:atc> ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
+set_tests_properties(Schema3Compat.EffectsFilesOfTheReleaseBeforeTheChatterFigures PROPERTIES TIMEOUT 300)
 
 # The whiteboard rules of the layers over the include graph (tests/house/include_rules.py): io
 # includes no solver, analysis or law header, analysis and cli no law or effects header, only
@@ -130,3 +171,8 @@ set_tests_properties(LawCheck.BuiltInLawsPassAndAMutantFails PROPERTIES TIMEOUT 
 add_test(NAME LawExample.DesiredCompensationBuildsAndPassesTheCheck
          COMMAND bash ${CMAKE_SOURCE_DIR}/examples/laws/check_example.sh $<TARGET_FILE:atc> ${CMAKE_SOURCE_DIR}/examples/laws/desired_compensation)
 set_tests_properties(LawExample.DesiredCompensationBuildsAndPassesTheCheck PROPERTIES TIMEOUT 600 LABELS law_module)
+# atc tune on a small problem: the same history on 1 and 2 threads and 2 MPI ranks, --resume,
+# the outputs (T.h5 verified by atc analyze, T.ini, --json), and bad [tune] input (exit 2, one line).
+add_test(NAME Tune.SameHistoryOnThreadsAndRanksResumeOutputsAndRefusals
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/tune_test.sh $<TARGET_FILE:atc> "${ATC_MPI_BINARY}" ${ATC_PYTHON} ${CMAKE_SOURCE_DIR})
+set_tests_properties(Tune.SameHistoryOnThreadsAndRanksResumeOutputsAndRefusals PROPERTIES TIMEOUT 600)

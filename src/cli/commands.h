@@ -25,6 +25,10 @@ int RunCommand(const std::vector<std::string>& args, const std::string& command_
 int SweepCommand(const std::vector<std::string>& args, const std::string& command_line);
 /// `atc merge OUT.h5 SHARD.h5...`: joins the shards of one sweep.
 int MergeCommand(const std::vector<std::string>& args, const std::string& command_line);
+/// `atc sens`: a run's costs and their gradients with respect to declared parameters.
+int SensCommand(const std::vector<std::string>& args, const std::string& command_line);
+/// `atc tune`: robust, certificate-aware gain tuning over a sweep's draws (experiment/tune.h).
+int TuneCommand(const std::vector<std::string>& args, const std::string& command_line);
 /// `atc analyze FILE.h5`: verifies the Lyapunov argument run by run from the stored states.
 int AnalyzeCommand(const std::vector<std::string>& args, const std::string& command_line);
 /// `atc law new | build | check`: a control law of one's own as a module (docs/writing-a-law.md).

@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "atc/io/hdf5_file.h"
+#include "atc/io/sweep_store.h"
 #include "cli_support.h"
 
 namespace atc::cli {
@@ -52,7 +53,7 @@ std::vector<std::string> Batches(const std::string& dir) {
 }  // namespace
 
 int CheckSweepOutput(const std::string& output, const io::FileMeta& meta, const std::vector<long>& expected) {
-  const std::string shown = experiment::ShowValue(output, 4096), parts = output + ".parts";
+  const std::string shown = experiment::ShowValue(output, 4096), parts = io::PartsFolder(output);
   const std::string how = "; delete it, or start over with --force";
   struct stat st {};
   if (::lstat(output.c_str(), &st) == 0) {

@@ -35,6 +35,11 @@ constexpr const char* kUsage =
     "          atc analyze FILE.h5 [--json OUT.json] [--runs LIST] [--audit K] [--threads T]\n"
     "  law     a control law of one's own, built as a module (docs/writing-a-law.md)\n"
     "          atc law new NAME --dir DIR [--from LAW] | atc law build DIR | atc law check NAME\n"
+    "  sens    a run's costs and their gradients by forward sensitivities\n"
+    "          atc sens --config FILE --params K1,K2,... [--costs C1,...] [--json OUT.json]\n"
+    "                   [--output OUT.h5] [--check-gradient] [--section.key=value ...]\n"
+    "  tune    tune gains over a sweep's draws (NLopt, sensitivities), held-out check, T.h5 + T.ini\n"
+    "          atc tune --config FILE --output T.h5 [--json T.json] [--threads N] [--resume]\n"
     "\n"
     "  atc <command> --help   the command's options and every configuration key\n"
     "  atc --version          version and git commit\n"
@@ -100,7 +105,7 @@ int Main(int argc, char** argv) {
   for (const std::string& a : args) command_line += " " + Quote(a);
   try {
     if (args.empty()) {
-      std::cerr << "atc: error: a command is required (run, sweep, merge, analyze, law; see atc --help)\n";
+      std::cerr << "atc: error: a command is required (run, sweep, merge, analyze, sens, tune, law; see atc --help)\n";
       return atc::cli::kExitBadInput;
     }
     const std::string cmd = args.front();
@@ -115,22 +120,24 @@ int Main(int argc, char** argv) {
     }
     // Only a sweep shares its work among MPI ranks; run, merge and analyze under
     // `mpirun -n K` (K > 1) had every rank do the whole job and write the same output.
-    if ((cmd == "run" || cmd == "merge" || cmd == "analyze" || cmd == "law") && atc::cli::mpi::size() > 1) {
+    if ((cmd == "run" || cmd == "merge" || cmd == "analyze" || cmd == "sens" || cmd == "law") && atc::cli::mpi::size() > 1) {
       if (atc::cli::mpi::rank() == 0)
         std::cerr << "atc: error: atc " << cmd << " is one process; under mpirun it needs -n 1 (" << atc::cli::mpi::size()
                   << " ranks were started); only atc sweep shares its runs among ranks\n";
       return atc::cli::kExitBadInput;
     }
     // Ctrl-C, SIGTERM or SIGHUP while a run, merge or JSON report is being written delete its
-    // temporary file (OUT.tmp-PID) and then end the process with that signal. A sweep has its
+    // temporary file (OUT.tmp-NONCE) and then end the process with that signal. A sweep has its
     // own handlers (it stops cleanly, keeping its finished batches for --resume).
     if (cmd != "sweep") atc::io::RemovePendingOutputsOnSignals();
     if (cmd == "run") return atc::cli::RunCommand(rest, command_line);
     if (cmd == "sweep") return atc::cli::SweepCommand(rest, command_line);
     if (cmd == "merge") return atc::cli::MergeCommand(rest, command_line);
     if (cmd == "analyze") return atc::cli::AnalyzeCommand(rest, command_line);
+    if (cmd == "sens") return atc::cli::SensCommand(rest, command_line);
+    if (cmd == "tune") return atc::cli::TuneCommand(rest, command_line);
     if (cmd == "law") return atc::cli::LawCommand(rest, command_line);
-    std::cerr << "atc: error: unknown command '" << atc::cli::OneLine(cmd) << "' (allowed: run, sweep, merge, analyze, law; see atc --help)\n";
+    std::cerr << "atc: error: unknown command '" << atc::cli::OneLine(cmd) << "' (allowed: run, sweep, merge, analyze, sens, tune, law; see atc --help)\n";
     return atc::cli::kExitBadInput;
   } catch (const std::exception& e) {
     std::cerr << "atc: error: " << atc::cli::OneLine(e.what()) << "\n";

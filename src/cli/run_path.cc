@@ -3,10 +3,26 @@
 
 #include "atc/analysis/verification.h"
 #include "atc/experiment/law_modules.h"
+#include "atc/experiment/memory.h"
 #include "atc/solver/cvode_integrator.h"
 #include "atc/version.h"
 
 namespace atc::cli {
+
+experiment::RunPlan SingleRunPlan(experiment::Config cfg) {
+  if (cfg.sweep.runs != 0 || !cfg.sweep.keys.empty()) experiment::Validate(cfg);
+  cfg.sweep = experiment::SweepConfig{};
+  experiment::RunPlan plan = experiment::MakeRunPlan(cfg);
+  RequireRunBudget(plan);
+  return plan;
+}
+
+void RequireRunBudget(const experiment::RunPlan& plan) {
+  const experiment::Config& cfg = plan.config;
+  experiment::RequireWithinBudget(experiment::RunBytes(cfg, *plan.model, cfg.output.verify), "this run",
+                                  std::to_string(experiment::SampleCount(cfg)) + " samples" +
+                                      (cfg.output.verify ? ", verified" : ""));
+}
 
 io::Provenance BuildProvenance(const std::string& controller_type) {
   io::Provenance p;
@@ -34,6 +50,7 @@ void RunToFile(const experiment::RunPlan& plan, experiment::Simulator& sim, cons
   w.WriteSamples(r.log, 0, plan.time.size());                          // io: one write per dataset
   w.AppendRow(io::MakeRunRow(0, 0, r.summary, out->verdict), r.summary.figures, {});
   w.Close();
+  if (opt.before_publish) opt.before_publish(file.tmp());
   file.Commit();
 }
 

@@ -236,7 +236,7 @@ class SampleRecorder {
 /// states of RunResult::log and the summary's status, message and t_end.
 class Integration {
  public:
-  Integration(const RunPlan& plan, solver::CvodeIntegrator& cv, ModelSystem& system,
+  Integration(const RunPlan& plan, solver::Integrator& cv, ModelSystem& system,
               const FaultInjectingSystem* faulty, const std::atomic<bool>* cancel, RunResult& out,
               SampleRecorder& recorder)
       : plan_(plan), model_(*plan.model), cv_(cv), system_(system), faulty_(faulty), cancel_(cancel),
@@ -383,7 +383,7 @@ class Integration {
 
   const RunPlan& plan_;
   const closed_loop::Model& model_;
-  solver::CvodeIntegrator& cv_;
+  solver::Integrator& cv_;
   ModelSystem& system_;
   const FaultInjectingSystem* faulty_;
   const std::atomic<bool>* cancel_;
@@ -410,6 +410,7 @@ RunStats ToRunStats(const solver::SolverStats& s) {
   r.nonlin_iters = s.nonlin_iters;
   r.nonlin_conv_fails = s.nonlin_conv_fails;
   r.last_step = s.last_step;
+  r.method = s.method;
   return r;
 }
 
@@ -440,7 +441,7 @@ void Simulator::Prepare(const RunPlan& plan) {
   if (!integrator_ || integrated_ != sys || integrator_->size() != model.size() ||
       integrator_->options().method != options.method || integrator_->options().linear_solver != options.linear_solver) {
     integrator_.reset();
-    integrator_ = std::make_unique<solver::CvodeIntegrator>(*sys, options);
+    integrator_ = solver::MakeIntegrator(*sys, options);
     integrated_ = sys;
   }
 }

@@ -13,6 +13,7 @@
 #include "atc/experiment/law_modules.h"
 #include "atc/experiment/events.h"
 #include "atc/experiment/registry.h"
+#include "atc/solver/integrator.h"
 #include "atc/experiment/sweep.h"
 
 #include "config_internal.h"
@@ -89,6 +90,42 @@ void ValidateGrids(const Config& c) {
     }
   }
 }
+
+// ---- issue 27 (arkode): solver.method and solver.rk_table
+/// What applies to which method: max_order to CVODE's, rk_table to ARKODE's (one of the
+/// method's own tables), stab_lim_det to bdf.
+void ValidateMethod(const Config& c) {
+  const SolverConfig& s = c.solver;
+  using M = solver::Method;
+  const bool cvode = s.method == M::kBdf || s.method == M::kAdams;
+  if (cvode) {
+    const int order_max = s.method == M::kBdf ? 5 : 12;
+    Require(s.max_order >= 0 && s.max_order <= order_max, "solver.max_order", Get(c, "solver.max_order"),
+            "must be in [0, " + std::to_string(order_max) + "] for this method");
+  } else {
+    Require(s.max_order == 0, "solver.max_order", Get(c, "solver.max_order"),
+            std::string("applies to solver.method = bdf or adams; ") + solver::MethodName(s.method) +
+                " takes its order from its Butcher table (solver.rk_table); allowed: 0");
+  }
+  if (!s.keep_jacobian_at_restart && s.method != M::kDirk && s.method != M::kAuto)
+    RefuseKey(c, "solver.jacobian_at_restart",
+              std::string("applies to solver.method = dirk (or auto), not ") + solver::MethodName(s.method) +
+                  " (CVODE evaluates a new Jacobian after every restart; erk has none); allowed: keep");
+  if (s.rk_table != "default") {
+    if (s.method != M::kErk && s.method != M::kDirk)
+      RefuseKey(c, "solver.rk_table", std::string("applies to solver.method = erk or dirk, not ") +
+                                          solver::MethodName(s.method) + "; allowed: default");
+    const std::vector<std::string>& names = solver::RkTableNames(s.method);
+    if (std::find(names.begin(), names.end(), s.rk_table) == names.end()) {
+      std::string allowed = "default";
+      for (const std::string& n : names) allowed += ", " + n;
+      RefuseKey(c, "solver.rk_table",
+                std::string("is not a table of solver.method = ") + solver::MethodName(s.method) + "; allowed: " + allowed);
+    }
+  }
+}
+
+// ---- end of issue 27's checks
 
 std::string Num(double v) {
   char buf[32];
@@ -407,9 +444,7 @@ std::unique_ptr<closed_loop::Model> detail::ValidateAndMakeModel(const Config& c
   Require(s.t_final > 0.0 && s.t_final <= 1e6, "solver.t_final", Get(c, "solver.t_final"), "must be in (0, 1e6] s");
   Require(s.max_step >= 0.0, "solver.max_step", Get(c, "solver.max_step"), "must be >= 0 (0: no limit)");
   Require(s.initial_step >= 0.0, "solver.initial_step", Get(c, "solver.initial_step"), "must be >= 0 (0: CVODE's estimate)");
-  const int order_max = s.method == solver::Method::kBdf ? 5 : 12;
-  Require(s.max_order >= 0 && s.max_order <= order_max, "solver.max_order", Get(c, "solver.max_order"),
-          "must be in [0, " + std::to_string(order_max) + "] for this method");
+  ValidateMethod(c);
   Require(s.max_steps > 0, "solver.max_steps", Get(c, "solver.max_steps"), "must be > 0");
   Require(s.jac_eval_frequency >= 0, "solver.jac_eval_frequency", Get(c, "solver.jac_eval_frequency"),
           "must be >= 0 (0: CVODE's default)");
@@ -510,6 +545,18 @@ std::unique_ptr<closed_loop::Model> detail::ValidateAndMakeModel(const Config& c
   ValidateGrids(c);
   return model;
 }
+
+// ---- issue 27 (arkode)
+const char* MethodWord(solver::Method m) { return solver::MethodName(m); }
+
+void RequireSensitivities(const Config& c, const std::string& command) {
+  if (!solver::HasSensitivities(c.solver.method))
+    RefuseKey(c, "solver.method",
+              command + " needs CVODES' forward sensitivities, which solver.method = " +
+                  solver::MethodName(c.solver.method) +
+                  " cannot give (ARKODE 6.4.1 has none; auto may pick ARKODE); allowed: bdf, adams");
+}
+// ---- end of issue 27's refusal
 
 std::string KeyValue(const Config& cfg, const std::string& key) { return Get(cfg, key); }
 

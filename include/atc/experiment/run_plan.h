@@ -44,6 +44,17 @@ RunPlan MakeRunPlanOfValidated(const Config& cfg);
 
 /// The solver options of cfg for model's blocks (the held inputs of a loop with effects are not
 /// integrated, so they have no tolerance).
+/// With the event rate solver.method = auto reads, and with auto its stiffness estimate.
 solver::SolverOptions MakeSolverOptions(const Config& cfg, const closed_loop::Model& model);
+/// The held-input updates per second that stop and restart the integrator (camera deliveries,
+/// torque ticks; 0 for a loop without held inputs): SolverOptions::event_rate_hz (issue 27).
+double DeclaredEventRate(const Config& cfg, const closed_loop::Model& model);
+/// solver.method = auto's stiffness estimate (SolverOptions::stiffness_hz): the spectral radius of
+/// the Jacobian at t = 0 of cfg's loop with its torque limits lifted. A run that starts
+/// saturated (the torque-limited gains do) has the law's feedback, and so its fast mode, cut off
+/// at t = 0; unsaturated it is the stiffest the loop gets. A held torque stays held: within its
+/// segments the integrator never sees the law's feedback. It makes that other model (the plan's
+/// own is not it), once per plan and only for auto with events.
+double StiffnessEstimate(const Config& cfg);
 
 }  // namespace atc::experiment
