@@ -30,7 +30,7 @@ if(ATC_WITH_PYTHON)
   set(PYBIND11_FINDPYTHON ON)
   find_package(Python 3 REQUIRED COMPONENTS Interpreter Development.Module)
   find_package(pybind11 2.6 CONFIG REQUIRED)
-  foreach(lib atc_solver atc_law_mutations atc_experiment atc_analysis atc_io atc_report atc_run_path atc_cli)
+  foreach(lib atc_solver atc_law_mutations atc_experiment atc_tune atc_analysis atc_io atc_report atc_run_path atc_cli)
     set_target_properties(${lib} PROPERTIES POSITION_INDEPENDENT_CODE ON)
     target_compile_options(${lib} PRIVATE -fno-semantic-interposition)
   endforeach()
@@ -43,7 +43,7 @@ if(ATC_WITH_PYTHON)
   find_library(ATC_BOOST_PO_SHARED NAMES libboost_program_options.so REQUIRED)
   pybind11_add_module(atc_core MODULE ${CMAKE_SOURCE_DIR}/src/python/core.cc ${CMAKE_SOURCE_DIR}/src/cli/mpi_support.cc
                       $<TARGET_OBJECTS:atc_cli>)
-  target_link_libraries(atc_core PRIVATE atc_run_path atc_report atc_io atc_analysis atc_experiment ${ATC_BOOST_PO_SHARED}
+  target_link_libraries(atc_core PRIVATE atc_run_path atc_report atc_io atc_analysis atc_tune atc_experiment ${ATC_BOOST_PO_SHARED}
                         Threads::Threads)
   target_link_options(atc_core PRIVATE -Wl,--exclude-libs,ALL)
   set_target_properties(atc_core PROPERTIES OUTPUT_NAME _core ATC_SHARED_HDF5 ON

@@ -248,6 +248,9 @@ int TuneCommand(const std::vector<std::string>& words, const std::string& comman
       work = output + ".tune";
       if (ini_path == output) throw UsageError("--output '" + output + "' must end in .h5 (T.ini is written beside it)");
       const bool force = a.has("force");
+      // The files are rank 0's to judge: it creates the work folder right after, and a rank that
+      // looked later would find it and refuse what rank 0 accepted (then rank 0 waited forever).
+      if (!root) return kContinue;
       io::CheckOutputPath(output, force);
       io::CheckOutputPath(ini_path, force, "--output (its T.ini)");
       io::RefuseInputAsOutput(output, {path});
@@ -268,6 +271,8 @@ int TuneCommand(const std::vector<std::string>& words, const std::string& comman
     });
     std::cerr.rdbuf(old);
   }
+  // Every rank parsed the same input (the same verdict); the files' verdict is rank 0's.
+  input = mpi::Broadcast(input);
   if (input != kContinue) return input;
   const bool quiet = a.has("quiet") || !root;
 

@@ -8,7 +8,9 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <limits>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -21,6 +23,7 @@
 #include "atc/experiment/registry.h"
 #include "atc/experiment/simulation.h"
 #include "atc/experiment/sweep.h"
+#include "atc/experiment/tune.h"
 
 namespace atc::experiment {
 namespace {
@@ -152,12 +155,23 @@ INSTANTIATE_TEST_SUITE_P(
 
 /// Every configuration of experiments/ is within the ranges (and its ToIni text round-trips).
 TEST(InputRanges, EveryExperimentFileValidates) {
-  int files = 0;
+  int files = 0, tune_files = 0;
   for (const auto& e : std::filesystem::recursive_directory_iterator(std::string(ATC_SOURCE_DIR) + "/experiments")) {
     if (e.path().extension() != ".ini") continue;
+    // A tuning study's file (experiments/tune) holds a [tune] section, which atc tune parses
+    // apart (experiment/tune.h): the rest must validate, and the section must parse against it.
+    std::ifstream in(e.path());
+    std::stringstream text;
+    text << in.rdbuf();
+    std::string rest;
+    const std::string tune = ExtractTuneSection(text.str(), &rest);
     Config c;
-    ApplyIniFile(c, e.path().string());
+    ApplyIni(c, rest, e.path().string());
     EXPECT_NO_THROW(Validate(c)) << e.path();
+    if (!tune.empty()) {
+      EXPECT_NO_THROW(ParseTuneSettings(tune, e.path().string(), {}, c)) << e.path();
+      ++tune_files;
+    }
     Config back;
     ApplyIni(back, ToIni(c), "resolved");
     EXPECT_EQ(ToIni(back), ToIni(c)) << e.path();
@@ -165,6 +179,7 @@ TEST(InputRanges, EveryExperimentFileValidates) {
     ++files;
   }
   EXPECT_GE(files, 20);
+  EXPECT_GE(tune_files, 3);
 }
 
 /// The legacy rule and ToIni: a resolved text of an earlier release (every trajectory key) reads

@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 
 #include "atc/experiment/registry.h"
+#include "atc/experiment/simulation.h"
 #include "atc/io/hdf5_file.h"
 #include "atc/io/sensitivity_file.h"
 
@@ -30,7 +31,7 @@ TEST(Schema3CompatTest, OpensAsBeforeWithoutSensitivities) {
     EXPECT_FALSE(ReadSensitivities(Data(name), &rec));
     experiment::Config cfg;
     experiment::ApplyIni(cfg, f.meta().config, "stored");
-    EXPECT_NO_THROW(CheckFileMatchesModel(f, *experiment::MakeModel(cfg)));
+    EXPECT_NO_THROW(CheckFileMatchesModel(f, *experiment::MakeModel(cfg), true));  // figures of that release: a prefix
   }
 }
 
