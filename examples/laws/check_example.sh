@@ -18,10 +18,10 @@ step() {
   t0=$(date +%s.%N)
   "$@"
   t1=$(date +%s.%N)
-  printf 'step %-28s %6.1f s\n' "$what" "$(echo "$t1 - $t0" | bc)"
+  printf 'step %-28s %6.1f s\n' "$what" "$(awk -v a="$t0" -v b="$t1" 'BEGIN { print b - a }')"
 }
 step "atc law build" "$ATC" law build "$tmp/$name"
 step "atc law check" "$ATC" law check "$name" --law-path "$tmp/$name"
 step "atc run (its .ini)" "$ATC" run --config "$tmp/$name/$name.ini" --controller.law_path="$tmp/$name" --output "$tmp/run.h5" -q
-step "atc analyze" "$ATC" analyze "$tmp/run.h5"
+step "atc analyze" env ATC_LAW_PATH="$tmp/$name" "$ATC" analyze "$tmp/run.h5"
 echo "example $name: built, checked, run and analyzed"

@@ -80,12 +80,12 @@ struct Selection {
 /// validates, draw names and a layout that agree with it.
 void OpenFile(Selection* s) {
   const std::string& f = s->file();
-  s->in = std::make_unique<io::RunFileReader>(f);
+  const bool allow = s->args.has("allow-law-mismatch");
+  s->in = std::make_unique<io::RunFileReader>(f, true, [&](const io::FileMeta& meta) { LoadLawOfFile(meta, f, allow); });
   if (s->in->run_count() == 0) throw io::FileError("'" + f + "' holds no runs: nothing to analyse");
   if (!s->in->has_trajectories())
     throw io::FileError("'" + f + "' holds no trajectories (save = summary): atc analyze needs a file written with save = full"
                         " (replay one run with atc run --from " + f + " --run K -o RUN_K.h5)");
-  LoadLawOfFile(s->in->meta(), f, s->args.has("allow-law-mismatch"));
   try {
     experiment::ApplyIni(s->base, s->in->meta().config, f + ":/config");
     experiment::Validate(s->base);

@@ -290,9 +290,31 @@ void LoadLawOfFile(const io::FileMeta& meta, const std::string& file, bool allow
   const io::Provenance& p = meta.provenance;
   if (p.law_module.empty()) return;  // a built-in law's file
   const std::string recorded = p.law_module + " (hash " + p.law_module_hash + ", " + p.law_module_path + ")";
-  const std::string dir = p.law_module_path.substr(0, p.law_module_path.rfind('/'));
+  if (!experiment::IsLawModuleName(p.law_module))
+    throw experiment::ConfigError("'" + file + "': attribute 'law_module' is not a law module name ([a-z][a-z0-9_]*, at most 64)");
   try {
-    experiment::LoadLaw(p.law_module, dir);
+    if (experiment::FindLoadedLaw(p.law_module) == nullptr) {
+      const char* env = std::getenv("ATC_LAW_PATH");
+      bool loaded = false;
+      if (env != nullptr && *env != '\0') {
+        try {
+          experiment::LoadLaw(p.law_module, "");
+          loaded = true;
+        } catch (const experiment::ConfigError&) {
+          // not on ATC_LAW_PATH: the recorded file, below
+        }
+      }
+      if (!loaded) {
+        const std::string hash = experiment::LawModuleFileHash(p.law_module_path);
+        if (hash.empty())
+          throw experiment::ConfigError("no " + p.law_module + ".so on ATC_LAW_PATH, and the recorded file cannot be read");
+        if (hash != p.law_module_hash && !allow_mismatch)
+          throw experiment::ConfigError("the recorded file now has hash " + hash +
+                                        " (not loaded); rebuild the module the file was written with, or pass "
+                                        "--allow-law-mismatch");
+        experiment::LoadLawFile(p.law_module, p.law_module_path);
+      }
+    }
   } catch (const experiment::ConfigError& e) {
     throw experiment::ConfigError("'" + file + "' was written with the law module " + recorded + ", which cannot be loaded: " +
                                   e.what());

@@ -36,10 +36,12 @@ std::vector<std::string> ListDirectory(const std::string& dir);
 /// Runs a program (argv[0] on PATH), its output on ours; its exit status.
 int RunProgram(const std::vector<std::string>& argv);
 
-/// Before a stored file's /config is read (atc analyze, atc run --from): when the file was written
-/// with a law module, loads the module of that name (ATC_LAW_PATH, then the directory it was
-/// loaded from when the file was written) and refuses (ConfigError, naming the module) one with
-/// another hash unless allow_mismatch (then a warning on stderr), and a missing one always.
+/// Before a stored file's /config is validated (atc analyze, atc run --from: the reader's
+/// BeforeConfig): when the file was written with a law module, loads the module of that name from ATC_LAW_PATH, else the
+/// file it was loaded from when the file was written, and refuses (ConfigError, naming the module)
+/// one with another hash unless allow_mismatch (then a warning on stderr), and a missing one
+/// always. The recorded file is hashed before it is loaded: a module whose bytes are not the
+/// recorded ones is never loaded from the path a data file names (unless allow_mismatch).
 void LoadLawOfFile(const io::FileMeta& meta, const std::string& file, bool allow_mismatch);
 
 /// atc law check (law_check.cc).

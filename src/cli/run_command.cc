@@ -23,8 +23,8 @@ namespace {
 /// one run): the file's base configuration
 /// with the run's stored draws, validated, and the file checked against the plan's model.
 experiment::RunPlan StoredRunPlan(const std::string& from, long given, bool allow_law_mismatch) {
-  const io::RunFileReader in(from);
-  LoadLawOfFile(in.meta(), from, allow_law_mismatch);
+  const io::RunFileReader in(from, true,
+                            [&](const io::FileMeta& meta) { LoadLawOfFile(meta, from, allow_law_mismatch); });
   if (given < 0 && in.runs().size() != 1)  // a file of one run needs no --run
     throw UsageError("--from needs --run K (the run index): '" + from + "' holds " + std::to_string(in.runs().size()) +
                      " runs");

@@ -519,7 +519,8 @@ void RunFileReader::Impl::CheckGridValues() const {
   }
 }
 
-RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(std::make_unique<Impl>()) {
+RunFileReader::RunFileReader(const std::string& path, bool read_rows, const BeforeConfig& before_config)
+    : impl_(std::make_unique<Impl>()) {
   SilenceHdf5();
   Impl& d = *impl_;
   d.path = path;
@@ -530,6 +531,11 @@ RunFileReader::RunFileReader(const std::string& path, bool read_rows) : impl_(st
     d.file = Handle(H5Fopen(path.c_str(), H5F_ACC_RDONLY, SmallMetadataCache().get()), H5Fclose, "opening the file");
     const hid_t f = d.file.get();
     d.ReadRootAttributes(f);
+    if (before_config) {
+      deadline.Pause();  // the caller's work (loading a law module), not the file's
+      before_config(d.meta);
+      deadline.Resume();
+    }
     d.ReadConfig(f);
     d.ReadTime(f);
     d.ReadParameters(f);

@@ -39,8 +39,9 @@ VOCABULARY = {"include/atc/control/declarations.h", "include/atc/control/traject
 EFFECTS = {"include/atc/closed_loop/effects.h", "include/atc/lyapunov/effects_model.h"}
 # Configured into the build tree: atc/version.h (no includes) and atc/experiment/law_list.h (from
 # CMake's atc_law list: registered_laws.h and every law header, an experiment-layer file that only
-# src/experiment/registry.cc, the tests and the benchmarks include).
-GENERATED = {"atc/version.h", "atc/experiment/law_list.h"}
+# src/experiment/registry.cc, the tests and the benchmarks include), and atc/law_abi_generated.h (the
+# build's ABI description, which law modules are checked against: experiment/law_abi.h).
+GENERATED = {"atc/version.h", "atc/experiment/law_list.h", "atc/law_abi_generated.h"}
 
 # Edges not followed (including file -> included file, or -> "*" for every include of a file).
 EXEMPT = {

@@ -53,7 +53,7 @@ refused() {
 t0=$(date +%s.%N)
 "$ATC" law build "$tmp/sl"
 t1=$(date +%s.%N)
-echo "atc law build of the copy: $(echo "$t1 - $t0" | bc) s"
+echo "atc law build of the copy: $(awk -v a="$t0" -v b="$t1" 'BEGIN { print b - a }') s"
 [[ -f "$tmp/sl/sl_copy.so" ]] || fail "no sl_copy.so"
 
 cat >"$tmp/run.ini" <<INI
@@ -78,7 +78,7 @@ t_final = 1
 [sweep]
 runs = 6
 seed = 7
-initial.theta_d_hat = factor 0.5 1.5
+initial.theta_d_hat = factor uniform 0.5 1.5
 INI
 "$ATC" sweep --config "$tmp/sweep.ini" --controller.type=sl_copy --controller.law_path="$tmp/sl" --threads 1 --output "$tmp/s1.h5" -q
 "$ATC" sweep --config "$tmp/sweep.ini" --controller.type=sl_copy --controller.law_path="$tmp/sl" --threads 2 --output "$tmp/s2.h5" -q
@@ -99,7 +99,7 @@ ATC_LAW_PATH="$tmp/sl" "$ATC" analyze "$tmp/s1.h5" >"$tmp/an.txt" && pass "analy
 same "$tmp/r3.h5" "$tmp/rb3.h5" && pass "run --from replays the module's run 3 as the built-in law's" || fail "run --from of the module differs"
 "$ATC" sweep --config "$tmp/sweep.ini" --controller.type=sl_copy --controller.law_path="$tmp/sl" "--sweep.controller.kp=grid 1 2" \
   --threads 2 --output "$tmp/grid.h5" -q && pass "a grid sweep with the module" || fail "a grid sweep with the module"
-if "$PYTHON" "$SRC/analysis/compare.py" "$tmp/sb.h5" "$tmp/s1.h5" --outdir "$tmp/cmp" >"$tmp/cmp.txt" 2>&1; then
+if PYTHONPATH="$(dirname "$ATC")/../python" ATC_LAW_PATH="$tmp/sl" "$PYTHON" "$SRC/analysis/compare.py" "$tmp/sb.h5" "$tmp/s1.h5" --outdir "$tmp/cmp" >"$tmp/cmp.txt" 2>&1; then
   pass "analysis/compare.py compares the module's sweep with the built-in law's"
 else
   fail "compare.py on the module sweep: $(tail -3 "$tmp/cmp.txt")"

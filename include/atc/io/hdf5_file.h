@@ -151,9 +151,13 @@ class RunFileWriter {
 /// Reads a run file: metadata and /runs at once, trajectories one run at a time.
 class RunFileReader {
  public:
+  /// Called with the root attributes (meta().provenance among them) before /config is read and
+  /// validated: what must be registered for the stored configuration to validate (a law module)
+  /// is loaded there. What it throws propagates.
+  using BeforeConfig = std::function<void(const FileMeta&)>;
   /// FileError with one line for a missing, unreadable, foreign or damaged file. With
   /// read_rows = false, /runs and /sweep/draws are not loaded (runs() is empty; see ScanRuns).
-  explicit RunFileReader(const std::string& path, bool read_rows = true);
+  explicit RunFileReader(const std::string& path, bool read_rows = true, const BeforeConfig& before_config = {});
   ~RunFileReader();
   RunFileReader(const RunFileReader&) = delete;
   RunFileReader& operator=(const RunFileReader&) = delete;
@@ -203,6 +207,7 @@ void ScanRuns(const std::string& path, const std::function<void(const RunRow&, c
 /// the file and exits 2 (SIGALRM; call from the main thread only). The fuzzers turn it off
 /// (libFuzzer's own -timeout uses SIGALRM).
 void SetReadDeadlineSeconds(unsigned seconds);
+
 
 /// Refuses (FileError naming the file) a file whose controller, stored blocks, channels or
 /// figures are not those of `model`, the loop its /config describes. With `older_figures`
