@@ -25,10 +25,13 @@ cd build-asan
 # Left to scripts/test.sh as well: the tests that measure a process's peak memory (ASan's shadow
 # memory is in it: 45 MB against a 40 MiB bound) and the one that preloads a fixed-PID shim
 # (LD_PRELOAD ahead of the ASan runtime: exit 127).
+# Left to scripts/test.sh too: the tests labelled law_module, which compile law modules with
+# atc's own compiler and flags (about 30 s each at -O3, several each; the law check of the
+# built-in laws runs here).
 # Left to scripts/test.sh: the studies whose time is spent in Python and in repeating the same C++
 # paths other tests already run here (the NumPy/SciPy cross-checks, the paired comparison study,
 # the Slurm scripts, the figure script, the study scripts' small runs): about 400 s of this
 # suite's 1100 s under ASan.
 ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
   LSAN_OPTIONS=suppressions="$PWD/../tests/lsan.supp":print_suppressions=0 \
-  ctest --output-on-failure -j"$jobs" -E '^(ReferenceCrossCheck|CompareStudy|Slurm|Studies)\.|FigureScriptWritesTheImages|RowsBeyondTheMemoryBudgetAreRefused|TablesChunkedByRowAreReadInBoundedMemory|LeftoversOfAKilledAtcWithTheSamePid'
+  ctest --output-on-failure -j"$jobs" -E '^(ReferenceCrossCheck|CompareStudy|Slurm|Studies)\.|FigureScriptWritesTheImages|RowsBeyondTheMemoryBudgetAreRefused|TablesChunkedByRowAreReadInBoundedMemory|LeftoversOfAKilledAtcWithTheSamePid' -LE law_module
