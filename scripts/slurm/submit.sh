@@ -53,10 +53,16 @@ if [ $force = 0 ]; then
     "$atc" sweep --config "$config" --output "$1" --check-output "${@:2}" "${atc_opts[@]}" >/dev/null ||
       { echo "submit.sh: nothing submitted: $1 belongs to another sweep (the configuration or the atc options changed; atc's reason above). Delete it, or pass --force among the atc options to start over" >&2; exit 2; }
   }
-  { [ -e "$out" ] || [ -e "$out.parts" ]; } && check "$out"
+  # Something may be there: the file, or its parts folder NAME.parts; for a name of more than
+  # 249 bytes atc shortens the folder's name with a hash (io::DerivedName), so ask atc always.
+  maybe_there() {
+    local base="${1##*/}"
+    [ -e "$1" ] || [ -e "$1.parts" ] || [ "$(printf %s "$base" | LC_ALL=C wc -c)" -gt 249 ]
+  }
+  maybe_there "$out" && check "$out"
   for ((i = 0; i < k; i++)); do
     s="$shard_dir/shard-$i-of-$k.h5"
-    { [ -e "$s" ] || [ -e "$s.parts" ]; } && check "$s" --shard "$i/$k"
+    maybe_there "$s" && check "$s" --shard "$i/$k"
   done
 fi
 mkdir -p "$shard_dir/logs"
