@@ -74,7 +74,7 @@ struct SolverOptions {
   /// ChooseMethod measure it on the system at the run's start. Read by ChooseMethod only.
   double stiffness_hz = 0.0;
   /// dirk: keep the Jacobian across Restart (ArkodeIntegrator); false: what ARKODE does by
-  /// itself, a new one at the first Newton setup after every restart (no key: for measuring).
+  /// itself, a new one at the first Newton setup after every restart (solver.jacobian_at_restart).
   bool keep_jacobian_at_restart = true;
 };
 
