@@ -255,7 +255,11 @@ void CvodeIntegrator::PrepareStep() {
   // Quadratures of an earlier run that this one did not start: CVODES has no switch for them
   // (its quadr flag stays on until CVodeQuadFree), and stale ones would enter the error test.
   if (d.quad_on && !d.quad_started) {
-    CVodeQuadFree(d.mem);  // their sensitivities too
+    // CVodeQuadFree frees the quadratures only: their sensitivities' memory first (without it,
+    // the next CVodeQuadSensInit allocated new vectors over the old ones: LeakSanitizer found
+    // 21 kB per switch in ABareRunAfterASensitivityRunIsTheBareAlgorithm).
+    if (d.qsens_alloc) CVodeQuadSensFree(d.mem);
+    CVodeQuadFree(d.mem);
     d.quad_on = d.quad_alloc = d.qsens_on = d.qsens_alloc = false;
   }
 }
@@ -421,6 +425,7 @@ void CvodeIntegrator::StartQuadratures(const double* q0, const std::vector<doubl
   if (atol.size() != 1 && static_cast<int>(atol.size()) != nq)
     throw std::invalid_argument("CvodeIntegrator::StartQuadratures: atol must have 1 or " + std::to_string(nq) + " values");
   if (d.quad_alloc && nq != d.nq) {  // another number of quadratures: new memory
+    if (d.qsens_alloc) CVodeQuadSensFree(d.mem);  // CVodeQuadFree leaves it
     CVodeQuadFree(d.mem);
     d.quad_alloc = d.quad_on = d.qsens_alloc = d.qsens_on = false;
   }

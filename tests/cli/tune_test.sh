@@ -83,7 +83,9 @@ tune t2 --threads 2 || fail "atc tune --threads 2 exited $?"
 if same_history "$tmp/t1.h5" "$tmp/t2.h5"; then pass "history on 1 and 2 threads: the same bits"; else fail "history differs between 1 and 2 threads"; fi
 
 if [[ -n "$ATC_MPI" ]] && command -v mpirun > /dev/null; then
-  if mpirun --allow-run-as-root --oversubscribe -n 2 "$ATC_MPI" tune --config "$tmp/small.ini" --output "$tmp/m2.h5" --quiet; then
+  # Without LeakSanitizer in the ranks (a sanitized build): it reports OpenMPI's own allocations
+  # at exit and aborts the rank, as for the sweep's MPI tests (tests/cli/atc_sweep_test.cc).
+  if ASAN_OPTIONS="${ASAN_OPTIONS:+$ASAN_OPTIONS:}detect_leaks=0" mpirun --allow-run-as-root --oversubscribe -n 2 "$ATC_MPI" tune --config "$tmp/small.ini" --output "$tmp/m2.h5" --quiet; then
     if same_history "$tmp/t1.h5" "$tmp/m2.h5"; then pass "history on 1 and 2 MPI ranks: the same bits"; else fail "history differs between 1 process and 2 MPI ranks"; fi
   else
     fail "mpirun -n 2 atc-mpi tune failed"
