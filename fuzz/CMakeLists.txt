@@ -27,7 +27,7 @@ set(ATC_FUZZ_COMMON -fno-omit-frame-pointer -fno-sanitize-recover=undefined -g)
 # allows target_compile_options/target_link_options on targets of another directory).
 # atc_io and atc_analysis are instrumented for hdf5_fuzzer. atc_experiment compiles the configuration (config_*.cc, ini.cc, validation.cc), and with it the header-only layers that Validate uses
 # (model, camera, control, lyapunov).
-foreach(lib atc_experiment atc_solver atc_io atc_analysis atc_run_path atc_report)
+foreach(lib atc_experiment atc_solver atc_tune atc_io atc_analysis atc_run_path atc_report)
   target_compile_options(${lib} PRIVATE -fsanitize=fuzzer-no-link,${ATC_FUZZ_SANITIZE} ${ATC_FUZZ_COMMON})
 endforeach()
 
@@ -44,7 +44,9 @@ endforeach()
 get_target_property(ATC_CLI_SOURCES atc_cli SOURCES)
 list(TRANSFORM ATC_CLI_SOURCES PREPEND ${CMAKE_SOURCE_DIR}/)
 add_executable(args_fuzzer args_fuzzer.cc ${ATC_CLI_SOURCES} ${CMAKE_SOURCE_DIR}/src/cli/mpi_support.cc)
-target_link_libraries(args_fuzzer PRIVATE atc_run_path atc_report atc_io atc_analysis atc_experiment Boost::program_options Threads::Threads)
+# And atc_cli's own libraries (a second list once missed atc_tune, and the link failed again).
+get_target_property(ATC_CLI_LIBS atc_cli LINK_LIBRARIES)
+target_link_libraries(args_fuzzer PRIVATE ${ATC_CLI_LIBS})
 target_compile_options(args_fuzzer PRIVATE -fsanitize=fuzzer,${ATC_FUZZ_SANITIZE} ${ATC_FUZZ_COMMON})
 target_link_options(args_fuzzer PRIVATE -fsanitize=fuzzer,${ATC_FUZZ_SANITIZE})
 
