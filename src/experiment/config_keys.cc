@@ -528,13 +528,7 @@ std::string WriteIni(const Config& cfg, bool every_trajectory_key) {
       section = sec;
     }
     const std::string value = k.get(cfg);
-    // Empty lists (unused sines) are left out; but one given for a trajectory type this
-    // configuration does not take is refused by Validate, so it is written (`u_sines = `) and the
-    // text is refused too (the round trip keeps the verdict; found by overrides_fuzzer). A valid
-    // configuration has no such key, so its text is unchanged.
-    const char* owner = TrajectoryKeyType(k.name);
-    const bool refused_other = owner != nullptr && trajectory_types.count(owner) == 0 && OtherTrajectoryKeyRefused(cfg, k.name);
-    if (value.empty() && !refused_other) continue;
+    if (value.empty()) continue;  // empty lists (unused sines) are left out
     out += k.name.substr(sec.size() + 1) + " = " + value + "\n";
   }
   for (const SweptKey& s : cfg.sweep.keys) out += s.key + " = " + s.spec + "\n";  // in [sweep], last

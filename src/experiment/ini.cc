@@ -123,7 +123,11 @@ void ApplyIniFile(Config& cfg, const std::string& path) {
 void ApplyOverrides(Config& cfg, const std::vector<std::pair<std::string, std::string>>& kv) {
   std::set<std::string> seen;
   for (const auto& [key, value] : kv) {
-    if (value.empty()) throw ConfigError("--" + ShowValue(key) + " has an empty value");
+    // Blank counts as empty, as in an INI file, whose values are trimmed (a blank list given for
+    // another trajectory type was refused here but left out of ToIni's text, which was then
+    // accepted: overrides_fuzzer, input 'trajectory.u_sines=   ').
+    if (value.find_first_not_of(" \t\r\n\f\v") == std::string::npos)
+      throw ConfigError("--" + ShowValue(key) + " has an empty value");
     // As in an INI file: a key given twice is refused, not silently the last value.
     if (!seen.insert(key).second) throw ConfigError("--" + ShowValue(key) + " is given more than once on the command line");
     if (ApplySweptKey(cfg, key, value)) continue;
