@@ -478,13 +478,20 @@ namespace {
 std::string WriteIni(const Config& cfg, bool every_trajectory_key) {
   std::string out, section;
   const std::set<std::string> trajectory_types = TrajectoryTypes(cfg);
-  const ControllerType& type = FindControllerType(cfg.controller.type);
+  // The law's keys, if the type is one atc has (built in or already loaded): ToIni never loads
+  // a module, and an unknown type (refused by Validate) writes
+  // the keys that were given.
+  const ControllerType* found = FindLoadedLaw(cfg.controller.type);
+  for (const ControllerType& t : Registry())
+    if (t.name == cfg.controller.type) found = &t;
   auto unused_gain = [&](const std::string& name) {
     if (Section(name) != "controller" || cfg.explicit_keys.count(name)) return false;
     const std::string gain = name.substr(11);
     if (gain == "type" || gain == "allow_unstable_gains" || gain == "mutation") return false;
     // Without a projection its keys are left out (not given: what was written before them stays byte for byte).
     if (cfg.controller.projection == "none" && IsProjectionKey(name)) return true;
+    if (found == nullptr) return !IsProjectionKey(name);  // an unknown law: only what was given, and the projection
+    const ControllerType& type = *found;
     // A legacy spelling, not given, is left out once the key it spells is given.
     for (const auto& [legacy, key] : type.legacy_keys)
       if (legacy == gain && !FindKey("controller." + key)->get(cfg).empty()) return true;
