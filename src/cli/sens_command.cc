@@ -115,22 +115,6 @@ std::string Quoted(const std::string& s) {
 /// (p / c) dc/dp: the relative change of c per relative change of p (NaN for c = 0).
 double LogSensitivity(double p, double c, double g) { return c != 0.0 ? p * g / c : std::nan(""); }
 
-void WriteTextFile(const std::string& path, const std::string& text, bool force) {
-  io::PendingOutput out(path, force);
-  const int fd = out.CreateExclusive();
-  size_t done = 0;
-  while (done < text.size()) {
-    const ssize_t w = ::write(fd, text.data() + done, text.size() - done);
-    if (w <= 0) {
-      ::close(fd);
-      throw io::WriteError("writing '" + path + "' failed");
-    }
-    done += static_cast<size_t>(w);
-  }
-  if (::close(fd) != 0) throw io::WriteError("writing '" + path + "' failed");
-  out.Commit();
-}
-
 }  // namespace
 
 int SensCommand(const std::vector<std::string>& words, const std::string& command_line) {
@@ -272,7 +256,7 @@ int SensCommand(const std::vector<std::string>& words, const std::string& comman
         js << "]}";
       }
       js << "\n}\n";
-      WriteTextFile(a.str("json"), js.str(), a.has("force"));
+      io::WriteTextFile(a.str("json"), js.str(), a.has("force"));
     }
     if (a.has("output")) {
       io::SensitivitiesRecord rec;

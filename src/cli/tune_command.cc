@@ -96,22 +96,6 @@ std::string Array(const std::vector<double>& v) {
   return s + "]";
 }
 
-void WriteText(const std::string& path, const std::string& text, bool force) {
-  io::PendingOutput out(path, force);
-  const int fd = out.CreateExclusive();
-  size_t done = 0;
-  while (done < text.size()) {
-    const ssize_t w = ::write(fd, text.data() + done, text.size() - done);
-    if (w <= 0) {
-      ::close(fd);
-      throw io::WriteError("writing '" + path + "' failed");
-    }
-    done += static_cast<size_t>(w);
-  }
-  if (::close(fd) != 0) throw io::WriteError("writing '" + path + "' failed");
-  out.Commit();
-}
-
 std::string IniPath(const std::string& output) {
   const std::filesystem::path p(output);
   std::filesystem::path ini = p;
@@ -346,7 +330,7 @@ int TuneCommand(const std::vector<std::string>& words, const std::string& comman
       try {
         std::error_code ec;
         std::filesystem::remove(holdout_ini, ec);
-        WriteText(holdout_ini, ini.str(), true);
+        io::WriteTextFile(holdout_ini, ini.str(), true);
       } catch (const std::exception& e) {
         std::cerr << "atc: error: " << OneLine(e.what()) << "\n";
         wrote = 0;
@@ -367,9 +351,9 @@ int TuneCommand(const std::vector<std::string>& words, const std::string& comman
     try {
       io::TuneRecord rec = MakeRecord(cfg, settings, r);
       io::WriteTuneGroup(holdout_h5, rec);
-      WriteText(ini_path, ini.str(), a.has("force"));
+      io::WriteTextFile(ini_path, ini.str(), a.has("force"));
       io::Publish(holdout_h5, output, a.has("force"));
-      if (a.has("json")) WriteText(a.str("json"), JsonSummary(settings, r), a.has("force"));
+      if (a.has("json")) io::WriteTextFile(a.str("json"), JsonSummary(settings, r), a.has("force"));
       std::error_code ec;
       std::filesystem::remove_all(work, ec);
     } catch (const std::exception& e) {

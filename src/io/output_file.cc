@@ -238,4 +238,20 @@ void RemovePendingOutputsOnSignals() {
   }
 }
 
+void WriteTextFile(const std::string& path, const std::string& text, bool force) {
+  PendingOutput out(path, force);
+  const int fd = out.CreateExclusive();
+  size_t done = 0;
+  while (done < text.size()) {
+    const ssize_t w = ::write(fd, text.data() + done, text.size() - done);
+    if (w <= 0) {
+      ::close(fd);
+      throw WriteError("writing '" + path + "' failed");
+    }
+    done += static_cast<size_t>(w);
+  }
+  if (::close(fd) != 0) throw WriteError("writing '" + path + "' failed");
+  out.Commit();
+}
+
 }  // namespace atc::io

@@ -101,4 +101,9 @@ class PendingOutput {
 /// install their own handlers over these for their duration.
 void RemovePendingOutputsOnSignals();
 
+/// Writes text to path through a PendingOutput (whole or not at all; an existing path only with
+/// force). Throws WriteError naming the path if a write fails. For the small text outputs of the
+/// commands (atc sens --json, atc tune's T.ini and --json).
+void WriteTextFile(const std::string& path, const std::string& text, bool force);
+
 }  // namespace atc::io
