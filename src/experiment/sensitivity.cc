@@ -95,6 +95,9 @@ Parameter ParseParameter(const Config& cfg, const std::string& name, const std::
              "] (differentiable: " + Join(allowed) + ")");
     if (index >= 0 && static_cast<size_t>(index) >= n)
       refuse("has no such entry (" + key + " has " + std::to_string(n) + ")");
+    if (key.rfind("initial.", 0) == 0)
+      refuse("is not read by controller.type = " + cfg.controller.type +
+             ": its state does not start from it (differentiable: " + Join(allowed) + ")");
     refuse("is not differentiable for controller.type = " + cfg.controller.type + " (differentiable: " + Join(allowed) + ")");
   }
   Parameter p;
@@ -118,10 +121,9 @@ Parameter ParseParameter(const Config& cfg, const std::string& name, const std::
 // ---- Names and values ----------------------------------------------------------------------
 
 std::vector<std::string> DifferentiableParameters(const Config& cfg) {
-  std::vector<std::string> out = LawOf(cfg).gains();
-  for (int i = 0; i < model::kDynamicParameters; ++i) out.push_back("initial.theta_d_hat[" + std::to_string(i) + "]");
-  for (int i = 0; i < camera::kKinematicParameters; ++i) out.push_back("initial.theta_k_hat[" + std::to_string(i) + "]");
-  for (int i = 0; i < 2; ++i) out.push_back("initial.x_tilde[" + std::to_string(i) + "]");
+  const detail::SensitivityLaw& law = LawOf(cfg);
+  std::vector<std::string> out = law.gains();
+  for (const std::string& e : law.estimates(cfg)) out.push_back(e);  // only the entries the law's state starts from
   for (const std::string& f : ArmFields()) out.push_back("robot." + f);
   if (UsesEffectsLoop(cfg) && cfg.effects.payload()) out.push_back("robot.payload_mass");
   out.push_back("camera.v1");

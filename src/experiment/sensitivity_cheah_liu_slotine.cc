@@ -6,7 +6,7 @@
 namespace atc::experiment::detail {
 
 SensitivityLaw CheahLiuSlotineSensitivity() {
-  return {control::CheahLiuSlotine2006::kType, &GainNames<control::CheahLiuSlotine2006>,
+  return {control::CheahLiuSlotine2006::kType, &GainNames<control::CheahLiuSlotine2006>, &EstimateNames<control::CheahLiuSlotine2006>,
           [](const Config& cfg, const sensitivity::SensitivitySetup& setup) {
             return cfg.controller.projection != "none" ? MakeLawSensitivity<control::CheahLiuSlotine2006Projected>(cfg, setup)
                                                        : MakeLawSensitivity<control::CheahLiuSlotine2006>(cfg, setup);

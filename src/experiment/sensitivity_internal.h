@@ -16,10 +16,12 @@
 namespace atc::experiment::detail {
 
 /// One law's entry: its controller.type, its differentiable gains ("controller.kp",
-/// "controller.gamma_k[2]", from its Gains' ForEachScalar) and its sensitivity model's factory.
+/// "controller.gamma_k[2]", from its Gains' ForEachScalar), the entries of [initial] its state
+/// starts from (EstimateNames) and its sensitivity model's factory.
 struct SensitivityLaw {
   std::string type;
   std::vector<std::string> (*gains)();
+  std::vector<std::string> (*estimates)(const Config& cfg);
   std::unique_ptr<sensitivity::LoopSensitivity> (*make)(const Config& cfg, const sensitivity::SensitivitySetup& setup);
 };
 
@@ -35,6 +37,29 @@ template <class Law> std::vector<std::string> GainNames() {
   g.ForEachScalar([&](const char* key, int index, double&) {
     out.push_back("controller." + std::string(key) + (index >= 0 ? "[" + std::to_string(index) + "]" : ""));
   });
+  return out;
+}
+
+/// The entries of initial.x_tilde, initial.theta_d_hat and initial.theta_k_hat that Law's own
+/// initial state reads ("initial.theta_d_hat[3]"), found from the law itself: each entry alone
+/// set to 1 in InitialState, and kept when the law's state changes. slotine_li_known_kinematics
+/// reads theta_d^ only; transpose_jacobian_adaptive theta_k^ and the gravity entries of theta_d^.
+template <class Law> std::vector<std::string> EstimateNames(const Config& cfg) {
+  const closed_loop::ClosedLoop<Law> loop = MakeLoop<Law>(cfg);
+  const model::Vec2<double> x0 = model::Vec2<double>::Zero();
+  const auto base = loop.law().InitialState(x0, control::InitialEstimates{});
+  std::vector<std::string> out;
+  auto probe = [&](const char* key, int n, auto member) {
+    for (int k = 0; k < n; ++k) {
+      control::InitialEstimates e;
+      (e.*member)(k) = 1.0;
+      if ((loop.law().InitialState(x0, e) - base).cwiseAbs().maxCoeff() != 0.0)
+        out.push_back(std::string("initial.") + key + "[" + std::to_string(k) + "]");
+    }
+  };
+  probe("theta_d_hat", model::kDynamicParameters, &control::InitialEstimates::theta_d_hat);
+  probe("theta_k_hat", camera::kKinematicParameters, &control::InitialEstimates::theta_k_hat);
+  probe("x_tilde", 2, &control::InitialEstimates::x_tilde);
   return out;
 }
 

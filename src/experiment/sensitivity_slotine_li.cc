@@ -5,7 +5,7 @@
 namespace atc::experiment::detail {
 
 SensitivityLaw SlotineLiSensitivity() {
-  return {control::SlotineLiKnownKinematics::kType, &GainNames<control::SlotineLiKnownKinematics>,
+  return {control::SlotineLiKnownKinematics::kType, &GainNames<control::SlotineLiKnownKinematics>, &EstimateNames<control::SlotineLiKnownKinematics>,
           [](const Config& cfg, const sensitivity::SensitivitySetup& setup) {
             return MakeLawSensitivity<control::SlotineLiKnownKinematics>(cfg, setup);
           }};

@@ -5,7 +5,7 @@
 namespace atc::experiment::detail {
 
 SensitivityLaw TransposeJacobianSensitivity() {
-  return {control::TransposeJacobianAdaptive::kType, &GainNames<control::TransposeJacobianAdaptive>,
+  return {control::TransposeJacobianAdaptive::kType, &GainNames<control::TransposeJacobianAdaptive>, &EstimateNames<control::TransposeJacobianAdaptive>,
           [](const Config& cfg, const sensitivity::SensitivitySetup& setup) {
             return MakeLawSensitivity<control::TransposeJacobianAdaptive>(cfg, setup);
           }};

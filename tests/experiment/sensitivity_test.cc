@@ -554,6 +554,49 @@ std::string Refusal(const Config& cfg, const SensitivityRequest& req) {
   return "";
 }
 
+/// The [initial] entries DifferentiableParameters lists for cfg.
+std::vector<std::string> InitialEntries(const Config& cfg) {
+  std::vector<std::string> out;
+  for (const std::string& p : DifferentiableParameters(cfg))
+    if (p.rfind("initial.", 0) == 0) out.push_back(p);
+  return out;
+}
+
+// Only the estimates a law's state starts from are offered: slotine_li knows theta_k and has no
+// observer, cheah_liu_slotine has no observer, the transpose law starts theta_g^ from entries 4-5
+// of theta_d^ (and reads none of the others). (A list of every entry for every law, as before,
+// fails the three last expectations.)
+TEST(SensitivityParametersTest, InitialEstimatesAreTheOnesTheLawsStateStartsFrom) {
+  auto range = [](const std::string& key, int from, int to) {
+    std::vector<std::string> out;
+    for (int i = from; i <= to; ++i) out.push_back("initial." + key + "[" + std::to_string(i) + "]");
+    return out;
+  };
+  auto cat = [](std::vector<std::string> a, const std::vector<std::string>& b) {
+    a.insert(a.end(), b.begin(), b.end());
+    return a;
+  };
+  Config yw = Paper();
+  EXPECT_EQ(InitialEntries(yw), cat(cat(range("theta_d_hat", 0, 4), range("theta_k_hat", 0, 3)), range("x_tilde", 0, 1)));
+  yw.controller.projection = "box";
+  EXPECT_EQ(InitialEntries(yw), cat(cat(range("theta_d_hat", 0, 4), range("theta_k_hat", 0, 3)), range("x_tilde", 0, 1)));
+  Config sl = Paper();
+  sl.controller.type = "slotine_li_known_kinematics";
+  EXPECT_EQ(InitialEntries(sl), range("theta_d_hat", 0, 4));
+  Config cls = Paper();
+  cls.controller.type = "cheah_liu_slotine_2006";
+  EXPECT_EQ(InitialEntries(cls), cat(range("theta_d_hat", 0, 4), range("theta_k_hat", 0, 3)));
+  Config tj = Paper();
+  tj.controller.type = "transpose_jacobian_adaptive";
+  tj.trajectory.type = "setpoint";
+  EXPECT_EQ(InitialEntries(tj), cat(range("theta_d_hat", 3, 4), range("theta_k_hat", 0, 3)));
+  // Every listed entry is accepted by Prepare (its s(0) column is not zero).
+  for (const Config& c : {yw, sl, cls, tj})
+    for (const std::string& p : InitialEntries(c))
+      if (!(c.controller.projection != "none" && p.find("theta_k_hat") != std::string::npos))
+        EXPECT_EQ(Refusal(c, Request({p})), "") << c.controller.type << ": " << p;
+}
+
 TEST(SensitivityRefusalTest, RefusesWhatIsNotDifferentiableByName) {
   const Config cfg = Paper();
   struct Case {
@@ -588,6 +631,8 @@ TEST(SensitivityRefusalTest, RefusesWhatIsNotDifferentiableByName) {
   Config sl = cfg;
   sl.controller.type = "slotine_li_known_kinematics";
   EXPECT_NE(Refusal(sl, Request({"initial.x_tilde[0]"})).find("is not read by controller.type = slotine_li_known_kinematics"),
+            std::string::npos);
+  EXPECT_NE(Refusal(sl, Request({"initial.theta_k_hat[2]"})).find("is not read by controller.type = slotine_li_known_kinematics"),
             std::string::npos);
   Config tj = cfg;
   tj.controller.type = "transpose_jacobian_adaptive";
