@@ -44,8 +44,12 @@ template <class Law> std::vector<std::string> GainNames() {
 /// initial state reads ("initial.theta_d_hat[3]"), found from the law itself: each entry alone
 /// set to 1 in InitialState, and kept when the law's state changes. slotine_li_known_kinematics
 /// reads theta_d^ only; transpose_jacobian_adaptive theta_k^ and the gravity entries of theta_d^.
+/// Law is the production law without a projection (a projection does not change which
+/// estimates the state starts from), so cfg's projection is set aside here.
 template <class Law> std::vector<std::string> EstimateNames(const Config& cfg) {
-  const closed_loop::ClosedLoop<Law> loop = MakeLoop<Law>(cfg);
+  Config plain = cfg;
+  plain.controller.projection = "none";
+  const closed_loop::ClosedLoop<Law> loop = MakeLoop<Law>(plain);
   const model::Vec2<double> x0 = model::Vec2<double>::Zero();
   const auto base = loop.law().InitialState(x0, control::InitialEstimates{});
   std::vector<std::string> out;

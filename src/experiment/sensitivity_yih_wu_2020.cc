@@ -6,10 +6,7 @@ namespace atc::experiment::detail {
 
 SensitivityLaw YihWu2020Sensitivity() {
   return {control::YihWu2020::kType, &GainNames<control::YihWu2020>,
-          [](const Config& cfg) {
-            return cfg.controller.projection != "none" ? EstimateNames<control::YihWu2020Projected>(cfg)
-                                                       : EstimateNames<control::YihWu2020>(cfg);
-          },
+          &EstimateNames<control::YihWu2020>,
           [](const Config& cfg, const sensitivity::SensitivitySetup& setup) {
             return cfg.controller.projection != "none" ? MakeLawSensitivity<control::YihWu2020Projected>(cfg, setup)
                                                        : MakeLawSensitivity<control::YihWu2020>(cfg, setup);

@@ -591,10 +591,12 @@ TEST(SensitivityParametersTest, InitialEstimatesAreTheOnesTheLawsStateStartsFrom
   tj.trajectory.type = "setpoint";
   EXPECT_EQ(InitialEntries(tj), cat(range("theta_d_hat", 3, 4), range("theta_k_hat", 0, 3)));
   // Every listed entry is accepted by Prepare (its s(0) column is not zero).
-  for (const Config& c : {yw, sl, cls, tj})
-    for (const std::string& p : InitialEntries(c))
-      if (!(c.controller.projection != "none" && p.find("theta_k_hat") != std::string::npos))
-        EXPECT_EQ(Refusal(c, Request({p})), "") << c.controller.type << ": " << p;
+  for (const Config& c : {yw, sl, cls, tj}) {
+    for (const std::string& p : InitialEntries(c)) {
+      if (c.controller.projection != "none" && p.find("theta_k_hat") != std::string::npos) continue;
+      EXPECT_EQ(Refusal(c, Request({p})), "") << c.controller.type << ": " << p;
+    }
+  }
 }
 
 TEST(SensitivityRefusalTest, RefusesWhatIsNotDifferentiableByName) {
