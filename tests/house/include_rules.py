@@ -6,7 +6,9 @@
   order     a file includes no header of a higher layer; analysis and io, peers, include none of
             each other's;
   io        includes no solver, analysis or law header: it only reads and writes files (the
-            simulator, the verifier and the provenance strings reach it as data);
+            simulator, the verifier and the provenance strings reach it as data); the solver's
+            vocabulary, solver/settings.h (plain settings and counters, which Config names), is
+            not a solver header here;
   laws      analysis, cli and python (the extension atc._core, src/python) include no law or effects
             header;
   SUNDIALS  only src/solver includes CVODE/SUNDIALS headers;
@@ -19,8 +21,7 @@ layers above are written in: closed_loop::Model is declared with it) and traject
 reference trajectory, part of experiment::Config). Effects headers: closed_loop/effects.h and
 lyapunov/effects_model.h.
 
-EXEMPT lists the edges that are not followed, each with the change it waits for; the lead
-tightens them after those merges.
+EXEMPT lists the edges that are not followed, each with the change it waits for (none today).
 
   /usr/bin/python3 tests/house/include_rules.py ROOT        check the tree at ROOT (exit 1 if broken)
   /usr/bin/python3 tests/house/include_rules.py --self-test  every rule is shown to catch its breach
@@ -44,14 +45,12 @@ EFFECTS = {"include/atc/closed_loop/effects.h", "include/atc/lyapunov/effects_mo
 GENERATED = {"atc/version.h", "atc/experiment/law_list.h", "atc/law_abi_generated.h"}
 
 # Edges not followed (including file -> included file, or -> "*" for every include of a file).
-EXEMPT = {
-    # Config names the solver's settings (solver::Method, solver::LinearSolver) and
-    # MakeSolverOptions returns solver::SolverOptions, which cvode_integrator.h declares beside the
-    # integrator. Pending a header of the solver's settings alone (the integrator abstraction of
-    # issue 27), config.h's include of it is not followed: io holds a Config without the solver.
-    ("include/atc/experiment/config.h", "include/atc/solver/cvode_integrator.h"):
-        "pending: the solver's settings in a header of their own (issue 27)",
-}
+EXEMPT = {}
+
+# The solver's vocabulary: its settings, counters and results, plain data (no integrator, no
+# SUNDIALS), which experiment::Config names. Not a solver header for io's rule, as
+# control/declarations.h is no law header; what it includes is followed as usual.
+SOLVER_VOCABULARY = {"include/atc/solver/settings.h"}
 
 SUNDIALS = re.compile(r"^(cvode|cvodes|arkode|ida|idas|kinsol|sundials|sunlinsol|sunmatrix|sunnonlinsol|"
                       r"nvector|sunmemory|sunadaptcontroller)/")
@@ -143,7 +142,7 @@ def check(root):
                 problems.append(f"{f}: includes {h}{via}: layer {layer} includes no header of the higher layer {hl}")
             elif hl is not None and {layer, hl} == {"analysis", "io"}:
                 problems.append(f"{f}: includes {h}{via}: analysis and io include none of each other's headers")
-            if layer == "io" and hl in ("solver", "analysis"):
+            if layer == "io" and hl in ("solver", "analysis") and h not in SOLVER_VOCABULARY:
                 problems.append(f"{f}: includes {h}{via}: io includes no {hl} header")
             if layer in ("io", "analysis", "cli", "python") and is_law(h):
                 problems.append(f"{f}: includes {h}{via}: {layer} includes no law or effects header")
@@ -159,9 +158,10 @@ def self_test():
         "include/atc/control/law.h": '#include "atc/control/declarations.h"\n',
         "include/atc/closed_loop/effects.h": "\n",
         "include/atc/closed_loop/model.h": '#include "atc/control/declarations.h"\n',
-        "include/atc/solver/cvode_integrator.h": "\n",
+        "include/atc/solver/settings.h": "\n",
+        "include/atc/solver/cvode_integrator.h": '#include "atc/solver/settings.h"\n',
         "src/solver/cvode_integrator.cc": '#include <cvode/cvode.h>\n#include "atc/solver/cvode_integrator.h"\n',
-        "include/atc/experiment/config.h": '#include "atc/solver/cvode_integrator.h"\n#include "atc/control/trajectory.h"\n',
+        "include/atc/experiment/config.h": '#include "atc/solver/settings.h"\n#include "atc/control/trajectory.h"\n',
         "include/atc/experiment/registry.h": '#include "atc/experiment/config.h"\n',
         "include/atc/experiment/run_result.h": '#include "atc/closed_loop/model.h"\n#include "atc/experiment/config.h"\n',
         "include/atc/analysis/verification.h": '#include "atc/experiment/run_result.h"\n',
@@ -176,6 +176,10 @@ def self_test():
         "order": ("include/atc/experiment/run_result.h", '#include "atc/io/file.h"\n', "higher layer io"),
         "peers": ("src/io/file.cc", '#include "atc/analysis/verification.h"\n', "analysis and io include none"),
         "io-solver": ("include/atc/io/file.h", '#include "atc/solver/cvode_integrator.h"\n', "io includes no solver header"),
+        "io-solver-via-config": ("include/atc/experiment/config.h", '#include "atc/solver/cvode_integrator.h"\n',
+                                 "io includes no solver header"),
+        "io-solver-via-settings": ("include/atc/solver/settings.h", '#include "atc/solver/cvode_integrator.h"\n',
+                                   "io includes no solver header"),
         "registry-law": ("include/atc/experiment/registry.h", '#include "atc/closed_loop/effects.h"\n',
                          "io includes no law or effects header"),
         "io-law-transitive": ("include/atc/experiment/run_result.h", '#include "atc/control/law.h"\n',

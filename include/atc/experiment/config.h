@@ -20,7 +20,7 @@
 #include "atc/camera/fixed_camera.h"
 #include "atc/control/trajectory.h"
 #include "atc/model/two_link_arm.h"
-#include "atc/solver/cvode_integrator.h"
+#include "atc/solver/settings.h"
 
 namespace atc::experiment {
 

@@ -13,7 +13,7 @@
 /// a one-step method has no history to lose and restarts at its full order.
 ///
 /// The options, statistics and results (SolverOptions, SolverStats, AdvanceResult, Method) are
-/// declared in cvode_integrator.h, with CVODE's integrator: include it to use this interface.
+/// declared in settings.h, the solver's vocabulary.
 /// One virtual call per solver call (a step, an interpolation), never per scalar.
 
 #include <memory>
@@ -21,13 +21,9 @@
 #include <vector>
 
 #include "atc/solver/ode_system.h"
+#include "atc/solver/settings.h"
 
 namespace atc::solver {
-
-enum class Method : int;
-struct SolverOptions;
-struct SolverStats;
-struct AdvanceResult;
 
 class Integrator {
  public:
