@@ -18,24 +18,19 @@
 #include <sunmatrix/sunmatrix_dense.h>
 
 #include "fixed_lu_solver.h"
+#include "sundials_common.h"
 
 namespace atc::solver {
 namespace {
 
-void Check(int flag, const char* call) {
-  if (flag < 0) throw std::runtime_error(std::string(call) + " failed with flag " + std::to_string(flag));
-}
-template <typename P> P* CheckPtr(P* p, const char* call) {
-  if (p == nullptr) throw std::runtime_error(std::string(call) + " returned NULL");
-  return p;
-}
+using detail::Check;
+using detail::CheckPtr;
 
 std::string FlagName(bool erk, int flag) {
-  char* name = erk ? ERKStepGetReturnFlagName(flag) : ARKStepGetReturnFlagName(flag);
-  std::string out = name ? name : ("ARK_FLAG_" + std::to_string(flag));
-  std::free(name);
-  return out;
+  return detail::FlagNameOf(erk ? ERKStepGetReturnFlagName(flag) : ARKStepGetReturnFlagName(flag), "ARK", flag);
 }
+
+constexpr detail::ReturnCodes kArkodeCodes{ARK_SUCCESS, ARK_TSTOP_RETURN, ARK_ROOT_RETURN, ARK_TOO_MUCH_WORK};
 
 /// Loads a table of the method by ARKODE's name (NULL if ARKODE has none of that name; the
 /// caller checks the name first, ARKODE prints to stderr for an unknown one).
@@ -70,8 +65,8 @@ struct ArkodeIntegrator::Impl {
   std::string ls_name;
   std::string last_error;
   bool stop_set = false;
-  bool evolved = false;
-  double h_full = 0.0;   // dirk: the last step a stop time did not cut short (Restart's first step)  // *StepEvolve was called since the run's Reset (its counters are the run's)
+  bool evolved = false;  // *StepEvolve was called since the run's Reset (its counters are the run's)
+  double h_full = 0.0;   // dirk: the last step a stop time did not cut short (Restart's first step)
   // dirk: the Jacobian this integrator keeps (ARKStepSetLinSysFn), column-major n x n.
   bool own_jacobian = false;
   std::vector<double> J;
@@ -109,15 +104,8 @@ struct ArkodeIntegrator::Impl {
     return r;
   }
 
-  // C callbacks: no exception may cross them (OdeSystem's methods are noexcept).
-  static int Rhs(sunrealtype t, N_Vector y, N_Vector ydot, void* user) {
-    auto* self = static_cast<Impl*>(user);
-    return self->sys->CalcRhs(t, N_VGetArrayPointer(y), N_VGetArrayPointer(ydot));
-  }
-  static int Roots(sunrealtype t, N_Vector y, sunrealtype* g, void* user) {
-    auto* self = static_cast<Impl*>(user);
-    return self->sys->CalcRoots(t, N_VGetArrayPointer(y), g);
-  }
+  // C callbacks: no exception may cross them (OdeSystem's methods are noexcept). Rhs, Roots
+  // and ErrHandler are sundials_common.h's, shared with CVODE's integrator.
   /// The Newton matrix A = I - gamma J (no mass matrix). ARKODE says by `jok` whether its J may
   /// be reused; after a restart it says no although only held inputs jumped, so the kept J is
   /// used then if it is younger than jac_age_max steps. Any other request for a new J (a Newton
@@ -141,10 +129,6 @@ struct ArkodeIntegrator::Impl {
     for (int k = 0; k < nn; ++k) a[k] = -gamma * d.J[k];
     for (int i = 0; i < d.n; ++i) a[i * d.n + i] += 1.0;
     return 0;
-  }
-  static void ErrHandler(int /*code*/, const char* module, const char* function, char* msg, void* user) {
-    auto* self = static_cast<Impl*>(user);
-    self->last_error = std::string(module) + "::" + function + ": " + msg;
   }
 
   void FreeMemory() {
@@ -227,15 +211,15 @@ void ArkodeIntegrator::Reset(double t0, const double* z0, const SolverOptions& o
     // A new table may have more stages than the memory was made for: new memory (once per
     // table, not per run).
     d.FreeMemory();
-    d.mem = CheckPtr(erk ? ERKStepCreate(&Impl::Rhs, t0, d.y, d.ctx) : ARKStepCreate(nullptr, &Impl::Rhs, t0, d.y, d.ctx),
+    d.mem = CheckPtr(erk ? ERKStepCreate(&detail::Rhs<Impl>, t0, d.y, d.ctx) : ARKStepCreate(nullptr, &detail::Rhs<Impl>, t0, d.y, d.ctx),
                      erk ? "ERKStepCreate" : "ARKStepCreate");
     d.stop_set = false;
     if (erk) {
-      Check(ERKStepSetErrHandlerFn(d.mem, &Impl::ErrHandler, &d), "ERKStepSetErrHandlerFn");
+      Check(ERKStepSetErrHandlerFn(d.mem, &detail::ErrHandler<Impl>, &d), "ERKStepSetErrHandlerFn");
       Check(ERKStepSetUserData(d.mem, &d), "ERKStepSetUserData");
       d.ls_name = "none (explicit)";
     } else {
-      Check(ARKStepSetErrHandlerFn(d.mem, &Impl::ErrHandler, &d), "ARKStepSetErrHandlerFn");
+      Check(ARKStepSetErrHandlerFn(d.mem, &detail::ErrHandler<Impl>, &d), "ARKStepSetErrHandlerFn");
       Check(ARKStepSetUserData(d.mem, &d), "ARKStepSetUserData");
       d.A = CheckPtr(SUNDenseMatrix(d.n, d.n, d.ctx), "SUNDenseMatrix");
       if (options.linear_solver == LinearSolver::kFixed) {
@@ -256,7 +240,7 @@ void ArkodeIntegrator::Reset(double t0, const double* z0, const SolverOptions& o
     Check(flag, erk ? "ERKStepSetTable" : "ARKStepSetTables");
     d.table = table;
   } else {
-    Check(erk ? ERKStepReInit(d.mem, &Impl::Rhs, t0, d.y) : ARKStepReInit(d.mem, nullptr, &Impl::Rhs, t0, d.y),
+    Check(erk ? ERKStepReInit(d.mem, &detail::Rhs<Impl>, t0, d.y) : ARKStepReInit(d.mem, nullptr, &detail::Rhs<Impl>, t0, d.y),
           erk ? "ERKStepReInit" : "ARKStepReInit");
   }
   // The root functions (their number and directions may differ from the last run's).
@@ -264,13 +248,13 @@ void ArkodeIntegrator::Reset(double t0, const double* z0, const SolverOptions& o
   std::vector<int> dir(nr);
   for (int i = 0; i < nr; ++i) dir[i] = d.sys->root_direction(i);
   if (erk) {
-    Check(ERKStepRootInit(d.mem, nr, nr > 0 ? &Impl::Roots : nullptr), "ERKStepRootInit");
+    Check(ERKStepRootInit(d.mem, nr, nr > 0 ? &detail::Roots<Impl> : nullptr), "ERKStepRootInit");
     if (nr > 0) {
       Check(ERKStepSetRootDirection(d.mem, dir.data()), "ERKStepSetRootDirection");
       Check(ERKStepSetNoInactiveRootWarn(d.mem), "ERKStepSetNoInactiveRootWarn");
     }
   } else {
-    Check(ARKStepRootInit(d.mem, nr, nr > 0 ? &Impl::Roots : nullptr), "ARKStepRootInit");
+    Check(ARKStepRootInit(d.mem, nr, nr > 0 ? &detail::Roots<Impl> : nullptr), "ARKStepRootInit");
     if (nr > 0) {
       Check(ARKStepSetRootDirection(d.mem, dir.data()), "ARKStepSetRootDirection");
       Check(ARKStepSetNoInactiveRootWarn(d.mem), "ARKStepSetNoInactiveRootWarn");
@@ -360,36 +344,20 @@ bool ArkodeIntegrator::Interpolate(double t, double* z) {
 
 AdvanceResult ArkodeIntegrator::BudgetExhausted() const {
   const Impl& d = *impl_;
-  AdvanceResult r;
-  r.kind = AdvanceResult::Kind::kFailure;
-  r.flag = ARK_TOO_MUCH_WORK;
-  r.flag_name = FlagName(d.erk, ARK_TOO_MUCH_WORK);
-  r.message = "solver.max_steps (" + std::to_string(options_.max_total_steps) + ") reached";
-  if (d.erk) ERKStepGetCurrentTime(d.mem, &r.t);
-  else ARKStepGetCurrentTime(d.mem, &r.t);
-  return r;
+  double t = 0.0;
+  if (d.erk) ERKStepGetCurrentTime(d.mem, &t);
+  else ARKStepGetCurrentTime(d.mem, &t);
+  return detail::BudgetExhausted(kArkodeCodes, FlagName(d.erk, ARK_TOO_MUCH_WORK), t, options_.max_total_steps);
 }
 
 void ArkodeIntegrator::Classify(int flag, double t, AdvanceResult* out) const {
   const Impl& d = *impl_;
-  AdvanceResult& r = *out;
-  r.t = t;
-  r.flag = flag;
-  if (flag == ARK_SUCCESS || flag == ARK_TSTOP_RETURN) {
-    r.kind = AdvanceResult::Kind::kReached;
-    r.tstop = flag == ARK_TSTOP_RETURN;
-  } else if (flag == ARK_ROOT_RETURN) {
-    r.kind = AdvanceResult::Kind::kRoot;
-    r.roots.assign(d.sys->root_count(), 0);
-    if (d.erk) ERKStepGetRootInfo(d.mem, r.roots.data());
-    else ARKStepGetRootInfo(d.mem, r.roots.data());
-  } else {
-    r.kind = AdvanceResult::Kind::kFailure;
-    r.flag_name = FlagName(d.erk, flag);
-    r.message = d.last_error;
-    if (flag == ARK_TOO_MUCH_WORK)
-      r.message = "solver.max_steps (" + std::to_string(options_.max_total_steps) + ") reached";
-  }
+  auto roots = [&](int* r) {
+    if (d.erk) ERKStepGetRootInfo(d.mem, r);
+    else ARKStepGetRootInfo(d.mem, r);
+  };
+  detail::Classify(flag, t, kArkodeCodes, d.sys->root_count(), roots, [&] { return FlagName(d.erk, flag); },
+                   d.last_error, options_.max_total_steps, out);
 }
 
 SolverStats ArkodeIntegrator::stats() const {

@@ -15,24 +15,17 @@
 #include <sunmatrix/sunmatrix_dense.h>
 
 #include "fixed_lu_solver.h"
+#include "sundials_common.h"
 
 namespace atc::solver {
 namespace {
 
-void Check(int flag, const char* call) {
-  if (flag < 0) throw std::runtime_error(std::string(call) + " failed with flag " + std::to_string(flag));
-}
-template <typename P> P* CheckPtr(P* p, const char* call) {
-  if (p == nullptr) throw std::runtime_error(std::string(call) + " returned NULL");
-  return p;
-}
+using detail::Check;
+using detail::CheckPtr;
 
-std::string FlagName(int flag) {
-  char* name = CVodeGetReturnFlagName(flag);
-  std::string out = name ? name : ("CV_FLAG_" + std::to_string(flag));
-  std::free(name);
-  return out;
-}
+std::string FlagName(int flag) { return detail::FlagNameOf(CVodeGetReturnFlagName(flag), "CV", flag); }
+
+constexpr detail::ReturnCodes kCvodeCodes{CV_SUCCESS, CV_TSTOP_RETURN, CV_ROOT_RETURN, CV_TOO_MUCH_WORK};
 
 }  // namespace
 
@@ -91,15 +84,8 @@ struct CvodeIntegrator::Impl {
     return s;
   }
 
-  // C callbacks: no exception may cross them (OdeSystem's methods are noexcept).
-  static int Rhs(sunrealtype t, N_Vector y, N_Vector ydot, void* user) {
-    auto* self = static_cast<Impl*>(user);
-    return self->sys->CalcRhs(t, N_VGetArrayPointer(y), N_VGetArrayPointer(ydot));
-  }
-  static int Roots(sunrealtype t, N_Vector y, sunrealtype* g, void* user) {
-    auto* self = static_cast<Impl*>(user);
-    return self->sys->CalcRoots(t, N_VGetArrayPointer(y), g);
-  }
+  // C callbacks: no exception may cross them (OdeSystem's methods are noexcept). Rhs, Roots
+  // and ErrHandler are sundials_common.h's, shared with ARKODE's integrator.
   static int Jac(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J, void* user, N_Vector, N_Vector, N_Vector) {
     auto* self = static_cast<Impl*>(user);
     return self->sys->CalcJacobian(t, N_VGetArrayPointer(y), N_VGetArrayPointer(fy), SUNDenseMatrix_Data(J));
@@ -127,11 +113,6 @@ struct CvodeIntegrator::Impl {
     }
     return self->sys->CalcQuadratureSensitivityRhs(t, N_VGetArrayPointer(y), Ns, self->qs_in.data(),
                                                    N_VGetArrayPointer(qdot), self->qs_out.data());
-  }
-  static void ErrHandler(int /*code*/, const char* module, const char* function, char* msg,
-                         void* user) {
-    auto* self = static_cast<Impl*>(user);
-    self->last_error = std::string(module) + "::" + function + ": " + msg;
   }
 
   ~Impl() {
@@ -163,7 +144,7 @@ CvodeIntegrator::CvodeIntegrator(OdeSystem& sys, const SolverOptions& options)
                                 " is not CVODE's (bdf, adams; MakeIntegrator picks the integrator)");
   d.mem = CheckPtr(CVodeCreate(options.method == Method::kBdf ? CV_BDF : CV_ADAMS, d.ctx),
                    "CVodeCreate");
-  Check(CVodeSetErrHandlerFn(d.mem, &Impl::ErrHandler, &d), "CVodeSetErrHandlerFn");
+  Check(CVodeSetErrHandlerFn(d.mem, &detail::ErrHandler<Impl>, &d), "CVodeSetErrHandlerFn");
 }
 
 CvodeIntegrator::~CvodeIntegrator() = default;
@@ -181,7 +162,7 @@ void CvodeIntegrator::Reset(double t0, const double* z0, const SolverOptions& op
   double* y = N_VGetArrayPointer(d.y);
   for (int i = 0; i < d.n; ++i) y[i] = z0[i];
   if (!d.initialized) {
-    Check(CVodeInit(d.mem, &Impl::Rhs, t0, d.y), "CVodeInit");
+    Check(CVodeInit(d.mem, &detail::Rhs<Impl>, t0, d.y), "CVodeInit");
     Check(CVodeSetUserData(d.mem, &d), "CVodeSetUserData");
     d.A = CheckPtr(SUNDenseMatrix(d.n, d.n, d.ctx), "SUNDenseMatrix");
     if (options.linear_solver == LinearSolver::kFixed) {
@@ -205,7 +186,7 @@ void CvodeIntegrator::Reset(double t0, const double* z0, const SolverOptions& op
   std::vector<int> dir(nr);
   for (int i = 0; i < nr; ++i) dir[i] = d.sys->root_direction(i);
   if (nr != d.nroots || dir != d.root_dir) {
-    Check(CVodeRootInit(d.mem, nr, nr > 0 ? &Impl::Roots : nullptr), "CVodeRootInit");
+    Check(CVodeRootInit(d.mem, nr, nr > 0 ? &detail::Roots<Impl> : nullptr), "CVodeRootInit");
     if (nr > 0) Check(CVodeSetRootDirection(d.mem, dir.data()), "CVodeSetRootDirection");
     d.nroots = nr;
     d.root_dir = dir;
@@ -303,34 +284,16 @@ bool CvodeIntegrator::Interpolate(double t, double* z) {
 }
 
 AdvanceResult CvodeIntegrator::BudgetExhausted() const {
-  AdvanceResult r;
-  r.kind = AdvanceResult::Kind::kFailure;
-  r.flag = CV_TOO_MUCH_WORK;
-  r.flag_name = FlagName(CV_TOO_MUCH_WORK);
-  r.message = "solver.max_steps (" + std::to_string(options_.max_total_steps) + ") reached";
-  CVodeGetCurrentTime(impl_->mem, &r.t);
-  return r;
+  double t = 0.0;
+  CVodeGetCurrentTime(impl_->mem, &t);
+  return detail::BudgetExhausted(kCvodeCodes, FlagName(CV_TOO_MUCH_WORK), t, options_.max_total_steps);
 }
 
 void CvodeIntegrator::Classify(int flag, double t, AdvanceResult* out) const {
   const Impl& d = *impl_;
-  AdvanceResult& r = *out;
-  r.t = t;
-  r.flag = flag;
-  if (flag == CV_SUCCESS || flag == CV_TSTOP_RETURN) {
-    r.kind = AdvanceResult::Kind::kReached;
-    r.tstop = flag == CV_TSTOP_RETURN;
-  } else if (flag == CV_ROOT_RETURN) {
-    r.kind = AdvanceResult::Kind::kRoot;
-    r.roots.assign(d.sys->root_count(), 0);
-    CVodeGetRootInfo(d.mem, r.roots.data());
-  } else {
-    r.kind = AdvanceResult::Kind::kFailure;
-    r.flag_name = FlagName(flag);
-    r.message = d.last_error;
-    if (flag == CV_TOO_MUCH_WORK)
-      r.message = "solver.max_steps (" + std::to_string(options_.max_total_steps) + ") reached";
-  }
+  detail::Classify(
+      flag, t, kCvodeCodes, d.sys->root_count(), [&](int* roots) { CVodeGetRootInfo(d.mem, roots); },
+      [&] { return FlagName(flag); }, d.last_error, options_.max_total_steps, out);
 }
 
 SolverStats CvodeIntegrator::stats() const {
