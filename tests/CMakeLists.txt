@@ -166,6 +166,14 @@ set_tests_properties(LawModule.CopyIsBitForBitAndRefusalsExit2 PROPERTIES TIMEOU
 add_test(NAME LawCheck.BuiltInLawsPassAndAMutantFails
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/law/law_check_test.sh $<TARGET_FILE:atc>)
 set_tests_properties(LawCheck.BuiltInLawsPassAndAMutantFails PROPERTIES TIMEOUT 300)
+# Under ASan only (scripts/sanitize.sh): a module that reads past its declared state is caught by
+# atc law check and atc run (ASan's overflow report at the module's line), and its unedited copy
+# passes. Two modules at the sanitizer build's -O1 (LABELS module_asan: not excluded there).
+if(ATC_SANITIZE)
+  add_test(NAME LawModule.AnOverReadIsCaughtUnderASan
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/law/law_overread_test.sh $<TARGET_FILE:atc>)
+  set_tests_properties(LawModule.AnOverReadIsCaughtUnderASan PROPERTIES TIMEOUT 600 LABELS module_asan)
+endif()
 # The worked example of docs/writing-a-law.md (examples/laws/desired_compensation): built, checked,
 # run and analyzed as a user would.
 add_test(NAME LawExample.DesiredCompensationBuildsAndPassesTheCheck
