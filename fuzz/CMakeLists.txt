@@ -20,7 +20,10 @@ if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
 endif()
 
 set(ATC_FUZZ_SANITIZE address,undefined)
-set(ATC_FUZZ_COMMON -fno-omit-frame-pointer -fno-sanitize-recover=undefined -g)
+# Debug information comes from the build type (RelWithDebInfo: -g; scripts/fuzz.sh builds with
+# -O1 -g1, the sanitizer build's flags: their line tables are enough for its triage by source
+# location, and they compile faster than -O2 -g; docs/development.md has the stage's time).
+set(ATC_FUZZ_COMMON -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
 
 # Coverage instrumentation and sanitizers on the code under test. The libraries are defined in
 # the top CMakeLists.txt, before this folder is added, so flags go onto them here (CMake >= 3.13

@@ -4,7 +4,8 @@
 #
 #   scripts/fuzz.sh [SECONDS]     each target runs SECONDS (default 60)
 #
-# Configures build-fuzz/ with clang (the whole project, RelWithDebInfo, ATC_FUZZ=ON, no tests),
+# Configures build-fuzz/ with clang (the whole project, RelWithDebInfo at -O1 -g1: line tables for
+# the triage, the compile time of the sanitizer build's flags; ATC_FUZZ=ON, no tests),
 # builds config_fuzzer, overrides_fuzzer, events_fuzzer, args_fuzzer and hdf5_fuzzer, and runs each for SECONDS with the seed
 # corpus of fuzz/corpus/<target>/ (read only) and the dictionary fuzz/config.dict (hdf5_fuzzer: no
 # dictionary, inputs up to 128 KiB). New corpus entries and
@@ -33,7 +34,8 @@ done
 
 mkdir -p "$build"
 cmake -S "$root" -B "$build" -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ -DATC_FUZZ=ON \
-  -DATC_BUILD_TESTS=OFF -DCMAKE_BUILD_TYPE=RelWithDebInfo >"$build/fuzz-configure.log" 2>&1 ||
+  -DATC_BUILD_TESTS=OFF -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_C_FLAGS_RELWITHDEBINFO="-O1 -g1 -DNDEBUG" \
+  -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1 -DNDEBUG" >"$build/fuzz-configure.log" 2>&1 ||
   { cat "$build/fuzz-configure.log" >&2; echo "fuzz.sh: cmake configure failed" >&2; exit 2; }
 cmake --build "$build" -j"$jobs" --target config_fuzzer overrides_fuzzer events_fuzzer args_fuzzer hdf5_fuzzer >"$build/fuzz-build.log" 2>&1 ||
   { tail -50 "$build/fuzz-build.log" >&2; echo "fuzz.sh: build failed (log: $build/fuzz-build.log)" >&2; exit 2; }

@@ -32,6 +32,15 @@ cd build-asan
 # paths other tests already run here (the NumPy/SciPy cross-checks, the paired comparison study,
 # the Slurm scripts, the figure script, the study scripts' small runs): about 400 s of this
 # suite's 1100 s under ASan.
+# Left to scripts/test.sh as well: five numerical property tests whose paths the others here run
+# too, and which cost about 30x their Release time under ASan (Release -> ASan seconds in a
+# clean-clone CI of 2026-12-22 whose ASan build also carried libFuzzer's coverage instrumentation,
+# on a machine shared with another build): the WrongControllerTest runs of yih_wu_2020's observer_sign (7.9 -> 249) and
+# dynamic_update_sign (0.6 -> 46) and of cheah_liu_slotine_2006's feedback_sign (2.5 -> 77), and
+# SensitivityEffectsTest's two cameras (3.6 -> 112, 3.3 -> 100). The other mutants of every law
+# and the hold's, the limits' and all effects' sensitivity cases still run here.
+slow='^Types/WrongControllerTest\.ARunOfAnotherControllerIsCaught/(yih_wu_2020__(observer_sign|dynamic_update_sign)|cheah_liu_slotine_2006__feedback_sign)( |$)'
+slow="$slow|^Effects/SensitivityEffectsTest\.GradientsMatchCentralDifferencesOfAtc/camera_(1khz_latency|delay_matched)( |$)"
 ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
   LSAN_OPTIONS=suppressions="$PWD/../tests/lsan.supp":print_suppressions=0 \
-  ctest --output-on-failure -j"$jobs" -E '^(ReferenceCrossCheck|CompareStudy|Slurm|Studies)\.|FigureScriptWritesTheImages|RowsBeyondTheMemoryBudgetAreRefused|TablesChunkedByRowAreReadInBoundedMemory|LeftoversOfAKilledAtcWithTheSamePid' -LE law_module
+  ctest --output-on-failure -j"$jobs" -E '^(ReferenceCrossCheck|CompareStudy|Slurm|Studies)\.|FigureScriptWritesTheImages|RowsBeyondTheMemoryBudgetAreRefused|TablesChunkedByRowAreReadInBoundedMemory|LeftoversOfAKilledAtcWithTheSamePid|'"$slow" -LE law_module

@@ -268,7 +268,12 @@ TEST_F(AtcSweepTest, RepeatedlyKilledSweepResumesToTheSameData) {
   std::printf("[ measured ] interruptions: %d kill -9, %d SIGINT/SIGTERM\n", kills, clean_stops);
   EXPECT_GE(kills + clean_stops, 10);
   if (Exists(out + ".parts")) {
-    if (!Exists(out)) {
+    // A parts folder with a finished batch is refused without --resume. One without (every
+    // signal came before the first batch closed, as on a loaded machine under ASan: 12 of 12
+    // once) holds no run to lose, and a sweep without --resume starts afresh over it.
+    const bool finished = Shell("ls '" + out + ".parts'/batch-*.h5 >/dev/null 2>&1") == 0;
+    std::printf("[ measured ] the parts folder holds %s\n", finished ? "finished batches" : "no finished batch");
+    if (!Exists(out) && finished) {
       EXPECT_EQ(Atc("sweep -q -o " + out + sweep), 2) << "an interrupted sweep needs --resume";
     }
     EXPECT_EQ(Atc("sweep -q --resume -o " + out + sweep), ref_code) << Log();
