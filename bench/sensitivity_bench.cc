@@ -16,6 +16,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "atc/control/yih_wu_2020.h"
+#include "atc/experiment/registered_laws.h"
 #include "atc/experiment/registry.h"
 #include "atc/experiment/sensitivity.h"
 #include "atc/experiment/run_plan.h"

@@ -4,7 +4,7 @@
 // variants interleaved so that the machine's noise hits them alike). Then, for each variant,
 // the time it needs for a given error (log-log interpolation along its rtol curve) relative to
 // the default's: < 1 is faster at equal accuracy.
-//   build-bench/bin/atc_tune [--reps 5] [--json FILE] [--trajectory circle|setpoint]
+//   build-bench/bin/atc_solver_tuning [--reps 5] [--json FILE] [--trajectory circle|setpoint]
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -95,12 +95,12 @@ int main(int argc, char** argv) {
     else if (!std::strcmp(argv[i], "--json") && i + 1 < argc) json = argv[++i];
     else if (!std::strcmp(argv[i], "--trajectory") && i + 1 < argc) trajectory = argv[++i];
     else {
-      std::fprintf(stderr, "usage: atc_tune [--reps N] [--json FILE] [--trajectory circle|setpoint]\n");
+      std::fprintf(stderr, "usage: atc_solver_tuning [--reps N] [--json FILE] [--trajectory circle|setpoint]\n");
       return 2;
     }
   }
   if (trajectory != "circle" && trajectory != "setpoint") {
-    std::fprintf(stderr, "atc_tune: --trajectory: allowed: circle, setpoint\n");
+    std::fprintf(stderr, "atc_solver_tuning: --trajectory: allowed: circle, setpoint\n");
     return 2;
   }
   // The default is the configuration's (fixed-size LU, AD Jacobian, nonlin_conv_coef 0.01,
@@ -135,7 +135,7 @@ int main(int argc, char** argv) {
   atc::solver::SolverStats st;
   double sec = 0;
   if (!Solve(base(1e-14), &ref, &st, &sec) || !Solve(base(1e-13), &ref12, &st, &sec)) {
-    std::fprintf(stderr, "atc_tune: the reference solve failed\n");
+    std::fprintf(stderr, "atc_solver_tuning: the reference solve failed\n");
     return 1;
   }
   std::printf("trajectory %s; reference: rtol 1e-14, per-block atol; error of rtol 1e-13 against it: %.2e\n", trajectory.c_str(), Error(ref12, ref));
