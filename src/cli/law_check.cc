@@ -110,6 +110,167 @@ double IdentityResidual(const experiment::Config& cfg, int states, unsigned long
   return worst;
 }
 
+/// The configuration atc law check checks: its defaults or --config, then NAME and
+/// --law-path, then the overrides; on the configured trajectory if the law accepts it, else the
+/// first it accepts.
+experiment::Config CheckedConfig(const Args& a) {
+  experiment::Config cfg;
+  if (a.has("config")) experiment::ApplyIniFile(cfg, a.str("config"));
+  std::vector<std::pair<std::string, std::string>> over = a.overrides;
+  over.insert(over.begin(), {"controller.type", a.positional[0]});
+  if (a.has("law-path")) over.insert(over.begin(), {"controller.law_path", a.str("law-path")});
+  experiment::ApplyOverrides(cfg, over);
+  if (cfg.controller.projection != "none")
+    throw UsageError("atc law check: controller.projection = " + cfg.controller.projection +
+                     ": the random states are drawn without the set; check the law without a projection");
+  if (experiment::UsesEffectsLoop(cfg)) throw UsageError("atc law check: the property suite checks the ideal loop; leave out the effects keys");
+  // The trajectory types the law accepts (a set-point law refuses the others).
+  std::vector<std::string> accepted;
+  for (const char* traj : {"circle", "setpoint", "sines"}) {
+    experiment::Config probe = WithTrajectory(cfg, traj);
+    try {
+      experiment::Validate(probe);
+      accepted.push_back(traj);
+    } catch (const experiment::ConfigError&) {
+    }
+  }
+  if (!accepted.empty() && std::find(accepted.begin(), accepted.end(), cfg.trajectory.type) == accepted.end())
+    cfg = WithTrajectory(cfg, accepted.front().c_str());
+  experiment::Validate(cfg);
+  return cfg;
+}
+
+/// 2. The AD Jacobian against central differences of f, at up to 50 random states.
+Row JacobianRow(const experiment::Config& cfg, const closed_loop::Model& model, int states, unsigned long seed) {
+  const int n = model.size(), ni = model.integrated_size();
+  Sampler sampler(cfg, seed + 1);
+  Eigen::MatrixXd J(ni, ni), D(ni, ni);
+  Eigen::VectorXd fp(n), fm(n);
+  double worst = 0.0;
+  for (int k = 0; k < std::min(states, 50); ++k) {
+    const Eigen::VectorXd z = sampler.Draw();
+    const double t = sampler.DrawTime();
+    model.CalcJacobian(t, z.data(), J.data());
+    for (int j = 0; j < ni; ++j) {
+      Eigen::VectorXd zp = z, zm = z;
+      const double h = 1e-6 * std::max(1.0, std::fabs(z(j)));
+      zp(j) += h;
+      zm(j) -= h;
+      model.CalcRhs(t, zp.data(), fp.data());
+      model.CalcRhs(t, zm.data(), fm.data());
+      D.col(j) = (fp.head(ni) - fm.head(ni)) / (zp(j) - zm(j));
+    }
+    for (int i = 0; i < ni; ++i) {
+      const double r = (J.row(i) - D.row(i)).cwiseAbs().maxCoeff() / (1.0 + J.row(i).cwiseAbs().maxCoeff());
+      worst = std::max(worst, std::isfinite(r) ? r : std::numeric_limits<double>::infinity());
+    }
+  }
+  return {"AD Jacobian against central differences of f", worst, "1e-5", worst < 1e-5, ""};
+}
+
+/// 3. q_r'' against d/dt q_r' along f (not applicable to a law without a reference velocity).
+Row ReferenceRow(const experiment::Config& cfg, const experiment::ControllerType& type, int states, unsigned long seed) {
+  Sampler sampler(cfg, seed + 2);
+  double worst = 0.0;
+  for (int k = 0; k < states; ++k) {
+    const Eigen::VectorXd z = sampler.Draw();
+    const double r = type.reference_residual(cfg, sampler.DrawTime(), z.data());
+    if (std::isnan(r) && k == 0)
+      return {"q_r'' against d/dt q_r' along f", 0.0, "-", true, "no reference velocity (not applicable)", false};
+    worst = std::max(worst, std::isfinite(r) ? r : std::numeric_limits<double>::infinity());
+  }
+  return {"q_r'' against d/dt q_r' along f", worst, "1e-9", worst < 1e-9, ""};
+}
+
+/// 4. Every declared mutation caught: its certificate identity fails (none for a mutant, a
+/// warning for a law that declares none).
+std::vector<Row> MutationRows(const experiment::Config& cfg, const experiment::ControllerType& type, int states,
+                              unsigned long seed) {
+  std::vector<Row> rows;
+  if (cfg.controller.mutation != "none") {
+    rows.push_back({"mutations", 0.0, "-", true, "not run: this is the mutant " + cfg.controller.mutation, false});
+    return rows;
+  }
+  if (type.mutations.empty()) {
+    std::cerr << "atc: warning: " << type.name << " declares no mutations (kMutations): nothing shows that the suite can "
+              << "fail for it; declare at least one deliberate sign error\n";
+    rows.push_back({"mutations declared", 0.0, ">= 1", true, "warning: none declared", false});
+  }
+  for (const std::string& m : type.mutations) {
+    experiment::Config mc = cfg;
+    mc.controller.mutation = m;
+    const double w = IdentityResidual(mc, states, seed);
+    rows.push_back({"mutation " + m + " caught (its identity residual)", w, "> 1e-6", w > 1e-6, ""});
+  }
+  return rows;
+}
+
+/// 5. The gain condition against V': where it holds, V' <= defect (relative to V's terms).
+Row GainConditionRow(const experiment::Config& cfg, const closed_loop::Model& model, int states, unsigned long seed) {
+  if (!model.certificate().gain_condition_holds)
+    return {"gain condition (" + model.certificate().gain_condition + ")", 0.0, "-", true,
+            "does not hold for these gains: V' not judged", false};
+  const int n = model.size();
+  Sampler sampler(cfg, seed + 3);
+  Eigen::VectorXd f(n), g(n + 1);
+  double worst = -std::numeric_limits<double>::infinity();
+  for (int k = 0; k < states; ++k) {
+    const Eigen::VectorXd z = sampler.Draw();
+    const double t = sampler.DrawTime();
+    const closed_loop::CertificateSample c = model.Certify(t, z.data(), f.data());
+    model.CalcLyapunovGradient(t, z.data(), g.data());
+    const double scale = g.head(n).cwiseProduct(f).cwiseAbs().sum() + std::fabs(g(n)) + 1e-300;
+    const double r = (c.rate - std::max(c.defect, 0.0)) / scale;
+    worst = std::max(worst, std::isfinite(r) ? r : std::numeric_limits<double>::infinity());
+  }
+  return {"gain condition (" + model.certificate().gain_condition + ") holds: V' - defect <= 0", worst, "<= 1e-10",
+          worst <= 1e-10, ""};
+}
+
+/// 6. One short run per trajectory type, verified as atc analyze does (a type the law does not
+/// accept is a row not judged).
+Row ShortRunRow(const experiment::Config& cfg, const char* traj, double t_final) {
+  experiment::Config rc = WithTrajectory(cfg, traj);
+  rc.solver.t_final = t_final;
+  rc.output.verify = true;
+  Row row{std::string("short run, trajectory ") + traj + ", verified", 0.0, "verdict pass", false, ""};
+  try {
+    const experiment::RunPlan plan = experiment::MakeRunPlan(rc);
+    experiment::Simulator sim;
+    experiment::RunResult result;
+    sim.Run(plan, result);
+    const experiment::RunVerdict v = analysis::VerifyResult(plan, result);
+    row.worst = v.identity_residual;
+    row.pass = result.summary.ok() && v.state == experiment::RunVerdict::State::kPass;
+    row.note = std::string("run ") + result.summary.status + ", verdict " + v.name() +
+               (v.failed_checks.empty() ? "" : " (" + v.failed_checks + ")") + (v.reason.empty() ? "" : " (" + v.reason + ")");
+  } catch (const experiment::ConfigError& e) {
+    row.judged = false;
+    row.tolerance = "-";
+    row.note = std::string("not accepted by the law: ") + OneLine(e.what());
+  }
+  return row;
+}
+
+/// The table (check, worst residual, tolerance, pass) and its last line; true if every judged
+/// row passed.
+bool PrintRows(const std::vector<Row>& rows, const std::string& name) {
+  size_t width = 5;
+  for (const Row& r : rows) width = std::max(width, r.check.size());
+  bool all = true;
+  std::cout << std::string(width - 5, ' ') << "check  worst residual  tolerance  pass\n";
+  for (const Row& r : rows) {
+    all = all && (r.pass || !r.judged);
+    char buf[64];
+    std::snprintf(buf, sizeof(buf), "%14.3e", r.worst);
+    std::cout << std::string(width - r.check.size(), ' ') << r.check << "  " << buf << "  " << r.tolerance
+              << std::string(r.tolerance.size() < 9 ? 9 - r.tolerance.size() : 0, ' ') << "  " << (!r.judged ? "-" : r.pass ? "yes" : "NO")
+              << (r.note.empty() ? "" : "  " + r.note) << "\n";
+  }
+  std::cout << (all ? "pass" : "FAIL") << ": " << name << "\n";
+  return all;
+}
+
 }  // namespace
 
 int LawCheck(const std::vector<std::string>& words, const std::string&) {
@@ -135,33 +296,9 @@ int LawCheck(const std::vector<std::string>& words, const std::string&) {
     t_final = std::atof(a.str("t-final").c_str());
     if (!(t_final > 0.0 && t_final <= 1000.0)) throw UsageError("--t-final = '" + a.str("t-final") + "': expected a time in (0, 1000] s");
   }
-  experiment::Config cfg;
-  if (a.has("config")) experiment::ApplyIniFile(cfg, a.str("config"));
-  std::vector<std::pair<std::string, std::string>> over = a.overrides;
-  over.insert(over.begin(), {"controller.type", a.positional[0]});
-  if (a.has("law-path")) over.insert(over.begin(), {"controller.law_path", a.str("law-path")});
-  experiment::ApplyOverrides(cfg, over);
-  if (cfg.controller.projection != "none")
-    throw UsageError("atc law check: controller.projection = " + cfg.controller.projection +
-                     ": the random states are drawn without the set; check the law without a projection");
   // controller.mutation other than none checks that mutant (what shows the suite can fail); its
   // own mutations are then not run.
-  const bool mutant = cfg.controller.mutation != "none";
-  if (experiment::UsesEffectsLoop(cfg)) throw UsageError("atc law check: the property suite checks the ideal loop; leave out the effects keys");
-  // The trajectory types the law accepts (a set-point law refuses the others); the checks run on
-  // the configured type if the law accepts it, else on the first accepted one.
-  std::vector<std::string> accepted;
-  for (const char* traj : {"circle", "setpoint", "sines"}) {
-    experiment::Config probe = WithTrajectory(cfg, traj);
-    try {
-      experiment::Validate(probe);
-      accepted.push_back(traj);
-    } catch (const experiment::ConfigError&) {
-    }
-  }
-  if (!accepted.empty() && std::find(accepted.begin(), accepted.end(), cfg.trajectory.type) == accepted.end())
-    cfg = WithTrajectory(cfg, accepted.front().c_str());
-  experiment::Validate(cfg);
+  const experiment::Config cfg = CheckedConfig(a);
   const experiment::ControllerType& type = experiment::FindControllerType(cfg.controller.type);
   const experiment::LawModule* module = experiment::FindLawModule(type.name);
   std::cout << "atc law check " << type.name << " (" << (module ? "module " + module->path + ", hash " + module->hash : std::string("built in"))
@@ -169,126 +306,15 @@ int LawCheck(const std::vector<std::string>& words, const std::string&) {
 
   std::vector<Row> rows;
   // 1. The certificate's identity.
-  {
-    const double w = IdentityResidual(cfg, states, seed);
-    rows.push_back({"certificate identity dV/dt + grad V . f = dissipation + defect", w, "1e-10", w < 1e-10, ""});
-  }
+  const double w = IdentityResidual(cfg, states, seed);
+  rows.push_back({"certificate identity dV/dt + grad V . f = dissipation + defect", w, "1e-10", w < 1e-10, ""});
   const std::unique_ptr<closed_loop::Model> model = experiment::MakeModel(cfg);
-  const int n = model->size(), ni = model->integrated_size();
-  // 2. The AD Jacobian against central differences of f.
-  {
-    Sampler sampler(cfg, seed + 1);
-    Eigen::MatrixXd J(ni, ni), D(ni, ni);
-    Eigen::VectorXd fp(n), fm(n);
-    double worst = 0.0;
-    for (int k = 0; k < std::min(states, 50); ++k) {
-      const Eigen::VectorXd z = sampler.Draw();
-      const double t = sampler.DrawTime();
-      model->CalcJacobian(t, z.data(), J.data());
-      for (int j = 0; j < ni; ++j) {
-        Eigen::VectorXd zp = z, zm = z;
-        const double h = 1e-6 * std::max(1.0, std::fabs(z(j)));
-        zp(j) += h;
-        zm(j) -= h;
-        model->CalcRhs(t, zp.data(), fp.data());
-        model->CalcRhs(t, zm.data(), fm.data());
-        D.col(j) = (fp.head(ni) - fm.head(ni)) / (zp(j) - zm(j));
-      }
-      for (int i = 0; i < ni; ++i) {
-        const double r = (J.row(i) - D.row(i)).cwiseAbs().maxCoeff() / (1.0 + J.row(i).cwiseAbs().maxCoeff());
-        worst = std::max(worst, std::isfinite(r) ? r : std::numeric_limits<double>::infinity());
-      }
-    }
-    rows.push_back({"AD Jacobian against central differences of f", worst, "1e-5", worst < 1e-5, ""});
-  }
-  // 3. q_r'' against d/dt q_r'.
-  {
-    Sampler sampler(cfg, seed + 2);
-    double worst = 0.0;
-    bool has = true;
-    for (int k = 0; k < states && has; ++k) {
-      const Eigen::VectorXd z = sampler.Draw();
-      const double r = type.reference_residual(cfg, sampler.DrawTime(), z.data());
-      if (std::isnan(r) && k == 0) has = false;
-      worst = std::max(worst, std::isfinite(r) ? r : std::numeric_limits<double>::infinity());
-    }
-    if (has)
-      rows.push_back({"q_r'' against d/dt q_r' along f", worst, "1e-9", worst < 1e-9, ""});
-    else
-      rows.push_back({"q_r'' against d/dt q_r' along f", 0.0, "-", true, "no reference velocity (not applicable)", false});
-  }
-  // 4. Every declared mutation caught: its certificate identity fails.
-  if (mutant) {
-    rows.push_back({"mutations", 0.0, "-", true, "not run: this is the mutant " + cfg.controller.mutation, false});
-  } else if (type.mutations.empty()) {
-    std::cerr << "atc: warning: " << type.name << " declares no mutations (kMutations): nothing shows that the suite can "
-              << "fail for it; declare at least one deliberate sign error\n";
-    rows.push_back({"mutations declared", 0.0, ">= 1", true, "warning: none declared", false});
-  }
-  for (const std::string& m : mutant ? std::vector<std::string>{} : type.mutations) {
-    experiment::Config mc = cfg;
-    mc.controller.mutation = m;
-    const double w = IdentityResidual(mc, states, seed);
-    rows.push_back({"mutation " + m + " caught (its identity residual)", w, "> 1e-6", w > 1e-6, ""});
-  }
-  // 5. The gain condition against V': where it holds, V' <= defect (relative to V's terms).
-  if (model->certificate().gain_condition_holds) {
-    Sampler sampler(cfg, seed + 3);
-    Eigen::VectorXd f(n), g(n + 1);
-    double worst = -std::numeric_limits<double>::infinity();
-    for (int k = 0; k < states; ++k) {
-      const Eigen::VectorXd z = sampler.Draw();
-      const double t = sampler.DrawTime();
-      const closed_loop::CertificateSample c = model->Certify(t, z.data(), f.data());
-      model->CalcLyapunovGradient(t, z.data(), g.data());
-      const double scale = g.head(n).cwiseProduct(f).cwiseAbs().sum() + std::fabs(g(n)) + 1e-300;
-      const double r = (c.rate - std::max(c.defect, 0.0)) / scale;
-      worst = std::max(worst, std::isfinite(r) ? r : std::numeric_limits<double>::infinity());
-    }
-    rows.push_back({"gain condition (" + model->certificate().gain_condition + ") holds: V' - defect <= 0", worst, "<= 1e-10",
-                    worst <= 1e-10, ""});
-  } else {
-    rows.push_back({"gain condition (" + model->certificate().gain_condition + ")", 0.0, "-", true,
-                    "does not hold for these gains: V' not judged", false});
-  }
-  // 6. One short run per trajectory type, verified as atc analyze does.
-  for (const char* traj : {"circle", "setpoint", "sines"}) {
-    experiment::Config rc = WithTrajectory(cfg, traj);
-    rc.solver.t_final = t_final;
-    rc.output.verify = true;
-    Row row{std::string("short run, trajectory ") + traj + ", verified", 0.0, "verdict pass", false, ""};
-    try {
-      const experiment::RunPlan plan = experiment::MakeRunPlan(rc);
-      experiment::Simulator sim;
-      experiment::RunResult result;
-      sim.Run(plan, result);
-      const experiment::RunVerdict v = analysis::VerifyResult(plan, result);
-      row.worst = v.identity_residual;
-      row.pass = result.summary.ok() && v.state == experiment::RunVerdict::State::kPass;
-      row.note = std::string("run ") + result.summary.status + ", verdict " + v.name() +
-                 (v.failed_checks.empty() ? "" : " (" + v.failed_checks + ")") + (v.reason.empty() ? "" : " (" + v.reason + ")");
-    } catch (const experiment::ConfigError& e) {
-      row.judged = false;
-      row.tolerance = "-";
-      row.note = std::string("not accepted by the law: ") + OneLine(e.what());
-    }
-    rows.push_back(row);
-  }
-
-  size_t width = 5;
-  for (const Row& r : rows) width = std::max(width, r.check.size());
-  bool all = true;
-  std::cout << std::string(width - 5, ' ') << "check  worst residual  tolerance  pass\n";
-  for (const Row& r : rows) {
-    all = all && (r.pass || !r.judged);
-    char buf[64];
-    std::snprintf(buf, sizeof(buf), "%14.3e", r.worst);
-    std::cout << std::string(width - r.check.size(), ' ') << r.check << "  " << buf << "  " << r.tolerance
-              << std::string(r.tolerance.size() < 9 ? 9 - r.tolerance.size() : 0, ' ') << "  " << (!r.judged ? "-" : r.pass ? "yes" : "NO")
-              << (r.note.empty() ? "" : "  " + r.note) << "\n";
-  }
-  std::cout << (all ? "pass" : "FAIL") << ": " << type.name << "\n";
-  return all ? kExitOk : kExitCheckFailed;
+  rows.push_back(JacobianRow(cfg, *model, states, seed));
+  rows.push_back(ReferenceRow(cfg, type, states, seed));
+  for (Row& r : MutationRows(cfg, type, states, seed)) rows.push_back(std::move(r));
+  rows.push_back(GainConditionRow(cfg, *model, states, seed));
+  for (const char* traj : {"circle", "setpoint", "sines"}) rows.push_back(ShortRunRow(cfg, traj, t_final));
+  return PrintRows(rows, type.name) ? kExitOk : kExitCheckFailed;
 }
 
 }  // namespace atc::cli
