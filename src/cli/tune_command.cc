@@ -188,6 +188,64 @@ std::string JsonSummary(const experiment::TuneSettings& s, const experiment::Tun
   return js.str();
 }
 
+/// The files of a tune, judged before any work: T.h5, its T.ini, --json, and the work folder
+/// of an interrupted tune (--resume needs one; without it one is refused unless --force).
+void CheckTuneFiles(const Args& a, const std::string& path, const std::string& output, const std::string& ini_path,
+                    const std::string& work) {
+  const bool force = a.has("force");
+  io::CheckOutputPath(output, force);
+  io::CheckOutputPath(ini_path, force, "--output (its T.ini)");
+  io::RefuseInputAsOutput(output, {path});
+  io::RefuseInputAsOutput(ini_path, {path}, "--output (its T.ini)");
+  if (a.has("json")) {
+    io::CheckOutputPath(a.str("json"), force, "--json");
+    io::RefuseInputAsOutput(a.str("json"), {path}, "--json");
+    if (a.str("json") == output || a.str("json") == ini_path) throw UsageError("--json names the same file as --output or its T.ini");
+  }
+  std::error_code ec;
+  const bool exists = std::filesystem::exists(work, ec);
+  if (a.has("resume") && !exists)
+    throw UsageError("--resume: there is no interrupted tune of '" + output + "' (no " + work + ")");
+  if (!a.has("resume") && exists && !force)
+    throw UsageError("an interrupted tune of '" + output + "' left " + work +
+                     "; pass --resume to continue it or --force to start over");
+}
+
+/// T.ini: the tuned configuration, with the tune's command and [tune] section as comments, and
+/// the held-out sweep as its [sweep] (atc sweep --config T.ini repeats it).
+std::string TunedIni(const experiment::Config& cfg, const experiment::TuneSettings& settings,
+                     const experiment::TuneResult& r, const std::string& command_line) {
+  const experiment::Config tuned = experiment::TunedConfig(cfg, settings, r.result_values);
+  std::ostringstream ini;
+  ini << "# atc tune: the tuned configuration (" << settings.optimizer << ", result of evaluation " << r.result_evaluation
+      << ")\n# command: " << OneLine(command_line) << "\n# [tune] section of the tune:\n";
+  std::istringstream in(settings.text);
+  std::string line;
+  while (std::getline(in, line)) ini << "#   " << line << "\n";
+  ini << "# [sweep] below is the held-out sweep (atc sweep --config this file repeats it)\n" << experiment::ToIni(tuned);
+  return ini.str();
+}
+
+/// What atc tune prints at the end: evaluations, the parameters from start to result, the
+/// training and held-out costs, the certificate's margin, the files.
+void PrintTuneSummary(const experiment::TuneSettings& settings, const experiment::TuneResult& r, const std::string& output,
+                      const std::string& ini_path) {
+  std::printf("atc tune: %s, %zu parameter(s), %ld evaluations with gradient and %ld value-only (%.1f s and %.1f s CPU)\n",
+              settings.optimizer.c_str(), settings.parameters.size(), r.with_gradient, r.value_only,
+              r.gradient_cpu_seconds, r.value_cpu_seconds);
+  std::printf("  a sensitivity solve costs %.2f value-only solves (measured at the start)\n", r.sensitivity_cost_ratio);
+  std::printf("  %-28s %14s %14s\n", "parameter", "start", "result");
+  for (size_t i = 0; i < settings.parameters.size(); ++i)
+    std::printf("  %-28s %14.6g %14.6g\n", settings.parameters[i].c_str(), r.start_values[i], r.result_values[i]);
+  std::printf("  training cost (%ld draws): %.6g -> %.6g (NLopt: %s)\n", settings.draws, r.start_train_cost,
+              r.result_train_cost, r.nlopt_status.c_str());
+  std::printf("  held-out cost (%ld draws): mean %.6g -> %.6g, failures %ld -> %ld\n", settings.holdout,
+              r.holdout_start_mean, r.holdout_result_mean, r.holdout_start_failures, r.holdout_result_failures);
+  std::printf("  certificate margin lambda_min: %.6g -> %.6g%s\n", r.lambda_min_start, r.lambda_min_result,
+              r.gain_condition_result ? "" : " (the gain condition does not hold)");
+  std::printf("  wrote %s and %s\n", output.c_str(), ini_path.c_str());
+}
+
 }  // namespace
 
 int TuneCommand(const std::vector<std::string>& words, const std::string& command_line) {
@@ -231,26 +289,9 @@ int TuneCommand(const std::vector<std::string>& words, const std::string& comman
       ini_path = IniPath(output);
       work = output + ".tune";
       if (ini_path == output) throw UsageError("--output '" + output + "' must end in .h5 (T.ini is written beside it)");
-      const bool force = a.has("force");
       // The files are rank 0's to judge: it creates the work folder right after, and a rank that
       // looked later would find it and refuse what rank 0 accepted (then rank 0 waited forever).
-      if (!root) return kContinue;
-      io::CheckOutputPath(output, force);
-      io::CheckOutputPath(ini_path, force, "--output (its T.ini)");
-      io::RefuseInputAsOutput(output, {path});
-      io::RefuseInputAsOutput(ini_path, {path}, "--output (its T.ini)");
-      if (a.has("json")) {
-        io::CheckOutputPath(a.str("json"), force, "--json");
-        io::RefuseInputAsOutput(a.str("json"), {path}, "--json");
-        if (a.str("json") == output || a.str("json") == ini_path) throw UsageError("--json names the same file as --output or its T.ini");
-      }
-      std::error_code ec;
-      const bool exists = std::filesystem::exists(work, ec);
-      if (a.has("resume") && !exists)
-        throw UsageError("--resume: there is no interrupted tune of '" + output + "' (no " + work + ")");
-      if (!a.has("resume") && exists && !force)
-        throw UsageError("an interrupted tune of '" + output + "' left " + work +
-                         "; pass --resume to continue it or --force to start over");
+      if (root) CheckTuneFiles(a, path, output, ini_path, work);
       return kContinue;
     });
     std::cerr.rdbuf(old);
@@ -312,16 +353,7 @@ int TuneCommand(const std::vector<std::string>& words, const std::string& comman
   }
 
   // The held-out runs at the result, as a sweep (its /runs verified as atc sweep verifies them).
-  const experiment::Config tuned = experiment::TunedConfig(cfg, settings, r.result_values);
-  std::ostringstream ini;
-  ini << "# atc tune: the tuned configuration (" << settings.optimizer << ", result of evaluation " << r.result_evaluation
-      << ")\n# command: " << OneLine(command_line) << "\n# [tune] section of the tune:\n";
-  {
-    std::istringstream in(settings.text);
-    std::string line;
-    while (std::getline(in, line)) ini << "#   " << line << "\n";
-  }
-  ini << "# [sweep] below is the held-out sweep (atc sweep --config this file repeats it)\n" << experiment::ToIni(tuned);
+  const std::string ini = TunedIni(cfg, settings, r, command_line);
   const std::string holdout_ini = work + "/holdout.ini", holdout_h5 = work + "/holdout.h5";
   int sweep_code = kExitOk;
   {
@@ -330,7 +362,7 @@ int TuneCommand(const std::vector<std::string>& words, const std::string& comman
       try {
         std::error_code ec;
         std::filesystem::remove(holdout_ini, ec);
-        io::WriteTextFile(holdout_ini, ini.str(), true);
+        io::WriteTextFile(holdout_ini, ini, true);
       } catch (const std::exception& e) {
         std::cerr << "atc: error: " << OneLine(e.what()) << "\n";
         wrote = 0;
@@ -351,7 +383,7 @@ int TuneCommand(const std::vector<std::string>& words, const std::string& comman
     try {
       io::TuneRecord rec = MakeRecord(cfg, settings, r);
       io::WriteTuneGroup(holdout_h5, rec);
-      io::WriteTextFile(ini_path, ini.str(), a.has("force"));
+      io::WriteTextFile(ini_path, ini, a.has("force"));
       io::Publish(holdout_h5, output, a.has("force"));
       if (a.has("json")) io::WriteTextFile(a.str("json"), JsonSummary(settings, r), a.has("force"));
       std::error_code ec;
@@ -360,22 +392,7 @@ int TuneCommand(const std::vector<std::string>& words, const std::string& comman
       std::cerr << "atc: error: " << OneLine(e.what()) << "\n";
       code = kExitError;
     }
-    if (!quiet && code != kExitError) {
-      std::printf("atc tune: %s, %zu parameter(s), %ld evaluations with gradient and %ld value-only (%.1f s and %.1f s CPU)\n",
-                  settings.optimizer.c_str(), settings.parameters.size(), r.with_gradient, r.value_only,
-                  r.gradient_cpu_seconds, r.value_cpu_seconds);
-      std::printf("  a sensitivity solve costs %.2f value-only solves (measured at the start)\n", r.sensitivity_cost_ratio);
-      std::printf("  %-28s %14s %14s\n", "parameter", "start", "result");
-      for (size_t i = 0; i < settings.parameters.size(); ++i)
-        std::printf("  %-28s %14.6g %14.6g\n", settings.parameters[i].c_str(), r.start_values[i], r.result_values[i]);
-      std::printf("  training cost (%ld draws): %.6g -> %.6g (NLopt: %s)\n", settings.draws, r.start_train_cost,
-                  r.result_train_cost, r.nlopt_status.c_str());
-      std::printf("  held-out cost (%ld draws): mean %.6g -> %.6g, failures %ld -> %ld\n", settings.holdout,
-                  r.holdout_start_mean, r.holdout_result_mean, r.holdout_start_failures, r.holdout_result_failures);
-      std::printf("  certificate margin lambda_min: %.6g -> %.6g%s\n", r.lambda_min_start, r.lambda_min_result,
-                  r.gain_condition_result ? "" : " (the gain condition does not hold)");
-      std::printf("  wrote %s and %s\n", output.c_str(), ini_path.c_str());
-    }
+    if (!quiet && code != kExitError) PrintTuneSummary(settings, r, output, ini_path);
   }
   return mpi::Broadcast(code);
 }
