@@ -95,6 +95,8 @@ bool IsProjectionKey(const std::string& name) {
   return false;
 }
 
+/// The table of every configuration key, in --help order. Long by nature: one entry per key
+/// (its name, default, unit, help text and accessors), and nothing else.
 std::vector<KeySpec> BuildKeys() {
   std::vector<KeySpec> k = {
       ATC_SCALAR("robot.m1", robot.m1, "kg", "mass of link 1"),

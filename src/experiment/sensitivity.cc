@@ -321,6 +321,10 @@ Config SensitivityEvaluator::ConfigAt(const std::vector<double>& p) const {
   return c;
 }
 
+// One function of about 330 lines, left so for now: its locals are the state the driver carries
+// across the events (the integrator's vectors, the held inputs' sensitivities, the queued
+// frames, the samples), and a split would turn them into a class; that change waits for a stop
+// with the time to run the whole suite and CI after it.
 const SensitivityResult& SensitivityEvaluator::Evaluate(const std::vector<double>& p, bool with_gradient) {
   const auto start = std::chrono::steady_clock::now();
   if (p.size() != names_.size()) throw std::invalid_argument("SensitivityEvaluator::Evaluate: wrong number of parameter values");
