@@ -248,6 +248,10 @@ void PrintTuneSummary(const experiment::TuneSettings& settings, const experiment
 
 }  // namespace
 
+// About 150 lines, kept in one piece: the order of its MPI steps (every rank parses, rank 0
+// judges the files and its verdict is broadcast, the work folder, the barrier, the tune, the
+// held-out sweep on every rank, rank 0 writes) is what keeps the ranks from waiting on each
+// other, and it reads top to bottom here. The parts without MPI are the functions above.
 int TuneCommand(const std::vector<std::string>& words, const std::string& command_line) {
   const po::options_description opts = TuneOptions();
   Args a;

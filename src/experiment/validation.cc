@@ -422,6 +422,8 @@ void ValidateEffects(const Config& c, const ControllerType& type) {
 
 void Validate(const Config& c) { ValidateAndMakeModel(c); }
 
+// About 120 lines: the checks of every section in the order --help lists the keys, one
+// Require per rule; each section's own checks that need more than a line are the functions above.
 std::unique_ptr<closed_loop::Model> detail::ValidateAndMakeModel(const Config& c) {
   auto positive = [&](const char* key, double v) { Require(v > 0.0, key, Get(c, key), "must be > 0"); };
   auto positive_all = [&](const char* key, const auto& v) {

@@ -194,6 +194,8 @@ int ArkodeIntegrator::size() const { return impl_->n; }
 std::string ArkodeIntegrator::linear_solver_name() const { return impl_->ls_name; }
 const std::string& ArkodeIntegrator::table() const { return impl_->table; }
 
+// About 110 lines: ERKStep's and ARKStep's set-up side by side, call for call, so that a
+// setting given to one method and not the other shows.
 void ArkodeIntegrator::Reset(double t0, const double* z0, const SolverOptions& options) {
   Impl& d = *impl_;
   if (options.method != options_.method)
