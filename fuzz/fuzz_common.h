@@ -31,6 +31,10 @@ inline void CheckRoundTrip(const experiment::Config& cfg) {
   const std::string verdict = Verdict(cfg);
   const std::string ini = experiment::ToIni(cfg);
   experiment::Config again;
+  // controller.law_path is where a module is, not what was run: ToIni leaves it out by design
+  // (replaying finds the module through --law-path or ATC_LAW_PATH), so the replay is given the
+  // same place to look. Without it the verdict on a module law names another search path.
+  again.controller.law_path = cfg.controller.law_path;
   try {
     experiment::ApplyIni(again, ini, "round trip");
   } catch (const experiment::ConfigError& e) {

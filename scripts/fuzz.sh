@@ -130,9 +130,18 @@ for name in config overrides events args hdf5; do
   [ "$name" = hdf5 ] && [ "$crashes" -eq 0 ] && rc=0  # fork mode's exit code counts the known ones
   if [ "$rc" -ne 0 ] || [ "$crashes" -gt 0 ]; then
     status=1
-    grep -E '^==[0-9]+==ERROR|^==== |SUMMARY:|deadly signal|uncaught exception|Test unit written' "$log" | head -20
+    grep -E '^==[0-9]+==ERROR|SUMMARY:|deadly signal|uncaught exception|Test unit written' "$log" | head -20
+    # A property's own report (fuzz_common.h's Die: "==== what", the two sides, "===="), whole, so
+    # that a CI log alone says what failed.
+    sed -n '/^==== /,/^====$/p' "$log" | head -60
     echo "  log: $log"
-    find "$artifacts" -type f | sed 's/^/  reproducer: /'
+    for a in "$artifacts"/*; do
+      [ -f "$a" ] || continue
+      echo "  reproducer: $a"
+      # A small text reproducer (a configuration, a command line) is printed, escaped, so that it
+      # can be replayed from the log alone.
+      [ "$name" != hdf5 ] && [ "$(stat -c %s "$a")" -le 2048 ] && { echo "  its bytes:"; od -c -An "$a" | head -40; }
+    done
   fi
 done
 echo "fuzz.sh summary:"
