@@ -13,12 +13,18 @@
 # never into the repository. Prints executions, coverage and crashes per target; exits 1 if a
 # target crashed (reproducer: <scratch>/<target>/artifacts/crash-*; replay it with
 # build-fuzz/bin/<target>_fuzzer FILE), 2 on a usage or build error.
-# Environment: ATC_FUZZ_JOBS (build parallelism, default 2), ATC_FUZZ_WORK, ATC_FUZZ_KEEP_GOING=1
+# Environment: ATC_FUZZ_SEED (libFuzzer's -seed: the same seed, binary and corpus give the same
+# inputs in the same order, so a crash found by CI is found again here; default a random seed),
+# ATC_FUZZ_JOBS (build parallelism, default 2), ATC_FUZZ_WORK, ATC_FUZZ_KEEP_GOING=1
 # (libFuzzer's -fork=1 -ignore_crashes=1: keep fuzzing after a crash and collect every reproducer,
 # instead of stopping at the first one).
 set -uo pipefail
 
 seconds=${1:-60}
+if [ -n "${ATC_FUZZ_SEED:-}" ] && ! [[ $ATC_FUZZ_SEED =~ ^[1-9][0-9]{0,8}$ ]]; then
+  echo "fuzz.sh: ATC_FUZZ_SEED = '$ATC_FUZZ_SEED': expected a positive integer below 10^9" >&2
+  exit 2
+fi
 if ! [[ $seconds =~ ^[0-9]+$ ]] || [ "$seconds" -lt 1 ]; then
   echo "usage: scripts/fuzz.sh [SECONDS]   (SECONDS: a positive integer, default 60)" >&2
   exit 2
@@ -42,7 +48,7 @@ cmake --build "$build" -j"$jobs" --target config_fuzzer overrides_fuzzer events_
 
 work=${ATC_FUZZ_WORK:-$(mktemp -d /tmp/atc-fuzz.XXXXXX)}
 mkdir -p "$work"
-echo "fuzz.sh: $seconds s per target; new corpus entries and crashes in $work"
+echo "fuzz.sh: $seconds s per target, seed ${ATC_FUZZ_SEED:-random}; new corpus entries and crashes in $work"
 status=0
 summary=()
 for name in config overrides events args hdf5; do
@@ -53,6 +59,8 @@ for name in config overrides events args hdf5; do
   log=$work/$name/fuzz.log
   keep_going=()
   [ "${ATC_FUZZ_KEEP_GOING:-0}" = 1 ] && keep_going=(-fork=1 -ignore_crashes=1)
+  seeded=()
+  [ -n "${ATC_FUZZ_SEED:-}" ] && seeded=(-seed="$ATC_FUZZ_SEED")
   # The first corpus folder receives new entries; the seed corpus is only read.
   options=(-dict="$root/fuzz/config.dict" -max_len=8192)
   # hdf5_fuzzer: libhdf5 1.10.8 itself loops forever or reads out of bounds on some damaged
@@ -67,7 +75,7 @@ for name in config overrides events args hdf5; do
   LSAN_OPTIONS=suppressions="$root/tests/lsan.supp":print_suppressions=0 \
   "$build/bin/$target" "$corpus" "$root/fuzz/corpus/$name" "${options[@]}" \
     -max_total_time="$seconds" -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 \
-    -artifact_prefix="$artifacts/" "${keep_going[@]}" >"$log" 2>&1
+    -artifact_prefix="$artifacts/" "${keep_going[@]}" "${seeded[@]}" >"$log" 2>&1
   rc=$?
   last=$(grep -E '^#[0-9]+' "$log" | tail -1)
   execs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' | tail -1)
