@@ -202,7 +202,7 @@ atc::experiment::Config RunConfig(double rtol, bool ad) {
   return c;
 }
 
-template <class Stats>  // solver::SolverStats or experiment::RunStats
+template <class Stats>  // solver::SolverStats (experiment::RunStats is the same type)
 void Counters(benchmark::State& st, const Stats& s) {
   st.counters["steps"] = static_cast<double>(s.steps);
   st.counters["rhs"] = static_cast<double>(s.rhs_evals + s.lin_rhs_evals);

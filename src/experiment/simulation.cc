@@ -400,20 +400,6 @@ class Integration {
   bool cancelled_ = false;
 };
 
-RunStats ToRunStats(const solver::SolverStats& s) {
-  RunStats r;
-  r.steps = s.steps;
-  r.rhs_evals = s.rhs_evals;
-  r.lin_rhs_evals = s.lin_rhs_evals;
-  r.jac_evals = s.jac_evals;
-  r.err_test_fails = s.err_test_fails;
-  r.nonlin_iters = s.nonlin_iters;
-  r.nonlin_conv_fails = s.nonlin_conv_fails;
-  r.last_step = s.last_step;
-  r.method = s.method;
-  return r;
-}
-
 }  // namespace
 
 Simulator::Simulator() = default;
@@ -464,7 +450,7 @@ void Simulator::Run(const RunPlan& plan, RunResult& out, const RecordOptions& re
   recorder.Flush(reached);
   if (sum.ok()) sum.t_end = out.time.back();
   sum.outside_theory = plan.model->outside_theory();
-  sum.stats = ToRunStats(integrator_->stats());
+  sum.stats = integrator_->stats();
   CalcFiguresOfMerit(plan.config, *plan.model, out.time, out.log, reached, &sum);
   sum.wall_time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   recorder.Finish();

@@ -56,20 +56,10 @@ struct SampleLog {
   }
 };
 
-/// The integrator's counters of one run (the simulator copies solver::SolverStats into it), a
-/// type of this layer so that what reads a result does not include the solver.
-struct RunStats {
-  long steps = 0;
-  long rhs_evals = 0;          ///< by the integrator itself
-  long lin_rhs_evals = 0;      ///< by the difference-quotient Jacobian
-  long jac_evals = 0;
-  long err_test_fails = 0;
-  long nonlin_iters = 0;
-  long nonlin_conv_fails = 0;
-  double last_step = 0.0;
-  /// The method that integrated the run (solver.method; with auto the one it chose: issue 27).
-  solver::Method method = solver::Method::kBdf;
-};
+/// The integrator's counters of one run: the solver's own counters (solver/settings.h, the
+/// solver's vocabulary, plain data that includes no integrator), under the name this layer's
+/// results have used.
+using RunStats = solver::SolverStats;
 
 /// Outcome, statistics and figures of merit of one run. The figures every loop has are fields;
 /// the law's own are `figures`, named by the model (closed_loop::Model::figures()). The verdict
