@@ -1,12 +1,14 @@
 // atc law new | build: a control law of one's own, out of tree (docs/writing-a-law.md). `atc law
 // check` is in law_check.cc.
 #include <dirent.h>
+#include <fcntl.h>
 #include <spawn.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -129,7 +131,7 @@ std::string MakeIni(const std::string& name, const std::string& dir) {
 std::string MakeCMake(const std::string& name, const std::string& build_txt) {
   return "# The law module " + name + " with CMake, for those who want it (atc law build does the same in one command):\n"
          "#   cmake -S . -B build -DCMAKE_CXX_COMPILER=<atc-law-build.txt's cxx> && cmake --build build\n"
-         "# It compiles the one translation unit atc law build generates, with atc's own flags, into " + name + ".so here.\n"
+         "# It compiles the two translation units atc law build generates, with atc's own flags, into " + name + ".so here.\n"
          "cmake_minimum_required(VERSION 3.16)\n"
          "project(" + name + "_law CXX)\n"
          "set(ATC_LAW_BUILD \"" + build_txt + "\" CACHE FILEPATH \"atc's atc-law-build.txt (its build tree)\")\n"
@@ -146,7 +148,17 @@ std::string MakeCMake(const std::string& name, const std::string& build_txt) {
          "file(WRITE ${CMAKE_BINARY_DIR}/" + name + "_module.cc\n"
          "     \"#include \\\"" + name + ".h\\\"\\n#include \\\"atc/experiment/law_module.h\\\"\\n\"\n"
          "     \"ATC_LAW_MODULE(atc_law_" + name + "::Law, &atc_law_" + name + "::ValidateLaw, \\\"${flags}\\\");\\n\")\n"
-         "add_library(" + name + " MODULE ${CMAKE_BINARY_DIR}/" + name + "_module.cc)\n"
+         "# The second unit, the law's sensitivity model (atc sens, atc tune); -DATC_LAW_SENSITIVITY=OFF leaves it out.\n"
+         "option(ATC_LAW_SENSITIVITY \"build the law's sensitivity model\" ON)\n"
+         "set(units ${CMAKE_BINARY_DIR}/" + name + "_module.cc)\n"
+         "if(ATC_LAW_SENSITIVITY)\n"
+         "  file(WRITE ${CMAKE_BINARY_DIR}/" + name + "_sensitivity.cc\n"
+         "       \"#pragma GCC diagnostic ignored \\\"-Wunused-function\\\"\\n#include \\\"" + name + ".h\\\"\\n\"\n"
+         "       \"#include \\\"atc/experiment/law_sensitivity.h\\\"\\nATC_LAW_MODULE_SENSITIVITY(atc_law_" + name + "::Law);\\n\")\n"
+         "  list(APPEND units ${CMAKE_BINARY_DIR}/" + name + "_sensitivity.cc)\n"
+         "  set_source_files_properties(${CMAKE_BINARY_DIR}/" + name + "_module.cc PROPERTIES COMPILE_DEFINITIONS ATC_LAW_SENSITIVITY)\n"
+         "endif()\n"
+         "add_library(" + name + " MODULE ${units})\n"
          "separate_arguments(flag_list UNIX_COMMAND \"${flags}\")\n"
          "target_compile_options(" + name + " PRIVATE ${flag_list})\n"
          "target_include_directories(" + name + " PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${includes})\n"
@@ -211,14 +223,20 @@ std::string FindLawName(const std::string& dir) {
   return names[0];
 }
 
+/// Removes the files of `paths` (the build's objects and the module's temporary file).
+void RemoveAll(const std::vector<std::string>& paths) {
+  for (const std::string& p : paths) std::remove(p.c_str());
+}
+
 int LawBuild(const std::vector<std::string>& words) {
   po::options_description opts("atc law build options");
   opts.add_options()("help,h", "this help")("name", po::value<std::string>(), "the law's NAME (default: DIR's one NAME.h)")(
+      "no-sensitivities", "leave out the law's sensitivity model (atc sens and atc tune then refuse the law; half the CPU time)")(
       "quiet,q", "no timing line");
   const Args a = Parse(words, opts, true, false, "law build");
   if (a.has("help")) {
-    std::cout << "usage: atc law build DIR [--name NAME]\ncompiles DIR/NAME.h into the law module DIR/NAME.so with atc's own "
-                 "compiler and flags (atc-law-build.txt)\n\n"
+    std::cout << "usage: atc law build DIR [--name NAME] [--no-sensitivities]\ncompiles DIR/NAME.h into the law module DIR/NAME.so with "
+                 "atc's own compiler and flags (atc-law-build.txt): the law's unit and its sensitivity model's, side by side\n\n"
               << opts;
     return kExitOk;
   }
@@ -228,38 +246,77 @@ int LawBuild(const std::vector<std::string>& words) {
   if (!experiment::IsLawModuleName(name) || experiment::IsBuiltInLaw(name))
     throw UsageError("atc law build: NAME = '" + name + "' is no law module name (or is a built-in law's)");
   if (!Exists(dir + "/" + name + ".h")) throw UsageError("atc law build: " + dir + "/" + name + ".h does not exist");
+  const bool sensitivities = !a.has("no-sensitivities");
   const LawBuildInfo info = ReadLawBuildInfo();
   const std::string build = dir + "/build";
   if (!Exists(build) && ::mkdir(build.c_str(), 0777) != 0) throw UsageError("atc law build: cannot make " + build);
-  const std::string unit = build + "/" + name + "_module.cc";
-  {
-    std::ofstream out(unit);
-    out << ModuleUnit(name, info.cxx_flags);
-    if (!out) throw UsageError("atc law build: cannot write " + unit);
+  const std::string tag = std::to_string(::getpid());
+  struct Unit {
+    std::string source, object, text;
+  };
+  std::vector<Unit> units{{build + "/" + name + "_module.cc", build + "/" + name + "_module.o-" + tag, ModuleUnit(name, info.cxx_flags)}};
+  if (sensitivities)
+    units.push_back({build + "/" + name + "_sensitivity.cc", build + "/" + name + "_sensitivity.o-" + tag, SensitivityUnit(name)});
+  for (const Unit& u : units) {
+    std::ofstream out(u.source);
+    out << u.text;
+    if (!out) throw UsageError("atc law build: cannot write " + u.source);
   }
-  const std::string so = dir + "/" + name + ".so", tmp = so + ".tmp-" + std::to_string(::getpid());
-  std::vector<std::string> argv{info.cxx};
-  for (const std::string& f : SplitWords(info.cxx_flags)) argv.push_back(f);
-  argv.push_back("-fPIC");
-  argv.push_back("-fvisibility=hidden");
-  for (const std::string& i : info.includes) argv.push_back("-I" + i);
-  argv.push_back("-I" + dir);
-  argv.push_back(unit);
-  argv.push_back("-o");
-  argv.push_back(tmp);
-  for (const std::string& f : SplitWords(info.module_link_flags)) argv.push_back(f);
+  const std::string so = dir + "/" + name + ".so", tmp = so + ".tmp-" + tag;
+  std::vector<std::string> scratch{tmp};
+  for (const Unit& u : units) scratch.push_back(u.object);
+  std::vector<std::string> flags = SplitWords(info.cxx_flags);
+  // The units compile side by side. The first one's messages are the compiler's on ours; the
+  // second's go to a file, shown only if the first compiled (an error in NAME.h is reported once).
   const auto t0 = std::chrono::steady_clock::now();
-  const int rc = RunProgram(argv);
-  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  if (rc != 0) {
-    std::remove(tmp.c_str());
-    throw UsageError("atc law build: the compiler failed on " + dir + "/" + name + ".h (exit " + std::to_string(rc) +
-                     "; its messages are above); " + so + " is unchanged");
+  std::vector<int> pids;
+  for (size_t i = 0; i < units.size(); ++i) {
+    std::vector<std::string> argv{info.cxx};
+    argv.insert(argv.end(), flags.begin(), flags.end());
+    for (const char* f : {"-fPIC", "-fvisibility=hidden", "-c"}) argv.push_back(f);
+    if (sensitivities && i == 0) argv.push_back("-DATC_LAW_SENSITIVITY");
+    for (const std::string& inc : info.includes) argv.push_back("-I" + inc);
+    argv.push_back("-I" + dir);
+    argv.push_back(units[i].source);
+    argv.push_back("-o");
+    argv.push_back(units[i].object);
+    try {
+      pids.push_back(SpawnProgram(argv, i == 0 ? "" : units[i].source + ".log"));
+    } catch (const UsageError&) {
+      for (int pid : pids) WaitProgram(pid);
+      RemoveAll(scratch);
+      throw;
+    }
   }
-  if (std::rename(tmp.c_str(), so.c_str()) != 0) throw UsageError("atc law build: cannot write " + so);
+  std::vector<int> rcs;
+  for (int pid : pids) rcs.push_back(WaitProgram(pid));
+  auto fail = [&](const std::string& what, int rc) {
+    RemoveAll(scratch);
+    throw UsageError("atc law build: " + what + " (exit " + std::to_string(rc) + "; its messages are above); " + so + " is unchanged");
+  };
+  if (rcs[0] != 0) fail("the compiler failed on " + dir + "/" + name + ".h", rcs[0]);
+  if (rcs.size() > 1 && rcs[1] != 0) {
+    std::cerr << ReadText(units[1].source + ".log");
+    fail("the compiler failed on " + name + "'s sensitivity model (" + units[1].source + "; --no-sensitivities leaves it out)", rcs[1]);
+  }
+  std::vector<std::string> link{info.cxx};
+  link.insert(link.end(), flags.begin(), flags.end());
+  for (const Unit& u : units) link.push_back(u.object);
+  link.push_back("-o");
+  link.push_back(tmp);
+  for (const std::string& f : SplitWords(info.module_link_flags)) link.push_back(f);
+  const int rc = WaitProgram(SpawnProgram(link, ""));
+  if (rc != 0) fail("the link of " + tmp + " failed", rc);
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  if (std::rename(tmp.c_str(), so.c_str()) != 0) {
+    RemoveAll(scratch);
+    throw UsageError("atc law build: cannot write " + so);
+  }
+  RemoveAll(scratch);
   if (!a.has("quiet"))
-    std::cout << "built " << so << " in " << Fmt("%.1f", seconds) << " s (" << info.cxx << " " << info.cxx_flags
-              << "); module hash " << experiment::LawModuleFileHash(so) << "\n";
+    std::cout << "built " << so << " in " << Fmt("%.1f", seconds) << " s (" << info.cxx << " " << info.cxx_flags << "; "
+              << (sensitivities ? "with" : "without") << " its sensitivity model); module hash " << experiment::LawModuleFileHash(so)
+              << "\n";
   return kExitOk;
 }
 
@@ -334,10 +391,19 @@ std::string ModuleUnit(const std::string& name, const std::string& flags) {
   std::string quoted;
   for (char c : flags) quoted += c == '"' || c == '\\' ? std::string("\\") + c : std::string(1, c);
   return "// Generated by atc law build from " + name +
-         ".h: the law module's one translation unit (experiment/law_module.h). Do not edit.\n"
+         ".h: the law module's first translation unit, its registration (experiment/law_module.h). Do not edit.\n"
          "#include \"" + name + ".h\"\n"
          "#include \"atc/experiment/law_module.h\"\n"
          "ATC_LAW_MODULE(atc_law_" + name + "::Law, &atc_law_" + name + "::ValidateLaw, \"" + quoted + "\");\n";
+}
+
+std::string SensitivityUnit(const std::string& name) {
+  return "// Generated by atc law build from " + name +
+         ".h: the law module's second translation unit, its sensitivity model (experiment/law_module.h). Do not edit.\n"
+         "#pragma GCC diagnostic ignored \"-Wunused-function\"  // NAME.h's ValidateLaw is the first unit's\n"
+         "#include \"" + name + ".h\"\n"
+         "#include \"atc/experiment/law_sensitivity.h\"\n"
+         "ATC_LAW_MODULE_SENSITIVITY(atc_law_" + name + "::Law);\n";
 }
 
 std::vector<std::string> SplitWords(const std::string& s) {
@@ -357,15 +423,25 @@ std::vector<std::string> ListDirectory(const std::string& dir) {
   return out;
 }
 
-int RunProgram(const std::vector<std::string>& argv) {
+int SpawnProgram(const std::vector<std::string>& argv, const std::string& stderr_path) {
   std::vector<char*> c;
   for (const std::string& s : argv) c.push_back(const_cast<char*>(s.c_str()));
   c.push_back(nullptr);
+  posix_spawn_file_actions_t actions;
+  ::posix_spawn_file_actions_init(&actions);
+  if (!stderr_path.empty())
+    ::posix_spawn_file_actions_addopen(&actions, 2, stderr_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
   pid_t pid = 0;
-  if (::posix_spawnp(&pid, c[0], nullptr, nullptr, c.data(), environ) != 0)
-    throw UsageError("cannot run " + argv[0] + " (atc-law-build.txt's cxx)");
+  const int err = ::posix_spawnp(&pid, c[0], &actions, nullptr, c.data(), environ);
+  ::posix_spawn_file_actions_destroy(&actions);
+  if (err != 0) throw UsageError("cannot run " + argv[0] + " (atc-law-build.txt's cxx)");
+  return pid;
+}
+
+int WaitProgram(int pid) {
   int status = 0;
-  if (::waitpid(pid, &status, 0) < 0) return 127;
+  while (::waitpid(pid, &status, 0) < 0)
+    if (errno != EINTR) return 127;
   return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + (WIFSIGNALED(status) ? WTERMSIG(status) : 0);
 }
 

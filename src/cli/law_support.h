@@ -27,14 +27,19 @@ struct LawBuildInfo {
 /// else ../share/atc/atc-law-build.txt. UsageError when there is none.
 LawBuildInfo ReadLawBuildInfo();
 
-/// The module's one translation unit for DIR/NAME.h.
+/// The module's first translation unit for DIR/NAME.h: the law's registration.
 std::string ModuleUnit(const std::string& name, const std::string& flags);
+/// Its second: the law's sensitivity model (left out by atc law build --no-sensitivities).
+std::string SensitivityUnit(const std::string& name);
 /// Whitespace-separated words.
 std::vector<std::string> SplitWords(const std::string& s);
 /// The file names in a directory (UsageError if it cannot be read).
 std::vector<std::string> ListDirectory(const std::string& dir);
-/// Runs a program (argv[0] on PATH), its output on ours; its exit status.
-int RunProgram(const std::vector<std::string>& argv);
+/// Starts a program (argv[0] on PATH), its output on ours, its standard error to stderr_path
+/// unless that is ""; its process id (UsageError if it cannot be started).
+int SpawnProgram(const std::vector<std::string>& argv, const std::string& stderr_path);
+/// Waits for a program SpawnProgram started: its exit status (128 + the signal if killed).
+int WaitProgram(int pid);
 
 /// Before a stored file's /config is validated (atc analyze, atc run --from: the reader's
 /// BeforeConfig): when the file was written with a law module, loads the module of that name from ATC_LAW_PATH, else the

@@ -12,6 +12,7 @@
 #include <stdexcept>
 
 #include "atc/experiment/events.h"
+#include "atc/experiment/law_modules.h"
 #include "atc/experiment/registered_laws.h"
 #include "atc/experiment/registry.h"
 #include "atc/experiment/run_plan.h"
@@ -37,10 +38,24 @@ const std::vector<detail::SensitivityLaw>& Laws() {
   return laws;
 }
 
-const detail::SensitivityLaw& LawOf(const Config& cfg) {
+/// The sensitivity model of cfg's law: a built-in law's, else that of the law module (loaded
+/// from controller.law_path or ATC_LAW_PATH if it is not yet), which `atc law build` compiles
+/// unless told --no-sensitivities.
+detail::SensitivityLaw LawOf(const Config& cfg) {
   for (const detail::SensitivityLaw& l : Laws())
     if (l.type == cfg.controller.type) return l;
-  throw ConfigError("controller.type = '" + cfg.controller.type + "': no sensitivity model for this law");
+  const ControllerType* module = FindLoadedLaw(cfg.controller.type);
+  if (module == nullptr && IsLawModuleName(cfg.controller.type)) module = &LoadLaw(cfg.controller.type, cfg.controller.law_path);
+  if (module == nullptr) throw ConfigError("controller.type = '" + cfg.controller.type + "': no sensitivity model for this law");
+  const ControllerType::Sensitivity& s = module->sensitivity;
+  if (s.gains == nullptr || s.estimates == nullptr || s.make == nullptr) {
+    const LawModule* m = FindLawModule(cfg.controller.type);
+    const std::string path = m != nullptr ? m->path : cfg.controller.type;
+    if (!s.missing.empty()) throw ConfigError("controller.type = '" + cfg.controller.type + "': the law of the module " + path + " " + s.missing);
+    throw ConfigError("controller.type = '" + cfg.controller.type + "': the law module " + path +
+                      " was built without a sensitivity model (atc law build --no-sensitivities); build it again without that flag");
+  }
+  return {module->name, s.gains, s.estimates, s.make};
 }
 
 /// "KEY[i]" -> (KEY, i); "KEY" -> (KEY, -1). Returns false for a malformed index.
@@ -121,7 +136,7 @@ Parameter ParseParameter(const Config& cfg, const std::string& name, const std::
 // ---- Names and values ----------------------------------------------------------------------
 
 std::vector<std::string> DifferentiableParameters(const Config& cfg) {
-  const detail::SensitivityLaw& law = LawOf(cfg);
+  const detail::SensitivityLaw law = LawOf(cfg);
   std::vector<std::string> out = law.gains();
   for (const std::string& e : law.estimates(cfg)) out.push_back(e);  // only the entries the law's state starts from
   for (const std::string& f : ArmFields()) out.push_back("robot." + f);

@@ -16,6 +16,11 @@
 #include "../test_support.h"
 #include "atc/experiment/registry.h"
 #include "atc/experiment/simulation.h"
+#include "atc/control/cheah_liu_slotine_2006.h"
+#include "atc/control/slotine_li_known_kinematics.h"
+#include "atc/control/transpose_jacobian_adaptive.h"
+#include "atc/control/yih_wu_2020.h"
+#include "atc/experiment/law_sensitivity.h"
 
 namespace atc::experiment {
 namespace {
@@ -670,5 +675,27 @@ TEST(SensitivityParameterTest, SetAndGetParametersByName) {
   EXPECT_THROW(GetParameter(cfg, "controller.kp[1]"), ConfigError);
 }
 
+// A law module's sensitivity model (experiment/law_sensitivity.h): a law without Rebound<S> (a
+// header written before gains were templated on their scalar) gives a module with none, saying
+// why, instead of a module that does not compile; every built-in law has one. (Detecting Rebound
+// on a law without it, or missing it on one that has it, fails the static_asserts at compile time
+// and the expectations below.)
+struct LawWithoutRebound {
+  static constexpr bool kTesting = false;
+};
+
+TEST(ModuleSensitivityTest, ALawWithoutReboundHasNoneAndSaysWhy) {
+  static_assert(detail::HasRebound<control::SlotineLiKnownKinematics>::value);
+  static_assert(detail::HasRebound<control::YihWu2020>::value);
+  static_assert(detail::HasRebound<control::CheahLiuSlotine2006>::value);
+  static_assert(detail::HasRebound<control::TransposeJacobianAdaptive>::value);
+  static_assert(!detail::HasRebound<LawWithoutRebound>::value);
+  EXPECT_EQ(detail::ModuleSensitivity<control::SlotineLiKnownKinematics>::Missing(), nullptr);
+  EXPECT_EQ(detail::ModuleSensitivity<control::SlotineLiKnownKinematics>::Gains(), detail::GainNames<control::SlotineLiKnownKinematics>());
+  const char* why = detail::ModuleSensitivity<LawWithoutRebound>::Missing();
+  ASSERT_NE(why, nullptr);
+  EXPECT_NE(std::string(why).find("declares no Rebound<S>"), std::string::npos) << why;
+  EXPECT_TRUE(detail::ModuleSensitivity<LawWithoutRebound>::Gains().empty());
+}
 }  // namespace
 }  // namespace atc::experiment

@@ -2,7 +2,9 @@
 # Law modules (atc law new | build, controller.law_path / ATC_LAW_PATH; docs/writing-a-law.md):
 #   tests/law/law_module_test.sh ATC PYTHON SOURCE_DIR [ATC_MPI]
 # - a module made with `atc law new sl_copy --from slotine_li_known_kinematics` and not edited
-#   gives bit for bit the built-in law's run (states, channels, figures, /runs but wall time);
+#   gives bit for bit the built-in law's run (states, channels, figures, /runs but wall time),
+#   its atc sens gradients and its atc tune history (the module's sensitivity model); sens and
+#   tune refuse a module built with --no-sensitivities, saying so;
 # - it is found through controller.law_path and through ATC_LAW_PATH; atc law check passes it;
 # - its sweep is bit for bit the same on 1 and 2 threads (and on 2 MPI ranks if ATC_MPI is given),
 #   and bit for bit the built-in law's sweep; analyze passes it; run --from replays it bit for bit;
@@ -71,6 +73,71 @@ hash=$("$PYTHON" -c "import h5py,sys; f=h5py.File(sys.argv[1],'r'); print(f.attr
 # ---- atc law check ---------------------------------------------------------------------------
 if "$ATC" law check sl_copy --law-path "$tmp/sl" >"$tmp/check.txt"; then pass "atc law check passes the copy"; else fail "atc law check failed the copy"; cat "$tmp/check.txt" >&2; fi
 
+# ---- atc sens and atc tune: the module's sensitivity model (its second unit) ---------------------
+# The same gradients and the same tuning history as the built-in law's, bit for bit.
+params=controller.kp,controller.alpha,initial.theta_d_hat[1],robot.m2,camera.x0[0]
+"$ATC" sens --config "$tmp/run.ini" --controller.type=sl_copy --controller.law_path="$tmp/sl" --params "$params" \
+  --costs tracking_ise,final_error,effort --json "$tmp/sens_m.json" >/dev/null
+"$ATC" sens --config "$tmp/run.ini" --controller.type=slotine_li_known_kinematics --params "$params" \
+  --costs tracking_ise,final_error,effort --json "$tmp/sens_b.json" >/dev/null
+same_json() {  # A B KEYS...: the JSON files A and B hold the same values under KEYS (floats to the bit)
+  "$PYTHON" - "$@" <<'PY'
+import json, sys
+a, b = (json.load(open(p)) for p in sys.argv[1:3])
+keys = sys.argv[3:]
+diff = [k for k in keys if k not in a or a.get(k) != b.get(k)]
+print("differ:", diff) if diff else None
+sys.exit(1 if diff else 0)
+PY
+}
+if same_json "$tmp/sens_m.json" "$tmp/sens_b.json" params values status costs; then pass "atc sens: the copy's gradients are the built-in law's bit for bit"
+else fail "atc sens: the copy's gradients differ from the built-in law's"; fi
+cat >"$tmp/tune.ini" <<INI
+[solver]
+t_final = 1
+[sweep]
+runs = 2
+seed = 3
+initial.theta_d_hat = factor uniform 0.8 1.2
+[tune]
+parameters = controller.kp controller.alpha
+lower = 0.1 1
+upper = 10 100
+transform = log
+weights = tracking_ise 1
+draws = 2
+holdout = 2
+optimizer = slsqp
+max_evals = 3
+INI
+"$ATC" tune --config "$tmp/tune.ini" --controller.type=sl_copy --controller.law_path="$tmp/sl" --threads 2 --output "$tmp/tm.h5" \
+  --json "$tmp/tune_m.json" -q
+"$ATC" tune --config "$tmp/tune.ini" --controller.type=slotine_li_known_kinematics --threads 2 --output "$tmp/tb.h5" \
+  --json "$tmp/tune_b.json" -q
+same_tune() {  # A.h5 B.h5: every dataset of /tune the same (floats to the bit), but the CPU times
+  "$PYTHON" - "$@" <<'PY'
+import sys
+import h5py
+import numpy as np
+a, b = (h5py.File(p, "r")["tune"] for p in sys.argv[1:3])
+names = []
+a.visititems(lambda n, o: names.append(n) if isinstance(o, h5py.Dataset) else None)
+def same(x, y):
+    x, y = x[()], y[()]
+    if x.shape != y.shape or x.dtype != y.dtype:
+        return False
+    return x.tolist() == y.tolist() if x.dtype.kind == "O" else x.tobytes() == y.tobytes()
+diff = [n for n in names if n != "history/cpu_seconds" and (n not in b or not same(a[n], b[n]))]
+print("differ:", diff) if diff else None
+sys.exit(1 if diff or len(names) < 10 else 0)
+PY
+}
+if same_json "$tmp/tune_m.json" "$tmp/tune_b.json" parameters start result optimizer nlopt_status && same_tune "$tmp/tm.h5" "$tmp/tb.h5"; then
+  pass "atc tune: the copy's history is the built-in law's bit for bit"
+else fail "atc tune: the copy's history differs from the built-in law's"; fi
+ATC_LAW_PATH="$tmp/sl" "$ATC" analyze "$tmp/tm.h5" >/dev/null && pass "analyze verifies the module's tuned held-out runs" \
+  || fail "analyze of the module's tune output"
+
 # ---- Sweeps: threads, MPI ranks, against the built-in law; analyze; run --from; compare ----------
 cat >"$tmp/sweep.ini" <<INI
 [solver]
@@ -114,7 +181,7 @@ refused "run --from, the module missing" "sl_copy" "$ATC" run --from "$tmp/s1.h5
 # The same name, other bytes: a module rebuilt from an edited header.
 "$ATC" law new sl_copy --dir "$tmp/other" --from slotine_li_known_kinematics >/dev/null
 sed -i 's/one line for --help/one line for --help (edited)/; s/knows the camera (theta_d^; 9 states)/knows the camera, edited/' "$tmp/other/sl_copy.h"
-"$ATC" law build "$tmp/other" -q
+"$ATC" law build "$tmp/other" -q --no-sensitivities
 refused "analyze, another module of that name" "hash" env ATC_LAW_PATH="$tmp/other" "$ATC" analyze "$tmp/s1.h5"
 refused "run --from, another module of that name" "hash" env ATC_LAW_PATH="$tmp/other" "$ATC" run --from "$tmp/s1.h5" --run 1 --output "$tmp/out.h5"
 if ATC_LAW_PATH="$tmp/other" "$ATC" analyze "$tmp/s1.h5" --allow-law-mismatch >/dev/null 2>"$tmp/err"; then
@@ -155,6 +222,10 @@ refused "two modules of one name" "two law modules" "$ATC" run --config "$tmp/ru
   --controller.law_path="$tmp/two_a:$tmp/two_b" --output "$tmp/out.h5"
 refused "two modules of one name (law_path and ATC_LAW_PATH)" "two law modules" env ATC_LAW_PATH="$tmp/two_b" "$ATC" run \
   --config "$tmp/run.ini" --controller.type=sl_copy --controller.law_path="$tmp/two_a" --output "$tmp/out.h5"
+refused "atc sens on a module built --no-sensitivities" "without a sensitivity model" env ATC_LAW_PATH="$tmp/other" "$ATC" sens \
+  --config "$tmp/run.ini" --controller.type=sl_copy --params controller.kp --output "$tmp/out.h5"
+refused "atc tune on a module built --no-sensitivities" "without a sensitivity model" env ATC_LAW_PATH="$tmp/other" "$ATC" tune \
+  --config "$tmp/tune.ini" --controller.type=sl_copy --output "$tmp/out.h5"
 refused "no module of that name" "no nothere.so was found" "$ATC" run --config "$tmp/run.ini" --controller.type=nothere \
   --controller.law_path="$tmp/sl" --output "$tmp/out.h5"
 # A real module whose law's constructor throws.
@@ -169,7 +240,7 @@ s = s.replace(old, ": gains_(gains), g_(g), theta_k_(theta_k) {\n    if (gains.k
 s = s.replace("#include <limits>", "#include <limits>\n#include <stdexcept>", 1)
 open(p, "w").write(s)
 PY
-"$ATC" law build "$tmp/thrower" -q
+"$ATC" law build "$tmp/thrower" -q --no-sensitivities
 refused "a module whose law's constructor throws" "thrower: this law refuses to be made" "$ATC" run --config "$tmp/run.ini" \
   --controller.type=thrower --controller.law_path="$tmp/thrower" --output "$tmp/out.h5"
 refused "a sweep with a module whose law's constructor throws" "refuses to be made" "$ATC" sweep --config "$tmp/sweep.ini" \

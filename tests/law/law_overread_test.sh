@@ -32,7 +32,7 @@ grep -q -- '-fsanitize=address' "$(dirname "$(dirname "$ATC")")/atc-law-build.tx
 
 # The control.
 "$ATC" law new ok --dir "$tmp/ok" --from slotine_li_known_kinematics >/dev/null
-"$ATC" law build "$tmp/ok" >/dev/null
+"$ATC" law build "$tmp/ok" --no-sensitivities >/dev/null
 rc=0
 "$ATC" law check ok --law-path "$tmp/ok" --states 20 >"$tmp/ok.txt" 2>&1 || rc=$?
 if [[ $rc -eq 0 ]] && grep -q "^pass: ok" "$tmp/ok.txt"; then
@@ -50,7 +50,7 @@ grep -qF "$line" "$header" || { echo "law_overread_test.sh: $header lacks the li
 sed -i "s|$line|$line const T past_the_end = own.coeff(kStates);|" "$header"
 sed -i 's|c.tau = fb \* (c.J.transpose()|c.tau = past_the_end * model::Vec2<T>::Zero() + fb * (c.J.transpose()|' "$header"
 grep -q 'past_the_end \* model' "$header" || { echo "law_overread_test.sh: the torque line of $header was not edited" >&2; exit 1; }
-"$ATC" law build "$tmp/past" >/dev/null
+"$ATC" law build "$tmp/past" --no-sensitivities >/dev/null
 edited=$(grep -n 'own.coeff(kStates)' "$header" | cut -d: -f1)
 
 # caught WHAT CMD...: a non-zero exit, ASan's overflow report, a frame at the edited line.

@@ -51,12 +51,22 @@
 
 namespace atc::control::law_desired_compensation {
 
-struct SlotineLiGains {
-  double kp = 1.0;
-  double kv = 0.1;
-  double alpha = 10.0;
-  model::ThetaD gamma_d = model::ThetaD::Constant(0.5);
+/// S: double, or an AD scalar (as YihWu2020GainsT).
+template <typename S = double> struct SlotineLiGainsT {
+  S kp = 1.0;
+  S kv = 0.1;
+  S alpha = 10.0;
+  model::Vec5<S> gamma_d = model::Vec5<S>::Constant(S(0.5));
+
+  /// The differentiable gains: f(KEY, i, scalar), KEY the [controller] key, i its entry (-1: scalar).
+  template <typename F> void ForEachScalar(F&& f) {
+    f("kp", -1, kp);
+    f("kv", -1, kv);
+    f("alpha", -1, alpha);
+    for (int i = 0; i < model::kDynamicParameters; ++i) f("gamma_d", i, gamma_d(i));
+  }
 };
+using SlotineLiGains = SlotineLiGainsT<>;
 
 template <typename T> struct SlotineLiTerms {
   model::JointTrig<T> trig;
@@ -79,7 +89,7 @@ template <typename T> struct SlotineLiTerms {
 /// Deliberate sign errors (tests only; separate instantiations, see YihWu2020Mutation).
 enum class SlotineLiMutation { kNone, kDynamicUpdateSign, kFeedbackSign, kVelocityErrorSign };
 
-template <SlotineLiMutation kMutation = SlotineLiMutation::kNone> class SlotineLiLaw {
+template <SlotineLiMutation kMutation = SlotineLiMutation::kNone, typename S = double> class SlotineLiLaw {
  public:
   static constexpr const char* kType = "desired_compensation";
   static constexpr int kStates = 5;
@@ -96,7 +106,7 @@ template <SlotineLiMutation kMutation = SlotineLiMutation::kNone> class SlotineL
   static constexpr const char* kGainCondition = "kp, kv, alpha, gamma_d > 0";
   static constexpr const char* kDissipation = "-kv |x' - x_d'|^2 - alpha kp |x - x_d|^2";
   template <typename T> using Terms = SlotineLiTerms<T>;
-  using Gains = SlotineLiGains;
+  using Gains = SlotineLiGainsT<S>;
 
   // ---- Registration (control/registration.h) -------------------------------------------------
   static constexpr const char* kSummary =
@@ -119,10 +129,15 @@ template <SlotineLiMutation kMutation = SlotineLiMutation::kNone> class SlotineL
   /// exactly s^T (tau_applied - tau - tau_f) to V' (declarations.h).
   template <typename T> const Vec2<T>& PowerVelocity(const Terms<T>& c) const { return c.s; }
   /// theta_k: the TRUE kinematic parameters, which this law knows.
-  SlotineLiLaw(const Gains& gains, double g, const camera::ThetaK& theta_k) : gains_(gains), g_(g), theta_k_(theta_k) {}
+  SlotineLiLaw(const Gains& gains, double g, const camera::Vec4<S>& theta_k) : gains_(gains), g_(g), theta_k_(theta_k) {}
   /// The law that knows the camera takes the true theta_k of the context.
   SlotineLiLaw(const Gains& gains, const LawContext& context) : SlotineLiLaw(gains, context.g, context.theta_k) {}
   const Gains& gains() const { return gains_; }
+  /// The same law with gains, and the true theta_k it knows, of scalar S2 (as YihWu2020Law's).
+  template <typename S2> using Rebound = SlotineLiLaw<kMutation, S2>;
+  template <typename S2> Rebound<S2> Rebind(const SlotineLiGainsT<S2>& gains, const camera::Vec4<S2>& theta_k) const {
+    return Rebound<S2>(gains, g_, theta_k);
+  }
 
   template <typename T, typename Derived>
   Terms<T> Calc(const Measurement<T>& m, const Eigen::MatrixBase<Derived>& own, const DesiredSample<T>& desired) const {
@@ -151,7 +166,7 @@ template <SlotineLiMutation kMutation = SlotineLiMutation::kNone> class SlotineL
     using std::sqrt;
     const T px = (desired.x(0) - m.x(0)) / theta_k_(0) + m.trig.c1 + theta_k_(1) / theta_k_(0) * m.trig.c12;
     const T py = (desired.x(1) - m.x(1)) / theta_k_(2) + m.trig.s1 + theta_k_(3) / theta_k_(2) * m.trig.s12;
-    const double rho = theta_k_(1) / theta_k_(0);  // l2 / l1
+    const S rho = theta_k_(1) / theta_k_(0);  // l2 / l1
     model::JointTrig<T> d;
     d.c2 = (px * px + py * py - 1.0 - rho * rho) / (2.0 * rho);
     d.s2 = (m.trig.s2 < 0.0 ? -1.0 : 1.0) * sqrt(1.0 - d.c2 * d.c2);
@@ -173,7 +188,8 @@ template <SlotineLiMutation kMutation = SlotineLiMutation::kNone> class SlotineL
     return c;
   }
 
-  Eigen::Matrix<double, kStates, 1> InitialState(const model::Vec2<double>&, const InitialEstimates& e) const {
+  template <typename E>
+  Eigen::Matrix<E, kStates, 1> InitialState(const model::Vec2<E>&, const InitialEstimatesT<E>& e) const {
     return e.theta_d_hat;
   }
 
@@ -219,7 +235,7 @@ template <SlotineLiMutation kMutation = SlotineLiMutation::kNone> class SlotineL
  private:
   Gains gains_;
   double g_;
-  camera::ThetaK theta_k_;
+  camera::Vec4<S> theta_k_;
 };
 
 using SlotineLiKnownKinematics = SlotineLiLaw<>;

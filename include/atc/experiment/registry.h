@@ -18,6 +18,11 @@
 #include "atc/closed_loop/model.h"
 #include "atc/experiment/config.h"
 
+namespace atc::sensitivity {
+class LoopSensitivity;
+struct SensitivitySetup;
+}  // namespace atc::sensitivity
+
 namespace atc::experiment {
 
 struct ControllerType {
@@ -45,6 +50,18 @@ struct ControllerType {
   /// |d/dt q_r' - q_r''| / (1 + |q_r''|), with d/dt q_r' along z' = f(t, z) by forward automatic
   /// differentiation in the direction (f, 1); NaN for a law without a reference velocity.
   double (*reference_residual)(const Config& cfg, double t, const double* z) = nullptr;
+  /// A law module's sensitivity model, for `atc sens` and `atc tune` (experiment/law_sensitivity.h,
+  /// compiled by `atc law build` as the module's second unit): its differentiable gains, the
+  /// [initial] entries its state starts from, its model's factory. All null for a module built
+  /// with --no-sensitivities (sens and tune refuse it, saying so), and for the built-in laws,
+  /// whose models are src/experiment/sensitivity_<law>.cc.
+  struct Sensitivity {
+    std::vector<std::string> (*gains)() = nullptr;
+    std::vector<std::string> (*estimates)(const Config& cfg) = nullptr;
+    std::unique_ptr<sensitivity::LoopSensitivity> (*make)(const Config& cfg, const sensitivity::SensitivitySetup& setup) = nullptr;
+    /// With the three null: why the law has none, when it is not --no-sensitivities.
+    std::string missing = {};
+  } sensitivity = {};
 };
 
 /// Every built-in law, the default (yih_wu_2020) first, in the order of CMake's list of laws.
