@@ -313,10 +313,19 @@ int LawBuild(const std::vector<std::string>& words) {
     throw UsageError("atc law build: cannot write " + so);
   }
   RemoveAll(scratch);
-  if (!a.has("quiet"))
-    std::cout << "built " << so << " in " << Fmt("%.1f", seconds) << " s (" << info.cxx << " " << info.cxx_flags << "; "
-              << (sensitivities ? "with" : "without") << " its sensitivity model); module hash " << experiment::LawModuleFileHash(so)
-              << "\n";
+  if (a.has("quiet")) return kExitOk;
+  std::cout << "built " << so << " in " << Fmt("%.1f", seconds) << " s (" << info.cxx << " " << info.cxx_flags
+            << "); module hash " << experiment::LawModuleFileHash(so) << "\n";
+  // What atc sens and atc tune will find: the module is loaded as they load it (a module that
+  // does not load is reported, not an error of the build: atc run says the same).
+  try {
+    const experiment::ControllerType& entry = experiment::LoadLawFile(name, so);
+    if (entry.sensitivity.make != nullptr) std::cout << "sensitivity model: yes (atc sens, atc tune)\n";
+    else if (!entry.sensitivity.missing.empty()) std::cout << "sensitivity model: none: the law " << entry.sensitivity.missing << "\n";
+    else std::cout << "sensitivity model: none (--no-sensitivities)\n";
+  } catch (const experiment::ConfigError& e) {
+    std::cout << "note: the module does not load: " << e.what() << "\n";
+  }
   return kExitOk;
 }
 

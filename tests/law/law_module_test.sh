@@ -53,10 +53,12 @@ refused() {
 # ---- The unedited copy of slotine_li_known_kinematics -------------------------------------------
 "$ATC" law new sl_copy --dir "$tmp/sl" --from slotine_li_known_kinematics >/dev/null
 t0=$(date +%s.%N)
-"$ATC" law build "$tmp/sl"
+"$ATC" law build "$tmp/sl" | tee "$tmp/build.txt"
 t1=$(date +%s.%N)
 echo "atc law build of the copy: $(awk -v a="$t0" -v b="$t1" 'BEGIN { print b - a }') s"
 [[ -f "$tmp/sl/sl_copy.so" ]] || fail "no sl_copy.so"
+grep -q "^sensitivity model: yes" "$tmp/build.txt" && pass "law build reports the copy's sensitivity model" \
+  || fail "law build does not report a sensitivity model for the copy"
 
 cat >"$tmp/run.ini" <<INI
 [solver]
