@@ -3,8 +3,8 @@
 #   tests/law/law_module_test.sh ATC PYTHON SOURCE_DIR [ATC_MPI]
 # - a module made with `atc law new sl_copy --from slotine_li_known_kinematics` and not edited
 #   gives bit for bit the built-in law's run (states, channels, figures, /runs but wall time),
-#   its atc sens gradients and its atc tune history (the module's sensitivity model); sens and
-#   tune refuse a module built with --no-sensitivities, saying so;
+#   its atc sens gradients and its atc tune history, on threads and on 2 MPI ranks (the module's
+#   sensitivity model); sens and tune refuse a module built with --no-sensitivities, saying so;
 # - it is found through controller.law_path and through ATC_LAW_PATH; atc law check passes it;
 # - its sweep is bit for bit the same on 1 and 2 threads (and on 2 MPI ranks if ATC_MPI is given),
 #   and bit for bit the built-in law's sweep; analyze passes it; run --from replays it bit for bit;
@@ -158,6 +158,10 @@ if [[ -n "$MPI" && -x "$MPI" ]] && command -v mpirun >/dev/null; then
   OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 mpirun --oversubscribe -n 2 "$MPI" sweep --config "$tmp/sweep.ini" --controller.type=sl_copy \
     --controller.law_path="$tmp/sl" --output "$tmp/smpi.h5" -q
   same "$tmp/s1.h5" "$tmp/smpi.h5" && pass "module sweep on 2 MPI ranks bit for bit" || fail "module sweep differs on 2 MPI ranks"
+  OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 mpirun --oversubscribe -n 2 "$MPI" tune --config "$tmp/tune.ini" --controller.type=sl_copy \
+    --controller.law_path="$tmp/sl" --output "$tmp/tmpi.h5" -q
+  same_tune "$tmp/tmpi.h5" "$tmp/tb.h5" && pass "module tune on 2 MPI ranks: the built-in law's history bit for bit" \
+    || fail "module tune differs on 2 MPI ranks"
 else
   echo "note: no atc-mpi/mpirun: the 2-rank sweep is not run"
 fi
