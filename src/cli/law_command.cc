@@ -228,6 +228,19 @@ void RemoveAll(const std::vector<std::string>& paths) {
   for (const std::string& p : paths) std::remove(p.c_str());
 }
 
+/// What atc sens and atc tune will find in the module just built: it is loaded as they load it
+/// (a module that does not load is reported, not an error of the build: atc run says the same).
+void ReportModel(const std::string& name, const std::string& so) {
+  try {
+    const experiment::ControllerType& entry = experiment::LoadLawFile(name, so);
+    if (entry.sensitivity.make != nullptr) std::cout << "sensitivity model: yes (atc sens, atc tune)\n";
+    else if (!entry.sensitivity.missing.empty()) std::cout << "sensitivity model: none: the law " << entry.sensitivity.missing << "\n";
+    else std::cout << "sensitivity model: none (--no-sensitivities)\n";
+  } catch (const experiment::ConfigError& e) {
+    std::cout << "note: the module does not load: " << e.what() << "\n";
+  }
+}
+
 int LawBuild(const std::vector<std::string>& words) {
   po::options_description opts("atc law build options");
   opts.add_options()("help,h", "this help")("name", po::value<std::string>(), "the law's NAME (default: DIR's one NAME.h)")(
@@ -316,16 +329,7 @@ int LawBuild(const std::vector<std::string>& words) {
   if (a.has("quiet")) return kExitOk;
   std::cout << "built " << so << " in " << Fmt("%.1f", seconds) << " s (" << info.cxx << " " << info.cxx_flags
             << "); module hash " << experiment::LawModuleFileHash(so) << "\n";
-  // What atc sens and atc tune will find: the module is loaded as they load it (a module that
-  // does not load is reported, not an error of the build: atc run says the same).
-  try {
-    const experiment::ControllerType& entry = experiment::LoadLawFile(name, so);
-    if (entry.sensitivity.make != nullptr) std::cout << "sensitivity model: yes (atc sens, atc tune)\n";
-    else if (!entry.sensitivity.missing.empty()) std::cout << "sensitivity model: none: the law " << entry.sensitivity.missing << "\n";
-    else std::cout << "sensitivity model: none (--no-sensitivities)\n";
-  } catch (const experiment::ConfigError& e) {
-    std::cout << "note: the module does not load: " << e.what() << "\n";
-  }
+  ReportModel(name, so);
   return kExitOk;
 }
 
