@@ -128,6 +128,20 @@ std::string MakeIni(const std::string& name, const std::string& dir) {
          "t_final = 5\n";
 }
 
+/// `text` as one CMake quoted argument: the units atc law build writes, the same bytes (CMake
+/// expands the one variable they hold, "${flags}" of ModuleUnit, to atc-law-build.txt's flags).
+std::string CMakeQuoted(const std::string& text) {
+  std::string out = "\"";
+  for (char c : text) {
+    if (c == '\n') out += "\\n";
+    else if (c == '"' || c == '\\') out += std::string("\\") + c;
+    else out += c;
+  }
+  return out + "\"";
+}
+
+/// DIR/CMakeLists.txt: the module with CMake, its two units the text of ModuleUnit and
+/// SensitivityUnit (tests/law/law_module_test.sh compares them with atc law build's).
 std::string MakeCMake(const std::string& name, const std::string& build_txt) {
   return "# The law module " + name + " with CMake, for those who want it (atc law build does the same in one command):\n"
          "#   cmake -S . -B build -DCMAKE_CXX_COMPILER=<atc-law-build.txt's cxx> && cmake --build build\n"
@@ -145,16 +159,12 @@ std::string MakeCMake(const std::string& name, const std::string& build_txt) {
          "    list(APPEND includes \"${CMAKE_MATCH_1}\")\n"
          "  endif()\n"
          "endforeach()\n"
-         "file(WRITE ${CMAKE_BINARY_DIR}/" + name + "_module.cc\n"
-         "     \"#include \\\"" + name + ".h\\\"\\n#include \\\"atc/experiment/law_module.h\\\"\\n\"\n"
-         "     \"ATC_LAW_MODULE(atc_law_" + name + "::Law, &atc_law_" + name + "::ValidateLaw, \\\"${flags}\\\");\\n\")\n"
+         "file(WRITE ${CMAKE_BINARY_DIR}/" + name + "_module.cc\n     " + CMakeQuoted(ModuleUnit(name, "${flags}")) + ")\n"
          "# The second unit, the law's sensitivity model (atc sens, atc tune); -DATC_LAW_SENSITIVITY=OFF leaves it out.\n"
          "option(ATC_LAW_SENSITIVITY \"build the law's sensitivity model\" ON)\n"
          "set(units ${CMAKE_BINARY_DIR}/" + name + "_module.cc)\n"
          "if(ATC_LAW_SENSITIVITY)\n"
-         "  file(WRITE ${CMAKE_BINARY_DIR}/" + name + "_sensitivity.cc\n"
-         "       \"#pragma GCC diagnostic ignored \\\"-Wunused-function\\\"\\n#include \\\"" + name + ".h\\\"\\n\"\n"
-         "       \"#include \\\"atc/experiment/law_sensitivity.h\\\"\\nATC_LAW_MODULE_SENSITIVITY(atc_law_" + name + "::Law);\\n\")\n"
+         "  file(WRITE ${CMAKE_BINARY_DIR}/" + name + "_sensitivity.cc\n       " + CMakeQuoted(SensitivityUnit(name)) + ")\n"
          "  list(APPEND units ${CMAKE_BINARY_DIR}/" + name + "_sensitivity.cc)\n"
          "  set_source_files_properties(${CMAKE_BINARY_DIR}/" + name + "_module.cc PROPERTIES COMPILE_DEFINITIONS ATC_LAW_SENSITIVITY)\n"
          "endif()\n"
@@ -162,7 +172,10 @@ std::string MakeCMake(const std::string& name, const std::string& build_txt) {
          "separate_arguments(flag_list UNIX_COMMAND \"${flags}\")\n"
          "target_compile_options(" + name + " PRIVATE ${flag_list})\n"
          "target_include_directories(" + name + " PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${includes})\n"
-         "target_link_options(" + name + " PRIVATE -nodefaultlibs -lgcc_eh -lgcc -lc -lm)\n"
+         "# The libraries after the objects (a link option would put them before, and the static\n"
+         "# libgcc_eh would then resolve nothing: the module would miss _Unwind_Resume at load).\n"
+         "target_link_options(" + name + " PRIVATE ${flag_list} -nodefaultlibs)  # atc's flags, as atc law build links\n"
+         "target_link_libraries(" + name + " PRIVATE gcc_eh gcc c m)\n"
          "set_target_properties(" + name + " PROPERTIES PREFIX \"\" SUFFIX \".so\" CXX_VISIBILITY_PRESET hidden\n"
          "                      POSITION_INDEPENDENT_CODE ON LIBRARY_OUTPUT_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR})\n";
 }

@@ -59,6 +59,27 @@ echo "atc law build of the copy: $(awk -v a="$t0" -v b="$t1" 'BEGIN { print b - 
 [[ -f "$tmp/sl/sl_copy.so" ]] || fail "no sl_copy.so"
 grep -q "^sensitivity model: yes" "$tmp/build.txt" && pass "law build reports the copy's sensitivity model" \
   || fail "law build does not report a sensitivity model for the copy"
+# The CMakeLists.txt atc law new wrote: configured, it writes the two units atc law build compiled,
+# byte for byte (building with it then compiles the same module).
+cmake -S "$tmp/sl" -B "$tmp/sl/cmake-build" -DCMAKE_CXX_COMPILER="$(sed -n 's/^cxx = //p' "$BUILD_TXT")" >"$tmp/cmake.txt" 2>&1 ||
+  fail "the generated CMakeLists.txt does not configure: $(tail -3 "$tmp/cmake.txt")"
+if cmp -s "$tmp/sl/build/sl_copy_module.cc" "$tmp/sl/cmake-build/sl_copy_module.cc" &&
+   cmp -s "$tmp/sl/build/sl_copy_sensitivity.cc" "$tmp/sl/cmake-build/sl_copy_sensitivity.cc"; then
+  pass "the generated CMakeLists.txt writes atc law build's two units"
+else
+  fail "the generated CMakeLists.txt writes other units than atc law build"
+fi
+# Its link line: the libraries after the objects (before them, libgcc_eh resolved nothing and the
+# module missed _Unwind_Resume at load), with atc's flags.
+link="$tmp/sl/cmake-build/CMakeFiles/sl_copy.dir/link.txt"
+if [[ -f "$link" ]] && "$PYTHON" - "$link" "$(sed -n 's/^cxx_flags = //p' "$BUILD_TXT")" <<'PY'
+import sys
+words = open(sys.argv[1]).read().split()
+objects = [i for i, w in enumerate(words) if w.endswith(".o")]
+sys.exit(0 if len(objects) == 2 and words.index("-lgcc_eh") > max(objects) and
+         all(f in words for f in sys.argv[2].split()) else 1)
+PY
+then pass "the generated CMakeLists.txt links as atc law build does"; else fail "the generated CMakeLists.txt's link line: $(cat "$link")"; fi
 
 cat >"$tmp/run.ini" <<INI
 [solver]
