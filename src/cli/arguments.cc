@@ -204,7 +204,8 @@ po::options_description CommandOptions(const std::string& command) {
   }
   if (command == "merge") {
     po::options_description opts("atc merge options");
-    opts.add_options()("help,h", "this help")("force", "replace OUT.h5 if it exists")("quiet,q", "no summary");
+    opts.add_options()("help,h", "this help")("force", "replace OUT.h5 if it exists")("quiet,q", "no summary")(
+        "allow-law-mismatch", "merge shards written with a law module even if the module found has another hash");
     return opts;
   }
   if (command == "analyze") {

@@ -34,6 +34,7 @@
 #include "atc/experiment/memory.h"
 #include "atc/experiment/registry.h"
 #include "analyze_report.h"
+#include "law_support.h"
 #include "mpi_support.h"
 
 
@@ -58,8 +59,11 @@ int MergeCommand(const std::vector<std::string>& words, const std::string& comma
     io::RefuseInputAsOutput(output, inputs, "the output");
     long runs = 0, held = 0;
     double samples = 0;  // one run's samples, copied a window at a time (at most 64 MiB)
+    // A shard written with a law module: the module it recorded is loaded (ATC_LAW_PATH, then the
+    // recorded file, its hash checked) before its configuration is validated, as atc analyze does.
+    const bool allow = a.has("allow-law-mismatch");
     for (const std::string& in : inputs) {
-      const io::RunFileReader r(in, false);
+      const io::RunFileReader r(in, false, [&](const io::FileMeta& meta) { LoadLawOfFile(meta, in, allow); });
       if (&in == &inputs.front()) {
         runs = r.meta().sweep_runs;
         samples = experiment::RunBytes(r.config(), false);

@@ -7,7 +7,8 @@
 #   sensitivity model); sens and tune refuse a module built with --no-sensitivities, saying so;
 # - it is found through controller.law_path and through ATC_LAW_PATH; atc law check passes it;
 # - its sweep is bit for bit the same on 1 and 2 threads (and on 2 MPI ranks if ATC_MPI is given),
-#   and bit for bit the built-in law's sweep; analyze passes it; run --from replays it bit for bit;
+#   and bit for bit the built-in law's sweep, and its shards merge into it; analyze passes it; run
+#   --from replays it bit for bit;
 # - the module's hash is in the file's provenance; analyze and run --from refuse a file whose
 #   module is missing or has another hash, by name (--allow-law-mismatch lets the second through);
 # - refusals at load, each exit 2 with exactly one line on stderr, no output written, no crash:
@@ -175,6 +176,15 @@ INI
 "$ATC" sweep --config "$tmp/sweep.ini" --controller.type=slotine_li_known_kinematics --threads 2 --output "$tmp/sb.h5" -q
 same "$tmp/s1.h5" "$tmp/s2.h5" && pass "module sweep: 1 and 2 threads bit for bit" || fail "module sweep differs between 1 and 2 threads"
 same "$tmp/s1.h5" "$tmp/sb.h5" && pass "module sweep = built-in sweep bit for bit" || fail "module sweep differs from the built-in law's"
+# What the Slurm scripts do: shards (sweep --shard I/K), then atc merge, which finds the module by
+# the shards' provenance (no ATC_LAW_PATH, no law_path: the merge has only the files).
+for i in 0 1; do
+  "$ATC" sweep --config "$tmp/sweep.ini" --controller.type=sl_copy --controller.law_path="$tmp/sl" --shard "$i/2" \
+    --output "$tmp/shard$i.h5" -q
+done
+"$ATC" merge "$tmp/merged.h5" "$tmp/shard0.h5" "$tmp/shard1.h5" -q &&
+  same "$tmp/s1.h5" "$tmp/merged.h5" && pass "module shards merged (by their provenance) = the one-process sweep bit for bit" \
+  || fail "the module's shards do not merge into the one-process sweep"
 if [[ -n "$MPI" && -x "$MPI" ]] && command -v mpirun >/dev/null; then
   OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 mpirun --oversubscribe -n 2 "$MPI" sweep --config "$tmp/sweep.ini" --controller.type=sl_copy \
     --controller.law_path="$tmp/sl" --output "$tmp/smpi.h5" -q
@@ -205,6 +215,7 @@ cp "$tmp/sl/sl_copy.so" "$tmp/moved/sl_copy.so"
 mv "$tmp/sl/sl_copy.so" "$tmp/sl/sl_copy.so.away"
 refused "analyze, the module missing" "sl_copy" "$ATC" analyze "$tmp/s1.h5"
 refused "run --from, the module missing" "sl_copy" "$ATC" run --from "$tmp/s1.h5" --run 1 --output "$tmp/out.h5"
+refused "merge, the module missing" "sl_copy" "$ATC" merge "$tmp/out.h5" "$tmp/shard0.h5" "$tmp/shard1.h5"
 # The same name, other bytes: a module rebuilt from an edited header.
 "$ATC" law new sl_copy --dir "$tmp/other" --from slotine_li_known_kinematics >/dev/null
 sed -i 's/one line for --help/one line for --help (edited)/; s/knows the camera (theta_d^; 9 states)/knows the camera, edited/' "$tmp/other/sl_copy.h"
